@@ -1,0 +1,170 @@
+"""Loading and validating the project's plain-text configuration files (TOML).
+
+Scenario, controller-parameter, batch and signal-map files are all validated with the
+same small schema mechanism, so that every mistake is reported the same way: one line
+naming the file, the key, what was expected and what was found.
+
+A schema is a ``dict`` mapping each allowed key to a :class:`Field` or to a nested
+schema ``dict`` (a TOML table). Unknown keys are errors: a typo must never be ignored.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from scorpio.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+_REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Field:
+    """One allowed key of a configuration table.
+
+    Parameters
+    ----------
+    kind : type or tuple of types
+        Accepted Python type(s) after TOML parsing (``float`` also accepts ``int``).
+    default : object, optional
+        Value used when the key is absent; without it the key is required.
+    min, max : float, optional
+        Inclusive bounds for numbers.
+    choices : tuple, optional
+        The allowed values.
+    doc : str
+        What the key means, with its unit.
+    """
+
+    kind: type | tuple[type, ...]
+    default: Any = _REQUIRED
+    min: float | None = None
+    max: float | None = None
+    choices: tuple | None = None
+    doc: str = ""
+
+    @property
+    def required(self) -> bool:
+        return self.default is _REQUIRED
+
+    def expected(self) -> str:
+        kinds = self.kind if isinstance(self.kind, tuple) else (self.kind,)
+        text = " or ".join(_type_name(k) for k in kinds)
+        if self.choices is not None:
+            text = "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.min is not None and self.max is not None:
+            text += f" in [{self.min}, {self.max}]"
+        elif self.min is not None:
+            text += f" >= {self.min}"
+        elif self.max is not None:
+            text += f" <= {self.max}"
+        return text
+
+
+def _type_name(kind: type) -> str:
+    return {float: "a number", int: "an integer", bool: "true/false", str: "a string",
+            list: "a list", dict: "a table"}.get(kind, kind.__name__)
+
+
+def load_toml(path: str | Path) -> dict:
+    """Read a TOML file; any I/O or syntax problem is a one-line :class:`ConfigError`."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, expected a TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text file, expected TOML") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+
+
+def check_value(value: Any, field: Field, where: str) -> Any:
+    """Check one value against its field; return it (ints widened to float)."""
+    kinds = field.kind if isinstance(field.kind, tuple) else (field.kind,)
+    ok = False
+    for k in kinds:
+        if k is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = float(value)
+            ok = True
+            break
+        if k is int and isinstance(value, int) and not isinstance(value, bool):
+            ok = True
+            break
+        if k not in (float, int) and isinstance(value, k):
+            ok = True
+            break
+    if not ok:
+        raise ConfigError(f"{where}: expected {field.expected()}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+    if field.choices is not None and value not in field.choices:
+        raise ConfigError(f"{where}: expected {field.expected()}, got {value!r}")
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if (field.min is not None and value < field.min) or (
+            field.max is not None and value > field.max
+        ):
+            raise ConfigError(f"{where}: expected {field.expected()}, got {value!r}")
+    return value
+
+
+def validate(data: Mapping, schema: Mapping, source: str, prefix: str = "") -> dict:
+    """Validate ``data`` against ``schema``; return a new dict with defaults filled in.
+
+    Errors name ``source`` (usually the file) and the dotted key, e.g.
+    ``data/scenarios/push.toml: key 'push.peak': expected a number >= 0, got -3``.
+    """
+    if not isinstance(data, Mapping):
+        where = f"{source}: key '{prefix.rstrip('.')}'" if prefix else source
+        raise ConfigError(f"{where}: expected a table, got {data!r}")
+    out: dict = {}
+    for key in data:
+        if key not in schema:
+            allowed = ", ".join(sorted(schema))
+            raise ConfigError(
+                f"{source}: unknown key '{prefix}{key}' (allowed: {allowed})"
+            )
+    for key, spec in schema.items():
+        where = f"{source}: key '{prefix}{key}'"
+        if isinstance(spec, Mapping):
+            out[key] = validate(data.get(key, {}), spec, source, f"{prefix}{key}.")
+            continue
+        if key not in data:
+            if spec.required:
+                raise ConfigError(f"{where}: missing, expected {spec.expected()}")
+            out[key] = spec.default
+            continue
+        out[key] = check_value(data[key], spec, where)
+    return out
+
+
+def parse_assignment(text: str, source: str = "--set") -> tuple[str, Any]:
+    """Parse ``key=value`` from the command line; the value is read as a TOML value.
+
+    ``"k=0.5"`` gives ``("k", 0.5)``; ``"name=abc"`` (not valid TOML) gives a string.
+    """
+    if "=" not in text:
+        raise ConfigError(f"{source}: expected KEY=VALUE, got {text!r}")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"{source}: expected KEY=VALUE, got {text!r}")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key, value
