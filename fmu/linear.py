@@ -14,7 +14,7 @@ The model (per DESIGN.md §3, with frictions):
 
     K_x v' + M L cos(phi) omega' - M L sin(phi) omega^2 = tau/r - b_roll v + F
     M L cos(phi) v' + K_theta omega' - M g L sin(phi)  = -tau + F h_F cos(theta)
-    J_yaw delta''                                       = (tau_R - tau_L) D/(2 r) - b_roll D^2/4 delta'
+    J_yaw delta'' = (tau_R - tau_L) D/(2 r) - b_roll D^2/4 delta'
 
 with ``phi = theta + alpha`` (alpha the CoG angle offset of a payload),
 ``K_x = 2 m + M + 2 J_W / r^2``, ``K_theta = J_p + M L^2``,
