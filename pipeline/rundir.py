@@ -1,0 +1,144 @@
+"""Run directories: written complete under a temporary name, then renamed into place.
+
+A reader can trust a run directory whose ``run.json`` exists: it is the last file
+written inside the temporary directory, and the directory only gets its final name once
+everything is in it. A failed or interrupted run is written the same way, with its
+``status`` saying so.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+RUN_FILES = ("run.json", "timeseries.parquet", "metrics.json")
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Convert numpy scalars/arrays and non-finite floats for ``json.dump`` (NaN → null)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write JSON atomically (temporary file in the same directory, then rename)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with tmp.open("w") as fh:
+        json.dump(to_jsonable(obj), fh, indent=2, sort_keys=False)
+        fh.write("\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+@lru_cache(maxsize=1)
+def package_versions() -> dict[str, str]:
+    """Versions of the packages a run's result depends on."""
+    out = {}
+    for name in ("scorpio-anc", "fmpy", "numpy", "pandas", "pyarrow", "mcap", "python-can",
+                 "cantools"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+@lru_cache(maxsize=1)
+def git_revision() -> str | None:
+    """The source tree's git revision (with ``-dirty``), or None outside a checkout."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               timeout=5, check=True).stdout.strip()
+        return rev + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> Path:
+    """Write a :class:`~scorpio.pipeline.runner.RunResult` as the run directory ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        Final directory; replaced if it exists.
+    result : RunResult
+    logs : {"all", "mcap", "none"}
+        Logs besides ``timeseries.parquet``.
+    can_format : str
+        Suffix of the CAN log, a python-can format.
+    """
+    from scorpio.errors import ConfigError
+
+    if logs not in ("all", "mcap", "none"):
+        raise ConfigError(f"--logs: expected all, mcap or none, got {logs!r}")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        meta = dict(result.meta)
+        meta["versions"] = package_versions()
+        meta["git_revision"] = git_revision()
+        meta["logs"] = {}
+        ts = result.timeseries
+        ts.to_parquet(tmp / "timeseries.parquet", index=False, compression="zstd")
+        if logs in ("all", "mcap"):
+            from scorpio.pipeline.writers.mcap_writer import write_mcap
+
+            meta["logs"]["mcap"] = write_mcap(tmp / "log.mcap", ts, result.events, meta)
+        if logs == "all":
+            from scorpio.pipeline.writers.can_writer import write_can
+
+            name = f"can.{can_format}"
+            meta["logs"][name] = write_can(tmp / name, ts, can_format)
+        write_json(tmp / "metrics.json", result.metrics)
+        write_json(tmp / "run.json", meta)
+        if out.exists():
+            trash = out.parent / f".{out.name}.old-{os.getpid()}"
+            os.replace(out, trash)
+            shutil.rmtree(trash, ignore_errors=True)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def read_run(path: Path) -> dict:
+    """Read a run directory's ``run.json``; a missing or damaged one is a ConfigError."""
+    from scorpio.errors import ConfigError
+
+    p = Path(path)
+    try:
+        return json.loads((p / "run.json").read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: not a run directory (no run.json)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}/run.json: not valid JSON ({exc})") from None
