@@ -1,0 +1,385 @@
+"""Batch execution: local worker processes by default, a Dask cluster on request.
+
+Layout of a batch directory::
+
+    OUT/batch.json         the spec, its hash, the code version, every run's label and id
+    OUT/runs/<run>/        one run directory per run (as ``simulate`` writes them)
+    OUT/results.parquet    one row per run: configuration, metrics, status, timings
+    OUT/summary.md, summary.csv, figures/*.png
+
+Each run is executed by :func:`execute_run` in a worker, which writes its run directory
+atomically and returns its results row. A run that raises is recorded as failed with its
+error and the batch goes on. With Dask, scheduling, retries and the loss of a worker are
+Dask's (``retries`` and the scheduler's ``allowed-failures``); a run whose workers keep
+dying ends as failed with Dask's ``KilledWorker`` error. With local processes
+(``concurrent.futures.ProcessPoolExecutor``), a dead worker breaks the pool: the pool is
+started again and the runs that were in flight are retried once, then recorded as failed.
+
+``--resume`` skips every run whose directory holds a complete result with the same run
+id (same configuration, same code and FMU), so a batch interrupted by Ctrl-C or a dead
+machine finishes where it stopped and gives the same results as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from scorpio.errors import ConfigError
+from scorpio.pipeline.batch_spec import BatchSpec, RunSpec, code_version, run_id
+from scorpio.pipeline.rundir import to_jsonable, write_json
+
+TIMING_COLUMNS = ("wall_time_s", "queue_time_s", "worker")
+
+
+@dataclass
+class Task:
+    """What a worker needs for one run (picklable)."""
+
+    run: RunSpec
+    run_id: str
+    run_dir: str
+    logs: str
+    fmu: str | bytes
+    fmu_sha256: str
+
+
+def _fmu_file(fmu: str | bytes, sha: str) -> str:
+    """The FMU as a local file: a path as given, or bytes written once to this worker's cache."""
+    if isinstance(fmu, str):
+        return fmu
+    cache = Path(os.environ.get("SCORPIO_CACHE", Path.home() / ".cache" / "scorpio"))
+    path = cache / "fmu-by-hash" / f"{sha}.fmu"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}")
+        tmp.write_bytes(fmu)
+        os.replace(tmp, path)
+    return str(path)
+
+
+def execute_run(task: Task) -> dict:
+    """Run one batch member in this process; return its results row (never raises)."""
+    from scorpio.pipeline.runner import simulate
+
+    t0 = time.perf_counter()
+    row = {**task.run.config(), "run_id": task.run_id, "status": "failed", "error": None,
+           "fell": None, "t_fall": None, "worker": f"{os.uname().nodename}:{os.getpid()}"}
+    try:
+        fmu = _fmu_file(task.fmu, task.fmu_sha256)
+        result = simulate(task.run.scenario, task.run.controller, task.run.seed,
+                          task.run.overrides, out=task.run_dir, fmu=fmu, logs=task.logs)
+        _stamp_run(Path(task.run_dir), task)
+        row.update(status=result.status, error=result.error, fell=result.fell,
+                   t_fall=result.t_fall)
+        row.update({f"m.{k}": v for k, v in result.metrics.items()})
+    except Exception as exc:  # noqa: BLE001 - one bad run must not stop the batch
+        row["error"] = f"{type(exc).__name__}: {exc}"
+        _write_failed(Path(task.run_dir), task, row["error"])
+    row["wall_time_s"] = time.perf_counter() - t0
+    return to_jsonable(row)
+
+
+def _stamp_run(run_dir: Path, task: Task) -> None:
+    """Add the batch's identity (label, run id) to the run's run.json."""
+    meta = json.loads((run_dir / "run.json").read_text())
+    meta["batch"] = {"label": task.run.label, "run_id": task.run_id,
+                     "variant": task.run.variant, "overrides": task.run.overrides}
+    write_json(run_dir / "run.json", meta)
+
+
+def _write_failed(run_dir: Path, task: Task, error: str) -> None:
+    """A run that could not even start still leaves a flagged run.json."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_json(run_dir / "run.json", {
+            "status": "failed", "error": error,
+            "batch": {"label": task.run.label, "run_id": task.run_id,
+                      "variant": task.run.variant, "overrides": task.run.overrides}})
+    except OSError:
+        pass
+
+
+def completed_row(run_dir: Path, rid: str) -> dict | None:
+    """The results row of a run already complete with this run id, else None."""
+    try:
+        meta = json.loads((run_dir / "run.json").read_text())
+        metrics = json.loads((run_dir / "metrics.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    b = meta.get("batch", {})
+    if meta.get("status") != "complete" or b.get("run_id") != rid:
+        return None
+    return meta, metrics
+
+
+def _row_from_disk(run: RunSpec, rid: str, meta: dict, metrics: dict) -> dict:
+    row = {**run.config(), "run_id": rid, "status": meta["status"], "error": meta.get("error"),
+           "fell": meta.get("fell"), "t_fall": meta.get("t_fall"), "worker": "resumed",
+           "wall_time_s": meta.get("sim_wall_time_s")}
+    row.update({f"m.{k}": v for k, v in metrics.items()})
+    return to_jsonable(row)
+
+
+class _LocalExecutor:
+    """Local worker processes with bounded in-flight work and pool restarts."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(1, int(workers))
+
+    def run(self, tasks: list[Task], on_row: Callable[[dict], None]) -> None:
+        import multiprocessing as mp
+
+        pending = list(reversed(tasks))
+        tries: dict[str, int] = {}
+        ctx = mp.get_context("spawn")  # no fork of a process that may hold threads
+        while pending:
+            pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+            inflight: dict = {}
+            broken = False
+            try:
+                while pending or inflight:
+                    while pending and len(inflight) < self.workers:
+                        t = pending.pop()
+                        inflight[pool.submit(execute_run, t)] = t
+                    done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        t = inflight.pop(fut)
+                        try:
+                            on_row(fut.result())
+                        except BrokenProcessPool:
+                            broken = True
+                            self._retry_or_fail(t, tries, pending, on_row)
+                    if broken:
+                        for fut, t in list(inflight.items()):
+                            # a run that finished before the pool broke keeps its result
+                            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                                on_row(fut.result())
+                            else:
+                                self._retry_or_fail(t, tries, pending, on_row)
+                        inflight.clear()
+                        break
+            finally:
+                pool.shutdown(wait=not broken, cancel_futures=True)
+
+    @staticmethod
+    def _retry_or_fail(t: Task, tries: dict, pending: list, on_row) -> None:
+        n = tries.get(t.run_id, 0) + 1
+        tries[t.run_id] = n
+        if n <= 1:
+            pending.append(t)
+            return
+        err = "worker process died (twice) while running this run"
+        _write_failed(Path(t.run_dir), t, err)
+        on_row(to_jsonable({**t.run.config(), "run_id": t.run_id, "status": "failed",
+                            "error": err, "fell": None, "t_fall": None, "worker": None,
+                            "wall_time_s": None}))
+
+
+class _DaskExecutor:
+    """Runs on a Dask cluster: an existing scheduler, or a LocalCluster we start."""
+
+    def __init__(self, scheduler: str | None = None, local_workers: int | None = None) -> None:
+        self.scheduler = scheduler
+        self.local_workers = local_workers
+
+    def run(self, tasks: list[Task], on_row: Callable[[dict], None]) -> None:
+        from distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if self.scheduler:
+            try:
+                client = Client(self.scheduler, timeout="10s")
+            except OSError as exc:
+                raise ConfigError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from None
+        else:
+            cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1,
+                                   processes=True, dashboard_address=None)
+            client = Client(cluster)
+        try:
+            # the FMU goes to the workers once as bytes; each writes it to its own cache
+            fmu_bytes = {}
+            for t in tasks:
+                if t.fmu_sha256 not in fmu_bytes:
+                    data = Path(t.fmu).read_bytes() if isinstance(t.fmu, str) else t.fmu
+                    fmu_bytes[t.fmu_sha256] = client.scatter(data, broadcast=True)
+            futures = {}
+            for t in tasks:
+                remote = Task(t.run, t.run_id, t.run_dir, t.logs, b"", t.fmu_sha256)
+                fut = client.submit(_execute_with_fmu, remote, fmu_bytes[t.fmu_sha256],
+                                    key=f"run-{t.run_id}-{t.run.dirname()}", retries=1,
+                                    pure=False)
+                futures[fut] = t
+            for fut in as_completed(list(futures)):
+                t = futures[fut]
+                try:
+                    on_row(fut.result())
+                except Exception as exc:  # noqa: BLE001 - KilledWorker and the like
+                    err = f"{type(exc).__name__}: {exc}"
+                    _write_failed(Path(t.run_dir), t, err)
+                    on_row(to_jsonable({**t.run.config(), "run_id": t.run_id,
+                                        "status": "failed", "error": err, "fell": None,
+                                        "t_fall": None, "worker": None, "wall_time_s": None}))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _execute_with_fmu(task: Task, fmu: bytes) -> dict:
+    task.fmu = fmu
+    return execute_run(task)
+
+
+def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
+            fmu: Path | None = None) -> tuple[list[Task], list[dict], dict]:
+    """Plan a batch: (tasks to run, rows already complete, batch.json content)."""
+    from scorpio.fmu.build import fmu_path
+    from scorpio.pipeline.plant import extracted
+
+    out = Path(out)
+    fmu = Path(fmu) if fmu else fmu_path(2)
+    _, sha = extracted(fmu)
+    version = code_version(sha)
+    info_path = out / "batch.json"
+    if info_path.exists():
+        old = json.loads(info_path.read_text())
+        if old.get("spec_hash") != spec.spec_hash():
+            raise ConfigError(f"{out}: holds another batch ({old.get('name')}); "
+                              f"use another --out")
+        if not resume:
+            raise ConfigError(f"{out}: a batch is already there; add --resume to finish "
+                              f"it or choose another --out")
+    elif out.exists() and any(out.iterdir()):
+        raise ConfigError(f"{out}: exists and is not a batch directory")
+    logs = logs or spec.data["logs"]
+    tasks, done = [], []
+    ids = {}
+    for r in spec.runs:
+        rid = run_id(r, version)
+        ids[r.label] = rid
+        run_dir = out / "runs" / r.dirname()
+        prev = completed_row(run_dir, rid) if resume else None
+        if prev is not None:
+            done.append(_row_from_disk(r, rid, *prev))
+        else:
+            tasks.append(Task(r, rid, str(run_dir), logs, str(fmu), sha))
+    info = {"name": spec.name, "source": spec.source, "spec": spec.data,
+            "spec_hash": spec.spec_hash(), "code_version": version, "fmu_sha256": sha,
+            "runs": [{"label": r.label, "run_id": ids[r.label], "dir": r.dirname()}
+                     for r in spec.runs]}
+    return tasks, done, info
+
+
+def write_results(out: Path, rows: Iterable[dict]) -> pd.DataFrame:
+    """Write ``results.parquet`` atomically, one row per run sorted by label."""
+    df = pd.DataFrame(list(rows))
+    if len(df):
+        df = df.sort_values("label", kind="stable").reset_index(drop=True)
+    tmp = out / f".results.parquet.{os.getpid()}"
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, out / "results.parquet")
+    return df
+
+
+def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
+              scheduler: str | None = None, dask_local: int | None = None,
+              resume: bool = False, logs: str | None = None, fmu: Path | None = None,
+              progress: Callable[[int, int, dict | None], None] | None = None) -> pd.DataFrame:
+    """Run (or finish) a batch and write its directory; return the results table.
+
+    Parameters
+    ----------
+    spec : BatchSpec
+    out : path
+        Batch directory.
+    workers : int, optional
+        Local worker processes (default: the core count).
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:8786``).
+    dask_local : int, optional
+        Start a Dask ``LocalCluster`` with this many single-threaded worker processes.
+    resume : bool
+        Skip runs already complete with the same run id; retry failed and missing ones.
+    logs : {"all", "mcap", "none"}, optional
+        Logs each run writes (default: the spec's ``logs``).
+    progress : callable, optional
+        ``progress(done, total, row)`` after each run.
+    """
+    out = Path(out)
+    if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
+        raise ConfigError("choose one of --workers, --scheduler, --dask-local")
+    tasks, rows, info = prepare(spec, out, resume, logs, fmu)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    write_json(out / "batch.json", info)
+    total = len(spec.runs)
+    last_write = [time.monotonic()]
+
+    def on_row(row: dict) -> None:
+        rows.append(row)
+        if progress is not None:
+            progress(len(rows), total, row)
+        if time.monotonic() - last_write[0] > 10.0:
+            write_results(out, rows)
+            last_write[0] = time.monotonic()
+
+    if progress is not None:
+        progress(len(rows), total, None)
+    if tasks:
+        if scheduler or dask_local:
+            ex = _DaskExecutor(scheduler, dask_local)
+        else:
+            ex = _LocalExecutor(workers or os.cpu_count() or 1)
+        try:
+            ex.run(tasks, on_row)
+        finally:
+            write_results(out, rows)
+    df = write_results(out, rows)
+    from scorpio.pipeline.batch_report import write_summary
+
+    write_summary(out, df)
+    return df
+
+
+def status(out: str | Path) -> dict:
+    """Progress of a batch directory: counts per status and the failures."""
+    out = Path(out)
+    try:
+        info = json.loads((out / "batch.json").read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{out}: not a batch directory (no batch.json)") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{out}/batch.json: not valid JSON ({exc})") from None
+    counts = {"complete": 0, "failed": 0, "interrupted": 0, "missing": 0}
+    failures = []
+    for r in info["runs"]:
+        try:
+            meta = json.loads((out / "runs" / r["dir"] / "run.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            counts["missing"] += 1
+            continue
+        st = meta.get("status", "missing")
+        if meta.get("batch", {}).get("run_id") != r["run_id"]:
+            st = "missing"  # a result of other code or configuration
+        counts[st] = counts.get(st, 0) + 1
+        if st in ("failed", "interrupted"):
+            failures.append((r["label"], meta.get("error")))
+    return {"name": info["name"], "total": len(info["runs"]), "counts": counts,
+            "failures": failures}
+
+
+def results_digest(df: pd.DataFrame) -> str:
+    """A hash of a results table without its timing columns (for equality checks)."""
+    keep = df.drop(columns=[c for c in TIMING_COLUMNS if c in df.columns])
+    keep = keep.sort_values("label").reset_index(drop=True)
+    return hashlib.sha256(pd.util.hash_pandas_object(keep, index=False).values.tobytes()
+                          ).hexdigest()

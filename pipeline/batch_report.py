@@ -1,0 +1,127 @@
+"""Batch summaries: a table per scenario × controller variant, and figures.
+
+The summary's "success" is a run that completed and did not fall. Main metrics are
+summarised by their median and interquartile range over the runs of each group.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+#: Metrics summarised per group, when present in the results (``m.`` columns).
+MAIN_METRICS = ("peak_pitch_error", "peak_pitch_rate", "peak_current", "max_displacement",
+                "rebound", "settling_time", "energy")
+
+
+def summarise(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per (scenario, variant): runs, success rate, median and IQR of main metrics."""
+    if df.empty:
+        return pd.DataFrame(columns=["scenario", "variant", "runs", "success_rate"])
+    d = df.copy()
+    d["success"] = (d["status"] == "complete") & (d["fell"] != True)  # noqa: E712
+    rows = []
+    for (scen, var), g in d.groupby(["scenario", "variant"], sort=True):
+        row = {"scenario": scen, "variant": var, "runs": len(g),
+               "failed": int((g["status"] != "complete").sum()),
+               "success_rate": float(g["success"].mean())}
+        for m in MAIN_METRICS:
+            col = f"m.{m}"
+            if col in g:
+                vals = pd.to_numeric(g[col], errors="coerce").dropna()
+                if len(vals):
+                    q1, med, q3 = np.percentile(vals, [25, 50, 75])
+                    row[f"{m}_median"] = float(med)
+                    row[f"{m}_iqr"] = float(q3 - q1)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _markdown(table: pd.DataFrame) -> str:
+    cols = list(table.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, r in table.iterrows():
+        cells = []
+        for c in cols:
+            v = r[c]
+            cells.append(f"{v:.4g}" if isinstance(v, float) else str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_summary(out: Path, df: pd.DataFrame) -> pd.DataFrame:
+    """Write ``summary.md``, ``summary.csv`` and ``figures/*.png`` into the batch directory."""
+    out = Path(out)
+    table = summarise(df)
+    tmp = out / f".summary.csv.{os.getpid()}"
+    table.to_csv(tmp, index=False)
+    os.replace(tmp, out / "summary.csv")
+    text = "# Batch summary\n\nSuccess: completed without a fall. Medians and IQR over " \
+           "the runs of each scenario × controller.\n\n" + _markdown(table)
+    tmp = out / f".summary.md.{os.getpid()}"
+    tmp.write_text(text)
+    os.replace(tmp, out / "summary.md")
+    if not df.empty:
+        _figures(out / "figures", df)
+    return table
+
+
+def _save(fig, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    os.replace(tmp, path)
+
+
+def _figures(folder: Path, df: pd.DataFrame) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = df.copy()
+    d["group"] = d["scenario"] + "\n" + d["variant"]
+    d["success"] = (d["status"] == "complete") & (d["fell"] != True)  # noqa: E712
+    units = {"peak_pitch_error": "rad", "peak_pitch_rate": "rad/s", "peak_current": "A",
+             "max_displacement": "m", "rebound": "m", "settling_time": "s", "energy": "J"}
+    for m in MAIN_METRICS:
+        col = f"m.{m}"
+        if col not in d:
+            continue
+        groups = [(g, pd.to_numeric(x[col], errors="coerce").dropna().to_numpy())
+                  for g, x in d.groupby("group", sort=True)]
+        groups = [(g, v) for g, v in groups if len(v)]
+        if not groups:
+            continue
+        fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(groups)), 4))
+        ax.boxplot([v for _, v in groups], tick_labels=[g for g, _ in groups])
+        ax.set_ylabel(f"{m.replace('_', ' ')} [{units.get(m, '')}]")
+        ax.set_title(f"{m.replace('_', ' ')} per scenario and controller")
+        ax.tick_params(axis="x", labelsize=7)
+        ax.grid(alpha=0.3)
+        _save(fig, folder / f"box_{m}.png")
+        plt.close(fig)
+    for key, label, unit in (("set.push.0.peak", "push force", "N"),
+                             ("set.payload.0.mass", "payload", "kg")):
+        if key not in d:
+            continue
+        fig, ax = plt.subplots(figsize=(6, 4))
+        x = pd.to_numeric(d[key], errors="coerce")
+        for var, g in d.assign(_x=x).dropna(subset=["_x"]).groupby("variant", sort=True):
+            bins = np.linspace(x.min(), x.max(), 7)
+            idx = np.clip(np.digitize(g["_x"], bins) - 1, 0, len(bins) - 2)
+            centers = 0.5 * (bins[:-1] + bins[1:])
+            rate = [g["success"][idx == i].mean() if (idx == i).any() else np.nan
+                    for i in range(len(centers))]
+            ax.plot(centers, rate, marker="o", label=var)
+        ax.set_xlabel(f"{label} [{unit}]")
+        ax.set_ylabel("success rate [-]")
+        ax.set_ylim(-0.05, 1.05)
+        ax.legend()
+        ax.grid(alpha=0.3)
+        ax.set_title(f"success rate against {label}")
+        _save(fig, folder / f"success_vs_{label.replace(' ', '_')}.png")
+        plt.close(fig)
