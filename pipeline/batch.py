@@ -38,7 +38,7 @@ from scorpio.errors import ConfigError
 from scorpio.pipeline.batch_spec import BatchSpec, RunSpec, code_version, run_id
 from scorpio.pipeline.rundir import to_jsonable, write_json
 
-TIMING_COLUMNS = ("wall_time_s", "queue_time_s", "worker")
+TIMING_COLUMNS = ("wall_time_s", "worker")
 
 
 @dataclass

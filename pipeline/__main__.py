@@ -1,0 +1,5 @@
+"""``python -m scorpio.pipeline`` runs the ``scorpio`` command line."""
+
+from scorpio.pipeline.cli import main
+
+main()

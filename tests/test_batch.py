@@ -1,0 +1,139 @@
+"""Batch jobs on real runs: local processes and a real Dask LocalCluster, failures, resume."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from scorpio.errors import ConfigError
+from scorpio.pipeline import batch_spec
+from scorpio.pipeline.batch import results_digest, run_batch, status
+
+SPEC = """
+description = "test batch"
+scenarios = ["stand", "push_150N"]
+controllers = ["pid", "anc_no_cog"]
+seeds = [0, 1]
+logs = "none"
+
+[variants.anc_no_cog]
+controller = "anc"
+set = { "cog.enabled" = false }
+
+[grid]
+"duration" = [1.5]
+"""
+
+
+def write_spec(tmp_path, text=SPEC, name="small.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_spec_expansion_and_labels(tmp_path):
+    spec = batch_spec.load(write_spec(tmp_path))
+    assert len(spec.runs) == 2 * 2 * 2
+    labels = [r.label for r in spec.runs]
+    assert "push_150N/anc_no_cog/s1/duration=1.5" in labels
+    r = next(r for r in spec.runs if r.variant == "anc_no_cog")
+    assert r.controller == "anc" and r.overrides["ctl.cog.enabled"] is False
+
+
+def test_spec_errors_name_file_and_key(tmp_path):
+    with pytest.raises(ConfigError, match=r"small\.toml: key 'controllers\[0\]'"):
+        batch_spec.load(write_spec(tmp_path, SPEC.replace('"pid", ', '"pdi", ')))
+    with pytest.raises(ConfigError, match=r"small\.toml: unknown key 'scenario'"):
+        batch_spec.load(write_spec(tmp_path, SPEC.replace("scenarios =", "scenario =")))
+    bad = SPEC.replace('"duration" = [1.5]', '"plant.Mass" = [1.0]')
+    with pytest.raises(ConfigError, match=r"plant\.Mass"):
+        batch_spec.load(write_spec(tmp_path, bad))
+
+
+def test_random_draws_follow_the_seed(tmp_path):
+    text = SPEC.replace('[grid]\n"duration" = [1.5]',
+                        '[random]\ncount = 3\n"plant.M" = {uniform = [160.0, 190.0]}')
+    a = batch_spec.load(write_spec(tmp_path, text))
+    b = batch_spec.load(write_spec(tmp_path, text))
+    assert len(a.runs) == 2 * 2 * 2 * 3
+    assert [r.overrides for r in a.runs] == [r.overrides for r in b.runs]
+    ms = {r.overrides["plant.M"] for r in a.runs}
+    assert len(ms) == 6 and all(160 <= m <= 190 for m in ms)
+
+
+def test_local_and_dask_give_identical_results_and_failures_are_recorded(tmp_path):
+    text = SPEC.replace('"duration" = [1.5]', '"duration" = [1.5]\n"plant.M" = [175.0, -1.0]')
+    spec = batch_spec.load(write_spec(tmp_path, text))
+    local = run_batch(spec, tmp_path / "local", workers=2)
+    dask = run_batch(spec, tmp_path / "dask", dask_local=2)
+    assert len(local) == len(spec.runs) == 16
+    failed = local[local.status == "failed"]
+    assert len(failed) == 8 and failed["label"].str.contains("plant.M=-1.0").all()
+    assert failed["error"].str.contains("refused the parameters").all()
+    assert (local[local.status == "complete"]["label"].str.contains("plant.M=175.0")).all()
+    assert results_digest(local) == results_digest(dask)
+    assert (tmp_path / "local" / "summary.md").exists()
+    assert status(tmp_path / "local")["counts"]["failed"] == 8
+
+
+def test_resume_skips_complete_runs_and_existing_dir_needs_resume(tmp_path):
+    spec = batch_spec.load(write_spec(tmp_path))
+    first = run_batch(spec, tmp_path / "b", workers=1)
+    with pytest.raises(ConfigError, match="--resume"):
+        run_batch(spec, tmp_path / "b", workers=1)
+    again = run_batch(spec, tmp_path / "b", workers=1, resume=True)
+    assert (again["worker"] == "resumed").all()
+    assert results_digest(first) == results_digest(again)
+
+
+def _scorpio(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "scorpio.pipeline", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=,args=", "--ppid", str(pid)], capture_output=True,
+                         text=True).stdout
+    return [int(line.split()[0]) for line in out.splitlines() if "spawn_main" in line]
+
+
+def _wait_for_runs(out: Path, n: int, timeout: float = 120.0) -> None:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        runs = out / "runs"
+        if runs.exists() and sum((d / "run.json").exists() for d in runs.iterdir()) >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError("batch made no progress")
+
+
+LONG = SPEC.replace("seeds = [0, 1]", "seeds = {count = 6}").replace("[1.5]", "[2.5]")
+
+
+def test_killed_worker_loses_nothing_and_interrupted_batch_resumes_identically(tmp_path):
+    spec_path = write_spec(tmp_path, LONG)
+    reference = run_batch(batch_spec.load(spec_path), tmp_path / "ref", workers=2)
+    out = tmp_path / "b"
+    p = _scorpio("batch", str(spec_path), "--out", str(out), "--workers", "2")
+    _wait_for_runs(out, 2)
+    kids = _children(p.pid)
+    assert kids, "no worker processes found"
+    os.kill(kids[0], signal.SIGKILL)       # a worker dies mid-batch
+    _wait_for_runs(out, 8)
+    p.send_signal(signal.SIGINT)           # then the whole batch is interrupted
+    _, err = p.communicate(timeout=120)
+    assert p.returncode in (0, 130), err
+    df = pd.read_parquet(out / "results.parquet")
+    done = df[df.status == "complete"]
+    assert len(done) >= 8                  # no completed result lost
+    p = _scorpio("batch", str(spec_path), "--out", str(out), "--workers", "2", "--resume")
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    final = pd.read_parquet(out / "results.parquet")
+    assert (final.status == "complete").all()
+    assert results_digest(final) == results_digest(reference)
