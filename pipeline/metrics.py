@@ -1,0 +1,899 @@
+"""Experiment-comparison metrics of a run (the paper's section V, in numbers).
+
+Every metric is a pure function of numpy arrays, documented with its formula and unit;
+:func:`compute_metrics` applies them to a run's timeseries (``docs/interfaces.md``) and
+returns a flat, JSON-serialisable ``{name: value}`` dict. ``docs/metrics.md`` lists every
+name with its unit, window and direction (lower / higher is better); :data:`METRICS` is
+the same table in code, used by the reports and the regression check.
+
+Conventions
+-----------
+* Pitch error ``e = theta - theta_eq`` (rad): the body's pitch minus the *true* balance
+  pitch, so a payload that moves the balance point does not count as an error once the
+  robot leans to the new balance point.
+* Event windows start at an event's onset ``t_e`` (the first sample with ``t >= t_e``)
+  and end before the next event's onset, or at the end of the run. Time in IAE/ITAE and
+  in settling and convergence times is measured from ``t_e``.
+* After a fall the body lies on its chassis; samples after the first ``fallen`` sample
+  are not used. Metrics that need the end of the response are ``None`` when the run
+  fell inside the window.
+* A metric that cannot be computed (its columns are absent, the window is empty, the
+  quantity is undefined) is ``None``, never NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from scorpio.errors import ConfigError
+
+#: Absolute settling band on the pitch error, rad (0.57 deg).
+SETTLE_BAND = 0.01
+#: Time the signal must stay inside a band, until the window ends, to count as settled, s.
+SETTLE_HOLD = 0.5
+#: Hysteresis of the zero-crossing count of the pitch error, rad (0.29 deg): sensor-noise
+#: tremor of a balanced robot stays below it, a real oscillation does not.
+CROSSING_HYSTERESIS = 0.005
+#: Band of the zero-offset estimate around the true balance pitch, rad (0.29 deg); a 5 kg
+#: weight moves the balance pitch by a few hundredths of a radian, so 0.01 would be too coarse.
+ZERO_OFFSET_BAND = 0.005
+#: Below this maximum displacement, m, position recovery is undefined (nothing to recover).
+MIN_RECOVERY_DISPLACEMENT = 1e-3
+
+#: Span at the end of a window over which the final speed is averaged, s.
+FINAL_SPAN = 1.0
+
+#: Event kinds that open a metric window (a remote command only closes one).
+DISTURBANCE_KINDS = ("release", "push", "payload")
+
+Value = float | int | bool | None
+
+
+# --------------------------------------------------------------------------------------
+# The metric table (names, units, directions) shared with docs/metrics.md and the reports
+# --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MetricInfo:
+    """What one metric means.
+
+    Attributes
+    ----------
+    unit : str
+        Unit of the value (``"-"`` for ratios and counts, ``"bool"`` for flags).
+    direction : str
+        ``"lower"`` or ``"higher"`` is better; ``"info"`` for descriptive values that are
+        not a quality (for ``fell``: ``False`` is better, i.e. ``"lower"``).
+    window : str
+        ``"event"`` (computed in an event window; unprefixed for the primary event,
+        ``<kind><n>_`` for each disturbance event) or ``"run"`` (whole run).
+    summary : str
+        One line: what it is.
+    """
+
+    unit: str
+    direction: str
+    window: str
+    summary: str
+
+
+METRICS: dict[str, MetricInfo] = {
+    # event window
+    "event_t": MetricInfo("s", "info", "event", "onset of the window's event"),
+    "peak_pitch_error": MetricInfo("rad", "lower", "event", "max |theta - theta_eq|"),
+    "peak_pitch_rate": MetricInfo("rad/s", "lower", "event", "max |omega|"),
+    "iae_pitch": MetricInfo("rad·s", "lower", "event", "integral of |e| dt"),
+    "ise_pitch": MetricInfo("rad²·s", "lower", "event", "integral of e² dt"),
+    "itae_pitch": MetricInfo("rad·s²", "lower", "event", "integral of (t - t_e)|e| dt"),
+    "settling_time": MetricInfo("s", "lower", "event",
+                                f"time from onset until |e| <= {SETTLE_BAND} rad for good"),
+    "pitch_overshoot": MetricInfo("rad", "lower", "event",
+                                  "largest error opposite the main excursion, after it"),
+    "pitch_overshoot_ratio": MetricInfo("-", "lower", "event",
+                                        "pitch_overshoot / peak_pitch_error"),
+    "pitch_crossings": MetricInfo("-", "lower", "event",
+                                  f"zero crossings of e with ±{CROSSING_HYSTERESIS} rad "
+                                  "hysteresis"),
+    "peak_current": MetricInfo("A", "lower", "event", "max |i| over both wheels"),
+    "rms_current": MetricInfo("A", "lower", "event", "max over wheels of RMS(i)"),
+    "energy": MetricInfo("J", "lower", "event", "integral of sum u·i dt (net)"),
+    "energy_abs": MetricInfo("J", "lower", "event", "integral of sum |u·i| dt (gross)"),
+    "max_displacement": MetricInfo("m", "lower", "event", "max |x - x(t_e)|"),
+    "final_displacement": MetricInfo("m", "lower", "event", "|x(end) - x(t_e)|"),
+    "position_recovery": MetricInfo("-", "higher", "event",
+                                    "1 - final_displacement / max_displacement"),
+    "final_speed": MetricInfo("m/s", "lower", "event",
+                              f"mean |v| over the window's last {FINAL_SPAN:g} s "
+                              "(still running away?)"),
+    "rebound": MetricInfo("m", "lower", "event",
+                          "push only: largest displacement back past the start, "
+                          "opposite the push, after the peak"),
+    "rebound_ratio": MetricInfo("-", "lower", "event",
+                                "push only: rebound / peak displacement along the push"),
+    "time_to_fall": MetricInfo("s", "higher", "event",
+                               "t_fall - t_e if the robot fell in the window"),
+    "zero_offset_error": MetricInfo("rad", "lower", "event",
+                                    "|ctl_theta_o - theta_eq| at the window's end"),
+    "zero_offset_convergence_time": MetricInfo(
+        "s", "lower", "event",
+        f"time from onset until |ctl_theta_o - theta_eq| <= {ZERO_OFFSET_BAND} rad for good"),
+    # whole run
+    "fell": MetricInfo("bool", "lower", "run", "the robot fell (False is better)"),
+    "t_fall": MetricInfo("s", "info", "run", "time of the fall (run clock)"),
+    "duration": MetricInfo("s", "info", "run", "time covered by the timeseries"),
+    "yaw_drift": MetricInfo("rad", "lower", "run",
+                            "|yaw(end) - yaw(start)| before any yaw command"),
+    "run_peak_current": MetricInfo("A", "lower", "run", "max |i| over both wheels, whole run"),
+    "run_energy_abs": MetricInfo("J", "lower", "run", "integral of sum |u·i| dt, whole run"),
+    "run_max_displacement": MetricInfo("m", "lower", "run", "max |x - x(0)|, whole run"),
+    "run_final_displacement": MetricInfo("m", "lower", "run", "|x(end) - x(0)|, whole run"),
+}
+
+EVENT_METRICS: tuple[str, ...] = tuple(k for k, v in METRICS.items() if v.window == "event")
+RUN_METRICS: tuple[str, ...] = tuple(k for k, v in METRICS.items() if v.window == "run")
+
+
+def metric_info(name: str) -> MetricInfo | None:
+    """Look a metric name up, also with a per-event prefix (``payload2_rebound``).
+
+    Parameters
+    ----------
+    name : str
+        A key of :func:`compute_metrics`' result.
+
+    Returns
+    -------
+    MetricInfo or None
+        Its description, or None for an unknown name.
+    """
+    if name in METRICS:
+        return METRICS[name]
+    head, sep, base = name.partition("_")
+    kind = head.rstrip("0123456789")
+    if sep and kind in DISTURBANCE_KINDS and head != kind and base in EVENT_METRICS:
+        return METRICS[base]
+    return None
+
+
+# --------------------------------------------------------------------------------------
+# Pure functions on arrays
+# --------------------------------------------------------------------------------------
+
+def _trapezoid(y: np.ndarray, t: np.ndarray) -> float:
+    """Trapezoidal integral of samples ``y`` at times ``t`` (numpy-version independent)."""
+    if len(t) < 2:
+        return float("nan")
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+
+
+def pitch_error(theta: np.ndarray, theta_eq: np.ndarray) -> np.ndarray:
+    """Pitch error against the true balance pitch.
+
+    ``e = theta - theta_eq``, rad.
+
+    Parameters
+    ----------
+    theta : ndarray
+        Body pitch, rad (positive leaning forward).
+    theta_eq : ndarray
+        True balance pitch (plant truth), rad.
+
+    Returns
+    -------
+    ndarray
+        Pitch error, rad.
+    """
+    return np.asarray(theta, dtype=float) - np.asarray(theta_eq, dtype=float)
+
+
+def peak_abs(y: np.ndarray) -> float | None:
+    """Peak magnitude ``max_k |y_k|`` (unit of ``y``); None for an empty array.
+
+    Parameters
+    ----------
+    y : ndarray
+        Samples.
+
+    Returns
+    -------
+    float or None
+        The largest absolute value.
+    """
+    y = np.asarray(y, dtype=float)
+    if y.size == 0:
+        return None
+    return float(np.max(np.abs(y)))
+
+
+def iae(t: np.ndarray, e: np.ndarray) -> float:
+    """Integral of the absolute error, ``IAE = ∫ |e| dt`` (rad·s for a pitch error).
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s.
+    e : ndarray
+        Error samples.
+
+    Returns
+    -------
+    float
+        Trapezoidal integral over the samples (NaN for fewer than two samples).
+    """
+    return _trapezoid(np.abs(np.asarray(e, dtype=float)), np.asarray(t, dtype=float))
+
+
+def ise(t: np.ndarray, e: np.ndarray) -> float:
+    """Integral of the squared error, ``ISE = ∫ e² dt`` (rad²·s for a pitch error).
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s.
+    e : ndarray
+        Error samples.
+
+    Returns
+    -------
+    float
+        Trapezoidal integral over the samples (NaN for fewer than two samples).
+    """
+    e = np.asarray(e, dtype=float)
+    return _trapezoid(e * e, np.asarray(t, dtype=float))
+
+
+def itae(t: np.ndarray, e: np.ndarray, t0: float) -> float:
+    """Integral of the time-weighted absolute error, ``ITAE = ∫ (t - t0) |e| dt``.
+
+    Time is measured from the event onset ``t0``, so the weight is independent of when
+    the event happens in the run (rad·s² for a pitch error).
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s (``t >= t0``).
+    e : ndarray
+        Error samples.
+    t0 : float
+        Event onset, s.
+
+    Returns
+    -------
+    float
+        Trapezoidal integral over the samples (NaN for fewer than two samples).
+    """
+    t = np.asarray(t, dtype=float)
+    return _trapezoid((t - t0) * np.abs(np.asarray(e, dtype=float)), t)
+
+
+def settling_time(t: np.ndarray, e: np.ndarray, t0: float, band: float = SETTLE_BAND,
+                  hold: float = SETTLE_HOLD) -> float | None:
+    """Time from ``t0`` until ``|e|`` enters an absolute band for good.
+
+    ``T_s = t_s - t0`` where ``t_s`` is the time ``|e|`` last enters ``[0, band]``: after
+    the last sample with ``|e| > band`` the crossing is interpolated linearly between that
+    sample and the next. If ``|e| <= band`` on every sample, ``T_s = t[0] - t0`` (0 when the
+    window starts at the onset). The band is absolute (not relative to a final value), so
+    a run that settles away from the balance point never counts as settled.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s (the window).
+    e : ndarray
+        Error samples (same unit as ``band``).
+    t0 : float
+        Event onset, s.
+    band : float
+        Half-width of the band, e.g. :data:`SETTLE_BAND` rad.
+    hold : float
+        The signal must stay in the band from ``t_s`` to the last sample for at least this
+        long, s; otherwise it has not been seen to settle.
+
+    Returns
+    -------
+    float or None
+        Settling time, s; None if the signal is out of the band at the end, stays in it
+        for less than ``hold``, or the window is empty. NaN samples count as out of band.
+    """
+    t = np.asarray(t, dtype=float)
+    a = np.abs(np.asarray(e, dtype=float))
+    if t.size == 0:
+        return None
+    outside = ~(a <= band)  # NaN compares False, so it counts as outside
+    if not outside.any():
+        ts = t[0]
+    else:
+        j = int(np.flatnonzero(outside)[-1])
+        if j == t.size - 1:
+            return None
+        aj, an = a[j], a[j + 1]
+        frac = (aj - band) / (aj - an) if np.isfinite(aj) and aj > an else 1.0
+        ts = t[j] + frac * (t[j + 1] - t[j])
+    if t[-1] - ts < hold:
+        return None
+    return float(ts - t0)
+
+
+def overshoot(e: np.ndarray) -> tuple[float | None, float | None]:
+    """Overshoot of the error after its main excursion.
+
+    With ``k*`` the first sample of ``max |e|`` (the main excursion, sign ``s = sign e[k*]``),
+    ``overshoot = max(0, max_{k >= k*} (-s e_k))``: the largest error on the opposite side
+    of the main excursion, after it. ``ratio = overshoot / |e[k*]|``.
+
+    Parameters
+    ----------
+    e : ndarray
+        Error samples of the window (e.g. pitch error, rad).
+
+    Returns
+    -------
+    (float or None, float or None)
+        Overshoot (unit of ``e``) and its ratio to the main excursion (-); None for an
+        empty window, ratio None for an identically zero error.
+    """
+    e = np.asarray(e, dtype=float)
+    if e.size == 0 or not np.isfinite(e).all():
+        return None, None
+    k = int(np.argmax(np.abs(e)))
+    peak = abs(e[k])
+    if peak == 0.0:
+        return 0.0, None
+    s = math.copysign(1.0, e[k])
+    over = max(0.0, float(np.max(-s * e[k:])))
+    return over, over / peak
+
+
+def hysteresis_crossings(e: np.ndarray, hysteresis: float = CROSSING_HYSTERESIS) -> int:
+    """Zero crossings of a signal counted with a Schmitt trigger.
+
+    The state is +1 while ``e > h``, -1 while ``e < -h`` and unchanged in between; the
+    count is the number of state changes, i.e. of sign changes in the sequence of samples
+    with ``|e| > h``. A tremor below ``h`` never counts; each half-period of an oscillation
+    whose lobes exceed ``h`` on both sides counts once (a full period counts 2).
+
+    Parameters
+    ----------
+    e : ndarray
+        Signal samples (e.g. pitch error, rad).
+    hysteresis : float
+        Half-width ``h`` of the dead band, unit of ``e``.
+
+    Returns
+    -------
+    int
+        Number of crossings (-).
+    """
+    e = np.asarray(e, dtype=float)
+    state = np.sign(e[np.abs(e) > hysteresis])
+    return int(np.count_nonzero(np.diff(state)))
+
+
+def peak_current(i_left: np.ndarray, i_right: np.ndarray) -> float | None:
+    """Peak motor current ``max_k max(|i_L,k|, |i_R,k|)``, A.
+
+    Parameters
+    ----------
+    i_left, i_right : ndarray
+        Wheel motor currents, A.
+
+    Returns
+    -------
+    float or None
+        Peak current over both wheels; None for an empty window.
+    """
+    il, ir = np.asarray(i_left, dtype=float), np.asarray(i_right, dtype=float)
+    if il.size == 0:
+        return None
+    return float(max(np.max(np.abs(il)), np.max(np.abs(ir))))
+
+
+def rms_current(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray) -> float:
+    """RMS motor current of the more loaded wheel, A.
+
+    ``I_rms = max_side sqrt( ∫ i_side² dt / (t_end - t_start) )`` (trapezoidal integral), so
+    a constant current ``c`` gives exactly ``|c|``.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s.
+    i_left, i_right : ndarray
+        Wheel motor currents, A.
+
+    Returns
+    -------
+    float
+        RMS current (NaN for fewer than two samples).
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2 or t[-1] <= t[0]:
+        return float("nan")
+    span = t[-1] - t[0]
+    il, ir = np.asarray(i_left, dtype=float), np.asarray(i_right, dtype=float)
+    return math.sqrt(max(_trapezoid(il * il, t), _trapezoid(ir * ir, t)) / span)
+
+
+def electrical_energy(t: np.ndarray, u_left: np.ndarray, i_left: np.ndarray,
+                      u_right: np.ndarray, i_right: np.ndarray,
+                      absolute: bool = False) -> float:
+    """Electrical energy delivered to the two motors, J.
+
+    Net: ``E = ∫ (u_L i_L + u_R i_R) dt`` (regenerated energy counts negative).
+    Gross (``absolute=True``): ``E_abs = ∫ (|u_L i_L| + |u_R i_R|) dt`` (no credit for
+    regeneration: the effort the drivers handle).
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s.
+    u_left, u_right : ndarray
+        Motor terminal voltages, V.
+    i_left, i_right : ndarray
+        Motor currents, A.
+    absolute : bool
+        Gross instead of net energy.
+
+    Returns
+    -------
+    float
+        Energy, J (NaN for fewer than two samples).
+    """
+    pl = np.asarray(u_left, dtype=float) * np.asarray(i_left, dtype=float)
+    pr = np.asarray(u_right, dtype=float) * np.asarray(i_right, dtype=float)
+    p = np.abs(pl) + np.abs(pr) if absolute else pl + pr
+    return _trapezoid(p, np.asarray(t, dtype=float))
+
+
+def max_displacement(x: np.ndarray, x0: float) -> float | None:
+    """Maximum displacement from the start position, ``max_k |x_k - x0|``, m.
+
+    Parameters
+    ----------
+    x : ndarray
+        Wheel-centre position, m.
+    x0 : float
+        Start position (at the event onset), m.
+
+    Returns
+    -------
+    float or None
+        Maximum displacement; None for an empty window.
+    """
+    return peak_abs(np.asarray(x, dtype=float) - x0)
+
+
+def final_displacement(x: np.ndarray, x0: float) -> float | None:
+    """Distance from the start position at the window's end, ``|x_end - x0|``, m.
+
+    Parameters
+    ----------
+    x : ndarray
+        Wheel-centre position, m.
+    x0 : float
+        Start position, m.
+
+    Returns
+    -------
+    float or None
+        Final displacement; None for an empty window.
+    """
+    x = np.asarray(x, dtype=float)
+    return None if x.size == 0 else float(abs(x[-1] - x0))
+
+
+def position_recovery(x: np.ndarray, x0: float,
+                      min_displacement: float = MIN_RECOVERY_DISPLACEMENT) -> float | None:
+    """Share of the maximum displacement recovered at the window's end.
+
+    ``R = 1 - |x_end - x0| / max_k |x_k - x0|`` (-): 1 back at the start, 0 still at the
+    farthest point. Higher is better.
+
+    Parameters
+    ----------
+    x : ndarray
+        Wheel-centre position, m.
+    x0 : float
+        Start position, m.
+    min_displacement : float
+        Below this maximum displacement, m, there is nothing to recover and R is None.
+
+    Returns
+    -------
+    float or None
+        Recovery in [0, 1].
+    """
+    dmax = max_displacement(x, x0)
+    if dmax is None or not dmax >= min_displacement:
+        return None
+    return 1.0 - float(abs(np.asarray(x, dtype=float)[-1] - x0)) / dmax
+
+
+def final_speed(t: np.ndarray, v: np.ndarray, span: float = FINAL_SPAN) -> float | None:
+    """Mean speed at the end of a window: is the robot still running away?
+
+    ``v_f = mean |v_k|`` over the samples with ``t_k >= t_end - span``, m/s. A robot that
+    balances but drives off (a controller at its integral limit) has a large ``v_f`` even
+    though it did not fall.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times of the window, s.
+    v : ndarray
+        Forward speed, m/s.
+    span : float
+        Averaging span, s.
+
+    Returns
+    -------
+    float or None
+        Final speed; None if the window is shorter than ``span``.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2 or t[-1] - t[0] < span - 1e-9:
+        return None
+    sel = t >= t[-1] - span - 1e-9
+    return float(np.mean(np.abs(np.asarray(v, dtype=float)[sel])))
+
+
+def rebound(x: np.ndarray, x0: float, direction: float) -> tuple[float | None, float | None]:
+    """Rebound ("spring effect") after a push: how far the robot comes back past its start.
+
+    With the displacement along the push ``d_k = s (x_k - x0)``, ``s = sign(direction)``,
+    and ``k*`` the first sample of ``max d`` (the farthest point the push carried it to):
+    ``rebound = max(0, max_{k >= k*} (-d_k))``, m: the largest displacement beyond the start
+    position, opposite the push, after the peak. ``ratio = rebound / d[k*]``.
+
+    Parameters
+    ----------
+    x : ndarray
+        Wheel-centre position in the push window, m.
+    x0 : float
+        Position at the push onset, m.
+    direction : float
+        Push direction (its sign is used: positive forward).
+
+    Returns
+    -------
+    (float or None, float or None)
+        Rebound, m, and rebound ratio, -; None for an empty window, ratio None when the
+        robot never moved along the push.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size == 0 or not np.isfinite(x).all():
+        return None, None
+    d = math.copysign(1.0, direction) * (x - x0)
+    k = int(np.argmax(d))
+    back = max(0.0, float(np.max(-d[k:])))
+    return back, (back / d[k] if d[k] > 0.0 else None)
+
+
+def fall_time(t: np.ndarray, fallen: np.ndarray | None, fell: bool | None = None) -> float | None:
+    """Time of the fall on the run clock, s.
+
+    The first sample with ``fallen`` true; if the run is known to have fallen (``fell``) but
+    no sample is flagged (the timeseries stops at the fall), the last sample's time.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s.
+    fallen : ndarray of bool or None
+        The plant's ``fallen`` flag per sample, if logged.
+    fell : bool or None
+        The run's own verdict (``run.json["fell"]``), if known.
+
+    Returns
+    -------
+    float or None
+        Fall time; None if the robot did not fall.
+    """
+    t = np.asarray(t, dtype=float)
+    if fallen is not None:
+        idx = np.flatnonzero(np.asarray(fallen, dtype=bool))
+        if idx.size:
+            return float(t[idx[0]])
+    if fell and t.size:
+        return float(t[-1])
+    return None
+
+
+def yaw_drift(yaw: np.ndarray, yaw_rate_target: np.ndarray | None = None) -> float | None:
+    """Heading drift while no yaw command is given, rad.
+
+    ``|yaw_m - yaw_0|`` where ``m`` is the last sample before the first non-zero
+    ``yaw_rate_target`` (the whole run if there is none).
+
+    Parameters
+    ----------
+    yaw : ndarray
+        True yaw, rad (continuous, not wrapped).
+    yaw_rate_target : ndarray or None
+        Remote yaw-rate command, rad/s.
+
+    Returns
+    -------
+    float or None
+        Drift; None with fewer than two command-free samples.
+    """
+    yaw = np.asarray(yaw, dtype=float)
+    n = yaw.size
+    if yaw_rate_target is not None:
+        cmd = np.flatnonzero(np.asarray(yaw_rate_target, dtype=float) != 0.0)
+        if cmd.size:
+            n = int(cmd[0])
+    if n < 2:
+        return None
+    return float(abs(yaw[n - 1] - yaw[0]))
+
+
+# --------------------------------------------------------------------------------------
+# Events and windows
+# --------------------------------------------------------------------------------------
+
+def disturbance_events(events: Sequence[Mapping[str, Any]]) -> list[tuple[str, Mapping]]:
+    """The events that open a metric window, each with its name prefix.
+
+    Releases, pushes and payloads, in time order, named ``<kind><n>`` (1-based per kind).
+    A payload placed at or before the release (loaded while the robot rests on its
+    support) is part of the initial condition, not a disturbance, and opens no window.
+
+    Parameters
+    ----------
+    events : sequence of dict
+        The run's events (``run.json["events"]``), each with ``kind`` and ``t``.
+
+    Returns
+    -------
+    list of (str, dict)
+        ``(prefix, event)`` pairs.
+    """
+    evs = _checked_events(events)
+    releases = [float(e["t"]) for e in evs if e["kind"] == "release"]
+    t_release = releases[0] if releases else -math.inf
+    count: dict[str, int] = {}
+    out = []
+    for ev in evs:
+        kind = ev["kind"]
+        if kind not in DISTURBANCE_KINDS:
+            continue
+        if kind == "payload" and float(ev["t"]) <= t_release:
+            continue
+        count[kind] = count.get(kind, 0) + 1
+        out.append((f"{kind}{count[kind]}", ev))
+    return out
+
+
+def primary_event(events: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
+    """The event whose window gives the unprefixed metrics.
+
+    The first push if there is one (experiments 2 and 5), else the last payload after the
+    release (experiment 3: the second weight), else the release (experiments 1 and 4),
+    else None (the window is the whole run).
+
+    Parameters
+    ----------
+    events : sequence of dict
+        The run's events.
+
+    Returns
+    -------
+    dict or None
+        The primary event.
+    """
+    dist = [ev for _, ev in disturbance_events(events)]
+    for pick in (
+        [e for e in dist if e["kind"] == "push"][:1],
+        [e for e in dist if e["kind"] == "payload"][-1:],
+        [e for e in dist if e["kind"] == "release"][:1],
+    ):
+        if pick:
+            return pick[0]
+    return None
+
+
+def _checked_events(events: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    out = []
+    for i, ev in enumerate(events or ()):
+        if not isinstance(ev, Mapping) or "kind" not in ev or "t" not in ev:
+            raise ConfigError(f"event {i} must be a mapping with 'kind' and 't', got {ev!r}")
+        try:
+            float(ev["t"])
+        except (TypeError, ValueError):
+            raise ConfigError(f"event {i} ('{ev['kind']}'): 't' must be a number, "
+                              f"got {ev['t']!r}") from None
+        out.append(ev)
+    return sorted(out, key=lambda e: float(e["t"]))
+
+
+def _window_end(events: Sequence[Mapping[str, Any]], t_e: float) -> float:
+    """Onset of the first event after ``t_e`` (any kind), or +inf."""
+    later = [float(e["t"]) for e in events if float(e["t"]) > t_e]
+    return min(later) if later else math.inf
+
+
+# --------------------------------------------------------------------------------------
+# The run's metrics
+# --------------------------------------------------------------------------------------
+
+def _col(ts: pd.DataFrame, name: str) -> np.ndarray | None:
+    if name not in ts.columns:
+        return None
+    return ts[name].to_numpy(dtype=float)
+
+
+def _clean(v: Any) -> Value:
+    """Python scalar, finite or None (JSON-serialisable, no NaN)."""
+    if v is None:
+        return None
+    if isinstance(v, bool | np.bool_):
+        return bool(v)
+    if isinstance(v, int | np.integer):
+        return int(v)
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _push_direction(ev: Mapping[str, Any], t: np.ndarray, f_push: np.ndarray | None) -> float:
+    """Sign of the push: from the logged force over the push if present, else its peak."""
+    t_e = float(ev["t"])
+    if f_push is not None:
+        dur = float(ev.get("duration") or 0.0)
+        sel = (t >= t_e - 1e-9) & (t <= t_e + max(dur, 0.0) + 1e-9)
+        total = float(np.nansum(f_push[sel]))
+        if total != 0.0:
+            return total
+    peak = ev.get("peak")
+    try:
+        return float(peak) if peak not in (None, 0) else 1.0
+    except (TypeError, ValueError):
+        return 1.0
+
+
+def _window_metrics(ts: pd.DataFrame, t: np.ndarray, i0: int, i1: int, t_e: float,
+                    t_end: float, t_fall: float | None,
+                    ev: Mapping[str, Any] | None) -> dict[str, Value]:
+    """Every event-window metric on rows ``[i0, i1)``: event onset ``t_e``, window end
+    ``t_end`` (the next event's onset or +inf), rows already cut after a fall."""
+    m: dict[str, Value] = dict.fromkeys(EVENT_METRICS)
+    m["event_t"] = t_e
+    fell_here = t_fall is not None and t_e - 1e-9 <= t_fall < t_end - 1e-9
+    if fell_here:
+        m["time_to_fall"] = t_fall - t_e
+    if i1 - i0 < 1:
+        return m
+    sl = slice(i0, i1)
+    tw = t[sl]
+    complete = not fell_here and i1 - i0 >= 2
+
+    theta, theta_eq, omega = _col(ts, "theta"), _col(ts, "theta_eq"), _col(ts, "omega")
+    if theta is not None and theta_eq is not None:
+        e = pitch_error(theta[sl], theta_eq[sl])
+        m["peak_pitch_error"] = peak_abs(e)
+        m["pitch_overshoot"], m["pitch_overshoot_ratio"] = overshoot(e)
+        m["pitch_crossings"] = hysteresis_crossings(e)
+        if complete:
+            m["iae_pitch"] = iae(tw, e)
+            m["ise_pitch"] = ise(tw, e)
+            m["itae_pitch"] = itae(tw, e, t_e)
+            m["settling_time"] = settling_time(tw, e, t_e)
+    if omega is not None:
+        m["peak_pitch_rate"] = peak_abs(omega[sl])
+
+    il, ir = _col(ts, "i_left"), _col(ts, "i_right")
+    if il is not None and ir is not None:
+        m["peak_current"] = peak_current(il[sl], ir[sl])
+        if complete:
+            m["rms_current"] = rms_current(tw, il[sl], ir[sl])
+            ul, ur = _col(ts, "u_left"), _col(ts, "u_right")
+            if ul is not None and ur is not None:
+                m["energy"] = electrical_energy(tw, ul[sl], il[sl], ur[sl], ir[sl])
+                m["energy_abs"] = electrical_energy(tw, ul[sl], il[sl], ur[sl], ir[sl],
+                                                    absolute=True)
+
+    x = _col(ts, "x")
+    if x is not None:
+        xw, x0 = x[sl], float(x[i0])
+        m["max_displacement"] = max_displacement(xw, x0)
+        if complete:
+            m["final_displacement"] = final_displacement(xw, x0)
+            m["position_recovery"] = position_recovery(xw, x0)
+        v = _col(ts, "v")
+        if complete and v is not None:
+            m["final_speed"] = final_speed(tw, v[sl])
+        if ev is not None and ev.get("kind") == "push":
+            direction = _push_direction(ev, t, _col(ts, "F_push"))
+            m["rebound"], m["rebound_ratio"] = rebound(xw, x0, direction)
+
+    theta_o = _col(ts, "ctl_theta_o")
+    if theta_o is not None and theta_eq is not None and complete:
+        d = theta_o[sl] - theta_eq[sl]
+        m["zero_offset_error"] = abs(float(d[-1]))
+        m["zero_offset_convergence_time"] = settling_time(tw, d, t_e, band=ZERO_OFFSET_BAND)
+    return {k: _clean(v) for k, v in m.items()}
+
+
+def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
+                    fell: bool | None = None) -> dict[str, Value]:
+    """All metrics of one run, as a flat JSON-serialisable dict.
+
+    Keys (``docs/metrics.md`` defines each, :data:`METRICS` in code):
+
+    * the event-window metrics of the *primary* event (:func:`primary_event`), unprefixed;
+    * the same for every disturbance event, prefixed ``<kind><n>_`` (``release1_``,
+      ``push1_``, ``payload1_``, ``payload2_``; see :func:`disturbance_events`);
+    * the whole-run metrics (``fell``, ``t_fall``, ``duration``, ``yaw_drift``, ``run_*``).
+
+    Parameters
+    ----------
+    ts : pandas.DataFrame
+        The run timeseries (columns of ``docs/interfaces.md``; only ``t`` is required, a
+        metric whose columns are absent is None).
+    events : sequence of dict
+        The run's events (``run.json["events"]``).
+    fell : bool or None
+        The run's verdict if known (``run.json["fell"]``); the robot fell if this is true
+        or any ``fallen`` sample is.
+
+    Returns
+    -------
+    dict
+        ``{name: float | int | bool | None}``; None where a metric is undefined.
+
+    Raises
+    ------
+    scorpio.errors.ConfigError
+        If the timeseries has no ``t`` column or an event lacks ``kind`` / ``t``.
+    """
+    if "t" not in ts.columns:
+        raise ConfigError("timeseries has no 't' column")
+    evs = _checked_events(events)
+    t = ts["t"].to_numpy(dtype=float)
+    fallen = (ts["fallen"].astype("boolean").fillna(False).to_numpy(dtype=bool)
+              if "fallen" in ts.columns else None)
+    t_fall = fall_time(t, fallen, fell)
+    # Samples after the first fallen one show a body lying on its chassis: not a response.
+    n = len(t) if t_fall is None else int(np.searchsorted(t, t_fall, side="right"))
+
+    def window(ev: Mapping[str, Any] | None) -> dict[str, Value]:
+        t_e = float(ev["t"]) if ev is not None else (float(t[0]) if len(t) else 0.0)
+        i0 = int(np.searchsorted(t, t_e - 1e-9, side="left"))
+        t_end = _window_end(evs, t_e) if ev is not None else math.inf
+        i1 = min(int(np.searchsorted(t, t_end - 1e-9, side="left")), n)
+        return _window_metrics(ts, t, i0, max(i0, i1), t_e, t_end, t_fall, ev)
+
+    out: dict[str, Value] = window(primary_event(evs))
+    for prefix, ev in disturbance_events(evs):
+        out.update({f"{prefix}_{k}": v for k, v in window(ev).items()})
+
+    run: dict[str, Any] = dict.fromkeys(RUN_METRICS)
+    run["fell"] = t_fall is not None
+    run["t_fall"] = t_fall
+    run["duration"] = float(t[-1] - t[0]) if len(t) else None
+    tr = t[:n]
+    yaw = _col(ts, "yaw")
+    if yaw is not None:
+        ytt = _col(ts, "yaw_rate_target")
+        run["yaw_drift"] = yaw_drift(yaw[:n], None if ytt is None else ytt[:n])
+    il, ir = _col(ts, "i_left"), _col(ts, "i_right")
+    if il is not None and ir is not None:
+        run["run_peak_current"] = peak_current(il[:n], ir[:n])
+        ul, ur = _col(ts, "u_left"), _col(ts, "u_right")
+        if ul is not None and ur is not None and t_fall is None:
+            run["run_energy_abs"] = electrical_energy(tr, ul[:n], il[:n], ur[:n], ir[:n],
+                                                      absolute=True)
+    x = _col(ts, "x")
+    if x is not None and n:
+        run["run_max_displacement"] = max_displacement(x[:n], float(x[0]))
+        if t_fall is None:
+            run["run_final_displacement"] = final_displacement(x[:n], float(x[0]))
+    out.update({k: _clean(v) for k, v in run.items()})
+    return out
