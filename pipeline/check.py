@@ -26,8 +26,9 @@ regression check compares one configuration across code versions.
 A metric regresses when it moves in its bad direction by more than its tolerance,
 ``max(abs_tol, rel_tol * |baseline|)``; a ``direction = "equal"`` metric regresses on
 any change. Moves in the good direction beyond tolerance are reported as improvements,
-a hint to update the baseline with ``--update-baseline``. Tolerances and directions
-come from ``data/baselines/tolerances.toml``.
+a hint to update the baseline with ``--update-baseline``. Tolerances come from
+``data/baselines/tolerances.toml``, directions from ``docs/metrics.md``'s table
+(:data:`scorpio.pipeline.metrics.METRICS`).
 """
 
 from __future__ import annotations
@@ -88,9 +89,13 @@ def _num(v: Any) -> bool:
 
 
 def load_tolerances(path: Path = TOLERANCES) -> dict[str, dict]:
-    """Per-metric ``{direction, abs_tol, rel_tol}`` with a ``default`` entry."""
+    """Per-metric ``{abs_tol, rel_tol, direction}`` with a ``default`` entry.
+
+    Directions come from the metrics' own table (:data:`scorpio.pipeline.metrics.METRICS`);
+    the file may only set ``direction = "ignore"``.
+    """
     raw = load_toml(path)
-    spec = {"direction": Field(str, choices=("lower", "higher", "equal", "ignore")),
+    spec = {"direction": Field(str, default="", choices=("", "ignore")),
             "abs_tol": Field(float, default=0.0, min=0.0),
             "rel_tol": Field(float, default=0.0, min=0.0)}
     out = {}
@@ -121,7 +126,13 @@ def load_baseline(path: Path) -> dict:
 
 
 def _metric_columns(df: pd.DataFrame) -> list[str]:
-    return sorted(c[2:] for c in df.columns if c.startswith("m."))
+    """The primary-event and whole-run metrics of a results table (not the per-event
+    copies such as ``push1_*``: the primary event's are the same values or the main one)."""
+    from scorpio.pipeline.metrics import METRICS
+
+    return sorted(c[2:] for c in df.columns
+                  if c.startswith("m.") and c[2:] in METRICS
+                  and METRICS[c[2:]].direction in ("lower", "higher") and c[2:] != "fell")
 
 
 def make_baseline(df: pd.DataFrame, batch: str, spec_hash: str, code_version: str,
@@ -131,13 +142,15 @@ def make_baseline(df: pd.DataFrame, batch: str, spec_hash: str, code_version: st
     for _, row in df.sort_values("label").iterrows():
         metrics = {"fell": {"value": bool(row["fell"]) if row["fell"] is not None else None,
                             "direction": "equal"}}
+        from scorpio.pipeline.metrics import METRICS
+
         for m in _metric_columns(df):
             tol = tolerances.get(m, tolerances["default"])
             if tol["direction"] == "ignore":
                 continue
             v = row[f"m.{m}"]
             v = None if v is None or (isinstance(v, float) and math.isnan(v)) else v
-            metrics[m] = {"value": v, "direction": tol["direction"],
+            metrics[m] = {"value": v, "direction": METRICS[m].direction,
                           "abs_tol": tol["abs_tol"], "rel_tol": tol["rel_tol"]}
         runs[row["label"]] = {"status": row["status"], "metrics": metrics}
     return to_jsonable({
