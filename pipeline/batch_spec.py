@@ -251,7 +251,7 @@ def run_id(run: RunSpec, version: str) -> str:
     resolved = {
         "scenario": scenario_mod.load(run.scenario, sc_over),
         "controller": run.controller,
-        "params": load_params(run.controller, ctl_over or None),
+        "params": load_params(run.controller, overrides=ctl_over or None),
         "seed": run.seed,
         "version": version,
     }
