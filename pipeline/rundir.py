@@ -108,7 +108,12 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
         meta["git_revision"] = git_revision()
         meta["logs"] = {}
         ts = result.timeseries
-        ts.to_parquet(tmp / "timeseries.parquet", index=False, compression="zstd")
+        from scorpio.pipeline.writers.can_writer import DEFAULT_START_EPOCH
+        from scorpio.pipeline.writers.parquet_writer import write_parquet
+
+        # the log's wall-clock start: fixed, so the same run gives the same log bytes
+        meta.setdefault("start_epoch", DEFAULT_START_EPOCH)
+        write_parquet(tmp / "timeseries.parquet", ts, {"status": meta["status"]})
         if logs in ("all", "mcap"):
             from scorpio.pipeline.writers.mcap_writer import write_mcap
 
@@ -117,7 +122,12 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
             from scorpio.pipeline.writers.can_writer import write_can
 
             name = f"can.{can_format}"
-            meta["logs"][name] = write_can(tmp / name, ts, can_format)
+            from scorpio.fmu.variables import default_parameters
+
+            plant = {**default_parameters(), **meta.get("scenario", {}).get("plant", {})}
+            meta["logs"][name] = write_can(tmp / name, ts, can_format, params=plant,
+                                           start_epoch=meta["start_epoch"],
+                                           status=meta["status"])
         write_json(tmp / "metrics.json", result.metrics)
         write_json(tmp / "run.json", meta)
         if out.exists():
