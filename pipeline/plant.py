@@ -184,6 +184,7 @@ class PlantFMU:
         self._int_val = (ctypes.c_int32 * len(INT_OUTPUTS))()
         self._bool_vr = (vr_t * 2)(table["fallen"].vr, table["support"].vr)
         self.outputs = np.frombuffer(self._out_val, dtype=np.float64)
+        self.out_c, self.in_c, self.enc_c = self._out_val, self._in_val, self._int_val
         self.inputs = np.frombuffer(self._in_val, dtype=np.float64)
         self._support_vr = (vr_t * 1)(table["support"].vr)
         c = f.component

@@ -100,15 +100,31 @@ def plant_parameters(sc: scenario_mod.Scenario, seed: int) -> dict:
 
 
 class _Recorder:
-    """Preallocated arrays the loop fills row by row (no per-step allocation)."""
+    """What the loop records: preallocated arrays filled row by row from the plant's
+    ctypes buffers, and lists of tuples for the controller's outputs (an append is the
+    cheapest record of a tuple).
+    """
 
     def __init__(self, n: int, n_tel: int) -> None:
         self.out = np.zeros((n, len(REAL_OUTPUTS)))
-        self.enc = np.zeros((n, 2), dtype=np.int64)
+        self.enc = np.zeros((n, 2), dtype=np.int32)
         self.fallen = np.zeros(n, dtype=bool)
-        self.act = np.zeros((n, 2))
-        self.tel = np.full((n, n_tel), np.nan)
+        self.act: list[tuple[float, float]] = []
+        self.tel: list[tuple] = []
+        self.n_tel = n_tel
         self.rows = 0
+
+    def act_array(self) -> np.ndarray:
+        a = np.zeros((self.rows, 2))
+        if self.act:
+            a[: len(self.act)] = np.asarray(self.act[: self.rows], dtype=float)
+        return a
+
+    def tel_array(self) -> np.ndarray:
+        a = np.full((self.rows, self.n_tel), np.nan)
+        if self.tel and self.n_tel:
+            a[: len(self.tel)] = np.asarray(self.tel[: self.rows], dtype=float)
+        return a
 
 
 def _frame(rec: _Recorder, prof: scenario_mod.InputProfiles, dt: float,
@@ -117,14 +133,17 @@ def _frame(rec: _Recorder, prof: scenario_mod.InputProfiles, dt: float,
     cols: dict[str, np.ndarray] = {"t": np.arange(n) * dt}
     for j, name in enumerate(REAL_OUTPUTS):
         cols[name] = rec.out[:n, j]
-    cols["enc_left"], cols["enc_right"] = rec.enc[:n, 0], rec.enc[:n, 1]
+    cols["enc_left"] = rec.enc[:n, 0].astype(np.int64)
+    cols["enc_right"] = rec.enc[:n, 1].astype(np.int64)
     cols["fallen"] = rec.fallen[:n]
-    cols["i_ref_left"], cols["i_ref_right"] = rec.act[:n, 0], rec.act[:n, 1]
+    act = rec.act_array()
+    cols["i_ref_left"], cols["i_ref_right"] = act[:, 0], act[:, 1]
     for name in ("F_push", "payload_mass", "payload_x", "payload_z", "support",
                  "v_target", "yaw_rate_target"):
         cols[name] = getattr(prof, name)[:n]
+    tel = rec.tel_array()
     for j, name in enumerate(tel_names):
-        cols[f"ctl_{name}"] = rec.tel[:n, j]
+        cols[f"ctl_{name}"] = tel[:, j]
     return pd.DataFrame(cols)
 
 
@@ -266,48 +285,60 @@ def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
     out_idx = {name: j for j, name in enumerate(REAL_OUTPUTS)}
     ia, iz = out_idx["acc_x"], out_idx["acc_z"]
     igy, igz, ih = out_idx["gyro_y"], out_idx["gyro_z"], out_idx["heading"]
-    outputs, inputs = plant.outputs, plant.inputs
-    force, pm, px, pz = prof.F_push, prof.payload_mass, prof.payload_x, prof.payload_z
-    support = prof.support
+    # Values are read from and written to the plant's ctypes arrays: indexing them gives
+    # Python floats, whose arithmetic in the controller is several times faster than
+    # that of numpy scalars; the numpy view is only used to record the row.
+    out_c, in_c, enc_c = plant.out_c, plant.in_c, plant.enc_c
+    force, pm = prof.F_push.tolist(), prof.payload_mass.tolist()
+    px, pz = prof.payload_x.tolist(), prof.payload_z.tolist()
+    support = prof.support.tolist()
     v_t, w_t = prof.v_target.tolist(), prof.yaw_rate_target.tolist()
     queue: collections.deque = collections.deque(maxlen=delay + 1)
-    rec_out, rec_enc, rec_fall, rec_act, rec_tel = rec.out, rec.enc, rec.fallen, rec.act, rec.tel
-    has_tel = rec_tel.shape[1] > 0
+    # byte views: a memoryview slice assignment is the cheapest copy of one row from the
+    # plant's ctypes buffers into the record (cheaper than ctypes.memmove or numpy)
+    out_rec, out_src, out_row = memoryview(rec.out).cast("B"), memoryview(out_c).cast("B"), \
+        rec.out.strides[0]
+    enc_rec, enc_src, enc_row = memoryview(rec.enc).cast("B"), memoryview(enc_c).cast("B"), \
+        rec.enc.strides[0]
+    act_append, tel_append = rec.act.append, rec.tel.append
+    has_tel = rec.n_tel > 0
     last_support = None
     step = ctl.step
     telemetry = ctl.telemetry
-    cmd = Command()
+    plant_step = plant.step
     k = 0
     try:
         for k in range(n):
-            sup = bool(support[k])
+            sup = support[k]
             if sup != last_support:
                 plant.set_support(sup)
                 last_support = sup
-            rec_out[k] = outputs
-            e0, e1 = plant.enc
-            rec_enc[k, 0] = e0
-            rec_enc[k, 1] = e1
-            queue.append(Measurement(k * dt, outputs[ia], outputs[iz], outputs[igy],
-                                     outputs[igz], e0, e1, outputs[ih]))
+            j = k * out_row
+            out_rec[j:j + out_row] = out_src
+            j = k * enc_row
+            enc_rec[j:j + enc_row] = enc_src
+            # Values are read from and written to the plant's ctypes arrays: indexing
+            # them gives Python floats, whose arithmetic in the controller is several
+            # times faster than that of numpy scalars.
+            queue.append(Measurement(k * dt, out_c[ia], out_c[iz], out_c[igy], out_c[igz],
+                                     enc_c[0], enc_c[1], out_c[ih]))
             if plant.fallen:
-                rec_fall[k] = True
+                rec.fallen[k] = True
                 rec.rows = k + 1
                 return "complete", None
-            meas = queue[0]
-            cmd = Command(v_t[k], w_t[k], not sup)
-            act = step(meas, cmd)
-            rec_act[k, 0] = act.i_left
-            rec_act[k, 1] = act.i_right
+            act = step(queue[0], Command(v_t[k], w_t[k], not sup))
+            i_l = act.i_left
+            i_r = act.i_right
+            act_append((i_l, i_r))
             if has_tel:
-                rec_tel[k] = telemetry()
-            inputs[0] = act.i_left
-            inputs[1] = act.i_right
-            inputs[2] = force[k]
-            inputs[3] = pm[k]
-            inputs[4] = px[k]
-            inputs[5] = pz[k]
-            plant.step()
+                tel_append(telemetry())
+            in_c[0] = i_l
+            in_c[1] = i_r
+            in_c[2] = force[k]
+            in_c[3] = pm[k]
+            in_c[4] = px[k]
+            in_c[5] = pz[k]
+            plant_step()
             rec.rows = k + 1
             if progress is not None and k % 200 == 0:
                 progress(k, n)
