@@ -10,7 +10,6 @@ more than the plant itself (see docs/performance.md).
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
 import shutil
 import tempfile
@@ -22,6 +21,7 @@ import numpy as np
 from fmpy import read_model_description
 
 from scorpio.errors import FMUError
+from scorpio.fmu.build import fmu_sha256, safe_extract
 from scorpio.fmu.variables import load_variables, variables_by_name
 
 #: Real inputs set every step, in this order.
@@ -38,47 +38,24 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("SCORPIO_CACHE", Path.home() / ".cache" / "scorpio"))
 
 
-def safe_extract(fmu: str | Path, dest: Path) -> None:
-    """Unpack an FMU archive into ``dest``, refusing entries that would land outside it.
-
-    A zip entry with an absolute path or ``..`` is refused with :class:`FMUError`
-    (``zipfile`` already strips these, but an FMU is untrusted input and we say so
-    instead of silently rewriting the name).
-    """
-    root = dest.resolve()
-    try:
-        with zipfile.ZipFile(fmu) as zf:
-            for info in zf.infolist():
-                name = info.filename
-                target = (root / name).resolve()
-                if name.startswith(("/", "\\")) or ".." in Path(name).parts or (
-                    target != root and root not in target.parents
-                ):
-                    raise FMUError(f"{fmu}: archive entry {name!r} points outside the FMU "
-                                   "directory; refused")
-            zf.extractall(root)
-    except zipfile.BadZipFile:
-        raise FMUError(f"{fmu}: not an FMU (not a zip archive)") from None
-    except FileNotFoundError:
-        raise FMUError(f"{fmu}: file not found") from None
-
-
 def extracted(fmu: str | Path) -> tuple[Path, str]:
     """Unpack ``fmu`` once into the cache (keyed by its SHA-256); return (dir, sha256).
 
     Unpacking goes to a temporary directory renamed into place, so concurrent workers
     never see a half-unpacked FMU.
     """
-    data = Path(fmu).read_bytes() if Path(fmu).is_file() else None
-    if data is None:
+    if not Path(fmu).is_file():
         raise FMUError(f"{fmu}: FMU file not found")
-    sha = hashlib.sha256(data).hexdigest()
+    sha = fmu_sha256(fmu)
     dest = _cache_dir() / "unpacked" / sha[:16]
     if not (dest / "modelDescription.xml").exists():
         dest.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=".unpack-", dir=dest.parent))
         try:
-            safe_extract(fmu, tmp)
+            try:
+                safe_extract(fmu, tmp)
+            except zipfile.BadZipFile:
+                raise FMUError(f"{fmu}: not an FMU (not a zip archive)") from None
             try:
                 os.rename(tmp, dest)
             except OSError:  # another process won the race: use its copy
@@ -121,20 +98,16 @@ class PlantFMU:
             self.fmu = fmi2.FMU2Slave(**kwargs)
 
             def logger(env, name, status, category, message):  # noqa: ARG001
-                self.messages.append(message.decode(errors="replace"))
+                # the FMU formats its messages itself (with '%' doubled for printf)
+                self.messages.append(message.decode(errors="replace").replace("%%", "%"))
 
-            # Our own logger (kept referenced on self) so FMU messages become error text
-            # instead of being printed; fmpy's proxy formats the variadic arguments.
+            # Our own logger, kept referenced on self, so FMU messages become error text
+            # instead of being printed. fmpy's logger proxy is deliberately not used: it
+            # keeps one logger for the whole process, which can outlive this object.
             cb = fmi2.fmi2CallbackFunctions()
             cb.logger = fmi2.fmi2CallbackLoggerTYPE(logger)
             cb.allocateMemory = fmi2.defaultCallbacks.allocateMemory
             cb.freeMemory = fmi2.defaultCallbacks.freeMemory
-            try:
-                from fmpy.logging import addLoggerProxy
-
-                addLoggerProxy(ctypes.byref(cb))
-            except Exception:  # noqa: BLE001 - unformatted messages are still messages
-                pass
             self._callbacks = cb
             self.fmu.instantiate(loggingOn=False, callbacks=cb)
         else:
@@ -170,7 +143,8 @@ class PlantFMU:
             f.exitInitializationMode()
         except Exception as exc:
             msg = "; ".join(self.messages[-3:]) or str(exc)
-            raise FMUError(f"{self.path}: the FMU refused the parameters: {msg}") from None
+            raise FMUError(f"plant FMU {self.sha256[:12]}: the FMU refused the parameters: "
+                           f"{msg}") from None
 
     def _bind(self, table: dict) -> None:
         """Build the ctypes arrays and bind the raw C functions for the step loop."""
