@@ -97,7 +97,7 @@ def _scorpio(*args, **kw):
 
 
 def _children(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-o", "pid=,args=", "--ppid", str(pid)], capture_output=True,
+    out = subprocess.run(["ps", "-ww", "-o", "pid=,args=", "--ppid", str(pid)], capture_output=True,
                          text=True).stdout
     return [int(line.split()[0]) for line in out.splitlines() if "spawn_main" in line]
 
@@ -112,7 +112,7 @@ def _wait_for_runs(out: Path, n: int, timeout: float = 120.0) -> None:
     raise AssertionError("batch made no progress")
 
 
-LONG = SPEC.replace("seeds = [0, 1]", "seeds = {count = 6}").replace("[1.5]", "[2.5]")
+LONG = SPEC.replace("seeds = [0, 1]", "seeds = {count = 6}").replace("[1.5]", "[30.0]")
 
 
 def test_killed_worker_loses_nothing_and_interrupted_batch_resumes_identically(tmp_path):
