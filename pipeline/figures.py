@@ -136,7 +136,8 @@ def _same_truth(arrays: list[np.ndarray]) -> bool:
                for a in arrays[1:])
 
 
-def plot_figure(runs: Sequence[RunData], name: str, path: Path) -> Path:
+def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | None = None,
+                panels: Sequence[Panel] | None = None) -> Path:
     """Draw one of :data:`FIGURES` overlaying ``runs`` and write it as a PNG.
 
     Parameters
@@ -144,16 +145,23 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path) -> Path:
     runs : sequence of RunData
         The runs (label, controller name, timeseries, events).
     name : str
-        A key of :data:`FIGURES`.
+        A key of :data:`FIGURES` (any name when ``title`` and ``panels`` are given).
     path : Path
         PNG file; written under a temporary name, then renamed.
+    title : str, optional
+        Figure title instead of the one of :data:`FIGURES` (``scorpio paper``'s Fig. 9, 10).
+    panels : sequence of Panel, optional
+        Panels instead of those of :data:`FIGURES`.
 
     Returns
     -------
     Path
         ``path``.
     """
-    title, panels = FIGURES[name]
+    if title is None or panels is None:
+        default_title, default_panels = FIGURES[name]
+        title = default_title if title is None else title
+        panels = default_panels if panels is None else panels
     fig, axes = plt.subplots(len(panels), 1, sharex=True, squeeze=False,
                              figsize=(8.0, 1.2 + 2.3 * len(panels)))
     axes = axes[:, 0]
@@ -168,7 +176,7 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path) -> Path:
             t = run.ts["t"].to_numpy(dtype=float)
             label = run.label + (" (fell)" if run.fell else "")
             ax.plot(t, y, LINESTYLES.get(run.controller, "--"), color=colors[k % len(colors)],
-                    linewidth=1.3, label=label)
+                    linewidth=1.3, label=label, zorder=2 + len(runs) - k)  # first on top
             if run.fell and len(t):
                 ax.plot(t[-1], y[-1], "x", color=colors[k % len(colors)], markersize=7)
             drawn = True
@@ -195,10 +203,17 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path) -> Path:
         ax.grid(True, linewidth=0.4, alpha=0.5)
         # the runs' legend once (top panel), again only where a panel adds a truth curve
         if drawn and (ax is axes[0] or panel.truth is not None):
-            ax.legend(loc="best", fontsize=7, framealpha=0.85)
+            ax.legend(loc="best", fontsize=7, framealpha=0.85).set_zorder(100)
+    # event labels above the top panel; a label too close to the previous one (an
+    # initial payload at 0 s and the release at 1 s) goes one line higher
+    x0, x1 = axes[0].get_xlim()
+    last, level = -1.0, 0
     for ev in events:
+        frac = (float(ev["t"]) - x0) / ((x1 - x0) or 1.0)
+        level = level + 1 if frac - last < 0.12 else 0
+        last = frac
         axes[0].annotate(_event_text(ev), xy=(float(ev["t"]), 1.0),
-                         xycoords=("data", "axes fraction"), xytext=(2, 2),
+                         xycoords=("data", "axes fraction"), xytext=(2, 2 + 9 * level),
                          textcoords="offset points", fontsize=7, color="0.3",
                          rotation=0, va="bottom")
     axes[-1].set_xlabel("time t (s)")

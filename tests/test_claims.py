@@ -1,0 +1,243 @@
+"""The claims file and the verdicts computed from a results table (no simulation here).
+
+The results tables are built by hand with the columns of ``run_batch``'s table, so each
+verdict has a known answer; changing one metric value must flip it.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from scorpio.errors import ConfigError
+from scorpio.pipeline import claims as C
+from scorpio.pipeline import metrics as M
+
+SCENARIOS = ("mode_switch", "push_150N", "cog_change", "mode_switch_loaded", "push_loaded")
+VARIANTS = ("anc", "pid", "lqr", "anc_no_adapt", "anc_no_cog", "anc_no_eso", "anc_linear")
+
+
+def table(values: dict[tuple[str, str], dict[str, object]], seeds=(0, 1, 2)) -> pd.DataFrame:
+    """A results table: every scenario × variant × seed, ``fell`` False, other metrics
+    None unless given in ``values[(scenario, variant)]`` (a value or a list per seed)."""
+    rows = []
+    for scen in SCENARIOS:
+        for var in VARIANTS:
+            for k, seed in enumerate(seeds):
+                row = {"label": f"{scen}/{var}/s{seed}", "scenario": scen,
+                       "controller": var.split("_")[0], "variant": var, "seed": seed,
+                       "status": "complete", "fell": False, "m.fell": False}
+                for name, v in values.get((scen, var), {}).items():
+                    row[f"m.{name}"] = v[k] if isinstance(v, list) else v
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def by_id(results: list[dict]) -> dict[str, dict]:
+    return {c["id"]: c for c in results}
+
+
+def write(tmp_path, text: str, name: str = "claims.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+ONE = """
+[[claim]]
+id = "X1"
+claim = "ANC lower pitch rate"
+[[claim.tests]]
+scenario = "mode_switch"
+metric = "peak_pitch_rate"
+relation = "less"
+a = "anc"
+b = "pid"
+"""
+
+
+# --------------------------------------------------------------------------------------
+# The shipped file
+# --------------------------------------------------------------------------------------
+
+def test_shipped_claims_cover_c1_to_c8_with_known_metrics():
+    claims = C.load_claims()
+    ids = [c.id for c in claims]
+    assert {f"C{i}" for i in range(1, 9)} <= set(ids)
+    assert len(ids) == len(set(ids))
+    for c in claims:
+        assert c.claim and c.tests
+        for t in c.tests:
+            assert M.metric_info(t.metric) is not None
+            assert t.relation in C.RELATIONS
+    c4 = next(c for c in claims if c.id == "C4")
+    div = c4.tests[0]
+    assert div.relation == "any" and div.a.variant == "pid"
+    assert {x.metric for x in div.any} == {"fell", "payload2_final_speed",
+                                          "payload2_max_displacement"}
+    c5 = next(c for c in claims if c.id == "C5")
+    assert c5.tests[0].b == C.Side("anc", "mode_switch")
+    assert c5.tests[0].a == C.Side("anc", "mode_switch_loaded")
+
+
+# --------------------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("old, new, match", [
+    ('relation = "less"', 'relation = "less"\ncolour = 3',
+     r"claims\.toml: unknown key 'claim\[0\]\.tests\[0\]\.colour'"),
+    ('metric = "peak_pitch_rate"', 'metric = "peak_pitch_rat"',
+     r"claims\.toml: key 'claim\[0\]\.tests\[0\]\.metric': unknown metric 'peak_pitch_rat'"),
+    ('metric = "peak_pitch_rate"', 'metric = "payload9x_rebound"',
+     r"key 'claim\[0\]\.tests\[0\]\.metric': unknown metric"),
+    ('relation = "less"', 'relation = "smaller"',
+     r"key 'claim\[0\]\.tests\[0\]\.relation': expected one of"),
+    ('b = "pid"\n', '', r"key 'claim\[0\]\.tests\[0\]\.b': missing"),
+    ('relation = "less"', 'relation = "similar"', r"key 'claim\[0\]\.tests\[0\]\.band'"),
+    ('scenario = "mode_switch"', 'scenario = "mode_swich"',
+     r"key 'claim\[0\]\.tests\[0\]\.scenario'"),
+    ('id = "X1"\n', '', r"key 'claim\[0\]\.id': missing"),
+    ('[[claim]]', 'title = "x"\n[[claim]]', r"claims\.toml: unknown key 'title'"),
+    ('metric = "peak_pitch_rate"\nrelation = "less"',
+     'metric = "fell"\nrelation = "less"', r"'fell' is true/false"),
+    ('b = "pid"', 'b = { variant = "pid", scenario = "nowhere" }',
+     r"key 'claim\[0\]\.tests\[0\]\.b\.scenario'"),
+])
+def test_claims_file_errors_name_the_file_and_the_key(tmp_path, old, new, match):
+    assert old in ONE
+    with pytest.raises(ConfigError, match=match):
+        C.load_claims(write(tmp_path, ONE.replace(old, new, 1)))
+
+
+def test_claims_file_syntax_and_duplicates(tmp_path):
+    with pytest.raises(ConfigError, match=r"claims\.toml: not valid TOML"):
+        C.load_claims(write(tmp_path, "[[claim]\n"))
+    with pytest.raises(ConfigError, match=r"key 'claim\[1\]\.id': duplicate id 'X1'"):
+        C.load_claims(write(tmp_path, ONE + ONE))
+    with pytest.raises(ConfigError, match=r"nofile\.toml: file not found"):
+        C.load_claims(tmp_path / "nofile.toml")
+    C.load_claims(write(tmp_path, ONE))  # the base text itself is valid
+
+
+# --------------------------------------------------------------------------------------
+# Verdicts
+# --------------------------------------------------------------------------------------
+
+def test_verdict_is_computed_and_flips_with_one_metric_value():
+    vals = {("mode_switch", "anc"): {"peak_pitch_rate": [0.50, 0.52, 0.51]},
+            ("mode_switch", "pid"): {"peak_pitch_rate": [0.80, 0.79, 0.81]}}
+    df = table(vals)
+    c1 = by_id(C.evaluate_claims(df))["C1"]
+    t = c1["tests"][0]
+    assert t["metric"] == "peak_pitch_rate" and t["verdict"] == "holds"
+    assert t["a"]["median"] == pytest.approx(0.51) and t["b"]["median"] == pytest.approx(0.80)
+    assert t["a"]["min"] == 0.50 and t["a"]["max"] == 0.52 and t["seeds_agree"] == "3/3"
+    assert c1["anc"]["peak_pitch_rate"]["median"] == pytest.approx(0.51)
+    assert c1["pid"]["peak_pitch_rate"]["text"] == "0.8 [0.79–0.81]"
+    # C1's other tests have no values: undefined, so the claim does not hold
+    assert {x["verdict"] for x in c1["tests"][1:]} == {"undefined"} and not c1["holds"]
+
+    # one cell changed: the PID's median now below the ANC's -> the verdict flips
+    df2 = df.copy()
+    df2.loc[(df2.scenario == "mode_switch") & (df2.variant == "pid") & (df2.seed == 1),
+            "m.peak_pitch_rate"] = 0.30
+    df2.loc[(df2.scenario == "mode_switch") & (df2.variant == "pid") & (df2.seed == 2),
+            "m.peak_pitch_rate"] = 0.31
+    t2 = by_id(C.evaluate_claims(df2))["C1"]["tests"][0]
+    assert t2["verdict"] == "fails" and not t2["holds"] and t2["seeds_agree"] == "1/3"
+
+
+def test_whole_claims_hold_and_fail_from_the_numbers():
+    vals = {
+        ("mode_switch", "anc"): {"peak_pitch_rate": 0.5, "peak_current": 30.0,
+                                 "max_displacement": 0.05, "pitch_crossings": 1},
+        ("mode_switch", "pid"): {"peak_pitch_rate": 0.8, "peak_current": 40.0,
+                                 "max_displacement": 0.10, "pitch_crossings": 4},
+        ("mode_switch", "anc_no_adapt"): {"peak_current": 38.0},
+        ("cog_change", "pid"): {"payload2_final_speed": [0.05, 0.05, 0.05],
+                                "payload2_max_displacement": [0.5, 0.6, 0.4]},
+    }
+    df = table(vals)
+    res = by_id(C.evaluate_claims(df))
+    assert res["C1"]["holds"] and res["C1"]["verdict"] == "reproduced"
+    assert res["C7"]["holds"]
+    # C4's divergence test: PID neither fell nor ran away -> fails
+    div = res["C4"]["tests"][0]
+    assert div["relation"] == "any" and div["verdict"] == "fails"
+    assert [x["verdict"] for x in div["any"]] == ["fails", "fails", "fails"]
+
+    # a fall on one seed makes "any_true" (and so the divergence) hold
+    df.loc[(df.scenario == "cog_change") & (df.variant == "pid") & (df.seed == 2),
+           "m.fell"] = True
+    div = by_id(C.evaluate_claims(df))["C4"]["tests"][0]
+    assert div["verdict"] == "holds" and div["any"][0]["detail"] == "1/3 seeds fell"
+
+    # a tie (both at the same current limit) is not "lower"
+    df.loc[(df.scenario == "mode_switch") & (df.variant == "anc"), "m.peak_current"] = 40.0
+    c1 = by_id(C.evaluate_claims(df))["C1"]
+    assert not c1["holds"] and "tie" in c1["tests"][1]["detail"]
+    df.loc[(df.scenario == "mode_switch") & (df.variant == "anc_no_adapt"),
+           "m.peak_current"] = 40.0 + 1e-9
+    assert not by_id(C.evaluate_claims(df))["C7"]["holds"]
+
+
+def test_similar_band_cross_scenario_and_factor():
+    vals = {("mode_switch", "anc"): {"max_displacement": 0.10},
+            ("mode_switch_loaded", "anc"): {"max_displacement": 0.12},
+            ("mode_switch", "pid"): {"max_displacement": 0.10},
+            ("mode_switch_loaded", "pid"): {"max_displacement": 0.35}}
+    res = by_id(C.evaluate_claims(table(vals)))["C5"]
+    assert [t["verdict"] for t in res["tests"]] == ["holds", "holds", "holds"]
+    assert res["holds"]
+    assert res["tests"][0]["b"]["scenario"] == "mode_switch"
+    vals[("mode_switch_loaded", "anc")] = {"max_displacement": 0.13}  # 30 % > 25 % band
+    vals[("mode_switch_loaded", "pid")] = {"max_displacement": 0.19}  # < 2 x 0.10
+    res = by_id(C.evaluate_claims(table(vals)))["C5"]
+    assert [t["verdict"] for t in res["tests"]] == ["fails", "fails", "holds"]
+
+
+def test_per_seed_relations_and_failed_runs(tmp_path):
+    df = table({("push_loaded", "anc"): {"settling_time": [2.0, None, 2.1],
+                                         "final_speed": 0.01}})
+    c6 = by_id(C.evaluate_claims(df))["C6"]
+    assert c6["tests"][0]["verdict"] == "holds"  # fell on no seed
+    assert c6["tests"][1]["verdict"] == "fails"  # settled on 2 of 3 seeds
+    assert c6["tests"][1]["detail"] == "defined on 2/3 seeds"
+    # a failed run is left out and counted
+    df.loc[(df.scenario == "push_loaded") & (df.variant == "anc") & (df.seed == 1),
+           "status"] = "failed"
+    c6 = by_id(C.evaluate_claims(df))["C6"]
+    assert c6["tests"][1]["verdict"] == "holds"
+    assert c6["tests"][1]["a"]["failed"] == 1 and c6["tests"][1]["a"]["runs"] == 2
+    assert "(1 failed)" in c6["anc"]["settling_time"]["text"]
+    # no runs at all: undefined, does not hold
+    assert by_id(C.evaluate_claims(df[df.scenario != "push_loaded"]))["C6"]["holds"] is False
+
+
+def test_output_objects_are_json_and_substitution_tests_an_ablation():
+    vals = {("cog_change", "anc"): {"payload2_final_speed": 0.01,
+                                    "payload2_max_displacement": 0.3},
+            ("cog_change", "anc_no_cog"): {"payload2_final_speed": 0.3,
+                                           "payload2_max_displacement": 3.0}}
+    df = table(vals)
+    res = C.evaluate_claims(df)
+    for c in res:
+        assert {"id", "claim", "metric", "anc", "pid", "holds", "tests"} <= set(c)
+        assert isinstance(c["holds"], bool)
+    json.dumps(res, allow_nan=False)
+    c4 = by_id(res)["C4"]
+    assert [t["verdict"] for t in c4["tests"][1:]] == ["holds", "holds", "holds"]
+    sub = by_id(C.evaluate_claims(df, substitute={"anc": "anc_no_cog"}))["C4"]
+    assert [t["verdict"] for t in sub["tests"][1:]] == ["holds", "fails", "fails"]
+    assert sub["tests"][2]["a"]["variant"] == "anc_no_cog"
+
+
+def test_custom_claims_file(tmp_path):
+    p = write(tmp_path, ONE)
+    df = table({("mode_switch", "anc"): {"peak_pitch_rate": 1.0},
+                ("mode_switch", "pid"): {"peak_pitch_rate": 2.0}})
+    (res,) = C.evaluate_claims(df, p)
+    assert res["id"] == "X1" and res["holds"] and res["metric"] == "peak_pitch_rate"

@@ -1,0 +1,130 @@
+"""``scorpio paper --seeds 1`` end to end: the paper batch on the real FMU, the claims
+table, the ablation and metrics tables, the figures and the index page.
+
+One reduced run (35 runs, one seed) is shared by the tests of this module (~20 s on two
+cores); the verdicts are then recomputed from its results table with one value changed.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from scorpio.errors import ConfigError
+from scorpio.pipeline import claims as C
+from scorpio.pipeline import paper
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory) -> Path:
+    from scorpio.pipeline.cli import main
+
+    out = tmp_path_factory.mktemp("paper") / "report"
+    try:
+        main(["paper", "--seeds", "1", "--workers", "2", "--out", str(out)])
+    except SystemExit as exc:  # typer exits 0 after a command
+        assert exc.code in (0, None)
+    return out
+
+
+def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys):
+    claims = json.loads((report_dir / "claims.json").read_text())
+    ids = [c["id"] for c in claims]
+    assert {f"C{i}" for i in range(1, 9)} <= set(ids)
+    for c in claims:
+        assert {"id", "claim", "metric", "anc", "pid", "holds", "tests"} <= set(c)
+        assert isinstance(c["holds"], bool)
+        assert c["holds"] == all(t["holds"] for t in c["tests"])
+        for t in c["tests"]:
+            assert t["verdict"] in ("holds", "fails", "undefined")
+    # the verdicts are those computed from the batch's results table
+    df = pd.read_parquet(report_dir / "batch" / "results.parquet")
+    assert len(df) == 5 * 7 and set(df["seed"]) == {0}
+    assert (df["status"] == "complete").all()
+    again = C.evaluate_claims(df)
+    assert [c["holds"] for c in again] == [c["holds"] for c in claims]
+    assert [[t["verdict"] for t in c["tests"]] for c in again] == \
+        [[t["verdict"] for t in c["tests"]] for c in claims]
+    # the Markdown table: one row per claim with its verdict
+    md = (report_dir / "claims.md").read_text()
+    assert "| id | claim | metric | ANC | PID | compared with | holds |" in md
+    assert "docs/controllers.md" in md and "computed" in md
+    for c in claims:
+        row = next(line for line in md.splitlines() if line.startswith(f"| {c['id']} |"))
+        assert row.rstrip().endswith("| yes |" if c["holds"] else "not reproduced** |")
+
+
+def test_a_changed_metric_value_flips_the_verdict(report_dir):
+    df = pd.read_parquet(report_dir / "batch" / "results.parquet")
+    sel = (df.scenario == "mode_switch") & (df.variant == "anc")
+    pid = float(df.loc[(df.scenario == "mode_switch") & (df.variant == "pid"),
+                       "m.peak_pitch_rate"].iloc[0])
+    low, high = df.copy(), df.copy()
+    low.loc[sel, "m.peak_pitch_rate"] = 0.5 * pid
+    high.loc[sel, "m.peak_pitch_rate"] = 2.0 * pid
+    t_low = next(c for c in C.evaluate_claims(low) if c["id"] == "C1")["tests"][0]
+    c_high = next(c for c in C.evaluate_claims(high) if c["id"] == "C1")
+    assert t_low["metric"] == "peak_pitch_rate" and t_low["holds"]
+    assert not c_high["tests"][0]["holds"] and not c_high["holds"]
+
+
+def test_paper_writes_every_file_atomically(report_dir):
+    for name in ("claims.md", "claims.json", "metrics.md", "ablation.md", "index.html"):
+        assert (report_dir / name).stat().st_size > 500, name
+    figs = sorted(p.stem for p in (report_dir / "figures").glob("*.png"))
+    assert figs == sorted(paper.PAPER_FIGURES)
+    for p in (report_dir / "figures").glob("*.png"):
+        assert p.read_bytes()[:8] == PNG and p.stat().st_size > 20_000
+    assert not [p for p in report_dir.rglob(".*tmp*")]
+    page = (report_dir / "index.html").read_text()
+    links = set(re.findall(r'(?:href|src)="([^"]+)"', page))
+    for target in ("claims.md", "claims.json", "metrics.md", "ablation.md",
+                   "batch/summary.md", *(f"figures/{s}.png" for s in paper.PAPER_FIGURES)):
+        assert target in links, target
+        assert (report_dir / target).is_file()
+    metrics = (report_dir / "metrics.md").read_text()
+    for scen, _ in paper.EXPERIMENTS:
+        assert f"`{scen}`" in metrics
+    assert "| metric | unit | anc | pid | lqr | anc_no_adapt |" in metrics
+    ablation = (report_dir / "ablation.md").read_text()
+    assert "| claim | anc | anc_no_adapt | anc_no_cog | anc_no_eso | anc_linear |" in ablation
+    assert "**C7**" in ablation and "**C8**" in ablation
+
+
+def test_resume_reuses_the_runs_and_rewrites_the_report(report_dir):
+    before = json.loads((report_dir / "claims.json").read_text())
+    ids = pd.read_parquet(report_dir / "batch" / "results.parquet").set_index("label")["run_id"]
+    rep = paper.run_paper(report_dir, seeds=1, workers=2, resume=True)
+    after = rep.results.set_index("label")
+    same = after["run_id"] == ids.reindex(after.index)
+    # runs of the same code and configuration are kept; a source file edited meanwhile
+    # (another change landing) changes the run ids, and those runs are redone
+    assert (after.loc[same, "worker"] == "resumed").all()
+    assert (after.loc[~same, "worker"] != "resumed").all()
+    if same.all():
+        assert [c["holds"] for c in rep.claims] == [c["holds"] for c in before]
+    assert rep.files["index.html"] == report_dir / "index.html"
+
+
+def test_paper_option_and_directory_errors(tmp_path):
+    with pytest.raises(ConfigError, match="--seeds"):
+        paper.paper_spec(0)
+    assert {r.seed for r in paper.paper_spec(2).runs} == {0, 1}
+    other = tmp_path / "out" / "batch"
+    other.mkdir(parents=True)
+    (other / "something.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="not a `scorpio paper` batch"):
+        paper.run_paper(tmp_path / "out", seeds=1)
+    assert (other / "something.txt").is_file()  # never deleted
+    bad = tmp_path / "claims.toml"
+    bad.write_text('[[claim]]\nid = "X"\nclaim = "x"\n[[claim.tests]]\nscenario = '
+                   '"mode_switch"\nmetric = "nope"\nrelation = "less"\na = "anc"\nb = "pid"\n')
+    with pytest.raises(ConfigError, match=r"claims\.toml: key 'claim\[0\]\.tests\[0\]\.metric'"):
+        paper.run_paper(tmp_path / "out2", seeds=1, claims_file=bad)
+    assert not (tmp_path / "out2" / "batch").exists()  # fails before anything runs
