@@ -1,0 +1,55 @@
+"""Controllers of the Scorpio robot: the paper's ANC, its PID baseline and an LQR.
+
+``make_controller("anc")`` builds a controller from its parameter file
+(``data/controllers/<name>.toml``) with optional dotted-key overrides.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from scorpio.controllers.base import Actuation, Command, Controller, Measurement
+from scorpio.errors import ConfigError
+
+#: Names accepted by :func:`make_controller`.
+CONTROLLERS: tuple[str, ...] = ("anc", "pid", "lqr")
+
+__all__ = ["CONTROLLERS", "Actuation", "Command", "Controller", "Measurement",
+           "make_controller"]
+
+
+def make_controller(name: str, overrides: Mapping[str, Any] | None = None,
+                    params_file: str | Path | None = None) -> Controller:
+    """Build controller ``name`` from its parameters.
+
+    Parameters
+    ----------
+    name : {"anc", "pid", "lqr"}
+    overrides : mapping, optional
+        Dotted keys, e.g. ``{"attitude.k1": 40.0, "eso.enabled": False}``.
+    params_file : path, optional
+        Parameter file instead of ``data/controllers/<name>.toml``.
+
+    Raises
+    ------
+    ConfigError
+        Unknown name, or an invalid parameter file or override.
+    """
+    if name not in CONTROLLERS:
+        raise ConfigError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+    from scorpio.controllers.params import load_params
+
+    params = load_params(name, params_file, overrides)
+    if name == "anc":
+        from scorpio.controllers.anc import ANC
+
+        return ANC(params)
+    if name == "pid":
+        from scorpio.controllers.pid import PID
+
+        return PID(params)
+    from scorpio.controllers.lqr import LQR
+
+    return LQR(params)

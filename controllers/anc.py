@@ -1,0 +1,174 @@
+"""The adaptive nonlinear controller (ANC), composed as the paper's Fig. 3.
+
+Per tick (5 ms)::
+
+    front end:   θ̂, ω̂, b̂ (Kalman, eqs. 13–19);  v̂ (encoders + ω̂, sliding window);
+                 ŷaw (gyro + compass)
+    adaptive:    k_v = k_v0 sech(ω1 (θ̂ - θ_o)),  k_B = min(k_B0 cosh(ω2 v̂), k_B,max)
+    speed loop:  u_v = k_v · Σ k_i e_i cosh(w_i e_i)          (eqs. 24–25, signed form)
+    CoG:         θ_o from the speed integral u_I and θ̂        (eqs. 29–30)
+    attitude:    u0 = k_B [k1 fal(θ̂ - θ_o - u_v) + k2 fal(ω̂)] (eqs. 20–21)
+    ESO:         z ← eq. 22 fed θ̂ and the saturated command;  u_b = u0 - z3/b (eq. 23)
+    steering:    u_s = k_δ wrap(δ_hold - ŷaw) + k_r (ω_T - ŷaw_rate), k_δ per eq. 28
+    output:      i_L = sat(u_b - u_s),  i_R = sat(u_b + u_s)
+
+Ablations (parameters): ``eso.enabled``, ``adaptive.enabled``, ``cog.enabled``,
+``attitude.nonlinear``.
+
+While ``cmd.balance`` is False (resting on the tracks) the output is zero, the
+estimators run, the speed integral, the CoG compensator and the disturbance estimate are
+held at their initial values and the ESO's z1, z2 follow θ̂, ω̂ — so the first balancing
+tick starts from the measured state with no stored error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from scorpio.controllers.adaptive import AdaptiveRegulator
+from scorpio.controllers.base import Actuation, Command, Controller, Measurement
+from scorpio.controllers.cog import CoGCompensator
+from scorpio.controllers.eso import ESO
+from scorpio.controllers.fal import AttitudeLaw
+from scorpio.controllers.frontend import FrontEnd
+from scorpio.controllers.speed import SpeedLoop
+from scorpio.controllers.steering import SteeringLoop
+
+ANC_TELEMETRY = (
+    "theta_hat", "omega_hat", "bias_hat", "v_hat", "yaw_hat", "theta_target", "theta_o",
+    "u_att", "u_speed", "u_steer", "z1", "z2", "z3", "k_v", "k_B", "u_I", "u0", "u_eso",
+    "theta_c", "cog_h", "k_delta", "x_hat",
+)
+
+
+class ANC(Controller):
+    """The paper's adaptive nonlinear controller.
+
+    Parameters
+    ----------
+    params : mapping
+        Validated parameters (see :data:`scorpio.controllers.params.ANC_SCHEMA` and
+        ``data/controllers/anc.toml``).
+
+    Notes
+    -----
+    Telemetry (:attr:`telemetry_names`): ``theta_target`` is the attitude loop's full
+    reference ``θ_o + u_speed`` (rad); ``u_speed`` the speed loop's output (rad);
+    ``u_att`` the attitude output ``u_b`` (A, common mode); ``u_steer`` the differential
+    current (A); ``z1..z3`` the ESO state (rad, rad/s, rad/s²); ``k_v``, ``k_B`` the
+    scheduled factors; ``u_I`` the speed integral's contribution (rad); ``u0`` the fal
+    law's output after ``k_B`` (A); ``u_eso`` the compensation ``-z3/b`` (A);
+    ``theta_c`` the CoG compensator's unfiltered angle (rad), ``cog_h`` its convergence
+    factor; ``k_delta`` the heading gain (A/rad); ``x_hat`` the travelled distance (m).
+    """
+
+    name = "anc"
+    telemetry_names = ANC_TELEMETRY
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        self.params = params
+        rb = params["robot"]
+        self.dt = rb["dt"]
+        self.i_max = rb["i_max"]
+        self.fe = FrontEnd(params)
+        a = params["attitude"]
+        self.att = AttitudeLaw(a["k1"], a["k2"], a["lambda1"], a["lambda2"], a["h1"], a["h2"],
+                               nonlinear=a["nonlinear"])
+        e = params["eso"]
+        self.eso_on = e["enabled"]
+        self.eso = ESO(e["b"], e["beta01"], e["beta02"], e["beta03"], e["lambda1"],
+                       e["lambda2"], e["delta"], h=self.dt, z3_max=e["z3_max"])
+        s = params["speed"]
+        self.speed = SpeedLoop(s["k0"], s["k1"], s["k2"], s["w0"], s["w1"], s["w2"],
+                               out_max=s["out_max"], integral_limit=s["out_max"] / 3.0,
+                               dt=self.dt)
+        st = params["steering"]
+        self.steer = SteeringLoop(st["k0"], st["k_rate"], st["out_max"])
+        ad = params["adaptive"]
+        self.adapt = AdaptiveRegulator(ad["kv0"], ad["kB0"], ad["kB_max"], ad["theta_max"],
+                                       ad["omega2"], enabled=ad["enabled"])
+        c = params["cog"]
+        self.cog = CoGCompensator(c["window"], c["d0"], c["mu"], c["h_max"], c["c0"],
+                                  c["threshold"], c["theta_o0"], c["theta_max"],
+                                  enabled=c["enabled"])
+        self.reset()
+
+    def reset(self) -> None:
+        """Every estimator, loop and observer back to its initial state."""
+        self.fe.reset()
+        self.eso.reset()
+        self.speed.reset()
+        self.steer.reset()
+        self.adapt.reset()
+        self.cog.reset()
+        self._u_applied = 0.0
+        self._was_balancing = False
+        self.theta_target = self.cog.theta_o
+        self.u_att = self.u0 = self.u_eso = self.u_steer = 0.0
+        self._tel: tuple[float, ...] = (0.0,) * len(ANC_TELEMETRY)
+
+    def step(self, meas: Measurement, cmd: Command) -> Actuation:
+        """One controller period: measurement and command in, current set-points out."""
+        fe = self.fe
+        fe.update(meas)
+        kf = fe.kf
+        th, om = kf.theta, kf.omega
+        v = fe.vel.v
+        yaw = fe.yaw
+        speed, cog, eso = self.speed, self.cog, self.eso
+        vt, wt = cmd.v_target, cmd.yaw_rate_target
+        if not cmd.balance:
+            # resting on the tracks: estimators only, loops held at their start
+            speed.hold(vt, v)
+            eso.reset(th, om, 0.0)
+            self.steer.reset(yaw.yaw)
+            if self._was_balancing:
+                cog.reset()
+            self._was_balancing = False
+            self._u_applied = 0.0
+            self.u_att = self.u0 = self.u_eso = self.u_steer = 0.0
+            self.theta_target = cog.theta_o
+            self._record(th, om, kf.bias, v, yaw.yaw, 0.0)
+            return Actuation(0.0, 0.0)
+        self._was_balancing = True
+        theta_o = cog.theta_o
+        k_v, k_B = self.adapt.update(th - theta_o, v)
+        u_v = speed.step(vt, v, k_v)
+        command_active = (vt != 0.0) or (wt != 0.0)
+        cog.update(speed.u_i, th, command_active)
+        ref = theta_o + u_v
+        self.theta_target = ref
+        u0 = k_B * self.att.step(th - ref, om)
+        self.u0 = u0
+        if self.eso_on:
+            eso.update(th, self._u_applied)
+            u_eso = -eso.z3 / eso.b
+        else:
+            u_eso = 0.0
+        self.u_eso = u_eso
+        u_b = u0 + u_eso
+        self.u_att = u_b
+        us = self.steer.step(yaw.yaw, yaw.rate, vt, wt)
+        self.u_steer = us
+        lim = self.i_max
+        il = u_b - us
+        ir = u_b + us
+        il = lim if il > lim else (-lim if il < -lim else il)
+        ir = lim if ir > lim else (-lim if ir < -lim else ir)
+        # the ESO is fed what the drivers are actually asked for (saturated, eq. 22's u)
+        self._u_applied = 0.5 * (il + ir)
+        self._record(th, om, kf.bias, v, yaw.yaw, u_v)
+        return Actuation(il, ir)
+
+    def _record(self, th: float, om: float, b: float, v: float, yaw: float,
+                u_v: float) -> None:
+        eso, ad, cog = self.eso, self.adapt, self.cog
+        self._tel = (th, om, b, v, yaw, self.theta_target, cog.theta_o, self.u_att, u_v,
+                     self.u_steer, eso.z1, eso.z2, eso.z3, ad.k_v, ad.k_B, self.speed.u_i,
+                     self.u0, self.u_eso, cog.theta_c, cog.h, self.steer.k_delta,
+                     self.fe.vel.x)
+
+    def telemetry(self) -> tuple[float, ...]:
+        """Values in the order of :attr:`telemetry_names`."""
+        return self._tel

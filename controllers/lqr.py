@@ -1,0 +1,156 @@
+"""LQR baseline on the linearization of DESIGN.md §3 (``fmu/linear.py``).
+
+The pitch subsystem ``s = [x, v, θ, ω]`` with the common-mode current ``u`` (the same
+current on both wheels, A) and the yaw subsystem ``[δ, δ']`` with the differential
+current ``u_d`` (``i_R = u + u_d``, ``i_L = u - u_d``) are discretised with a zero-order
+hold at the controller period and each given a discrete LQR gain
+(``scipy.linalg.solve_discrete_are``; the tests compare with ``control.dlqr``).
+
+Measurements come from the same front end as the other controllers (Kalman pitch and
+rate, sliding-window speed, encoder distance, gyro + compass yaw). The position
+reference is where the robot is released and moves with the commanded speed; the
+heading reference is held while the yaw-rate command is zero.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from scipy.linalg import expm, solve_discrete_are
+
+from scorpio.controllers.base import Actuation, Command, Controller, Measurement
+from scorpio.controllers.frontend import FrontEnd
+from scorpio.controllers.steering import wrap
+from scorpio.fmu.linear import linearize
+
+LQR_TELEMETRY = (
+    "theta_hat", "omega_hat", "bias_hat", "v_hat", "yaw_hat", "theta_target", "theta_o",
+    "u_att", "u_speed", "u_steer", "x_hat", "x_ref",
+)
+
+
+def design_model(params: Mapping[str, float] | None = None) -> tuple[np.ndarray, ...]:
+    """Continuous models of the two subsystems.
+
+    Returns
+    -------
+    A4, B4 : ndarray
+        Pitch subsystem ``[x, v, θ, ω]`` with the common-mode current (4×4, 4×1).
+    A2, B2 : ndarray
+        Yaw subsystem ``[δ, δ']`` with the differential current (2×2, 2×1).
+    """
+    A, B = linearize(params)
+    A4 = A[:4, :4]
+    B4 = (B[:4, 0] + B[:4, 1]).reshape(4, 1)
+    A2 = A[4:, 4:]
+    B2 = (B[4:, 1] - B[4:, 0]).reshape(2, 1)
+    return A4, B4, A2, B2
+
+
+def c2d_zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation via the block matrix exponential."""
+    n, m = B.shape
+    blk = np.zeros((n + m, n + m))
+    blk[:n, :n] = A
+    blk[:n, n:] = B
+    E = expm(blk * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def dlqr_gain(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Discrete LQR gain ``K = (R + Bᵀ P B)⁻¹ Bᵀ P A`` from the discrete Riccati equation."""
+    P = solve_discrete_are(Ad, Bd, Q, R)
+    return np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+
+
+def lqr_gains(lq: Mapping[str, float], dt: float,
+              plant: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Gains of both subsystems for the ``[lqr]`` table ``lq`` at period ``dt``.
+
+    Returns ``(K4, K2)``, shapes (1, 4) and (1, 2); ``u = -K (s - s_ref)``.
+    """
+    A4, B4, A2, B2 = design_model(plant)
+    Ad4, Bd4 = c2d_zoh(A4, B4, dt)
+    Ad2, Bd2 = c2d_zoh(A2, B2, dt)
+    Q4 = np.diag([lq["q_x"], lq["q_v"], lq["q_theta"], lq["q_omega"]])
+    Q2 = np.diag([lq["q_yaw"], lq["q_yaw_rate"]])
+    K4 = dlqr_gain(Ad4, Bd4, Q4, np.array([[lq["r_u"]]]))
+    K2 = dlqr_gain(Ad2, Bd2, Q2, np.array([[lq["r_diff"]]]))
+    return K4, K2
+
+
+class LQR(Controller):
+    """Discrete LQR state feedback on the estimated state.
+
+    Parameters
+    ----------
+    params : mapping
+        Validated parameters (``data/controllers/lqr.toml``).
+    """
+
+    name = "lqr"
+    telemetry_names = LQR_TELEMETRY
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        self.params = params
+        rb = params["robot"]
+        self.dt = rb["dt"]
+        self.i_max = rb["i_max"]
+        self.fe = FrontEnd(params)
+        lq = params["lqr"]
+        K4, K2 = lqr_gains(lq, self.dt)
+        self.K4 = K4
+        self.K2 = K2
+        self.kx, self.kv, self.kth, self.kom = (float(k) for k in K4[0])
+        self.ky, self.kyr = (float(k) for k in K2[0])
+        self.x_err_max = lq["x_err_max"]
+        self.steer_max = lq["steer_max"]
+        self.reset()
+
+    def reset(self) -> None:
+        """Estimators and references back to their initial state."""
+        self.fe.reset()
+        self.x_ref = 0.0
+        self.yaw_ref = 0.0
+        self._tel: tuple[float, ...] = (0.0,) * len(LQR_TELEMETRY)
+
+    def step(self, meas: Measurement, cmd: Command) -> Actuation:
+        """One controller period."""
+        fe = self.fe
+        fe.update(meas)
+        kf, vel, yaw = fe.kf, fe.vel, fe.yaw
+        th, om, v, x = kf.theta, kf.omega, vel.v, vel.x
+        vt, wt = cmd.v_target, cmd.yaw_rate_target
+        if not cmd.balance:
+            self.x_ref = x
+            self.yaw_ref = yaw.yaw
+            self._tel = (th, om, kf.bias, v, yaw.yaw, 0.0, 0.0, 0.0, 0.0, 0.0, x, x)
+            return Actuation(0.0, 0.0)
+        self.x_ref += vt * self.dt
+        ex = x - self.x_ref
+        xm = self.x_err_max
+        if ex > xm:
+            ex = xm
+            self.x_ref = x - xm  # don't store an error the loop is not allowed to act on
+        elif ex < -xm:
+            ex = -xm
+            self.x_ref = x + xm
+        u_speed = -(self.kx * ex + self.kv * (v - vt))
+        u = u_speed - (self.kth * th + self.kom * om)
+        if wt != 0.0:
+            self.yaw_ref = yaw.yaw
+        us = -(self.ky * wrap(yaw.yaw - self.yaw_ref) + self.kyr * (yaw.rate - wt))
+        sm = self.steer_max
+        us = sm if us > sm else (-sm if us < -sm else us)
+        lim = self.i_max
+        il, ir = u - us, u + us
+        il = lim if il > lim else (-lim if il < -lim else il)
+        ir = lim if ir > lim else (-lim if ir < -lim else ir)
+        self._tel = (th, om, kf.bias, v, yaw.yaw, 0.0, 0.0, u, u_speed, us, x, self.x_ref)
+        return Actuation(il, ir)
+
+    def telemetry(self) -> tuple[float, ...]:
+        """Values in the order of :attr:`telemetry_names`."""
+        return self._tel

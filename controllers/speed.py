@@ -1,0 +1,204 @@
+"""Velocity estimate and the cosh speed loop (paper eqs. 24–25, DESIGN.md §4).
+
+Velocity (paper Fig. 3, "sliding window filter"): the encoders count the wheel angle
+relative to the body, so the wheel's ground speed is ``r (φ̇_rel + ω)``. Each tick the
+count difference gives ``φ̇_rel``, the Kalman filter gives ``ω``; the sum times ``r`` is
+averaged over a sliding window.
+
+Speed law: the printed ``k_i cosh(e_i, ω_i)`` is even in the error and cannot give a
+signed output (eq. 24 sign erratum). The project uses the odd law::
+
+    u_v = k0 e0 cosh(w0 e0) + k1 e1 cosh(w1 e1) + k2 e2 cosh(w2 e2)
+
+with e0 = v_T - v̂ (m/s), e1 = Σ e0 Δt (m, the integral), e2 = e0 - e0_prev (m/s, the
+difference). The gain grows with the error (the paper's intent: low gain near the
+origin, fast response far from it). The output is the attitude loop's target pitch,
+saturated at ``±out_max``; the integral term is limited so that its contribution never
+exceeds ``integral_limit`` (the paper: one third of the maximum output) — e1 is clamped
+at the value where ``k1 |e1| cosh(w1 e1)`` reaches that limit, so the integral cannot
+wind up beyond what it may contribute.
+
+Sign: if the robot runs faster than asked (e0 < 0) the target pitch is negative (lean
+back to decelerate), so the ``k_i`` are positive.
+"""
+
+from __future__ import annotations
+
+import math
+
+from scorpio.controllers.window import SlidingWindow
+
+
+class VelocityEstimator:
+    """Ground speed from the encoders and the estimated pitch rate, window-averaged.
+
+    Parameters
+    ----------
+    r : float
+        Wheel radius, m.
+    enc_cpr : int
+        Encoder counts per wheel revolution (relative to the body).
+    dt : float
+        Sampling period, s.
+    window : int
+        Sliding-window length, samples.
+
+    Attributes
+    ----------
+    v : float
+        Filtered forward speed, m/s.
+    v_left, v_right : float
+        Unfiltered per-wheel ground speed of the last tick, m/s.
+    x : float
+        Distance travelled by the axle centre since :meth:`reset` (encoders + pitch), m.
+    """
+
+    __slots__ = ("r", "enc_cpr", "dt", "win", "_k", "_prev_l", "_prev_r", "v", "v_left",
+                 "v_right", "x", "_theta0", "_started", "_enc0")
+
+    def __init__(self, r: float = 0.19, enc_cpr: int = 4096, dt: float = 0.005,
+                 window: int = 10) -> None:
+        self.r, self.enc_cpr, self.dt = float(r), int(enc_cpr), float(dt)
+        self.win = SlidingWindow(window)
+        self._k = 2.0 * math.pi / self.enc_cpr / self.dt  # counts per tick -> rad/s
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history; the next update sets the encoder reference."""
+        self.win.reset()
+        self._prev_l = self._prev_r = 0
+        self.v = self.v_left = self.v_right = 0.0
+        self.x = 0.0
+        self._theta0 = 0.0
+        self._enc0 = 0
+        self._started = False
+
+    def update(self, enc_left: int, enc_right: int, omega: float, theta: float) -> float:
+        """Return the filtered speed (m/s).
+
+        Parameters
+        ----------
+        enc_left, enc_right : int
+            Encoder counts (wheel angle relative to the body).
+        omega : float
+            Estimated pitch rate, rad/s.
+        theta : float
+            Estimated pitch, rad (for the travelled distance only).
+        """
+        if not self._started:
+            self._prev_l, self._prev_r = enc_left, enc_right
+            self._theta0 = theta
+            self._started = True
+            self._enc0 = enc_left + enc_right
+        k = self._k
+        rr = self.r
+        wl = (enc_left - self._prev_l) * k + omega
+        wr = (enc_right - self._prev_r) * k + omega
+        self._prev_l, self._prev_r = enc_left, enc_right
+        self.v_left = rr * wl
+        self.v_right = rr * wr
+        self.v = self.win.push(0.5 * (self.v_left + self.v_right))
+        # wheel absolute angle = relative angle + pitch
+        self.x = rr * ((enc_left + enc_right - self._enc0) * (math.pi / self.enc_cpr)
+                       + theta - self._theta0)
+        return self.v
+
+
+_CAP = 30.0
+
+
+def _cosh_term_limit(k: float, w: float, limit: float) -> float:
+    """Largest ``e >= 0`` with ``k e cosh(w e) <= limit`` (bisection; k, limit > 0)."""
+    if k <= 0.0:
+        return math.inf
+    hi = limit / k  # k e cosh(w e) >= k e, so the root is below limit / k
+    lo = 0.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if k * mid * math.cosh(w * mid) > limit:
+            hi = mid
+        else:
+            lo = mid
+    return lo
+
+
+class SpeedLoop:
+    """The cosh speed loop; with all ``w_i = 0`` it is a linear PID (the PID baseline's PI).
+
+    Parameters
+    ----------
+    k0, k1, k2 : float
+        Gains on the velocity error (rad per m/s), its integral (rad per m) and its
+        difference (rad per m/s).
+    w0, w1, w2 : float
+        cosh scale factors (s/m, 1/m, s/m); 0 makes the term linear.
+    out_max : float
+        Saturation of the output (target pitch), rad.
+    integral_limit : float
+        Maximum magnitude of the integral term's contribution, rad.
+    dt : float
+        Sampling period, s.
+
+    Attributes
+    ----------
+    u_i : float
+        The integral term's contribution ``gain · k1 e1 cosh(w1 e1)`` to the output of the
+        last step, rad (``u_I`` of eq. 29).
+    u : float
+        Last output (saturated), rad.
+    """
+
+    __slots__ = ("k0", "k1", "k2", "w0", "w1", "w2", "out_max", "integral_limit", "dt",
+                 "e1_max", "e1", "e0_prev", "u_i", "u", "u_raw")
+
+    def __init__(self, k0: float, k1: float, k2: float = 0.0, w0: float = 0.0,
+                 w1: float = 0.0, w2: float = 0.0, out_max: float = 0.15,
+                 integral_limit: float | None = None, dt: float = 0.005) -> None:
+        self.k0, self.k1, self.k2 = float(k0), float(k1), float(k2)
+        self.w0, self.w1, self.w2 = float(w0), float(w1), float(w2)
+        self.out_max = float(out_max)
+        self.integral_limit = (self.out_max / 3.0 if integral_limit is None
+                               else float(integral_limit))
+        self.dt = float(dt)
+        self.e1_max = _cosh_term_limit(abs(self.k1), self.w1, self.integral_limit)
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the integral and the difference memory."""
+        self.e1 = 0.0
+        self.e0_prev = 0.0
+        self.u_i = 0.0
+        self.u = 0.0
+        self.u_raw = 0.0
+
+    def hold(self, v_target: float, v_hat: float) -> None:
+        """Track the error without acting (robot resting): integral held at its start."""
+        self.e0_prev = v_target - v_hat
+
+    def step(self, v_target: float, v_hat: float, gain: float = 1.0) -> float:
+        """Return the target pitch (rad) for the target and estimated speeds (m/s).
+
+        ``gain`` (the adaptive regulator's ``k_v``, eq. 26) scales the whole law.
+        """
+        e0 = v_target - v_hat
+        e1 = self.e1 + e0 * self.dt
+        em = self.e1_max
+        if e1 > em:
+            e1 = em
+        elif e1 < -em:
+            e1 = -em
+        self.e1 = e1
+        e2 = e0 - self.e0_prev
+        self.e0_prev = e0
+        ui = self.k1 * e1 * math.cosh(self.w1 * e1)
+        self.u_i = gain * ui
+        # cosh arguments capped: the law saturates long before, and cosh(>710) overflows
+        a0 = self.w0 * e0
+        a2 = self.w2 * e2
+        a0 = _CAP if a0 > _CAP else (-_CAP if a0 < -_CAP else a0)
+        a2 = _CAP if a2 > _CAP else (-_CAP if a2 < -_CAP else a2)
+        u = gain * (self.k0 * e0 * math.cosh(a0) + ui + self.k2 * e2 * math.cosh(a2))
+        self.u_raw = u
+        om = self.out_max
+        self.u = om if u > om else (-om if u < -om else u)
+        return self.u
