@@ -152,20 +152,13 @@ class PyPlant:
 
 
 def fmu_plant(**parameters: float) -> FmuPlant:
-    """The real plant FMU with ``parameters`` set; skips the test if it cannot be built."""
-    import pytest
-
-    if not fmu_available():
-        pytest.skip("scorpio.fmu.build is not available: no plant FMU")
-    try:
-        return FmuPlant(parameters)
-    except Exception as exc:  # build/compile problems are the FMU's, reported as a skip
-        pytest.skip(f"plant FMU unavailable: {exc}")
+    """The real plant FMU with ``parameters`` set (a build failure fails the test)."""
+    return FmuPlant(parameters)
 
 
 def simulate(controller, t_end: float, events: ScenarioEvents | None = None,
              **parameters: float) -> dict:
-    """Run ``controller`` against the real FMU (skipping when there is none)."""
+    """Run ``controller`` against the real FMU."""
     plant = fmu_plant(**parameters)
     try:
         return run(controller, plant, t_end, events)
@@ -181,15 +174,9 @@ def synthetic_measurement(t: float = 0.0, theta: float = 0.0, gyro: float = 0.0,
 
 
 def run_scenario(scenario: str, controller, seed: int = 0) -> dict:
-    """Run a shipped scenario file through the pipeline's runner (skip if absent)."""
-    import pytest
+    """Run a shipped scenario file through the pipeline's runner."""
+    from scorpio.pipeline.runner import simulate as pipeline_simulate
 
-    try:
-        from scorpio.pipeline.runner import simulate as pipeline_simulate
-    except ImportError:
-        pytest.skip("scorpio.pipeline.runner is not available")
-    if not fmu_available():
-        pytest.skip("scorpio.fmu.build is not available: no plant FMU")
     res = pipeline_simulate(scenario, controller, seed=seed, logs="none", compute=False)
     ts = res.timeseries
     return {c: ts[c].to_numpy() for c in ts.columns}

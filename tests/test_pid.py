@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from closed_loop import ScenarioEvents, fmu_available, run_scenario, simulate, synthetic_measurement
+from closed_loop import ScenarioEvents, run_scenario, simulate, synthetic_measurement
 
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command
@@ -77,7 +77,5 @@ def test_tuning_cost_and_fall_penalty():
     assert scenario_cost(ok, 1.0, 0.005) == pytest.approx(0.01)
     fell = dict(ok, fallen=t >= 0.5)
     assert scenario_cost(fell, 1.0, 0.005) == pytest.approx(0.01 + FALL_PENALTY + 50.0)
-    if not fmu_available():
-        pytest.skip("no FMU")
     cost, parts = evaluate("pid")
     assert np.isfinite(cost) and cost < FALL_PENALTY and len(parts) == 2

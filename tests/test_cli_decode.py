@@ -1,0 +1,82 @@
+"""``scorpio decode LOG --dbc FILE --out DIR``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from test_io_common import make_messages, write_can
+
+from scorpio.pipeline.cli import main
+from scorpio.pipeline.decode import load_dbc
+
+REAL = Path("/work/shared/data/real")
+
+
+def _run(argv: list[str]) -> int:
+    try:
+        main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
+def test_decode_real_mf4(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "out"
+    code = _run(["decode", str(REAL / "gnss_imu.MF4"), "--dbc", str(REAL / "gnss.dbc"),
+                 "--out", str(out), "--chunk-frames", "1000"])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "5588 frames" in text and "9 messages" in text and "512 frames of 3 unknown" in text
+    files = sorted(p.name for p in out.iterdir())
+    assert "gnss_imu_0x9.parquet" in files and len(files) == 9  # no temporary names left
+    imu = pd.read_parquet(out / "gnss_imu_0x9.parquet")
+    assert len(imu) == 4724 and imu.columns[0] == "timestamp_ns"
+    assert imu["timestamp_ns"].is_monotonic_increasing
+    db = load_dbc(REAL / "gnss.dbc")
+    msg = db.get_message_by_frame_id(9)
+    assert list(imu.columns[1:]) == [s.name for s in msg.signals]
+    schema = pq.read_schema(out / "gnss_imu_0x9.parquet")
+    assert schema.field("AccelerationX").metadata[b"unit"] == b"m/s^2"
+    assert schema.metadata[b"frame_id"] == b"0x9"
+
+
+def test_decode_partial_log_exits_3(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    dbc = tmp_path / "t.dbc"
+    dbc.write_text('VERSION ""\nBS_:\nBU_: A\nBO_ 291 M: 2 A\n SG_ s : 0|16@1+ (1,0) [0|0] "" A\n')
+    msgs = [m for m in make_messages(8000, seed=2)]
+    for m in msgs:
+        m.arbitration_id, m.is_extended_id, m.dlc, m.data = 291, False, 2, bytearray(m.data[:2]
+                                                                                   .ljust(2, b"\0"))
+    log = write_can(tmp_path / "x.blf", msgs)
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
+    out = tmp_path / "out"
+    code = _run(["decode", str(cut), "--dbc", str(dbc), "--out", str(out)])
+    assert code == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "damaged log" in err
+    df = pd.read_parquet(out / "M.parquet")
+    assert 0 < len(df) < 8000
+    want = np.array([int.from_bytes(bytes(m.data), "little") for m in msgs[: len(df)]])
+    assert (df["s"].to_numpy() == want).all()
+
+
+def test_decode_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    bad = tmp_path / "x.xyz"
+    bad.write_text("hello")
+    assert _run(["decode", str(bad), "--dbc", str(REAL / "gnss.dbc"), "--out",
+                 str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "unknown log suffix" in err
+    empty = tmp_path / "e.blf"
+    empty.write_bytes(b"")
+    assert _run(["decode", str(empty), "--dbc", str(REAL / "gnss.dbc"), "--out",
+                 str(tmp_path)]) == 2
+    assert "empty file" in capsys.readouterr().err
+    assert _run(["decode", str(REAL / "gnss_imu.MF4"), "--dbc", str(tmp_path / "no.dbc"),
+                 "--out", str(tmp_path)]) == 2
+    assert "DBC file not found" in capsys.readouterr().err
