@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_data import REAL
 
 from scorpio.pipeline.align import align, channel_timing, check_alive
 from scorpio.pipeline.signal_map import load_channels
 
-REAL = Path("/work/shared/data/real")
 MAPS = Path(__file__).resolve().parents[1] / "data" / "signal_maps"
 MS = 1_000_000
 

@@ -8,12 +8,11 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from shared_data import REAL
 from test_io_common import make_messages, write_can
 
 from scorpio.pipeline.cli import main
 from scorpio.pipeline.decode import load_dbc
-
-REAL = Path("/work/shared/data/real")
 
 
 def _run(argv: list[str]) -> int:

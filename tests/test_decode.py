@@ -7,12 +7,12 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
+from shared_data import REAL
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline.decode import Decoder, decode_all, load_dbc
 from scorpio.pipeline.io import CanChunk, read_all
 
-REAL = Path("/work/shared/data/real")
 DATA = Path(__file__).resolve().parents[1] / "data"
 
 TEST_DBC = """VERSION ""

@@ -9,13 +9,12 @@ import can
 import numpy as np
 import pandas as pd
 import pytest
+from shared_data import REAL
 from test_io_common import CAN_WRITERS, TS_TOLERANCE_NS, frames_of, make_messages, write_can
 
 from scorpio.pipeline.io import CanChunk, open_log, read_all
 
-REAL_MF4 = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "gnss_imu.MF4"
-if not REAL_MF4.exists():  # the repository may be checked out elsewhere
-    REAL_MF4 = Path("/work/shared/data/real/gnss_imu.MF4")
+REAL_MF4 = REAL / "gnss_imu.MF4"
 
 
 def _check_same(chunk: CanChunk, msgs: list[can.Message], tol_ns: int) -> None:

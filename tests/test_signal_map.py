@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from shared_data import REAL
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline.decode import load_dbc
 from scorpio.pipeline.signal_map import load_channels, load_signal_map, unwrap
 
-REAL = Path("/work/shared/data/real")
 MAPS = Path(__file__).resolve().parents[1] / "data" / "signal_maps"
 DATA = MAPS.parent
 
