@@ -81,7 +81,7 @@ def test_every_can_frame_decodes_and_imu_matches_within_resolution(run):
 def test_ctrl_c_during_simulate_leaves_valid_flagged_logs(tmp_path):
     out = tmp_path / "long"
     p = subprocess.Popen([sys.executable, "-m", "scorpio.pipeline", "simulate", "stand",
-                          "--set", "duration=600", "--out", str(out)],
+                          "--set", "duration=3600", "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)
     p.send_signal(signal.SIGINT)
