@@ -170,8 +170,8 @@ class PlantFMU:
             get_i, get_b, set_b = fn["fmi2GetInteger"], fn["fmi2GetBoolean"], fn["fmi2SetBoolean"]
             do = fn["fmi2DoStep"]
             self._get = lambda: (get_r(c, self._out_vr, nout, self._out_val)
-                                 | get_i(c, self._int_vr, nint, self._int_val)
-                                 | get_b(c, self._bool_vr, 1, self._bool_val))
+                                 | get_i(c, self._int_vr, nint, self._int_val))
+            self._get_b = lambda: get_b(c, self._bool_vr, 1, self._bool_val)
             self._set = lambda: set_r(c, self._in_vr, nin, self._in_val)
             self._set_b = lambda: set_b(c, self._support_vr, 1, self._support_val)
             self._support_val = (ctypes.c_int * 1)()
@@ -185,8 +185,8 @@ class PlantFMU:
             last = ctypes.c_double()
             ref = ctypes.byref
             self._get = lambda: (get_r(c, self._out_vr, nout, self._out_val, nout)
-                                 | get_i(c, self._int_vr, nint, self._int_val, nint)
-                                 | get_b(c, self._bool_vr, 1, self._bool_val, 1))
+                                 | get_i(c, self._int_vr, nint, self._int_val, nint))
+            self._get_b = lambda: get_b(c, self._bool_vr, 1, self._bool_val, 1)
             self._set = lambda: set_r(c, self._in_vr, nin, self._in_val, nin)
             self._support_val = (ctypes.c_bool * 1)()
             self._set_b = lambda: set_b(c, self._support_vr, 1, self._support_val, 1)
@@ -194,7 +194,7 @@ class PlantFMU:
 
     # -- the step loop ----------------------------------------------------------------
     def read(self) -> None:
-        """Read the outputs into :attr:`outputs`, :attr:`enc` and :attr:`fallen`."""
+        """Read the Real and Integer outputs into :attr:`outputs` and :attr:`enc`."""
         if self._get() > 1:
             self._fail("get outputs")
 
@@ -204,6 +204,9 @@ class PlantFMU:
 
     @property
     def fallen(self) -> bool:
+        """The FMU's ``fallen`` output, read now (one FMI call)."""
+        if self._get_b() > 1:
+            self._fail("get fallen")
         return bool(self._bool_val[0])
 
     def set_support(self, value: bool) -> None:

@@ -30,6 +30,7 @@ import pandas as pd
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Controller, Measurement
 from scorpio.errors import ConfigError, FMUError
+from scorpio.fmu.variables import default_parameters
 from scorpio.pipeline import scenario as scenario_mod
 from scorpio.pipeline.plant import REAL_OUTPUTS, PlantFMU
 
@@ -285,6 +286,12 @@ def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
     out_idx = {name: j for j, name in enumerate(REAL_OUTPUTS)}
     ia, iz = out_idx["acc_x"], out_idx["acc_z"]
     igy, igz, ih = out_idx["gyro_y"], out_idx["gyro_z"], out_idx["heading"]
+    ith = out_idx["theta"]
+    # The FMU sets `fallen` exactly when |theta| reaches theta_fall (and then clamps theta
+    # there), so its Boolean output is only read once the truth pitch is that close:
+    # one FMI call fewer per step. The margin covers the clamp's rounding.
+    fall_check = plant_parameters(sc, 0).get("theta_fall", default_parameters()["theta_fall"])
+    fall_check *= 1.0 - 1e-9
     # Values are read from and written to the plant's ctypes arrays: indexing them gives
     # Python floats, whose arithmetic in the controller is several times faster than
     # that of numpy scalars; the numpy view is only used to record the row.
@@ -322,7 +329,7 @@ def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
             # times faster than that of numpy scalars.
             queue.append(Measurement(k * dt, out_c[ia], out_c[iz], out_c[igy], out_c[igz],
                                      enc_c[0], enc_c[1], out_c[ih]))
-            if plant.fallen:
+            if abs(out_c[ith]) >= fall_check and plant.fallen:
                 rec.fallen[k] = True
                 rec.rows = k + 1
                 return "complete", None

@@ -124,6 +124,12 @@ def test_a_fall_ends_the_run_as_an_outcome():
     assert r.status == "complete" and r.fell
     assert 2.0 < r.t_fall < 5.0
     assert r.timeseries["fallen"].iloc[-1] and len(r.timeseries) < r.meta["steps_planned"]
+    assert abs(r.timeseries["theta"].iloc[-1]) == pytest.approx(0.6)
+    # the fall is detected at the FMU's own contact angle, whatever it is set to
+    r = simulate("push_150N", Off(), overrides={"plant.theta_fall": 0.3}, compute=False)
+    assert r.fell and r.timeseries["fallen"].sum() == 1
+    assert abs(r.timeseries["theta"].iloc[-1]) == pytest.approx(0.3)
+    assert (r.timeseries["theta"].abs().iloc[:-1] < 0.3).all()
 
 
 class Boom(Controller):
