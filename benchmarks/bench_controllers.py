@@ -4,8 +4,8 @@ Usage::
 
     .venv/bin/python benchmarks/bench_controllers.py [--steps 2000] [--repeat 15] [--out FILE]
 
-A balanced closed-loop run of the ANC on the plant FMU (with a push, so every block is
-active) is recorded first. Then, in the same process:
+A balanced closed-loop run of the ANC on the plant FMU (``push_150N`` through the
+project's runner, so every block is active) is recorded first. Then, in the same process:
 
 - **FMU step**: the recorded currents are replayed into a fresh FMU instance, timing
   ``setReal(i_ref_left, i_ref_right) + doStep(5 ms) + getReal(sensor outputs)``;
@@ -29,42 +29,35 @@ from pathlib import Path
 
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Measurement
-from scorpio.controllers.cosim import SENSORS, FmuPlant, ScenarioEvents
+from scorpio.fmu.build import fmu_path
+from scorpio.fmu.variables import variables_by_name
+from scorpio.pipeline.plant import PlantFMU
+from scorpio.pipeline.runner import simulate
+
+SENSORS = ("acc_x", "acc_z", "gyro_y", "gyro_z", "heading")
 
 
 def record(n: int) -> tuple[list[Measurement], list[tuple[float, float]], list[float]]:
-    """Closed-loop ANC run on the FMU: measurements, currents, pushes per tick."""
-    ctl = make_controller("anc")
-    plant = FmuPlant({"seed": 0})
-    ev = ScenarioEvents(pushes=[(1.0, 150.0, 0.3)])
-    meas, acts, pushes = [], [], []
-    cmd = Command()
-    try:
-        for k in range(n):
-            t = k * ctl.dt
-            F = 150.0 if ev.pushes[0][0] <= t < ev.pushes[0][0] + ev.pushes[0][2] else 0.0
-            plant.set("F_push", F)
-            re, en = plant.sensors()
-            m = Measurement(t, re[0], re[1], re[2], re[3], en[0], en[1], re[4])
-            a = ctl.step(m, cmd)
-            plant.set("i_ref_left", a.i_left)
-            plant.set("i_ref_right", a.i_right)
-            plant.do_step(ctl.dt)
-            meas.append(m)
-            acts.append((a.i_left, a.i_right))
-            pushes.append(F)
-    finally:
-        plant.close()
-    return meas, acts, pushes
+    """Closed-loop ANC run of ``push_150N`` (push at 2 s) through the project's runner:
+    the measurements the controller saw, its currents and the push force, per tick."""
+    res = simulate("push_150N", "anc", seed=0, overrides={"duration": n * 0.005},
+                   logs="none", compute=False)
+    ts = res.timeseries
+    meas = [Measurement(float(r.t), float(r.acc_x), float(r.acc_z), float(r.gyro_y),
+                        float(r.gyro_z), int(r.enc_left), int(r.enc_right), float(r.heading))
+            for r in ts.itertuples()]
+    acts = list(zip(ts["i_ref_left"].tolist(), ts["i_ref_right"].tolist(), strict=True))
+    return meas, acts, ts["F_push"].tolist()
 
 
 def time_fmu_once(acts: list[tuple[float, float]], pushes: list[float]) -> float:
-    """Seconds per ``setReal + doStep + getReal`` over one replay of the recorded run."""
-    plant = FmuPlant({"seed": 0})
+    """Seconds per fmpy ``setReal + doStep + getReal`` over one replay of the recorded run
+    (fmpy's own per-call methods, as a user of fmpy would step the FMU)."""
+    table = variables_by_name()
+    plant = PlantFMU(fmu_path(2), {"seed": 0}, 0.005)
     fmu = plant.fmu
-    # one setReal call for all three inputs the loop drives
-    vr_in = [plant.vr["i_ref_left"], plant.vr["i_ref_right"], plant.vr["F_push"]]
-    vr_out = [plant.vr[n] for n in SENSORS]
+    vr_in = [table[n].vr for n in ("i_ref_left", "i_ref_right", "F_push")]
+    vr_out = [table[n].vr for n in SENSORS]
     setReal, doStep, getReal = fmu.setReal, fmu.doStep, fmu.getReal
     dt = 0.005
     t = 0.0

@@ -5,15 +5,15 @@ prints the best parameters (as dotted overrides and a TOML fragment) and their c
 
 Procedure (the same for every controller, so no baseline is favoured or crippled):
 
-1. Scenarios (unloaded, sensor noise on, seed 0), the project's shipped scenario files
-   run by ``scorpio.pipeline.runner.simulate``: ``mode_switch`` (resting on the tracks
-   at 0.1 rad, released at 1 s, 10 s) and ``push_150N`` (150 N half-sine push for 0.3 s
-   at 0.8 m, at 2 s, 10 s). Without the pipeline the same two experiments run on this
-   module's own loop (:data:`SCENARIOS`: release at 0.5 s of 6 s; rectangular push at
-   1 s of 8 s).
+1. Scenarios (unloaded, sensor noise on, seed 0): the project's shipped scenario files
+   :data:`SCENARIO_FILES`, run on the real plant FMU by ``scorpio.pipeline.runner.simulate``:
+   ``mode_switch`` (resting on the tracks at 0.1 rad, released at 1 s, 10 s) and
+   ``push_150N`` (150 N half-sine push for 0.3 s at 0.8 m, at 2 s, 10 s).
 2. Cost per scenario: ``∫|θ - θ_eq| dt + W_X ∫|x - x_0| dt + W_I ∫ (|i_L|+|i_R|)/2 dt``
    with ``W_X = 0.1 rad/m`` and ``W_I = 0.002 rad/A``, plus ``FALL_PENALTY + 100 (T -
-   t_fall)`` if the robot falls. The total is the sum over both scenarios.
+   t_fall)`` if the robot falls (``T`` the scenario's duration); a run that fails (the
+   controller raises, the FMU errors) or asks for a non-finite current costs infinity.
+   The total is the sum over both scenarios.
 3. Search in log-space over the bounded box of :data:`SPACES`: ``n_random`` random points
    (seeded), then a coordinate search from the best one (factors 1.5, 1.25, 1.1: each
    parameter multiplied and divided in turn, kept when the cost drops).
@@ -36,24 +36,18 @@ from typing import Any
 import numpy as np
 
 from scorpio.controllers import make_controller
-from scorpio.controllers.cosim import FmuPlant, ScenarioEvents, run
 from scorpio.controllers.eso import bandwidth_gains
 from scorpio.controllers.fal import fal_slope0
 from scorpio.controllers.params import load_params
 from scorpio.errors import ConfigError
+from scorpio.pipeline.runner import RunResult, simulate
 
 W_X = 0.1
 W_I = 0.002
 FALL_PENALTY = 1000.0
 
-#: Scenario files run through the pipeline's runner.
+#: Shipped scenarios the cost is summed over (run with seed 0).
 SCENARIO_FILES: tuple[str, ...] = ("mode_switch", "push_150N")
-
-#: Fallback scenarios for the module's own loop: (name, FMU parameters, events, s).
-SCENARIOS: tuple[tuple[str, dict[str, Any], ScenarioEvents, float], ...] = (
-    ("release", {"theta0": 0.1, "seed": 0}, ScenarioEvents(t_release=0.5), 6.0),
-    ("push", {"seed": 0}, ScenarioEvents(pushes=[(1.0, 150.0, 0.3)]), 8.0),
-)
 
 #: Search boxes (dotted key: (low, high)), log-uniform.
 SPACES: dict[str, dict[str, tuple[float, float]]] = {
@@ -107,50 +101,34 @@ def scenario_cost(res: Mapping[str, np.ndarray], t_end: float, dt: float) -> flo
     return float(c)
 
 
-def _runner():
-    try:
-        from scorpio.pipeline.runner import simulate
-    except ImportError:
-        return None
-    return simulate
+def run_cost(res: RunResult) -> float:
+    """Cost of one runner result: :func:`scenario_cost`, or infinity for a failed run."""
+    ts = res.timeseries
+    refs = ts[["i_ref_left", "i_ref_right"]].to_numpy()
+    if res.status != "complete" or not np.isfinite(refs).all():
+        return math.inf
+    dt = res.meta["scenario"]["dt"]
+    arr = {k: ts[k].to_numpy() for k in ("t", "theta", "theta_eq", "x", "i_left",
+                                          "i_right", "fallen")}
+    return scenario_cost(arr, res.meta["steps_planned"] * dt, dt)
 
 
 def evaluate(name: str, overrides: Mapping[str, Any] | None = None,
-             scenarios: tuple | None = None) -> tuple[float, dict[str, float]]:
-    """Total cost of controller ``name`` with ``overrides`` over the tuning scenarios.
+             scenarios: tuple = SCENARIO_FILES) -> tuple[float, dict[str, float]]:
+    """Total cost of controller ``name`` with ``overrides`` over ``scenarios``.
 
-    Uses the pipeline's runner on :data:`SCENARIO_FILES` when it is installed and
-    ``scenarios`` is not given, else this module's loop on ``scenarios`` (default
-    :data:`SCENARIOS`).
+    ``scenarios`` are anything ``scorpio.pipeline.runner.simulate`` takes (shipped names,
+    files, scenario dicts, resolved scenarios); each runs with seed 0. Returns the total
+    and the cost per scenario name.
     """
     try:
         ctl = make_controller(name, dict(overrides or {}))
     except ConfigError:
         return math.inf, {}
     parts = {}
-    simulate = _runner() if scenarios is None else None
-    if simulate is not None:
-        for sname in SCENARIO_FILES:
-            try:
-                res = simulate(sname, ctl, seed=0, logs="none", compute=False)
-            except (ValueError, OverflowError, ZeroDivisionError):
-                parts[sname] = math.inf
-                continue
-            ts = res.timeseries
-            arr = {k: ts[k].to_numpy() for k in ("t", "theta", "theta_eq", "x", "i_left",
-                                                  "i_right", "fallen")}
-            parts[sname] = scenario_cost(arr, float(arr["t"][-1]) + ctl.dt, ctl.dt)
-        return sum(parts.values()), parts
-    for sname, fmu_params, ev, t_end in scenarios or SCENARIOS:
-        plant = FmuPlant(fmu_params)
-        try:
-            res = run(ctl, plant, t_end, ev)
-        except (ValueError, OverflowError, ZeroDivisionError):
-            parts[sname] = math.inf
-            continue
-        finally:
-            plant.close()
-        parts[sname] = scenario_cost(res, t_end, ctl.dt)
+    for sc in scenarios:
+        res = simulate(sc, ctl, seed=0, logs="none", compute=False)
+        parts[res.meta["scenario_name"]] = run_cost(res)
     return sum(parts.values()), parts
 
 

@@ -4,7 +4,15 @@ import math
 
 import numpy as np
 import pytest
-from closed_loop import ScenarioEvents, run_scenario, simulate, synthetic_measurement
+from closed_loop import (
+    RELEASE,
+    SHIPPED_UNLOADED,
+    check_balances,
+    check_settles_on_shipped,
+    check_survives_push_and_release,
+    run,
+    synthetic_measurement,
+)
 
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Controller
@@ -78,47 +86,36 @@ def test_saturation_at_i_max():
 
 @pytest.mark.parametrize("ablation", sorted(ABLATIONS))
 def test_closed_loop_ablations_balance(ablation):
-    c = make_controller("anc", ABLATIONS[ablation])
-    r = simulate(c, 5.0, None, theta0=0.05, seed=1)
-    assert not r["fallen"].any()
-    tail = r["t"] > 3.0
-    assert np.max(np.abs(r["theta"][tail])) < 0.03
+    r = check_balances(make_controller("anc", ABLATIONS[ablation]))
     assert np.max(np.abs(r["x"])) < 1.0
 
 
 @pytest.mark.parametrize("ablation", sorted(ABLATIONS))
 def test_closed_loop_ablations_release(ablation):
     c = make_controller("anc", ABLATIONS[ablation])
-    r = simulate(c, 5.0, ScenarioEvents(t_release=0.5), theta0=0.1, seed=2)
+    r = run({**RELEASE, "duration": 5.0}, c, seed=2)
     assert not r["fallen"].any()
     assert abs(r["theta"][-1]) < 0.05
 
 
 def test_tuned_anc_survives_push_and_release():
-    c = make_controller("anc")
-    r = simulate(c, 8.0, ScenarioEvents(pushes=[(1.0, 150.0, 0.3)]), seed=3)
-    assert not r["fallen"].any()
-    assert np.max(np.abs(r["theta"][r["t"] > 6.0])) < 0.03
-    assert np.max(np.abs(r["i_ref_left"])) <= 40.0 + 1e-9
-    r = simulate(c, 6.0, ScenarioEvents(t_release=0.5), theta0=0.1, seed=4)
-    assert not r["fallen"].any()
-    assert math.isfinite(r["ctl_z3"][-1])
+    push, release = check_survives_push_and_release(make_controller("anc"))
+    assert np.max(np.abs(push["theta"][push["t"] > 6.0])) < 0.03
+    assert np.max(np.abs(push["i_ref_left"])) <= 40.0 + 1e-9
+    assert math.isfinite(release["ctl_z3"][-1])
 
 
 def test_cog_compensator_learns_payload_on_fmu():
     # one 5 kg weight at 0.3 m forward: theta_o moves towards the new balance pitch
     c = make_controller("anc")
-    ev = ScenarioEvents(payloads=[(1.0, 5.0, 0.3, 0.3)])
-    r = simulate(c, 20.0, ev, seed=5)
+    r = run({"description": "one 5 kg weight at 1 s", "duration": 20.0,
+             "payload": [{"t": 1.0, "mass": 5.0, "x": 0.3, "z": 0.3}]}, c, seed=5)
     assert not r["fallen"].any()
     theta_eq = r["theta_eq"][-1]
     assert theta_eq < -0.03
     assert abs(r["ctl_theta_o"][-1] - theta_eq) < 0.5 * abs(theta_eq)
 
 
-@pytest.mark.parametrize("scenario", ["mode_switch", "push_150N"])
+@pytest.mark.parametrize("scenario", SHIPPED_UNLOADED)
 def test_shipped_unloaded_scenarios_through_runner(scenario):
-    r = run_scenario(scenario, make_controller("anc"), seed=1)
-    assert not r["fallen"].any()
-    assert np.max(np.abs(r["theta"][r["t"] > r["t"][-1] - 2.0])) < 0.03
-    assert np.max(np.abs(r["x"])) < 1.0
+    check_settles_on_shipped(scenario, make_controller("anc"))

@@ -2,7 +2,13 @@
 
 import numpy as np
 import pytest
-from closed_loop import ScenarioEvents, run_scenario, simulate, synthetic_measurement
+from closed_loop import (
+    SHIPPED_UNLOADED,
+    check_balances,
+    check_settles_on_shipped,
+    check_survives_push_and_release,
+    synthetic_measurement,
+)
 
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command
@@ -47,25 +53,16 @@ def test_resting_zero_output_and_held_integral():
 
 
 def test_closed_loop_balances_from_small_pitch():
-    r = simulate(make_controller("pid"), 5.0, None, theta0=0.05, seed=1)
-    assert not r["fallen"].any()
-    assert np.max(np.abs(r["theta"][r["t"] > 3.0])) < 0.03
+    check_balances(make_controller("pid"))
 
 
 def test_tuned_pid_survives_unloaded_scenarios():
-    c = make_controller("pid")
-    r = simulate(c, 8.0, ScenarioEvents(pushes=[(1.0, 150.0, 0.3)]), seed=3)
-    assert not r["fallen"].any()
-    r = simulate(c, 6.0, ScenarioEvents(t_release=0.5), theta0=0.1, seed=4)
-    assert not r["fallen"].any()
+    check_survives_push_and_release(make_controller("pid"))
 
 
-@pytest.mark.parametrize("scenario", ["mode_switch", "push_150N"])
+@pytest.mark.parametrize("scenario", SHIPPED_UNLOADED)
 def test_shipped_unloaded_scenarios_through_runner(scenario):
-    r = run_scenario(scenario, make_controller("pid"), seed=1)
-    assert not r["fallen"].any()
-    assert np.max(np.abs(r["theta"][r["t"] > r["t"][-1] - 2.0])) < 0.03
-    assert np.max(np.abs(r["x"])) < 1.0
+    check_settles_on_shipped(scenario, make_controller("pid"))
 
 
 def test_tuning_cost_and_fall_penalty():
