@@ -1,7 +1,6 @@
-"""``scorpio decode``: decode every DBC message of a CAN log into Parquet files.
-
-(``scorpio reanalyze`` is added here by the reanalysis work, on top of
-:func:`scorpio.pipeline.signal_map.load_channels` and :func:`scorpio.pipeline.align.align`.)
+"""``scorpio decode`` (every DBC message of a CAN log into Parquet files) and
+``scorpio reanalyze`` (offline attitude filter, CoG identification and batch balance
+offset of logs, :mod:`scorpio.pipeline.reanalysis`).
 """
 
 from __future__ import annotations
@@ -112,7 +111,8 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``scorpio decode`` to the ``scorpio`` app."""
+    """Add ``scorpio decode`` and ``scorpio reanalyze`` to the ``scorpio`` app."""
+    register_reanalyze(app)
 
     @app.command("decode")
     def decode_cmd(
@@ -150,3 +150,119 @@ def register(app: typer.Typer) -> None:
             raise PartialLogError(
                 f"{log}: damaged log, read {rd['frames_read']} frames up to {rd['broke_at']};"
                 f" what was read is written to {out}", report=summary["read"])
+
+
+def _reanalyze_one(log: Path, out: Path, dbc: Path | None, signal_map: Path | None,
+                   overrides: list[str], show: bool) -> dict[str, Any]:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from scorpio.pipeline.reanalysis import reanalyze, write_outputs
+
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   transient=True, disable=not show)
+    with bar:
+        tasks: dict[str, Any] = {}
+
+        def progress(stage: str, n: int) -> None:
+            if stage not in tasks:
+                label = {"read": f"reading {log.name} (frames)",
+                         "replay": "replaying the controller (ticks)"}.get(stage, stage)
+                tasks[stage] = bar.add_task(label, total=None)
+            bar.advance(tasks[stage], n)
+
+        res = reanalyze(log, dbc=dbc, signal_map=signal_map, overrides=overrides,
+                        progress=progress)
+        write_outputs(res, out)
+    return res.metrics
+
+
+def register_reanalyze(app: typer.Typer) -> None:
+    """Add ``scorpio reanalyze`` to the ``scorpio`` app."""
+
+    @app.command("reanalyze")
+    def reanalyze_cmd(
+        logs: Annotated[list[Path], typer.Argument(
+            help="run directory, timeseries.parquet, log.mcap, a CAN log or a CSV IMU table")],
+        dbc: Annotated[Path | None, typer.Option(
+            "--dbc", help="DBC of a foreign CAN log (default: data/scorpio.dbc)")] = None,
+        signal_map: Annotated[Path | None, typer.Option(
+            "--signal-map", help="signal map TOML (default by suffix, data/signal_maps/)")
+        ] = None,
+        set_: Annotated[list[str] | None, typer.Option(
+            "--set", help="override kf.KEY=VALUE or cog.KEY=VALUE (repeatable)")] = None,
+        out: Annotated[Path | None, typer.Option(
+            "--out", help="output directory (default reanalysis/<log stem>); with several "
+                          "logs, one subdirectory per log")] = None,
+        progress: Annotated[bool | None, typer.Option(
+            "--progress/--no-progress", help="progress bar (default: long logs, terminal)"
+        )] = None,
+    ) -> None:
+        """Re-run the attitude filter and the CoG identification on logs, offline.
+
+        Writes reanalysis.parquet, metrics.json, report.md and figures per log.
+        Exit status 2 on bad input, 3 if a log was damaged (what was read is analysed),
+        130 on Ctrl-C (nothing half-written under the final names).
+        """
+        from scorpio.errors import EXIT_INTERRUPTED, EXIT_PARTIAL, ScorpioError
+
+        worst = 0
+        stems: dict[str, int] = {}
+        for log in logs:
+            stem = log.name if log.is_dir() else log.stem
+            if stem in ("log", "can", "timeseries") and log.parent.name:
+                stem = f"{log.parent.name}_{stem}"
+            stems[stem] = stems.get(stem, 0) + 1
+            if stems[stem] > 1:
+                stem = f"{stem}_{stems[stem]}"
+            if out is None:
+                target = Path("reanalysis") / stem
+            else:
+                target = out if len(logs) == 1 else out / stem
+            size = 0
+            try:
+                size = sum(f.stat().st_size for f in log.iterdir()) if log.is_dir() \
+                    else log.stat().st_size
+            except OSError:
+                pass
+            show = progress if progress is not None else (size >= PROGRESS_MIN_BYTES
+                                                          and sys.stderr.isatty())
+            try:
+                m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
+            except KeyboardInterrupt:
+                print("interrupted", file=sys.stderr)
+                raise typer.Exit(EXIT_INTERRUPTED) from None
+            except ScorpioError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                worst = max(worst, exc.exit_code)
+                continue
+            print(_summary_line(log, target, m))
+            if m.get("partial"):
+                rd = m["read"]
+                print(f"error: {log}: damaged log, read {rd.get('frames_read')} frames up to "
+                      f"{rd.get('broke_at')}; what was read is reanalysed in {target}",
+                      file=sys.stderr)
+                worst = max(worst, EXIT_PARTIAL)
+        if worst:
+            raise typer.Exit(worst)
+
+
+def _summary_line(log: Path, target: Path, m: dict[str, Any]) -> str:
+    import math
+
+    deg = 180.0 / math.pi
+    parts = [f"{log}: {m['choices']['kind']} -> {target}"]
+    on = m.get("theta_off_vs_ctl_theta_hat")
+    if on and on.get("n"):
+        parts.append("theta vs online: " + ("bit-exact" if on["exact"] else
+                                            f"max |diff| {on['max_abs']:.2g} rad"))
+    tr = m.get("theta_off_vs_theta")
+    if tr and tr.get("n"):
+        parts.append(f"vs truth RMS {tr['rms'] * deg:.3g} deg")
+    ref = m.get("theta_off_vs_ref_pitch")
+    if ref and ref.get("n"):
+        parts.append(f"vs device pitch RMS {ref['rms'] * deg:.3g} deg, "
+                     f"max {ref['max_abs'] * deg:.3g} deg")
+    b = m["batch_offset"]["median"]
+    if b == b:
+        parts.append(f"batch offset {b * deg:.3g} deg")
+    return "; ".join(parts)
