@@ -1,5 +1,11 @@
 """``python -m scorpio.pipeline`` runs the ``scorpio`` command line."""
 
-from scorpio.pipeline.cli import main
+import sys
+
+try:
+    from scorpio.pipeline.cli import main
+except KeyboardInterrupt:  # Ctrl-C while the command line is still being imported
+    print("interrupted", file=sys.stderr)
+    sys.exit(130)
 
 main()

@@ -36,7 +36,7 @@ import pandas as pd
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline.batch_spec import BatchSpec, RunSpec, code_version, run_id
-from scorpio.pipeline.rundir import to_jsonable, write_json
+from scorpio.pipeline.rundir import disk_error, to_jsonable, write_json
 
 TIMING_COLUMNS = ("wall_time_s", "worker")
 
@@ -130,6 +130,17 @@ def _row_from_disk(run: RunSpec, rid: str, meta: dict, metrics: dict) -> dict:
     return to_jsonable(row)
 
 
+def _expected_cost(t: Task) -> float:
+    """A run's simulated duration, s (its cost is about proportional to it)."""
+    from scorpio.pipeline import scenario as scenario_mod
+    from scorpio.pipeline.runner import split_overrides
+
+    sc_over, _ = split_overrides(t.run.overrides)
+    if "duration" in sc_over:
+        return float(sc_over["duration"])
+    return float(scenario_mod.load(t.run.scenario).get("duration", 0.0))
+
+
 class _LocalExecutor:
     """Local worker processes with bounded in-flight work and pool restarts."""
 
@@ -139,7 +150,9 @@ class _LocalExecutor:
     def run(self, tasks: list[Task], on_row: Callable[[dict], None]) -> None:
         import multiprocessing as mp
 
-        pending = list(reversed(tasks))
+        # longest runs first (by simulated duration), so the batch does not end with one
+        # worker busy on a long run while the others idle; `pending` pops from its end
+        pending = sorted(tasks, key=_expected_cost)
         tries: dict[str, int] = {}
         ctx = mp.get_context("spawn")  # no fork of a process that may hold threads
         while pending:
@@ -148,7 +161,8 @@ class _LocalExecutor:
             broken = False
             try:
                 while pending or inflight:
-                    while pending and len(inflight) < self.workers:
+                    # two runs per worker in flight: a worker never waits for the parent
+                    while pending and len(inflight) < 2 * self.workers:
                         t = pending.pop()
                         inflight[pool.submit(execute_run, t)] = t
                     done, _ = wait(inflight, return_when=FIRST_COMPLETED)
@@ -213,7 +227,7 @@ class _DaskExecutor:
                     data = Path(t.fmu).read_bytes() if isinstance(t.fmu, str) else t.fmu
                     fmu_bytes[t.fmu_sha256] = client.scatter(data, broadcast=True)
             futures = {}
-            for t in tasks:
+            for t in sorted(tasks, key=_expected_cost, reverse=True):  # longest first
                 remote = Task(t.run, t.run_id, t.run_dir, t.logs, b"", t.fmu_sha256)
                 fut = client.submit(_execute_with_fmu, remote, fmu_bytes[t.fmu_sha256],
                                     key=f"run-{t.run_id}-{t.run.dirname()}", retries=1,
@@ -280,14 +294,35 @@ def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
     return tasks, done, info
 
 
+_LEADING = ("label", "scenario", "controller", "variant", "seed", "run_id", "status", "error",
+            "fell", "t_fall")
+
+
+def _column_order(columns: Iterable[str]) -> list[str]:
+    """A fixed column order (configuration, overrides, outcome, metrics, timings), so the
+    table does not depend on the order in which runs happened to finish."""
+    cols = list(columns)
+    lead = [c for c in _LEADING if c in cols]
+    sets = sorted(c for c in cols if c.startswith("set."))
+    metrics = sorted(c for c in cols if c.startswith("m."))
+    rest = sorted(set(cols) - set(lead) - set(sets) - set(metrics))
+    return lead + sets + metrics + rest
+
+
 def write_results(out: Path, rows: Iterable[dict]) -> pd.DataFrame:
-    """Write ``results.parquet`` atomically, one row per run sorted by label."""
+    """Write ``results.parquet`` atomically, one row per run sorted by label, columns in
+    a fixed order."""
     df = pd.DataFrame(list(rows))
     if len(df):
         df = df.sort_values("label", kind="stable").reset_index(drop=True)
+        df = df[_column_order(df.columns)]
     tmp = out / f".results.parquet.{os.getpid()}"
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, out / "results.parquet")
+    try:
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, out / "results.parquet")
+    except OSError as exc:  # disk full: the previous results.parquet stays as it was
+        tmp.unlink(missing_ok=True)
+        raise disk_error(out / "results.parquet", exc) from None
     return df
 
 
@@ -318,8 +353,13 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     out = Path(out)
     if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
         raise ConfigError("choose one of --workers, --scheduler, --dask-local")
+    t_start = time.perf_counter()
     tasks, rows, info = prepare(spec, out, resume, logs, fmu)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    t_prepared = time.perf_counter()
+    try:
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise disk_error(out / "runs", exc) from None
     write_json(out / "batch.json", info)
     total = len(spec.runs)
     last_write = [time.monotonic()]
@@ -344,9 +384,17 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
         finally:
             write_results(out, rows)
     df = write_results(out, rows)
+    t_executed = time.perf_counter()
     from scorpio.pipeline.batch_report import write_summary
 
-    write_summary(out, df)
+    try:
+        write_summary(out, df)
+    except OSError as exc:
+        raise disk_error(Path(exc.filename) if exc.filename else out, exc) from None
+    # phase timings, for the benchmark (benchmarks/bench_batch.py)
+    df.attrs["timings"] = {"prepare_s": t_prepared - t_start,
+                           "execute_s": t_executed - t_prepared,
+                           "summary_s": time.perf_counter() - t_executed}
     return df
 
 

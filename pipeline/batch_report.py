@@ -69,10 +69,10 @@ def write_summary(out: Path, df: pd.DataFrame) -> pd.DataFrame:
     return table
 
 
-def _save(fig, path: Path) -> None:
+def _save(fig, path: Path, dpi: int = 110) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    fig.savefig(tmp, dpi=dpi)
     os.replace(tmp, path)
 
 
@@ -87,6 +87,9 @@ def _figures(folder: Path, df: pd.DataFrame) -> None:
     d["success"] = (d["status"] == "complete") & (d["fell"] != True)  # noqa: E712
     units = {"peak_pitch_error": "rad", "peak_pitch_rate": "rad/s", "peak_current": "A",
              "max_displacement": "m", "rebound": "m", "settling_time": "s", "energy": "J"}
+    # one figure, a panel per main metric: one matplotlib figure costs ~0.3 s to save,
+    # which would be a noticeable part of a short batch
+    panels = []
     for m in MAIN_METRICS:
         col = f"m.{m}"
         if col not in d:
@@ -94,15 +97,20 @@ def _figures(folder: Path, df: pd.DataFrame) -> None:
         groups = [(g, pd.to_numeric(x[col], errors="coerce").dropna().to_numpy())
                   for g, x in d.groupby("group", sort=True)]
         groups = [(g, v) for g, v in groups if len(v)]
-        if not groups:
-            continue
-        fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(groups)), 4))
-        ax.boxplot([v for _, v in groups], tick_labels=[g for g, _ in groups])
-        ax.set_ylabel(f"{m.replace('_', ' ')} [{units.get(m, '')}]")
-        ax.set_title(f"{m.replace('_', ' ')} per scenario and controller")
-        ax.tick_params(axis="x", labelsize=7)
-        ax.grid(alpha=0.3)
-        _save(fig, folder / f"box_{m}.png")
+        if groups:
+            panels.append((m, groups))
+    if panels:
+        width = min(24, max(6, 0.6 * max(len(g) for _, g in panels)))
+        fig, axes = plt.subplots(len(panels), 1, figsize=(width, 2.2 * len(panels)),
+                                 squeeze=False)
+        for ax, (m, groups) in zip(axes[:, 0], panels, strict=True):
+            ax.boxplot([v for _, v in groups], tick_labels=[g for g, _ in groups])
+            ax.set_ylabel(f"{m.replace('_', ' ')} [{units.get(m, '')}]")
+            ax.tick_params(axis="x", labelsize=7)
+            ax.grid(alpha=0.3)
+        axes[0, 0].set_title("main metrics per scenario and controller (box: quartiles)")
+        fig.tight_layout()
+        _save(fig, folder / "box_metrics.png", dpi=72)
         plt.close(fig)
     for key, label, unit in (("set.push.0.peak", "push force", "N"),
                              ("set.payload.0.mass", "payload", "kg")):
@@ -123,5 +131,6 @@ def _figures(folder: Path, df: pd.DataFrame) -> None:
         ax.legend()
         ax.grid(alpha=0.3)
         ax.set_title(f"success rate against {label}")
+        fig.tight_layout()
         _save(fig, folder / f"success_vs_{label.replace(' ', '_')}.png")
         plt.close(fig)

@@ -36,6 +36,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -115,10 +116,12 @@ def _random_value(spec: Any, where: str) -> tuple[str, float, float]:
                           f"{{normal = [mean, std]}}, got {spec!r}")
     kind, args = next(iter(spec.items()))
     if (not isinstance(args, list) or len(args) != 2
-            or not all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)):
-        raise ConfigError(f"{where}.{kind}: expected two numbers, got {args!r}")
-    if kind == "uniform" and args[0] > args[1]:
-        raise ConfigError(f"{where}.uniform: expected lo <= hi, got {args!r}")
+            or not all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)
+            or not all(math.isfinite(a) for a in args)):
+        raise ConfigError(f"{where}.{kind}: expected two finite numbers, got {args!r}")
+    if kind == "uniform" and (args[0] > args[1] or not math.isfinite(args[1] - args[0])):
+        raise ConfigError(f"{where}.uniform: expected lo <= hi (and hi - lo finite), "
+                          f"got {args!r}")
     if kind == "normal" and args[1] < 0:
         raise ConfigError(f"{where}.normal: expected std >= 0, got {args!r}")
     return kind, float(args[0]), float(args[1])

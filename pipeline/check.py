@@ -122,7 +122,56 @@ def load_baseline(path: Path) -> dict:
         raise CheckError(f"{p}: key 'version': expected {VERSION}, got {data.get('version')!r}")
     if not isinstance(data.get("runs"), dict):
         raise CheckError(f"{p}: key 'runs': expected a table of runs")
+    _check_baseline_keys(p, data)
     return data
+
+
+_BASELINE_KEYS = ("format", "version", "batch", "batch_spec_hash", "code_version", "created",
+                  "runs")
+_METRIC_KEYS = ("value", "direction", "abs_tol", "rel_tol")
+
+
+def _check_baseline_keys(p: Path, data: dict) -> None:
+    """Every key and value of a baseline that :func:`compare` uses (one-line CheckError)."""
+    def unknown(where: str, key: str, allowed: tuple) -> CheckError:
+        return CheckError(f"{p}: unknown key '{where}{key}' (allowed: {', '.join(allowed)})")
+
+    for key in data:
+        if key not in _BASELINE_KEYS:
+            raise unknown("", key, _BASELINE_KEYS)
+    for label, entry in data["runs"].items():
+        where = f"runs.{label}"
+        if not isinstance(entry, dict):
+            raise CheckError(f"{p}: key '{where}': expected a table, got {entry!r}")
+        for key in entry:
+            if key not in ("status", "metrics"):
+                raise unknown(f"{where}.", key, ("metrics", "status"))
+        if not isinstance(entry.get("status"), str):
+            raise CheckError(f"{p}: key '{where}.status': expected a string, "
+                             f"got {entry.get('status')!r}")
+        if not isinstance(entry.get("metrics"), dict):
+            raise CheckError(f"{p}: key '{where}.metrics': expected a table, "
+                             f"got {entry.get('metrics')!r}")
+        for metric, spec in entry["metrics"].items():
+            w = f"{where}.metrics.{metric}"
+            if not isinstance(spec, dict):
+                raise CheckError(f"{p}: key '{w}': expected a table, got {spec!r}")
+            for key in spec:
+                if key not in _METRIC_KEYS:
+                    raise unknown(f"{w}.", key, _METRIC_KEYS)
+            if "value" not in spec:
+                raise CheckError(f"{p}: key '{w}.value': missing")
+            v = spec["value"]
+            if v is not None and not isinstance(v, bool) and not _num(v):
+                raise CheckError(f"{p}: key '{w}.value': expected a finite number, true/false "
+                                 f"or null, got {v!r}")
+            if spec.get("direction", "lower") not in ("lower", "higher", "equal"):
+                raise CheckError(f"{p}: key '{w}.direction': expected 'lower', 'higher' or "
+                                 f"'equal', got {spec.get('direction')!r}")
+            for key in ("abs_tol", "rel_tol"):
+                t = spec.get(key, 0.0)
+                if not _num(t) or t < 0:
+                    raise CheckError(f"{p}: key '{w}.{key}': expected a number >= 0, got {t!r}")
 
 
 def _metric_columns(df: pd.DataFrame) -> list[str]:

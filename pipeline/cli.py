@@ -54,8 +54,8 @@ def main(argv: list[str] | None = None) -> None:
     ``error: ...`` and exit with their documented code. Commands that can be
     interrupted handle Ctrl-C themselves and exit 130.
     """
-    _register_all()
     try:
+        _register_all()
         app(args=argv)
     except ScorpioError as exc:
         print(f"error: {exc}", file=sys.stderr)

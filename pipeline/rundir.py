@@ -40,15 +40,29 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
+def disk_error(path: Path, exc: OSError):
+    """The one-line project error for a file that could not be written (disk full, ...)."""
+    from scorpio.errors import RunFailed
+
+    return RunFailed(f"{path}: cannot write ({exc.strerror or exc})")
+
+
 def write_json(path: Path, obj: Any) -> None:
-    """Write JSON atomically (temporary file in the same directory, then rename)."""
+    """Write JSON atomically (temporary file in the same directory, then rename).
+
+    A failed write (disk full, ...) leaves no temporary file and raises RunFailed.
+    """
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with tmp.open("w") as fh:
-        json.dump(to_jsonable(obj), fh, indent=2, sort_keys=False)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    text = json.dumps(to_jsonable(obj), indent=2, sort_keys=False) + "\n"
+    try:
+        with tmp.open("w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise disk_error(path, exc) from None
 
 
 @lru_cache(maxsize=1)
@@ -97,11 +111,14 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
     if logs not in ("all", "mcap", "none"):
         raise ConfigError(f"--logs: expected all, mcap or none, got {logs!r}")
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+    except OSError as exc:
+        raise disk_error(out, exc) from None
     try:
         meta = dict(result.meta)
         meta["versions"] = package_versions()
@@ -135,6 +152,10 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
             os.replace(out, trash)
             shutil.rmtree(trash, ignore_errors=True)
         os.replace(tmp, out)
+    except OSError as exc:
+        # disk full, quota, read-only file system: nothing is left under either name
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise disk_error(Path(exc.filename) if exc.filename else out, exc) from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

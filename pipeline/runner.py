@@ -29,7 +29,7 @@ import pandas as pd
 
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Controller, Measurement
-from scorpio.errors import ConfigError, FMUError
+from scorpio.errors import ConfigError, FMUError, one_line
 from scorpio.fmu.variables import default_parameters
 from scorpio.pipeline import scenario as scenario_mod
 from scorpio.pipeline.plant import REAL_OUTPUTS, PlantFMU
@@ -357,7 +357,7 @@ def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
         return "failed", str(exc)
     except Exception as exc:  # noqa: BLE001 - a controller bug ends the run, recorded
         rec.rows = k
-        tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
+        tb = one_line(traceback.format_exception_only(type(exc), exc)[-1].strip())
         return "failed", f"controller {ctl.name!r} raised at t = {k * dt:.3f} s: {tb}"
     if progress is not None:
         progress(n, n)

@@ -187,8 +187,9 @@ def _check_random(spec: dict, where: str) -> None:
             or not all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)
             or not all(math.isfinite(a) for a in args)):
         raise ConfigError(f"{where}.{kind}: expected two numbers, got {args!r}")
-    if kind == "uniform" and args[0] > args[1]:
-        raise ConfigError(f"{where}.uniform: expected lo <= hi, got {args!r}")
+    if kind == "uniform" and (args[0] > args[1] or not math.isfinite(args[1] - args[0])):
+        raise ConfigError(f"{where}.uniform: expected lo <= hi (and hi - lo finite), "
+                          f"got {args!r}")
     if kind == "normal" and args[1] < 0:
         raise ConfigError(f"{where}.normal: expected std >= 0, got {args!r}")
 

@@ -26,10 +26,19 @@ EXIT_RUN_FAILED = 4
 EXIT_INTERRUPTED = 130
 
 
+def one_line(text: str) -> str:
+    """``text`` with line breaks escaped (``\\n``), so that a message stays on one line
+    even when it quotes a key, value or exception message that holds a newline."""
+    return str(text).replace("\r", "\\r").replace("\n", "\\n")
+
+
 class ScorpioError(Exception):
     """Base of the project's user-facing errors; the message is one line."""
 
     exit_code = EXIT_USAGE
+
+    def __init__(self, message: object = "", *args: object) -> None:
+        super().__init__(one_line(str(message)), *args)
 
 
 class ConfigError(ScorpioError, ValueError):

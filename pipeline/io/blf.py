@@ -64,6 +64,12 @@ class BlfReader(LogReader):
             header_size = header[1]
             if header_size < _b.FILE_HEADER_STRUCT.size or header_size > 4096:
                 raise self.not_a_log(f"implausible header size {header_size}")
+            if header_size > self.report.file_size:
+                # a file cut inside its header is not an empty log
+                self.report.mark_partial(f"byte {self.report.file_size}: file ends inside "
+                                         f"the {header_size}-byte file header")
+                self.report.bytes_read = self.report.file_size
+                return
             self._declared_objects = header[12]
             start = _b.systemtime_to_timestamp(header[14:22])
             self._start_ns = int(round(start * 1000)) * 1_000_000
@@ -97,7 +103,8 @@ class BlfReader(LogReader):
                 try:
                     data = self._container_data(body, truncated, pos)
                 except _Damage as exc:
-                    self.report.mark_partial(str(exc))
+                    # args: (where, the data decompressed before the damage)
+                    self.report.mark_partial(str(exc.args[0]))
                     data = exc.args[1] if len(exc.args) > 1 else b""
                     yield from self._parse(tail + data, builder, skipped, pos, final=True)
                     tail = b""

@@ -66,6 +66,14 @@ class Mf4Reader(LogReader):
             names = {str(c.name) for c in group.channels}
             if "CAN_DataFrame.ID" in names and "CAN_DataFrame.DataBytes" in names:
                 groups.append((gi, int(group.channel_group.cycles_nr)))
+            elif any(n.startswith("CAN_DataFrame") for n in names):
+                # a data-frame group whose ID or payload channel cannot be found (a
+                # damaged channel block): its frames are lost, which must be said
+                cycles = int(group.channel_group.cycles_nr)
+                self.report.mark_partial(f"group {gi}: CAN_DataFrame group without its ID "
+                                         "or DataBytes channel (damaged channel blocks)")
+                if cycles:
+                    self.report.drop("frames of a damaged channel group", cycles)
             elif "CAN_RemoteFrame.ID" in names or "CAN_ErrorFrame" in names:
                 kind = "remote frame" if "CAN_RemoteFrame.ID" in names else "error frame"
                 cycles = int(group.channel_group.cycles_nr)

@@ -383,6 +383,10 @@ def write_can(
                 reuse = fmt != "db"
                 blob = np.ascontiguousarray(data).tobytes()
                 payloads = [blob[i : i + 8] for i in range(0, len(blob), 8)]
+                if fmt == "mf4":
+                    # python-can's MF4Writer copies msg.data into a numpy row, which
+                    # takes a bytearray (what can.Message makes) but not bytes
+                    payloads = [bytearray(p) for p in payloads]
                 msg = can.Message(is_extended_id=False, dlc=8)
                 receive = writer.on_message_received
                 for ts_, id_, d in zip(times.tolist(), ids.tolist(), payloads, strict=True):

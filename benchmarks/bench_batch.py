@@ -1,0 +1,116 @@
+"""Batch throughput: the paper batch on 1 and 2 local workers and a 2-worker Dask cluster.
+
+For each executor, ``repetitions`` times, the ``paper`` batch (105 runs) is run into a
+fresh directory. Reported, as medians:
+
+- the time to plan and execute the batch (``prepare_s + execute_s`` of ``run_batch``,
+  which includes starting the workers or the cluster) and its throughput (runs/s); the
+  speed-ups of 2 local workers and of a 2-worker Dask ``LocalCluster`` over 1 local
+  worker (goals: ≥ 1.8× and ≥ 1.7×). The batch's summary and figures, written after
+  the runs in the client whatever the executor, are reported apart as a fixed cost;
+- the executor's per-run overhead: ``1 - Σ run time / (workers × busy time)``, where a
+  run's time is what ``execute_run`` measured inside the worker (the whole run: FMU,
+  controller, files) and the busy time is the execution time minus the executor's
+  one-time start-up (starting the worker processes or the cluster, measured
+  separately and reported). Goal: under 5 % of a run's time.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_batch.py [--reps 3] [--spec paper]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import shutil
+import statistics
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from scorpio.pipeline import batch_spec
+from scorpio.pipeline.batch import run_batch
+
+
+def _noop(x: int) -> int:
+    return x
+
+
+def startup_local(workers: int) -> float:
+    """Seconds to start a spawn pool of ``workers`` processes and get a result from each."""
+    t = time.perf_counter()
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        list(pool.map(_noop, range(workers)))
+        # import what a run imports, as the batch's first runs do
+        list(pool.map(_warm, range(workers)))
+    return time.perf_counter() - t
+
+
+def _warm(x: int) -> int:
+    import scorpio.pipeline.runner  # noqa: F401
+
+    return x
+
+
+def startup_dask(workers: int) -> float:
+    """Seconds to start a LocalCluster of ``workers`` single-threaded processes."""
+    from distributed import Client, LocalCluster
+
+    t = time.perf_counter()
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        client.gather(client.map(_warm, range(workers)))
+        return time.perf_counter() - t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--spec", default="paper")
+    args = ap.parse_args()
+    spec = batch_spec.load(args.spec)
+    n = len(spec.runs)
+    cases = {"local, 1 worker": dict(workers=1), "local, 2 workers": dict(workers=2),
+             "dask LocalCluster, 2 workers": dict(dask_local=2)}
+    nworkers = {"local, 1 worker": 1, "local, 2 workers": 2, "dask LocalCluster, 2 workers": 2}
+    walls: dict[str, list[float]] = {k: [] for k in cases}
+    over: dict[str, list[float]] = {k: [] for k in cases}
+    starts: dict[str, list[float]] = {k: [] for k in cases}
+    summaries: list[float] = []
+    root = Path(tempfile.mkdtemp(prefix="bench-batch-"))
+    try:
+        for rep in range(args.reps):
+            for name, kw in cases.items():
+                w = nworkers[name]
+                s = startup_dask(w) if "dask" in name else startup_local(w)
+                out = root / f"{rep}-{name.replace(' ', '_').replace(',', '')}"
+                df = run_batch(spec, out, **kw)
+                tm = df.attrs["timings"]
+                wall = tm["prepare_s"] + tm["execute_s"]
+                summaries.append(tm["summary_s"])
+                assert (df["status"] == "complete").all(), df[df.status != "complete"]
+                busy = max(tm["execute_s"] - s, 1e-9)
+                over[name].append(1.0 - df["wall_time_s"].sum() / (w * busy))
+                walls[name].append(wall)
+                starts[name].append(s)
+                shutil.rmtree(out, ignore_errors=True)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    base = statistics.median(walls["local, 1 worker"])
+    print(f"batch {spec.name}: {n} runs, medians of {args.reps} repetitions")
+    print(f"{'executor':30s} {'run s':>8s} {'runs/s':>7s} {'speed-up':>9s} "
+          f"{'start-up s':>11s} {'per-run overhead':>17s}")
+    for name in cases:
+        wall = statistics.median(walls[name])
+        print(f"{name:30s} {wall:8.2f} {n / wall:7.2f} {base / wall:8.2f}x "
+              f"{statistics.median(starts[name]):11.2f} "
+              f"{100 * statistics.median(over[name]):16.1f}%")
+    print(f"summary table and figures after the runs (any executor): "
+          f"{statistics.median(summaries):.2f} s")
+    print("goals: 2 local workers >= 1.8x, 2-worker Dask >= 1.7x, per-run overhead < 5 %")
+
+
+if __name__ == "__main__":
+    main()

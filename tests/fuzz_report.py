@@ -1,0 +1,207 @@
+"""What the reliability tests tried and what happened, and the writer of docs/reliability.md.
+
+A pytest plugin: the reliability test modules load it with ``pytest_plugins``. Tests call
+:func:`record` once per case (fuzz cases, injected faults); at the end of the session, if
+``SCORPIO_RELIABILITY_REPORT`` names a file, the table is written there::
+
+    SCORPIO_RELIABILITY_REPORT=docs/reliability.md .venv/bin/python -m pytest \
+        tests/test_fuzz_readers.py tests/test_fuzz_loaders.py tests/test_fuzz_fmu.py \
+        tests/test_faults.py tests/test_untrusted.py
+
+Nothing is written without the variable (a plain ``pytest`` run leaves no file behind).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import pytest
+
+#: (section, target) -> Counter of outcomes
+RESULTS: dict[tuple[str, str], Counter] = defaultdict(Counter)
+#: (section, target) -> the longest case, s
+SLOWEST: dict[tuple[str, str], float] = defaultdict(float)
+#: free-form facts shown under the tables (e.g. how the disk was filled)
+NOTES: dict[str, str] = {}
+#: test module -> Counter of pytest outcomes
+OUTCOMES: dict[str, Counter] = defaultdict(Counter)
+_T0 = time.monotonic()
+
+SECTIONS = {
+    "readers": "Log readers: damaged copies of logs the project wrote",
+    "loaders": "File loaders: mutated copies of valid files",
+    "fmu": "Plant FMU: random inputs, parameters and step sizes",
+    "faults": "Fault injection in runs and batches",
+    "untrusted": "Untrusted input",
+}
+
+COMMAND = ("SCORPIO_RELIABILITY_REPORT=docs/reliability.md .venv/bin/python -m pytest "
+           "tests/test_fuzz_readers.py tests/test_fuzz_loaders.py tests/test_fuzz_fmu.py "
+           "tests/test_faults.py tests/test_untrusted.py")
+
+
+#: Bugs these tests found and fixed: (where, what, fix).
+FIXED = [
+    ('`pipeline/io/blf.py`',
+     'the up-to-3 padding bytes after the last object (e.g. the "run '
+     'failed/interrupted" marker) were taken for an incomplete object: every BLF of a '
+     'failed or interrupted run read as partial',
+     'trailing zero padding < 4 bytes is not damage'),
+    ('`pipeline/io/blf.py`',
+     'a file cut inside its 144-byte header (after byte 72) read as a complete, empty '
+     'log',
+     'reported partial'),
+    ('`pipeline/io/blf.py`',
+     'a container cut mid-way put a tuple repr with all its decompressed bytes into '
+     '`broke_at` (and the PartialLogError message)',
+     'only the place is reported'),
+    ('`pipeline/io/mf4.py`',
+     'a damaged channel block that hid `CAN_DataFrame.DataBytes` gave 0 frames and no '
+     '"partial"',
+     "the group's frames are reported dropped, partial"),
+    ('`pipeline/writers/can_writer.py`',
+     '`write_can(..., "mf4")` raised ValueError (python-can\'s MF4Writer needs a '
+     'bytearray payload)',
+     'bytearray payloads for MF4'),
+    ('`pipeline/check.py`',
+     'a baseline with a wrong-typed or missing `runs.*` entry raised '
+     'KeyError/TypeError/AttributeError in `compare`; unknown keys were accepted',
+     '`load_baseline` checks every key and value (one-line CheckError naming the key)'),
+    ('`pipeline/batch_spec.py`, `pipeline/scenario.py`',
+     '`{uniform = [nan, 1]}` (batch) and `{uniform = [-1.7e308, 1.7e308]}` (both) '
+     "raised numpy's OverflowError",
+     'finite bounds and a finite span required'),
+    ('`scorpio/errors.py`, `pipeline/runner.py`',
+     'a key or exception message holding a line break gave a multi-line error',
+     'line breaks escaped in every ScorpioError and in the run error'),
+    ('`pipeline/rundir.py`, `pipeline/batch.py`',
+     'a full disk raised a raw OSError (a traceback from the CLI); `write_json` left '
+     'its temporary file',
+     'one-line RunFailed (exit 4), temporaries removed'),
+    ('`pipeline/cli.py`, `pipeline/__main__.py`',
+     'Ctrl-C while the command line was still importing printed a traceback',
+     'exit 130, "interrupted"'),
+]
+
+FINDINGS = """
+Open (strict xfail tests, not ours to fix):
+
+- ASC and TRC (python-can's readers): a damaged frame line is skipped silently, the
+  frame is lost and the report does not say partial
+  (`test_fuzz_readers.py::test_damaged_frame_line_is_reported`).
+- `controllers/lqr.py`: an extreme but in-range weight (`lqr.q_x = 1e300`) raises
+  numpy's LinAlgError instead of a ConfigError
+  (`test_fuzz_loaders.py::test_extreme_lqr_weight_is_a_config_error`).
+- `controllers/eso.py`: the "ESO setting is unstable" ConfigError does not name the
+  parameter file (`test_fuzz_loaders.py::test_eso_error_names_the_file`).
+
+Seen, not bugs: python-can's ASC, TRC and MF4 writers put the wall-clock time (and TRC
+the temporary file name) in the header, so those logs are not byte-identical between
+runs (the frames and timestamps are); an empty candump or TRC log (a run that failed at
+step 0) is refused as "empty file"; a Ctrl-C that arrives while the interpreter is
+exiting after a finished command ends it with -SIGINT (the run is complete).
+"""
+
+
+def record(section: str, target: str, outcome: str, seconds: float | None = None) -> None:
+    """Count one case of ``target`` (in ``section``) that ended with ``outcome``."""
+    RESULTS[(section, target)][outcome] += 1
+    if seconds is not None:
+        key = (section, target)
+        SLOWEST[key] = max(SLOWEST[key], float(seconds))
+
+
+def note(key: str, text: str) -> None:
+    """A fact for the report (the last one per key wins)."""
+    NOTES[key] = text
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    mod = report.nodeid.split("::")[0].rsplit("/", 1)[-1]
+    if not mod.startswith(("test_fuzz_", "test_faults", "test_untrusted")):
+        return
+    if report.when == "call" or (report.when == "setup" and report.outcome != "passed"):
+        outcome = report.outcome
+        if hasattr(report, "wasxfail"):
+            outcome = "xfailed" if report.outcome == "skipped" else "xpassed"
+        OUTCOMES[mod][outcome] += 1
+
+
+def render() -> str:
+    """The Markdown of docs/reliability.md."""
+    lines = [
+        "# Reliability: what was tried and what happened",
+        "",
+        "Generated by the reliability tests (`tests/fuzz_report.py`); do not edit by hand.",
+        "Regenerate with:",
+        "",
+        "    " + COMMAND,
+        "",
+        "The tests are property-based (hypothesis, `derandomize=True`, no example database), "
+        "so the same cases run every time. Every case is bounded in time; reads and FMU "
+        "calls run in a separate worker process, so that a hang or a crash is reported as "
+        "such instead of stopping the test session.",
+        "",
+        f"Last generated on {platform.system()} {platform.machine()}, Python "
+        f"{platform.python_version()}, in {time.monotonic() - _T0:.0f} s.",
+        "",
+    ]
+    for section, title in SECTIONS.items():
+        rows = sorted(k for k in RESULTS if k[0] == section)
+        if not rows:
+            continue
+        lines += [f"## {title}", "", "| target | cases | outcomes (count) | slowest case |",
+                  "|---|---:|---|---:|"]
+        for key in rows:
+            c = RESULTS[key]
+            outcomes = "; ".join(f"{k} ({v})" for k, v in sorted(c.items()))
+            slow = f"{SLOWEST[key]:.2f} s" if key in SLOWEST else "-"
+            lines.append(f"| {key[1]} | {sum(c.values())} | {outcomes} | {slow} |")
+        lines.append("")
+    lines += ["## Outcome vocabulary", "",
+              "- readers: `complete` (every frame, no damage reported), `partial` (the "
+              "report says where it broke; at most the frames the file holds), "
+              "`LogFormatError` / `PartialLogError` (one-line project errors); "
+              "`fewer frames, not flagged` is a text log cut exactly at a line end, "
+              "indistinguishable from a shorter log (no footer in the format).",
+              "- loaders: `ConfigError` (one line, naming the file and the key) or `valid` "
+              "(the mutation left a valid file, e.g. an optional key removed).",
+              "- fmu: `ok` (every call returned OK and every output was finite), "
+              "`error status` (the FMU returned fmi2Error/fmi3Error for a bad value and "
+              "went on), `fell` (the robot fell: an outcome).",
+              "- faults: what the run or batch ended with; every case then checked that no "
+              "completed result was lost, that nothing incomplete sits under a final name, "
+              "and (batches) that `--resume` finished the work.",
+              ""]
+    if NOTES:
+        lines += ["## Notes", ""]
+        lines += [f"- **{k}**: {v}" for k, v in sorted(NOTES.items())]
+        lines.append("")
+    if OUTCOMES:
+        lines += ["## Test outcomes of this run", "", "| module | outcomes |", "|---|---|"]
+        for mod, c in sorted(OUTCOMES.items()):
+            lines.append(f"| {mod} | " + "; ".join(f"{k} ({v})" for k, v in sorted(c.items()))
+                         + " |")
+        lines.append("")
+    lines += ["## Bugs these tests found", "",
+              "Fixed (small, local fixes; each has a regression test in the files above):", "",
+              "| where | what | fix |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in FIXED]
+    lines += ["", FINDINGS.strip(), ""]
+    return "\n".join(lines)
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    target = os.environ.get("SCORPIO_RELIABILITY_REPORT")
+    if not target or not RESULTS:
+        return
+    path = Path(target)
+    if not path.is_absolute():
+        path = Path(session.config.rootpath) / path
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(render())
+    os.replace(tmp, path)
