@@ -39,17 +39,20 @@ def make_controller(name: str, overrides: Mapping[str, Any] | None = None,
     """
     if name not in CONTROLLERS:
         raise ConfigError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
-    from scorpio.controllers.params import load_params
+    from scorpio.controllers.params import default_file, load_params
 
     params = load_params(name, params_file, overrides)
     if name == "anc":
-        from scorpio.controllers.anc import ANC
-
-        return ANC(params)
-    if name == "pid":
-        from scorpio.controllers.pid import PID
-
-        return PID(params)
-    from scorpio.controllers.lqr import LQR
-
-    return LQR(params)
+        from scorpio.controllers.anc import ANC as cls
+    elif name == "pid":
+        from scorpio.controllers.pid import PID as cls
+    else:
+        from scorpio.controllers.lqr import LQR as cls
+    try:
+        return cls(params)
+    except ConfigError as exc:
+        # a setting valid key by key but refused as a whole (an unstable ESO, an LQR
+        # without solution) is reported against the file it came from
+        source = Path(params_file) if params_file is not None else default_file(name)
+        where = f"{source}" + (" (with overrides)" if overrides else "")
+        raise ConfigError(f"{where}: {exc}") from None

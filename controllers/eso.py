@@ -104,10 +104,11 @@ class ESO:
                                           self.lambda1, self.lambda2, self.delta, self.h)
         if not self.radius < 1.0:
             raise ConfigError(
-                f"ESO setting is unstable: the discrete observer linearised at the origin "
-                f"has spectral radius {self.radius:.4f} >= 1 (beta01={self.beta01}, "
-                f"beta02={self.beta02}, beta03={self.beta03}, delta={self.delta}, "
-                f"h={self.h}); lower the gains or the step")
+                f"key 'eso': ESO setting is unstable: the discrete observer linearised at "
+                f"the origin has spectral radius {self.radius:.4f} >= 1 "
+                f"(eso.beta01={self.beta01}, eso.beta02={self.beta02}, "
+                f"eso.beta03={self.beta03}, eso.delta={self.delta}, h={self.h}); lower the "
+                f"gains or the step")
         self._g1 = fal_slope0(self.lambda1, self.delta)
         self._g2 = fal_slope0(self.lambda2, self.delta)
         self.reset()

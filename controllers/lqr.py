@@ -23,6 +23,7 @@ from scipy.linalg import expm, solve_discrete_are
 from scorpio.controllers.base import Actuation, Command, Controller, Measurement
 from scorpio.controllers.frontend import FrontEnd
 from scorpio.controllers.steering import wrap
+from scorpio.errors import ConfigError
 from scorpio.fmu.linear import linearize
 
 LQR_TELEMETRY = (
@@ -76,8 +77,20 @@ def lqr_gains(lq: Mapping[str, float], dt: float,
     Ad2, Bd2 = c2d_zoh(A2, B2, dt)
     Q4 = np.diag([lq["q_x"], lq["q_v"], lq["q_theta"], lq["q_omega"]])
     Q2 = np.diag([lq["q_yaw"], lq["q_yaw_rate"]])
-    K4 = dlqr_gain(Ad4, Bd4, Q4, np.array([[lq["r_u"]]]))
-    K2 = dlqr_gain(Ad2, Bd2, Q2, np.array([[lq["r_diff"]]]))
+    try:
+        with np.errstate(invalid="ignore", over="ignore"):  # a failure is raised below
+            K4 = dlqr_gain(Ad4, Bd4, Q4, np.array([[lq["r_u"]]]))
+            K2 = dlqr_gain(Ad2, Bd2, Q2, np.array([[lq["r_diff"]]]))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        # weights valid one by one (>= 0) can still leave the Riccati equation without a
+        # finite stabilising solution (e.g. q_x = 1e300): a setting error, not a crash
+        weights = ", ".join(f"lqr.{k}={lq[k]:g}" for k in
+                            ("q_x", "q_v", "q_theta", "q_omega", "r_u", "q_yaw", "q_yaw_rate",
+                             "r_diff"))
+        raise ConfigError(f"key 'lqr': no finite LQR solution for these weights ({weights}): "
+                          f"{exc}") from None
+    if not (np.isfinite(K4).all() and np.isfinite(K2).all()):
+        raise ConfigError("key 'lqr': the LQR gains are not finite for these weights")
     return K4, K2
 
 

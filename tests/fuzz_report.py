@@ -88,16 +88,18 @@ FIXED = [
 ]
 
 FINDINGS = """
-Open (strict xfail tests, not ours to fix):
+Found and fixed after the first report (each has its regression test):
 
-- ASC and TRC (python-can's readers): a damaged frame line is skipped silently, the
-  frame is lost and the report does not say partial
+- ASC and TRC (python-can's readers): a damaged frame line was skipped silently, the
+  frame lost without a partial report; `pipeline/io/can_text.py` now counts the event
+  lines and reports those python-can did not read
   (`test_fuzz_readers.py::test_damaged_frame_line_is_reported`).
-- `controllers/lqr.py`: an extreme but in-range weight (`lqr.q_x = 1e300`) raises
-  numpy's LinAlgError instead of a ConfigError
+- `controllers/lqr.py`: an extreme but in-range weight (`lqr.q_x = 1e300`) raised
+  numpy's LinAlgError; it is now a ConfigError naming the file and the `lqr` weights
   (`test_fuzz_loaders.py::test_extreme_lqr_weight_is_a_config_error`).
-- `controllers/eso.py`: the "ESO setting is unstable" ConfigError does not name the
-  parameter file (`test_fuzz_loaders.py::test_eso_error_names_the_file`).
+- `controllers/eso.py` / `make_controller`: the "ESO setting is unstable" ConfigError
+  did not name the parameter file; errors a controller raises on construction now do
+  (`test_fuzz_loaders.py::test_eso_error_names_the_file`).
 
 Seen, not bugs: python-can's ASC, TRC and MF4 writers put the wall-clock time (and TRC
 the temporary file name) in the header, so those logs are not byte-identical between

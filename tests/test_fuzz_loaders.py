@@ -165,17 +165,6 @@ def check_error(exc: BaseException, path_file: Path, mut: tuple) -> str:
     return "ConfigError"
 
 
-ESO_UNSTABLE = (
-    "bug: an ESO gain set that the schema accepts but that makes the observer unstable "
-    "(e.g. eso.beta01 = 0) is refused by controllers/eso.py with a ConfigError "
-    "'ESO setting is unstable: ...' that names the gains but not the parameter file "
-    "(make_controller does not add the file name); controllers/ is not ours to change")
-
-
-def _is_eso_message_bug(exc: BaseException) -> bool:
-    return isinstance(exc, ConfigError) and str(exc).startswith("ESO setting is unstable")
-
-
 def run_case(target: str, loader: Any, doc: dict, mut: tuple, path: Path,
              dump: Any = toml_dumps) -> str:
     bad = apply(doc, mut)
@@ -183,9 +172,6 @@ def run_case(target: str, loader: Any, doc: dict, mut: tuple, path: Path,
     try:
         loader(path)
     except Exception as exc:  # noqa: BLE001 - anything but a ConfigError is a finding
-        if _is_eso_message_bug(exc):  # the strict xfail test_eso_error_names_the_file
-            record("loaders", target, f"{mut[0]}: xfail (ESO message without the file)")
-            return "xfail"
         outcome = check_error(exc, path, mut)
     else:
         assert mut[0] != "extra", f"an unknown key was accepted: {mut}"
@@ -224,19 +210,6 @@ def test_scenario_files(name: str, tmp_path: Path) -> None:
                tmp_path / f"{name}.toml", n=40)
 
 
-LQR_EXTREME_WEIGHT = (
-    "bug: an extreme but in-range LQR weight (e.g. lqr.q_x = 1e300, which the schema's "
-    "min=0 allows) makes scipy's solve_continuous_are raise numpy.linalg.LinAlgError "
-    "('Failed to find a finite solution') out of make_controller instead of a ConfigError "
-    "naming the key; controllers/ is not ours to change (controllers/lqr.py should turn a "
-    "failed Riccati solution into a ConfigError, or the schema should bound the weights)")
-
-
-def _lqr_weight_extreme(mut: tuple) -> bool:
-    return (mut[0] == "range" and len(mut[1]) == 2 and mut[1][0] == "lqr"
-            and isinstance(mut[2], (int, float)) and abs(mut[2]) >= 1e6)
-
-
 @pytest.mark.parametrize("name", ["anc", "pid", "lqr"])
 def test_controller_parameter_files(name: str, tmp_path: Path) -> None:
     from scorpio.controllers import make_controller
@@ -248,18 +221,12 @@ def test_controller_parameter_files(name: str, tmp_path: Path) -> None:
     @given(data=st.data())
     def case(data: Any) -> None:
         mut = data.draw(mutation(doc))
-        # the extreme LQR weights are the xfailed bug below, not hidden: see
-        # test_extreme_lqr_weight_is_a_config_error
-        if name == "lqr" and _lqr_weight_extreme(mut):
-            record("loaders", f"controller params ({name})", "range: xfail (LinAlgError bug)")
-            return
         run_case(f"controller params ({name})", lambda p: make_controller(name, params_file=p),
                  doc, mut, path)
 
     case()
 
 
-@pytest.mark.xfail(strict=True, reason=LQR_EXTREME_WEIGHT)
 def test_extreme_lqr_weight_is_a_config_error(tmp_path: Path) -> None:
     from scorpio.controllers import make_controller
 
@@ -316,7 +283,6 @@ def test_baseline_files(tmp_path: Path) -> None:
                dump=lambda d: json.dumps(d, indent=1), n=80)
 
 
-@pytest.mark.xfail(strict=True, reason=ESO_UNSTABLE)
 def test_eso_error_names_the_file(tmp_path: Path) -> None:
     from scorpio.controllers import make_controller
 

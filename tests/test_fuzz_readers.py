@@ -223,11 +223,6 @@ def check_case(worker: Worker, fmt: str, path: Path, original: bytes, damaged: b
             assert where and "\n" not in where and len(where) < 400, where
             outcome = "partial"
         elif n < frames:
-            if (fmt in SKIPS_LINES and any(op[0] in ("flip", "insert") for op in ops)
-                    and not _cut_at_line_end(fmt, original, damaged, ops)):
-                # the known bug of test_damaged_frame_line_is_reported (strict xfail)
-                record("readers", fmt, "frame line skipped silently (xfailed bug)", seconds)
-                return "xfail"
             silent = _cut_at_line_end(fmt, original, damaged, ops)
             assert silent, f"{fmt}: {frames - n} frames lost, not reported partial: {ops}"
             outcome = "fewer frames, not flagged"
@@ -253,16 +248,9 @@ def _fuzz(fmt: str, ops: list[tuple], originals: dict, worker: Worker, where: Pa
 OPS = st.lists(MUTATION, min_size=1, max_size=3)
 
 
-SKIPS_LINES = {
-    "asc": "bug: a byte flip or garbage inside an ASC frame line (e.g. 'Rx' -> '!Rx') makes "
-           "python-can's ASCReader skip that line silently (it ignores lines it does not "
-           "recognise), so the frame is lost and the report does not say partial; needs a "
-           "frame-line count in pipeline/io/can_text.AscReader",
-    "trc": "bug: a byte flip at the start of a TRC frame line (e.g. '   134' -> '  ! 134') "
-           "makes python-can's TRCReader skip that line silently, so the frame is lost and "
-           "the report does not say partial; needs a frame-line count in "
-           "pipeline/io/can_text.TrcReader",
-}
+#: formats whose python-can reader skips unrecognised lines (pipeline/io/can_text.py
+#: counts their event lines to report such a loss as partial)
+SKIPS_LINES = ("asc", "trc")
 
 
 @pytest.mark.parametrize("fmt", list(FILES))
@@ -283,8 +271,7 @@ DAMAGED_LINE = {"asc": (rb"(\n[ \d.]+ 1  [0-9A-F]+ +)Rx", rb"\1!x"),
 
 @pytest.mark.parametrize("fmt", sorted(SKIPS_LINES))
 def test_damaged_frame_line_is_reported(fmt: str, originals: dict, worker: Worker,
-                                        tmp_path: Path, request: pytest.FixtureRequest) -> None:
-    request.applymarker(pytest.mark.xfail(strict=True, reason=SKIPS_LINES[fmt]))
+                                        tmp_path: Path) -> None:
     path, raw, frames = originals[fmt]
     pattern, repl = DAMAGED_LINE[fmt]
     matches = list(re.finditer(pattern, raw))
@@ -293,7 +280,8 @@ def test_damaged_frame_line_is_reported(fmt: str, originals: dict, worker: Worke
     assert damaged != raw
     q = tmp_path / path.name
     q.write_bytes(damaged)
-    check_case(worker, fmt, q, raw, damaged, frames, 0, [("damaged frame line",)])
+    assert check_case(worker, fmt, q, raw, damaged, frames, 0,
+                      [("damaged frame line",)]) == "partial"
 
 
 CUT_OR_ZERO = st.lists(st.one_of(
@@ -305,8 +293,8 @@ CUT_OR_ZERO = st.lists(st.one_of(
 @pytest.mark.parametrize("fmt", sorted(SKIPS_LINES))
 def test_cut_or_zero_length_lines(fmt: str, originals: dict, worker: Worker,
                                   tmp_path: Path) -> None:
-    """The formats xfailed above, without flips and garbage: truncations and empty lines
-    are still read or reported correctly."""
+    """The formats above, without flips and garbage: truncations and empty lines are
+    still read or reported correctly."""
 
     @settings(SETTINGS, max_examples=25)
     @given(ops=CUT_OR_ZERO)

@@ -10,7 +10,11 @@ python-can parses the lines; this module only batches its messages into columnar
   before it (python-can's generators cannot resume after raising);
 - the first bytes are checked against the format's signature so that a file that is
   not a log of that format is a one-line :class:`~scorpio.errors.LogFormatError`
-  instead of an empty result.
+  instead of an empty result;
+- python-can's ASC and TRC readers skip a line they do not recognise without a word,
+  so a damaged frame line would silently lose its frame: for those formats the lines
+  that look like events are counted as they are read, and any that python-can did not
+  turn into a frame (and that are not a known non-frame event) make the read partial.
 """
 
 from __future__ import annotations
@@ -55,8 +59,29 @@ def _first_line(text: str) -> str:
     return ""
 
 
+class _CountingText(io.TextIOWrapper):
+    """A text stream that counts the lines matching ``event`` but not ``non_frame``."""
+
+    event: re.Pattern | None = None
+    non_frame: re.Pattern | None = None
+    events = 0
+
+    def __next__(self) -> str:
+        line = super().__next__()
+        if self.event is not None and self.event.match(line) and not (
+                self.non_frame is not None and self.non_frame.search(line)):
+            self.events += 1
+        return line
+
+
 class PythonCanTextReader(LogReader):
     """Adapter of a python-can text reader; subclasses set the class and the sniffing."""
+
+    #: lines that are events of the log (a frame, or a known non-frame event); None: the
+    #: python-can reader raises on what it cannot parse, nothing to count
+    event_line: re.Pattern | None = None
+    #: event lines that are not frames (status, statistics, markers)
+    non_frame_line: re.Pattern | None = None
 
     #: the python-can reader class
     can_reader: type = can.ASCReader
@@ -80,8 +105,9 @@ class PythonCanTextReader(LogReader):
     def _chunks(self) -> Iterator[CanChunk]:
         view = CompleteLines(self.path)
         self._position = lambda: view.consumed
-        text = io.TextIOWrapper(io.BufferedReader(view, buffer_size=1 << 16),
-                                encoding="utf-8", errors="strict", newline=None)
+        text = _CountingText(io.BufferedReader(view, buffer_size=1 << 16),
+                             encoding="utf-8", errors="strict", newline=None)
+        text.event, text.non_frame = self.event_line, self.non_frame_line
         builder = ChunkBuilder(self.chunk_frames)
         skipped: Counter = Counter()
         res = self.resolution_ns
@@ -107,6 +133,13 @@ class PythonCanTextReader(LogReader):
         finally:
             self.report.bytes_read = view.consumed
             text.close()
+        seen = n + sum(skipped.values())
+        if not self.report.partial and self.event_line is not None and text.events > seen:
+            lost = text.events - seen
+            self.report.mark_partial(
+                f"{lost} event line(s) python-can did not read as a frame (damaged lines); "
+                f"{n} frames read")
+            self.report.drop("unrecognised frame line", lost)
         if not self.report.partial and view.tail_bytes:
             self.report.mark_partial(
                 f"byte {view.limit}: file ends with an unterminated line "
@@ -150,6 +183,13 @@ class AscReader(PythonCanTextReader):
     reader_kwargs = {"relative_timestamp": False}
 
     missing_ending = "no 'End TriggerBlock' line: the file is cut off"
+    # every line but the header and block markers is an event (a damaged time stamp
+    # still makes the line an event); CANoe's non-frame events are known
+    event_line = re.compile(r"^(?!\s*(date|base|internal events|no internal events|"
+                            r"begin triggerblock|end triggerblock|//))\s*\S",
+                            re.IGNORECASE)
+    non_frame_line = re.compile(r"Start of measurement|Statistic:|Status:|SV:|J1939TP|"
+                                r"[Tt]rigger|EnvVar|GET_|SET_|System variable")
 
     def sniff(self, head: str) -> bool:
         first = _first_line(head).lower()
@@ -196,6 +236,10 @@ class TrcReader(PythonCanTextReader):
     expected = "a PEAK TRC log starting with ';' header lines"
     can_reader = can.TRCReader
     resolution_ns = 1000
+    # every line that is not a ';' comment is an event; status, error-counter and event
+    # records (TRC 2.x types ST, EC, EV) are not frames
+    event_line = re.compile(r"^\s*[^;\s]")
+    non_frame_line = re.compile(r"^\s*\d+\)?\s+[\d.]+\s+(ST|EC|EV)\b")
 
     def sniff(self, head: str) -> bool:
         return _first_line(head).startswith(";")
