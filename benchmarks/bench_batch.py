@@ -3,11 +3,13 @@
 For each executor, ``repetitions`` times, the ``paper`` batch (105 runs) is run into a
 fresh directory. Reported, as medians:
 
-- the time to plan and execute the batch (``prepare_s + execute_s`` of ``run_batch``,
-  which includes starting the workers or the cluster) and its throughput (runs/s); the
-  speed-ups of 2 local workers and of a 2-worker Dask ``LocalCluster`` over 1 local
-  worker (goals: ≥ 1.8× and ≥ 1.7×). The batch's summary and figures, written after
-  the runs in the client whatever the executor, are reported apart as a fixed cost;
+- the time to plan and execute the batch (``prepare_s + execute_s`` of ``run_batch``:
+  from the start to the last run's result, including starting the workers or the
+  cluster) and its throughput (runs/s); the speed-ups of 2 local workers and of a
+  2-worker Dask ``LocalCluster`` over 1 local worker (goals: ≥ 1.8× and ≥ 1.7×). Stopping
+  the workers or the cluster afterwards (``teardown_s``) and the batch's summary and
+  figures, written after the runs in the client whatever the executor, are reported
+  apart;
 - the executor's per-run overhead: ``1 - Σ run time / (workers × busy time)``, where a
   run's time is what ``execute_run`` measured inside the worker (the whole run: FMU,
   controller, files) and the busy time is the execution time minus the executor's
@@ -39,11 +41,13 @@ def _noop(x: int) -> int:
 
 
 def startup_local(workers: int) -> float:
-    """Seconds to start a spawn pool of ``workers`` processes and get a result from each."""
+    """Seconds to start the local executor's pool (a forkserver that has imported the
+    runner, as pipeline/batch.py starts it) and get a result from each worker."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["scorpio.pipeline.batch", "scorpio.pipeline.runner"])
     t = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
         list(pool.map(_noop, range(workers)))
-        # import what a run imports, as the batch's first runs do
         list(pool.map(_warm, range(workers)))
     return time.perf_counter() - t
 
@@ -69,8 +73,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--spec", default="paper")
+    ap.add_argument("--seeds", type=int, default=None,
+                    help="run the spec with this many seeds (a larger batch)")
     args = ap.parse_args()
     spec = batch_spec.load(args.spec)
+    if args.seeds:
+        import dataclasses
+
+        from scorpio.pipeline.batch_spec import RunSpec
+
+        base = [r for r in spec.runs if r.seed == spec.runs[0].seed]
+        runs = [RunSpec(r.label.replace(f"/s{r.seed}", f"/s{s}"), r.scenario, r.controller,
+                        r.variant, s, r.overrides) for s in range(args.seeds) for r in base]
+        spec = dataclasses.replace(spec, runs=tuple(runs))
     n = len(spec.runs)
     cases = {"local, 1 worker": dict(workers=1), "local, 2 workers": dict(workers=2),
              "dask LocalCluster, 2 workers": dict(dask_local=2)}
@@ -79,6 +94,7 @@ def main() -> None:
     over: dict[str, list[float]] = {k: [] for k in cases}
     starts: dict[str, list[float]] = {k: [] for k in cases}
     summaries: list[float] = []
+    teardowns: dict[str, list[float]] = {k: [] for k in cases}
     root = Path(tempfile.mkdtemp(prefix="bench-batch-"))
     try:
         for rep in range(args.reps):
@@ -90,6 +106,7 @@ def main() -> None:
                 tm = df.attrs["timings"]
                 wall = tm["prepare_s"] + tm["execute_s"]
                 summaries.append(tm["summary_s"])
+                teardowns[name].append(tm["teardown_s"])
                 assert (df["status"] == "complete").all(), df[df.status != "complete"]
                 busy = max(tm["execute_s"] - s, 1e-9)
                 over[name].append(1.0 - df["wall_time_s"].sum() / (w * busy))
@@ -101,12 +118,13 @@ def main() -> None:
     base = statistics.median(walls["local, 1 worker"])
     print(f"batch {spec.name}: {n} runs, medians of {args.reps} repetitions")
     print(f"{'executor':30s} {'run s':>8s} {'runs/s':>7s} {'speed-up':>9s} "
-          f"{'start-up s':>11s} {'per-run overhead':>17s}")
+          f"{'start-up s':>11s} {'per-run overhead':>17s} {'teardown s':>11s}")
     for name in cases:
         wall = statistics.median(walls[name])
         print(f"{name:30s} {wall:8.2f} {n / wall:7.2f} {base / wall:8.2f}x "
               f"{statistics.median(starts[name]):11.2f} "
-              f"{100 * statistics.median(over[name]):16.1f}%")
+              f"{100 * statistics.median(over[name]):16.1f}% "
+              f"{statistics.median(teardowns[name]):11.2f}")
     print(f"summary table and figures after the runs (any executor): "
           f"{statistics.median(summaries):.2f} s")
     print("goals: 2 local workers >= 1.8x, 2-worker Dask >= 1.7x, per-run overhead < 5 %")

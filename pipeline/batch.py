@@ -154,7 +154,11 @@ class _LocalExecutor:
         # worker busy on a long run while the others idle; `pending` pops from its end
         pending = sorted(tasks, key=_expected_cost)
         tries: dict[str, int] = {}
-        ctx = mp.get_context("spawn")  # no fork of a process that may hold threads
+        # forkserver: workers fork from a clean server process (no threads, unlike this
+        # one with its progress bar) that has imported the runner once, so a worker
+        # starts in milliseconds with everything loaded instead of re-importing it all
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(["scorpio.pipeline.batch", "scorpio.pipeline.runner"])
         while pending:
             pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
             inflight: dict = {}
@@ -216,8 +220,14 @@ class _DaskExecutor:
             except OSError as exc:
                 raise ConfigError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from None
         else:
-            cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1,
-                                   processes=True, dashboard_address=None)
+            import dask
+
+            # Dask's statistical profiler samples every thread's stack every 10 ms; on
+            # these CPU-bound pure-Python runs that costs ~10 % of a run (measured in
+            # benchmarks/bench_batch.py), so the cluster we start runs without it
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1,
+                                       processes=True, dashboard_address=None)
             client = Client(cluster)
         try:
             # the FMU goes to the workers once as bytes; each writes it to its own cache
@@ -226,32 +236,58 @@ class _DaskExecutor:
                 if t.fmu_sha256 not in fmu_bytes:
                     data = Path(t.fmu).read_bytes() if isinstance(t.fmu, str) else t.fmu
                     fmu_bytes[t.fmu_sha256] = client.scatter(data, broadcast=True)
+            # Runs are grouped into chunks, a Dask task each: a run takes ~0.1-1 s and
+            # Dask's per-task cost (scheduling, transfers) would otherwise be a visible
+            # share of it. Chunks are dealt longest-first so their costs stay even; a
+            # chunk is retried (retries=1) or reported failed as a whole by Dask.
+            n_workers = max(1, len(client.scheduler_info().get("workers", {})) or 1)
+            chunks = _chunks(tasks, n_workers)
             futures = {}
-            for t in sorted(tasks, key=_expected_cost, reverse=True):  # longest first
-                remote = Task(t.run, t.run_id, t.run_dir, t.logs, b"", t.fmu_sha256)
-                fut = client.submit(_execute_with_fmu, remote, fmu_bytes[t.fmu_sha256],
-                                    key=f"run-{t.run_id}-{t.run.dirname()}", retries=1,
-                                    pure=False)
-                futures[fut] = t
+            for i, chunk in enumerate(chunks):
+                remote = [Task(t.run, t.run_id, t.run_dir, t.logs, b"", t.fmu_sha256)
+                          for t in chunk]
+                fut = client.submit(_execute_chunk, remote, fmu_bytes[chunk[0].fmu_sha256],
+                                    key=f"runs-{i}-{chunk[0].run_id}", retries=1, pure=False)
+                futures[fut] = chunk
             for fut in as_completed(list(futures)):
-                t = futures[fut]
+                chunk = futures[fut]
                 try:
-                    on_row(fut.result())
+                    rows = fut.result()
                 except Exception as exc:  # noqa: BLE001 - KilledWorker and the like
                     err = f"{type(exc).__name__}: {exc}"
-                    _write_failed(Path(t.run_dir), t, err)
-                    on_row(to_jsonable({**t.run.config(), "run_id": t.run_id,
-                                        "status": "failed", "error": err, "fell": None,
-                                        "t_fall": None, "worker": None, "wall_time_s": None}))
+                    rows = []
+                    for t in chunk:
+                        _write_failed(Path(t.run_dir), t, err)
+                        rows.append(to_jsonable({**t.run.config(), "run_id": t.run_id,
+                                                 "status": "failed", "error": err,
+                                                 "fell": None, "t_fall": None,
+                                                 "worker": None, "wall_time_s": None}))
+                for row in rows:
+                    on_row(row)
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
 
 
-def _execute_with_fmu(task: Task, fmu: bytes) -> dict:
-    task.fmu = fmu
-    return execute_run(task)
+def _chunks(tasks: list[Task], workers: int, per_worker: int = 6) -> list[list[Task]]:
+    """Deal the runs, longest first, into about ``per_worker`` chunks per worker."""
+    ordered = sorted(tasks, key=_expected_cost, reverse=True)
+    n = max(1, min(len(ordered), workers * per_worker))
+    chunks: list[list[Task]] = [[] for _ in range(n)]
+    for i, t in enumerate(ordered):  # boustrophedon deal: 0..n-1, n-1..0, ...
+        j = i % (2 * n)
+        chunks[j if j < n else 2 * n - 1 - j].append(t)
+    return [c for c in chunks if c]
+
+
+def _execute_chunk(tasks: list[Task], fmu: bytes) -> list[dict]:
+    """Run a chunk of batch members in a Dask worker (the FMU arrives as bytes)."""
+    rows = []
+    for task in tasks:
+        task.fmu = fmu
+        rows.append(execute_run(task))
+    return rows
 
 
 def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
@@ -363,8 +399,10 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     write_json(out / "batch.json", info)
     total = len(spec.runs)
     last_write = [time.monotonic()]
+    last_row = [time.perf_counter()]
 
     def on_row(row: dict) -> None:
+        last_row[0] = time.perf_counter()
         rows.append(row)
         if progress is not None:
             progress(len(rows), total, row)
@@ -391,9 +429,12 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
         write_summary(out, df)
     except OSError as exc:
         raise disk_error(Path(exc.filename) if exc.filename else out, exc) from None
-    # phase timings, for the benchmark (benchmarks/bench_batch.py)
+    # phase timings, for the benchmark (benchmarks/bench_batch.py): executing ends with
+    # the last run's result; stopping the workers or the cluster is the teardown
+    t_last = max(last_row[0], t_prepared)
     df.attrs["timings"] = {"prepare_s": t_prepared - t_start,
-                           "execute_s": t_executed - t_prepared,
+                           "execute_s": t_last - t_prepared,
+                           "teardown_s": t_executed - t_last,
                            "summary_s": time.perf_counter() - t_executed}
     return df
 

@@ -66,6 +66,28 @@ def extracted(fmu: str | Path) -> tuple[Path, str]:
     return dest, sha
 
 
+class _GilHoldingFunctions:
+    """The FMU's C functions called *without* releasing the GIL.
+
+    fmpy loads the FMU with ``ctypes.CDLL``, whose calls release the GIL. A step makes
+    four short calls (a few µs each); in a process with another thread waiting for the
+    GIL — a Dask worker's event loop — every release hands the GIL over and the step
+    waits to get it back, which made runs ~40 % slower there (benchmarks/bench_batch.py).
+    ``ctypes.PyDLL`` on the same, already loaded library gives the same functions
+    without the release; argument and result types are copied from fmpy's.
+    """
+
+    def __init__(self, fmu) -> None:
+        self._lib = ctypes.PyDLL(fmu.dll._name)
+        self._src = fmu._functions
+
+    def __getitem__(self, name: str):
+        src = self._src[name]
+        fn = getattr(self._lib, name)
+        fn.argtypes, fn.restype = src.argtypes, src.restype
+        return fn
+
+
 class PlantFMU:
     """One instance of the ScorpioPlant FMU (FMI 2.0 or 3.0 co-simulation).
 
@@ -162,7 +184,7 @@ class PlantFMU:
         self.inputs = np.frombuffer(self._in_val, dtype=np.float64)
         self._support_vr = (vr_t * 1)(table["support"].vr)
         c = f.component
-        fn = f._functions
+        fn = _GilHoldingFunctions(f)
         nin, nout, nint = len(REAL_INPUTS), len(REAL_OUTPUTS), len(INT_OUTPUTS)
         if self.fmi_version == 2:
             self._bool_val = (ctypes.c_int * 1)()

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from proc_tools import batch_workers
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline import batch_spec
@@ -96,12 +97,6 @@ def _scorpio(*args, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
-def _children(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-ww", "-o", "pid=,args=", "--ppid", str(pid)], capture_output=True,
-                         text=True).stdout
-    return [int(line.split()[0]) for line in out.splitlines() if "spawn_main" in line]
-
-
 def _wait_for_runs(out: Path, n: int, timeout: float = 120.0) -> None:
     t0 = time.time()
     while time.time() - t0 < timeout:
@@ -121,7 +116,7 @@ def test_killed_worker_loses_nothing_and_interrupted_batch_resumes_identically(t
     out = tmp_path / "b"
     p = _scorpio("batch", str(spec_path), "--out", str(out), "--workers", "2")
     _wait_for_runs(out, 2)
-    kids = _children(p.pid)
+    kids = batch_workers(p.pid)
     assert kids, "no worker processes found"
     os.kill(kids[0], signal.SIGKILL)       # a worker dies mid-batch
     _wait_for_runs(out, 8)

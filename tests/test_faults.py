@@ -39,6 +39,7 @@ import pandas as pd
 import pytest
 from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
+from proc_tools import batch_workers
 
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Controller
@@ -375,9 +376,7 @@ def test_disk_full_during_a_batch_then_resume(tmp_path: Path, disk_method: str) 
 # ------------------------------------------------------------------ killed workers, Ctrl-C
 
 def _workers(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-ww", "-o", "pid=,args=", "--ppid", str(pid)],
-                         capture_output=True, text=True).stdout
-    return [int(line.split()[0]) for line in out.splitlines() if "spawn_main" in line]
+    return batch_workers(pid)
 
 
 def _wait(cond, timeout: float = 120.0) -> None:
