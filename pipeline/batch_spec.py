@@ -36,16 +36,14 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from scorpio.config import Field, load_toml, validate
+from scorpio.config import Field, check_random, draw_random, load_toml, validate
 from scorpio.errors import ConfigError
 
 BATCH_DIR = Path(str(resources.files("scorpio.data"))) / "batches"
@@ -109,24 +107,6 @@ def find(name_or_path: str | Path) -> Path:
     return shipped[str(name_or_path)]
 
 
-def _random_value(spec: Any, where: str) -> tuple[str, float, float]:
-    if (not isinstance(spec, Mapping) or len(spec) != 1
-            or next(iter(spec)) not in ("uniform", "normal")):
-        raise ConfigError(f"{where}: expected {{uniform = [lo, hi]}} or "
-                          f"{{normal = [mean, std]}}, got {spec!r}")
-    kind, args = next(iter(spec.items()))
-    if (not isinstance(args, list) or len(args) != 2
-            or not all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)
-            or not all(math.isfinite(a) for a in args)):
-        raise ConfigError(f"{where}.{kind}: expected two finite numbers, got {args!r}")
-    if kind == "uniform" and (args[0] > args[1] or not math.isfinite(args[1] - args[0])):
-        raise ConfigError(f"{where}.uniform: expected lo <= hi (and hi - lo finite), "
-                          f"got {args!r}")
-    if kind == "normal" and args[1] < 0:
-        raise ConfigError(f"{where}.normal: expected std >= 0, got {args!r}")
-    return kind, float(args[0]), float(args[1])
-
-
 def load(name_or_path: str | Path) -> BatchSpec:
     """Read, validate and expand a batch file.
 
@@ -188,7 +168,7 @@ def load(name_or_path: str | Path) -> BatchSpec:
     count = rnd.pop("count", 0 if not rnd else None)
     if count is None or not isinstance(count, int) or isinstance(count, bool) or count < 0:
         raise ConfigError(f"{src}: key 'random.count': expected an integer >= 0, got {count!r}")
-    draws = {k: _random_value(v, f"{src}: key 'random.{k}'") for k, v in sorted(rnd.items())}
+    draws = {k: check_random(v, f"{src}: key 'random.{k}'") for k, v in sorted(rnd.items())}
 
     runs: list[RunSpec] = []
     grid_points = [dict(zip(grid_keys, vals, strict=True))
@@ -204,7 +184,7 @@ def load(name_or_path: str | Path) -> BatchSpec:
             for j in range(count):
                 vals = {}
                 for k, (kind, a, b) in draws.items():
-                    vals[k] = float(rng.uniform(a, b) if kind == "uniform" else rng.normal(a, b))
+                    vals[k] = draw_random(kind, a, b, rng)
                 members.append((f"{scen}/{ctl}/s{seed}{grid_label}/mc{j}", vals))
         for label, vals in members:
             overrides = {**point, **vals, **ctl_set}

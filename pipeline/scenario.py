@@ -13,7 +13,6 @@ A random value is written as a table ``{uniform = [lo, hi]}`` or
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -22,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from scorpio.config import Field, check_value, load_toml, validate
+from scorpio.config import Field, check_random, check_value, draw_random, load_toml, validate
 from scorpio.errors import ConfigError
 from scorpio.fmu.variables import variables_by_name
 
@@ -167,7 +166,7 @@ def validate_dict(raw: Mapping, source: str) -> dict:
             ev = validate(item, schema, source, prefix=f"{kind}[{i}].")
             for k, v in ev.items():
                 if isinstance(v, dict):
-                    _check_random(v, f"{source}: key '{kind}[{i}].{k}'")
+                    check_random(v, f"{source}: key '{kind}[{i}].{k}'", number_allowed=True)
             out.append(ev)
         data[kind] = out
     data["plant"] = _validate_plant(plant, source)
@@ -176,22 +175,6 @@ def validate_dict(raw: Mapping, source: str) -> dict:
         raise ConfigError(f"{source}: key 'push.height': all pushes of a run act at one "
                           f"height (the plant's h_F), got {sorted(heights)}")
     return data
-
-
-def _check_random(spec: dict, where: str) -> None:
-    if len(spec) != 1 or next(iter(spec)) not in ("uniform", "normal"):
-        raise ConfigError(f"{where}: expected a number or {{uniform = [lo, hi]}} or "
-                          f"{{normal = [mean, std]}}, got {spec!r}")
-    kind, args = next(iter(spec.items()))
-    if (not isinstance(args, list) or len(args) != 2
-            or not all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)
-            or not all(math.isfinite(a) for a in args)):
-        raise ConfigError(f"{where}.{kind}: expected two numbers, got {args!r}")
-    if kind == "uniform" and (args[0] > args[1] or not math.isfinite(args[1] - args[0])):
-        raise ConfigError(f"{where}.uniform: expected lo <= hi (and hi - lo finite), "
-                          f"got {args!r}")
-    if kind == "normal" and args[1] < 0:
-        raise ConfigError(f"{where}.normal: expected std >= 0, got {args!r}")
 
 
 def _validate_plant(plant: Any, source: str) -> dict:
@@ -217,7 +200,7 @@ def _draw(value: Any, rng: np.random.Generator) -> float:
     if not isinstance(value, dict):
         return float(value)
     kind, (a, b) = next(iter(value.items()))
-    return float(rng.uniform(a, b)) if kind == "uniform" else float(rng.normal(a, b))
+    return draw_random(kind, a, b, rng)
 
 
 def resolve(data: Mapping, seed: int, name: str = "", source: str = "") -> Scenario:

@@ -168,3 +168,33 @@ def parse_assignment(text: str, source: str = "--set") -> tuple[str, Any]:
     except tomllib.TOMLDecodeError:
         value = raw.strip()
     return key, value
+
+
+def check_random(spec: Any, where: str, number_allowed: bool = False) -> tuple[str, float, float]:
+    """Validate a random value ``{uniform = [lo, hi]}`` or ``{normal = [mean, std]}``.
+
+    Used by scenario files (event values) and batch files (Monte Carlo draws); returns
+    ``(kind, a, b)``. ``number_allowed`` only changes the message (a plain number is
+    also accepted where the caller says so).
+    """
+    alt = "a number or " if number_allowed else ""
+    if (not isinstance(spec, Mapping) or len(spec) != 1
+            or next(iter(spec)) not in ("uniform", "normal")):
+        raise ConfigError(f"{where}: expected {alt}{{uniform = [lo, hi]}} or "
+                          f"{{normal = [mean, std]}}, got {spec!r}")
+    kind, args = next(iter(spec.items()))
+    if (not isinstance(args, list) or len(args) != 2
+            or not all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)
+            or not all(math.isfinite(a) for a in args)):
+        raise ConfigError(f"{where}.{kind}: expected two finite numbers, got {args!r}")
+    if kind == "uniform" and (args[0] > args[1] or not math.isfinite(args[1] - args[0])):
+        raise ConfigError(f"{where}.uniform: expected lo <= hi (and hi - lo finite), "
+                          f"got {args!r}")
+    if kind == "normal" and args[1] < 0:
+        raise ConfigError(f"{where}.normal: expected std >= 0, got {args!r}")
+    return kind, float(args[0]), float(args[1])
+
+
+def draw_random(kind: str, a: float, b: float, rng: Any) -> float:
+    """One draw of a value checked by :func:`check_random`, from a numpy Generator."""
+    return float(rng.uniform(a, b) if kind == "uniform" else rng.normal(a, b))
