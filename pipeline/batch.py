@@ -67,10 +67,22 @@ def _fmu_file(fmu: str | bytes, sha: str) -> str:
     return str(path)
 
 
+def _one_thread_per_worker() -> None:
+    """Keep a worker to one core: its libraries' own thread pools (pyarrow's Parquet
+    encoding and compression) would otherwise run two threads per worker and the
+    workers would compete for the machine's cores."""
+    import pyarrow
+
+    if pyarrow.cpu_count() != 1:
+        pyarrow.set_cpu_count(1)
+        pyarrow.set_io_thread_count(1)
+
+
 def execute_run(task: Task) -> dict:
     """Run one batch member in this process; return its results row (never raises)."""
     from scorpio.pipeline.runner import simulate
 
+    _one_thread_per_worker()
     t0 = time.perf_counter()
     row = {**task.run.config(), "run_id": task.run_id, "status": "failed", "error": None,
            "fell": None, "t_fall": None, "worker": f"{os.uname().nodename}:{os.getpid()}"}
