@@ -27,11 +27,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from scorpio.controllers.adaptive import AdaptiveRegulator
-from scorpio.controllers.base import Actuation, Command, Controller, Measurement
+from scorpio.controllers.base import Actuation, Command, Measurement
 from scorpio.controllers.cog import CoGCompensator
 from scorpio.controllers.eso import ESO
 from scorpio.controllers.fal import AttitudeLaw
-from scorpio.controllers.frontend import FrontEnd
+from scorpio.controllers.frontend import SensorFedController
 from scorpio.controllers.speed import SpeedLoop
 from scorpio.controllers.steering import SteeringLoop
 
@@ -42,7 +42,7 @@ ANC_TELEMETRY = (
 )
 
 
-class ANC(Controller):
+class ANC(SensorFedController):
     """The paper's adaptive nonlinear controller.
 
     Parameters
@@ -67,11 +67,7 @@ class ANC(Controller):
     telemetry_names = ANC_TELEMETRY
 
     def __init__(self, params: Mapping[str, Any]) -> None:
-        self.params = params
-        rb = params["robot"]
-        self.dt = rb["dt"]
-        self.i_max = rb["i_max"]
-        self.fe = FrontEnd(params)
+        super().__init__(params)
         a = params["attitude"]
         self.att = AttitudeLaw(a["k1"], a["k2"], a["lambda1"], a["lambda2"], a["h1"], a["h2"],
                                nonlinear=a["nonlinear"])

@@ -12,7 +12,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from scorpio.controllers.base import Measurement
+from scorpio.controllers.base import Controller, Measurement
 from scorpio.controllers.kalman import AttitudeKalman
 from scorpio.controllers.speed import VelocityEstimator
 from scorpio.controllers.steering import YawEstimator
@@ -81,3 +81,15 @@ class FrontEnd:
 def clamp(x: float, lim: float) -> float:
     """Clamp ``x`` to ``[-lim, lim]``."""
     return lim if x > lim else (-lim if x < -lim else x)
+
+
+class SensorFedController(Controller):
+    """Base of the project's controllers: parameters, period, current limit and the
+    shared :class:`FrontEnd` (Kalman pitch, encoder speed, yaw) built the same way."""
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        self.params = params
+        rb = params["robot"]
+        self.dt = rb["dt"]
+        self.i_max = rb["i_max"]
+        self.fe = FrontEnd(params)

@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 
-from scorpio.controllers.base import Actuation, Command, Controller, Measurement
-from scorpio.controllers.frontend import FrontEnd
+from scorpio.controllers.base import Actuation, Command, Measurement
+from scorpio.controllers.frontend import SensorFedController
 from scorpio.controllers.steering import wrap
 from scorpio.errors import ConfigError
 from scorpio.fmu.linear import linearize
@@ -94,7 +94,7 @@ def lqr_gains(lq: Mapping[str, float], dt: float,
     return K4, K2
 
 
-class LQR(Controller):
+class LQR(SensorFedController):
     """Discrete LQR state feedback on the estimated state.
 
     Parameters
@@ -107,11 +107,7 @@ class LQR(Controller):
     telemetry_names = LQR_TELEMETRY
 
     def __init__(self, params: Mapping[str, Any]) -> None:
-        self.params = params
-        rb = params["robot"]
-        self.dt = rb["dt"]
-        self.i_max = rb["i_max"]
-        self.fe = FrontEnd(params)
+        super().__init__(params)
         lq = params["lqr"]
         K4, K2 = lqr_gains(lq, self.dt)
         self.K4 = K4

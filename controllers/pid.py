@@ -19,8 +19,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from scorpio.controllers.base import Actuation, Command, Controller, Measurement
-from scorpio.controllers.frontend import FrontEnd
+from scorpio.controllers.base import Actuation, Command, Measurement
+from scorpio.controllers.frontend import SensorFedController
 from scorpio.controllers.speed import SpeedLoop
 
 PID_TELEMETRY = (
@@ -29,7 +29,7 @@ PID_TELEMETRY = (
 )
 
 
-class PID(Controller):
+class PID(SensorFedController):
     """Linear cascade: PI speed loop → PD attitude loop, P steering.
 
     Parameters
@@ -42,11 +42,7 @@ class PID(Controller):
     telemetry_names = PID_TELEMETRY
 
     def __init__(self, params: Mapping[str, Any]) -> None:
-        self.params = params
-        rb = params["robot"]
-        self.dt = rb["dt"]
-        self.i_max = rb["i_max"]
-        self.fe = FrontEnd(params)
+        super().__init__(params)
         a = params["attitude"]
         self.kp, self.kd = a["kp"], a["kd"]
         s = params["speed"]
