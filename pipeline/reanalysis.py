@@ -795,39 +795,35 @@ def _figures(out: pd.DataFrame, tmp: Path) -> list[str]:
     d = out.iloc[::step]
     t = d["t"].to_numpy()
     deg = 180 / math.pi
-    files = []
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for col, label, kw in (("theta_acc", "accelerometer only", {"alpha": 0.35, "lw": 0.6}),
-                           ("theta_off", "offline", {"lw": 1.2}),
-                           ("ctl_theta_hat", "online", {"ls": "--", "lw": 1.0}),
-                           ("theta", "truth", {"ls": ":", "lw": 1.0}),
-                           ("ref_pitch", "device Pitch", {"marker": ".", "ls": "none"})):
-        if col in d:
-            ax.plot(t, d[col].to_numpy() * deg, label=label, **kw)
-    ax.set_xlabel("t, s")
-    ax.set_ylabel("pitch, deg")
-    ax.legend(loc="best", fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(tmp / "pitch.png", dpi=110)
-    plt.close(fig)
-    files.append("pitch.png")
-    fig, ax = plt.subplots(figsize=(9, 3.5))
-    for col, label, kw in (("theta_o_off", "offline θ_o", {"lw": 1.2}),
-                           ("ctl_theta_o", "online θ_o", {"ls": "--"}),
-                           ("theta_eq", "truth θ_eq", {"ls": ":"}),
-                           ("batch_offset", "batch offset", {"ls": "-.", "lw": 0.8})):
-        if col in d:
-            ax.plot(t, d[col].to_numpy() * deg, label=label, **kw)
-    ax.set_xlabel("t, s")
-    ax.set_ylabel("balance offset, deg")
-    ax.legend(loc="best", fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(tmp / "theta_o.png", dpi=110)
-    plt.close(fig)
-    files.append("theta_o.png")
-    return files
+
+    def overlay(name: str, height: float, ylabel: str, lines: tuple) -> str:
+        """One figure of the present columns of ``lines`` (column, label, style), in deg."""
+        fig, ax = plt.subplots(figsize=(9, height))
+        for col, label, kw in lines:
+            if col in d:
+                ax.plot(t, d[col].to_numpy() * deg, label=label, **kw)
+        ax.set_xlabel("t, s")
+        ax.set_ylabel(ylabel)
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(tmp / name, dpi=110)
+        plt.close(fig)
+        return name
+
+    return [
+        overlay("pitch.png", 4, "pitch, deg", (
+            ("theta_acc", "accelerometer only", {"alpha": 0.35, "lw": 0.6}),
+            ("theta_off", "offline", {"lw": 1.2}),
+            ("ctl_theta_hat", "online", {"ls": "--", "lw": 1.0}),
+            ("theta", "truth", {"ls": ":", "lw": 1.0}),
+            ("ref_pitch", "device Pitch", {"marker": ".", "ls": "none"}))),
+        overlay("theta_o.png", 3.5, "balance offset, deg", (
+            ("theta_o_off", "offline θ_o", {"lw": 1.2}),
+            ("ctl_theta_o", "online θ_o", {"ls": "--"}),
+            ("theta_eq", "truth θ_eq", {"ls": ":"}),
+            ("batch_offset", "batch offset", {"ls": "-.", "lw": 0.8}))),
+    ]
 
 
 def _fmt(x: Any, scale: float = 1.0, unit: str = "") -> str:
