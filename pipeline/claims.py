@@ -398,11 +398,12 @@ def describe(t: Test) -> str:
     """The test in words, e.g. ``anc < pid`` or ``anc ≈ anc@mode_switch (±25 %)``."""
     a = t.a.name(t.scenario)
     b = t.b.name(t.scenario) if t.b is not None else ""
-    unit = M.metric_info(t.metric).unit if M.metric_info(t.metric) else ""
+    info = M.metric_info(t.metric)
+    unit = info.unit if info else ""
     f = t.factor or 1.0
     fx = "" if f == 1.0 else f"{f:g} × "
     if t.relation == "less":
-        return f"{a} < {b}" if f == 1.0 else f"{fx}{a} < {b}"
+        return f"{fx}{a} < {b}"
     if t.relation == "greater":
         return f"{a} > {fx}{b}"
     if t.relation == "similar":
