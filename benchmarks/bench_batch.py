@@ -18,7 +18,7 @@ fresh directory. Reported, as medians:
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_batch.py [--reps 3] [--spec paper]
+    .venv/bin/python benchmarks/bench_batch.py [--reps 5] [--spec paper]
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from scorpio.pipeline import batch_spec
-from scorpio.pipeline.batch import run_batch
+from scorpio.pipeline.batch import run_batch, worker_imports
 
 
 def _noop(x: int) -> int:
@@ -44,7 +44,7 @@ def startup_local(workers: int) -> float:
     """Seconds to start the local executor's pool (a forkserver that has imported the
     runner, as pipeline/batch.py starts it) and get a result from each worker."""
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["scorpio.pipeline.batch", "scorpio.pipeline.runner"])
+    ctx.set_forkserver_preload(worker_imports("none"))
     t = time.perf_counter()
     with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
         list(pool.map(_noop, range(workers)))
@@ -59,19 +59,21 @@ def _warm(x: int) -> int:
 
 
 def startup_dask(workers: int) -> float:
-    """Seconds to start a LocalCluster of ``workers`` single-threaded processes."""
-    from distributed import Client, LocalCluster
+    """Seconds to start the LocalCluster that ``run_batch(dask_local=workers)`` starts
+    and get a result from each worker."""
+    from distributed import Client
+
+    from scorpio.pipeline.batch import _start_local_cluster
 
     t = time.perf_counter()
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    with _start_local_cluster(workers, "none") as cluster, Client(cluster) as client:
         client.gather(client.map(_warm, range(workers)))
         return time.perf_counter() - t
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--spec", default="paper")
     ap.add_argument("--seeds", type=int, default=None,
                     help="run the spec with this many seeds (a larger batch)")
@@ -96,13 +98,16 @@ def main() -> None:
     summaries: list[float] = []
     teardowns: dict[str, list[float]] = {k: [] for k in cases}
     root = Path(tempfile.mkdtemp(prefix="bench-batch-"))
+    names = list(cases)
     try:
         for rep in range(args.reps):
-            for name, kw in cases.items():
+            # the order turns each repetition, so that no executor always runs first
+            # (or always after another one's teardown) on this noisy shared machine
+            for name in names[rep % len(names):] + names[:rep % len(names)]:
                 w = nworkers[name]
                 s = startup_dask(w) if "dask" in name else startup_local(w)
                 out = root / f"{rep}-{name.replace(' ', '_').replace(',', '')}"
-                df = run_batch(spec, out, **kw)
+                df = run_batch(spec, out, **cases[name])
                 tm = df.attrs["timings"]
                 wall = tm["prepare_s"] + tm["execute_s"]
                 summaries.append(tm["summary_s"])
@@ -113,15 +118,21 @@ def main() -> None:
                 walls[name].append(wall)
                 starts[name].append(s)
                 shutil.rmtree(out, ignore_errors=True)
+            print(f"repetition {rep + 1}: " + ", ".join(
+                f"{k} {walls[k][-1]:.2f} s" for k in names), flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     base = statistics.median(walls["local, 1 worker"])
     print(f"batch {spec.name}: {n} runs, medians of {args.reps} repetitions")
     print(f"{'executor':30s} {'run s':>8s} {'runs/s':>7s} {'speed-up':>9s} "
-          f"{'start-up s':>11s} {'per-run overhead':>17s} {'teardown s':>11s}")
-    for name in cases:
+          f"{'per rep (min-max)':>18s} {'start-up s':>11s} {'per-run overhead':>17s} "
+          f"{'teardown s':>11s}")
+    for name in names:
         wall = statistics.median(walls[name])
+        # speed-up within each repetition (against that repetition's 1-worker run)
+        per_rep = [b / x for b, x in zip(walls["local, 1 worker"], walls[name], strict=True)]
         print(f"{name:30s} {wall:8.2f} {n / wall:7.2f} {base / wall:8.2f}x "
+              f"{statistics.median(per_rep):6.2f}x ({min(per_rep):.2f}-{max(per_rep):.2f}) "
               f"{statistics.median(starts[name]):11.2f} "
               f"{100 * statistics.median(over[name]):16.1f}% "
               f"{statistics.median(teardowns[name]):11.2f}")

@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -38,7 +39,27 @@ from scorpio.errors import ConfigError
 from scorpio.pipeline.batch_spec import BatchSpec, RunSpec, code_version, run_id
 from scorpio.pipeline.rundir import disk_error, to_jsonable, write_json
 
-TIMING_COLUMNS = ("wall_time_s", "worker")
+#: What a batch worker imports, loaded once where the workers are forked from (the
+#: local executor's forkserver, this process before a Dask LocalCluster forks): in
+#: each new worker these imports took ~0.7 s before its first run, on batches of a
+#: few seconds. Logs other than Parquet add their writers (:func:`worker_imports`).
+WORKER_IMPORTS = (
+    "scorpio.pipeline.batch", "scorpio.pipeline.runner", "scorpio.pipeline.metrics",
+    "scorpio.pipeline.writers.parquet_writer", "scorpio.controllers.anc",
+    "scorpio.controllers.pid", "scorpio.controllers.lqr", "fmpy.fmi2", "fmpy.fmi3",
+    "pyarrow.parquet", "scipy.linalg", "threadpoolctl",
+)
+_LOG_WRITERS = {"none": (), "mcap": ("scorpio.pipeline.writers.mcap_writer",),
+                "all": ("scorpio.pipeline.writers.mcap_writer",
+                        "scorpio.pipeline.writers.can_writer")}
+
+
+def worker_imports(logs: str) -> list[str]:
+    """The modules a worker needs to run a batch that writes ``logs``."""
+    return [*WORKER_IMPORTS, *_LOG_WRITERS.get(logs, _LOG_WRITERS["all"])]
+
+
+TIMING_COLUMNS = ("start_time", "wall_time_s", "cpu_time_s", "worker")
 
 
 @dataclass
@@ -67,15 +88,29 @@ def _fmu_file(fmu: str | bytes, sha: str) -> str:
     return str(path)
 
 
-def _one_thread_per_worker() -> None:
-    """Keep a worker to one core: its libraries' own thread pools (pyarrow's Parquet
-    encoding and compression) would otherwise run two threads per worker and the
-    workers would compete for the machine's cores."""
-    import pyarrow
+_ONE_THREAD = [False]
 
-    if pyarrow.cpu_count() != 1:
-        pyarrow.set_cpu_count(1)
-        pyarrow.set_io_thread_count(1)
+
+def _one_thread_per_worker() -> None:
+    """Keep a worker to one core (once per worker process).
+
+    Its libraries' own thread pools would otherwise run beside the run and take the
+    core of the other worker: pyarrow's (Parquet encoding and compression), and above
+    all OpenBLAS's, whose helper thread busy-waits after each call (scipy's BLAS,
+    called when an LQR gain is computed, kept a second thread at ~20 % of a core while
+    a worker ran the paper batch). ``threadpoolctl`` sets the limit in the libraries
+    already loaded, which environment variables cannot do after the import.
+    """
+    if _ONE_THREAD[0]:
+        return
+    import pyarrow
+    import scipy.linalg  # noqa: F401 - loads scipy's BLAS now, so that the limit reaches it
+    from threadpoolctl import threadpool_limits
+
+    pyarrow.set_cpu_count(1)
+    pyarrow.set_io_thread_count(1)
+    threadpool_limits(limits=1)
+    _ONE_THREAD[0] = True
 
 
 def execute_run(task: Task) -> dict:
@@ -83,14 +118,17 @@ def execute_run(task: Task) -> dict:
     from scorpio.pipeline.runner import simulate
 
     _one_thread_per_worker()
-    t0 = time.perf_counter()
+    start, t0, c0 = time.time(), time.perf_counter(), time.process_time()
     row = {**task.run.config(), "run_id": task.run_id, "status": "failed", "error": None,
-           "fell": None, "t_fall": None, "worker": f"{os.uname().nodename}:{os.getpid()}"}
+           "fell": None, "t_fall": None, "worker": f"{os.uname().nodename}:{os.getpid()}",
+           "start_time": start}
     try:
         fmu = _fmu_file(task.fmu, task.fmu_sha256)
+        # the batch's identity goes into run.json as the run is written: one write, so a
+        # run directory that exists is a complete, stamped result
         result = simulate(task.run.scenario, task.run.controller, task.run.seed,
-                          task.run.overrides, out=task.run_dir, fmu=fmu, logs=task.logs)
-        _stamp_run(Path(task.run_dir), task)
+                          task.run.overrides, out=task.run_dir, fmu=fmu, logs=task.logs,
+                          extra_meta={"batch": _batch_stamp(task)})
         row.update(status=result.status, error=result.error, fell=result.fell,
                    t_fall=result.t_fall)
         row.update({f"m.{k}": v for k, v in result.metrics.items()})
@@ -98,27 +136,42 @@ def execute_run(task: Task) -> dict:
         row["error"] = f"{type(exc).__name__}: {exc}"
         _write_failed(Path(task.run_dir), task, row["error"])
     row["wall_time_s"] = time.perf_counter() - t0
+    row["cpu_time_s"] = time.process_time() - c0
     return to_jsonable(row)
 
 
-def _stamp_run(run_dir: Path, task: Task) -> None:
-    """Add the batch's identity (label, run id) to the run's run.json."""
-    meta = json.loads((run_dir / "run.json").read_text())
-    meta["batch"] = {"label": task.run.label, "run_id": task.run_id,
-                     "variant": task.run.variant, "overrides": task.run.overrides}
-    write_json(run_dir / "run.json", meta)
+def _batch_stamp(task: Task) -> dict:
+    """The batch's identity of a run (label, run id), kept in its run.json."""
+    return {"label": task.run.label, "run_id": task.run_id, "variant": task.run.variant,
+            "overrides": task.run.overrides}
 
 
 def _write_failed(run_dir: Path, task: Task, error: str) -> None:
-    """A run that could not even start still leaves a flagged run.json."""
+    """A run that failed before its results were written still gets a run directory:
+    its run.json flags it failed with the error. Written under a temporary name and
+    renamed, like every run directory; if even that cannot be written (a full disk),
+    nothing is left under the run's name and the batch's table records the failure."""
+    from scorpio.errors import RunFailed
+    from scorpio.pipeline.rundir import replace_dir
+
+    tmp = run_dir.parent / f".{run_dir.name}.failed-{os.getpid()}"
     try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        write_json(run_dir / "run.json", {
-            "status": "failed", "error": error,
-            "batch": {"label": task.run.label, "run_id": task.run_id,
-                      "variant": task.run.variant, "overrides": task.run.overrides}})
-    except OSError:
-        pass
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        write_json(tmp / "run.json", {"status": "failed", "error": error,
+                                      "batch": _batch_stamp(task)}, durable=False)
+        replace_dir(tmp, run_dir)
+    except (OSError, RunFailed):
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _failed(task: Task, error: str) -> dict:
+    """Record a run that its executor lost (its worker died): flagged run.json, row."""
+    _write_failed(Path(task.run_dir), task, error)
+    return to_jsonable({**task.run.config(), "run_id": task.run_id, "status": "failed",
+                        "error": error, "fell": None, "t_fall": None, "worker": None,
+                        "wall_time_s": None, "cpu_time_s": None})
 
 
 def completed_row(run_dir: Path, rid: str) -> dict | None:
@@ -131,26 +184,49 @@ def completed_row(run_dir: Path, rid: str) -> dict | None:
     b = meta.get("batch", {})
     if meta.get("status") != "complete" or b.get("run_id") != rid:
         return None
+    if not _parquet_complete(run_dir / "timeseries.parquet"):
+        return None  # e.g. cut short by a power loss before the data reached the disk
+    if any(not (run_dir / name).is_file() for name in meta.get("logs", {})):
+        return None
     return meta, metrics
+
+
+def _parquet_complete(path: Path) -> bool:
+    """Whether a Parquet file is whole: it starts and ends with the magic ``PAR1``."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+            fh.seek(-4, os.SEEK_END)
+            return head == b"PAR1" and fh.read(4) == b"PAR1"
+    except OSError:
+        return False
 
 
 def _row_from_disk(run: RunSpec, rid: str, meta: dict, metrics: dict) -> dict:
     row = {**run.config(), "run_id": rid, "status": meta["status"], "error": meta.get("error"),
            "fell": meta.get("fell"), "t_fall": meta.get("t_fall"), "worker": "resumed",
-           "wall_time_s": meta.get("sim_wall_time_s")}
+           "wall_time_s": meta.get("sim_wall_time_s"), "cpu_time_s": None}
     row.update({f"m.{k}": v for k, v in metrics.items()})
     return to_jsonable(row)
 
 
-def _expected_cost(t: Task) -> float:
-    """A run's simulated duration, s (its cost is about proportional to it)."""
+def _expected_costs(tasks: list[Task]) -> list[float]:
+    """Each run's simulated duration, s (its cost is about proportional to it)."""
     from scorpio.pipeline import scenario as scenario_mod
     from scorpio.pipeline.runner import split_overrides
 
-    sc_over, _ = split_overrides(t.run.overrides)
-    if "duration" in sc_over:
-        return float(sc_over["duration"])
-    return float(scenario_mod.load(t.run.scenario).get("duration", 0.0))
+    durations: dict[str, float] = {}
+    out = []
+    for t in tasks:
+        sc_over, _ = split_overrides(t.run.overrides)
+        if "duration" in sc_over:
+            out.append(float(sc_over["duration"]))
+            continue
+        if t.run.scenario not in durations:
+            durations[t.run.scenario] = float(
+                scenario_mod.load(t.run.scenario).get("duration", 0.0))
+        out.append(durations[t.run.scenario])
+    return out
 
 
 class _LocalExecutor:
@@ -159,18 +235,21 @@ class _LocalExecutor:
     def __init__(self, workers: int) -> None:
         self.workers = max(1, int(workers))
 
-    def run(self, tasks: list[Task], on_row: Callable[[dict], None]) -> None:
+    def run(self, tasks: list[Task], on_row: Callable[[dict], None],
+            on_start: Callable[[], None]) -> None:
         import multiprocessing as mp
 
         # longest runs first (by simulated duration), so the batch does not end with one
         # worker busy on a long run while the others idle; `pending` pops from its end
-        pending = sorted(tasks, key=_expected_cost)
+        cost = {id(t): c for t, c in zip(tasks, _expected_costs(tasks), strict=True)}
+        pending = sorted(tasks, key=lambda t: cost[id(t)])
         tries: dict[str, int] = {}
         # forkserver: workers fork from a clean server process (no threads, unlike this
         # one with its progress bar) that has imported the runner once, so a worker
         # starts in milliseconds with everything loaded instead of re-importing it all
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["scorpio.pipeline.batch", "scorpio.pipeline.runner"])
+        ctx.set_forkserver_preload(worker_imports(tasks[0].logs))
+        on_start()
         while pending:
             pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
             inflight: dict = {}
@@ -209,10 +288,7 @@ class _LocalExecutor:
             pending.append(t)
             return
         err = "worker process died (twice) while running this run"
-        _write_failed(Path(t.run_dir), t, err)
-        on_row(to_jsonable({**t.run.config(), "run_id": t.run_id, "status": "failed",
-                            "error": err, "fell": None, "t_fall": None, "worker": None,
-                            "wall_time_s": None}))
+        on_row(_failed(t, err))
 
 
 class _DaskExecutor:
@@ -222,8 +298,9 @@ class _DaskExecutor:
         self.scheduler = scheduler
         self.local_workers = local_workers
 
-    def run(self, tasks: list[Task], on_row: Callable[[dict], None]) -> None:
-        from distributed import Client, LocalCluster, as_completed
+    def run(self, tasks: list[Task], on_row: Callable[[dict], None],
+            on_start: Callable[[], None]) -> None:
+        from distributed import Client, as_completed
 
         cluster = None
         if self.scheduler:
@@ -232,15 +309,9 @@ class _DaskExecutor:
             except OSError as exc:
                 raise ConfigError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from None
         else:
-            import dask
-
-            # Dask's statistical profiler samples every thread's stack every 10 ms; on
-            # these CPU-bound pure-Python runs that costs ~10 % of a run (measured in
-            # benchmarks/bench_batch.py), so the cluster we start runs without it
-            with dask.config.set({"distributed.worker.profile.enabled": False}):
-                cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1,
-                                       processes=True, dashboard_address=None)
+            cluster = _start_local_cluster(self.local_workers, tasks[0].logs)
             client = Client(cluster)
+        on_start()
         try:
             # the FMU goes to the workers once as bytes; each writes it to its own cache
             fmu_bytes = {}
@@ -248,9 +319,9 @@ class _DaskExecutor:
                 if t.fmu_sha256 not in fmu_bytes:
                     data = Path(t.fmu).read_bytes() if isinstance(t.fmu, str) else t.fmu
                     fmu_bytes[t.fmu_sha256] = client.scatter(data, broadcast=True)
-            # Runs are grouped into chunks, a Dask task each: a run takes ~0.1-1 s and
+            # Runs are grouped into chunks, a Dask task each: a run takes ~0.05-1 s and
             # Dask's per-task cost (scheduling, transfers) would otherwise be a visible
-            # share of it. Chunks are dealt longest-first so their costs stay even; a
+            # share of it. Chunks shrink towards the end of the batch (_chunks); a
             # chunk is retried (retries=1) or reported failed as a whole by Dask.
             n_workers = max(1, len(client.scheduler_info().get("workers", {})) or 1)
             chunks = _chunks(tasks, n_workers)
@@ -267,13 +338,7 @@ class _DaskExecutor:
                     rows = fut.result()
                 except Exception as exc:  # noqa: BLE001 - KilledWorker and the like
                     err = f"{type(exc).__name__}: {exc}"
-                    rows = []
-                    for t in chunk:
-                        _write_failed(Path(t.run_dir), t, err)
-                        rows.append(to_jsonable({**t.run.config(), "run_id": t.run_id,
-                                                 "status": "failed", "error": err,
-                                                 "fell": None, "t_fall": None,
-                                                 "worker": None, "wall_time_s": None}))
+                    rows = [_failed(t, err) for t in chunk]
                 for row in rows:
                     on_row(row)
         finally:
@@ -282,15 +347,66 @@ class _DaskExecutor:
                 cluster.close()
 
 
-def _chunks(tasks: list[Task], workers: int, per_worker: int = 6) -> list[list[Task]]:
-    """Deal the runs, longest first, into about ``per_worker`` chunks per worker."""
-    ordered = sorted(tasks, key=_expected_cost, reverse=True)
-    n = max(1, min(len(ordered), workers * per_worker))
-    chunks: list[list[Task]] = [[] for _ in range(n)]
-    for i, t in enumerate(ordered):  # boustrophedon deal: 0..n-1, n-1..0, ...
-        j = i % (2 * n)
-        chunks[j if j < n else 2 * n - 1 - j].append(t)
-    return [c for c in chunks if c]
+def _start_local_cluster(workers: int, logs: str = "none"):
+    """A ``LocalCluster`` of ``workers`` single-threaded worker processes on this machine.
+
+    The workers are forked from this process (Dask's ``multiprocessing-method``
+    ``fork``) instead of spawned, when Dask's default (``spawn``) is in effect: a
+    spawned worker starts a new interpreter and imports Dask and then the runner
+    (pandas, pyarrow, fmpy), ~1.6 s before the first run on this machine against
+    ~0.3 s forked, on batches that take seconds (benchmarks/bench_batch.py). What the
+    workers need (:func:`worker_imports`) is imported here first, so they inherit it.
+    Forking is safe here because nothing but Dask's own threads runs in this process
+    while the cluster starts (``scorpio batch`` starts its progress display only once
+    the workers are up). A worker that Dask restarts later (after its process died) is
+    spawned as usual.
+    """
+    import importlib
+
+    import dask
+    from distributed import LocalCluster
+
+    for name in worker_imports(logs):
+        importlib.import_module(name)
+
+    settings = {
+        # Dask's statistical profiler samples every thread's stack every 10 ms; on
+        # these CPU-bound pure-Python runs that costs ~10 % of a run (measured in
+        # benchmarks/bench_batch.py), so the cluster we start runs without it
+        "distributed.worker.profile.enabled": False,
+    }
+    if dask.config.get("distributed.worker.multiprocessing-method") == "spawn":
+        settings["distributed.worker.multiprocessing-method"] = "fork"
+    with dask.config.set(settings):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None)
+
+
+def _chunks(tasks: list[Task], workers: int, per_worker: int = 2) -> list[list[Task]]:
+    """Group the runs, longest first, into chunks of shrinking cost ("guided" scheduling).
+
+    Each chunk takes about ``1 / (per_worker * workers)`` of the cost still to
+    group, so the first chunks are large (few Dask tasks, little per-task cost) and the
+    last are single runs that even out the workers' finishing times: with equal chunks,
+    one worker still busy on its last chunk left the other idle for up to 1.5 s of a
+    6 s batch on this machine. Dask hands the chunks out in the order they are
+    submitted, as workers free up.
+    """
+    cost = {id(t): c for t, c in zip(tasks, _expected_costs(tasks), strict=True)}
+    ordered = sorted(tasks, key=lambda t: cost[id(t)], reverse=True)
+    remaining = sum(cost.values())
+    chunks: list[list[Task]] = []
+    i = 0
+    while i < len(ordered):
+        target = remaining / (per_worker * max(1, workers))
+        chunk, c = [], 0.0
+        while i < len(ordered) and (not chunk or c + cost[id(ordered[i])] <= target):
+            c += cost[id(ordered[i])]
+            chunk.append(ordered[i])
+            i += 1
+        remaining -= c
+        chunks.append(chunk)
+    return chunks
 
 
 def _execute_chunk(tasks: list[Task], fmu: bytes) -> list[dict]:
@@ -396,6 +512,7 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     logs : {"all", "mcap", "none"}, optional
         Logs each run writes (default: the spec's ``logs``).
     progress : callable, optional
+        ``progress(done, total, None)`` once the workers are up, then
         ``progress(done, total, row)`` after each run.
     """
     out = Path(out)
@@ -422,17 +539,23 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
             write_results(out, rows)
             last_write[0] = time.monotonic()
 
-    if progress is not None:
-        progress(len(rows), total, None)
+    def on_start() -> None:
+        # called once the workers are up: a caller's progress display (and its thread)
+        # starts only then (see _start_local_cluster)
+        if progress is not None:
+            progress(len(rows), total, None)
+
     if tasks:
         if scheduler or dask_local:
             ex = _DaskExecutor(scheduler, dask_local)
         else:
             ex = _LocalExecutor(workers or os.cpu_count() or 1)
         try:
-            ex.run(tasks, on_row)
+            ex.run(tasks, on_row, on_start)
         finally:
             write_results(out, rows)
+    else:
+        on_start()
     df = write_results(out, rows)
     t_executed = time.perf_counter()
     from scorpio.pipeline.batch_report import write_summary

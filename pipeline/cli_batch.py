@@ -57,25 +57,31 @@ def register(app: typer.Typer) -> None:
         out = out or Path("batches") / s.name
         console = Console(stderr=True)
         failed = [0]
-        with Progress(TextColumn(f"batch {s.name}"), BarColumn(), MofNCompleteColumn(),
-                      TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn(),
-                      TextColumn("ETA"), TimeRemainingColumn(), console=console) as bar:
-            task = bar.add_task("runs", total=len(s.runs), failed=0)
+        bar = Progress(TextColumn(f"batch {s.name}"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn(),
+                       TextColumn("ETA"), TimeRemainingColumn(), console=console)
+        task = bar.add_task("runs", total=len(s.runs), failed=0)
 
-            def progress(done: int, total: int, row: dict | None) -> None:
-                if row is not None and row.get("status") != "complete":
-                    failed[0] += 1
-                bar.update(task, completed=done, failed=failed[0])
+        def progress(done: int, total: int, row: dict | None) -> None:
+            # the display (and its refresh thread) starts once the workers are up: a
+            # Dask LocalCluster forks its workers from this process (pipeline/batch.py)
+            if not bar.live.is_started:
+                bar.start()
+            if row is not None and row.get("status") != "complete":
+                failed[0] += 1
+            bar.update(task, completed=done, failed=failed[0])
 
-            try:
-                df = run_batch(s, out, workers=workers, scheduler=scheduler,
-                               dask_local=dask_local, resume=resume, logs=logs,
-                               progress=progress)
-            except KeyboardInterrupt:
-                bar.stop()
-                print(f"interrupted: finished runs are kept in {out}; "
-                      f"`scorpio batch {spec} --out {out} --resume` finishes the batch")
-                raise typer.Exit(EXIT_INTERRUPTED) from None
+        try:
+            df = run_batch(s, out, workers=workers, scheduler=scheduler,
+                           dask_local=dask_local, resume=resume, logs=logs,
+                           progress=progress)
+        except KeyboardInterrupt:
+            bar.stop()
+            print(f"interrupted: finished runs are kept in {out}; "
+                  f"`scorpio batch {spec} --out {out} --resume` finishes the batch")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        finally:
+            bar.stop()
         ok = int((df["status"] == "complete").sum()) if len(df) else 0
         print(f"{ok}/{len(df)} runs complete, {len(df) - ok} failed; "
               f"results: {out / 'results.parquet'}, summary: {out / 'summary.md'}")

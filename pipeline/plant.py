@@ -15,6 +15,7 @@ import shutil
 import tempfile
 import zipfile
 from collections.abc import Mapping
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +67,14 @@ def extracted(fmu: str | Path) -> tuple[Path, str]:
     return dest, sha
 
 
+@lru_cache(maxsize=8)
+def _model_description(unzipdir: str, sha256: str):  # noqa: ARG001 - sha256 keys the cache
+    """fmpy's parsed modelDescription.xml of an unpacked FMU, read once per process
+    (the unpacked directory is keyed by the FMU's hash, so its content never changes);
+    parsing it was ~2 ms of every run."""
+    return read_model_description(unzipdir)
+
+
 class _GilHoldingFunctions:
     """The FMU's C functions called *without* releasing the GIL.
 
@@ -105,7 +114,7 @@ class PlantFMU:
                  step: float) -> None:
         self.path = Path(fmu)
         self.unzipdir, self.sha256 = extracted(fmu)
-        md = read_model_description(str(self.unzipdir))
+        md = _model_description(str(self.unzipdir), self.sha256)
         self.fmi_version = int(md.fmiVersion.split(".")[0])
         self.messages: list[str] = []
         self.h = float(step)

@@ -47,8 +47,15 @@ def disk_error(path: Path, exc: OSError):
     return RunFailed(f"{path}: cannot write ({exc.strerror or exc})")
 
 
-def write_json(path: Path, obj: Any) -> None:
+def write_json(path: Path, obj: Any, *, durable: bool = True) -> None:
     """Write JSON atomically (temporary file in the same directory, then rename).
+
+    With ``durable`` the file is flushed to disk (``fsync``) before the rename, so it
+    survives a power cut. The files inside a run directory are written without it: the
+    directory as a whole is renamed into place, its Parquet data is not synced either,
+    and a batch re-checks a run's files before it counts the run as done
+    (:func:`scorpio.pipeline.batch.completed_row`); three syncs per run cost ~3 % of a
+    short run's time on this machine's disk.
 
     A failed write (disk full, ...) leaves no temporary file and raises RunFailed.
     """
@@ -57,8 +64,9 @@ def write_json(path: Path, obj: Any) -> None:
     try:
         with tmp.open("w") as fh:
             fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
@@ -93,6 +101,16 @@ def git_revision() -> str | None:
         return None
 
 
+def replace_dir(tmp: Path, out: Path) -> None:
+    """Move the finished directory ``tmp`` to ``out``, replacing any directory there
+    (a rename cannot replace a non-empty directory: the old one is moved aside first)."""
+    if out.exists():
+        trash = out.parent / f".{out.name}.old-{os.getpid()}"
+        os.replace(out, trash)
+        shutil.rmtree(trash, ignore_errors=True)
+    os.replace(tmp, out)
+
+
 def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> Path:
     """Write a :class:`~scorpio.pipeline.runner.RunResult` as the run directory ``out``.
 
@@ -125,7 +143,7 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
         meta["git_revision"] = git_revision()
         meta["logs"] = {}
         ts = result.timeseries
-        from scorpio.pipeline.writers.can_writer import DEFAULT_START_EPOCH
+        from scorpio.pipeline.writers import DEFAULT_START_EPOCH
         from scorpio.pipeline.writers.parquet_writer import write_parquet
 
         # the log's wall-clock start: fixed, so the same run gives the same log bytes
@@ -134,7 +152,7 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
         if logs in ("all", "mcap"):
             from scorpio.pipeline.writers.mcap_writer import write_mcap
 
-            meta["logs"]["mcap"] = write_mcap(tmp / "log.mcap", ts, result.events, meta)
+            meta["logs"]["log.mcap"] = write_mcap(tmp / "log.mcap", ts, result.events, meta)
         if logs == "all":
             from scorpio.pipeline.writers.can_writer import write_can
 
@@ -145,13 +163,9 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
             meta["logs"][name] = write_can(tmp / name, ts, can_format, params=plant,
                                            start_epoch=meta["start_epoch"],
                                            status=meta["status"])
-        write_json(tmp / "metrics.json", result.metrics)
-        write_json(tmp / "run.json", meta)
-        if out.exists():
-            trash = out.parent / f".{out.name}.old-{os.getpid()}"
-            os.replace(out, trash)
-            shutil.rmtree(trash, ignore_errors=True)
-        os.replace(tmp, out)
+        write_json(tmp / "metrics.json", result.metrics, durable=False)
+        write_json(tmp / "run.json", meta, durable=False)
+        replace_dir(tmp, out)
     except OSError as exc:
         # disk full, quota, read-only file system: nothing is left under either name
         shutil.rmtree(tmp, ignore_errors=True)

@@ -185,6 +185,7 @@ def simulate(
     can_format: str = "blf",
     progress: Any = None,
     compute: bool = True,
+    extra_meta: Mapping[str, Any] | None = None,
 ) -> RunResult:
     """Run one closed-loop co-simulation.
 
@@ -215,6 +216,8 @@ def simulate(
         Called as ``progress(k, n)`` every 200 steps.
     compute : bool
         Compute metrics (on by default).
+    extra_meta : dict, optional
+        More entries for the run's ``run.json`` (a batch adds its label and run id).
 
     Returns
     -------
@@ -258,6 +261,7 @@ def simulate(
         "error": error,
         "steps": rec.rows,
         "steps_planned": n,
+        **(extra_meta or {}),
     }
     result = RunResult(timeseries=ts, events=prof.events, status=status, fell=fell,
                        t_fall=t_fall, error=error, meta=meta)

@@ -10,10 +10,12 @@ schema ``dict`` (a TOML table). Unknown keys are errors: a typo must never be ig
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -75,12 +77,22 @@ def _type_name(kind: type) -> str:
             list: "a list", dict: "a table"}.get(kind, kind.__name__)
 
 
+@lru_cache(maxsize=256)
+def _parse_toml(data: bytes) -> dict:
+    return tomllib.loads(data.decode("utf-8"))
+
+
 def load_toml(path: str | Path) -> dict:
-    """Read a TOML file; any I/O or syntax problem is a one-line :class:`ConfigError`."""
+    """Read a TOML file; any I/O or syntax problem is a one-line :class:`ConfigError`.
+
+    Parsed files are cached by their content (the file is read every time, so an
+    edited file is always seen): a batch reads the same scenario and controller files
+    for every run, and parsing them was ~3 ms of a 50 ms run. Callers get their own
+    copy.
+    """
     p = Path(path)
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
+        return copy.deepcopy(_parse_toml(p.read_bytes()))
     except FileNotFoundError:
         raise ConfigError(f"{p}: file not found") from None
     except IsADirectoryError:

@@ -21,3 +21,13 @@ def batch_workers(pid: int) -> list[int]:
         if "forkserver" in args:
             workers += [w for w, _ in _children(child)]
     return workers
+
+
+def dask_workers(pid: int) -> list[int]:
+    """Worker processes of a Dask ``LocalCluster`` that the batch process ``pid`` started.
+
+    They are the batch process's own children (forked, or spawned when restarted),
+    besides any multiprocessing helper (forkserver, resource tracker).
+    """
+    return [child for child, args in _children(pid)
+            if "forkserver" not in args and "resource_tracker" not in args]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from proc_tools import batch_workers
+from proc_tools import batch_workers, dask_workers
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline import batch_spec
@@ -131,4 +131,21 @@ def test_killed_worker_loses_nothing_and_interrupted_batch_resumes_identically(t
     assert p.returncode == 0, err
     final = pd.read_parquet(out / "results.parquet")
     assert (final.status == "complete").all()
+    assert results_digest(final) == results_digest(reference)
+
+
+def test_dask_worker_killed_mid_batch_is_restarted_and_the_batch_completes(tmp_path):
+    spec_path = write_spec(tmp_path, LONG)
+    reference = run_batch(batch_spec.load(spec_path), tmp_path / "ref", workers=2)
+    out = tmp_path / "b"
+    p = _scorpio("batch", str(spec_path), "--out", str(out), "--dask-local", "2")
+    _wait_for_runs(out, 2)
+    kids = dask_workers(p.pid)
+    assert len(kids) == 2, kids
+    os.kill(kids[0], signal.SIGKILL)       # a Dask worker dies mid-batch
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    final = pd.read_parquet(out / "results.parquet")
+    # Dask reruns the lost worker's chunk on the other worker or on its restarted one
+    assert (final.status == "complete").all(), final[final.status != "complete"]
     assert results_digest(final) == results_digest(reference)

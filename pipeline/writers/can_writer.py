@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from scorpio.errors import ConfigError
+from scorpio.pipeline.writers import DEFAULT_START_EPOCH
 from scorpio.pipeline.writers._atomic import atomic_path
 
 LOG = logging.getLogger(__name__)
@@ -33,9 +34,6 @@ LOG = logging.getLogger(__name__)
 #: The project's DBC (``data/scorpio.dbc``).
 DEFAULT_DBC = Path(str(importlib.resources.files("scorpio.data").joinpath("scorpio.dbc")))
 
-#: Start epoch (Unix s) used when the run metadata gives none: 2026-01-01T00:00:00Z.
-#: Fixed, so that the same run gives the same log bytes.
-DEFAULT_START_EPOCH = 1_767_225_600.0
 
 #: Spacing of frames due at the same instant: one 8-byte classic frame with stuffing
 #: takes ~125 µs at 1 Mbit/s, so frames sharing a start delay follow each other.

@@ -48,8 +48,8 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC
 
+from scorpio.pipeline.writers import DEFAULT_START_EPOCH
 from scorpio.pipeline.writers._atomic import atomic_path
-from scorpio.pipeline.writers.can_writer import DEFAULT_START_EPOCH
 
 #: Significant digits of every JSON float (relative error <= 1e-14, see format_floats).
 FLOAT_DIGITS = 15

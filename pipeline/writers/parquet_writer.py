@@ -34,5 +34,8 @@ def write_parquet(path: Path, ts: pd.DataFrame, meta: dict[str, str] | None = No
             {**(table.schema.metadata or {}), **{k.encode(): v.encode() for k, v in meta.items()}}
         )
     with atomic_path(Path(path)) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        # no dictionary encoding: the columns are measured floats with few repeated
+        # values, and pyarrow's default dictionary pass made the file larger (583 vs
+        # 501 kB for a 10 s run) and the write 2.3x slower (13.8 vs 5.9 ms)
+        pq.write_table(table, tmp, compression="zstd", use_dictionary=False)
     return table.num_rows
