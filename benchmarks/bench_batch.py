@@ -14,7 +14,12 @@ fresh directory. Reported, as medians:
   run's time is what ``execute_run`` measured inside the worker (the whole run: FMU,
   controller, files) and the busy time is the execution time minus the executor's
   one-time start-up (starting the worker processes or the cluster, measured
-  separately and reported). Goal: under 5 % of a run's time.
+  separately and reported). Goal: under 5 % of a run's time;
+- the machine's own two-core scaling, measured in the same repetitions: as many
+  pure-Python loop tasks as the batch has runs (no memory traffic, no files, no FMU),
+  each about as long as a run, on a forkserver pool of 1 and of 2 processes. It is the
+  ceiling that any two-process job reaches on this machine at that moment (a shared,
+  virtualised host: two busy vCPUs do not each run as fast as one).
 
 Usage::
 
@@ -50,6 +55,27 @@ def startup_local(workers: int) -> float:
         list(pool.map(_noop, range(workers)))
         list(pool.map(_warm, range(workers)))
     return time.perf_counter() - t
+
+
+def _spin(n: int) -> int:
+    x = 0
+    for k in range(n):
+        x += k * k % 7
+    return x
+
+
+def machine_reference(tasks: int, loop: int) -> tuple[float, float]:
+    """Seconds for ``tasks`` pure-Python loops of ``loop`` iterations on a forkserver
+    pool of 1 and of 2 processes (the machine's two-core scaling, no batch code)."""
+    ctx = mp.get_context("forkserver")
+    out = []
+    for workers in (1, 2):
+        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            list(pool.map(_noop, range(workers)))
+            t = time.perf_counter()
+            list(pool.map(_spin, [loop] * tasks, chunksize=1))
+            out.append(time.perf_counter() - t)
+    return out[0], out[1]
 
 
 def _warm(x: int) -> int:
@@ -99,6 +125,10 @@ def main() -> None:
     teardowns: dict[str, list[float]] = {k: [] for k in cases}
     root = Path(tempfile.mkdtemp(prefix="bench-batch-"))
     names = list(cases)
+    ref: list[float] = []
+    t = time.perf_counter()
+    _spin(200_000)
+    loop = int(200_000 * 0.08 / (time.perf_counter() - t))  # ~80 ms, about one run
     try:
         for rep in range(args.reps):
             # the order turns each repetition, so that no executor always runs first
@@ -118,8 +148,11 @@ def main() -> None:
                 walls[name].append(wall)
                 starts[name].append(s)
                 shutil.rmtree(out, ignore_errors=True)
+            one, two = machine_reference(n, loop)
+            ref.append(one / two)
             print(f"repetition {rep + 1}: " + ", ".join(
-                f"{k} {walls[k][-1]:.2f} s" for k in names), flush=True)
+                f"{k} {walls[k][-1]:.2f} s" for k in names)
+                + f"; machine reference {ref[-1]:.2f}x", flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     base = statistics.median(walls["local, 1 worker"])
@@ -136,6 +169,8 @@ def main() -> None:
               f"{statistics.median(starts[name]):11.2f} "
               f"{100 * statistics.median(over[name]):16.1f}% "
               f"{statistics.median(teardowns[name]):11.2f}")
+    print(f"machine reference (pure-Python loops, 1 vs 2 processes, same repetitions): "
+          f"{statistics.median(ref):.2f}x ({min(ref):.2f}-{max(ref):.2f})")
     print(f"summary table and figures after the runs (any executor): "
           f"{statistics.median(summaries):.2f} s")
     print("goals: 2 local workers >= 1.8x, 2-worker Dask >= 1.7x, per-run overhead < 5 %")

@@ -374,6 +374,18 @@ def _start_local_cluster(workers: int, logs: str = "none"):
         # these CPU-bound pure-Python runs that costs ~10 % of a run (measured in
         # benchmarks/bench_batch.py), so the cluster we start runs without it
         "distributed.worker.profile.enabled": False,
+        # A worker's event loop wakes ~100 times a second by default, and each
+        # wake-up takes the GIL from the thread running the batch's runs (or the core
+        # of the other worker): runs took 10-25 % longer in a worker's task thread
+        # than in its event-loop thread (medians of 16 pairs, three times each). The
+        # three most frequent timers are slowed: the check that the loop is not
+        # blocked (20 ms; only its "unresponsive" warnings depend on it), the memory
+        # monitor (100 ms; it still pauses or restarts a worker near its memory limit,
+        # a second later at most) and the system monitor (500 ms; it feeds only the
+        # dashboard, which this cluster does not start). Runs then took 0-5 % longer.
+        "distributed.admin.tick.interval": "1s",
+        "distributed.worker.memory.monitor-interval": "1s",
+        "distributed.admin.system-monitor.interval": "2s",
     }
     if dask.config.get("distributed.worker.multiprocessing-method") == "spawn":
         settings["distributed.worker.multiprocessing-method"] = "fork"

@@ -13,7 +13,14 @@ from proc_tools import batch_workers, dask_workers
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline import batch_spec
-from scorpio.pipeline.batch import results_digest, run_batch, status
+from scorpio.pipeline.batch import (
+    _chunks,
+    _expected_costs,
+    prepare,
+    results_digest,
+    run_batch,
+    status,
+)
 
 SPEC = """
 description = "test batch"
@@ -90,6 +97,29 @@ def test_resume_skips_complete_runs_and_existing_dir_needs_resume(tmp_path):
     again = run_batch(spec, tmp_path / "b", workers=1, resume=True)
     assert (again["worker"] == "resumed").all()
     assert results_digest(first) == results_digest(again)
+
+
+def test_resume_reruns_a_run_whose_parquet_was_cut_short(tmp_path):
+    spec = batch_spec.load(write_spec(tmp_path))
+    first = run_batch(spec, tmp_path / "b", workers=1)
+    victim = sorted((tmp_path / "b" / "runs").iterdir())[0] / "timeseries.parquet"
+    victim.write_bytes(victim.read_bytes()[: victim.stat().st_size // 2])  # power cut
+    again = run_batch(spec, tmp_path / "b", workers=1, resume=True)
+    assert (again["worker"] != "resumed").sum() == 1
+    assert results_digest(first) == results_digest(again)
+
+
+def test_dask_chunks_shrink_to_single_runs_and_hold_every_run_once(tmp_path):
+    text = SPEC.replace("seeds = [0, 1]", "seeds = {count = 10}").replace(
+        '"duration" = [1.5]', '"duration" = [1.5, 3.0, 6.0]')
+    spec = batch_spec.load(write_spec(tmp_path, text))
+    tasks, _, _ = prepare(spec, tmp_path / "b", False, None)
+    chunks = _chunks(tasks, 2)
+    assert sorted(t.run_id for c in chunks for t in c) == sorted(t.run_id for t in tasks)
+    costs = [sum(_expected_costs(c)) for c in chunks]
+    assert costs == sorted(costs, reverse=True)       # large chunks first
+    assert len(chunks[0]) > 1 and len(chunks[-1]) == 1 == len(chunks[-2])
+    assert len(chunks) < len(tasks) / 2              # far fewer Dask tasks than runs
 
 
 def _scorpio(*args, **kw):
