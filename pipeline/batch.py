@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import pandas as pd
@@ -88,11 +89,9 @@ def _fmu_file(fmu: str | bytes, sha: str) -> str:
     return str(path)
 
 
-_ONE_THREAD = [False]
-
-
+@cache
 def _one_thread_per_worker() -> None:
-    """Keep a worker to one core (once per worker process).
+    """Keep a worker to one core (once per worker process: the call is cached).
 
     Its libraries' own thread pools would otherwise run beside the run and take the
     core of the other worker: pyarrow's (Parquet encoding and compression), and above
@@ -101,8 +100,6 @@ def _one_thread_per_worker() -> None:
     a worker ran the paper batch). ``threadpoolctl`` sets the limit in the libraries
     already loaded, which environment variables cannot do after the import.
     """
-    if _ONE_THREAD[0]:
-        return
     import pyarrow
     import scipy.linalg  # noqa: F401 - loads scipy's BLAS now, so that the limit reaches it
     from threadpoolctl import threadpool_limits
@@ -110,7 +107,6 @@ def _one_thread_per_worker() -> None:
     pyarrow.set_cpu_count(1)
     pyarrow.set_io_thread_count(1)
     threadpool_limits(limits=1)
-    _ONE_THREAD[0] = True
 
 
 def execute_run(task: Task) -> dict:
@@ -229,6 +225,12 @@ def _expected_costs(tasks: list[Task]) -> list[float]:
     return out
 
 
+def _longest_first(tasks: list[Task]) -> list[tuple[Task, float]]:
+    """The runs with their expected costs, longest first (stable for equal costs)."""
+    pairs = list(zip(tasks, _expected_costs(tasks), strict=True))
+    return sorted(pairs, key=lambda tc: tc[1], reverse=True)
+
+
 class _LocalExecutor:
     """Local worker processes with bounded in-flight work and pool restarts."""
 
@@ -241,8 +243,7 @@ class _LocalExecutor:
 
         # longest runs first (by simulated duration), so the batch does not end with one
         # worker busy on a long run while the others idle; `pending` pops from its end
-        cost = {id(t): c for t, c in zip(tasks, _expected_costs(tasks), strict=True)}
-        pending = sorted(tasks, key=lambda t: cost[id(t)])
+        pending = [t for t, _ in reversed(_longest_first(tasks))]
         tries: dict[str, int] = {}
         # forkserver: workers fork from a clean server process (no threads, unlike this
         # one with its progress bar) that has imported the runner once, so a worker
@@ -404,19 +405,18 @@ def _chunks(tasks: list[Task], workers: int, per_worker: int = 2) -> list[list[T
     6 s batch on this machine. Dask hands the chunks out in the order they are
     submitted, as workers free up.
     """
-    cost = {id(t): c for t, c in zip(tasks, _expected_costs(tasks), strict=True)}
-    ordered = sorted(tasks, key=lambda t: cost[id(t)], reverse=True)
-    remaining = sum(cost.values())
+    ordered = _longest_first(tasks)
+    remaining = sum(c for _, c in ordered)
     chunks: list[list[Task]] = []
     i = 0
     while i < len(ordered):
         target = remaining / (per_worker * max(1, workers))
-        chunk, c = [], 0.0
-        while i < len(ordered) and (not chunk or c + cost[id(ordered[i])] <= target):
-            c += cost[id(ordered[i])]
-            chunk.append(ordered[i])
+        chunk, cost = [], 0.0
+        while i < len(ordered) and (not chunk or cost + ordered[i][1] <= target):
+            cost += ordered[i][1]
+            chunk.append(ordered[i][0])
             i += 1
-        remaining -= c
+        remaining -= cost
         chunks.append(chunk)
     return chunks
 

@@ -140,15 +140,23 @@ def _wait_for_runs(out: Path, n: int, timeout: float = 120.0) -> None:
 LONG = SPEC.replace("seeds = [0, 1]", "seeds = {count = 6}").replace("[1.5]", "[30.0]")
 
 
-def test_killed_worker_loses_nothing_and_interrupted_batch_resumes_identically(tmp_path):
+def _kill_a_worker_mid_batch(tmp_path, executor: list[str], workers_of):
+    """A reference batch, then the same batch by the CLI with one worker killed after
+    the first runs; returns (spec path, reference results, batch dir, CLI process)."""
     spec_path = write_spec(tmp_path, LONG)
     reference = run_batch(batch_spec.load(spec_path), tmp_path / "ref", workers=2)
     out = tmp_path / "b"
-    p = _scorpio("batch", str(spec_path), "--out", str(out), "--workers", "2")
+    p = _scorpio("batch", str(spec_path), "--out", str(out), *executor)
     _wait_for_runs(out, 2)
-    kids = batch_workers(p.pid)
-    assert kids, "no worker processes found"
+    kids = workers_of(p.pid)
+    assert len(kids) == 2, kids
     os.kill(kids[0], signal.SIGKILL)       # a worker dies mid-batch
+    return spec_path, reference, out, p
+
+
+def test_killed_worker_loses_nothing_and_interrupted_batch_resumes_identically(tmp_path):
+    spec_path, reference, out, p = _kill_a_worker_mid_batch(
+        tmp_path, ["--workers", "2"], batch_workers)
     _wait_for_runs(out, 8)
     p.send_signal(signal.SIGINT)           # then the whole batch is interrupted
     _, err = p.communicate(timeout=120)
@@ -165,14 +173,8 @@ def test_killed_worker_loses_nothing_and_interrupted_batch_resumes_identically(t
 
 
 def test_dask_worker_killed_mid_batch_is_restarted_and_the_batch_completes(tmp_path):
-    spec_path = write_spec(tmp_path, LONG)
-    reference = run_batch(batch_spec.load(spec_path), tmp_path / "ref", workers=2)
-    out = tmp_path / "b"
-    p = _scorpio("batch", str(spec_path), "--out", str(out), "--dask-local", "2")
-    _wait_for_runs(out, 2)
-    kids = dask_workers(p.pid)
-    assert len(kids) == 2, kids
-    os.kill(kids[0], signal.SIGKILL)       # a Dask worker dies mid-batch
+    _, reference, out, p = _kill_a_worker_mid_batch(
+        tmp_path, ["--dask-local", "2"], dask_workers)
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     final = pd.read_parquet(out / "results.parquet")
