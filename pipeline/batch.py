@@ -36,9 +36,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from scorpio.errors import ConfigError
+from scorpio.errors import ConfigError, RunFailed
 from scorpio.pipeline.batch_spec import BatchSpec, RunSpec, code_version, run_id
-from scorpio.pipeline.rundir import disk_error, to_jsonable, write_json
+from scorpio.pipeline.rundir import disk_error, replace_dir, to_jsonable, write_json
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
 #: local executor's forkserver, this process before a Dask LocalCluster forks): in
@@ -109,15 +109,23 @@ def _one_thread_per_worker() -> None:
     threadpool_limits(limits=1)
 
 
+def _row(run: RunSpec, rid: str, status: str, *, error: str | None = None,
+         fell: bool | None = None, t_fall: float | None = None, worker: str | None = None,
+         start_time: float | None = None, wall_time_s: float | None = None) -> dict:
+    """A results row's configuration, outcome and timing columns (metrics are added)."""
+    return {**run.config(), "run_id": rid, "status": status, "error": error, "fell": fell,
+            "t_fall": t_fall, "worker": worker, "start_time": start_time,
+            "wall_time_s": wall_time_s, "cpu_time_s": None}
+
+
 def execute_run(task: Task) -> dict:
     """Run one batch member in this process; return its results row (never raises)."""
     from scorpio.pipeline.runner import simulate
 
     _one_thread_per_worker()
     start, t0, c0 = time.time(), time.perf_counter(), time.process_time()
-    row = {**task.run.config(), "run_id": task.run_id, "status": "failed", "error": None,
-           "fell": None, "t_fall": None, "worker": f"{os.uname().nodename}:{os.getpid()}",
-           "start_time": start}
+    row = _row(task.run, task.run_id, "failed", worker=f"{os.uname().nodename}:{os.getpid()}",
+               start_time=start)
     try:
         fmu = _fmu_file(task.fmu, task.fmu_sha256)
         # the batch's identity goes into run.json as the run is written: one write, so a
@@ -147,9 +155,6 @@ def _write_failed(run_dir: Path, task: Task, error: str) -> None:
     its run.json flags it failed with the error. Written under a temporary name and
     renamed, like every run directory; if even that cannot be written (a full disk),
     nothing is left under the run's name and the batch's table records the failure."""
-    from scorpio.errors import RunFailed
-    from scorpio.pipeline.rundir import replace_dir
-
     tmp = run_dir.parent / f".{run_dir.name}.failed-{os.getpid()}"
     try:
         run_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -165,9 +170,7 @@ def _write_failed(run_dir: Path, task: Task, error: str) -> None:
 def _failed(task: Task, error: str) -> dict:
     """Record a run that its executor lost (its worker died): flagged run.json, row."""
     _write_failed(Path(task.run_dir), task, error)
-    return to_jsonable({**task.run.config(), "run_id": task.run_id, "status": "failed",
-                        "error": error, "fell": None, "t_fall": None, "worker": None,
-                        "wall_time_s": None, "cpu_time_s": None})
+    return to_jsonable(_row(task.run, task.run_id, "failed", error=error))
 
 
 def completed_row(run_dir: Path, rid: str) -> dict | None:
@@ -199,9 +202,9 @@ def _parquet_complete(path: Path) -> bool:
 
 
 def _row_from_disk(run: RunSpec, rid: str, meta: dict, metrics: dict) -> dict:
-    row = {**run.config(), "run_id": rid, "status": meta["status"], "error": meta.get("error"),
-           "fell": meta.get("fell"), "t_fall": meta.get("t_fall"), "worker": "resumed",
-           "wall_time_s": meta.get("sim_wall_time_s"), "cpu_time_s": None}
+    row = _row(run, rid, meta["status"], error=meta.get("error"), fell=meta.get("fell"),
+               t_fall=meta.get("t_fall"), worker="resumed",
+               wall_time_s=meta.get("sim_wall_time_s"))
     row.update({f"m.{k}": v for k, v in metrics.items()})
     return to_jsonable(row)
 

@@ -34,7 +34,6 @@ LOG = logging.getLogger(__name__)
 #: The project's DBC (``data/scorpio.dbc``).
 DEFAULT_DBC = Path(str(importlib.resources.files("scorpio.data").joinpath("scorpio.dbc")))
 
-
 #: Spacing of frames due at the same instant: one 8-byte classic frame with stuffing
 #: takes ~125 µs at 1 Mbit/s, so frames sharing a start delay follow each other.
 FRAME_SLOT_S = 125e-6
