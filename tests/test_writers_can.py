@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from scorpio.fmu.variables import default_parameters
+from scorpio.pipeline.io import read_all
 from scorpio.pipeline.writers import can_writer
 from scorpio.pipeline.writers._synthetic import synthetic_timeseries
 from scorpio.pipeline.writers.can_writer import DEFAULT_DBC, FRAME_SLOT_S, write_can
@@ -161,6 +162,11 @@ def test_early_end_flagged(tmp_path: Path, db) -> None:
     for fmt in ("asc", "log"):
         write_can(tmp_path / f"can.{fmt}", ts, status="failed")
         assert sum(len(v) for v in _decode(db, tmp_path / f"can.{fmt}").values()) == n
+    # the project's readers take the early-end event as an event, not as a damaged frame
+    # (the ASC reader counts event lines: the marker read as a lost frame, partial)
+    for fmt in ("blf", "asc"):
+        _, rep = read_all(tmp_path / f"can.{fmt}")
+        assert not rep.partial and rep.frames_read == n, (fmt, rep)
     empty = tmp_path / "empty.blf"
     assert write_can(empty, ts.iloc[:0]) == 0
     assert list(can.LogReader(empty)) == []

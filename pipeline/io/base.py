@@ -30,6 +30,11 @@ from scorpio.errors import LogFormatError, PartialLogError
 #: Default number of frames (CAN) or rows (tables) per chunk.
 DEFAULT_CHUNK_FRAMES = 65536
 
+#: The event the CAN writers add at the end of the log of a run that ended early
+#: (BLF and ASC: the formats with text events); a reader takes it as an event of the
+#: log, never as a damaged frame.
+EARLY_END_EVENT = "scorpio run {status}: log ends early"
+
 
 @dataclass
 class CanChunk:

@@ -29,6 +29,7 @@ import can
 
 from scorpio.pipeline.io.base import (
     DEFAULT_CHUNK_FRAMES,
+    EARLY_END_EVENT,
     CanChunk,
     ChunkBuilder,
     CompleteLines,
@@ -189,7 +190,8 @@ class AscReader(PythonCanTextReader):
                             r"begin triggerblock|end triggerblock|//))\s*\S",
                             re.IGNORECASE)
     non_frame_line = re.compile(r"Start of measurement|Statistic:|Status:|SV:|J1939TP|"
-                                r"[Tt]rigger|EnvVar|GET_|SET_|System variable")
+                                r"[Tt]rigger|EnvVar|GET_|SET_|System variable|"
+                                + re.escape(EARLY_END_EVENT).replace(r"\{status\}", r"\w+"))
 
     def sniff(self, head: str) -> bool:
         first = _first_line(head).lower()

@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from scorpio.errors import ConfigError
+from scorpio.pipeline.io.base import EARLY_END_EVENT
 from scorpio.pipeline.writers import DEFAULT_START_EPOCH
 from scorpio.pipeline.writers._atomic import atomic_path
 
@@ -393,7 +394,7 @@ def write_can(
                     receive(msg)
             if status != "complete" and hasattr(writer, "log_event") and fmt in ("blf", "asc"):
                 t_end = float(times[-1]) if len(times) else start_epoch
-                writer.log_event(f"scorpio run {status}: log ends early", t_end)
+                writer.log_event(EARLY_END_EVENT.format(status=status), t_end)
         finally:
             writer.stop()
     return int(len(times))
