@@ -85,6 +85,13 @@ FIXED = [
     ('`pipeline/cli.py`, `pipeline/__main__.py`',
      'Ctrl-C while the command line was still importing printed a traceback',
      'exit 130, "interrupted"'),
+    ('`pipeline/entry.py`',
+     'a Ctrl-C during an import (typer imports pydantic while it parses the arguments) '
+     'ended the process by SIGINT (status -2) after it had asked for exit 130: CPython '
+     'marks a KeyboardInterrupt that leaves an `exec` of a string (dataclasses) as '
+     'unhandled even when it is caught; seen once in CI',
+     'the entry point clears the mark on the way out: exit 130 '
+     '(`test_entry.py::test_ctrl_c_during_the_imports_exits_130`)'),
 ]
 
 FINDINGS = """
@@ -104,8 +111,11 @@ Found and fixed after the first report (each has its regression test):
 Seen, not bugs: python-can's ASC, TRC and MF4 writers put the wall-clock time (and TRC
 the temporary file name) in the header, so those logs are not byte-identical between
 runs (the frames and timestamps are); an empty candump or TRC log (a run that failed at
-step 0) is refused as "empty file"; a Ctrl-C that arrives while the interpreter is
-exiting after a finished command ends it with -SIGINT (the run is complete).
+step 0) is refused as "empty file"; a Ctrl-C in the first few tens of milliseconds,
+while Python itself starts (before its SIGINT handler is installed, or while it imports
+the site packages), ends the process as Python does (status -2, or 1 with Python's own
+"init_import_site" traceback) before any line of the project runs and before anything is
+written; the Ctrl-C tests start their clock once the interpreter catches SIGINT.
 """
 
 

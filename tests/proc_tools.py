@@ -1,6 +1,10 @@
-"""Finding a running batch's worker processes (for the tests that kill them)."""
+"""Watching the processes that tests signal or kill: a batch's workers, a command's
+SIGINT handler."""
 
+import signal
 import subprocess
+import time
+from pathlib import Path
 
 
 def _children(pid: int) -> list[tuple[int, str]]:
@@ -31,3 +35,24 @@ def dask_workers(pid: int) -> list[int]:
     """
     return [child for child, args in _children(pid)
             if "forkserver" not in args and "resource_tracker" not in args]
+
+
+def wait_until_python_catches_sigint(proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Wait until the interpreter ``proc`` runs has installed its SIGINT handler (bit 2
+    of ``SigCgt`` in ``/proc/PID/status``), or has ended.
+
+    Before that a Ctrl-C kills the process the kernel's way (status -2, nothing printed,
+    nothing written), which no program can change; on a loaded 2-core CI machine that
+    moment came more than 0.3 s after ``Popen`` returned.
+    """
+    status = Path(f"/proc/{proc.pid}/status")
+    t0 = time.monotonic()
+    while proc.poll() is None and time.monotonic() - t0 < timeout:
+        try:
+            caught = next(int(line.split()[1], 16) for line in status.read_text().splitlines()
+                          if line.startswith("SigCgt:"))
+        except (OSError, StopIteration):  # the process is just ending
+            return
+        if caught & (1 << (signal.SIGINT - 1)):
+            return
+        time.sleep(0.002)

@@ -39,7 +39,7 @@ import pandas as pd
 import pytest
 from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
-from proc_tools import batch_workers
+from proc_tools import batch_workers, wait_until_python_catches_sigint
 
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Controller
@@ -91,6 +91,9 @@ class Cli:
 
     def send_signal(self, sig: int) -> None:
         self.proc.send_signal(sig)
+
+    def wait_until_python_catches_sigint(self) -> None:
+        wait_until_python_catches_sigint(self.proc)
 
     def communicate(self, timeout: float) -> tuple[str, str]:
         self.proc.wait(timeout=timeout)
@@ -444,23 +447,26 @@ def test_workers_killed_at_a_random_moment_then_resume(tmp_path: Path, after: in
 
 
 @settings(SLOW, max_examples=3)
-@given(delay=st.floats(0.3, 2.5), fmt=st.sampled_from(FORMATS))
+@example(delay=1.3, fmt="asc")  # in the step loop on this machine
+@example(delay=3.5, fmt="csv")  # after the end
+@given(delay=st.floats(0.3, 3.5), fmt=st.sampled_from(FORMATS))
 def test_ctrl_c_at_a_random_moment_of_simulate(tmp_path: Path, delay: float,
                                                fmt: str) -> None:
-    """A 60 s run takes ~1.5 s with start-up and writing: the signal lands in start-up,
+    """A 60 s run takes ~2 s with start-up and writing: the signal lands in start-up,
     the step loop, the writing of the run directory or after the end."""
     runs = tmp_path / "runs"
     runs.mkdir(exist_ok=True)
     out = runs / f"run-{delay:.2f}-{fmt}"
     p = scorpio("simulate", "stand", "--set", "duration=60", "--controller", "pid",
                 "--can-format", fmt, "--out", str(out), logs=tmp_path / "cli")
+    p.wait_until_python_catches_sigint()
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     stdout, err = p.communicate(timeout=120)
     assert "Traceback" not in err, err
     finished = "run directory:" in stdout
-    # -2: the signal came while the interpreter was shutting down after the command had
-    # finished (Python then exits through SIGINT); the run is complete
+    # -2: the signal came after the interpreter had put back the default handler while
+    # exiting from a finished command; the run is complete
     assert p.returncode in (0, 130) or (p.returncode == -2 and finished), (p.returncode, err)
     if p.returncode in (0, -2):
         assert check_run_dir(out)["status"] == "complete"
@@ -505,11 +511,16 @@ def test_ctrl_c_at_a_random_moment_of_reanalyze(tmp_path: Path, long_run: Path, 
     src = long_run if log == "run" else long_run / log
     out = tmp_path / f"re-{delay:.2f}-{log}"
     p = scorpio("reanalyze", str(src), "--out", str(out), logs=tmp_path / "cli")
+    p.wait_until_python_catches_sigint()
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     stdout, err = p.communicate(timeout=120)
     assert "Traceback" not in err, err
-    assert p.returncode in (0, 130, -2), (p.returncode, err)
+    finished = f"-> {out}" in stdout  # the summary line, printed once the outputs are written
+    # -2 only after the command had finished (see the simulate test above)
+    assert p.returncode in (0, 130) or (p.returncode == -2 and finished), (p.returncode, err)
+    if p.returncode in (0, -2):
+        assert (out / "reanalysis.parquet").exists() and (out / "metrics.json").exists()
     if out.exists():
         names = {q.name for q in out.iterdir()}
         if "reanalysis.parquet" in names:
@@ -519,7 +530,7 @@ def test_ctrl_c_at_a_random_moment_of_reanalyze(tmp_path: Path, long_run: Path, 
         hidden = sorted(n for n in names if n.startswith("."))
         assert not hidden, f"temporary files left behind: {hidden}"
     outcome = {0: "finished before the signal", 130: "exit 130",
-               -2: "signal during interpreter shutdown (-2)"}[p.returncode]
+               -2: "signal while exiting after the command had finished (-2)"}[p.returncode]
     if out.exists() and p.returncode == 130:
         outcome += ", complete outputs only" if any(out.iterdir()) else ", nothing written"
     record("faults", "Ctrl-C at a random moment of scorpio reanalyze", outcome)

@@ -4,9 +4,9 @@ unpacked only inside their own directory.
 The source check parses every module of the project (``scorpio/``, ``controllers/``,
 ``pipeline/``, ``fmu/``) with :mod:`ast` — so that docstrings and comments do not count —
 and fails on any call or import that can run code taken from data: ``pickle`` and its
-relatives, ``eval``/``exec``/``compile``, ``yaml.load`` without a safe loader,
-``subprocess`` with ``shell=True``, ``os.system``/``os.popen``, ``pandas.read_pickle``,
-``numpy.load(..., allow_pickle=True)``.
+relatives, ``eval``/``exec``/``compile`` (of anything but a string literal),
+``yaml.load`` without a safe loader, ``subprocess`` with ``shell=True``,
+``os.system``/``os.popen``, ``pandas.read_pickle``, ``numpy.load(..., allow_pickle=True)``.
 """
 
 from __future__ import annotations
@@ -65,7 +65,11 @@ def findings(path: Path, root: Path = ROOT) -> list[str]:
         elif isinstance(node, ast.Call):
             name = _name(node.func)
             kw = {k.arg: k.value for k in node.keywords if k.arg}
-            if name in BANNED_CALLS:
+            # a string literal is code written in the module, not taken from a file
+            # (pipeline/entry.py's exec(""))
+            literal = (len(node.args) == 1 and isinstance(node.args[0], ast.Constant)
+                       and isinstance(node.args[0].value, str))
+            if name in BANNED_CALLS and not literal:
                 out.append(f"{where}: {name}()")
             if tuple(name.rsplit(".", 1)) in BANNED_ATTRS:
                 out.append(f"{where}: {name}()")
@@ -86,7 +90,8 @@ def findings(path: Path, root: Path = ROOT) -> list[str]:
 def test_checker_finds_what_it_looks_for(tmp_path: Path) -> None:
     probe = tmp_path / "probe.py"
     probe.write_text("import pickle\nfrom marshal import loads\nimport subprocess, yaml\n"
-                     "eval('1')\nsubprocess.run('ls', shell=True)\nyaml.load(open('x'))\n"
+                     "eval(open('x').read())\nexec('')\nsubprocess.run('ls', shell=True)\n"
+                     "yaml.load(open('x'))\n"
                      "import numpy as np\nnp.load('x', allow_pickle=True)\n"
                      "yaml.load(open('x'), Loader=yaml.SafeLoader)\n")
     found = findings(probe, tmp_path)

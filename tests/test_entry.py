@@ -1,0 +1,58 @@
+"""The ``scorpio`` entry point (``pipeline/entry.py``): Ctrl-C while the command line is
+still importing ends with the documented message and status 130, through the console
+script and through ``python -m scorpio.pipeline``.
+
+The imports take a few hundred milliseconds; before the fix one interrupt in about
+twenty that landed there printed "interrupted" and then ended the process by SIGINT
+(status -2), because CPython marks a KeyboardInterrupt that leaves an ``exec`` of a
+string (``dataclasses`` builds methods that way) as unhandled even when it is caught.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+from proc_tools import wait_until_python_catches_sigint
+
+from scorpio.errors import EXIT_INTERRUPTED
+
+ROOT = Path(__file__).resolve().parents[1]
+OUR_CODE = tuple(str(ROOT / d) for d in ("scorpio", "pipeline", "controllers", "fmu"))
+COMMANDS = ([sys.executable, "-m", "scorpio.pipeline"],       # python -m
+            [str(Path(sys.executable).parent / "scorpio")])  # the console script
+
+
+def _python_start_up(err: str) -> bool:
+    """A traceback in which no line of ours but the import of the entry point is: the
+    interrupt came while Python itself was starting (site packages, runpy importing
+    the packages), before the entry point's ``try``; Python prints that itself."""
+    frames = [line for line in err.splitlines() if line.strip().startswith("File ")
+              and not line.strip().startswith(f'File "{ROOT / "pipeline" / "__main__.py"}"')]
+    return "Traceback" in err and not any(code in f for f in frames for code in OUR_CODE)
+
+
+def test_ctrl_c_during_the_imports_exits_130(tmp_path: Path) -> None:
+    outcomes: Counter[str] = Counter()
+    for i in range(24):
+        out = tmp_path / f"run-{i}"
+        cmd = COMMANDS[i % 2] + ["simulate", "stand", "--set", "duration=60",
+                                 "--controller", "pid", "--out", str(out)]
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        wait_until_python_catches_sigint(p)
+        time.sleep(0.3 * (i // 2) / 12)  # 0 to 0.3 s: Python's start-up, then our imports
+        p.send_signal(signal.SIGINT)
+        stdout, err = p.communicate(timeout=120)
+        if _python_start_up(err):
+            outcomes["Python start-up"] += 1
+            assert not out.exists(), err
+            continue
+        assert "Traceback" not in err, err
+        assert p.returncode == EXIT_INTERRUPTED, (cmd, p.returncode, stdout, err)
+        outcomes["130"] += 1
+    # most interrupts must land in our code, else the test tests nothing
+    assert outcomes["130"] >= 16, outcomes
