@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import typer
 
-from scorpio.errors import EXIT_INTERRUPTED, ConfigError
+from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
 
 
 def register(app: typer.Typer) -> None:
@@ -85,6 +86,10 @@ def register(app: typer.Typer) -> None:
         ok = int((df["status"] == "complete").sum()) if len(df) else 0
         print(f"{ok}/{len(df)} runs complete, {len(df) - ok} failed; "
               f"results: {out / 'results.parquet'}, summary: {out / 'summary.md'}")
+        if ok < len(df):  # every output is written; the status tells a script
+            print(f"error: {len(df) - ok} of {len(df)} runs failed; `scorpio batch status "
+                  f"{out}` lists them, `--resume` retries them", file=sys.stderr)
+            raise typer.Exit(EXIT_RUN_FAILED)
 
 
 def _print_status(out: Path) -> None:

@@ -11,7 +11,8 @@ Exit codes (also in ``docs/cli.md``):
 1     ``scorpio check``: a metric regressed
 2     usage or configuration error (bad option, file, key or value)
 3     a log was damaged: what could be read was salvaged and reported as partial
-4     a run failed (the controller raised, the FMU returned an error status)
+4     a run failed (the controller raised, the FMU returned an error status);
+      ``scorpio batch``: a run of the batch failed, every output written all the same
 130   interrupted (Ctrl-C); what was written is valid and flagged incomplete
 ====  =====================================================================
 """

@@ -89,6 +89,26 @@ def test_local_and_dask_give_identical_results_and_failures_are_recorded(tmp_pat
     assert status(tmp_path / "local")["counts"]["failed"] == 8
 
 
+def test_cli_batch_with_a_failed_run_writes_everything_and_exits_4(tmp_path):
+    text = (SPEC.replace('["stand", "push_150N"]', '["stand"]')
+            .replace('["pid", "anc_no_cog"]', '["pid"]').replace("[0, 1]", "[0]")
+            .replace('"duration" = [1.5]', '"duration" = [1.0]\n"plant.M" = [175.0, -1.0]'))
+    out = tmp_path / "b"
+    p = subprocess.run([sys.executable, "-m", "scorpio.pipeline", "batch",
+                        str(write_spec(tmp_path, text)), "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 4, p.stderr
+    assert "1/2 runs complete, 1 failed" in p.stdout, p.stdout
+    errors = [ln for ln in p.stderr.splitlines() if ln.startswith("error: ")]
+    assert errors == [f"error: 1 of 2 runs failed; `scorpio batch status {out}` lists "
+                      "them, `--resume` retries them"], p.stderr
+    df = pd.read_parquet(out / "results.parquet")  # the outputs are complete all the same
+    assert sorted(df.status) == ["complete", "failed"] and (out / "summary.md").exists()
+    st = subprocess.run([sys.executable, "-m", "scorpio.pipeline", "batch", "status",
+                         str(out)], capture_output=True, text=True, timeout=60)
+    assert st.returncode == 0 and "failed  stand/pid/s0/" in st.stdout, st.stdout
+
+
 def test_resume_skips_complete_runs_and_existing_dir_needs_resume(tmp_path):
     spec = batch_spec.load(write_spec(tmp_path))
     first = run_batch(spec, tmp_path / "b", workers=1)

@@ -361,10 +361,11 @@ def test_disk_full_during_a_batch_then_resume(tmp_path: Path, disk_method: str) 
         p = scorpio("batch", str(spec), "--out", str(out), "--workers", "2",
                     logs=tmp_path / "cli")
         _, err = p.communicate(timeout=300)
-        assert p.returncode in (0, 4), err
-        if p.returncode == 4:
-            one_line_error(err)
-            assert "cannot write" in err, err
+        # 4: runs failed (recorded, the batch went on), or the batch stopped because
+        # it could not write its results; one line either way
+        assert p.returncode == 4, err
+        one_line_error(err)
+        assert "cannot write" in err or "runs failed" in err, err
         runs = check_batch_dir(out)
         before = _complete(runs)
         assert 0 < len(before) < 6, runs
@@ -427,15 +428,17 @@ def test_workers_killed_at_a_random_moment_then_resume(tmp_path: Path, after: in
         time.sleep(0.3)
         p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=300)
-    assert p.returncode in (0, 130), err
+    assert p.returncode in (0, 4, 130), err
     assert "Traceback" not in err, err
     runs = check_batch_dir(out)
     before = _complete(runs)
     df = pd.read_parquet(out / "results.parquet")
     if not len(df):
         df = pd.DataFrame({"label": [], "status": [], "error": []})
-    if p.returncode == 0:  # the batch finished: every completed run is in the table
+    if p.returncode in (0, 4):  # the batch finished: every completed run is in the table
         assert before <= set(df[df.status == "complete"].label)
+        # exit 4 exactly when a run failed (a worker died twice under it)
+        assert (p.returncode == 4) == (df.status == "failed").any(), (p.returncode, df)
     # (after Ctrl-C the table holds the rows the batch had received; a run that finished
     # while the batch was being interrupted is on disk and kept by --resume, checked below)
     failed = df[df.status == "failed"]
