@@ -92,6 +92,17 @@ FIXED = [
      'unhandled even when it is caught; seen once in CI',
      'the entry point clears the mark on the way out: exit 130 '
      '(`test_entry.py::test_ctrl_c_during_the_imports_exits_130`)'),
+    ('`pipeline/io/mf4.py`',
+     'one flipped bit in the byte offset of `CAN_DataFrame.ID` crashed the process '
+     '(segmentation fault in asammdf, which copies channel bytes in C unchecked); seen '
+     'in one MF4 layout in three, as python-can stamps the wall clock into the file',
+     'channels outside their record are refused before asammdf reads (partial, the '
+     "group's frames dropped); the originals' MF4 clock is fixed so the cases repeat"),
+    ('`pipeline/io/mf4.py`',
+     'a file asammdf could not open printed an AttributeError traceback from asammdf\'s '
+     '`MDF4.__del__` at exit; non-finite time stamps became garbage int64 times',
+     'the half-built object is collected quietly; such frames are dropped and reported '
+     '(`test_io_damage.py::test_mf4_*`)'),
 ]
 
 FINDINGS = """

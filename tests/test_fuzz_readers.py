@@ -19,6 +19,7 @@ from __future__ import annotations
 import re
 import sqlite3
 import struct
+import time
 from pathlib import Path
 
 import pytest
@@ -56,6 +57,37 @@ def worker():
     w.close()
 
 
+def _freeze_mf4_clock(mp: pytest.MonkeyPatch) -> None:
+    """python-can's MF4Writer and asammdf stamp the wall clock into an MF4 file (the
+    header's start time, the frames' times relative to it, the file history), so its
+    bytes, its size and hence the derandomized cases changed from run to run: one in
+    three layouts put a flipped bit on the ID channel's byte offset (which crashed
+    asammdf, see pipeline/io/mf4.py). Their clock is fixed while the originals are
+    written."""
+    import datetime as dt
+
+    import can.io.mf4
+    from asammdf.blocks import v4_blocks
+
+    fixed = dt.datetime(2026, 1, 1)
+
+    class FrozenDatetime(dt.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return fixed if tz is None else fixed.astimezone(tz)
+
+    class Clock:
+        def __getattr__(self, name: str):
+            return getattr(time, name)
+
+        @staticmethod
+        def time() -> float:
+            return fixed.timestamp()
+
+    mp.setattr(can.io.mf4, "datetime", FrozenDatetime)
+    mp.setattr(v4_blocks, "time", Clock())
+
+
 @pytest.fixture(scope="module")
 def originals(tmp_path_factory: pytest.TempPathFactory, worker: Worker) -> dict:
     """format -> (path, bytes, frames): logs written by the project, read back intact."""
@@ -66,9 +98,11 @@ def originals(tmp_path_factory: pytest.TempPathFactory, worker: Worker) -> dict:
     res = simulate("push_150N", "pid", 0, {"duration": 0.6}, out=d / "run", logs="all",
                    can_format="blf")
     ts = res.timeseries
-    for fmt, name in (("asc", "can.asc"), ("log", "can.log"), ("csv", "can.csv"),
-                      ("trc", "can.trc"), ("mf4", "can.mf4"), ("db", "can.db")):
-        write_can(d / "run" / name, ts, fmt)
+    with pytest.MonkeyPatch.context() as mp:
+        _freeze_mf4_clock(mp)
+        for fmt, name in (("asc", "can.asc"), ("log", "can.log"), ("csv", "can.csv"),
+                          ("trc", "can.trc"), ("mf4", "can.mf4"), ("db", "can.db")):
+            write_can(d / "run" / name, ts, fmt)
     ts[["t", "acc_x", "acc_z", "gyro_y", "gyro_z", "heading"]].to_csv(d / "run" / "imu.csv",
                                                                         index=False)
     # python-can's ASC and TRC writers put the wall-clock time and the (temporary) file

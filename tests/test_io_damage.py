@@ -189,3 +189,73 @@ def test_partial_error_carries_report(tmp_path: Path, originals: dict) -> None:
         read_all(q, strict=True)
     assert err.value.report.partial and err.value.report.frames_read > 0
     assert err.value.exit_code == 3
+
+
+# ------------------------------------------------- MF4: damage asammdf does not catch
+
+
+def _plain_mf4(path: Path, n: int = 50) -> tuple[bytes, int]:
+    """An uncompressed MF4 of ``n`` frames; its bytes and the offset of its DT data."""
+    writer = can.io.MF4Writer(str(path), compression_level=0)
+    for m in make_messages(n, seed=3):
+        writer.on_message_received(m)
+    writer.stop()
+    raw = path.read_bytes()
+    k = raw.index(b"##DT")
+    assert struct.unpack_from("<Q", raw, k + 8)[0] == 24 + n * 84  # 84-byte records
+    return raw, k + 24
+
+
+def test_mf4_channel_outside_its_record_is_partial_not_a_crash(tmp_path: Path) -> None:
+    """A channel block whose byte offset points past the record made asammdf copy
+    bytes from beyond its buffer in C: a segmentation fault (found by the fuzz tests)."""
+    from asammdf import MDF
+
+    q = tmp_path / "x.mf4"
+    raw, _ = _plain_mf4(q)
+    mdf = MDF(str(q), process_bus_logging=False)
+    cn = next(c for c in mdf.groups[0].channels if c.name == "CAN_DataFrame.ID")
+    address = cn.address
+    mdf.close()
+    links = struct.unpack_from("<Q", raw, address + 16)[0]
+    field = address + 24 + 8 * links + 4  # cn_type, sync, data type, bit offset: 4 bytes
+    assert struct.unpack_from("<I", raw, field)[0] == cn.byte_offset
+    b = bytearray(raw)
+    struct.pack_into("<I", b, field, cn.byte_offset | 1 << 24)
+    q.write_bytes(bytes(b))
+    status, value = run_with_timeout(read_summary, str(q))
+    assert status == "ok", value
+    rep = value["report"]
+    assert rep["partial"] and "outside its 84-byte record" in rep["broke_at"], rep
+    assert rep["dropped_reasons"] == {"frames of a damaged channel group": 50}
+
+
+def test_mf4_time_stamps_that_are_not_finite_are_dropped_and_said(tmp_path: Path) -> None:
+    q = tmp_path / "x.mf4"
+    raw, data = _plain_mf4(q)
+    b = bytearray(raw)
+    for k in (7, 8, 30):  # the master time channel: bytes 0-7 of each record
+        struct.pack_into("<d", b, data + 84 * k, float("nan") if k < 30 else 1e300)
+    q.write_bytes(bytes(b))
+    frames, rep = read_all(q)
+    assert sum(len(c) for c in frames) == 47
+    assert rep.partial and rep.broke_at.startswith("group 0, record 7: 3 time stamp(s)")
+    assert rep.dropped_reasons == {"frames without a valid time stamp": 3}
+
+
+def test_mf4_asammdf_cannot_open_prints_no_traceback(tmp_path: Path) -> None:
+    """asammdf's half-built MDF4 object, collected at exit, printed an AttributeError
+    traceback from its __del__ after the one-line error."""
+    import subprocess
+    import sys
+
+    q = tmp_path / "x.mf4"
+    raw, _ = _plain_mf4(q)
+    q.write_bytes(raw[: len(raw) * 3 // 4])
+    dbc = Path(__file__).resolve().parents[1] / "data" / "scorpio.dbc"
+    p = subprocess.run([sys.executable, "-m", "scorpio.pipeline", "decode", str(q), "--dbc",
+                        str(dbc), "--out", str(tmp_path / "d")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 3, p.stderr
+    assert "asammdf cannot open the file" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr and "Exception ignored" not in p.stderr, p.stderr

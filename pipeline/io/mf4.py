@@ -12,7 +12,9 @@ timestamp would lose.
 from __future__ import annotations
 
 import datetime as _dt
+import gc
 import logging
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -21,6 +23,9 @@ import numpy as np
 from scorpio.pipeline.io.base import DEFAULT_CHUNK_FRAMES, CanChunk, LogReader
 
 _EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)
+#: |time stamp| (s, relative to the header's start time) above which a frame's time is
+#: damage: 31 years, far beyond any recording, well inside int64 nanoseconds
+_MAX_RELATIVE_S = 1e9
 
 
 class Mf4Reader(LogReader):
@@ -48,6 +53,9 @@ class Mf4Reader(LogReader):
                 self.report.mark_partial(
                     f"byte 0: asammdf cannot open the file ({type(exc).__name__}: "
                     f"{str(exc)[:100]})")
+                mdf = None
+            if mdf is None:
+                _collect_half_open_mdf()
                 return
             try:
                 yield from self._read(mdf)
@@ -64,7 +72,13 @@ class Mf4Reader(LogReader):
         groups = []
         for gi, group in enumerate(mdf.groups):
             names = {str(c.name) for c in group.channels}
-            if "CAN_DataFrame.ID" in names and "CAN_DataFrame.DataBytes" in names:
+            outside = _channel_outside_record(group)
+            if outside is not None and any(n.startswith("CAN_") for n in names):
+                cycles = int(group.channel_group.cycles_nr)
+                self.report.mark_partial(f"group {gi}: {outside} (damaged channel block)")
+                if cycles:
+                    self.report.drop("frames of a damaged channel group", cycles)
+            elif "CAN_DataFrame.ID" in names and "CAN_DataFrame.DataBytes" in names:
                 groups.append((gi, int(group.channel_group.cycles_nr)))
             elif any(n.startswith("CAN_DataFrame") for n in names):
                 # a data-frame group whose ID or payload channel cannot be found (a
@@ -101,8 +115,19 @@ class Mf4Reader(LogReader):
                     self.report.drop("unreadable records", cycles - offset)
                     return
                 got = len(sig.timestamps)
-                chunk = self._to_chunk(sig, start_ns)
-                yield chunk
+                samples, t = sig.samples, np.asarray(sig.timestamps, np.float64)
+                bad = ~(np.abs(t) < _MAX_RELATIVE_S)  # NaN too
+                if bad.any():
+                    # a damaged time channel or data block: such a frame has no place in
+                    # time (and its ns would overflow), so it is dropped and said
+                    first = int(np.argmax(bad))
+                    self.report.mark_partial(
+                        f"group {gi}, record {offset + first}: {int(bad.sum())} time "
+                        f"stamp(s) not finite or beyond {_MAX_RELATIVE_S:.0e} s "
+                        "(damaged data)")
+                    self.report.drop("frames without a valid time stamp", int(bad.sum()))
+                    samples, t = samples[~bad], t[~bad]
+                yield self._to_chunk(samples, t, start_ns)
                 if got < min(step, cycles - offset):
                     self.report.mark_partial(
                         f"group {gi}, record {offset + got}: the data block ends early "
@@ -113,8 +138,7 @@ class Mf4Reader(LogReader):
         self.report.bytes_read = self.report.file_size
 
     @staticmethod
-    def _to_chunk(sig: object, start_ns: int) -> CanChunk:
-        s = sig.samples
+    def _to_chunk(s: np.ndarray, t: np.ndarray, start_ns: int) -> CanChunk:
         names = s.dtype.names
         ids = np.asarray(s["CAN_DataFrame.ID"], dtype=np.uint64)
         ext = (np.asarray(s["CAN_DataFrame.IDE"], bool) if "CAN_DataFrame.IDE" in names
@@ -144,6 +168,53 @@ class Mf4Reader(LogReader):
                else length.copy())
         channel = (np.asarray(s["CAN_DataFrame.BusChannel"], np.int16)
                    if "CAN_DataFrame.BusChannel" in names else np.full(n, -1, np.int16))
-        ts = start_ns + np.round(np.asarray(sig.timestamps, np.float64) * 1e9).astype(np.int64)
+        ts = start_ns + np.round(t * 1e9).astype(np.int64)
         return CanChunk(ts, (ids & 0x1FFFFFFF).astype(np.uint32), ext, dlc, length, data,
                         channel, np.zeros(n, bool))
+
+
+#: MDF 4 channel types with no bytes in the record (virtual master, virtual data)
+_VIRTUAL_CHANNEL_TYPES = (3, 6)
+
+
+def _channel_outside_record(group: object) -> str | None:
+    """Say which channel of ``group`` claims bytes beyond the group's record, if one does.
+
+    asammdf copies a channel's bytes out of each record in C without checking them
+    against the record size, so a damaged channel block whose byte offset points past
+    the record (one flipped bit of ``CAN_DataFrame.ID``'s offset, in the fuzz tests)
+    crashed the process with a segmentation fault instead of raising.
+    """
+    cg = group.channel_group
+    record = int(cg.samples_byte_nr) + int(cg.invalidation_bytes_nr)
+    for c in group.channels:
+        if int(c.channel_type) in _VIRTUAL_CHANNEL_TYPES:
+            continue
+        end = int(c.byte_offset) + (int(c.bit_offset) + int(c.bit_count) + 7) // 8
+        if end > record:
+            return (f"channel {str(c.name)!r} lies outside its {record}-byte record "
+                    f"(bytes {int(c.byte_offset)} to {end})")
+    return None
+
+
+def _collect_half_open_mdf() -> None:
+    """Collect the object a failed ``MDF(...)`` left behind, without its noise.
+
+    When asammdf's constructor raises on a damaged file, the half-built ``MDF4`` object
+    sits in a reference cycle with the traceback; its ``__del__`` then fails on an
+    attribute the constructor never set, and Python printed that AttributeError with a
+    traceback to the user's terminal when it collected the object (at exit). It is
+    collected here, with that one error (``MDF4.__del__``, AttributeError) ignored.
+    """
+    default = sys.unraisablehook
+
+    def hook(unraisable: object) -> None:
+        if not (getattr(unraisable.object, "__qualname__", "") == "MDF4.__del__"
+                and issubclass(unraisable.exc_type, AttributeError)):
+            default(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        gc.collect()
+    finally:
+        sys.unraisablehook = default
