@@ -15,6 +15,12 @@ fresh directory. Reported, as medians:
   controller, files) and the busy time is the execution time minus the executor's
   one-time start-up (starting the worker processes or the cluster, measured
   separately and reported). Goal: under 5 % of a run's time;
+- what one run costs under each executor: the median run time (``wall_time_s``) and CPU
+  time (``cpu_time_s``) measured inside the workers, and the CPU time the hypervisor
+  took from this machine's vCPUs while the executor ran (``steal`` in ``/proc/stat``,
+  as a share of the CPU time that passed). A run that takes longer with two workers
+  than with one, at the same CPU time, waited for a CPU; at a longer CPU time, the
+  CPU itself ran slower for it (shared caches, memory bandwidth, a busy host);
 - the machine's own two-core scaling, measured in the same repetitions: as many
   pure-Python loop tasks as the batch has runs (no memory traffic, no files, no FMU),
   each about as long as a run, on a forkserver pool of 1 and of 2 processes. It is the
@@ -43,6 +49,15 @@ from scorpio.pipeline.batch import run_batch, worker_imports
 
 def _noop(x: int) -> int:
     return x
+
+
+def _cpu_ticks() -> tuple[int, int]:
+    """(steal, all) CPU ticks of this machine since boot, from ``/proc/stat``."""
+    with open("/proc/stat") as fh:
+        fields = [int(v) for v in fh.readline().split()[1:]]
+    # user nice system idle iowait irq softirq steal guest guest_nice; guest time is
+    # already counted in user
+    return fields[7], sum(fields[:8])
 
 
 def startup_local(workers: int) -> float:
@@ -121,6 +136,9 @@ def main() -> None:
     walls: dict[str, list[float]] = {k: [] for k in cases}
     over: dict[str, list[float]] = {k: [] for k in cases}
     starts: dict[str, list[float]] = {k: [] for k in cases}
+    runs_ms: dict[str, list[float]] = {k: [] for k in cases}
+    cpus_ms: dict[str, list[float]] = {k: [] for k in cases}
+    steals: dict[str, list[float]] = {k: [] for k in cases}
     summaries: list[float] = []
     teardowns: dict[str, list[float]] = {k: [] for k in cases}
     root = Path(tempfile.mkdtemp(prefix="bench-batch-"))
@@ -137,7 +155,12 @@ def main() -> None:
                 w = nworkers[name]
                 s = startup_dask(w) if "dask" in name else startup_local(w)
                 out = root / f"{rep}-{name.replace(' ', '_').replace(',', '')}"
+                st0, all0 = _cpu_ticks()
                 df = run_batch(spec, out, **cases[name])
+                st1, all1 = _cpu_ticks()
+                steals[name].append((st1 - st0) / max(all1 - all0, 1))
+                runs_ms[name].append(1e3 * float(df["wall_time_s"].median()))
+                cpus_ms[name].append(1e3 * float(df["cpu_time_s"].median()))
                 tm = df.attrs["timings"]
                 wall = tm["prepare_s"] + tm["execute_s"]
                 summaries.append(tm["summary_s"])
@@ -169,6 +192,14 @@ def main() -> None:
               f"{statistics.median(starts[name]):11.2f} "
               f"{100 * statistics.median(over[name]):16.1f}% "
               f"{statistics.median(teardowns[name]):11.2f}")
+    print(f"{'one run, inside the workers':30s} {'run ms':>8s} {'cpu ms':>7s} "
+          f"{'run time vs 1 worker':>21s} {'steal':>7s}")
+    for name in names:
+        ratio = [x / b for b, x in zip(runs_ms["local, 1 worker"], runs_ms[name],
+                                        strict=True)]
+        print(f"{name:30s} {statistics.median(runs_ms[name]):8.1f} "
+              f"{statistics.median(cpus_ms[name]):7.1f} "
+              f"{statistics.median(ratio):20.2f}x {100 * statistics.median(steals[name]):6.1f}%")
     print(f"machine reference (pure-Python loops, 1 vs 2 processes, same repetitions): "
           f"{statistics.median(ref):.2f}x ({min(ref):.2f}-{max(ref):.2f})")
     print(f"summary table and figures after the runs (any executor): "
