@@ -54,7 +54,7 @@ class Mf4Reader(LogReader):
                     f"byte 0: asammdf cannot open the file ({type(exc).__name__}: "
                     f"{str(exc)[:100]})")
                 mdf = None
-            if mdf is None:
+            if mdf is None:  # out of the except block: the traceback is released by now
                 _collect_half_open_mdf()
                 return
             try:
@@ -72,20 +72,17 @@ class Mf4Reader(LogReader):
         groups = []
         for gi, group in enumerate(mdf.groups):
             names = {str(c.name) for c in group.channels}
-            outside = _channel_outside_record(group)
-            if outside is not None and any(n.startswith("CAN_") for n in names):
-                cycles = int(group.channel_group.cycles_nr)
-                self.report.mark_partial(f"group {gi}: {outside} (damaged channel block)")
-                if cycles:
-                    self.report.drop("frames of a damaged channel group", cycles)
-            elif "CAN_DataFrame.ID" in names and "CAN_DataFrame.DataBytes" in names:
+            damage = (_channel_outside_record(group)
+                      if any(n.startswith("CAN_") for n in names) else None)
+            if damage is None and {"CAN_DataFrame.ID", "CAN_DataFrame.DataBytes"} <= names:
                 groups.append((gi, int(group.channel_group.cycles_nr)))
-            elif any(n.startswith("CAN_DataFrame") for n in names):
-                # a data-frame group whose ID or payload channel cannot be found (a
-                # damaged channel block): its frames are lost, which must be said
+            elif damage is not None or any(n.startswith("CAN_DataFrame") for n in names):
+                # a bus-logging group with a channel outside its record, or a data-frame
+                # group whose ID or payload channel cannot be found (damaged channel
+                # blocks): its frames are lost, which must be said
+                damage = damage or "CAN_DataFrame group without its ID or DataBytes channel"
                 cycles = int(group.channel_group.cycles_nr)
-                self.report.mark_partial(f"group {gi}: CAN_DataFrame group without its ID "
-                                         "or DataBytes channel (damaged channel blocks)")
+                self.report.mark_partial(f"group {gi}: {damage} (damaged channel blocks)")
                 if cycles:
                     self.report.drop("frames of a damaged channel group", cycles)
             elif "CAN_RemoteFrame.ID" in names or "CAN_ErrorFrame" in names:
