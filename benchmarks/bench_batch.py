@@ -43,8 +43,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from scorpio.pipeline import batch_spec
-from scorpio.pipeline.batch import run_batch, worker_imports
+from scorpio.pipeline.batch import spec as batch_spec
+from scorpio.pipeline.batch.engine import run_batch, worker_imports
 
 
 def _noop(x: int) -> int:
@@ -62,7 +62,7 @@ def _cpu_ticks() -> tuple[int, int]:
 
 def startup_local(workers: int) -> float:
     """Seconds to start the local executor's pool (a forkserver that has imported the
-    runner, as pipeline/batch.py starts it) and get a result from each worker."""
+    runner, as pipeline/batch/engine.py starts it) and get a result from each worker."""
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(worker_imports("none"))
     t = time.perf_counter()
@@ -94,7 +94,7 @@ def machine_reference(tasks: int, loop: int) -> tuple[float, float]:
 
 
 def _warm(x: int) -> int:
-    import scorpio.pipeline.runner  # noqa: F401
+    import scorpio.pipeline.sim.runner  # noqa: F401
 
     return x
 
@@ -104,7 +104,7 @@ def startup_dask(workers: int) -> float:
     and get a result from each worker."""
     from distributed import Client
 
-    from scorpio.pipeline.batch import _start_local_cluster
+    from scorpio.pipeline.batch.engine import _start_local_cluster
 
     t = time.perf_counter()
     with _start_local_cluster(workers, "none") as cluster, Client(cluster) as client:
@@ -123,7 +123,7 @@ def main() -> None:
     if args.seeds:
         import dataclasses
 
-        from scorpio.pipeline.batch_spec import RunSpec
+        from scorpio.pipeline.batch.spec import RunSpec
 
         base = [r for r in spec.runs if r.seed == spec.runs[0].seed]
         runs = [RunSpec(r.label.replace(f"/s{r.seed}", f"/s{s}"), r.scenario, r.controller,

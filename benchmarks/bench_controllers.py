@@ -31,8 +31,8 @@ from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Measurement
 from scorpio.fmu.build import fmu_path
 from scorpio.fmu.variables import variables_by_name
-from scorpio.pipeline.plant import PlantFMU
-from scorpio.pipeline.runner import simulate
+from scorpio.pipeline.sim.plant import PlantFMU
+from scorpio.pipeline.sim.runner import simulate
 
 SENSORS = ("acc_x", "acc_z", "gyro_y", "gyro_z", "heading")
 

@@ -10,9 +10,9 @@ real frames repeated ``--copies`` times, each copy shifted by the log's duration
 
 Measured on the same frames in the same run (medians of ``--reps`` repetitions):
 
-- ``scorpio decode-only``: :class:`scorpio.pipeline.decode.Decoder` on the frames
+- ``scorpio decode-only``: :class:`scorpio.pipeline.logs.decode.Decoder` on the frames
   already in memory (one CanChunk per 65,536 frames);
-- ``scorpio read+decode``: :func:`scorpio.pipeline.io.open_log` + the decoder, from the
+- ``scorpio read+decode``: :func:`scorpio.pipeline.logs.readers.open_log` + the decoder, from the
   file (what ``scorpio decode`` does, without writing Parquet);
 - ``cantools loop``: ``db.decode_message(id, data, decode_choices=False)`` per frame on
   the payloads already in memory (frames of unknown IDs skipped, as we do);
@@ -35,8 +35,8 @@ from pathlib import Path
 import can
 import numpy as np
 
-from scorpio.pipeline.decode import Decoder, load_dbc
-from scorpio.pipeline.io import CanChunk, read_all
+from scorpio.pipeline.logs.decode import Decoder, load_dbc
+from scorpio.pipeline.logs.readers import CanChunk, read_all
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared" / "data" / "real"
@@ -84,7 +84,7 @@ def bench(path: Path, dbc: Path, reps: int, cantools_reps: int) -> dict[str, flo
             dec.decode_chunk(b)
 
     def ours_read_decode() -> None:
-        from scorpio.pipeline.io import open_log
+        from scorpio.pipeline.logs.readers import open_log
 
         dec = Decoder(db)
         for b in open_log(path):

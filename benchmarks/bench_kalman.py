@@ -11,7 +11,7 @@ filter has none; the gated filter is data-dependent, see docs/reanalysis.md).
 
 Measured on the same data in the same run (samples/s, medians of ``--reps``):
 
-- ``offline (warm)``: :func:`scorpio.pipeline.kalman_offline.run_fast`, gain sequence
+- ``offline (warm)``: :func:`scorpio.pipeline.reanalysis.offline_kalman.run_fast`, gain sequence
   already cached (a second log with the same parameters);
 - ``offline (cold)``: the same with the gain cache cleared (the gain recursion until
   convergence, ~19,000 steps, is included);
@@ -38,8 +38,8 @@ def data(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Accelerometer pitch and gyro of a cog_change run, tiled to ``n`` samples."""
     import pandas as pd
 
-    from scorpio.pipeline.kalman_offline import theta_acc
-    from scorpio.pipeline.runner import simulate
+    from scorpio.pipeline.reanalysis.offline_kalman import theta_acc
+    from scorpio.pipeline.sim.runner import simulate
 
     with tempfile.TemporaryDirectory() as tmp:
         simulate("cog_change", "anc", seed=1, out=Path(tmp) / "r", logs="none",
@@ -82,8 +82,7 @@ def timed(fn, reps: int) -> tuple[float, object]:
 
 def main() -> None:
     from scorpio.controllers.params import load_params
-    from scorpio.pipeline import kalman_offline as ko
-
+    from scorpio.pipeline.reanalysis import offline_kalman as ko
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=200_000)
     ap.add_argument("--filterpy-samples", type=int, default=50_000,

@@ -8,7 +8,7 @@ Usage::
 
 The log: a ``stand`` run of ``--duration`` s simulated with ``logs="none"`` and
 ``compute=False`` (``run.json`` + ``timeseries.parquet``, 720,000 rows for an hour),
-then its CAN bus written with :func:`scorpio.pipeline.writers.can_writer.write_can` as
+then its CAN bus written with :func:`scorpio.pipeline.logs.writers.can_writer.write_can` as
 ``can.blf`` beside ``run.json`` (1,270 frames/s: 4.57 M frames per hour). Each
 repetition runs ``scorpio reanalyze DIR/can.blf --out ...`` in a fresh subprocess
 (read + decode + align, the online Kalman, the whole ANC replayed, the CoG
@@ -35,8 +35,8 @@ def make_log(directory: Path, duration: float) -> Path:
     import pandas as pd
 
     from scorpio.fmu.variables import default_parameters
-    from scorpio.pipeline.runner import simulate
-    from scorpio.pipeline.writers.can_writer import write_can
+    from scorpio.pipeline.logs.writers.can_writer import write_can
+    from scorpio.pipeline.sim.runner import simulate
 
     run = directory / "run"
     log = run / "can.blf"

@@ -25,7 +25,7 @@ from pathlib import Path
 from fmpy import simulate_fmu
 
 from scorpio.fmu.build import fmu_path
-from scorpio.pipeline.runner import simulate
+from scorpio.pipeline.sim.runner import simulate
 
 
 def main() -> None:

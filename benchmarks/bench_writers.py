@@ -23,8 +23,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from scorpio.pipeline.writers import write_can, write_mcap, write_parquet
-from scorpio.pipeline.writers._synthetic import synthetic_timeseries
+from scorpio.pipeline.logs.writers import write_can, write_mcap, write_parquet
+from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
 
 EVENTS = [
     {"kind": "release", "t": 0.5},

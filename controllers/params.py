@@ -17,10 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from scorpio.config import Field, load_toml, validate
+from scorpio.data import data_path
 from scorpio.errors import ConfigError
 
 #: Folder of the shipped parameter files.
-DATA_DIR = Path(__file__).resolve().parents[1] / "data" / "controllers"
+DATA_DIR = data_path("controllers")
 
 F = Field
 _POS = 1e-12  # "strictly positive" lower bound for gains that divide or scale

@@ -11,7 +11,7 @@ Same measurement front end as the ANC (Kalman filter, sliding-window speed). Loo
 The integral limit is *larger* than the ANC's (the paper: the PID needs it to resist a
 CoG deviation, at the price of a stronger "spring effect"): it is set to hold the
 balance pitch shift of one 5 kg weight (docs/controllers.md gives the computation) and
-not two, as in the paper's Fig. 8. Gains come from :mod:`scorpio.controllers.tuning`.
+not two, as in the paper's Fig. 8. Gains come from :mod:`scorpio.pipeline.tuning.procedure`.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """``python -m scorpio.pipeline`` runs the ``scorpio`` command line."""
 
-from scorpio.pipeline.entry import main
+from scorpio.pipeline.cli.entry import main
 
 main()

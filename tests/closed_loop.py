@@ -1,8 +1,8 @@
 """Closed-loop helpers for the controller tests.
 
 Every closed-loop test runs the real plant FMU through the project's runner,
-:func:`scorpio.pipeline.runner.simulate`. The experiments are scenario dicts in the
-scenario file format (``data/scenarios/*.toml``, ``pipeline/scenario.py``); :func:`run`
+:func:`scorpio.pipeline.sim.runner.simulate`. The experiments are scenario dicts in the
+scenario file format (``data/scenarios/*.toml``, ``pipeline/sim/scenario.py``); :func:`run`
 also takes a shipped scenario's name.
 """
 
@@ -13,8 +13,8 @@ import math
 import numpy as np
 
 from scorpio.controllers.base import Measurement
-from scorpio.controllers.tuning import SCENARIO_FILES as SHIPPED_UNLOADED  # the tuning's
-from scorpio.pipeline.runner import simulate
+from scorpio.pipeline.sim.runner import simulate
+from scorpio.pipeline.tuning.procedure import SCENARIO_FILES as SHIPPED_UNLOADED  # the tuning's
 
 __all__ = ["BALANCE", "PUSH", "RELEASE", "SHIPPED_UNLOADED", "check_balances",
            "check_settles_on_shipped", "check_survives_push_and_release", "run",

@@ -46,59 +46,59 @@ COMMAND = ("SCORPIO_RELIABILITY_REPORT=docs/reliability.md .venv/bin/python -m p
 
 #: Bugs these tests found and fixed: (where, what, fix).
 FIXED = [
-    ('`pipeline/io/blf.py`',
+    ('`pipeline/logs/readers/blf.py`',
      'the up-to-3 padding bytes after the last object (e.g. the "run '
      'failed/interrupted" marker) were taken for an incomplete object: every BLF of a '
      'failed or interrupted run read as partial',
      'trailing zero padding < 4 bytes is not damage'),
-    ('`pipeline/io/blf.py`',
+    ('`pipeline/logs/readers/blf.py`',
      'a file cut inside its 144-byte header (after byte 72) read as a complete, empty '
      'log',
      'reported partial'),
-    ('`pipeline/io/blf.py`',
+    ('`pipeline/logs/readers/blf.py`',
      'a container cut mid-way put a tuple repr with all its decompressed bytes into '
      '`broke_at` (and the PartialLogError message)',
      'only the place is reported'),
-    ('`pipeline/io/mf4.py`',
+    ('`pipeline/logs/readers/mf4.py`',
      'a damaged channel block that hid `CAN_DataFrame.DataBytes` gave 0 frames and no '
      '"partial"',
      "the group's frames are reported dropped, partial"),
-    ('`pipeline/writers/can_writer.py`',
+    ('`pipeline/logs/writers/can_writer.py`',
      '`write_can(..., "mf4")` raised ValueError (python-can\'s MF4Writer needs a '
      'bytearray payload)',
      'bytearray payloads for MF4'),
-    ('`pipeline/check.py`',
+    ('`pipeline/analysis/regression.py`',
      'a baseline with a wrong-typed or missing `runs.*` entry raised '
      'KeyError/TypeError/AttributeError in `compare`; unknown keys were accepted',
      '`load_baseline` checks every key and value (one-line CheckError naming the key)'),
-    ('`pipeline/batch_spec.py`, `pipeline/scenario.py`',
+    ('`pipeline/batch/spec.py`, `pipeline/sim/scenario.py`',
      '`{uniform = [nan, 1]}` (batch) and `{uniform = [-1.7e308, 1.7e308]}` (both) '
      "raised numpy's OverflowError",
      'finite bounds and a finite span required'),
-    ('`scorpio/errors.py`, `pipeline/runner.py`',
+    ('`scorpio/errors.py`, `pipeline/sim/runner.py`',
      'a key or exception message holding a line break gave a multi-line error',
      'line breaks escaped in every ScorpioError and in the run error'),
-    ('`pipeline/rundir.py`, `pipeline/batch.py`',
+    ('`pipeline/sim/rundir.py`, `pipeline/batch/engine.py`',
      'a full disk raised a raw OSError (a traceback from the CLI); `write_json` left '
      'its temporary file',
      'one-line RunFailed (exit 4), temporaries removed'),
-    ('`pipeline/cli.py`, `pipeline/__main__.py`',
+    ('`pipeline/cli/app.py`, `pipeline/__main__.py`',
      'Ctrl-C while the command line was still importing printed a traceback',
      'exit 130, "interrupted"'),
-    ('`pipeline/entry.py`',
+    ('`pipeline/cli/entry.py`',
      'a Ctrl-C during an import (typer imports pydantic while it parses the arguments) '
      'ended the process by SIGINT (status -2) after it had asked for exit 130: CPython '
      'marks a KeyboardInterrupt that leaves an `exec` of a string (dataclasses) as '
      'unhandled even when it is caught; seen once in CI',
      'the entry point clears the mark on the way out: exit 130 '
      '(`test_entry.py::test_ctrl_c_during_the_imports_exits_130`)'),
-    ('`pipeline/io/mf4.py`',
+    ('`pipeline/logs/readers/mf4.py`',
      'one flipped bit in the byte offset of `CAN_DataFrame.ID` crashed the process '
      '(segmentation fault in asammdf, which copies channel bytes in C unchecked); seen '
      'in one MF4 layout in three, as python-can stamps the wall clock into the file',
      'channels outside their record are refused before asammdf reads (partial, the '
      "group's frames dropped); the originals' MF4 clock is fixed so the cases repeat"),
-    ('`pipeline/io/mf4.py`',
+    ('`pipeline/logs/readers/mf4.py`',
      'a file asammdf could not open printed an AttributeError traceback from asammdf\'s '
      '`MDF4.__del__` at exit; non-finite time stamps became garbage int64 times',
      'the half-built object is collected quietly; such frames are dropped and reported '
@@ -109,7 +109,7 @@ FINDINGS = """
 Found and fixed after the first report (each has its regression test):
 
 - ASC and TRC (python-can's readers): a damaged frame line was skipped silently, the
-  frame lost without a partial report; `pipeline/io/can_text.py` now counts the event
+  frame lost without a partial report; `pipeline/logs/readers/can_text.py` now counts the event
   lines and reports those python-can did not read
   (`test_fuzz_readers.py::test_damaged_frame_line_is_reported`).
 - `controllers/lqr.py`: an extreme but in-range weight (`lqr.q_x = 1e300`) raised

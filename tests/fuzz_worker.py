@@ -93,7 +93,7 @@ def _warm() -> None:
     import asammdf  # noqa: F401
 
     import scorpio.fmu.harness  # noqa: F401
-    import scorpio.pipeline.io.formats  # noqa: F401
+    import scorpio.pipeline.logs.readers.formats  # noqa: F401
 
 
 # ------------------------------------------------------------------ reader cases
@@ -102,7 +102,7 @@ def _warm() -> None:
 def read_case(path: str) -> dict:
     """Read a log fully with the project's reader; what was read, or the project error."""
     from scorpio.errors import ScorpioError
-    from scorpio.pipeline.io import read_all
+    from scorpio.pipeline.logs.readers import read_all
 
     try:
         chunks, rep = read_all(path)
@@ -179,12 +179,12 @@ def fmu_cases(fmu: str, cases: list[dict]) -> list[dict]:
 
 
 def plant_cases(fmu: str, cases: list[dict]) -> list[dict]:
-    """The same cases through the runner's wrapper (:class:`scorpio.pipeline.plant.PlantFMU`):
+    """The same cases through the runner's wrapper (:class:`scorpio.pipeline.sim.plant.PlantFMU`):
     every refusal must be a one-line FMUError; outputs finite after every accepted step."""
     import math
 
     from scorpio.errors import FMUError
-    from scorpio.pipeline.plant import REAL_INPUTS, PlantFMU
+    from scorpio.pipeline.sim.plant import REAL_INPUTS, PlantFMU
 
     out = []
     for case in cases:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from shared_data import REAL
 
-from scorpio.pipeline.align import align, channel_timing, check_alive
-from scorpio.pipeline.signal_map import load_channels
+from scorpio.pipeline.logs.align import align, channel_timing, check_alive
+from scorpio.pipeline.logs.signal_map import load_channels
 
 MAPS = Path(__file__).resolve().parents[1] / "data" / "signal_maps"
 MS = 1_000_000
@@ -94,7 +94,7 @@ def test_project_can_log_end_to_end(tmp_path: Path) -> None:
     """A CAN log written by the project's writer, mapped by scorpio.toml, on the grid."""
     import pandas as pd
 
-    from scorpio.pipeline.writers import can_writer as cw
+    from scorpio.pipeline.logs.writers import can_writer as cw
 
     n = 400
     k = np.arange(n)

@@ -12,8 +12,8 @@ import pytest
 from proc_tools import batch_workers, dask_workers
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline import batch_spec
-from scorpio.pipeline.batch import (
+from scorpio.pipeline.batch import spec as batch_spec
+from scorpio.pipeline.batch.engine import (
     _chunks,
     _expected_costs,
     prepare,

@@ -8,7 +8,7 @@ import xml.etree.ElementTree as ET
 import pandas as pd
 import pytest
 
-from scorpio.pipeline import check as chk
+from scorpio.pipeline.analysis import regression as chk
 
 SPEC = """
 description = "check test batch"

@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline import claims as C
 from scorpio.pipeline import metrics as M
+from scorpio.pipeline.analysis import claims as C
 
 SCENARIOS = ("mode_switch", "push_150N", "cog_change", "mode_switch_loaded", "push_loaded")
 VARIANTS = ("anc", "pid", "lqr", "anc_no_adapt", "anc_no_cog", "anc_no_eso", "anc_linear")

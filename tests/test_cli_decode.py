@@ -11,8 +11,8 @@ import pytest
 from shared_data import REAL
 from test_io_common import make_messages, write_can
 
-from scorpio.pipeline.cli import main
-from scorpio.pipeline.decode import load_dbc
+from scorpio.pipeline.cli.app import main
+from scorpio.pipeline.logs.decode import load_dbc
 
 
 def _run(argv: list[str]) -> int:

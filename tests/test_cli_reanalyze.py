@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from shared_data import REAL
 
-from scorpio.pipeline.runner import simulate
+from scorpio.pipeline.sim.runner import simulate
 
 MAP = Path(__file__).parents[1] / "data" / "signal_maps" / "css_gnss_imu.toml"
 
@@ -83,7 +83,7 @@ def test_ctrl_c_exit_130_nothing_written(tmp_path: Path, run_dir: Path,
                                          monkeypatch: pytest.MonkeyPatch,
                                          capsys: pytest.CaptureFixture) -> None:
     import scorpio.pipeline.reanalysis as ra
-    from scorpio.pipeline.cli import main
+    from scorpio.pipeline.cli.app import main
 
     def interrupt(*a: object) -> None:
         raise KeyboardInterrupt

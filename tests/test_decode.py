@@ -10,8 +10,8 @@ import pytest
 from shared_data import REAL
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline.decode import Decoder, decode_all, load_dbc
-from scorpio.pipeline.io import CanChunk, read_all
+from scorpio.pipeline.logs.decode import Decoder, decode_all, load_dbc
+from scorpio.pipeline.logs.readers import CanChunk, read_all
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

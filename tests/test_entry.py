@@ -1,4 +1,4 @@
-"""The ``scorpio`` entry point (``pipeline/entry.py``): Ctrl-C while the command line is
+"""The ``scorpio`` entry point (``pipeline/cli/entry.py``): Ctrl-C while the command line is
 still importing ends with the documented message and status 130, through the console
 script and through ``python -m scorpio.pipeline``.
 

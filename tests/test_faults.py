@@ -44,8 +44,8 @@ from proc_tools import batch_workers, wait_until_python_catches_sigint
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Controller
 from scorpio.errors import LogFormatError, RunFailed
-from scorpio.pipeline.io import read_all
-from scorpio.pipeline.runner import simulate
+from scorpio.pipeline.logs.readers import read_all
+from scorpio.pipeline.sim.runner import simulate
 
 pytest_plugins = ["fuzz_report"]
 

@@ -112,7 +112,7 @@ def test_missing_compiler_is_a_one_line_error(monkeypatch, tmp_path: Path) -> No
 def test_cli_build_prints_the_path(tmp_path: Path) -> None:
     out = tmp_path / "plant3.fmu"
     proc = subprocess.run(
-        [sys.executable, "-c", "from scorpio.pipeline.cli import main; main()",
+        [sys.executable, "-c", "from scorpio.pipeline.cli.app import main; main()",
          "fmu", "build", "--fmi-version", "3", "--out", str(out)],
         capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr

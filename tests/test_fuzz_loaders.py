@@ -200,8 +200,7 @@ def _toml(p: Path) -> dict:
 
 @pytest.mark.parametrize("name", ["push_150N", "cog_change", "drive"])
 def test_scenario_files(name: str, tmp_path: Path) -> None:
-    from scorpio.pipeline import scenario
-
+    from scorpio.pipeline.sim import scenario
     def load(p: Path) -> None:
         sc = scenario.load_resolved(p, seed=0)
         scenario.profiles(sc)
@@ -249,14 +248,13 @@ BATCH = {
 
 
 def test_batch_files(tmp_path: Path) -> None:
-    from scorpio.pipeline import batch_spec
-
+    from scorpio.pipeline.batch import spec as batch_spec
     _fuzz_file("batch", batch_spec.load, BATCH, tmp_path / "fuzzed.toml", n=60)
 
 
 @pytest.mark.parametrize("name", ["scorpio", "css_gnss_imu", "scorpio_mcap"])
 def test_signal_map_files(name: str, tmp_path: Path) -> None:
-    from scorpio.pipeline.signal_map import load_signal_map
+    from scorpio.pipeline.logs.signal_map import load_signal_map
 
     _fuzz_file("signal map", load_signal_map, _toml(DATA / "signal_maps" / f"{name}.toml"),
                tmp_path / f"{name}.toml", n=40)
@@ -270,8 +268,7 @@ def _results() -> pd.DataFrame:
 
 
 def test_baseline_files(tmp_path: Path) -> None:
-    from scorpio.pipeline import check
-
+    from scorpio.pipeline.analysis import regression as check
     df = _results()
     doc = check.make_baseline(df, "ci", "spec", "code", check.load_tolerances())
 
@@ -299,8 +296,8 @@ HUGE_SPAN = {"uniform": [-1.7e308, 1.7e308]}  # finite bounds, infinite hi - lo
 
 def test_random_ranges_of_infinite_span_are_config_errors(tmp_path: Path) -> None:
     """Found by these tests: numpy's uniform() raised OverflowError out of both loaders."""
-    from scorpio.pipeline import batch_spec, scenario
-
+    from scorpio.pipeline.batch import spec as batch_spec
+    from scorpio.pipeline.sim import scenario
     doc = _toml(DATA / "scenarios" / "push_150N.toml")
     mut = ("wrong_type", ("push", 0, "peak"), HUGE_SPAN)
     run_case("scenario", lambda p: scenario.load_resolved(p, seed=0), doc, mut,
@@ -311,8 +308,7 @@ def test_random_ranges_of_infinite_span_are_config_errors(tmp_path: Path) -> Non
 
 def test_a_key_with_a_line_break_gives_a_one_line_error(tmp_path: Path) -> None:
     """Found by these tests: a quoted key holding a newline made a two-line message."""
-    from scorpio.pipeline import scenario
-
+    from scorpio.pipeline.sim import scenario
     doc = _toml(DATA / "scenarios" / "stand.toml")
     assert run_case("scenario", scenario.load, doc, ("extra", ("zz\nsecond line",), 1),
                     tmp_path / "nl.toml") == "ConfigError"

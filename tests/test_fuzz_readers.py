@@ -62,7 +62,7 @@ def _freeze_mf4_clock(mp: pytest.MonkeyPatch) -> None:
     header's start time, the frames' times relative to it, the file history), so its
     bytes, its size and hence the derandomized cases changed from run to run: one in
     three layouts put a flipped bit on the ID channel's byte offset (which crashed
-    asammdf, see pipeline/io/mf4.py). Their clock is fixed while the originals are
+    asammdf, see pipeline/logs/readers/mf4.py). Their clock is fixed while the originals are
     written."""
     import datetime as dt
 
@@ -91,8 +91,8 @@ def _freeze_mf4_clock(mp: pytest.MonkeyPatch) -> None:
 @pytest.fixture(scope="module")
 def originals(tmp_path_factory: pytest.TempPathFactory, worker: Worker) -> dict:
     """format -> (path, bytes, frames): logs written by the project, read back intact."""
-    from scorpio.pipeline.runner import simulate
-    from scorpio.pipeline.writers.can_writer import write_can
+    from scorpio.pipeline.logs.writers.can_writer import write_can
+    from scorpio.pipeline.sim.runner import simulate
 
     d = tmp_path_factory.mktemp("originals")
     res = simulate("push_150N", "pid", 0, {"duration": 0.6}, out=d / "run", logs="all",
@@ -282,7 +282,7 @@ def _fuzz(fmt: str, ops: list[tuple], originals: dict, worker: Worker, where: Pa
 OPS = st.lists(MUTATION, min_size=1, max_size=3)
 
 
-#: formats whose python-can reader skips unrecognised lines (pipeline/io/can_text.py
+#: formats whose python-can reader skips unrecognised lines (pipeline/logs/readers/can_text.py
 #: counts their event lines to report such a loss as partial)
 SKIPS_LINES = ("asc", "trc")
 
@@ -346,8 +346,8 @@ def test_blf_of_a_failed_run_is_not_partial(tmp_path: Path, originals: dict) -> 
     file was taken for an incomplete object (every failed/interrupted run read partial)."""
     import pandas as pd
 
-    from scorpio.pipeline.io import read_all
-    from scorpio.pipeline.writers.can_writer import write_can
+    from scorpio.pipeline.logs.readers import read_all
+    from scorpio.pipeline.logs.writers.can_writer import write_can
 
     ts = pd.read_parquet(originals["blf"][0].parent / "timeseries.parquet")
     for status in ("failed", "interrupted"):

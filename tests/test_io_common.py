@@ -14,7 +14,7 @@ from typing import Any
 import can
 import numpy as np
 
-from scorpio.pipeline.io import CanChunk, read_all
+from scorpio.pipeline.logs.readers import CanChunk, read_all
 
 #: suffix -> python-can writer class (every format python-can writes)
 CAN_WRITERS = {
@@ -92,7 +92,7 @@ def _context() -> Any:
     global _CTX
     if _CTX is None:
         _CTX = mp.get_context("forkserver")
-        _CTX.set_forkserver_preload(["scorpio.pipeline.io.formats", "test_io_common"])
+        _CTX.set_forkserver_preload(["scorpio.pipeline.logs.readers.formats", "test_io_common"])
     return _CTX
 
 

@@ -18,7 +18,7 @@ from test_io_common import make_messages, read_summary, run_with_timeout, write_
 from test_io_roundtrip import write_mcap
 
 from scorpio.errors import LogFormatError
-from scorpio.pipeline.io import open_log, read_all
+from scorpio.pipeline.logs.readers import open_log, read_all
 
 N_FRAMES = 6000  # BLF: three log containers
 TEXT = {".asc", ".log", ".csv", ".trc", "table.csv"}

@@ -12,7 +12,7 @@ import pytest
 from shared_data import REAL
 from test_io_common import CAN_WRITERS, TS_TOLERANCE_NS, frames_of, make_messages, write_can
 
-from scorpio.pipeline.io import CanChunk, open_log, read_all
+from scorpio.pipeline.logs.readers import CanChunk, open_log, read_all
 
 REAL_MF4 = REAL / "gnss_imu.MF4"
 
@@ -114,7 +114,7 @@ def test_mcap_round_trip(tmp_path: Path) -> None:
 
 
 def test_project_mcap_writer_round_trip(tmp_path: Path) -> None:
-    from scorpio.pipeline.writers import mcap_writer as mw
+    from scorpio.pipeline.logs.writers import mcap_writer as mw
 
     k = np.arange(400)
     ts = pd.DataFrame({"t": k * 0.005, "acc_x": np.sin(k / 50.0), "acc_z": 9.8 + 0 * k,

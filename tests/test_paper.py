@@ -15,15 +15,15 @@ import pandas as pd
 import pytest
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline import claims as C
-from scorpio.pipeline import paper
+from scorpio.pipeline.analysis import claims as C
+from scorpio.pipeline.analysis import paper
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
 def report_dir(tmp_path_factory) -> Path:
-    from scorpio.pipeline.cli import main
+    from scorpio.pipeline.cli.app import main
 
     out = tmp_path_factory.mktemp("paper") / "report"
     try:

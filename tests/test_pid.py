@@ -66,7 +66,7 @@ def test_shipped_unloaded_scenarios_through_runner(scenario):
 
 
 def test_tuning_cost_and_fall_penalty():
-    from scorpio.controllers.tuning import FALL_PENALTY, evaluate, scenario_cost
+    from scorpio.pipeline.tuning.procedure import FALL_PENALTY, evaluate, scenario_cost
 
     t = np.arange(200) * 0.005
     ok = {"t": t, "theta": np.full(200, 0.01), "theta_eq": np.zeros(200), "x": np.zeros(200),

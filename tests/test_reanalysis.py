@@ -1,4 +1,4 @@
-"""Offline reanalysis (pipeline/reanalysis.py, pipeline/kalman_offline.py).
+"""Offline reanalysis (pipeline/reanalysis/, pipeline/reanalysis/offline_kalman.py).
 
 Bounds measured (docs/reanalysis.md): the offline replay of an ANC run equals the online
 ``ctl_theta_hat`` and ``ctl_theta_o`` bit for bit from ``timeseries.parquet``, from
@@ -19,9 +19,9 @@ import pytest
 from shared_data import REAL
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline.kalman_offline import run_fast, run_step, theta_acc
 from scorpio.pipeline.reanalysis import reanalyze, replay_cog, write_outputs
-from scorpio.pipeline.runner import simulate
+from scorpio.pipeline.reanalysis.offline_kalman import run_fast, run_step, theta_acc
+from scorpio.pipeline.sim.runner import simulate
 
 KF = dict(q_theta=1e-8, q_omega=4e-4, q_bias=2e-10, r_theta=4e-4, r_omega=4e-6,
           p0_theta=1e-2, p0_omega=1e-2, p0_bias=1e-4)

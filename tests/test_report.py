@@ -18,8 +18,9 @@ import pytest
 
 from scorpio.errors import ConfigError, ScorpioError
 from scorpio.pipeline import metrics as M
-from scorpio.pipeline import report
-from scorpio.pipeline.figures import FIGURES
+from scorpio.pipeline.analysis import compare as report
+from scorpio.pipeline.analysis.figures import FIGURES
+from scorpio.pipeline.sim import rundir
 
 DT = 0.005
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -146,7 +147,7 @@ def test_compare_two_runs_writes_the_table_and_every_figure(two_runs):
 
 def test_table_rows_values_and_best_marks(two_runs):
     dirs, _ = two_runs
-    runs = report.load_runs(dirs)
+    runs = rundir.load_runs(dirs)
     rows = report.table(runs)
     assert rows[0] == ["metric", "unit", "better", "anc/synthetic/s1", "pid/synthetic/s1"]
     by_name = {r[0]: r for r in rows[1:]}
@@ -164,7 +165,7 @@ def test_table_rows_values_and_best_marks(two_runs):
 
 
 def test_cli_compare_prints_the_table(two_runs, capsys):
-    from scorpio.pipeline.cli import main
+    from scorpio.pipeline.cli.app import main
 
     dirs, root = two_runs
     out = root / "cli-out"
@@ -178,7 +179,7 @@ def test_cli_compare_prints_the_table(two_runs, capsys):
 
 
 def test_not_a_run_directory_is_a_one_line_config_error(tmp_path, two_runs, capsys):
-    from scorpio.pipeline.cli import main
+    from scorpio.pipeline.cli.app import main
 
     dirs, _ = two_runs
     bogus = tmp_path / "not-a-run"
@@ -187,7 +188,7 @@ def test_not_a_run_directory_is_a_one_line_config_error(tmp_path, two_runs, caps
     with pytest.raises(ConfigError, match="not-a-run: not a run directory"):
         report.compare([dirs[0], bogus], tmp_path / "o")
     with pytest.raises(ConfigError, match="not a run directory"):
-        report.read_run_dir(tmp_path / "missing")
+        rundir.read_run_dir(tmp_path / "missing")
     with pytest.raises(SystemExit) as exc:
         main(["compare", str(dirs[0]), str(bogus), "--out", str(tmp_path / "o2")])
     assert exc.value.code == 2
@@ -199,7 +200,7 @@ def test_damaged_run_json_is_named(tmp_path):
     d = make_run_dir(tmp_path / "r", "anc", 0, 1.0)
     (d / "run.json").write_text("{not json")
     with pytest.raises(ConfigError, match=r"run\.json: not valid JSON"):
-        report.read_run_dir(d)
+        rundir.read_run_dir(d)
 
 
 def test_compare_with_a_run_that_fell(tmp_path):
@@ -218,8 +219,7 @@ def test_compare_with_a_run_that_fell(tmp_path):
 
 def test_compare_two_real_short_runs(tmp_path):
     """Two real co-simulation runs (3 s of the push scenario) if the runner can run here."""
-    from scorpio.pipeline import runner
-
+    from scorpio.pipeline.sim import runner
     dirs = []
     for ctl in ("anc", "pid"):
         try:
@@ -239,6 +239,6 @@ def test_compare_two_real_short_runs(tmp_path):
 def test_stale_metrics_json_is_recomputed(tmp_path):
     d = make_run_dir(tmp_path / "r", "anc", 0, 1.0)
     (d / "metrics.json").write_text(json.dumps({"peak_current": 1.0}))  # an older version's
-    run = report.read_run_dir(d)
+    run = rundir.read_run_dir(d)
     assert run.recomputed and run.metrics["peak_current"] != 1.0
     assert set(M.METRICS) <= set(run.metrics)

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
-from scorpio.pipeline.runner import simulate
+from scorpio.pipeline.sim.runner import simulate
 
 DBC = cantools.database.load_file("data/scorpio.dbc")
 

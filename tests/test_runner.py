@@ -9,7 +9,7 @@ import pytest
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Actuation, Controller
 from scorpio.errors import ConfigError
-from scorpio.pipeline.runner import simulate
+from scorpio.pipeline.sim.runner import simulate
 
 SCENARIOS = ("mode_switch", "push_150N", "cog_change", "mode_switch_loaded", "push_loaded",
              "drive", "stand")
@@ -69,8 +69,7 @@ def test_truth_never_reaches_the_controller():
         def telemetry(self):
             return ()
 
-    from scorpio.pipeline import scenario as sc
-
+    from scorpio.pipeline.sim import scenario as sc
     simulate(sc.resolve(sc.load("stand", {"duration": 0.1}), 0), Spy(), compute=False)
     fields = set(seen[0].__slots__)
     assert fields == {"t", "acc_x", "acc_z", "gyro_y", "gyro_z", "enc_left", "enc_right",
@@ -97,8 +96,7 @@ def test_measurement_delay_shifts_what_the_controller_sees():
         def telemetry(self):
             return (self.g,)
 
-    from scorpio.pipeline import scenario as sc
-
+    from scorpio.pipeline.sim import scenario as sc
     data = sc.load("stand", {"duration": 0.5, "delay_steps": 3})
     r = simulate(sc.resolve(data, 0, "stand"), Recorder(), compute=False)
     ts = r.timeseries

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline import scenario as sc
+from scorpio.pipeline.sim import scenario as sc
 
 SHIPPED = ("mode_switch", "push_150N", "cog_change", "mode_switch_loaded", "push_loaded",
            "drive", "stand")

@@ -11,8 +11,8 @@ import pytest
 from shared_data import REAL
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline.decode import load_dbc
-from scorpio.pipeline.signal_map import load_channels, load_signal_map, unwrap
+from scorpio.pipeline.logs.decode import load_dbc
+from scorpio.pipeline.logs.signal_map import load_channels, load_signal_map, unwrap
 
 MAPS = Path(__file__).resolve().parents[1] / "data" / "signal_maps"
 DATA = MAPS.parent
@@ -127,7 +127,7 @@ def test_real_log_channels_and_pitch_convention() -> None:
 
 
 def test_project_mcap_map_fits_the_writer_streams() -> None:
-    mw = pytest.importorskip("scorpio.pipeline.writers.mcap_writer")
+    mw = pytest.importorskip("scorpio.pipeline.logs.writers.mcap_writer")
     smap = load_signal_map(MAPS / "scorpio_mcap.toml")
     fields = {topic: set(cols) for topic, _, _, cols in mw.STREAMS}
     fields["/controller"] = {c.field for c in smap.channels.values()

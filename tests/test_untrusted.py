@@ -66,7 +66,7 @@ def findings(path: Path, root: Path = ROOT) -> list[str]:
             name = _name(node.func)
             kw = {k.arg: k.value for k in node.keywords if k.arg}
             # a string literal is code written in the module, not taken from a file
-            # (pipeline/entry.py's exec(""))
+            # (pipeline/cli/entry.py's exec(""))
             literal = (len(node.args) == 1 and isinstance(node.args[0], ast.Constant)
                        and isinstance(node.args[0].value, str))
             if name in BANNED_CALLS and not literal:
@@ -111,8 +111,8 @@ def test_no_reader_or_loader_evaluates_code_from_a_file() -> None:
 def test_code_in_a_config_string_is_never_run(tmp_path: Path) -> None:
     """A scenario, parameter file and signal map whose strings hold Python code load as
     data (or are refused) and run nothing."""
-    from scorpio.pipeline import scenario
-    from scorpio.pipeline.signal_map import load_signal_map
+    from scorpio.pipeline.logs.signal_map import load_signal_map
+    from scorpio.pipeline.sim import scenario
 
     flag = tmp_path / "pwned"
     code = f"__import__('pathlib').Path({str(flag)!r}).touch()"
@@ -181,8 +181,8 @@ def test_safe_extract_refuses_entries_outside_the_fmu(tmp_path: Path, name: str)
 def test_the_runner_refuses_an_escaping_fmu(tmp_path: Path, name: str,
                                             monkeypatch: pytest.MonkeyPatch) -> None:
     """``plant.extracted`` (what ``simulate`` and batches use) and ``simulate`` itself."""
-    from scorpio.pipeline.plant import extracted
-    from scorpio.pipeline.runner import simulate
+    from scorpio.pipeline.sim.plant import extracted
+    from scorpio.pipeline.sim.runner import simulate
 
     case = tmp_path / f"case{abs(hash(name)) % 10**8}"
     case.mkdir(exist_ok=True)
@@ -205,7 +205,7 @@ def test_the_runner_refuses_an_escaping_fmu(tmp_path: Path, name: str,
 def test_a_file_that_is_not_a_zip_is_a_one_line_fmu_error(tmp_path: Path,
                                                           monkeypatch: pytest.MonkeyPatch
                                                           ) -> None:
-    from scorpio.pipeline.plant import extracted
+    from scorpio.pipeline.sim.plant import extracted
 
     monkeypatch.setenv("SCORPIO_CACHE", str(tmp_path / "cache"))
     p = tmp_path / "notzip.fmu"

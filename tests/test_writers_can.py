@@ -13,10 +13,10 @@ import pandas as pd
 import pytest
 
 from scorpio.fmu.variables import default_parameters
-from scorpio.pipeline.io import read_all
-from scorpio.pipeline.writers import can_writer
-from scorpio.pipeline.writers._synthetic import synthetic_timeseries
-from scorpio.pipeline.writers.can_writer import DEFAULT_DBC, FRAME_SLOT_S, write_can
+from scorpio.pipeline.logs.readers import read_all
+from scorpio.pipeline.logs.writers import can_writer
+from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
+from scorpio.pipeline.logs.writers.can_writer import DEFAULT_DBC, FRAME_SLOT_S, write_can
 
 EPOCH = 1_767_225_600.0
 N = 1200  # 6 s of 5 ms rows

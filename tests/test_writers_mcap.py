@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
-from scorpio.pipeline.writers import mcap_writer
-from scorpio.pipeline.writers._synthetic import synthetic_timeseries
-from scorpio.pipeline.writers.mcap_writer import STREAMS, format_floats, write_mcap
+from scorpio.pipeline.logs.writers import mcap_writer
+from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
+from scorpio.pipeline.logs.writers.mcap_writer import STREAMS, format_floats, write_mcap
 
 EPOCH = 1_700_000_000.25
 EVENTS = [

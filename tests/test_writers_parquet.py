@@ -8,8 +8,8 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from scorpio.pipeline.writers import parquet_writer, write_parquet
-from scorpio.pipeline.writers._synthetic import synthetic_timeseries
+from scorpio.pipeline.logs.writers import parquet_writer, write_parquet
+from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
 
 
 def test_roundtrip_exact_with_status(tmp_path: Path) -> None:

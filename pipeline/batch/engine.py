@@ -1,0 +1,624 @@
+"""Batch execution: local worker processes by default, a Dask cluster on request.
+
+Layout of a batch directory::
+
+    OUT/batch.json         the spec, its hash, the code version, every run's label and id
+    OUT/runs/<run>/        one run directory per run (as ``simulate`` writes them)
+    OUT/results.parquet    one row per run: configuration, metrics, status, timings
+    OUT/summary.md, summary.csv, figures/*.png
+
+Each run is executed by :func:`execute_run` in a worker, which writes its run directory
+atomically and returns its results row. A run that raises is recorded as failed with its
+error and the batch goes on. With Dask, scheduling, retries and the loss of a worker are
+Dask's (``retries`` and the scheduler's ``allowed-failures``); a run whose workers keep
+dying ends as failed with Dask's ``KilledWorker`` error. With local processes
+(``concurrent.futures.ProcessPoolExecutor``), a dead worker breaks the pool: the pool is
+started again and the runs that were in flight are retried once, then recorded as failed.
+
+``--resume`` skips every run whose directory holds a complete result with the same run
+id (same configuration, same code and FMU), so a batch interrupted by Ctrl-C or a dead
+machine finishes where it stopped and gives the same results as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import pandas as pd
+
+from scorpio.errors import ConfigError, RunFailed
+from scorpio.pipeline.batch.spec import BatchSpec, RunSpec, code_version, run_id
+from scorpio.pipeline.sim.rundir import disk_error, replace_dir, to_jsonable, write_json
+
+#: What a batch worker imports, loaded once where the workers are forked from (the
+#: local executor's forkserver, this process before a Dask LocalCluster forks): in
+#: each new worker these imports took ~0.7 s before its first run, on batches of a
+#: few seconds. Logs other than Parquet add their writers (:func:`worker_imports`).
+WORKER_IMPORTS = (
+    "scorpio.pipeline.batch.engine", "scorpio.pipeline.sim.runner", "scorpio.pipeline.metrics",
+    "scorpio.pipeline.logs.writers.parquet_writer", "scorpio.controllers.anc",
+    "scorpio.controllers.pid", "scorpio.controllers.lqr", "fmpy.fmi2", "fmpy.fmi3",
+    "pyarrow.parquet", "scipy.linalg", "threadpoolctl",
+)
+_LOG_WRITERS = {"none": (), "mcap": ("scorpio.pipeline.logs.writers.mcap_writer",),
+                "all": ("scorpio.pipeline.logs.writers.mcap_writer",
+                        "scorpio.pipeline.logs.writers.can_writer")}
+
+
+def worker_imports(logs: str) -> list[str]:
+    """The modules a worker needs to run a batch that writes ``logs``."""
+    return [*WORKER_IMPORTS, *_LOG_WRITERS.get(logs, _LOG_WRITERS["all"])]
+
+
+TIMING_COLUMNS = ("start_time", "wall_time_s", "cpu_time_s", "worker")
+
+
+@dataclass
+class Task:
+    """What a worker needs for one run (picklable)."""
+
+    run: RunSpec
+    run_id: str
+    run_dir: str
+    logs: str
+    fmu: str | bytes
+    fmu_sha256: str
+
+
+def _fmu_file(fmu: str | bytes, sha: str) -> str:
+    """The FMU as a local file: a path as given, or bytes written once to this worker's cache."""
+    if isinstance(fmu, str):
+        return fmu
+    cache = Path(os.environ.get("SCORPIO_CACHE", Path.home() / ".cache" / "scorpio"))
+    path = cache / "fmu-by-hash" / f"{sha}.fmu"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}")
+        tmp.write_bytes(fmu)
+        os.replace(tmp, path)
+    return str(path)
+
+
+@cache
+def _one_thread_per_worker() -> None:
+    """Keep a worker to one core (once per worker process: the call is cached).
+
+    Its libraries' own thread pools would otherwise run beside the run and take the
+    core of the other worker: pyarrow's (Parquet encoding and compression), and above
+    all OpenBLAS's, whose helper thread busy-waits after each call (scipy's BLAS,
+    called when an LQR gain is computed, kept a second thread at ~20 % of a core while
+    a worker ran the paper batch). ``threadpoolctl`` sets the limit in the libraries
+    already loaded, which environment variables cannot do after the import.
+    """
+    import pyarrow
+    import scipy.linalg  # noqa: F401 - loads scipy's BLAS now, so that the limit reaches it
+    from threadpoolctl import threadpool_limits
+
+    pyarrow.set_cpu_count(1)
+    pyarrow.set_io_thread_count(1)
+    threadpool_limits(limits=1)
+
+
+def _row(run: RunSpec, rid: str, status: str, *, error: str | None = None,
+         fell: bool | None = None, t_fall: float | None = None, worker: str | None = None,
+         start_time: float | None = None, wall_time_s: float | None = None) -> dict:
+    """A results row's configuration, outcome and timing columns (metrics are added)."""
+    return {**run.config(), "run_id": rid, "status": status, "error": error, "fell": fell,
+            "t_fall": t_fall, "worker": worker, "start_time": start_time,
+            "wall_time_s": wall_time_s, "cpu_time_s": None}
+
+
+def execute_run(task: Task) -> dict:
+    """Run one batch member in this process; return its results row (never raises)."""
+    from scorpio.pipeline.sim.runner import simulate
+
+    _one_thread_per_worker()
+    start, t0, c0 = time.time(), time.perf_counter(), time.process_time()
+    row = _row(task.run, task.run_id, "failed", worker=f"{os.uname().nodename}:{os.getpid()}",
+               start_time=start)
+    try:
+        fmu = _fmu_file(task.fmu, task.fmu_sha256)
+        # the batch's identity goes into run.json as the run is written: one write, so a
+        # run directory that exists is a complete, stamped result
+        result = simulate(task.run.scenario, task.run.controller, task.run.seed,
+                          task.run.overrides, out=task.run_dir, fmu=fmu, logs=task.logs,
+                          extra_meta={"batch": _batch_stamp(task)})
+        row.update(status=result.status, error=result.error, fell=result.fell,
+                   t_fall=result.t_fall)
+        row.update({f"m.{k}": v for k, v in result.metrics.items()})
+    except Exception as exc:  # noqa: BLE001 - one bad run must not stop the batch
+        row["error"] = f"{type(exc).__name__}: {exc}"
+        _write_failed(Path(task.run_dir), task, row["error"])
+    row["wall_time_s"] = time.perf_counter() - t0
+    row["cpu_time_s"] = time.process_time() - c0
+    return to_jsonable(row)
+
+
+def _batch_stamp(task: Task) -> dict:
+    """The batch's identity of a run (label, run id), kept in its run.json."""
+    return {"label": task.run.label, "run_id": task.run_id, "variant": task.run.variant,
+            "overrides": task.run.overrides}
+
+
+def _write_failed(run_dir: Path, task: Task, error: str) -> None:
+    """A run that failed before its results were written still gets a run directory:
+    its run.json flags it failed with the error. Written under a temporary name and
+    renamed, like every run directory; if even that cannot be written (a full disk),
+    nothing is left under the run's name and the batch's table records the failure."""
+    tmp = run_dir.parent / f".{run_dir.name}.failed-{os.getpid()}"
+    try:
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        write_json(tmp / "run.json", {"status": "failed", "error": error,
+                                      "batch": _batch_stamp(task)}, durable=False)
+        replace_dir(tmp, run_dir)
+    except (OSError, RunFailed):
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _failed(task: Task, error: str) -> dict:
+    """Record a run that its executor lost (its worker died): flagged run.json, row."""
+    _write_failed(Path(task.run_dir), task, error)
+    return to_jsonable(_row(task.run, task.run_id, "failed", error=error))
+
+
+def completed_row(run_dir: Path, rid: str) -> dict | None:
+    """The results row of a run already complete with this run id, else None."""
+    try:
+        meta = json.loads((run_dir / "run.json").read_text())
+        metrics = json.loads((run_dir / "metrics.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    b = meta.get("batch", {})
+    if meta.get("status") != "complete" or b.get("run_id") != rid:
+        return None
+    if not _parquet_complete(run_dir / "timeseries.parquet"):
+        return None  # e.g. cut short by a power loss before the data reached the disk
+    if any(not (run_dir / name).is_file() for name in meta.get("logs", {})):
+        return None
+    return meta, metrics
+
+
+def _parquet_complete(path: Path) -> bool:
+    """Whether a Parquet file is whole: it starts and ends with the magic ``PAR1``."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+            fh.seek(-4, os.SEEK_END)
+            return head == b"PAR1" and fh.read(4) == b"PAR1"
+    except OSError:
+        return False
+
+
+def _row_from_disk(run: RunSpec, rid: str, meta: dict, metrics: dict) -> dict:
+    row = _row(run, rid, meta["status"], error=meta.get("error"), fell=meta.get("fell"),
+               t_fall=meta.get("t_fall"), worker="resumed",
+               wall_time_s=meta.get("sim_wall_time_s"))
+    row.update({f"m.{k}": v for k, v in metrics.items()})
+    return to_jsonable(row)
+
+
+def _expected_costs(tasks: list[Task]) -> list[float]:
+    """Each run's simulated duration, s (its cost is about proportional to it)."""
+    from scorpio.pipeline.sim import scenario as scenario_mod
+    from scorpio.pipeline.sim.runner import split_overrides
+
+    durations: dict[str, float] = {}
+    out = []
+    for t in tasks:
+        sc_over, _ = split_overrides(t.run.overrides)
+        if "duration" in sc_over:
+            out.append(float(sc_over["duration"]))
+            continue
+        if t.run.scenario not in durations:
+            durations[t.run.scenario] = float(
+                scenario_mod.load(t.run.scenario).get("duration", 0.0))
+        out.append(durations[t.run.scenario])
+    return out
+
+
+def _longest_first(tasks: list[Task]) -> list[tuple[Task, float]]:
+    """The runs with their expected costs, longest first (stable for equal costs)."""
+    pairs = list(zip(tasks, _expected_costs(tasks), strict=True))
+    return sorted(pairs, key=lambda tc: tc[1], reverse=True)
+
+
+class _LocalExecutor:
+    """Local worker processes with bounded in-flight work and pool restarts."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(1, int(workers))
+
+    def run(self, tasks: list[Task], on_row: Callable[[dict], None],
+            on_start: Callable[[], None]) -> None:
+        import multiprocessing as mp
+
+        # longest runs first (by simulated duration), so the batch does not end with one
+        # worker busy on a long run while the others idle; `pending` pops from its end
+        pending = [t for t, _ in reversed(_longest_first(tasks))]
+        tries: dict[str, int] = {}
+        # forkserver: workers fork from a clean server process (no threads, unlike this
+        # one with its progress bar) that has imported the runner once, so a worker
+        # starts in milliseconds with everything loaded instead of re-importing it all
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(worker_imports(tasks[0].logs))
+        on_start()
+        while pending:
+            pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+            inflight: dict = {}
+            broken = False
+            try:
+                while pending or inflight:
+                    # two runs per worker in flight: a worker never waits for the parent
+                    while pending and len(inflight) < 2 * self.workers:
+                        t = pending.pop()
+                        inflight[pool.submit(execute_run, t)] = t
+                    done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        t = inflight.pop(fut)
+                        try:
+                            on_row(fut.result())
+                        except BrokenProcessPool:
+                            broken = True
+                            self._retry_or_fail(t, tries, pending, on_row)
+                    if broken:
+                        for fut, t in list(inflight.items()):
+                            # a run that finished before the pool broke keeps its result
+                            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                                on_row(fut.result())
+                            else:
+                                self._retry_or_fail(t, tries, pending, on_row)
+                        inflight.clear()
+                        break
+            finally:
+                pool.shutdown(wait=not broken, cancel_futures=True)
+
+    @staticmethod
+    def _retry_or_fail(t: Task, tries: dict, pending: list, on_row) -> None:
+        n = tries.get(t.run_id, 0) + 1
+        tries[t.run_id] = n
+        if n <= 1:
+            pending.append(t)
+            return
+        err = "worker process died (twice) while running this run"
+        on_row(_failed(t, err))
+
+
+class _DaskExecutor:
+    """Runs on a Dask cluster: an existing scheduler, or a LocalCluster we start."""
+
+    def __init__(self, scheduler: str | None = None, local_workers: int | None = None) -> None:
+        self.scheduler = scheduler
+        self.local_workers = local_workers
+
+    def run(self, tasks: list[Task], on_row: Callable[[dict], None],
+            on_start: Callable[[], None]) -> None:
+        from distributed import Client, as_completed
+
+        cluster = None
+        if self.scheduler:
+            try:
+                client = Client(self.scheduler, timeout="10s")
+            except OSError as exc:
+                raise ConfigError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from None
+        else:
+            cluster = _start_local_cluster(self.local_workers, tasks[0].logs)
+            client = Client(cluster)
+        on_start()
+        try:
+            # the FMU goes to the workers once as bytes; each writes it to its own cache
+            fmu_bytes = {}
+            for t in tasks:
+                if t.fmu_sha256 not in fmu_bytes:
+                    data = Path(t.fmu).read_bytes() if isinstance(t.fmu, str) else t.fmu
+                    fmu_bytes[t.fmu_sha256] = client.scatter(data, broadcast=True)
+            # Runs are grouped into chunks, a Dask task each: a run takes ~0.05-1 s and
+            # Dask's per-task cost (scheduling, transfers) would otherwise be a visible
+            # share of it. Chunks shrink towards the end of the batch (_chunks); a
+            # chunk is retried (retries=1) or reported failed as a whole by Dask.
+            n_workers = max(1, len(client.scheduler_info().get("workers", {})) or 1)
+            chunks = _chunks(tasks, n_workers)
+            futures = {}
+            for i, chunk in enumerate(chunks):
+                remote = [Task(t.run, t.run_id, t.run_dir, t.logs, b"", t.fmu_sha256)
+                          for t in chunk]
+                fut = client.submit(_execute_chunk, remote, fmu_bytes[chunk[0].fmu_sha256],
+                                    key=f"runs-{i}-{chunk[0].run_id}", retries=1, pure=False)
+                futures[fut] = chunk
+            for fut in as_completed(list(futures)):
+                chunk = futures[fut]
+                try:
+                    rows = fut.result()
+                except Exception as exc:  # noqa: BLE001 - KilledWorker and the like
+                    err = f"{type(exc).__name__}: {exc}"
+                    rows = [_failed(t, err) for t in chunk]
+                for row in rows:
+                    on_row(row)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _start_local_cluster(workers: int, logs: str = "none"):
+    """A ``LocalCluster`` of ``workers`` single-threaded worker processes on this machine.
+
+    The workers are forked from this process (Dask's ``multiprocessing-method``
+    ``fork``) instead of spawned, when Dask's default (``spawn``) is in effect: a
+    spawned worker starts a new interpreter and imports Dask and then the runner
+    (pandas, pyarrow, fmpy), ~1.6 s before the first run on this machine against
+    ~0.3 s forked, on batches that take seconds (benchmarks/bench_batch.py). What the
+    workers need (:func:`worker_imports`) is imported here first, so they inherit it.
+    Forking is safe here because nothing but Dask's own threads runs in this process
+    while the cluster starts (``scorpio batch`` starts its progress display only once
+    the workers are up). A worker that Dask restarts later (after its process died) is
+    spawned as usual.
+    """
+    import importlib
+
+    import dask
+    from distributed import LocalCluster
+
+    for name in worker_imports(logs):
+        importlib.import_module(name)
+
+    settings = {
+        # Dask's statistical profiler samples every thread's stack every 10 ms; on
+        # these CPU-bound pure-Python runs that costs ~10 % of a run (measured in
+        # benchmarks/bench_batch.py), so the cluster we start runs without it
+        "distributed.worker.profile.enabled": False,
+        # A worker's event loop wakes ~100 times a second by default, and each
+        # wake-up takes the GIL from the thread running the batch's runs (or the core
+        # of the other worker): runs took 10-25 % longer in a worker's task thread
+        # than in its event-loop thread (medians of 16 pairs, three times each). The
+        # three most frequent timers are slowed: the check that the loop is not
+        # blocked (20 ms; only its "unresponsive" warnings depend on it), the memory
+        # monitor (100 ms; it still pauses or restarts a worker near its memory limit,
+        # a second later at most) and the system monitor (500 ms; it feeds only the
+        # dashboard, which this cluster does not start). Runs then took 0-5 % longer.
+        "distributed.admin.tick.interval": "1s",
+        "distributed.worker.memory.monitor-interval": "1s",
+        "distributed.admin.system-monitor.interval": "2s",
+    }
+    if dask.config.get("distributed.worker.multiprocessing-method") == "spawn":
+        settings["distributed.worker.multiprocessing-method"] = "fork"
+    with dask.config.set(settings):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None)
+
+
+def _chunks(tasks: list[Task], workers: int, per_worker: int = 2) -> list[list[Task]]:
+    """Group the runs, longest first, into chunks of shrinking cost ("guided" scheduling).
+
+    Each chunk takes about ``1 / (per_worker * workers)`` of the cost still to
+    group, so the first chunks are large (few Dask tasks, little per-task cost) and the
+    last are single runs that even out the workers' finishing times: with equal chunks,
+    one worker still busy on its last chunk left the other idle for up to 1.5 s of a
+    6 s batch on this machine. Dask hands the chunks out in the order they are
+    submitted, as workers free up.
+    """
+    ordered = _longest_first(tasks)
+    remaining = sum(c for _, c in ordered)
+    chunks: list[list[Task]] = []
+    i = 0
+    while i < len(ordered):
+        target = remaining / (per_worker * max(1, workers))
+        chunk, cost = [], 0.0
+        while i < len(ordered) and (not chunk or cost + ordered[i][1] <= target):
+            cost += ordered[i][1]
+            chunk.append(ordered[i][0])
+            i += 1
+        remaining -= cost
+        chunks.append(chunk)
+    return chunks
+
+
+def _execute_chunk(tasks: list[Task], fmu: bytes) -> list[dict]:
+    """Run a chunk of batch members in a Dask worker (the FMU arrives as bytes)."""
+    rows = []
+    for task in tasks:
+        task.fmu = fmu
+        rows.append(execute_run(task))
+    return rows
+
+
+def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
+            fmu: Path | None = None) -> tuple[list[Task], list[dict], dict]:
+    """Plan a batch: (tasks to run, rows already complete, batch.json content)."""
+    from scorpio.fmu.build import fmu_path
+    from scorpio.pipeline.sim.plant import extracted
+
+    out = Path(out)
+    fmu = Path(fmu) if fmu else fmu_path(2)
+    _, sha = extracted(fmu)
+    version = code_version(sha)
+    info_path = out / "batch.json"
+    if info_path.exists():
+        old = json.loads(info_path.read_text())
+        if old.get("spec_hash") != spec.spec_hash():
+            raise ConfigError(f"{out}: holds another batch ({old.get('name')}); "
+                              f"use another --out")
+        if not resume:
+            raise ConfigError(f"{out}: a batch is already there; add --resume to finish "
+                              f"it or choose another --out")
+    elif out.exists() and any(out.iterdir()):
+        raise ConfigError(f"{out}: exists and is not a batch directory")
+    logs = logs or spec.data["logs"]
+    tasks, done = [], []
+    ids = {}
+    for r in spec.runs:
+        rid = run_id(r, version)
+        ids[r.label] = rid
+        run_dir = out / "runs" / r.dirname()
+        prev = completed_row(run_dir, rid) if resume else None
+        if prev is not None:
+            done.append(_row_from_disk(r, rid, *prev))
+        else:
+            tasks.append(Task(r, rid, str(run_dir), logs, str(fmu), sha))
+    info = {"name": spec.name, "source": spec.source, "spec": spec.data,
+            "spec_hash": spec.spec_hash(), "code_version": version, "fmu_sha256": sha,
+            "runs": [{"label": r.label, "run_id": ids[r.label], "dir": r.dirname()}
+                     for r in spec.runs]}
+    return tasks, done, info
+
+
+_LEADING = ("label", "scenario", "controller", "variant", "seed", "run_id", "status", "error",
+            "fell", "t_fall")
+
+
+def _column_order(columns: Iterable[str]) -> list[str]:
+    """A fixed column order (configuration, overrides, outcome, metrics, timings), so the
+    table does not depend on the order in which runs happened to finish."""
+    cols = list(columns)
+    lead = [c for c in _LEADING if c in cols]
+    sets = sorted(c for c in cols if c.startswith("set."))
+    metrics = sorted(c for c in cols if c.startswith("m."))
+    rest = sorted(set(cols) - set(lead) - set(sets) - set(metrics))
+    return lead + sets + metrics + rest
+
+
+def write_results(out: Path, rows: Iterable[dict]) -> pd.DataFrame:
+    """Write ``results.parquet`` atomically, one row per run sorted by label, columns in
+    a fixed order."""
+    df = pd.DataFrame(list(rows))
+    if len(df):
+        df = df.sort_values("label", kind="stable").reset_index(drop=True)
+        df = df[_column_order(df.columns)]
+    tmp = out / f".results.parquet.{os.getpid()}"
+    try:
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, out / "results.parquet")
+    except OSError as exc:  # disk full: the previous results.parquet stays as it was
+        tmp.unlink(missing_ok=True)
+        raise disk_error(out / "results.parquet", exc) from None
+    return df
+
+
+def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
+              scheduler: str | None = None, dask_local: int | None = None,
+              resume: bool = False, logs: str | None = None, fmu: Path | None = None,
+              progress: Callable[[int, int, dict | None], None] | None = None) -> pd.DataFrame:
+    """Run (or finish) a batch and write its directory; return the results table.
+
+    Parameters
+    ----------
+    spec : BatchSpec
+    out : path
+        Batch directory.
+    workers : int, optional
+        Local worker processes (default: the core count).
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:8786``).
+    dask_local : int, optional
+        Start a Dask ``LocalCluster`` with this many single-threaded worker processes.
+    resume : bool
+        Skip runs already complete with the same run id; retry failed and missing ones.
+    logs : {"all", "mcap", "none"}, optional
+        Logs each run writes (default: the spec's ``logs``).
+    progress : callable, optional
+        ``progress(done, total, None)`` once the workers are up, then
+        ``progress(done, total, row)`` after each run.
+    """
+    out = Path(out)
+    if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
+        raise ConfigError("choose one of --workers, --scheduler, --dask-local")
+    t_start = time.perf_counter()
+    tasks, rows, info = prepare(spec, out, resume, logs, fmu)
+    t_prepared = time.perf_counter()
+    try:
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise disk_error(out / "runs", exc) from None
+    write_json(out / "batch.json", info)
+    total = len(spec.runs)
+    last_write = [time.monotonic()]
+    last_row = [time.perf_counter()]
+
+    def on_row(row: dict) -> None:
+        last_row[0] = time.perf_counter()
+        rows.append(row)
+        if progress is not None:
+            progress(len(rows), total, row)
+        if time.monotonic() - last_write[0] > 10.0:
+            write_results(out, rows)
+            last_write[0] = time.monotonic()
+
+    def on_start() -> None:
+        # called once the workers are up: a caller's progress display (and its thread)
+        # starts only then (see _start_local_cluster)
+        if progress is not None:
+            progress(len(rows), total, None)
+
+    if tasks:
+        if scheduler or dask_local:
+            ex = _DaskExecutor(scheduler, dask_local)
+        else:
+            ex = _LocalExecutor(workers or os.cpu_count() or 1)
+        try:
+            ex.run(tasks, on_row, on_start)
+        finally:
+            write_results(out, rows)
+    else:
+        on_start()
+    df = write_results(out, rows)
+    t_executed = time.perf_counter()
+    from scorpio.pipeline.batch.summary import write_summary
+
+    try:
+        write_summary(out, df)
+    except OSError as exc:
+        raise disk_error(Path(exc.filename) if exc.filename else out, exc) from None
+    # phase timings, for the benchmark (benchmarks/bench_batch.py): executing ends with
+    # the last run's result; stopping the workers or the cluster is the teardown
+    t_last = max(last_row[0], t_prepared)
+    df.attrs["timings"] = {"prepare_s": t_prepared - t_start,
+                           "execute_s": t_last - t_prepared,
+                           "teardown_s": t_executed - t_last,
+                           "summary_s": time.perf_counter() - t_executed}
+    return df
+
+
+def status(out: str | Path) -> dict:
+    """Progress of a batch directory: counts per status and the failures."""
+    out = Path(out)
+    try:
+        info = json.loads((out / "batch.json").read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{out}: not a batch directory (no batch.json)") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{out}/batch.json: not valid JSON ({exc})") from None
+    counts = {"complete": 0, "failed": 0, "interrupted": 0, "missing": 0}
+    failures = []
+    for r in info["runs"]:
+        try:
+            meta = json.loads((out / "runs" / r["dir"] / "run.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            counts["missing"] += 1
+            continue
+        st = meta.get("status", "missing")
+        if meta.get("batch", {}).get("run_id") != r["run_id"]:
+            st = "missing"  # a result of other code or configuration
+        counts[st] = counts.get(st, 0) + 1
+        if st in ("failed", "interrupted"):
+            failures.append((r["label"], meta.get("error")))
+    return {"name": info["name"], "total": len(info["runs"]), "counts": counts,
+            "failures": failures}
+
+
+def results_digest(df: pd.DataFrame) -> str:
+    """A hash of a results table without its timing columns (for equality checks)."""
+    keep = df.drop(columns=[c for c in TIMING_COLUMNS if c in df.columns])
+    keep = keep.sort_values("label").reset_index(drop=True)
+    return hashlib.sha256(pd.util.hash_pandas_object(keep, index=False).values.tobytes()
+                          ).hexdigest()

@@ -1,0 +1,65 @@
+"""The ``scorpio`` command line (typer).
+
+Each command group lives in the module that owns it and exposes ``register(app)``;
+this file only puts them together and turns the project's errors into one-line messages
+with the documented exit codes (:mod:`scorpio.errors`).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from scorpio.errors import EXIT_INTERRUPTED, ScorpioError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Scorpio ANC: plant FMU, co-simulation, log reanalysis, metrics.")
+
+
+@app.callback()
+def _root() -> None:
+    """Scorpio ANC: plant FMU, co-simulation, log reanalysis, metrics."""
+
+_COMMAND_MODULES = (
+    "scorpio.pipeline.cli.fmu",            # scorpio fmu build
+    "scorpio.pipeline.cli.run",   # scorpio simulate, scorpio scenarios
+    "scorpio.pipeline.cli.logs",  # scorpio decode, scorpio reanalyze
+    "scorpio.pipeline.cli.analysis",  # scorpio compare, scorpio paper
+    "scorpio.pipeline.cli.batch",  # scorpio batch, scorpio batch status
+    "scorpio.pipeline.cli.check",  # scorpio check
+)
+
+
+@app.command()
+def version() -> None:
+    """Print the package version."""
+    import scorpio
+
+    print(scorpio.__version__)
+
+
+def _register_all() -> None:
+    import importlib
+
+    for name in _COMMAND_MODULES:
+        importlib.import_module(name).register(app)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point: run the app, print user errors on one line.
+
+    Usage errors (unknown option, missing argument) are typer's: exit status 2.
+    The project's own errors (:class:`scorpio.errors.ScorpioError`) print one line
+    ``error: ...`` and exit with their documented code. Commands that can be
+    interrupted handle Ctrl-C themselves and exit 130.
+    """
+    try:
+        _register_all()
+        app(args=argv)
+    except ScorpioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)

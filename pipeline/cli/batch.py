@@ -1,0 +1,104 @@
+"""``scorpio batch SPEC`` and ``scorpio batch status DIR``."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``batch`` command group."""
+
+    @app.command("batch", no_args_is_help=True)
+    def run(
+        spec: str = typer.Argument(..., help="shipped batch name or a .toml file; or "
+                                   "'status' followed by a batch directory"),
+        status_dir: Path = typer.Argument(None, help="with 'status': the batch directory"),
+        out: Path = typer.Option(None, "--out", help="batch directory (default batches/SPEC)"),
+        workers: int = typer.Option(None, "--workers", help="local worker processes "
+                                    "(default: the core count)"),
+        scheduler: str = typer.Option(None, "--scheduler", help="address of a Dask scheduler"),
+        dask_local: int = typer.Option(None, "--dask-local",
+                                       help="start a Dask LocalCluster with N workers"),
+        resume: bool = typer.Option(False, "--resume", help="skip runs already complete"),
+        logs: str = typer.Option(None, "--logs", help="all, mcap or none (default: the spec's)"),
+    ) -> None:
+        """Run a batch (scenarios x controllers x seeds x grid x random draws), or
+        `scorpio batch status DIR` to print a batch directory's progress and failures."""
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        from scorpio.pipeline.batch import spec as batch_spec
+        from scorpio.pipeline.batch.engine import run_batch
+
+        if spec == "status":
+            if status_dir is None:
+                raise ConfigError("batch status: expected a batch directory")
+            _print_status(status_dir)
+            return
+        if status_dir is not None:
+            raise ConfigError(f"batch: unexpected argument {str(status_dir)!r}")
+        if logs not in (None, "all", "mcap", "none"):
+            raise ConfigError(f"--logs: expected all, mcap or none, got {logs!r}")
+        for name, v in (("--workers", workers), ("--dask-local", dask_local)):
+            if v is not None and v < 1:
+                raise ConfigError(f"{name}: expected a positive number, got {v}")
+        s = batch_spec.load(spec)
+        out = out or Path("batches") / s.name
+        console = Console(stderr=True)
+        failed = [0]
+        bar = Progress(TextColumn(f"batch {s.name}"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn(),
+                       TextColumn("ETA"), TimeRemainingColumn(), console=console)
+        task = bar.add_task("runs", total=len(s.runs), failed=0)
+
+        def progress(done: int, total: int, row: dict | None) -> None:
+            # the display (and its refresh thread) starts once the workers are up: a
+            # Dask LocalCluster forks its workers from this process (pipeline/batch/engine.py)
+            if not bar.live.is_started:
+                bar.start()
+            if row is not None and row.get("status") != "complete":
+                failed[0] += 1
+            bar.update(task, completed=done, failed=failed[0])
+
+        try:
+            df = run_batch(s, out, workers=workers, scheduler=scheduler,
+                           dask_local=dask_local, resume=resume, logs=logs,
+                           progress=progress)
+        except KeyboardInterrupt:
+            bar.stop()
+            print(f"interrupted: finished runs are kept in {out}; "
+                  f"`scorpio batch {spec} --out {out} --resume` finishes the batch")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        finally:
+            bar.stop()
+        ok = int((df["status"] == "complete").sum()) if len(df) else 0
+        print(f"{ok}/{len(df)} runs complete, {len(df) - ok} failed; "
+              f"results: {out / 'results.parquet'}, summary: {out / 'summary.md'}")
+        if ok < len(df):  # every output is written; the status tells a script
+            print(f"error: {len(df) - ok} of {len(df)} runs failed; `scorpio batch status "
+                  f"{out}` lists them, `--resume` retries them", file=sys.stderr)
+            raise typer.Exit(EXIT_RUN_FAILED)
+
+
+def _print_status(out: Path) -> None:
+    """Print a batch directory's progress and failures."""
+    from scorpio.pipeline.batch.engine import status
+
+    st = status(out)
+    c = st["counts"]
+    print(f"batch {st['name']}: {st['total']} runs: " + ", ".join(
+        f"{k} {v}" for k, v in c.items()))
+    for label, err in st["failures"]:
+        print(f"  failed  {label}: {err}")

@@ -1,0 +1,118 @@
+"""``scorpio check``: metric regression gate against a committed baseline.
+
+Exit status: 0 nothing regressed, 1 a metric regressed, 2 the check could not be made
+(missing runs, a baseline of another batch, an unreadable file — each named).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+from pathlib import Path
+
+import typer
+
+from scorpio.config import parse_assignment
+from scorpio.errors import EXIT_REGRESSION
+
+
+def _with_overrides(spec, sets: list[str]):
+    """Apply ``--set [CONTROLLER:]KEY=VALUE`` to the runs of a batch spec (labels kept)."""
+    from scorpio.pipeline.batch.spec import RunSpec
+
+    parsed = []
+    for s in sets:
+        target = None
+        if ":" in s.split("=", 1)[0]:
+            target, s = s.split(":", 1)
+        key, value = parse_assignment(s)
+        parsed.append((target, key, value))
+    runs = []
+    for r in spec.runs:
+        extra = {k: v for t, k, v in parsed if t is None or t in (r.controller, r.variant)}
+        runs.append(RunSpec(r.label, r.scenario, r.controller, r.variant, r.seed,
+                            {**r.overrides, **extra}))
+    return dataclasses.replace(spec, runs=tuple(runs))
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``check`` to the app."""
+
+    @app.command()
+    def check(
+        batch: str = typer.Option("ci", "--batch", help="batch spec (name or .toml)"),
+        baseline: Path = typer.Option(None, "--baseline",
+                                      help="baseline JSON (default data/baselines/BATCH.json)"),
+        results: Path = typer.Option(None, "--results", help="batch directory: results "
+                                     "already computed there are reused, missing ones run"),
+        junit: Path = typer.Option(None, "--junit", help="write a JUnit XML report"),
+        markdown: Path = typer.Option(None, "--markdown", help="write a Markdown summary"),
+        update_baseline: bool = typer.Option(False, "--update-baseline",
+                                             help="write a new baseline from these results"),
+        set_: list[str] = typer.Option([], "--set", help="[CONTROLLER:]KEY=VALUE override "
+                                       "for the runs, e.g. anc:ctl.attitude.k1=5"),
+        workers: int = typer.Option(None, "--workers", help="local worker processes"),
+    ) -> None:
+        """Run the batch (or read its results) and compare its metrics with the baseline."""
+        from rich.console import Console
+        from rich.table import Table
+
+        from scorpio.pipeline.analysis import regression as chk
+        from scorpio.pipeline.batch import spec as batch_spec
+        from scorpio.pipeline.batch.engine import run_batch
+
+        spec = batch_spec.load(batch)
+        spec = _with_overrides(spec, set_)
+        baseline = baseline or batch_spec.BATCH_DIR.parent / "baselines" / f"{spec.name}.json"
+        base = None
+        if not update_baseline:
+            base = chk.load_baseline(baseline)
+            if base.get("batch") != spec.name or base.get("batch_spec_hash") != spec.spec_hash():
+                raise chk.CheckError(
+                    f"{baseline}: baseline of batch {base.get('batch')!r} "
+                    f"(spec {base.get('batch_spec_hash')}), not of {spec.name!r} "
+                    f"(spec {spec.spec_hash()}): choose the matching --baseline")
+        tmp = None
+        if results is None:
+            tmp = tempfile.TemporaryDirectory(prefix="scorpio-check-")
+            results = Path(tmp.name) / spec.name
+        try:
+            df = run_batch(spec, results, workers=workers, resume=True)
+            info = json.loads((results / "batch.json").read_text())
+        finally:
+            if tmp is not None:
+                tmp.cleanup()
+        if update_baseline:
+            tol = chk.load_tolerances()
+            new = chk.make_baseline(df, spec.name, spec.spec_hash(), info["code_version"], tol)
+            chk.write_baseline(baseline, new)
+            print(f"baseline written: {baseline} ({len(new['runs'])} runs)")
+            return
+        comps = chk.compare(df, base, str(baseline))
+        moved = [c for c in comps if c.moved]
+        table = Table("run", "metric", "baseline", "now", "change", "tolerance", "verdict",
+                      title=f"scorpio check: {spec.name}", header_style="bold")
+        for c in sorted(moved, key=lambda c: (c.verdict != "regression", c.label, c.metric)):
+            style = {"regression": "red", "improvement": "green"}.get(c.verdict, "")
+            table.add_row(c.label, c.metric, chk._fmt(c.baseline), chk._fmt(c.now), c.change,
+                          f"{c.tolerance:.3g}", f"[{style}]{c.verdict}[/]" if style else c.verdict)
+        console = Console()
+        if moved:
+            console.print(table)
+        reg = [c for c in comps if c.verdict == "regression"]
+        imp = [c for c in comps if c.verdict == "improvement"]
+        if junit:
+            chk.write_junit(junit, comps, spec.name)
+        if markdown:
+            chk._atomic_write(markdown, chk.markdown_summary(comps, spec.name))
+        print(f"scorpio check {spec.name}: {len(comps)} checks, {len(moved)} moved, "
+              f"{len(reg)} regressions, {len(imp)} improvements beyond tolerance")
+        if imp and not reg:
+            print("improvements beyond tolerance: consider `scorpio check --update-baseline`")
+        if reg:
+            for c in reg:
+                print(f"REGRESSION {c.label} {c.metric}: {chk._fmt(c.baseline)} -> "
+                      f"{chk._fmt(c.now)} ({c.change}, tolerance {c.tolerance:.3g})")
+            raise typer.Exit(EXIT_REGRESSION)
+

@@ -1,0 +1,43 @@
+"""Entry point of the ``scorpio`` console script and of ``python -m scorpio.pipeline``.
+
+It imports the command line inside the Ctrl-C handling, so that an interrupt during the
+imports (typer, pandas, pyarrow take a few hundred milliseconds) also ends with the
+documented one-line message and exit status 130, and it makes sure that the status the
+command asked for is the one the process ends with (:func:`_keep_exit_status`).
+"""
+
+# Nothing else is imported at module level: the time between the start of the import of
+# this module and the ``try`` below is a window in which a Ctrl-C gives a traceback.
+import sys
+
+
+def main(argv: "list[str] | None" = None) -> None:
+    """Run the ``scorpio`` command line with ``argv`` (default ``sys.argv[1:]``)."""
+    try:
+        try:
+            from scorpio.pipeline.cli.app import main as run
+        except KeyboardInterrupt:
+            from scorpio.errors import EXIT_INTERRUPTED
+
+            print("interrupted", file=sys.stderr)
+            sys.exit(EXIT_INTERRUPTED)
+        run(argv)
+    finally:
+        _keep_exit_status()
+
+
+def _keep_exit_status() -> None:
+    """Undo CPython's "die by SIGINT after finalising" mark left by a caught Ctrl-C.
+
+    CPython (3.8 to 3.13 at least) marks the process to end by SIGINT once finalised
+    whenever a KeyboardInterrupt leaves an ``exec``/``eval`` of a *string*, even if
+    the interrupt is then caught (``run_eval_code_obj`` in ``Python/pythonrun.c``).
+    ``dataclasses`` and ``collections.namedtuple`` build their methods that way, and
+    typer imports pydantic while it parses the arguments, so a Ctrl-C there ended the
+    process by SIGINT (status -2 for ``subprocess``) although typer or
+    :func:`scorpio.pipeline.cli.app.main` had asked for exit 130 (one CI failure; about
+    one interrupt in twenty that lands in the imports). The same function clears the
+    mark before it evaluates anything, so evaluating an empty string here clears it;
+    there is no public API for it.
+    """
+    exec("")  # noqa: S102 - see the docstring: clears the mark, runs nothing

@@ -1,0 +1,129 @@
+"""``scorpio simulate`` and ``scorpio scenarios``."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import typer
+
+from scorpio.config import parse_assignment
+from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
+
+
+def _progress_callback(console, label: str):
+    """A progress bar that only appears once a run has taken more than a second."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    state = {"t0": time.perf_counter(), "bar": None, "task": None}
+
+    def cb(k: int, n: int) -> None:
+        if state["bar"] is None:
+            if time.perf_counter() - state["t0"] < 1.0:
+                return
+            bar = Progress(TextColumn(label), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                           TimeRemainingColumn(), console=console, transient=True)
+            bar.start()
+            state["bar"], state["task"] = bar, bar.add_task(label, total=n)
+        state["bar"].update(state["task"], completed=k)
+        if k >= n:
+            state["bar"].stop()
+
+    def stop() -> None:
+        if state["bar"] is not None:
+            state["bar"].stop()
+
+    return cb, stop
+
+
+def summary_table(rows: list[tuple[str, object]]):
+    """A two-column rich table of a run's headline figures."""
+    from rich.table import Table
+
+    table = Table(show_header=True, header_style="bold")
+    table.add_column("run")
+    for name, _ in rows[0][1]:
+        table.add_column(name, justify="right")
+    for label, cells in rows:
+        table.add_row(label, *[c for _, c in cells])
+    return table
+
+
+def headline(result) -> list[tuple[str, str]]:
+    """fell?, peak |pitch - balance| (deg), peak current (A), final position (m)."""
+    ts = result.timeseries
+    if len(ts) == 0:
+        return [("status", result.status), ("fell", "-"), ("peak pitch", "-"),
+                ("peak current", "-"), ("final x", "-")]
+    err = (ts["theta"] - ts["theta_eq"]).abs().max()
+    cur = max(ts["i_left"].abs().max(), ts["i_right"].abs().max())
+    fell = f"yes at {result.t_fall:.2f} s" if result.fell else "no"
+    return [("status", result.status), ("fell", fell),
+            ("peak pitch", f"{math.degrees(err):.2f} deg"), ("peak current", f"{cur:.1f} A"),
+            ("final x", f"{ts['x'].iloc[-1]:+.3f} m")]
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``simulate`` and ``scenarios`` to the app."""
+
+    @app.command()
+    def simulate(
+        scenario: str = typer.Argument(..., help="shipped scenario name or a .toml file"),
+        controller: str = typer.Option("anc", "--controller", "-c", help="anc, pid or lqr"),
+        seed: int = typer.Option(0, "--seed", help="the run's seed (noise, random draws)"),
+        set_: list[str] = typer.Option([], "--set", help="KEY=VALUE override: plant.M=180, "
+                                       "ctl.attitude.k1=40, duration=5, push.0.peak=100"),
+        out: Path = typer.Option(None, "--out", help="run directory "
+                                 "(default runs/SCENARIO-CONTROLLER-sSEED)"),
+        can_format: str = typer.Option("blf", "--can-format",
+                                       help="CAN log format: blf, asc, log, csv"),
+        logs: str = typer.Option("all", "--logs", help="all, mcap or none"),
+        fmi_version: int = typer.Option(None, "--fmi-version", help="2 or 3"),
+    ) -> None:
+        """Run one closed-loop co-simulation and write its run directory."""
+        from rich.console import Console
+
+        from scorpio.pipeline.sim import scenario as scenario_mod
+        from scorpio.pipeline.sim.runner import simulate as run
+
+        if can_format not in ("blf", "asc", "log", "csv", "trc"):
+            raise ConfigError(f"--can-format: expected blf, asc, log, csv or trc, "
+                              f"got {can_format!r}")
+        if fmi_version not in (None, 2, 3):
+            raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
+        overrides = dict(parse_assignment(s) for s in set_)
+        name = Path(scenario).stem if scenario.endswith(".toml") else scenario
+        scenario_mod.find(scenario)
+        out = out or Path("runs") / f"{name}-{controller}-s{seed}"
+        console = Console(stderr=True)
+        cb, stop = _progress_callback(console, f"{name} / {controller}")
+        try:
+            result = run(scenario, controller, seed, overrides, out, fmi_version=fmi_version,
+                         logs=logs, can_format=can_format, progress=cb)
+        finally:
+            stop()
+        Console().print(summary_table([(f"{name} / {controller} / seed {seed}",
+                                        headline(result))]))
+        print(f"run directory: {result.path}")
+        if result.status == "interrupted":
+            print("interrupted: the run directory holds what ran, flagged 'interrupted'")
+            raise typer.Exit(EXIT_INTERRUPTED)
+        if result.status == "failed":
+            print(f"error: run failed: {result.error}")
+            raise typer.Exit(EXIT_RUN_FAILED)
+
+    @app.command()
+    def scenarios() -> None:
+        """List the shipped scenarios with their one-line descriptions."""
+        from rich.console import Console
+        from rich.table import Table
+
+        from scorpio.config import load_toml
+        from scorpio.pipeline.sim.scenario import available
+
+        table = Table("scenario", "duration", "description", header_style="bold")
+        for name, path in available().items():
+            raw = load_toml(path)
+            table.add_row(name, f"{raw.get('duration', '?')} s", raw.get("description", ""))
+        Console().print(table)

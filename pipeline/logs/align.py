@@ -1,0 +1,222 @@
+"""Resample canonical channels onto the controller grid and report timing problems.
+
+Method: **zero-order hold** by default. At grid time ``t_k`` each channel takes its last
+sample with a timestamp ``<= t_k`` — exactly what a controller running at ``t_k`` could
+have seen, so the offline replay sees the same inputs the online controller saw (for
+the project's own logs, whose samples sit on the grid, the hold returns the logged
+values bit for bit). Linear interpolation (``method="linear"``) is available for
+plotting and comparison, but it uses a sample from the future and smooths quantised
+values, so it is not the default.
+
+A held value older than ``gap_factor`` nominal periods is not held: those grid points
+are NaN and the gap is reported. Before a channel's first sample the channel is NaN.
+
+Reported per channel: samples, nominal period (median spacing), gaps (> ``gap_factor``
+× nominal), duplicated samples (same timestamp twice: the later one is dropped),
+out-of-order timestamps (the samples are sorted, stably, before resampling). Per
+message with an alive counter (signal map ``[alive.*]``): frames dropped (counter steps
+> 1), duplicated (step 0), and counter jumps that look like resets. Frames no DBC
+message describes come from the decoder's statistics and are copied into the report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+DEFAULT_PERIOD_NS = 5_000_000
+DEFAULT_GAP_FACTOR = 3.0
+#: A sample up to this late still counts for a grid point (timestamps stored as float
+#: seconds since the epoch carry ~0.2 µs of rounding noise, so a frame sent at t_k may be
+#: logged at t_k - 1 ns or t_k + 1 ns).
+DEFAULT_TOLERANCE_NS = 1000
+
+
+@dataclass
+class Gap:
+    """A stretch without samples: from the last sample before it to the first after."""
+
+    start_ns: int
+    end_ns: int
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) / 1e9
+
+
+@dataclass
+class ChannelTiming:
+    """Timing of one channel's source samples."""
+
+    samples: int
+    nominal_period_ns: int
+    gaps: list[Gap] = field(default_factory=list)
+    duplicates: int = 0
+    out_of_order: int = 0
+
+
+@dataclass
+class AliveReport:
+    """What an alive counter says about a message's frames."""
+
+    frames: int
+    dropped: int
+    duplicated: int
+    resets: int
+
+
+@dataclass
+class AlignReport:
+    """Everything :func:`align` found."""
+
+    period_ns: int
+    method: str
+    gap_factor: float
+    t0_ns: int
+    n_samples: int
+    channels: dict[str, ChannelTiming] = field(default_factory=dict)
+    alive: dict[str, AliveReport] = field(default_factory=dict)
+    unknown_ids: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return asdict(self)
+
+    @property
+    def total_gaps(self) -> int:
+        return sum(len(c.gaps) for c in self.channels.values())
+
+
+def check_alive(timestamps_ns: np.ndarray, counter: np.ndarray, modulo: int) -> AliveReport:
+    """Count dropped and duplicated frames from an alive (rolling) counter.
+
+    A step of ``k`` (mod ``modulo``) means ``k - 1`` frames were lost; a step of 0 is a
+    duplicated frame. A step larger than half the modulo is counted as a reset (the
+    sender restarted), not as losses.
+    """
+    order = np.argsort(timestamps_ns, kind="stable")
+    c = np.asarray(counter, np.int64)[order]
+    if c.size < 2:
+        return AliveReport(int(c.size), 0, 0, 0)
+    step = np.mod(np.diff(c), modulo)
+    dup = int((step == 0).sum())
+    reset = step > modulo // 2
+    lost = np.where((step > 1) & ~reset, step - 1, 0)
+    return AliveReport(int(c.size), int(lost.sum()), dup, int(reset.sum()))
+
+
+def channel_timing(t: np.ndarray, gap_factor: float = DEFAULT_GAP_FACTOR
+                   ) -> tuple[ChannelTiming, np.ndarray]:
+    """Check one channel's timestamps; return the timing and the sort/keep index."""
+    t = np.asarray(t, np.int64)
+    ooo = int((np.diff(t) < 0).sum()) if t.size > 1 else 0
+    order = np.argsort(t, kind="stable")
+    ts = t[order]
+    keep = np.ones(ts.size, bool)
+    if ts.size > 1:
+        same = ts[1:] == ts[:-1]
+        keep[:-1] &= ~same  # of equal timestamps keep the last one written
+    dups = int((~keep).sum())
+    idx = order[keep]
+    tk = t[idx]
+    d = np.diff(tk)
+    nominal = int(np.median(d)) if d.size else 0
+    gaps = []
+    if d.size and nominal > 0:
+        for k in np.flatnonzero(d > gap_factor * nominal):
+            gaps.append(Gap(int(tk[k]), int(tk[k + 1])))
+    return ChannelTiming(int(t.size), nominal, gaps, dups, ooo), idx
+
+
+def align(channels: dict[str, tuple[np.ndarray, np.ndarray]],
+          period_ns: int = DEFAULT_PERIOD_NS, method: str = "zoh",
+          gap_factor: float = DEFAULT_GAP_FACTOR, t_start_ns: int | None = None,
+          t_end_ns: int | None = None,
+          alive: dict[str, tuple[np.ndarray, np.ndarray, int]] | None = None,
+          unknown_ids: dict[str, int] | None = None,
+          tolerance_ns: int = DEFAULT_TOLERANCE_NS) -> tuple[pd.DataFrame, AlignReport]:
+    """Resample channels onto a uniform grid.
+
+    Parameters
+    ----------
+    channels : dict of str to (timestamps_ns, values)
+        Each channel's own samples (as :func:`~scorpio.pipeline.logs.signal_map.load_channels`
+        returns them).
+    period_ns : int
+        Grid period (default 5 ms, the controller period). Grid points are the
+        multiples of the period (so the project's grid ``t_k = k·Δt`` is reproduced).
+    method : {"zoh", "linear"}
+        Zero-order hold (default) or linear interpolation.
+    gap_factor : float
+        A spacing larger than this many nominal periods of a channel is a gap; held or
+        interpolated values are not produced inside it (NaN).
+    t_start_ns, t_end_ns : int, optional
+        Grid limits; default from the earliest to the latest sample of any channel.
+    alive : dict of str to (timestamps_ns, counter, modulo), optional
+        Alive counters by message.
+    unknown_ids : dict, optional
+        Frames no DBC message describes, per ID (copied into the report).
+    tolerance_ns : int
+        A sample stamped up to this much after ``t_k`` is taken as available at ``t_k``
+        (timestamp rounding noise; default 1 µs).
+
+    Returns
+    -------
+    frame : pandas.DataFrame
+        Columns ``timestamp_ns`` (int64, absolute), ``t`` (s from the first grid
+        point) and one float64 column per channel.
+    report : AlignReport
+    """
+    if method not in ("zoh", "linear"):
+        raise ValueError(f"method must be 'zoh' or 'linear', got {method!r}")
+    if period_ns <= 0:
+        raise ValueError("period_ns must be > 0")
+    firsts = [int(np.min(t)) for t, _ in channels.values() if len(t)]
+    lasts = [int(np.max(t)) for t, _ in channels.values() if len(t)]
+    start = t_start_ns if t_start_ns is not None else (min(firsts) if firsts else 0)
+    end = t_end_ns if t_end_ns is not None else (max(lasts) if lasts else start)
+    k0 = -(-(start - tolerance_ns) // period_ns)  # ceil: first grid point at/after start
+    k1 = end // period_ns
+    grid = np.arange(k0, k1 + 1, dtype=np.int64) * period_ns
+    report = AlignReport(period_ns, method, gap_factor, int(grid[0]) if grid.size else start,
+                         int(grid.size), unknown_ids=dict(unknown_ids or {}))
+    out: dict[str, np.ndarray] = {"timestamp_ns": grid,
+                                  "t": (grid - (grid[0] if grid.size else 0)) / 1e9}
+    for name, (t, v) in channels.items():
+        timing, idx = channel_timing(t, gap_factor)
+        report.channels[name] = timing
+        ts = np.asarray(t, np.int64)[idx]
+        vs = np.asarray(v, np.float64)[idx]
+        out[name] = _resample(ts, vs, grid, method, timing, gap_factor, tolerance_ns)
+    for name, (t, c, modulo) in (alive or {}).items():
+        report.alive[name] = check_alive(t, c, modulo)
+    return pd.DataFrame(out), report
+
+
+def _resample(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray, method: str,
+              timing: ChannelTiming, gap_factor: float, tolerance_ns: int) -> np.ndarray:
+    res = np.full(grid.size, np.nan)
+    if ts.size == 0 or grid.size == 0:
+        return res
+    # last sample at or before t_k (+ the tolerance)
+    i = np.searchsorted(ts, grid + tolerance_ns, side="right") - 1
+    valid = i >= 0
+    if method == "zoh":
+        res[valid] = vs[i[valid]]
+    else:
+        inside = valid & (grid <= ts[-1])
+        res[inside] = np.interp(grid[inside], ts, vs)
+    max_age = gap_factor * timing.nominal_period_ns if timing.nominal_period_ns else None
+    if max_age is not None:
+        ii = np.clip(i, 0, ts.size - 1)
+        age = grid - ts[ii]
+        if method == "zoh":
+            res[valid & (age > max_age)] = np.nan
+        else:
+            nxt = np.clip(i + 1, 0, ts.size - 1)
+            span = ts[nxt] - ts[ii]
+            res[valid & (span > max_age)] = np.nan
+    return res

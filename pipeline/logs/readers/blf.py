@@ -1,0 +1,260 @@
+"""Vector BLF reader with a bounded parser.
+
+Why not :class:`can.BLFReader`: on a damaged file python-can's reader can loop forever
+(hardbyte/python-can#1584: an inner object with ``obj_size == 0`` keeps the parser on
+the same position, re-yielding the same message or, with an unknown header version,
+spinning without yielding — #1581). A watchdog around it cannot interrupt the loop that
+never yields, so this module parses the objects itself, reusing python-can's struct
+layouts (``can.io.blf``) and adding the checks that make every step advance:
+
+- every object must be at least a base header long and at most ``MAX_OBJECT_SIZE``;
+- the position strictly increases; the carried-over tail is bounded;
+- a container that does not decompress, or decompresses to a different size than it
+  declares, ends the read there (``partial``), keeping the frames before it;
+- a truncated last container is decompressed as far as it goes and reported.
+
+It also fills numpy buffers directly (no ``can.Message`` per frame).
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+
+from can.io import blf as _b
+
+from scorpio.pipeline.logs.readers.base import (
+    DEFAULT_CHUNK_FRAMES,
+    CanChunk,
+    ChunkBuilder,
+    LogReader,
+)
+
+MAX_OBJECT_SIZE = 1 << 20  # CAN objects are < 200 bytes; markers/text a few kB
+MAX_CONTAINER_SIZE = 64 << 20
+_BASE = _b.OBJ_HEADER_BASE_STRUCT
+_V1 = _b.OBJ_HEADER_V1_STRUCT
+_V2 = _b.OBJ_HEADER_V2_STRUCT
+_CAN = _b.CAN_MSG_STRUCT
+_FD = _b.CAN_FD_MSG_STRUCT
+_FD64 = _b.CAN_FD_MSG_64_STRUCT
+_DLC2LEN = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+
+class _Damage(Exception):
+    """Internal: the data is damaged at the described place."""
+
+
+class BlfReader(LogReader):
+    """Vector Binary Logging Format (``.blf``)."""
+
+    format = "blf"
+    expected = "a Vector BLF file starting with 'LOGG'"
+
+    def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
+        super().__init__(path, chunk_frames)
+        self._check_magic((b"LOGG",), "'LOGG' signature")
+
+    def _chunks(self) -> Iterator[CanChunk]:
+        builder = ChunkBuilder(self.chunk_frames)
+        skipped: Counter = Counter()
+        with open(self.path, "rb") as fh:
+            self._position = fh.tell
+            head = fh.read(_b.FILE_HEADER_STRUCT.size)
+            if len(head) < _b.FILE_HEADER_STRUCT.size or head[:4] != b"LOGG":
+                raise self.not_a_log("no 'LOGG' signature")
+            header = _b.FILE_HEADER_STRUCT.unpack(head)
+            header_size = header[1]
+            if header_size < _b.FILE_HEADER_STRUCT.size or header_size > 4096:
+                raise self.not_a_log(f"implausible header size {header_size}")
+            if header_size > self.report.file_size:
+                # a file cut inside its header is not an empty log
+                self.report.mark_partial(f"byte {self.report.file_size}: file ends inside "
+                                         f"the {header_size}-byte file header")
+                self.report.bytes_read = self.report.file_size
+                return
+            self._declared_objects = header[12]
+            start = _b.systemtime_to_timestamp(header[14:22])
+            self._start_ns = int(round(start * 1000)) * 1_000_000
+            fh.seek(header_size)
+            pos = header_size
+            tail = b""
+            while True:
+                base = fh.read(_BASE.size)
+                if not base:
+                    break
+                if len(base) < _BASE.size:
+                    self.report.mark_partial(f"byte {pos}: truncated object header")
+                    break
+                sig, _, _, obj_size, obj_type = _BASE.unpack(base)
+                if sig != b"LOBJ":
+                    self.report.mark_partial(f"byte {pos}: no 'LOBJ' signature")
+                    break
+                if obj_size < _BASE.size or obj_size > MAX_CONTAINER_SIZE:
+                    self.report.mark_partial(f"byte {pos}: implausible object size {obj_size}")
+                    break
+                body = fh.read(obj_size - _BASE.size)
+                truncated = len(body) < obj_size - _BASE.size
+                fh.read(obj_size % 4)  # padding
+                if obj_type != _b.LOG_CONTAINER:
+                    skipped[f"top-level object type {obj_type}"] += 1
+                    pos = fh.tell()
+                    if truncated:
+                        self.report.mark_partial(f"byte {pos}: truncated object")
+                        break
+                    continue
+                try:
+                    data = self._container_data(body, truncated, pos)
+                except _Damage as exc:
+                    # args: (where, the data decompressed before the damage)
+                    self.report.mark_partial(str(exc.args[0]))
+                    data = exc.args[1] if len(exc.args) > 1 else b""
+                    yield from self._parse(tail + data, builder, skipped, pos, final=True)
+                    tail = b""
+                    break
+                buf = tail + data
+                tail = b""
+                try:
+                    for item in self._parse(buf, builder, skipped, pos, final=False):
+                        if isinstance(item, bytes):
+                            tail = item
+                        else:
+                            yield item
+                except _Damage as exc:
+                    self.report.mark_partial(str(exc))
+                    break
+                pos = fh.tell()
+                if truncated:
+                    self.report.mark_partial(f"byte {pos}: file ends inside a log container")
+                    break
+            self.report.bytes_read = min(fh.tell(), self.report.file_size)
+        # an object whose size is not a multiple of 4 is followed by up to 3 zero bytes
+        # of padding (python-can and CANoe write them, e.g. after a global marker): at
+        # the end of the file they are not an incomplete object
+        if len(tail) < 4 and not tail.strip(b"\x00"):
+            tail = b""
+        if tail and not self.report.partial:
+            self.report.mark_partial(
+                f"end of file: {len(tail)} bytes of an incomplete object")
+        for reason, count in skipped.items():
+            self.report.dropped_reasons[reason] = count
+        last = builder.flush()
+        if last is not None:
+            yield last
+
+    def _container_data(self, body: bytes, truncated: bool, pos: int) -> bytes:
+        if len(body) < _b.LOG_CONTAINER_STRUCT.size:
+            raise _Damage(f"byte {pos}: truncated log container header")
+        method, size = _b.LOG_CONTAINER_STRUCT.unpack_from(body)
+        payload = body[_b.LOG_CONTAINER_STRUCT.size:]
+        if method == _b.NO_COMPRESSION:
+            data = payload
+        elif method == _b.ZLIB_DEFLATE:
+            # incremental, so that a corrupted stream still yields what precedes it
+            zobj = zlib.decompressobj()
+            parts = []
+            step = 1 << 14
+            for k in range(0, len(payload), step):
+                try:
+                    parts.append(zobj.decompress(payload[k:k + step], MAX_CONTAINER_SIZE))
+                except zlib.error as exc:
+                    # deflate may only notice the damage at the checksum: nothing of
+                    # this container can be trusted, so none of it is returned
+                    raise _Damage(f"byte {pos}: log container does not decompress ({exc}); "
+                                  "its frames are dropped") from None
+            data = b"".join(parts)
+            if not truncated and not zobj.eof:
+                raise _Damage(f"byte {pos}: log container's zlib stream is incomplete; "
+                              "its frames are dropped")
+        else:
+            raise _Damage(f"byte {pos}: unknown compression method {method}")
+        if truncated:
+            raise _Damage(f"byte {pos}: file ends inside a log container", data)
+        if len(data) != size:
+            raise _Damage(f"byte {pos}: log container holds {len(data)} bytes, "
+                          f"declares {size}; its frames are dropped")
+        return data
+
+    def _parse(self, buf: bytes, builder: ChunkBuilder, skipped: Counter, pos0: int,
+               final: bool) -> Iterator[CanChunk | bytes]:
+        """Parse inner objects of ``buf``; yield full chunks, then the unparsed tail."""
+        n = len(buf)
+        pos = 0
+        start_ns = self._start_ns
+        while True:
+            if n - pos < _BASE.size:
+                break
+            k = buf.find(b"LOBJ", pos, pos + 8)
+            if k < 0:
+                if final:
+                    return
+                raise _Damage(f"log container at byte {pos0}, offset {pos}: "
+                              "no object signature")
+            _, hsize, hver, osize, otype = _BASE.unpack_from(buf, k)
+            if osize < _BASE.size or osize > MAX_OBJECT_SIZE or hsize > osize:
+                if final:
+                    return
+                raise _Damage(f"log container at byte {pos0}, offset {k}: "
+                              f"implausible object size {osize}")
+            if k + osize > n:
+                pos = k
+                break
+            p = k + _BASE.size
+            nxt = k + osize  # > k: the parser always advances
+            try:
+                if hver == 1:
+                    flags, _, _, ts = _V1.unpack_from(buf, p)
+                    p += _V1.size
+                elif hver == 2:
+                    flags, _, _, ts = _V2.unpack_from(buf, p)
+                    p += _V2.size
+                else:
+                    skipped[f"object with header version {hver}"] += 1
+                    pos = nxt
+                    continue
+                t_ns = start_ns + (ts * 10_000 if flags == _b.TIME_TEN_MICS else ts)
+                chunk = None
+                if otype in (_b.CAN_MESSAGE, _b.CAN_MESSAGE2):
+                    if p + _CAN.size > nxt:
+                        raise ValueError("object too short")
+                    ch, fl, dlc, cid, data = _CAN.unpack_from(buf, p)
+                    remote = bool(fl & _b.REMOTE_FLAG)
+                    payload = b"" if remote else data[:min(dlc, 8)]
+                    chunk = builder.add(t_ns, cid & 0x1FFFFFFF, bool(cid & _b.CAN_MSG_EXT),
+                                        dlc, payload, ch - 1, remote)
+                elif otype == _b.CAN_FD_MESSAGE:
+                    if p + _FD.size > nxt:
+                        raise ValueError("object too short")
+                    ch, fl, dlc, cid, _, _, fdf, valid, data = _FD.unpack_from(buf, p)
+                    remote = bool(fl & _b.REMOTE_FLAG)
+                    payload = b"" if remote else data[:min(valid, 64)]
+                    chunk = builder.add(t_ns, cid & 0x1FFFFFFF, bool(cid & _b.CAN_MSG_EXT),
+                                        dlc, payload, ch - 1, remote)
+                elif otype == _b.CAN_FD_MESSAGE_64:
+                    if p + _FD64.size > nxt:
+                        raise ValueError("object too short")
+                    f = _FD64.unpack_from(buf, p)
+                    ch, dlc, valid, cid, fdf, ext_off = f[0], f[1], f[2], f[4], f[6], f[13]
+                    avail = (ext_off or osize) - hsize - _FD64.size
+                    start = p + _FD64.size
+                    payload = buf[start:start + max(0, min(valid, avail, 64))]
+                    payload = payload.ljust(min(valid, 64), b"\x00")
+                    remote = bool(fdf & 0x0010)
+                    chunk = builder.add(t_ns, cid & 0x1FFFFFFF, bool(cid & _b.CAN_MSG_EXT),
+                                        dlc, b"" if remote else payload, ch - 1, remote)
+                elif otype == _b.CAN_ERROR_EXT:
+                    skipped["error frame"] += 1
+                else:
+                    skipped[f"object type {otype}"] += 1
+            except (ValueError, IndexError) as exc:
+                if final:
+                    return
+                raise _Damage(f"log container at byte {pos0}, offset {k}: "
+                              f"damaged object ({exc})") from None
+            if chunk is not None:
+                yield chunk
+            pos = nxt
+        if not final:
+            yield buf[pos:]

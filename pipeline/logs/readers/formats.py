@@ -1,0 +1,21 @@
+"""Fills the suffix registry of :mod:`scorpio.pipeline.logs.readers.base` with the built-in
+readers."""
+
+from __future__ import annotations
+
+from scorpio.pipeline.logs.readers.base import register_reader
+from scorpio.pipeline.logs.readers.blf import BlfReader
+from scorpio.pipeline.logs.readers.can_text import AscReader, CandumpReader, TrcReader
+from scorpio.pipeline.logs.readers.csv_table import open_csv
+from scorpio.pipeline.logs.readers.mcap_reader import McapReader
+from scorpio.pipeline.logs.readers.mf4 import Mf4Reader
+from scorpio.pipeline.logs.readers.sqlite import SqliteLogReader
+
+register_reader(".blf", BlfReader)
+register_reader(".asc", AscReader)
+register_reader(".log", CandumpReader)
+register_reader(".trc", TrcReader)
+register_reader(".csv", open_csv)
+register_reader(".mf4", Mf4Reader)
+register_reader(".mcap", McapReader)
+register_reader(".db", SqliteLogReader)

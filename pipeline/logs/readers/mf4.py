@@ -1,0 +1,217 @@
+"""ASAM MDF 4 bus logging (``.mf4``) read through asammdf, columnar.
+
+python-can's :class:`can.io.mf4.MF4Reader` reads the ``CAN_DataFrame`` channel group
+with asammdf in blocks and then builds one ``can.Message`` per frame. This reader asks
+asammdf for the same blocks (``MDF.get(..., record_offset, record_count)``) and keeps
+them as numpy arrays, so memory is bounded by ``chunk_frames`` and no per-frame Python
+object is made. Timestamps are computed in integer ns (start time in µs from the MDF
+header + the relative time rounded to ns), which keeps the resolution a float epoch
+timestamp would lose.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import gc
+import logging
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, CanChunk, LogReader
+
+_EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)
+#: |time stamp| (s, relative to the header's start time) above which a frame's time is
+#: damage: 31 years, far beyond any recording, well inside int64 nanoseconds
+_MAX_RELATIVE_S = 1e9
+
+
+class Mf4Reader(LogReader):
+    """MDF 4 CAN bus logging (``CAN_DataFrame`` channel groups), through asammdf."""
+
+    format = "mf4"
+    expected = "an ASAM MDF 4 file with CAN bus logging (CAN_DataFrame groups)"
+
+    def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
+        super().__init__(path, chunk_frames)
+        self._check_magic((b"MDF     ", b"UnFinMF "), "'MDF' identification block")
+
+    def _chunks(self) -> Iterator[CanChunk]:
+        from asammdf import MDF
+
+        log = logging.getLogger("asammdf")
+        level = log.level
+        log.setLevel(logging.CRITICAL)  # asammdf logs damaged blocks; we report them
+        try:
+            try:
+                # the bus-logging scan asammdf does on open (IDs per group, for its own
+                # decoding) is not needed here
+                mdf = MDF(str(self.path), process_bus_logging=False)
+            except Exception as exc:  # asammdf raises many kinds on a damaged file
+                self.report.mark_partial(
+                    f"byte 0: asammdf cannot open the file ({type(exc).__name__}: "
+                    f"{str(exc)[:100]})")
+                mdf = None
+            if mdf is None:  # out of the except block: the traceback is released by now
+                _collect_half_open_mdf()
+                return
+            try:
+                yield from self._read(mdf)
+            finally:
+                mdf.close()
+        finally:
+            log.setLevel(level)
+
+    def _read(self, mdf: object) -> Iterator[CanChunk]:
+        start = mdf.header.start_time
+        if start.tzinfo is None:
+            start = start.replace(tzinfo=_dt.timezone.utc)
+        start_ns = (start - _EPOCH) // _dt.timedelta(microseconds=1) * 1000
+        groups = []
+        for gi, group in enumerate(mdf.groups):
+            names = {str(c.name) for c in group.channels}
+            damage = (_channel_outside_record(group)
+                      if any(n.startswith("CAN_") for n in names) else None)
+            if damage is None and {"CAN_DataFrame.ID", "CAN_DataFrame.DataBytes"} <= names:
+                groups.append((gi, int(group.channel_group.cycles_nr)))
+            elif damage is not None or any(n.startswith("CAN_DataFrame") for n in names):
+                # a bus-logging group with a channel outside its record, or a data-frame
+                # group whose ID or payload channel cannot be found (damaged channel
+                # blocks): its frames are lost, which must be said
+                damage = damage or "CAN_DataFrame group without its ID or DataBytes channel"
+                cycles = int(group.channel_group.cycles_nr)
+                self.report.mark_partial(f"group {gi}: {damage} (damaged channel blocks)")
+                if cycles:
+                    self.report.drop("frames of a damaged channel group", cycles)
+            elif "CAN_RemoteFrame.ID" in names or "CAN_ErrorFrame" in names:
+                kind = "remote frame" if "CAN_RemoteFrame.ID" in names else "error frame"
+                cycles = int(group.channel_group.cycles_nr)
+                if cycles:
+                    self.report.dropped_reasons[kind] = (
+                        self.report.dropped_reasons.get(kind, 0) + cycles)
+        if not groups:
+            if not any("CAN_" in str(c.name) for g in mdf.groups for c in g.channels):
+                raise self.not_a_log("no CAN bus logging channel group")
+            return  # a bus log with no data frames (error / remote frames only)
+        step = self.chunk_frames
+        total = max(1, sum(c for _, c in groups))
+        done = [0]
+        self._position = lambda: self.report.file_size * done[0] // total
+        for gi, cycles in groups:
+            for offset in range(0, cycles, step):
+                done[0] += min(step, cycles - offset)
+                try:
+                    sig = mdf.get("CAN_DataFrame", gi, record_offset=offset,
+                                  record_count=min(step, cycles - offset), raw=False)
+                except Exception as exc:
+                    self.report.mark_partial(
+                        f"group {gi}, record {offset}: asammdf cannot read "
+                        f"({type(exc).__name__}: {str(exc)[:100]})")
+                    self.report.drop("unreadable records", cycles - offset)
+                    return
+                got = len(sig.timestamps)
+                samples, t = sig.samples, np.asarray(sig.timestamps, np.float64)
+                bad = ~(np.abs(t) < _MAX_RELATIVE_S)  # NaN too
+                if bad.any():
+                    # a damaged time channel or data block: such a frame has no place in
+                    # time (and its ns would overflow), so it is dropped and said
+                    first = int(np.argmax(bad))
+                    self.report.mark_partial(
+                        f"group {gi}, record {offset + first}: {int(bad.sum())} time "
+                        f"stamp(s) not finite or beyond {_MAX_RELATIVE_S:.0e} s "
+                        "(damaged data)")
+                    self.report.drop("frames without a valid time stamp", int(bad.sum()))
+                    samples, t = samples[~bad], t[~bad]
+                yield self._to_chunk(samples, t, start_ns)
+                if got < min(step, cycles - offset):
+                    self.report.mark_partial(
+                        f"group {gi}, record {offset + got}: the data block ends early "
+                        f"({cycles} records declared)")
+                    self.report.drop("records missing from the data block",
+                                     cycles - offset - got)
+                    return
+        self.report.bytes_read = self.report.file_size
+
+    @staticmethod
+    def _to_chunk(s: np.ndarray, t: np.ndarray, start_ns: int) -> CanChunk:
+        names = s.dtype.names
+        ids = np.asarray(s["CAN_DataFrame.ID"], dtype=np.uint64)
+        ext = (np.asarray(s["CAN_DataFrame.IDE"], bool) if "CAN_DataFrame.IDE" in names
+               else (ids & 0x80000000) != 0)
+        raw = np.asarray(s["CAN_DataFrame.DataBytes"], dtype=np.uint8)
+        if raw.ndim == 1:
+            raw = raw.reshape(len(ids), -1)
+        n = len(ids)
+        if "CAN_DataFrame.DataLength" in names:
+            length = np.asarray(s["CAN_DataFrame.DataLength"], np.uint8)
+        else:
+            length = np.full(n, raw.shape[1], np.uint8)
+        length = np.minimum(length, raw.shape[1]).astype(np.uint8)
+        width = 8 if raw.shape[1] <= 8 and int(length.max(initial=0)) <= 8 else 64
+        if raw.shape[1] == width:
+            data = np.ascontiguousarray(raw)
+            if data is raw:
+                data = raw.copy()
+        else:
+            data = np.zeros((n, width), np.uint8)
+            w = min(width, raw.shape[1])
+            data[:, :w] = raw[:, :w]
+        if int(length.min(initial=width)) < width:
+            # zero the bytes beyond each frame's length (loggers may leave garbage there)
+            data *= np.arange(width, dtype=np.uint8)[None, :] < length[:, None]
+        dlc = (np.asarray(s["CAN_DataFrame.DLC"], np.uint8) if "CAN_DataFrame.DLC" in names
+               else length.copy())
+        channel = (np.asarray(s["CAN_DataFrame.BusChannel"], np.int16)
+                   if "CAN_DataFrame.BusChannel" in names else np.full(n, -1, np.int16))
+        ts = start_ns + np.round(t * 1e9).astype(np.int64)
+        return CanChunk(ts, (ids & 0x1FFFFFFF).astype(np.uint32), ext, dlc, length, data,
+                        channel, np.zeros(n, bool))
+
+
+#: MDF 4 channel types with no bytes in the record (virtual master, virtual data)
+_VIRTUAL_CHANNEL_TYPES = (3, 6)
+
+
+def _channel_outside_record(group: object) -> str | None:
+    """Say which channel of ``group`` claims bytes beyond the group's record, if one does.
+
+    asammdf copies a channel's bytes out of each record in C without checking them
+    against the record size, so a damaged channel block whose byte offset points past
+    the record (one flipped bit of ``CAN_DataFrame.ID``'s offset, in the fuzz tests)
+    crashed the process with a segmentation fault instead of raising.
+    """
+    cg = group.channel_group
+    record = int(cg.samples_byte_nr) + int(cg.invalidation_bytes_nr)
+    for c in group.channels:
+        if int(c.channel_type) in _VIRTUAL_CHANNEL_TYPES:
+            continue
+        end = int(c.byte_offset) + (int(c.bit_offset) + int(c.bit_count) + 7) // 8
+        if end > record:
+            return (f"channel {str(c.name)!r} lies outside its {record}-byte record "
+                    f"(bytes {int(c.byte_offset)} to {end})")
+    return None
+
+
+def _collect_half_open_mdf() -> None:
+    """Collect the object a failed ``MDF(...)`` left behind, without its noise.
+
+    When asammdf's constructor raises on a damaged file, the half-built ``MDF4`` object
+    sits in a reference cycle with the traceback; its ``__del__`` then fails on an
+    attribute the constructor never set, and Python printed that AttributeError with a
+    traceback to the user's terminal when it collected the object (at exit). It is
+    collected here, with that one error (``MDF4.__del__``, AttributeError) ignored.
+    """
+    default = sys.unraisablehook
+
+    def hook(unraisable: object) -> None:
+        if not (getattr(unraisable.object, "__qualname__", "") == "MDF4.__del__"
+                and issubclass(unraisable.exc_type, AttributeError)):
+            default(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        gc.collect()
+    finally:
+        sys.unraisablehook = default

@@ -1,0 +1,388 @@
+"""Signal maps: which DBC signal, MCAP field or CSV column is which canonical channel.
+
+A signal map is a TOML file under ``data/signal_maps/`` (format in
+``docs/logs_reading.md``)::
+
+    [map]
+    name = "css_gnss_imu"
+    source = "can"              # "can" | "mcap" | "csv"
+
+    [channels.acc_x]
+    message = "gnss_imu"        # CAN: DBC message name (or "0x9")
+    signal = "AccelerationX"    #      and signal
+    unit = "m/s^2"              # the source's unit; converted to the channel's unit
+    sign = 1                    # axis sign (+1 / -1), applied after the conversion
+
+    [alive.gnss_imu]            # optional alive counter of a message (dropped frames)
+    signal = "Counter"
+    modulo = 16
+
+MCAP channels name ``topic`` and ``field`` (dotted for nested fields), CSV channels
+``column``. Every channel's unit is converted to the canonical unit of the channel
+(:data:`CANONICAL`), e.g. deg/s -> rad/s, g -> m/s², deg -> rad. A map that names a
+message, signal, topic, field or column that does not exist is a one-line
+:class:`~scorpio.errors.ConfigError` naming it (:meth:`SignalMap.check_dbc`,
+:meth:`SignalMap.check_tables`, and :func:`load_channels` when the log is read).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scorpio.config import Field, load_toml, validate
+from scorpio.errors import ConfigError
+from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, ReadReport, open_log
+
+#: Canonical channels and their units (``docs/interfaces.md``); ``ctl_*`` channels
+#: (online estimates) keep their unit (``unit = "1"`` or the canonical one of the
+#: quantity they estimate) and are accepted by prefix.
+CANONICAL: dict[str, str] = {
+    # sensors
+    "acc_x": "m/s^2", "acc_y": "m/s^2", "acc_z": "m/s^2",
+    "gyro_x": "rad/s", "gyro_y": "rad/s", "gyro_z": "rad/s",
+    "enc_left": "counts", "enc_right": "counts", "heading": "rad",
+    "i_left": "A", "i_right": "A", "i_ref_left": "A", "i_ref_right": "A",
+    # truth (simulated logs)
+    "x": "m", "v": "m/s", "theta": "rad", "omega": "rad/s", "yaw": "rad",
+    "yaw_rate": "rad/s", "theta_eq": "rad", "u_left": "V", "u_right": "V",
+    "fallen": "1", "support": "1", "F_push": "N", "payload_mass": "kg",
+    "v_target": "m/s", "yaw_rate_target": "rad/s",
+    # a recorded device's own attitude, as a reference
+    "ref_pitch": "rad", "ref_roll": "rad", "ref_heading": "rad",
+}
+
+#: Source unit -> (canonical unit, factor).
+UNITS: dict[str, tuple[str, float]] = {
+    "m/s^2": ("m/s^2", 1.0), "m/s2": ("m/s^2", 1.0), "g": ("m/s^2", 9.80665),
+    "mg": ("m/s^2", 9.80665e-3),
+    "rad/s": ("rad/s", 1.0), "deg/s": ("rad/s", math.pi / 180), "dps": ("rad/s", math.pi / 180),
+    "rpm": ("rad/s", 2 * math.pi / 60), "mrad/s": ("rad/s", 1e-3),
+    "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180), "mrad": ("rad", 1e-3),
+    "counts": ("counts", 1.0), "count": ("counts", 1.0),
+    "A": ("A", 1.0), "mA": ("A", 1e-3),
+    "m": ("m", 1.0), "mm": ("m", 1e-3), "cm": ("m", 1e-2),
+    "m/s": ("m/s", 1.0), "km/h": ("m/s", 1 / 3.6), "mm/s": ("m/s", 1e-3),
+    "V": ("V", 1.0), "mV": ("V", 1e-3), "N": ("N", 1.0), "kg": ("kg", 1.0), "1": ("1", 1.0),
+}
+
+_MAP_SCHEMA = {
+    "name": Field(str, doc="name of the map"),
+    "description": Field(str, default="", doc="what the map is for"),
+    "source": Field(str, choices=("can", "mcap", "csv"), doc="kind of log"),
+    "dbc": Field(str, default="", doc="the DBC the map was written for (information)"),
+}
+_CHANNEL_SCHEMA = {
+    "message": Field(str, default="", doc="CAN: DBC message name or frame ID ('0x9')"),
+    "signal": Field(str, default="", doc="CAN: DBC signal name"),
+    "topic": Field(str, default="", doc="MCAP: topic"),
+    "field": Field(str, default="", doc="MCAP: field (dotted for nested)"),
+    "column": Field(str, default="", doc="CSV: column"),
+    "unit": Field(str, choices=tuple(UNITS), doc="unit of the source value"),
+    "sign": Field(int, default=1, choices=(1, -1), doc="axis sign, after conversion"),
+    "scale": Field(float, default=1.0, doc="extra factor (e.g. counts per tick)"),
+    "offset": Field(float, default=0.0, doc="added after conversion, canonical unit"),
+    "unwrap": Field(int, default=0, min=0, doc="modulus of a wrapping counter (0: none)"),
+    "note": Field(str, default="", doc="why this mapping"),
+}
+_ALIVE_SCHEMA = {
+    "signal": Field(str, doc="the counter signal (CAN) or field (MCAP) / column (CSV)"),
+    "modulo": Field(int, min=2, doc="the counter wraps at this value"),
+}
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """Where one canonical channel comes from and how it is converted."""
+
+    name: str
+    source: str   # message name / frame ID (CAN), topic (MCAP), file stem or "" (CSV)
+    field: str    # signal (CAN), field (MCAP), column (CSV)
+    unit: str
+    factor: float  # unit factor * scale * sign
+    offset: float
+    unwrap: int = 0  # modulus of a wrapping source counter, 0 if none
+
+    def convert(self, values: np.ndarray) -> np.ndarray:
+        """Source values to the canonical unit (float64; unwrapping is done later)."""
+        if self.unwrap:
+            return np.asarray(values, dtype=np.float64)
+        out = np.asarray(values, dtype=np.float64) * self.factor
+        return out + self.offset if self.offset else out
+
+
+@dataclass(frozen=True)
+class AliveSpec:
+    """An alive (rolling) counter of a message, to count dropped frames."""
+
+    source: str
+    field: str
+    modulo: int
+
+
+@dataclass
+class SignalMap:
+    """A validated signal map."""
+
+    path: str
+    name: str
+    source: str
+    description: str
+    channels: dict[str, ChannelSpec]
+    alive: dict[str, AliveSpec] = field(default_factory=dict)
+
+    def sources(self) -> set[str]:
+        """The messages (CAN) or topics (MCAP) the map reads."""
+        out = {c.source for c in self.channels.values()}
+        out |= {a.source for a in self.alive.values()}
+        return out
+
+    def check_dbc(self, db: Any) -> None:
+        """Raise :class:`ConfigError` naming the first message or signal the DBC lacks."""
+        for spec in [*self.channels.values(), *self.alive.values()]:
+            msgs = _find_messages(db, spec.source)
+            what = spec.name if isinstance(spec, ChannelSpec) else f"alive.{spec.source}"
+            if not msgs:
+                raise ConfigError(f"{self.path}: channel '{what}': message "
+                                  f"{spec.source!r} is not in the DBC")
+            for m in msgs:
+                if spec.field not in {s.name for s in m.signals}:
+                    raise ConfigError(f"{self.path}: channel '{what}': signal "
+                                      f"{spec.field!r} is not in message {m.name!r} "
+                                      f"(0x{m.frame_id:X}) of the DBC")
+
+    def check_tables(self, fields: dict[str, set[str]]) -> None:
+        """Raise :class:`ConfigError` naming the first topic/field/column not in the log.
+
+        ``fields`` maps each topic (MCAP) or the CSV stem to its column names.
+        """
+        for spec in [*self.channels.values(), *self.alive.values()]:
+            what = spec.name if isinstance(spec, ChannelSpec) else f"alive.{spec.source}"
+            if self.source == "csv":
+                cols = set().union(*fields.values()) if fields else set()
+                if spec.field not in cols:
+                    raise ConfigError(f"{self.path}: channel '{what}': column "
+                                      f"{spec.field!r} is not in the log")
+                continue
+            if spec.source not in fields:
+                raise ConfigError(f"{self.path}: channel '{what}': topic {spec.source!r} "
+                                  "is not in the log")
+            if spec.field not in fields[spec.source]:
+                raise ConfigError(f"{self.path}: channel '{what}': field {spec.field!r} "
+                                  f"is not in topic {spec.source!r}")
+
+
+def _find_messages(db: Any, ref: str) -> list[Any]:
+    if ref.lower().startswith("0x"):
+        try:
+            fid = int(ref, 16)
+        except ValueError:
+            return []
+        return [m for m in db.messages if m.frame_id == fid]
+    return [m for m in db.messages if m.name == ref]
+
+
+def load_signal_map(path: str | Path) -> SignalMap:
+    """Load and validate a signal map TOML file.
+
+    Raises
+    ------
+    ConfigError
+        Unknown or missing key, unknown channel or unit, a unit that does not fit
+        the channel (one line naming the file and the key).
+    """
+    p = Path(path)
+    raw = load_toml(p)
+    src = str(p)
+    for key in raw:
+        if key not in ("map", "channels", "alive"):
+            raise ConfigError(f"{src}: unknown key '{key}' (allowed: alive, channels, map)")
+    head = validate(raw.get("map", {}), _MAP_SCHEMA, src, "map.")
+    kind = head["source"]
+    chans_raw = raw.get("channels", {})
+    if not isinstance(chans_raw, dict) or not chans_raw:
+        raise ConfigError(f"{src}: key 'channels': missing, expected a table of channels")
+    channels: dict[str, ChannelSpec] = {}
+    for name, body in chans_raw.items():
+        prefix = f"channels.{name}."
+        c = validate(body, _CHANNEL_SCHEMA, src, prefix)
+        canonical = CANONICAL.get(name)
+        if canonical is None and not name.startswith("ctl_"):
+            raise ConfigError(f"{src}: key 'channels.{name}': not a canonical channel "
+                              f"(expected one of {', '.join(CANONICAL)} or ctl_*)")
+        target, factor = UNITS[c["unit"]]
+        if canonical is not None and target != canonical:
+            raise ConfigError(f"{src}: key '{prefix}unit': {c['unit']!r} cannot be "
+                              f"converted to {canonical} (channel {name})")
+        source, fld = _source_field(c, kind, src, prefix)
+        channels[name] = ChannelSpec(name, source, fld, c["unit"],
+                                     factor * c["scale"] * c["sign"], c["offset"],
+                                     c["unwrap"])
+    alive: dict[str, AliveSpec] = {}
+    alive_raw = raw.get("alive", {})
+    if not isinstance(alive_raw, dict):
+        raise ConfigError(f"{src}: key 'alive': expected a table")
+    for source, body in alive_raw.items():
+        a = validate(body, _ALIVE_SCHEMA, src, f"alive.{source}.")
+        alive[source] = AliveSpec(source, a["signal"], a["modulo"])
+    return SignalMap(src, head["name"], kind, head["description"], channels, alive)
+
+
+def _source_field(c: dict, kind: str, src: str, prefix: str) -> tuple[str, str]:
+    need = {"can": ("message", "signal"), "mcap": ("topic", "field"), "csv": ("column",)}[kind]
+    other = {"message", "signal", "topic", "field", "column"} - set(need)
+    for k in need:
+        if not c[k]:
+            raise ConfigError(f"{src}: key '{prefix}{k}': missing, expected a string "
+                              f"(map source is {kind!r})")
+    for k in other:
+        if c[k]:
+            raise ConfigError(f"{src}: key '{prefix}{k}': not used by a {kind!r} map")
+    if kind == "csv":
+        return "", c["column"]
+    return (c["message"], c["signal"]) if kind == "can" else (c["topic"], c["field"])
+
+
+# ------------------------------------------------------------------------ extraction
+
+
+@dataclass
+class ChannelData:
+    """Canonical channels read from a log, not yet resampled.
+
+    Attributes
+    ----------
+    channels : dict of str to (timestamps_ns, values)
+        Each canonical channel's own sample times (int64 ns) and values (float64,
+        canonical unit), in file order (alignment sorts and checks them).
+    alive : dict of str to (timestamps_ns, counter)
+        Alive counters by message/topic.
+    read_report : ReadReport
+        The reader's report.
+    decode_stats : dict or None
+        The decoder's counts (CAN logs): frames, per-ID decoded, unknown IDs.
+    """
+
+    channels: dict[str, tuple[np.ndarray, np.ndarray]]
+    alive: dict[str, tuple[np.ndarray, np.ndarray]]
+    read_report: ReadReport
+    decode_stats: dict | None = None
+
+
+def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
+                  dbc: str | Path | Any | None = None,
+                  chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+                  progress: Any | None = None) -> ChannelData:
+    """Read a log and return its canonical channels (the entry point of reanalysis).
+
+    Parameters
+    ----------
+    log : path
+        Any log :func:`~scorpio.pipeline.logs.readers.open_log` reads.
+    signal_map : SignalMap or path
+        The map; its ``source`` must fit the log (CAN logs need ``dbc``).
+    dbc : path or cantools Database, optional
+        Required for CAN logs.
+    progress : callable, optional
+        Called with the number of frames of each chunk read.
+
+    Raises
+    ------
+    ConfigError
+        The map names something the DBC or the log does not have.
+    LogFormatError
+        The log cannot be read at all.
+    """
+    smap = signal_map if isinstance(signal_map, SignalMap) else load_signal_map(signal_map)
+    reader = open_log(log, chunk_frames=chunk_frames)
+    kind = "can" if reader.kind == "can" else ("csv" if reader.format == "csv-table"
+                                               else "mcap")
+    if kind != smap.source:
+        raise ConfigError(f"{smap.path}: map source is {smap.source!r} but {log} is a "
+                          f"{reader.format} log")
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    alive_parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    stats = None
+    with reader:
+        if kind == "can":
+            if dbc is None:
+                raise ConfigError(f"{log}: a CAN log needs a DBC (--dbc)")
+            from scorpio.pipeline.logs.decode import Decoder, load_dbc
+
+            db = load_dbc(dbc) if isinstance(dbc, (str, Path)) else dbc
+            smap.check_dbc(db)
+            from scorpio.pipeline.logs.decode import message_key
+
+            def key(m: Any) -> int:
+                return message_key(m.frame_id, m.is_extended_frame)
+
+            wanted = {key(m) for ref in smap.sources() for m in _find_messages(db, ref)}
+            decoder = Decoder(db, only=wanted)
+            by_id = {k: [ref for ref in smap.sources()
+                         if any(key(m) == k for m in _find_messages(db, ref))]
+                     for k in wanted}
+            for chunk in reader:
+                if progress is not None:
+                    progress(len(chunk))
+                for fid, blk in decoder.decode_chunk(chunk).items():
+                    for ref in by_id[fid]:
+                        _collect(smap, ref, blk.timestamps_ns, blk.columns, parts,
+                                 alive_parts)
+            stats = decoder.stats.to_dict()
+        else:
+            seen: dict[str, set[str]] = {}
+            for chunk in reader:
+                if progress is not None:
+                    progress(len(chunk))
+                seen.setdefault(chunk.topic, set()).update(chunk.columns)
+                ref = "" if kind == "csv" else chunk.topic
+                _collect(smap, ref, chunk.timestamp_ns, chunk.columns, parts, alive_parts)
+            smap.check_tables(seen)
+    channels = {}
+    for name, lst in parts.items():
+        t = np.concatenate([t for t, _ in lst])
+        v = np.concatenate([v for _, v in lst])
+        spec = smap.channels[name]
+        if spec.unwrap:
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], unwrap(v[order], spec.unwrap) * spec.factor + spec.offset
+        channels[name] = (t, v)
+    alive = {k: (np.concatenate([t for t, _ in lst]), np.concatenate([v for _, v in lst]))
+             for k, lst in alive_parts.items()}
+    return ChannelData(channels, alive, reader.report, stats)
+
+
+def _collect(smap: SignalMap, ref: str, ts: np.ndarray, cols: dict[str, np.ndarray],
+             parts: dict, alive_parts: dict) -> None:
+    for name, spec in smap.channels.items():
+        if spec.source == ref and spec.field in cols:
+            parts.setdefault(name, []).append((ts, spec.convert(cols[spec.field])))
+    for source, a in smap.alive.items():
+        if a.source == ref and a.field in cols:
+            alive_parts.setdefault(source, []).append(
+                (ts, np.asarray(cols[a.field]).astype(np.int64)))
+
+
+def unwrap(values: np.ndarray, modulus: int) -> np.ndarray:
+    """Undo the wrapping of a counter (e.g. a signed 24-bit encoder count, modulus 2**24).
+
+    Each step is taken as the representative of ``diff mod modulus`` nearest zero, so
+    the result is continuous as long as the counter moves less than half the modulus
+    between samples.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if v.size < 2:
+        return v.copy()
+    d = np.diff(v)
+    d = np.mod(d + modulus / 2, modulus) - modulus / 2
+    return np.concatenate([v[:1], v[0] + np.cumsum(d)])
+
+
+def canonical_names() -> Iterable[str]:
+    """The canonical channel names (plus any ``ctl_*``)."""
+    return CANONICAL.keys()

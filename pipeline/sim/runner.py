@@ -1,0 +1,369 @@
+"""The co-simulation runner: the plant FMU and a Python controller stepped together.
+
+Every controller period ``dt`` (5 ms by default) the runner
+
+1. applies the scenario's inputs for the step (push force, payload, support),
+2. hands the controller the sensor outputs read at ``t_k`` as a
+   :class:`~scorpio.controllers.base.Measurement` — delayed by ``delay_steps`` periods
+   if the scenario says so, as the real CAN bus adds latency — with the remote command,
+3. sets the returned current set-points and calls ``doStep`` over ``[t_k, t_k + dt)``.
+
+Plant truth is recorded but never reaches the controller. A fall ends the run as an
+outcome; an exception in the controller or an FMU error status ends it with the error
+recorded; Ctrl-C ends it with the run flagged ``interrupted``. In every case what was
+recorded is returned and, with ``out``, written as a valid, flagged run directory.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from scorpio.controllers import make_controller
+from scorpio.controllers.base import Command, Controller, Measurement
+from scorpio.errors import ConfigError, FMUError, one_line
+from scorpio.fmu.variables import default_parameters
+from scorpio.pipeline.sim import scenario as scenario_mod
+from scorpio.pipeline.sim.plant import REAL_OUTPUTS, PlantFMU
+
+
+@dataclass
+class RunResult:
+    """What a run produced.
+
+    Attributes
+    ----------
+    timeseries : pandas.DataFrame
+        One row per controller period; columns as in ``docs/interfaces.md``.
+    metrics : dict
+        Experiment metrics (:func:`scorpio.pipeline.metrics.compute_metrics`).
+    events : list of dict
+        The scenario's events (release, push, payload, remote), in time order.
+    status : str
+        ``"complete"``, ``"failed"`` or ``"interrupted"``.
+    fell : bool
+        The robot fell (an outcome, not a failure).
+    t_fall : float or None
+        Time of the fall, s.
+    error : str or None
+        The error that ended a failed run.
+    path : Path or None
+        The run directory, when written.
+    meta : dict
+        Everything ``run.json`` holds.
+    """
+
+    timeseries: pd.DataFrame
+    metrics: dict = field(default_factory=dict)
+    events: list = field(default_factory=list)
+    status: str = "complete"
+    fell: bool = False
+    t_fall: float | None = None
+    error: str | None = None
+    path: Path | None = None
+    meta: dict = field(default_factory=dict)
+
+
+def split_overrides(overrides: Mapping[str, Any] | None) -> tuple[dict, dict]:
+    """Split dotted overrides into (scenario, controller) overrides.
+
+    ``plant.NAME`` sets an FMU parameter (the scenario's ``[plant]`` table), ``ctl.KEY``
+    a controller parameter, anything else a scenario key (``push.0.peak``).
+    """
+    sc, ctl = {}, {}
+    for key, value in (overrides or {}).items():
+        if key.startswith("ctl."):
+            ctl[key[4:]] = value
+        else:
+            sc[key] = value
+    return sc, ctl
+
+
+def plant_parameters(sc: scenario_mod.Scenario, seed: int) -> dict:
+    """The FMU parameter values a run sets: scenario overrides, pose, noise and seed."""
+    d = sc.data
+    params = dict(d["plant"])
+    params["theta0"] = d["initial"]["theta"]
+    params["noise"] = d["noise"]
+    params["seed"] = int(seed) % (2**31)
+    heights = [p["height"] for p in d["push"] if p["height"] >= 0]
+    if heights:
+        params["h_F"] = heights[0]
+    return params
+
+
+class _Recorder:
+    """What the loop records: preallocated arrays filled row by row from the plant's
+    ctypes buffers, and lists of tuples for the controller's outputs (an append is the
+    cheapest record of a tuple).
+    """
+
+    def __init__(self, n: int, n_tel: int) -> None:
+        self.out = np.zeros((n, len(REAL_OUTPUTS)))
+        self.enc = np.zeros((n, 2), dtype=np.int32)
+        self.fallen = np.zeros(n, dtype=bool)
+        self.act: list[tuple[float, float]] = []
+        self.tel: list[tuple] = []
+        self.n_tel = n_tel
+        self.rows = 0
+
+    def act_array(self) -> np.ndarray:
+        a = np.zeros((self.rows, 2))
+        if self.act:
+            a[: len(self.act)] = np.asarray(self.act[: self.rows], dtype=float)
+        return a
+
+    def tel_array(self) -> np.ndarray:
+        a = np.full((self.rows, self.n_tel), np.nan)
+        if self.tel and self.n_tel:
+            a[: len(self.tel)] = np.asarray(self.tel[: self.rows], dtype=float)
+        return a
+
+
+def _frame(rec: _Recorder, prof: scenario_mod.InputProfiles, dt: float,
+           tel_names: tuple[str, ...]) -> pd.DataFrame:
+    n = rec.rows
+    cols: dict[str, np.ndarray] = {"t": np.arange(n) * dt}
+    for j, name in enumerate(REAL_OUTPUTS):
+        cols[name] = rec.out[:n, j]
+    cols["enc_left"] = rec.enc[:n, 0].astype(np.int64)
+    cols["enc_right"] = rec.enc[:n, 1].astype(np.int64)
+    cols["fallen"] = rec.fallen[:n]
+    act = rec.act_array()
+    cols["i_ref_left"], cols["i_ref_right"] = act[:, 0], act[:, 1]
+    for name in ("F_push", "payload_mass", "payload_x", "payload_z", "support",
+                 "v_target", "yaw_rate_target"):
+        cols[name] = getattr(prof, name)[:n]
+    tel = rec.tel_array()
+    for j, name in enumerate(tel_names):
+        cols[f"ctl_{name}"] = tel[:, j]
+    return pd.DataFrame(cols)
+
+
+def _resolve_inputs(scenario, controller, seed, overrides):
+    sc_over, ctl_over = split_overrides(overrides)
+    if isinstance(scenario, scenario_mod.Scenario):
+        if sc_over:
+            raise ConfigError("overrides of scenario keys need a scenario name or file")
+        sc = scenario
+    elif isinstance(scenario, Mapping):
+        data = scenario_mod.validate_dict(
+            {**scenario, **{}}, "<scenario dict>")
+        sc = scenario_mod.resolve(data, seed, name="custom", source="<scenario dict>")
+    else:
+        sc = scenario_mod.load_resolved(scenario, seed, sc_over)
+    if isinstance(controller, Controller):
+        if ctl_over:
+            raise ConfigError("ctl.* overrides need a controller name, not an instance")
+        ctl = controller
+    else:
+        ctl = make_controller(str(controller), overrides=ctl_over or None)
+    if abs(ctl.dt - sc.dt) > 1e-12:
+        raise ConfigError(f"{sc.source}: key 'dt': {sc.dt} s differs from the controller's "
+                          f"period {ctl.dt} s")
+    return sc, ctl
+
+
+def simulate(
+    scenario: str | Path | Mapping | scenario_mod.Scenario,
+    controller: str | Controller = "anc",
+    seed: int = 0,
+    overrides: Mapping[str, Any] | None = None,
+    out: str | Path | None = None,
+    *,
+    fmi_version: int | None = None,
+    fmu: str | Path | None = None,
+    logs: str = "all",
+    can_format: str = "blf",
+    progress: Any = None,
+    compute: bool = True,
+    extra_meta: Mapping[str, Any] | None = None,
+) -> RunResult:
+    """Run one closed-loop co-simulation.
+
+    Parameters
+    ----------
+    scenario : str, path, dict or Scenario
+        A shipped scenario's name (``"push_150N"``), a ``.toml`` file, a dict in the
+        scenario format, or an already resolved :class:`~scorpio.pipeline.sim.scenario.Scenario`.
+    controller : str or Controller
+        ``"anc"``, ``"pid"``, ``"lqr"`` or a controller instance.
+    seed : int
+        The run's seed: sensor noise in the FMU and the scenario's random draws.
+    overrides : dict, optional
+        Dotted keys: ``plant.M`` (FMU parameter), ``ctl.attitude.k1`` (controller
+        parameter), ``duration``, ``push.0.peak`` (scenario keys).
+    out : path, optional
+        Run directory to write (``run.json``, ``timeseries.parquet``, ``metrics.json``
+        and, per ``logs``, ``log.mcap`` and ``can.<format>``).
+    fmi_version : {2, 3}, optional
+        Overrides the scenario's ``fmi_version``.
+    fmu : path, optional
+        Use this FMU instead of the project's built one.
+    logs : {"all", "mcap", "none"}
+        Which logs to write besides ``timeseries.parquet``.
+    can_format : str
+        python-can format of the CAN log (``blf``, ``asc``, ``log``, ``csv``, ...).
+    progress : callable, optional
+        Called as ``progress(k, n)`` every 200 steps.
+    compute : bool
+        Compute metrics (on by default).
+    extra_meta : dict, optional
+        More entries for the run's ``run.json`` (a batch adds its label and run id).
+
+    Returns
+    -------
+    RunResult
+    """
+    t_wall = time.perf_counter()
+    sc, ctl = _resolve_inputs(scenario, controller, seed, overrides)
+    version = int(fmi_version or sc.data["fmi_version"])
+    if fmu is None:
+        from scorpio.fmu.build import fmu_path
+
+        fmu = fmu_path(version)
+    prof = scenario_mod.profiles(sc)
+    n, dt = sc.n_steps, sc.dt
+    tel_names = tuple(ctl.telemetry_names)
+    rec = _Recorder(n, len(tel_names))
+    status, error, fell, t_fall = "complete", None, False, None
+
+    plant = PlantFMU(fmu, plant_parameters(sc, seed), dt)
+    try:
+        status, error = _loop(plant, ctl, sc, prof, rec, progress)
+    finally:
+        plant.close()
+    if rec.rows and rec.fallen[rec.rows - 1]:
+        fell = True
+        t_fall = float(np.argmax(rec.fallen[: rec.rows]) * dt)
+    ts = _frame(rec, prof, dt, tel_names)
+    params = getattr(ctl, "params", {})
+    meta = {
+        "status": status,
+        "scenario_name": sc.name,
+        "scenario": sc.data,
+        "scenario_source": sc.source,
+        "controller": {"name": ctl.name, "params": params},
+        "seed": int(seed),
+        "fmi_version": version,
+        "fmu_sha256": plant.sha256,
+        "events": prof.events,
+        "fell": fell,
+        "t_fall": t_fall,
+        "error": error,
+        "steps": rec.rows,
+        "steps_planned": n,
+        **(extra_meta or {}),
+    }
+    result = RunResult(timeseries=ts, events=prof.events, status=status, fell=fell,
+                       t_fall=t_fall, error=error, meta=meta)
+    if compute:
+        result.metrics = _metrics(ts, prof.events, fell)
+    meta["sim_wall_time_s"] = time.perf_counter() - t_wall
+    if out is not None:
+        from scorpio.pipeline.sim.rundir import write_run
+
+        result.path = write_run(Path(out), result, logs=logs, can_format=can_format)
+    return result
+
+
+def _metrics(ts: pd.DataFrame, events: list, fell: bool) -> dict:
+    from scorpio.pipeline.metrics import compute_metrics
+
+    return compute_metrics(ts, events, fell=fell)
+
+
+def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
+          prof: scenario_mod.InputProfiles, rec: _Recorder, progress) -> tuple[str, str | None]:
+    """The step loop; returns (status, error). Kept flat: it is the hot path."""
+    n, dt = sc.n_steps, sc.dt
+    delay = sc.data["delay_steps"]
+    ctl.reset()
+    out_idx = {name: j for j, name in enumerate(REAL_OUTPUTS)}
+    ia, iz = out_idx["acc_x"], out_idx["acc_z"]
+    igy, igz, ih = out_idx["gyro_y"], out_idx["gyro_z"], out_idx["heading"]
+    ith = out_idx["theta"]
+    # The FMU sets `fallen` exactly when |theta| reaches theta_fall (and then clamps theta
+    # there), so its Boolean output is only read once the truth pitch is that close:
+    # one FMI call fewer per step. The margin covers the clamp's rounding.
+    fall_check = plant_parameters(sc, 0).get("theta_fall", default_parameters()["theta_fall"])
+    fall_check *= 1.0 - 1e-9
+    # Values are read from and written to the plant's ctypes arrays: indexing them gives
+    # Python floats, whose arithmetic in the controller is several times faster than
+    # that of numpy scalars; the numpy view is only used to record the row.
+    out_c, in_c, enc_c = plant.out_c, plant.in_c, plant.enc_c
+    force, pm = prof.F_push.tolist(), prof.payload_mass.tolist()
+    px, pz = prof.payload_x.tolist(), prof.payload_z.tolist()
+    support = prof.support.tolist()
+    v_t, w_t = prof.v_target.tolist(), prof.yaw_rate_target.tolist()
+    queue: collections.deque = collections.deque(maxlen=delay + 1)
+    # byte views: a memoryview slice assignment is the cheapest copy of one row from the
+    # plant's ctypes buffers into the record (cheaper than ctypes.memmove or numpy)
+    out_rec, out_src, out_row = memoryview(rec.out).cast("B"), memoryview(out_c).cast("B"), \
+        rec.out.strides[0]
+    enc_rec, enc_src, enc_row = memoryview(rec.enc).cast("B"), memoryview(enc_c).cast("B"), \
+        rec.enc.strides[0]
+    act_append, tel_append = rec.act.append, rec.tel.append
+    has_tel = rec.n_tel > 0
+    last_support = None
+    step = ctl.step
+    telemetry = ctl.telemetry
+    plant_step = plant.step
+    k = 0
+    try:
+        for k in range(n):
+            sup = support[k]
+            if sup != last_support:
+                plant.set_support(sup)
+                last_support = sup
+            j = k * out_row
+            out_rec[j:j + out_row] = out_src
+            j = k * enc_row
+            enc_rec[j:j + enc_row] = enc_src
+            # Values are read from and written to the plant's ctypes arrays: indexing
+            # them gives Python floats, whose arithmetic in the controller is several
+            # times faster than that of numpy scalars.
+            queue.append(Measurement(k * dt, out_c[ia], out_c[iz], out_c[igy], out_c[igz],
+                                     enc_c[0], enc_c[1], out_c[ih]))
+            if abs(out_c[ith]) >= fall_check and plant.fallen:
+                rec.fallen[k] = True
+                rec.rows = k + 1
+                return "complete", None
+            act = step(queue[0], Command(v_t[k], w_t[k], not sup))
+            i_l = act.i_left
+            i_r = act.i_right
+            act_append((i_l, i_r))
+            if has_tel:
+                tel_append(telemetry())
+            in_c[0] = i_l
+            in_c[1] = i_r
+            in_c[2] = force[k]
+            in_c[3] = pm[k]
+            in_c[4] = px[k]
+            in_c[5] = pz[k]
+            plant_step()
+            rec.rows = k + 1
+            if progress is not None and k % 200 == 0:
+                progress(k, n)
+    except KeyboardInterrupt:
+        rec.rows = k
+        return "interrupted", "interrupted by the user (SIGINT)"
+    except FMUError as exc:
+        rec.rows = k + 1
+        return "failed", str(exc)
+    except Exception as exc:  # noqa: BLE001 - a controller bug ends the run, recorded
+        rec.rows = k
+        tb = one_line(traceback.format_exception_only(type(exc), exc)[-1].strip())
+        return "failed", f"controller {ctl.name!r} raised at t = {k * dt:.3f} s: {tb}"
+    if progress is not None:
+        progress(n, n)
+    return "complete", None
+
