@@ -4,7 +4,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_decode.py [--copies 50] [--reps 5] [--out FILE]
 
-Data: the real log ``../shared/data/real/gnss_imu.MF4`` (5,588 frames) with ``gnss.dbc``,
+Data: the real log ``tests/data/real/gnss_imu.MF4`` (5,588 frames) with ``gnss.dbc``,
 and a larger MF4 written in a temporary directory with python-can's ``MF4Writer``: the
 real frames repeated ``--copies`` times, each copy shifted by the log's duration.
 
@@ -39,9 +39,7 @@ from scorpio.pipeline.logs.decode import Decoder, load_dbc
 from scorpio.pipeline.logs.readers import CanChunk, read_all
 
 ROOT = Path(__file__).resolve().parents[1]
-REAL = ROOT.parent / "shared" / "data" / "real"
-if not REAL.exists():
-    REAL = Path("/work/shared/data/real")
+REAL = ROOT / "tests" / "data" / "real"
 
 
 def median_time(fn: Callable[[], object], reps: int) -> float:

@@ -1,4 +1,4 @@
-"""Adaptive regulator (paper eqs. 26–27) as gain scheduling (DESIGN.md §4).
+"""Adaptive regulator (paper eqs. 26–27) as gain scheduling (docs/controllers.md).
 
 The printed recursions ``k_v(t+1) = k_v(t) / cosh(θ, ω1)`` and
 ``k_B(t+1) = cosh(v, ω2) k_B(t)`` multiply the gain every step, so any non-zero pitch

@@ -1,4 +1,4 @@
-"""Attitude Kalman filter (paper eqs. 13–19, in the consistent form of DESIGN.md §4).
+"""Attitude Kalman filter (paper eqs. 13–19, in the consistent form of docs/controllers.md).
 
 State ``x = [θ, ω, b]``: pitch (rad), pitch rate (rad/s) and the pitch gyro's bias
 (rad/s). Model (Δt the controller period)::

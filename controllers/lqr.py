@@ -1,4 +1,4 @@
-"""LQR baseline on the linearization of DESIGN.md §3 (``fmu/linear.py``).
+"""LQR baseline on the linearization of docs/model.md §1 (``fmu/linear.py``).
 
 The pitch subsystem ``s = [x, v, θ, ω]`` with the common-mode current ``u`` (the same
 current on both wheels, A) and the yaw subsystem ``[δ, δ']`` with the differential

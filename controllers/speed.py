@@ -1,4 +1,4 @@
-"""Velocity estimate and the cosh speed loop (paper eqs. 24–25, DESIGN.md §4).
+"""Velocity estimate and the cosh speed loop (paper eqs. 24–25, docs/controllers.md).
 
 Velocity (paper Fig. 3, "sliding window filter"): the encoders count the wheel angle
 relative to the body, so the wheel's ground speed is ``r (φ̇_rel + ω)``. Each tick the

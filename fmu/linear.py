@@ -1,4 +1,4 @@
-"""Analytic linearization of the plant model of DESIGN.md §3 about the balance point.
+"""Analytic linearization of the plant model of docs/model.md §1 about the balance point.
 
 This is the model the FMU integrates (``fmu/src/model.c``), linearized by hand; the
 tests compare it with finite differences of the FMU's own dynamics, and
@@ -10,7 +10,7 @@ Inputs are either the two motor currents ``[i_L, i_R]`` (A; the drivers' fast cu
 loop neglected) or, as in the paper's eq. 12, the two armature voltages ``[U_L, U_R]``
 (V; the motor law of eq. 11 with the wheel speed relative to the body).
 
-The model (per DESIGN.md §3, with frictions):
+The model (docs/model.md §1, with frictions):
 
     K_x v' + M L cos(phi) omega' - M L sin(phi) omega^2 = tau/r - b_roll v + F
     M L cos(phi) v' + K_theta omega' - M g L sin(phi)  = -tau + F h_F cos(theta)

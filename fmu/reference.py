@@ -1,6 +1,6 @@
 """An independent integration of the plant's continuous equations (scipy ``solve_ivp``).
 
-It shares nothing with the C model but the equations of DESIGN.md §3 / ``docs/model.md``
+It shares nothing with the C model but the equations of ``docs/model.md`` §1
 and the mass properties of :func:`scorpio.fmu.linear.body_properties`; the tests drive it
 with the FMU's own motor currents and compare ``x`` and ``theta``. The drivers, limits,
 support, fall and sensors are left out: the currents are given.

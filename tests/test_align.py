@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shared_data import REAL
+from real_data import REAL
 
 from scorpio.pipeline.logs.align import align, channel_timing, check_alive
 from scorpio.pipeline.logs.signal_map import load_channels

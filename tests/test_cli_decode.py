@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from shared_data import REAL
+from real_data import REAL
 from test_io_common import make_messages, write_can
 
 from scorpio.pipeline.cli.app import main

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from shared_data import REAL
+from real_data import REAL
 
 from scorpio.pipeline.sim.runner import simulate
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
-from shared_data import REAL
+from real_data import REAL
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline.logs.decode import Decoder, decode_all, load_dbc

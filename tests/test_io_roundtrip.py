@@ -9,7 +9,7 @@ import can
 import numpy as np
 import pandas as pd
 import pytest
-from shared_data import REAL
+from real_data import REAL
 from test_io_common import CAN_WRITERS, TS_TOLERANCE_NS, frames_of, make_messages, write_can
 
 from scorpio.pipeline.logs.readers import CanChunk, open_log, read_all

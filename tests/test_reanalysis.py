@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from shared_data import REAL
+from real_data import REAL
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline.reanalysis import reanalyze, replay_cog, write_outputs

@@ -1,7 +1,7 @@
 /*
  * ScorpioPlant model core: the Scorpio robot's planar wheel-pendulum dynamics with
  * decoupled yaw, current-controlled hub-motor drivers and IMU / encoder / compass
- * sensors (docs/model.md, DESIGN.md section 3).
+ * sensors (docs/model.md).
  *
  * This file and model.c know nothing of FMI: the two thin glue layers (fmi2.c, fmi3.c)
  * translate FMI calls into the functions below. Every variable of the FMU is held in
