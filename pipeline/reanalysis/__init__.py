@@ -24,6 +24,10 @@ and then, with the **online code** (``scorpio.controllers``):
 
 Everything is compared with the online estimates, the truth and the device's reference
 attitude where the log has them (:func:`compare`). See ``docs/reanalysis.md``.
+
+May import: :mod:`scorpio.pipeline.sim`, :mod:`scorpio.pipeline.logs`,
+:mod:`scorpio.pipeline.metrics`, :mod:`scorpio.pipeline.output`, :mod:`scorpio.controllers`,
+:mod:`scorpio.config`, :mod:`scorpio.errors`, :mod:`scorpio.data`.
 """
 
 from __future__ import annotations
