@@ -30,8 +30,8 @@ from pathlib import Path
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Measurement
 from scorpio.fmu.build import fmu_path
+from scorpio.fmu.driver import open_plant
 from scorpio.fmu.variables import variables_by_name
-from scorpio.pipeline.sim.plant import PlantFMU
 from scorpio.pipeline.sim.runner import simulate
 
 SENSORS = ("acc_x", "acc_z", "gyro_y", "gyro_z", "heading")
@@ -54,7 +54,7 @@ def time_fmu_once(acts: list[tuple[float, float]], pushes: list[float]) -> float
     """Seconds per fmpy ``setReal + doStep + getReal`` over one replay of the recorded run
     (fmpy's own per-call methods, as a user of fmpy would step the FMU)."""
     table = variables_by_name()
-    plant = PlantFMU(fmu_path(2), {"seed": 0}, 0.005)
+    plant = open_plant(fmu_path(2), {"seed": 0}, 0.005)
     fmu = plant.fmu
     vr_in = [table[n].vr for n in ("i_ref_left", "i_ref_right", "F_push")]
     vr_out = [table[n].vr for n in SENSORS]

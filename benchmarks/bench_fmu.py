@@ -29,7 +29,7 @@ from pathlib import Path
 
 from scorpio.fmu import build
 from scorpio.fmu.build import fmu_path
-from scorpio.fmu.harness import Plant
+from scorpio.fmu.driver import Plant
 from scorpio.fmu.variables import load_variables
 
 REPEATS = 7
@@ -82,7 +82,7 @@ def fmpy_us_per_step(plant: Plant, h: float = H, steps: int = STEPS) -> float:
     """µs per setReal + doStep(h) + getReal(all Real outputs) through fmpy's FMU2Slave."""
     fmu = plant.fmu
     vr_in = [plant.vr["i_ref_left"], plant.vr["i_ref_right"]]
-    vr_out = [plant.vr[n] for n in plant.outputs if plant.type[n] == "Real"]
+    vr_out = [plant.vr[n] for n in plant.output_names if plant.type[n] == "Real"]
     zeros = [0.0, 0.0]
     t = plant.t
     t0 = time.perf_counter()

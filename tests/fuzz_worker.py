@@ -92,7 +92,7 @@ class Worker:
 def _warm() -> None:
     import asammdf  # noqa: F401
 
-    import scorpio.fmu.harness  # noqa: F401
+    import scorpio.fmu.driver  # noqa: F401
     import scorpio.pipeline.logs.readers.formats  # noqa: F401
 
 
@@ -117,16 +117,15 @@ def read_case(path: str) -> dict:
 
 
 def fmu_cases(fmu: str, cases: list[dict]) -> list[dict]:
-    """Run FMU cases (parameters, step size, input sequence) through the test harness.
+    """Run FMU cases (parameters, step size, input sequence) through the FMU driver by name.
 
-    Each call's status is recorded: 0 OK, else the FMI status fmpy raised. After every
-    OK ``doStep`` all Real outputs are read and must be finite.
+    Each call's status is recorded: 0 OK, else the FMI status of the refused call. After
+    every OK step (:meth:`~scorpio.fmu.driver.Plant.step`, the runner's step) all
+    outputs are read by name and every Real one must be finite.
     """
     import math
 
-    from fmpy.fmi1 import FMICallException
-
-    from scorpio.fmu.harness import Plant
+    from scorpio.fmu.driver import FMUStatusError, Plant
 
     out = []
     for case in cases:
@@ -136,8 +135,8 @@ def fmu_cases(fmu: str, cases: list[dict]) -> list[dict]:
         def call(fn, *args, res=res):
             try:
                 fn(*args)
-            except FMICallException as exc:
-                res["statuses"].append(int(exc.status))
+            except FMUStatusError as exc:
+                res["statuses"].append(exc.status)
                 if exc.status >= 4:
                     res["fatal"] = True
                 return False
@@ -170,34 +169,32 @@ def fmu_cases(fmu: str, cases: list[dict]) -> list[dict]:
                 if res["fatal"]:
                     break
         finally:
-            try:
-                plant.close()
-            except Exception:  # noqa: BLE001 - closing after an error status
-                pass
+            plant.close()
         out.append(res)
     return out
 
 
 def plant_cases(fmu: str, cases: list[dict]) -> list[dict]:
-    """The same cases through the runner's wrapper (:class:`scorpio.pipeline.sim.plant.PlantFMU`):
-    every refusal must be a one-line FMUError; outputs finite after every accepted step."""
+    """The same cases as the runner drives the FMU (:func:`scorpio.fmu.driver.open_plant`,
+    inputs written into ``in_c``): every refusal must be a one-line FMUError; outputs
+    finite after every accepted step."""
     import math
 
     from scorpio.errors import FMUError
-    from scorpio.pipeline.sim.plant import REAL_INPUTS, PlantFMU
+    from scorpio.fmu.driver import INPUT_INDEX, open_plant
 
     out = []
     for case in cases:
         res = {"outcome": "ok", "error": None, "nan_after_ok": None, "steps": 0}
         try:
-            plant = PlantFMU(fmu, case["params"], case["h"])
+            plant = open_plant(fmu, case["params"], case["h"])
         except FMUError as exc:
             out.append({**res, "outcome": "FMUError", "error": str(exc)})
             continue
         try:
             for inputs in case["inputs"]:
                 for name, value in inputs.items():
-                    plant.in_c[REAL_INPUTS.index(name)] = value
+                    plant.in_c[INPUT_INDEX[name]] = value
                 plant.step()
                 res["steps"] += 1
                 bad = [v for v in plant.outputs.tolist() if not math.isfinite(v)]

@@ -9,9 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy.fmi1 import FMICallException
 
-from scorpio.fmu.harness import Plant
+from scorpio.fmu.driver import FMUStatusError, Plant, extracted
 
 ERROR = 3
 NAN, INF = float("nan"), float("inf")
@@ -28,9 +27,10 @@ BAD_PARAMETERS = [
 
 def expect_error(plant: Plant, fn, *args, match: str) -> None:
     n = len(plant.messages)
-    with pytest.raises(FMICallException) as exc:
+    with pytest.raises(FMUStatusError) as exc:
         fn(*args)
     assert exc.value.status == ERROR
+    assert "\n" not in str(exc.value) and "plant FMU" in str(exc.value)
     new = [m for s, m in plant.messages[n:] if s == ERROR]
     assert new and any(match in m for m in new), plant.messages[n:]
 
@@ -67,18 +67,22 @@ def test_negative_payload_mass_is_rejected(fmu_any: Path) -> None:
 def test_communication_point_must_match_the_fmu_time(fmu_any: Path) -> None:
     with Plant(fmu_any) as plant:
         plant.step(0.005)
-        expect_error(plant, plant.fmu.doStep, 0.1, 0.005, match="does not match")
-        expect_error(plant, plant.fmu.doStep, 0.0, 0.005, match="does not match")
-        plant.fmu.doStep(0.005 * (1 + 1e-12), 0.005)  # within the tolerance
+        plant.t = 0.1
+        expect_error(plant, plant.step, 0.005, match="does not match")
+        plant.t = 0.0
+        expect_error(plant, plant.step, 0.005, match="does not match")
+        plant.t = 0.005 * (1 + 1e-12)
+        plant.step(0.005)  # within the tolerance
         plant.t = 0.01 * (1 + 1e-12)
-        expect_error(plant, plant.fmu.doStep, plant.t, -0.005, match="negative")
-        expect_error(plant, plant.fmu.doStep, plant.t, NAN, match="non-finite")
+        expect_error(plant, plant.step, -0.005, match="negative")
+        expect_error(plant, plant.step, NAN, match="non-finite")
         assert outputs_finite(plant)
 
 
 def test_absurd_step_size_is_refused_not_hung(fmu_any: Path) -> None:
     with Plant(fmu_any) as plant:
-        expect_error(plant, plant.fmu.doStep, 0.0, 1e9, match="sub-steps")
+        expect_error(plant, plant.step, 1e9, match="sub-steps")
+        assert plant.t == 0.0
         plant.step(0.005)
 
 
@@ -88,11 +92,9 @@ def test_wrong_guid_is_refused(fmu2: Path) -> None:
     from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from scorpio.fmu.harness import _unzipped
-
     md = read_model_description(str(fmu2))
     fmu = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}",
-                    unzipDirectory=str(_unzipped(fmu2)),
+                    unzipDirectory=str(extracted(fmu2)[0]),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
     with pytest.raises(Exception, match="nstantiate"):
         fmu.instantiate()

@@ -11,7 +11,7 @@ import pytest
 from fmpy import simulate_fmu
 
 from scorpio.fmu import reference
-from scorpio.fmu.harness import Plant
+from scorpio.fmu.driver import Plant
 from scorpio.fmu.linear import body_properties, linearize
 from scorpio.fmu.variables import default_parameters
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scorpio.fmu.harness import Plant
+from scorpio.fmu.driver import Plant
 from scorpio.fmu.variables import default_parameters
 
 P = default_parameters()

@@ -114,7 +114,7 @@ def test_random_inputs_parameters_and_steps(version: int, worker: Worker, fmu2: 
 def test_runner_wrapper_turns_refusals_into_one_line_fmu_errors(version: int, worker: Worker,
                                                                 fmu2: Path, fmu3: Path) -> None:
     fmu = str(fmu2 if version == 2 else fmu3)
-    target = f"PlantFMU (runner) FMI {version}.0"
+    target = f"open_plant (runner) FMI {version}.0"
 
     @settings(max_examples=6, deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

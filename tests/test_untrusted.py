@@ -180,8 +180,8 @@ def test_safe_extract_refuses_entries_outside_the_fmu(tmp_path: Path, name: str)
 @given(name=EVIL)
 def test_the_runner_refuses_an_escaping_fmu(tmp_path: Path, name: str,
                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    """``plant.extracted`` (what ``simulate`` and batches use) and ``simulate`` itself."""
-    from scorpio.pipeline.sim.plant import extracted
+    """``scorpio.fmu.driver.extracted`` (what ``simulate`` and batches use) and ``simulate``."""
+    from scorpio.fmu.driver import extracted
     from scorpio.pipeline.sim.runner import simulate
 
     case = tmp_path / f"case{abs(hash(name)) % 10**8}"
@@ -198,14 +198,14 @@ def test_the_runner_refuses_an_escaping_fmu(tmp_path: Path, name: str,
     unpacked = cache / "unpacked"
     assert not unpacked.exists() or not any(unpacked.iterdir())  # no half-unpacked entry
     assert not _escaped(case) and not (case / "run").exists()
-    record("untrusted", "FMU archive with an escaping entry: runner (plant.extracted)",
+    record("untrusted", "FMU archive with an escaping entry: runner (driver.extracted)",
            "refused", None)
 
 
 def test_a_file_that_is_not_a_zip_is_a_one_line_fmu_error(tmp_path: Path,
                                                           monkeypatch: pytest.MonkeyPatch
                                                           ) -> None:
-    from scorpio.pipeline.sim.plant import extracted
+    from scorpio.fmu.driver import extracted
 
     monkeypatch.setenv("SCORPIO_CACHE", str(tmp_path / "cache"))
     p = tmp_path / "notzip.fmu"

@@ -45,10 +45,10 @@ from scorpio.pipeline.sim.rundir import disk_error, replace_dir, to_jsonable, wr
 #: each new worker these imports took ~0.7 s before its first run, on batches of a
 #: few seconds. Logs other than Parquet add their writers (:func:`worker_imports`).
 WORKER_IMPORTS = (
-    "scorpio.pipeline.batch.engine", "scorpio.pipeline.sim.runner", "scorpio.pipeline.metrics",
-    "scorpio.pipeline.logs.writers.parquet_writer", "scorpio.controllers.anc",
-    "scorpio.controllers.pid", "scorpio.controllers.lqr", "fmpy.fmi2", "fmpy.fmi3",
-    "pyarrow.parquet", "scipy.linalg", "threadpoolctl",
+    "scorpio.pipeline.batch.engine", "scorpio.pipeline.sim.runner", "scorpio.fmu.driver",
+    "scorpio.pipeline.metrics", "scorpio.pipeline.logs.writers.parquet_writer",
+    "scorpio.controllers.anc", "scorpio.controllers.pid", "scorpio.controllers.lqr",
+    "fmpy.fmi2", "fmpy.fmi3", "pyarrow.parquet", "scipy.linalg", "threadpoolctl",
 )
 _LOG_WRITERS = {"none": (), "mcap": ("scorpio.pipeline.logs.writers.mcap_writer",),
                 "all": ("scorpio.pipeline.logs.writers.mcap_writer",
@@ -437,7 +437,7 @@ def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
             fmu: Path | None = None) -> tuple[list[Task], list[dict], dict]:
     """Plan a batch: (tasks to run, rows already complete, batch.json content)."""
     from scorpio.fmu.build import fmu_path
-    from scorpio.pipeline.sim.plant import extracted
+    from scorpio.fmu.driver import extracted
 
     out = Path(out)
     fmu = Path(fmu) if fmu else fmu_path(2)

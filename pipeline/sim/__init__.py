@@ -1,6 +1,6 @@
 """Co-simulation: the runner, scenarios and run directories.
 
-:mod:`~.runner` steps the plant FMU (:mod:`scorpio.fmu`) and a controller
+:mod:`~.runner` steps the plant FMU (:mod:`scorpio.fmu.driver`) and a controller
 (:mod:`scorpio.controllers`) at the controller period, applying a scenario's events
 (:mod:`~.scenario`); :mod:`~.rundir` writes and reads a run's directory (``run.json``,
 ``timeseries.parquet``, logs).

@@ -30,9 +30,9 @@ import pandas as pd
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Controller, Measurement
 from scorpio.errors import ConfigError, FMUError, one_line
+from scorpio.fmu.driver import INPUT_INDEX, REAL_OUTPUTS, Plant, open_plant
 from scorpio.fmu.variables import default_parameters
 from scorpio.pipeline.sim import scenario as scenario_mod
-from scorpio.pipeline.sim.plant import REAL_OUTPUTS, PlantFMU
 
 
 @dataclass
@@ -236,7 +236,7 @@ def simulate(
     rec = _Recorder(n, len(tel_names))
     status, error, fell, t_fall = "complete", None, False, None
 
-    plant = PlantFMU(fmu, plant_parameters(sc, seed), dt)
+    plant = open_plant(fmu, plant_parameters(sc, seed), dt)
     try:
         status, error = _loop(plant, ctl, sc, prof, rec, progress)
     finally:
@@ -281,7 +281,7 @@ def _metrics(ts: pd.DataFrame, events: list, fell: bool) -> dict:
     return compute_metrics(ts, events, fell=fell)
 
 
-def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
+def _loop(plant: Plant, ctl: Controller, sc: scenario_mod.Scenario,
           prof: scenario_mod.InputProfiles, rec: _Recorder, progress) -> tuple[str, str | None]:
     """The step loop; returns (status, error). Kept flat: it is the hot path."""
     n, dt = sc.n_steps, sc.dt
@@ -291,6 +291,10 @@ def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
     ia, iz = out_idx["acc_x"], out_idx["acc_z"]
     igy, igz, ih = out_idx["gyro_y"], out_idx["gyro_z"], out_idx["heading"]
     ith = out_idx["theta"]
+    # the inputs' places in the plant's input array, by name (not by their order there)
+    i_il, i_ir = INPUT_INDEX["i_ref_left"], INPUT_INDEX["i_ref_right"]
+    i_f, i_pm = INPUT_INDEX["F_push"], INPUT_INDEX["payload_mass"]
+    i_px, i_pz = INPUT_INDEX["payload_x"], INPUT_INDEX["payload_z"]
     # The FMU sets `fallen` exactly when |theta| reaches theta_fall (and then clamps theta
     # there), so its Boolean output is only read once the truth pitch is that close:
     # one FMI call fewer per step. The margin covers the clamp's rounding.
@@ -343,12 +347,12 @@ def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
             act_append((i_l, i_r))
             if has_tel:
                 tel_append(telemetry())
-            in_c[0] = i_l
-            in_c[1] = i_r
-            in_c[2] = force[k]
-            in_c[3] = pm[k]
-            in_c[4] = px[k]
-            in_c[5] = pz[k]
+            in_c[i_il] = i_l
+            in_c[i_ir] = i_r
+            in_c[i_f] = force[k]
+            in_c[i_pm] = pm[k]
+            in_c[i_px] = px[k]
+            in_c[i_pz] = pz[k]
             plant_step()
             rec.rows = k + 1
             if progress is not None and k % 200 == 0:

@@ -1,0 +1,453 @@
+"""The one driver of ``ScorpioPlant.fmu`` (FMI 2.0 or 3.0 co-simulation), through fmpy.
+
+Plain functions in front of one thin class, as fmpy itself is laid out:
+
+- :func:`extracted` unpacks an FMU once into the cache (the only unpack path);
+- :func:`model_description` is fmpy's parsed ``modelDescription.xml``, read once;
+- :func:`open_plant` is what the runner calls: an instance initialized with the run's
+  parameters, refusals turned into one-line :class:`~scorpio.errors.FMUError`;
+- :class:`Plant` is one instance. The runner's step loop writes :attr:`Plant.in_c` and
+  reads :attr:`Plant.out_c` / :attr:`Plant.enc_c` and calls :meth:`Plant.step`; the
+  FMU's tests set and read variables by name (:meth:`Plant.set`, :meth:`Plant.get`),
+  save, restore and serialize FMU states, and read the FMU's log messages — on the
+  same instance, through the same :meth:`Plant.step`.
+
+fmpy's ``FMU2Slave`` / ``FMU3Slave`` do the loading and the set-up calls. In the step
+loop the FMU's C functions are called directly through ctypes function objects bound
+once, on value-reference and value arrays built once: fmpy's ``getReal``/``setReal``
+build new ctypes arrays and lists on every call, which would cost more than the plant
+itself (see docs/performance.md). This module is FMI glue only: the physics are in
+``fmu/src/``, and it imports nothing from :mod:`scorpio.pipeline`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import tempfile
+import zipfile
+from collections.abc import Iterable, Mapping
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+
+from scorpio.errors import FMUError
+from scorpio.fmu.build import cache_dir, fmu_sha256, safe_extract
+from scorpio.fmu.variables import load_variables
+
+#: Real inputs the step loop sets every step, in the order of :attr:`Plant.in_c`.
+REAL_INPUTS = ("i_ref_left", "i_ref_right", "F_push", "payload_mass", "payload_x", "payload_z")
+#: Real outputs read after every step (truth then sensors), in the order of :attr:`Plant.out_c`.
+REAL_OUTPUTS = tuple(
+    v.name for v in load_variables() if v.causality == "output" and v.type == "Real"
+)
+#: Integer outputs read after every step, in the order of :attr:`Plant.enc_c`.
+INT_OUTPUTS = ("enc_left", "enc_right")
+#: Position of each Real input in :attr:`Plant.in_c`.
+INPUT_INDEX = {name: i for i, name in enumerate(REAL_INPUTS)}
+
+
+class FMUStatusError(FMUError):
+    """An FMI call returned an error status; ``status`` is the FMI status (3 error, 4 fatal)."""
+
+    def __init__(self, message: object, status: int) -> None:
+        super().__init__(message)
+        self.status = int(status)
+
+
+def extracted(fmu: str | Path) -> tuple[Path, str]:
+    """Unpack ``fmu`` once into the cache (keyed by its SHA-256); return (dir, sha256).
+
+    The directory is ``$SCORPIO_CACHE/unpacked/<sha256[:16]>``. Unpacking goes to a
+    temporary directory renamed into place, so concurrent workers never see a
+    half-unpacked FMU; entries that would land outside it are refused
+    (:func:`scorpio.fmu.build.safe_extract`).
+
+    Raises
+    ------
+    FMUError
+        The file is missing, not a zip archive, or has an escaping entry.
+    """
+    if not Path(fmu).is_file():
+        raise FMUError(f"{fmu}: FMU file not found")
+    sha = fmu_sha256(fmu)
+    dest = cache_dir().parent / "unpacked" / sha[:16]
+    if not (dest / "modelDescription.xml").exists():
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".unpack-", dir=dest.parent))
+        try:
+            try:
+                safe_extract(fmu, tmp)
+            except zipfile.BadZipFile:
+                raise FMUError(f"{fmu}: not an FMU (not a zip archive)") from None
+            try:
+                os.rename(tmp, dest)
+            except OSError:  # another process won the race: use its copy
+                shutil.rmtree(tmp, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return dest, sha
+
+
+@lru_cache(maxsize=8)
+def _description(unzipdir: str, sha256: str):  # noqa: ARG001 - sha256 keys the cache
+    # the unpacked directory is keyed by the FMU's hash, so its content never changes;
+    # parsing it was ~2 ms of every run
+    md = read_model_description(unzipdir)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    kind = {v.name: v.type for v in md.modelVariables}
+    outputs = tuple(v.name for v in md.modelVariables if v.causality == "output")
+    return md, vr, kind, outputs
+
+
+def model_description(fmu: str | Path):
+    """fmpy's ``ModelDescription`` of ``fmu``, parsed once per process and FMU content."""
+    unzipdir, sha = extracted(fmu)
+    return _description(str(unzipdir), sha)[0]
+
+
+def open_plant(fmu: str | Path, parameters: Mapping[str, float | int | bool],
+               step: float) -> Plant:
+    """An instance of ``fmu`` initialized with ``parameters``, ready for the step loop.
+
+    Parameters
+    ----------
+    fmu : path
+        The ``.fmu`` archive.
+    parameters : mapping
+        Parameter values ``{name: value}`` set in initialization mode.
+    step : float
+        Communication step size of :meth:`Plant.step`, s.
+
+    Raises
+    ------
+    FMUError
+        The FMU cannot be loaded, or refused a parameter or the initialization (the
+        message quotes the FMU's last log messages).
+    """
+    plant = Plant(fmu, step=step, initialize=False)
+    try:
+        plant.initialize(parameters)
+    except Exception as exc:
+        msg = "; ".join(plant.message_texts(3)) or str(exc)
+        plant.close()
+        raise FMUError(f"plant FMU {plant.sha256[:12]}: the FMU refused the parameters: "
+                       f"{msg}") from None
+    return plant
+
+
+class _GilHoldingFunctions:
+    """The FMU's C functions called *without* releasing the GIL.
+
+    fmpy loads the FMU with ``ctypes.CDLL``, whose calls release the GIL. A step makes
+    four short calls (a few µs each); in a process with another thread waiting for the
+    GIL — a Dask worker's event loop — every release hands the GIL over and the step
+    waits to get it back, which made runs ~40 % slower there (benchmarks/bench_batch.py).
+    ``ctypes.PyDLL`` on the same, already loaded library gives the same functions
+    without the release; argument and result types are copied from fmpy's.
+    """
+
+    def __init__(self, fmu) -> None:
+        self._lib = ctypes.PyDLL(fmu.dll._name)
+        self._src = fmu._functions
+
+    def __getitem__(self, name: str):
+        src = self._src[name]
+        fn = getattr(self._lib, name)
+        fn.argtypes, fn.restype = src.argtypes, src.restype
+        return fn
+
+
+class Plant:
+    """One instance of the ScorpioPlant FMU (FMI 2.0 or 3.0 co-simulation).
+
+    Parameters
+    ----------
+    fmu : path
+        The ``.fmu`` archive (the FMI version is read from its model description).
+    start_values : mapping, optional
+        Parameter and input values by name: set in initialization mode, or, with
+        ``initialize=False``, right away.
+    step : float
+        Default communication step size of :meth:`step`, s.
+    t0 : float
+        Start time, s.
+    initialize : bool
+        False: stop after instantiation (to test initialization errors; call
+        :meth:`initialize` next).
+
+    Attributes
+    ----------
+    in_c, out_c, enc_c : ctypes arrays
+        :data:`REAL_INPUTS` written by :meth:`step`, :data:`REAL_OUTPUTS` and
+        :data:`INT_OUTPUTS` read by it (``inputs`` and ``outputs`` are numpy views).
+    messages : list of (int, str)
+        The FMU's log messages with their FMI status.
+    t : float
+        The FMU's time, s.
+    """
+
+    def __init__(self, fmu: str | Path, start_values: Mapping[str, Any] | None = None, *,
+                 step: float = 0.005, t0: float = 0.0, initialize: bool = True) -> None:
+        self.path = Path(fmu)
+        self.unzipdir, self.sha256 = extracted(fmu)
+        md, self.vr, self.type, self.output_names = _description(str(self.unzipdir),
+                                                                 self.sha256)
+        self.fmi_version = int(md.fmiVersion.split(".")[0])
+        self.messages: list[tuple[int, str]] = []
+        self.h = float(step)
+        self.t = float(t0)
+        kwargs = dict(guid=md.guid, unzipDirectory=str(self.unzipdir),
+                      modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="plant")
+        if self.fmi_version == 2:
+            from fmpy import fmi2
+
+            self.fmu = fmi2.FMU2Slave(**kwargs)
+
+            def logger(env, name, status, category, message):  # noqa: ARG001
+                # the FMU formats its messages itself (with '%' doubled for printf)
+                text = message.decode(errors="replace").replace("%%", "%")
+                self.messages.append((int(status), text))
+
+            # Our own logger, kept referenced on self, so FMU messages become error text
+            # instead of being printed. fmpy's logger proxy is deliberately not used: it
+            # keeps one logger for the whole process, which can outlive this object.
+            cb = fmi2.fmi2CallbackFunctions()
+            cb.logger = fmi2.fmi2CallbackLoggerTYPE(logger)
+            cb.allocateMemory = fmi2.defaultCallbacks.allocateMemory
+            cb.freeMemory = fmi2.defaultCallbacks.freeMemory
+            self._callbacks = cb
+            self.fmu.instantiate(loggingOn=False, callbacks=cb)
+        else:
+            from fmpy.fmi3 import FMU3Slave
+
+            self.fmu = FMU3Slave(**kwargs)
+
+            def logger3(env, status, category, message):  # noqa: ARG001
+                self.messages.append((int(status), message.decode(errors="replace")))
+
+            self.fmu.instantiate(loggingOn=False, logMessage=logger3)
+        v2 = self.fmi_version == 2
+        f = self.fmu
+        self._setter = {"Real": f.setReal, "Integer": f.setInteger} if v2 else \
+            {"Float64": f.setFloat64, "Int32": f.setInt32}
+        self._setter["Boolean"] = f.setBoolean
+        self._getter = {"Real": f.getReal, "Integer": f.getInteger} if v2 else \
+            {"Float64": f.getFloat64, "Int32": f.getInt32}
+        self._getter["Boolean"] = f.getBoolean
+        self._bind()
+        if initialize:
+            self.initialize(start_values)
+        elif start_values:
+            self.set(**start_values)
+
+    # -- set-up ---------------------------------------------------------------------
+    def initialize(self, values: Mapping[str, Any] | None = None) -> None:
+        """Enter initialization mode at :attr:`t`, set ``values`` by name, exit it (the
+        FMU checks every parameter and samples the sensors), and read the outputs."""
+        f = self.fmu
+        if self.fmi_version == 2:
+            self._checked("setupExperiment", f.setupExperiment, startTime=self.t)
+            self._checked("enterInitializationMode", f.enterInitializationMode)
+        else:
+            self._checked("enterInitializationMode", f.enterInitializationMode,
+                          startTime=self.t)
+        self.set(**(values or {}))
+        self._checked("exitInitializationMode", f.exitInitializationMode)
+        self._read_inputs()
+        self.read()
+
+    def _bind(self) -> None:
+        """Build the ctypes arrays and bind the raw C functions for the step loop."""
+        vr_t, vr = ctypes.c_uint32, self.vr
+        self._in_vr = (vr_t * len(REAL_INPUTS))(*[vr[n] for n in REAL_INPUTS])
+        self._in_val = (ctypes.c_double * len(REAL_INPUTS))()
+        self._out_vr = (vr_t * len(REAL_OUTPUTS))(*[vr[n] for n in REAL_OUTPUTS])
+        self._out_val = (ctypes.c_double * len(REAL_OUTPUTS))()
+        self._int_vr = (vr_t * len(INT_OUTPUTS))(*[vr[n] for n in INT_OUTPUTS])
+        self._int_val = (ctypes.c_int32 * len(INT_OUTPUTS))()
+        self._bool_vr = (vr_t * 1)(vr["fallen"])
+        self._support_vr = (vr_t * 1)(vr["support"])
+        self.outputs = np.frombuffer(self._out_val, dtype=np.float64)
+        self.inputs = np.frombuffer(self._in_val, dtype=np.float64)
+        self.out_c, self.in_c, self.enc_c = self._out_val, self._in_val, self._int_val
+        c = self.fmu.component
+        fn = _GilHoldingFunctions(self.fmu)
+        nin, nout, nint = len(REAL_INPUTS), len(REAL_OUTPUTS), len(INT_OUTPUTS)
+        if self.fmi_version == 2:
+            self._bool_val = (ctypes.c_int * 1)()
+            self._support_val = (ctypes.c_int * 1)()
+            get_r, set_r = fn["fmi2GetReal"], fn["fmi2SetReal"]
+            get_i, get_b, set_b = fn["fmi2GetInteger"], fn["fmi2GetBoolean"], fn["fmi2SetBoolean"]
+            do = fn["fmi2DoStep"]
+            self._get = lambda: (get_r(c, self._out_vr, nout, self._out_val)
+                                 | get_i(c, self._int_vr, nint, self._int_val))
+            self._get_in = lambda: get_r(c, self._in_vr, nin, self._in_val)
+            self._get_b = lambda: get_b(c, self._bool_vr, 1, self._bool_val)
+            self._set = lambda: set_r(c, self._in_vr, nin, self._in_val)
+            self._set_b = lambda: set_b(c, self._support_vr, 1, self._support_val)
+            self._do = lambda t, h: do(c, t, h, 1)
+        else:
+            self._bool_val = (ctypes.c_bool * 1)()
+            self._support_val = (ctypes.c_bool * 1)()
+            get_r, set_r = fn["fmi3GetFloat64"], fn["fmi3SetFloat64"]
+            get_i, get_b, set_b = fn["fmi3GetInt32"], fn["fmi3GetBoolean"], fn["fmi3SetBoolean"]
+            do = fn["fmi3DoStep"]
+            ev, term, early = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
+            last = ctypes.c_double()
+            ref = ctypes.byref
+            self._get = lambda: (get_r(c, self._out_vr, nout, self._out_val, nout)
+                                 | get_i(c, self._int_vr, nint, self._int_val, nint))
+            self._get_in = lambda: get_r(c, self._in_vr, nin, self._in_val, nin)
+            self._get_b = lambda: get_b(c, self._bool_vr, 1, self._bool_val, 1)
+            self._set = lambda: set_r(c, self._in_vr, nin, self._in_val, nin)
+            self._set_b = lambda: set_b(c, self._support_vr, 1, self._support_val, 1)
+            self._do = lambda t, h: do(c, t, h, True, ref(ev), ref(term), ref(early), ref(last))
+
+    # -- the step loop ----------------------------------------------------------------
+    def read(self) -> None:
+        """Read the Real and Integer outputs into :attr:`out_c` and :attr:`enc_c`."""
+        if (status := self._get()) > 1:
+            self._fail("get outputs", status)
+
+    def _read_inputs(self) -> None:
+        """Load :attr:`in_c` with the FMU's current inputs (after initialization or a
+        restored state), so that :meth:`step` sets the values the FMU holds."""
+        if (status := self._get_in()) > 1:
+            self._fail("get inputs", status)
+
+    @property
+    def enc(self) -> tuple[int, int]:
+        """The encoder counts read by the last :meth:`step` (left, right)."""
+        return self._int_val[0], self._int_val[1]
+
+    @property
+    def fallen(self) -> bool:
+        """The FMU's ``fallen`` output, read now (one FMI call)."""
+        if (status := self._get_b()) > 1:
+            self._fail("get fallen", status)
+        return bool(self._bool_val[0])
+
+    def set_support(self, value: bool) -> None:
+        """Set the ``support`` input (the robot held upright) now (one FMI call)."""
+        self._support_val[0] = bool(value)
+        if (status := self._set_b()) > 1:
+            self._fail("set support", status)
+
+    def step(self, h: float | None = None) -> float:
+        """Apply :attr:`in_c`, advance one communication step of ``h`` seconds (default:
+        the instance's ``step``) from :attr:`t`, read the outputs; return the new time.
+
+        Raises
+        ------
+        FMUStatusError
+            A call returned an error status (the message quotes the FMU's log).
+        """
+        if h is None:
+            h = self.h
+        if (status := self._set()) > 1:
+            self._fail("set inputs", status)
+        if (status := self._do(self.t, h)) > 1:
+            self._fail(f"doStep at t = {self.t:.3f} s", status)
+        self.t += h
+        self.read()
+        return self.t
+
+    def message_texts(self, last: int) -> list[str]:
+        """The texts of the FMU's ``last`` log messages."""
+        return [text for _, text in self.messages[-last:]]
+
+    def _fail(self, what: str, status: int) -> None:
+        msg = "; ".join(self.message_texts(3)) or "no message"
+        raise FMUStatusError(f"plant FMU: {what} failed: {msg}", status)
+
+    def _checked(self, what: str, fn, *args: Any, **kwargs: Any) -> Any:
+        """Call one of fmpy's checked methods; an error status becomes FMUStatusError."""
+        try:
+            return fn(*args, **kwargs)
+        except FMICallException as exc:
+            self._fail(what, exc.status)
+
+    # -- by name ----------------------------------------------------------------------
+    _CONVERT = {"Real": float, "Float64": float, "Integer": int, "Int32": int,
+                "Boolean": bool}
+
+    def set(self, **values: Any) -> None:
+        """Set variables by name (Real, Integer or Boolean as the model description says).
+
+        An input of :data:`REAL_INPUTS` is also stored in :attr:`in_c`, which
+        :meth:`step` applies, once the FMU has accepted it.
+        """
+        for name, value in values.items():
+            kind = self.type[name]
+            value = self._CONVERT[kind](value)
+            self._checked(f"set {name}", self._setter[kind], [self.vr[name]], [value])
+            i = INPUT_INDEX.get(name)
+            if i is not None:
+                self.in_c[i] = value
+
+    def get(self, *names: str) -> list:
+        """Read variables by name, now."""
+        return [self._checked(f"get {name}", self._getter[self.type[name]],
+                              [self.vr[name]])[0] for name in names]
+
+    def get_dict(self, names: Iterable[str] | None = None) -> dict[str, Any]:
+        """Read variables (default: every output) as ``{name: value}``."""
+        names = list(self.output_names if names is None else names)
+        return dict(zip(names, self.get(*names), strict=True))
+
+    # -- FMU states -------------------------------------------------------------------
+    def get_state(self):
+        """Save the FMU state (for rollback)."""
+        get = self.fmu.getFMUstate if self.fmi_version == 2 else self.fmu.getFMUState
+        return self._checked("getFMUState", get)
+
+    def set_state(self, state, t: float) -> None:
+        """Restore a saved FMU state taken at time ``t`` (its inputs and outputs too)."""
+        put = self.fmu.setFMUstate if self.fmi_version == 2 else self.fmu.setFMUState
+        self._checked("setFMUState", put, state)
+        self.t = t
+        self._read_inputs()
+        self.read()
+
+    def free_state(self, state) -> None:
+        """Free a saved FMU state."""
+        free = self.fmu.freeFMUstate if self.fmi_version == 2 else self.fmu.freeFMUState
+        self._checked("freeFMUState", free, state)
+
+    def serialize(self, state) -> bytes:
+        """A saved FMU state as bytes."""
+        ser = (self.fmu.serializeFMUstate if self.fmi_version == 2
+               else self.fmu.serializeFMUState)
+        return self._checked("serializeFMUState", ser, state)
+
+    def deserialize(self, data: bytes):
+        """A saved FMU state from :meth:`serialize`'s bytes (restore it with :meth:`set_state`)."""
+        de = (self.fmu.deSerializeFMUstate if self.fmi_version == 2
+              else self.fmu.deserializeFMUState)
+        return self._checked("deserializeFMUState", de, data)
+
+    # -- end --------------------------------------------------------------------------
+    def close(self) -> None:
+        """Terminate and free the instance (errors on the way out are ignored)."""
+        try:
+            self.fmu.terminate()
+        except Exception:  # noqa: BLE001 - closing after an FMU error
+            pass
+        try:
+            self.fmu.freeInstance()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def __enter__(self) -> Plant:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
