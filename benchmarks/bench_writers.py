@@ -18,13 +18,17 @@ import argparse
 import platform
 import shutil
 import statistics
+import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from scorpio.pipeline.logs.writers import write_can, write_mcap, write_parquet
-from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
+
+# the synthetic run is a test helper (tests/synthetic.py), not part of the package
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from synthetic import synthetic_timeseries  # noqa: E402
 
 EVENTS = [
     {"kind": "release", "t": 0.5},

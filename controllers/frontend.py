@@ -78,11 +78,6 @@ class FrontEnd:
         self.yaw.update(m.gyro_z, m.heading)
 
 
-def clamp(x: float, lim: float) -> float:
-    """Clamp ``x`` to ``[-lim, lim]``."""
-    return lim if x > lim else (-lim if x < -lim else x)
-
-
 class SensorFedController(Controller):
     """Base of the project's controllers: parameters, period, current limit and the
     shared :class:`FrontEnd` (Kalman pitch, encoder speed, yaw) built the same way."""

@@ -11,11 +11,11 @@ import cantools
 import numpy as np
 import pandas as pd
 import pytest
+from synthetic import synthetic_timeseries
 
 from scorpio.fmu.variables import default_parameters
 from scorpio.pipeline.logs.readers import read_all
 from scorpio.pipeline.logs.writers import can_writer
-from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
 from scorpio.pipeline.logs.writers.can_writer import DEFAULT_DBC, FRAME_SLOT_S, write_can
 
 EPOCH = 1_767_225_600.0

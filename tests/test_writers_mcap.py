@@ -10,9 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 from mcap.reader import make_reader
+from synthetic import synthetic_timeseries
 
 from scorpio.pipeline.logs.writers import mcap_writer
-from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
 from scorpio.pipeline.logs.writers.mcap_writer import STREAMS, format_floats, write_mcap
 
 EPOCH = 1_700_000_000.25

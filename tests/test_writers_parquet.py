@@ -7,9 +7,9 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from synthetic import synthetic_timeseries
 
 from scorpio.pipeline.logs.writers import parquet_writer, write_parquet
-from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
 
 
 def test_roundtrip_exact_with_status(tmp_path: Path) -> None:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import io
 import os
 from abc import ABC, abstractmethod
-from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -447,11 +446,6 @@ class ChunkBuilder:
         return chunk
 
 
-def seconds_to_ns(ts: float) -> int:
-    """A float timestamp in seconds to int ns (rounded to the nearest ns)."""
-    return int(round(ts * 1e9))
-
-
 def read_all(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
              strict: bool = False) -> tuple[list[CanChunk | TableChunk], ReadReport]:
     """Read a whole log into a list of chunks (for tests and small files).
@@ -467,9 +461,3 @@ def read_all(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
     if strict:
         reader.raise_if_partial()
     return chunks, reader.report
-
-
-def count_reasons(counter: Counter, report: ReadReport) -> None:
-    """Add a Counter of drop reasons to a report."""
-    for reason, n in counter.items():
-        report.drop(reason, n)

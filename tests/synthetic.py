@@ -1,4 +1,5 @@
-"""A realistic synthetic run timeseries, for the writers' tests and benchmark."""
+"""A realistic synthetic run timeseries, for the writers' tests and benchmark (test-only:
+not shipped in the package; ``benchmarks/bench_writers.py`` imports it from here)."""
 
 from __future__ import annotations
 
