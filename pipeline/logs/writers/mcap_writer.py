@@ -365,6 +365,294 @@ def _meta_strings(meta: Mapping[str, Any]) -> dict[str, str]:
     return out
 
 
+# ------------------------------------------------------------------ schemas and channels
+
+
+@dataclass
+class _Layout:
+    """The file's schemas and channels and the byte layout of one step's records.
+
+    ``schemas`` / ``channels`` hold one entry per stream of :data:`STREAMS` (ids 1..7)
+    and the ``/events`` channel last (id :attr:`ev_sid`); ``fields`` the JSON fields of
+    each per-step stream; a step's records are laid out stream after stream,
+    ``row_w`` bytes in all, stream ``k`` starting at byte ``col_off[k]``.
+    """
+
+    schemas: list[Schema]
+    channels: list[Channel]
+    fields: list[list[_Field]]
+    int_widths: dict[str, int]
+    row_w: int
+    col_off: np.ndarray
+    ev_sid: int
+
+
+def _event_schema(sid: int) -> Schema:
+    props: dict[str, Any] = {"t": {"type": "number", "description": "onset, run time, s"},
+                             "kind": {"type": "string"}}
+    props.update({k: {"type": "number"} for k in _EVENT_NUMBERS})
+    return Schema(id=sid, name="scorpio.Event", encoding="jsonschema",
+                  data=json.dumps({"title": "scorpio.Event", "type": "object",
+                                   "description": "Scenario event (docs/interfaces.md)",
+                                   "properties": props}).encode())
+
+
+def _layout(ts: pd.DataFrame) -> _Layout:
+    """Schemas, channels and record layout of ``ts``'s streams (a column the run lacks is
+    left out; ``/controller`` takes every ``ctl_*`` column)."""
+    ctl = tuple(c for c in ts.columns if str(c).startswith("ctl_"))
+    schemas: list[Schema] = []
+    channels: list[Channel] = []
+    stream_fields: list[list[_Field]] = []
+    for sid, (topic, sname, desc, cols) in enumerate(STREAMS, start=1):
+        fields = _fields(ts, ctl if topic == "/controller" else cols)
+        schemas.append(Schema(id=sid, name=sname, encoding="jsonschema",
+                              data=_schema(sname, desc, fields)))
+        channels.append(Channel(id=sid, topic=topic, message_encoding="json", schema_id=sid,
+                                metadata={}))
+        stream_fields.append(fields)
+    ev_sid = len(STREAMS) + 1
+    schemas.append(_event_schema(ev_sid))
+    channels.append(Channel(id=ev_sid, topic="/events", message_encoding="json",
+                            schema_id=ev_sid, metadata={}))
+    int_widths = {f.column: int_width(ts[f.column].to_numpy())
+                  for fs in stream_fields for f in fs if f.kind == "integer"}
+    widths = [_MSG_HEADER.itemsize + 1 + sum(_seg_width(s) for s in
+                                             _segments(ts.iloc[:0], fs, int_widths))
+              for fs in stream_fields]  # prefix 31 + payload (a space + the segments)
+    col_off = np.concatenate([[0], np.cumsum(widths)[:-1]]).astype(np.int64)
+    return _Layout(schemas, channels, stream_fields, int_widths, sum(widths), col_off, ev_sid)
+
+
+# ------------------------------------------------------------------ per-step messages
+
+
+def _step_records(ts: pd.DataFrame, lay: _Layout, log_ns: np.ndarray, a: int, b: int
+                  ) -> np.ndarray:
+    """Records of rows a..b as a column-major (row words, b - a) uint32 matrix: column k
+    holds every per-step channel's record of step a + k, so its transpose in C order is
+    the time-ordered message stream."""
+    words = np.empty((lay.row_w // 4, b - a), "<u4")
+    blk = ts.iloc[a:b]
+    for k, fields in enumerate(lay.fields):
+        _fill_records(words, int(lay.col_off[k]) // 4, k + 1, log_ns[a:b],
+                      _segments(blk, fields, lay.int_widths), seq0=a)
+    return words
+
+
+# ------------------------------------------------------------------ events
+
+
+@dataclass
+class _Events:
+    """The ``/events`` messages in time order: their Message records, log times (ns), and
+    the row after which each is inserted into the per-step stream."""
+
+    records: list[bytes]
+    times: list[int]
+    rows: np.ndarray
+
+
+def _events(events: Sequence[Mapping[str, Any]], t: np.ndarray, epoch_ns: int,
+            ev_sid: int) -> _Events:
+    ev_list = sorted(events, key=lambda e: float(e.get("t", 0.0)))
+    times = [int(epoch_ns + round(float(e.get("t", 0.0)) * 1e9)) for e in ev_list]
+    rows = np.searchsorted(t, [float(e.get("t", 0.0)) for e in ev_list], side="right")
+    records = []
+    for seq, (e, lt) in enumerate(zip(ev_list, times, strict=True)):
+        data = _event_json(e)
+        records.append(struct.pack("<BQHIQQ", Opcode.MESSAGE, 22 + len(data), ev_sid, seq,
+                                   lt, lt) + data)
+    return _Events(records, times, rows)
+
+
+def _chunk_events(ev: _Events, a: int, b: int, first: bool, last: bool) -> list[int]:
+    """Indices of the events written in the chunk of rows a..b.
+
+    An event goes into the chunk of the row it follows. The first chunk also takes the
+    events at or before its first row, and the last chunk every event after the run's
+    last row: a run that ended early (a fall, an error, Ctrl-C) keeps the events it did
+    not reach, and a run with no rows at all is one chunk of events only.
+    """
+    return [j for j, r in enumerate(ev.rows)
+            if (a < r <= b) or (first and r <= a) or (last and r > b)]
+
+
+def _interleave(rows: np.ndarray, a: int, b: int, sel: Sequence[int], ev: _Events,
+                row_w: int) -> tuple[bytes, np.ndarray, list[int]]:
+    """The chunk's data: the step records of rows a..b with the selected events inserted
+    after their rows. Returns (data, bytes of events before each row, each event's
+    offset in the data)."""
+    pieces: list[bytes] = []
+    shift = np.zeros(b - a, np.int64)  # bytes of events before each row
+    offsets: list[int] = []
+    pos, done = a, 0
+    for j in sel:
+        r = int(min(max(ev.rows[j], a), b))
+        pieces.append(rows[pos - a : r - a])
+        done += (r - pos) * row_w
+        shift[r - a:] += len(ev.records[j])
+        offsets.append(done)
+        pieces.append(ev.records[j])
+        done += len(ev.records[j])
+        pos = r
+    pieces.append(rows[pos - a : b - a])
+    data = b"".join(pieces) if sel else rows.reshape(-1)
+    return data, shift, offsets
+
+
+# ------------------------------------------------------------------ chunks
+
+
+def _write_chunk(f: Any, rb: RecordBuilder, data: Any, compression: str,
+                 compress: Callable[[Any], bytes], times: list[int]) -> tuple[Chunk, int, int]:
+    """Write one Chunk record of ``data``; returns (chunk, its offset, its record length)."""
+    compressed = compress(data)
+    chunk = Chunk(compression=compression, data=compressed,
+                  message_start_time=min(times), message_end_time=max(times),
+                  uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
+    start = f.tell()
+    chunk.write(rb)
+    rec = rb.end()
+    f.write(rec)
+    return chunk, start, len(rec)
+
+
+def _write_message_indexes(f: Any, lay: _Layout, log_ns: np.ndarray, base: np.ndarray,
+                           ev_times: list[int], ev_offsets: list[int], stats: Statistics
+                           ) -> tuple[dict[int, int], int]:
+    """Write the Message Index records after a chunk: per-step channels, then ``/events``
+    if the chunk holds any; counts the messages in ``stats``. Returns (offset of each
+    channel's index, total length)."""
+    mi_start = f.tell()
+    offsets: dict[int, int] = {}
+    parts = []
+    pos = mi_start
+    n = len(base)
+    for k, ch in enumerate(lay.channels[:-1]):
+        rec = _message_index(ch.id, log_ns, base + lay.col_off[k])
+        offsets[ch.id] = pos
+        parts.append(rec)
+        pos += len(rec)
+        stats.channel_message_counts[ch.id] = stats.channel_message_counts.get(ch.id, 0) + n
+    if ev_times:
+        rec = _message_index(lay.ev_sid, np.array(ev_times, np.uint64),
+                             np.array(ev_offsets, np.int64))
+        offsets[lay.ev_sid] = pos
+        parts.append(rec)
+        pos += len(rec)
+        stats.channel_message_counts[lay.ev_sid] = (
+            stats.channel_message_counts.get(lay.ev_sid, 0) + len(ev_times))
+    f.write(b"".join(parts))
+    return offsets, pos - mi_start
+
+
+def _write_data(f: Any, rb: RecordBuilder, ts: pd.DataFrame, lay: _Layout, ev: _Events,
+                log_ns: np.ndarray, compression: str, compress: Callable[[Any], bytes],
+                chunk_size: int, stats: Statistics) -> list[ChunkIndex]:
+    """Write the chunks of the data section (with their message indexes); returns their
+    Chunk Index records and fills ``stats``."""
+    n, row_w = len(ts), lay.row_w
+    rows_per_chunk = max(1, chunk_size // max(row_w, 1))
+    # rows are laid out in blocks of whole chunks (~16k rows), bounding memory
+    block_rows = rows_per_chunk * max(1, BLOCK_ROWS // rows_per_chunk)
+    bounds = list(range(0, n, rows_per_chunk)) + [n]
+    if n == 0:
+        bounds = [0, 0]
+    blk_a, blk_b, words = 0, 0, np.zeros((row_w // 4, 0), "<u4")
+    chunk_indexes: list[ChunkIndex] = []
+    for ci in range(len(bounds) - 1):
+        a, b = bounds[ci], bounds[ci + 1]
+        if b > blk_b:
+            blk_a, blk_b = a, min(n, a + block_rows)
+            words = _step_records(ts, lay, log_ns, blk_a, blk_b)
+        rows = np.ascontiguousarray(words[:, a - blk_a : b - blk_a].T).view(
+            np.uint8).reshape(b - a, row_w)
+        sel = _chunk_events(ev, a, b, first=ci == 0, last=ci == len(bounds) - 2)
+        data, shift, ev_offsets = _interleave(rows, a, b, sel, ev, row_w)
+        if len(data) == 0:
+            continue
+        times = [int(x) for x in log_ns[a:b][[0, -1]]] if b > a else []
+        times += [ev.times[j] for j in sel]
+        chunk, start, length = _write_chunk(f, rb, data, compression, compress, times)
+        base = (np.arange(b - a, dtype=np.int64) * row_w) + shift
+        mi_offsets, mi_length = _write_message_indexes(
+            f, lay, log_ns[a:b], base, [ev.times[j] for j in sel], ev_offsets, stats)
+        chunk_indexes.append(ChunkIndex(
+            message_start_time=chunk.message_start_time,
+            message_end_time=chunk.message_end_time, chunk_start_offset=start,
+            chunk_length=length, message_index_offsets=mi_offsets,
+            message_index_length=mi_length, compression=compression,
+            compressed_size=len(chunk.data), uncompressed_size=len(data)))
+        if stats.message_count == 0:
+            stats.message_start_time = chunk.message_start_time
+        stats.message_start_time = min(stats.message_start_time, chunk.message_start_time)
+        stats.message_end_time = max(stats.message_end_time, chunk.message_end_time)
+        stats.message_count += (b - a) * len(lay.fields) + len(sel)
+        stats.chunk_count += 1
+    return chunk_indexes
+
+
+# ------------------------------------------------------------------ header, metadata, summary
+
+
+def _write_head(f: Any, rb: RecordBuilder, lay: _Layout, meta: Mapping[str, Any]
+                ) -> MetadataIndex:
+    """Magic, Header, the schemas and channels, and the ``scorpio.run`` metadata record
+    (values that are not strings JSON-encoded); returns the metadata's index record."""
+    f.write(MCAP0_MAGIC)
+    Header(profile="", library="scorpio-anc mcap_writer").write(rb)
+    for s in lay.schemas:
+        s.write(rb)
+    for c in lay.channels:
+        c.write(rb)
+    f.write(rb.end())
+    offset = f.tell()
+    Metadata(name="scorpio.run", metadata=_meta_strings(meta)).write(rb)
+    rec = rb.end()
+    f.write(rec)
+    return MetadataIndex(offset=offset, length=len(rec), name="scorpio.run")
+
+
+def _write_summary(f: Any, rb: RecordBuilder, lay: _Layout, stats: Statistics,
+                   chunk_indexes: Sequence[ChunkIndex], meta_index: MetadataIndex) -> None:
+    """Data End, the summary section (schemas, channels, statistics, chunk and metadata
+    indexes), its offsets, the Footer (with the summary CRC) and the closing magic."""
+    DataEnd(data_section_crc=0).write(rb)
+    f.write(rb.end())
+    summary_start = f.tell()
+    sb = RecordBuilder()
+    offsets: list[SummaryOffset] = []
+
+    def group(opcode: Opcode, records: Sequence[Any]) -> None:
+        start = sb.count
+        for r in records:
+            r.write(sb)
+        offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                     group_length=sb.count - start))
+
+    group(Opcode.SCHEMA, lay.schemas)
+    group(Opcode.CHANNEL, lay.channels)
+    group(Opcode.STATISTICS, [stats])
+    group(Opcode.CHUNK_INDEX, chunk_indexes)
+    group(Opcode.METADATA_INDEX, [meta_index])
+    summary_offset_start = summary_start + sb.count
+    for o in offsets:
+        o.write(sb)
+    summary = sb.end()
+    crc = zlib.crc32(summary)
+    crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start,
+                                 summary_offset_start), crc)
+    f.write(summary)
+    Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+           summary_crc=crc).write(rb)
+    f.write(rb.end())
+    f.write(MCAP0_MAGIC)
+
+
+# ------------------------------------------------------------------ the writer
+
+
 def write_mcap(
     path: Path,
     ts: pd.DataFrame,
@@ -375,6 +663,11 @@ def write_mcap(
     chunk_size: int = CHUNK_SIZE,
 ) -> int:
     """Write the run's ``log.mcap``.
+
+    The file is laid out as: magic, header, schemas and channels, the run metadata
+    (:func:`_write_head`); the data section, chunk by chunk, each the per-step messages
+    of its rows with the events inserted in time order and followed by its message
+    indexes (:func:`_write_data`); the summary and footer (:func:`_write_summary`).
 
     Parameters
     ----------
@@ -405,188 +698,16 @@ def write_mcap(
     n = len(ts)
     t = ts["t"].to_numpy(np.float64) if "t" in ts.columns else np.arange(n) * 0.005
     log_ns = (np.int64(epoch_ns) + np.rint(t * 1e9).astype(np.int64)).astype(np.uint64)
-
-    ctl = tuple(c for c in ts.columns if str(c).startswith("ctl_"))
-    schemas: list[Schema] = []
-    channels: list[Channel] = []
-    stream_fields: list[list[_Field]] = []
-    for sid, (topic, sname, desc, cols) in enumerate(STREAMS, start=1):
-        fields = _fields(ts, ctl if topic == "/controller" else cols)
-        schemas.append(Schema(id=sid, name=sname, encoding="jsonschema",
-                              data=_schema(sname, desc, fields)))
-        channels.append(Channel(id=sid, topic=topic, message_encoding="json", schema_id=sid,
-                                metadata={}))
-        stream_fields.append(fields)
-    ev_sid = len(STREAMS) + 1
-    ev_props: dict[str, Any] = {"t": {"type": "number", "description": "onset, run time, s"},
-                                "kind": {"type": "string"}}
-    ev_props.update({k: {"type": "number"} for k in _EVENT_NUMBERS})
-    schemas.append(Schema(id=ev_sid, name="scorpio.Event", encoding="jsonschema",
-                          data=json.dumps({"title": "scorpio.Event", "type": "object",
-                                           "description": "Scenario event (docs/interfaces.md)",
-                                           "properties": ev_props}).encode()))
-    channels.append(Channel(id=ev_sid, topic="/events", message_encoding="json",
-                            schema_id=ev_sid, metadata={}))
-    int_widths = {f.column: int_width(ts[f.column].to_numpy())
-                  for fs in stream_fields for f in fs if f.kind == "integer"}
-    n_streams = len(stream_fields)
-
-    def build(a: int, b: int) -> np.ndarray:
-        """Records of rows a..b as a column-major (row words, b - a) uint32 matrix:
-        column k holds every per-step channel's record of step a + k, so its
-        transpose in C order is the time-ordered message stream."""
-        words = np.empty((row_w // 4, b - a), "<u4")
-        blk = ts.iloc[a:b]
-        for k, fields in enumerate(stream_fields):
-            _fill_records(words, int(col_off[k]) // 4, k + 1, log_ns[a:b],
-                          _segments(blk, fields, int_widths), seq0=a)
-        return words
-
-    widths = [_MSG_HEADER.itemsize + 1 + sum(_seg_width(s) for s in
-                                             _segments(ts.iloc[:0], fs, int_widths))
-              for fs in stream_fields]  # prefix 31 + payload (a space + the segments)
-    row_w = sum(widths)
-    col_off = np.concatenate([[0], np.cumsum(widths)[:-1]]).astype(np.int64)
-
-    # events: (row after which the event is inserted, record bytes, log time)
-    ev_list = sorted(events, key=lambda e: float(e.get("t", 0.0)))
-    ev_times = [int(epoch_ns + round(float(e.get("t", 0.0)) * 1e9)) for e in ev_list]
-    ev_rows = np.searchsorted(t, [float(e.get("t", 0.0)) for e in ev_list], side="right")
-    ev_recs = []
-    for seq, (e, lt) in enumerate(zip(ev_list, ev_times, strict=True)):
-        data = _event_json(e)
-        ev_recs.append(struct.pack("<BQHIQQ", Opcode.MESSAGE, 22 + len(data), ev_sid, seq,
-                                   lt, lt) + data)
-
+    lay = _layout(ts)
+    ev = _events(events, t, epoch_ns, lay.ev_sid)
     rb = RecordBuilder()
-    stats = Statistics(attachment_count=0, channel_count=len(channels),
+    stats = Statistics(attachment_count=0, channel_count=len(lay.channels),
                        channel_message_counts={}, chunk_count=0, message_count=0,
                        message_end_time=0, message_start_time=0, metadata_count=1,
-                       schema_count=len(schemas))
-    chunk_indexes: list[ChunkIndex] = []
+                       schema_count=len(lay.schemas))
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        f.write(MCAP0_MAGIC)
-        Header(profile="", library="scorpio-anc mcap_writer").write(rb)
-        for s in schemas:
-            s.write(rb)
-        for c in channels:
-            c.write(rb)
-        f.write(rb.end())
-        meta_offset = f.tell()
-        Metadata(name="scorpio.run", metadata=_meta_strings(meta)).write(rb)
-        meta_rec = rb.end()
-        f.write(meta_rec)
-
-        rows_per_chunk = max(1, chunk_size // max(row_w, 1))
-        # rows are laid out in blocks of whole chunks (~16k rows), bounding memory
-        block_rows = rows_per_chunk * max(1, BLOCK_ROWS // rows_per_chunk)
-        bounds = list(range(0, n, rows_per_chunk)) + [n]
-        if n == 0:
-            bounds = [0, 0]
-        blk_a, blk_b, words = 0, 0, np.zeros((row_w // 4, 0), "<u4")
-        for ci in range(len(bounds) - 1):
-            a, b = bounds[ci], bounds[ci + 1]
-            last = ci == len(bounds) - 2
-            if b > blk_b:
-                blk_a, blk_b = a, min(n, a + block_rows)
-                words = build(blk_a, blk_b)
-            rows = np.ascontiguousarray(words[:, a - blk_a : b - blk_a].T).view(
-                np.uint8).reshape(b - a, row_w)
-            sel = [j for j, r in enumerate(ev_rows)
-                   if (a < r <= b) or (ci == 0 and r <= a) or (last and r > b)]
-            pieces: list[bytes] = []
-            shift = np.zeros(b - a, np.int64)  # bytes of events before each row
-            ev_offsets: list[int] = []
-            pos, done = a, 0
-            for j in sel:
-                r = int(min(max(ev_rows[j], a), b))
-                pieces.append(rows[pos - a : r - a])
-                done += (r - pos) * row_w
-                shift[r - a:] += len(ev_recs[j])
-                ev_offsets.append(done)
-                pieces.append(ev_recs[j])
-                done += len(ev_recs[j])
-                pos = r
-            pieces.append(rows[pos - a : b - a])
-            chunk_data = b"".join(pieces) if sel else rows.reshape(-1)
-            if len(chunk_data) == 0:
-                continue
-            times_ch = [int(x) for x in log_ns[a:b][[0, -1]]] if b > a else []
-            times_ch += [ev_times[j] for j in sel]
-            compressed = compress(chunk_data)
-            chunk = Chunk(compression=compression, data=compressed,
-                          message_start_time=min(times_ch), message_end_time=max(times_ch),
-                          uncompressed_crc=zlib.crc32(chunk_data),
-                          uncompressed_size=len(chunk_data))
-            chunk_start = f.tell()
-            chunk.write(rb)
-            chunk_rec = rb.end()
-            f.write(chunk_rec)
-            mi_start = f.tell()
-            mi_offsets: dict[int, int] = {}
-            base = (np.arange(b - a, dtype=np.int64) * row_w) + shift
-            mi_parts = []
-            mi_pos = mi_start
-            for k, ch in enumerate(channels[:-1]):
-                rec = _message_index(ch.id, log_ns[a:b], base + col_off[k])
-                mi_offsets[ch.id] = mi_pos
-                mi_parts.append(rec)
-                mi_pos += len(rec)
-                stats.channel_message_counts[ch.id] = (
-                    stats.channel_message_counts.get(ch.id, 0) + (b - a))
-            if sel:
-                rec = _message_index(ev_sid, np.array([ev_times[j] for j in sel], np.uint64),
-                                     np.array(ev_offsets, np.int64))
-                mi_offsets[ev_sid] = mi_pos
-                mi_parts.append(rec)
-                mi_pos += len(rec)
-                stats.channel_message_counts[ev_sid] = (
-                    stats.channel_message_counts.get(ev_sid, 0) + len(sel))
-            f.write(b"".join(mi_parts))
-            chunk_indexes.append(ChunkIndex(
-                message_start_time=chunk.message_start_time,
-                message_end_time=chunk.message_end_time, chunk_start_offset=chunk_start,
-                chunk_length=len(chunk_rec), message_index_offsets=mi_offsets,
-                message_index_length=mi_pos - mi_start, compression=compression,
-                compressed_size=len(compressed), uncompressed_size=len(chunk_data)))
-            cnt = (b - a) * n_streams + len(sel)
-            if stats.message_count == 0:
-                stats.message_start_time = chunk.message_start_time
-            stats.message_start_time = min(stats.message_start_time, chunk.message_start_time)
-            stats.message_end_time = max(stats.message_end_time, chunk.message_end_time)
-            stats.message_count += cnt
-            stats.chunk_count += 1
-
-        DataEnd(data_section_crc=0).write(rb)
-        f.write(rb.end())
-
-        summary_start = f.tell()
-        sb = RecordBuilder()
-        offsets: list[SummaryOffset] = []
-
-        def group(opcode: Opcode, records: Sequence[Any]) -> None:
-            start = sb.count
-            for r in records:
-                r.write(sb)
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
-                                         group_length=sb.count - start))
-
-        group(Opcode.SCHEMA, schemas)
-        group(Opcode.CHANNEL, channels)
-        group(Opcode.STATISTICS, [stats])
-        group(Opcode.CHUNK_INDEX, chunk_indexes)
-        group(Opcode.METADATA_INDEX, [MetadataIndex(offset=meta_offset, length=len(meta_rec),
-                                                    name="scorpio.run")])
-        summary_offset_start = summary_start + sb.count
-        for o in offsets:
-            o.write(sb)
-        summary = sb.end()
-        crc = zlib.crc32(summary)
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start,
-                                     summary_offset_start), crc)
-        f.write(summary)
-        Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-               summary_crc=crc).write(rb)
-        f.write(rb.end())
-        f.write(MCAP0_MAGIC)
+        meta_index = _write_head(f, rb, lay, meta)
+        chunk_indexes = _write_data(f, rb, ts, lay, ev, log_ns, compression, compress,
+                                    chunk_size, stats)
+        _write_summary(f, rb, lay, stats, chunk_indexes, meta_index)
     return int(stats.message_count)
