@@ -243,10 +243,14 @@ class Plant:
             {"Float64": f.getFloat64, "Int32": f.getInt32}
         self._getter["Boolean"] = f.getBoolean
         self._bind()
-        if initialize:
-            self.initialize(start_values)
-        elif start_values:
-            self.set(**start_values)
+        try:
+            if initialize:
+                self.initialize(start_values)
+            elif start_values:
+                self.set(**start_values)
+        except BaseException:
+            self.close()
+            raise
 
     # -- set-up ---------------------------------------------------------------------
     def initialize(self, values: Mapping[str, Any] | None = None) -> None:

@@ -79,8 +79,9 @@ def _fmu_file(fmu: str | bytes, sha: str) -> str:
     """The FMU as a local file: a path as given, or bytes written once to this worker's cache."""
     if isinstance(fmu, str):
         return fmu
-    cache = Path(os.environ.get("SCORPIO_CACHE", Path.home() / ".cache" / "scorpio"))
-    path = cache / "fmu-by-hash" / f"{sha}.fmu"
+    from scorpio.fmu.build import cache_dir
+
+    path = cache_dir().parent / "fmu-by-hash" / f"{sha}.fmu"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}")
