@@ -349,7 +349,7 @@ def write_claims_md(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: d
 def write_claims_json(claims: Sequence[dict], out: Path) -> Path:
     """Write ``claims.json``: the list of claim objects (``id``, ``claim``, ``metric``,
     ``anc``, ``pid``, ``holds``, ``verdict``, ``tests``)."""
-    from scorpio.pipeline.sim.rundir import to_jsonable
+    from scorpio.pipeline.output import to_jsonable
 
     return _write_text(out / "claims.json",
                        json.dumps(to_jsonable(list(claims)), indent=2, allow_nan=False) + "\n")

@@ -47,7 +47,7 @@ import pandas as pd
 from scorpio.config import Field, load_toml, validate
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
-from scorpio.pipeline.sim.rundir import to_jsonable
+from scorpio.pipeline.output import to_jsonable
 
 FORMAT, VERSION = "scorpio-baseline", 1
 TOLERANCES = data_path("baselines", "tolerances.toml")

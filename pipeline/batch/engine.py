@@ -38,7 +38,8 @@ import pandas as pd
 
 from scorpio.errors import ConfigError, RunFailed
 from scorpio.pipeline.batch.spec import BatchSpec, RunSpec, code_version, run_id
-from scorpio.pipeline.sim.rundir import disk_error, replace_dir, to_jsonable, write_json
+from scorpio.pipeline.output import replace_dir, to_jsonable
+from scorpio.pipeline.sim.rundir import disk_error, write_json
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
 #: local executor's forkserver, this process before a Dask LocalCluster forks): in

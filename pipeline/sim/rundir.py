@@ -9,7 +9,6 @@ everything is in it. A failed or interrupted run is written the same way, with i
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import subprocess
@@ -20,28 +19,11 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline import metrics as M
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays and non-finite floats for ``json.dump`` (NaN → null)."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
+from scorpio.pipeline.output import recover_dir, replace_dir, write_json_atomic
 
 
 def disk_error(path: Path, exc: OSError):
@@ -52,7 +34,7 @@ def disk_error(path: Path, exc: OSError):
 
 
 def write_json(path: Path, obj: Any, *, durable: bool = True) -> None:
-    """Write JSON atomically (temporary file in the same directory, then rename).
+    """Write JSON atomically (:func:`scorpio.pipeline.output.write_json_atomic`).
 
     With ``durable`` the file is flushed to disk (``fsync``) before the rename, so it
     survives a power cut. The files inside a run directory are written without it: the
@@ -63,17 +45,9 @@ def write_json(path: Path, obj: Any, *, durable: bool = True) -> None:
 
     A failed write (disk full, ...) leaves no temporary file and raises RunFailed.
     """
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    text = json.dumps(to_jsonable(obj), indent=2, sort_keys=False) + "\n"
     try:
-        with tmp.open("w") as fh:
-            fh.write(text)
-            if durable:
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        write_json_atomic(path, obj, durable=durable)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise disk_error(path, exc) from None
 
 
@@ -105,16 +79,6 @@ def git_revision() -> str | None:
         return None
 
 
-def replace_dir(tmp: Path, out: Path) -> None:
-    """Move the finished directory ``tmp`` to ``out``, replacing any directory there
-    (a rename cannot replace a non-empty directory: the old one is moved aside first)."""
-    if out.exists():
-        trash = out.parent / f".{out.name}.old-{os.getpid()}"
-        os.replace(out, trash)
-        shutil.rmtree(trash, ignore_errors=True)
-    os.replace(tmp, out)
-
-
 def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> Path:
     """Write a :class:`~scorpio.pipeline.sim.runner.RunResult` as the run directory ``out``.
 
@@ -136,6 +100,7 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
+        recover_dir(out)  # a run left aside by a kill during a previous replacement
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir()

@@ -28,7 +28,7 @@ from scorpio.data import SCORPIO_DBC
 from scorpio.errors import ConfigError
 from scorpio.pipeline.logs.readers.base import EARLY_END_EVENT
 from scorpio.pipeline.logs.writers import DEFAULT_START_EPOCH
-from scorpio.pipeline.logs.writers._atomic import atomic_path
+from scorpio.pipeline.output import atomic_path
 
 LOG = logging.getLogger(__name__)
 

@@ -49,7 +49,7 @@ from mcap.records import (
 from mcap.writer import MCAP0_MAGIC
 
 from scorpio.pipeline.logs.writers import DEFAULT_START_EPOCH
-from scorpio.pipeline.logs.writers._atomic import atomic_path
+from scorpio.pipeline.output import atomic_path
 
 #: Significant digits of every JSON float (relative error <= 1e-14, see format_floats).
 FLOAT_DIGITS = 15

@@ -8,7 +8,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from scorpio.pipeline.logs.writers._atomic import atomic_path
+from scorpio.pipeline.output import atomic_path
 
 
 def write_parquet(path: Path, ts: pd.DataFrame, meta: dict[str, str] | None = None) -> int:
