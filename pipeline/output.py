@@ -8,6 +8,8 @@ One module so that every command (``simulate``, ``reanalyze``, ``compare``, ``pa
   final name (``.NAME.partial-PID.SUFFIX``) and renamed when complete, so a reader never
   sees half a file under the final name; on any error the temporary file is removed and a
   previous file of that name is left as it was.
+* :func:`atomic_dir` — a directory written under a hidden temporary name and put in
+  place by :func:`replace_dir` when complete.
 * :func:`replace_dir` — a finished directory takes the place of an existing one so that a
   kill at any moment leaves either the old or the new directory under the name (see its
   docstring for how), and :func:`recover_dir` restores a directory left aside by a kill.
@@ -251,6 +253,30 @@ def replace_dir(tmp: Path, out: Path) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def atomic_dir(out: Path, kind: str = "partial") -> Iterator[Path]:
+    """Yield a new empty hidden directory beside ``out`` (``.NAME.KIND-PID``); when the
+    block ends without an exception it takes ``out``'s place (:func:`replace_dir`),
+    otherwise it is removed and ``out`` is left as it was.
+
+    ``out``'s parent is created. ``OSError`` (permission, disk full) is raised as is,
+    after the temporary directory is removed: callers turn it into their one-line error.
+    """
+    out = Path(out)
+    tmp = out.parent / f".{out.name}.{kind}-{os.getpid()}"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    recover_dir(out)  # a directory left aside by a kill during a previous replacement
+    if os.path.lexists(tmp):
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        yield tmp
+        replace_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 # --------------------------------------------------------------------------------------
 # Tables
 # --------------------------------------------------------------------------------------
@@ -260,17 +286,28 @@ def _md_cell(s: Any) -> str:
     return str(s).replace("|", "\\|").replace("\n", " ")
 
 
-def markdown_table(rows: Sequence[Sequence[Any]], *, compact_rule: bool = False) -> str:
+def markdown_table(rows: Sequence[Sequence[Any]], *, align: str | None = None,
+                   compact_rule: bool = False) -> str:
     """Rows as a Markdown table: the first row is the header; cells are ``str()``-ed,
     ``|`` escaped and line breaks made spaces. No trailing newline.
 
-    ``compact_rule`` writes the header rule as ``|---|---|`` instead of ``| --- | --- |``
-    (the same table to a Markdown reader; kept so that files whose bytes are compared
-    across versions, such as ``scorpio check --markdown``, do not change).
+    Parameters
+    ----------
+    rows : sequence of sequences
+        Header, then the body rows.
+    align : str, optional
+        One letter per column, ``l`` (default) or ``r`` (right-aligned: ``---:``).
+    compact_rule : bool
+        Write the header rule as ``|---|---|`` instead of ``| --- | --- |`` (the same
+        table to a Markdown reader; kept so that files whose bytes are compared across
+        versions, such as ``scorpio check --markdown``, do not change).
     """
     head, *body = rows
-    rule = ("|" + "---|" * len(head) if compact_rule
-            else "| " + " | ".join("---" for _ in head) + " |")
+    marks = ["---:" if a == "r" else "---" for a in (align or "l" * len(head))]
+    if len(marks) != len(head):
+        raise ValueError(f"align {align!r}: one letter per column ({len(head)})")
+    rule = ("|" + "".join(f"{m}|" for m in marks) if compact_rule
+            else "| " + " | ".join(marks) + " |")
     lines = ["| " + " | ".join(_md_cell(c) for c in head) + " |", rule]
     lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in body]
     return "\n".join(lines)
@@ -292,6 +329,6 @@ def html_table(rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join(out)
 
 
-__all__ = ["atomic_path", "html_table", "markdown_table", "recover_dir", "replace_dir",
-           "temporary_name", "to_jsonable", "write_bytes_atomic", "write_json_atomic",
-           "write_text_atomic"]
+__all__ = ["atomic_dir", "atomic_path", "html_table", "markdown_table", "recover_dir",
+           "replace_dir", "temporary_name", "to_jsonable", "write_bytes_atomic",
+           "write_json_atomic", "write_text_atomic"]

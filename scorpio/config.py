@@ -13,7 +13,7 @@ from __future__ import annotations
 import copy
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -165,9 +165,17 @@ def validate(data: Mapping, schema: Mapping, source: str, prefix: str = "") -> d
 
 
 def parse_assignment(text: str, source: str = "--set") -> tuple[str, Any]:
-    """Parse ``key=value`` from the command line; the value is read as a TOML value.
+    """Parse one ``KEY=VALUE`` from the command line: the one ``--set`` rule of every command.
 
-    ``"k=0.5"`` gives ``("k", 0.5)``; ``"name=abc"`` (not valid TOML) gives a string.
+    The text is split at the first ``=``; the key is stripped and must not be empty; the
+    value (stripped) is read as a TOML value — ``0.5``, ``1e-5``, ``3`` (an integer),
+    ``true`` / ``false`` (lower case), ``"text"``, ``[1, 2]``, ``{uniform = [0, 1]}`` — and
+    a value that is not valid TOML is taken as a plain string (``name=abc``). Whether the
+    value fits the key (its type and range) is checked by the command against the same
+    schema as its files, so ``--set k=V`` and ``k = V`` in a file mean the same.
+    See ``docs/cli.md``.
+
+    ``"k=0.5"`` gives ``("k", 0.5)``; ``"name=abc"`` gives ``("name", "abc")``.
     """
     if "=" not in text:
         raise ConfigError(f"{source}: expected KEY=VALUE, got {text!r}")
@@ -180,6 +188,18 @@ def parse_assignment(text: str, source: str = "--set") -> tuple[str, Any]:
     except tomllib.TOMLDecodeError:
         value = raw.strip()
     return key, value
+
+
+def parse_assignments(items: Sequence[str] | Mapping[str, Any] | None,
+                      source: str = "--set") -> dict[str, Any]:
+    """Several ``--set KEY=VALUE`` (:func:`parse_assignment`) as ``{key: value}``; a later
+    assignment of the same key wins. A mapping (from Python callers) is returned as a
+    copy, its values as given."""
+    if not items:
+        return {}
+    if isinstance(items, Mapping):
+        return dict(items)
+    return dict(parse_assignment(it, source) for it in items)
 
 
 def check_random(spec: Any, where: str, number_allowed: bool = False) -> tuple[str, float, float]:

@@ -82,13 +82,13 @@ def test_truncated_log_exit_3(tmp_path: Path, run_dir: Path) -> None:
 def test_ctrl_c_exit_130_nothing_written(tmp_path: Path, run_dir: Path,
                                          monkeypatch: pytest.MonkeyPatch,
                                          capsys: pytest.CaptureFixture) -> None:
-    import scorpio.pipeline.reanalysis as ra
+    import scorpio.pipeline.reanalysis.outputs as ra_outputs
     from scorpio.pipeline.cli.app import main
 
     def interrupt(*a: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(ra, "_figures", interrupt)   # Ctrl-C while writing the outputs
+    monkeypatch.setattr(ra_outputs, "_figures", interrupt)   # Ctrl-C while writing the outputs
     with pytest.raises(SystemExit) as exc:
         main(["reanalyze", str(run_dir), "--out", str(tmp_path / "o")])
     assert exc.value.code == 130

@@ -159,14 +159,14 @@ def test_pitch_only_cog_tracks_mean_pitch() -> None:
 
 def test_write_outputs_atomic_on_interrupt(tmp_path: Path, cog_run: Path,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
-    import scorpio.pipeline.reanalysis as ra
+    import scorpio.pipeline.reanalysis.outputs as ra_outputs
 
     r = reanalyze(cog_run, controller=False)
 
     def boom(*a: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(ra, "_figures", boom)
+    monkeypatch.setattr(ra_outputs, "_figures", boom)
     with pytest.raises(KeyboardInterrupt):
         write_outputs(r, tmp_path / "out")
     assert list(tmp_path.iterdir()) == []

@@ -25,7 +25,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -38,7 +37,7 @@ import pandas as pd
 
 from scorpio.errors import ConfigError, RunFailed
 from scorpio.pipeline.batch.spec import BatchSpec, RunSpec, code_version, run_id
-from scorpio.pipeline.output import replace_dir, to_jsonable
+from scorpio.pipeline.output import atomic_dir, to_jsonable
 from scorpio.pipeline.sim.rundir import disk_error, write_json
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
@@ -156,16 +155,12 @@ def _write_failed(run_dir: Path, task: Task, error: str) -> None:
     its run.json flags it failed with the error. Written under a temporary name and
     renamed, like every run directory; if even that cannot be written (a full disk),
     nothing is left under the run's name and the batch's table records the failure."""
-    tmp = run_dir.parent / f".{run_dir.name}.failed-{os.getpid()}"
     try:
-        run_dir.parent.mkdir(parents=True, exist_ok=True)
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        write_json(tmp / "run.json", {"status": "failed", "error": error,
-                                      "batch": _batch_stamp(task)}, durable=False)
-        replace_dir(tmp, run_dir)
+        with atomic_dir(run_dir, kind="failed") as tmp:
+            write_json(tmp / "run.json", {"status": "failed", "error": error,
+                                          "batch": _batch_stamp(task)}, durable=False)
     except (OSError, RunFailed):
-        shutil.rmtree(tmp, ignore_errors=True)
+        pass
 
 
 def _failed(task: Task, error: str) -> dict:

@@ -9,8 +9,6 @@ everything is in it. A failed or interrupted run is written the same way, with i
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import subprocess
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -23,7 +21,7 @@ import pandas as pd
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline import metrics as M
-from scorpio.pipeline.output import recover_dir, replace_dir, write_json_atomic
+from scorpio.pipeline.output import atomic_dir, write_json_atomic
 
 
 def disk_error(path: Path, exc: OSError):
@@ -97,51 +95,39 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
     if logs not in ("all", "mcap", "none"):
         raise ConfigError(f"--logs: expected all, mcap or none, got {logs!r}")
     out = Path(out)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        recover_dir(out)  # a run left aside by a kill during a previous replacement
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir()
+        with atomic_dir(out) as tmp:
+            meta = dict(result.meta)
+            meta["versions"] = package_versions()
+            meta["git_revision"] = git_revision()
+            meta["logs"] = {}
+            ts = result.timeseries
+            from scorpio.pipeline.logs.writers import DEFAULT_START_EPOCH
+            from scorpio.pipeline.logs.writers.parquet_writer import write_parquet
+
+            # the log's wall-clock start: fixed, so the same run gives the same log bytes
+            meta.setdefault("start_epoch", DEFAULT_START_EPOCH)
+            write_parquet(tmp / "timeseries.parquet", ts, {"status": meta["status"]})
+            if logs in ("all", "mcap"):
+                from scorpio.pipeline.logs.writers.mcap_writer import write_mcap
+
+                meta["logs"]["log.mcap"] = write_mcap(tmp / "log.mcap", ts, result.events,
+                                                      meta)
+            if logs == "all":
+                from scorpio.fmu.variables import default_parameters
+                from scorpio.pipeline.logs.writers.can_writer import write_can
+
+                name = f"can.{can_format}"
+                plant = {**default_parameters(), **meta.get("scenario", {}).get("plant", {})}
+                meta["logs"][name] = write_can(tmp / name, ts, can_format, params=plant,
+                                               start_epoch=meta["start_epoch"],
+                                               status=meta["status"])
+            write_json(tmp / "metrics.json", result.metrics, durable=False)
+            write_json(tmp / "run.json", meta, durable=False)
     except OSError as exc:
-        raise disk_error(out, exc) from None
-    try:
-        meta = dict(result.meta)
-        meta["versions"] = package_versions()
-        meta["git_revision"] = git_revision()
-        meta["logs"] = {}
-        ts = result.timeseries
-        from scorpio.pipeline.logs.writers import DEFAULT_START_EPOCH
-        from scorpio.pipeline.logs.writers.parquet_writer import write_parquet
-
-        # the log's wall-clock start: fixed, so the same run gives the same log bytes
-        meta.setdefault("start_epoch", DEFAULT_START_EPOCH)
-        write_parquet(tmp / "timeseries.parquet", ts, {"status": meta["status"]})
-        if logs in ("all", "mcap"):
-            from scorpio.pipeline.logs.writers.mcap_writer import write_mcap
-
-            meta["logs"]["log.mcap"] = write_mcap(tmp / "log.mcap", ts, result.events, meta)
-        if logs == "all":
-            from scorpio.pipeline.logs.writers.can_writer import write_can
-
-            name = f"can.{can_format}"
-            from scorpio.fmu.variables import default_parameters
-
-            plant = {**default_parameters(), **meta.get("scenario", {}).get("plant", {})}
-            meta["logs"][name] = write_can(tmp / name, ts, can_format, params=plant,
-                                           start_epoch=meta["start_epoch"],
-                                           status=meta["status"])
-        write_json(tmp / "metrics.json", result.metrics, durable=False)
-        write_json(tmp / "run.json", meta, durable=False)
-        replace_dir(tmp, out)
-    except OSError as exc:
-        # disk full, quota, read-only file system: nothing is left under either name
-        shutil.rmtree(tmp, ignore_errors=True)
+        # disk full, quota, read-only file system: the temporary directory is gone and
+        # the previous run (if any) is left under the name
         raise disk_error(Path(exc.filename) if exc.filename else out, exc) from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

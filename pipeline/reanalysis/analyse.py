@@ -1,0 +1,208 @@
+"""The reanalysis of one log: :func:`reanalyze`, its result :class:`Reanalysis`, and the
+agreement of the offline estimates with the online ones, the truth and the reference
+(:func:`agreement_table`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from scorpio.config import parse_assignments
+from scorpio.errors import ConfigError, LogFormatError
+from scorpio.pipeline.reanalysis.cog import QS_OMEGA, QS_V, SETTLE_S, batch_offset, replay_cog
+from scorpio.pipeline.reanalysis.replay import replay_controller, replay_kalman, resolve_params
+from scorpio.pipeline.reanalysis.source import Grid, Source, build_grid, resolve_source
+
+
+def agreement(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> dict:
+    """RMS, max |a - b|, mean (bias), max relative |a - b| / |b| (where |b| > 1e-12) of
+    ``a - b`` where both are finite; ``exact``: equal bit for bit."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    m = np.isfinite(a) & np.isfinite(b)
+    if mask is not None:
+        m &= mask
+    if not m.any():
+        return {"n": 0}
+    d = a[m] - b[m]
+    nz = np.abs(b[m]) > 1e-12
+    rel = float(np.max(np.abs(d[nz]) / np.abs(b[m][nz]))) if nz.any() else None
+    return {"n": int(m.sum()), "rms": float(np.sqrt(np.mean(d * d))),
+            "max_abs": float(np.max(np.abs(d))), "bias": float(np.mean(d)),
+            "max_rel": rel,
+            "exact": bool(np.array_equal(a[m], b[m]))}
+
+
+@dataclass
+class Reanalysis:
+    """Result of :func:`reanalyze`: the table and the metrics."""
+
+    frame: pd.DataFrame
+    metrics: dict
+    source: Source
+
+
+def reanalyze(log: str | Path, dbc: str | Path | None = None,
+              signal_map: str | Path | None = None,
+              overrides: Sequence[str] | Mapping[str, Any] | None = None,
+              progress: Callable[[str, int], None] | None = None,
+              fast: bool = True, controller: bool = True) -> Reanalysis:
+    """Reanalyse one log (see the module docstring).
+
+    Parameters
+    ----------
+    log : path
+        Run directory, ``timeseries.parquet``, MCAP, CAN log or CSV table.
+    dbc, signal_map : path, optional
+        For foreign logs; defaults chosen by :func:`resolve_source`.
+    overrides : list of "kf.KEY=VALUE" / "cog.KEY=VALUE", or a mapping
+    progress : callable, optional
+        ``progress(stage, count)`` as frames are read and ticks replayed.
+    fast : bool
+        Also run the vectorised Kalman and report its agreement.
+    controller : bool
+        Replay the whole online ANC where the log allows it.
+
+    Returns
+    -------
+    Reanalysis
+    """
+    src = resolve_source(log, dbc, signal_map)
+    ov = parse_assignments(overrides)
+    grid = build_grid(src, None if progress is None else (lambda n: progress("read", n)))
+    f = grid.frame
+    if len(f) == 0:
+        raise LogFormatError(f"{src.path}: no samples")
+    for need in ("acc_x", "acc_z", "gyro_y"):
+        if need not in f and src.kind == "can" and dbc is None:
+            raise ConfigError(f"{src.path}: no frame of the project's bus "
+                              "(data/scorpio.dbc) carries the IMU; a foreign CAN log "
+                              "needs --dbc and --signal-map")
+        if need not in f:
+            raise ConfigError(f"{src.path}: the log has no channel {need!r} (the signal "
+                              "map must map it)")
+    params, params_from = resolve_params(src.meta, ov)
+    scen = src.meta.get("scenario") if isinstance(src.meta.get("scenario"), Mapping) else {}
+    delay = int(scen.get("delay_steps", 0) or 0)
+    t = f["t"].to_numpy()
+    kal, kinfo = replay_kalman(f, params, delay, fast=fast)
+    out = pd.DataFrame({"timestamp_ns": f["timestamp_ns"].to_numpy(), "t": t})
+    for c in ("acc_x", "acc_z", "gyro_y", "gyro_z", "enc_left", "enc_right", "heading",
+              "support", "v_target", "yaw_rate_target"):
+        if c in f:
+            out[c] = f[c].to_numpy(dtype=np.float64)
+    for k, v in kal.items():
+        out[k] = v
+    balance = (f["support"].to_numpy() == 0) if "support" in f else None
+    command = None
+    if "v_target" in f or "yaw_rate_target" in f:
+        vt = f["v_target"].to_numpy() if "v_target" in f else np.zeros(len(f))
+        wt = f["yaw_rate_target"].to_numpy() if "yaw_rate_target" in f else np.zeros(len(f))
+        command = (np.nan_to_num(vt) != 0.0) | (np.nan_to_num(wt) != 0.0)
+    rep = None
+    if controller and src.project and params.get("cog") is not None and \
+            src.meta.get("controller", {}).get("name", "anc") == "anc":
+        rep = replay_controller(f, params, delay, None if progress is None
+                                else (lambda n: progress("replay", n)))
+    if rep is not None:
+        out["replay_theta_hat"] = rep["theta_hat"]
+        out["replay_theta_o"] = rep["theta_o"]
+        out["replay_u_I"] = rep["u_I"]
+    # CoG identification: u_I logged > replayed > pitch only
+    if "ctl_u_I" in f:
+        u_i, ui_from = f["ctl_u_I"].to_numpy(), "logged ctl_u_I"
+    elif rep is not None:
+        u_i, ui_from = rep["u_I"], "u_I of the replayed online controller"
+    else:
+        u_i, ui_from = None, ("none in the log: pitch only (u_I := d0 (theta - theta_o), "
+                              "theta_Sigma = window mean of the pitch)")
+    theta_o = replay_cog(kal["theta_off"], u_i, params, balance, command)
+    out["theta_o_off"] = theta_o
+    if u_i is not None:
+        out["u_I"] = u_i
+    v = None
+    for name in ("ctl_v_hat",):
+        if name in f:
+            v = f[name].to_numpy()
+    if v is None and rep is not None:
+        v = rep["v_hat"]
+    b_med, b_mean, qs = batch_offset(kal["theta_off"], kal["omega_off"], t, v, balance)
+    out["quasi_static"] = qs
+    out["batch_offset"] = b_med
+    for c in f.columns:
+        if c.startswith("ctl_") or c in ("theta", "omega", "theta_eq", "ref_pitch",
+                                          "ref_roll", "v", "fallen"):
+            if c not in out:
+                out[c] = f[c].to_numpy(dtype=np.float64)
+    metrics = agreement_table(out, grid, src)
+    metrics["choices"] = {"log": str(src.path), "kind": src.kind, "project_log": src.project,
+                          "signal_map": str(src.signal_map) if src.signal_map else None,
+                          "dbc": str(src.dbc) if src.dbc else None,
+                          "parameters": params_from, "kalman": params["kalman"],
+                          "cog": params.get("cog"), "u_I": ui_from,
+                          "notes": src.notes + grid.notes}
+    metrics["kalman"] = kinfo
+    metrics["batch_offset"] = {
+        "median": b_med, "mean": b_mean, "samples": int(qs.sum()),
+        "formula": (f"median of offline theta over t >= {SETTLE_S} s, |omega| < "
+                    f"{QS_OMEGA} rad/s" + (f", |v| < {QS_V} m/s" if v is not None else "")
+                    + (", balancing" if balance is not None else ""))}
+    if "theta_eq" in out:
+        teq = out["theta_eq"].to_numpy()
+        metrics["batch_offset"]["theta_eq_mean_over_S"] = float(np.mean(teq[qs])) \
+            if qs.any() else None
+        metrics["batch_offset"]["error_vs_theta_eq"] = (
+            b_med - metrics["batch_offset"]["theta_eq_mean_over_S"]) if qs.any() else None
+    metrics["read"] = grid.read
+    metrics["partial"] = bool(grid.read.get("partial"))
+    if grid.align:
+        a = grid.align
+        metrics["align"] = {
+            "samples": a["n_samples"],
+            "gaps": {k: len(c["gaps"]) for k, c in a["channels"].items() if c["gaps"]},
+            "duplicates": {k: c["duplicates"] for k, c in a["channels"].items()
+                           if c["duplicates"]},
+            "out_of_order": {k: c["out_of_order"] for k, c in a["channels"].items()
+                             if c["out_of_order"]},
+            "alive_dropped": {k: r["dropped"] for k, r in a["alive"].items() if r["dropped"]},
+            "unknown_ids": a.get("unknown_ids", {})}
+    return Reanalysis(out, metrics, src)
+
+
+def agreement_table(out: pd.DataFrame, grid: Grid, src: Source) -> dict:
+    """Agreement of the offline estimates with the online ones, the truth, the reference."""
+    m: dict[str, Any] = {}
+    th = out["theta_off"].to_numpy()
+    pairs = [("theta_off", "ctl_theta_hat"), ("omega_off", "ctl_omega_hat"),
+             ("bias_off", "ctl_bias_hat"), ("theta_o_off", "ctl_theta_o"),
+             ("replay_theta_hat", "ctl_theta_hat"), ("replay_theta_o", "ctl_theta_o"),
+             ("theta_fast", "theta_off"), ("theta_off", "theta"),
+             ("ctl_theta_hat", "theta"), ("theta_acc", "theta"),
+             ("theta_off", "ref_pitch"), ("theta_acc", "ref_pitch"),
+             ("theta_o_off", "theta_eq"), ("ctl_theta_o", "theta_eq")]
+    for a, b in pairs:
+        if a in out and b in out:
+            mask = grid.fresh.get(b, grid.fresh.get(a))
+            m[f"{a}_vs_{b}"] = agreement(out[a].to_numpy(), out[b].to_numpy(), mask)
+    if "ref_pitch" in out:
+        r = out["ref_pitch"].to_numpy()
+        ok = np.isfinite(r)
+        m["ref_pitch_summary"] = {"min": float(np.nanmin(r)), "max": float(np.nanmax(r)),
+                                  "samples_on_grid": int(ok.sum())}
+        m["offline_pitch_mean"] = float(np.nanmean(th))
+        m["acc_pitch_mean"] = float(np.nanmean(out["theta_acc"].to_numpy()))
+    if "theta_eq" in out:
+        t = out["t"].to_numpy()
+        end = t >= t[-1] - 2.0
+        to = out["theta_o_off"].to_numpy()
+        teq = out["theta_eq"].to_numpy()
+        m["identified_offset_end"] = {
+            "theta_o_off": float(np.nanmean(to[end])),
+            "theta_eq": float(np.nanmean(teq[end])),
+            "error": float(np.nanmean(to[end]) - np.nanmean(teq[end]))}
+    return m

@@ -1,0 +1,105 @@
+"""Identification of the centre of gravity offline: the online CoG compensator replayed,
+and a batch estimate of the balance offset over the whole log."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+#: Quasi-static stretches for the batch offset: |ω̂| and |v̂| below these, after SETTLE_S.
+QS_OMEGA = 0.05   # rad/s
+QS_V = 0.05       # m/s
+SETTLE_S = 2.0    # s after the start (filter transient) excluded
+
+
+def replay_cog(theta: np.ndarray, u_i: np.ndarray | None, params: Mapping[str, Any],
+               balance: np.ndarray | None = None, command: np.ndarray | None = None
+               ) -> np.ndarray:
+    """The online CoG identification (eqs. 29–30) on a pitch and ``u_I`` sequence.
+
+    Parameters
+    ----------
+    theta : ndarray
+        Pitch estimate per tick, rad (NaN ticks are skipped).
+    u_i : ndarray or None
+        The speed loop's integral output, rad; None: pitch only
+        (``u_I := d0 (θ - θ_o)`` each tick, both of eq. 29's estimates are the pitch).
+    balance : ndarray of bool, optional
+        Ticks the robot balanced (the ANC runs the compensator only then and resets it
+        when it comes to rest); default all.
+    command : ndarray of bool, optional
+        A remote command active (freezes the update); default none.
+
+    Returns
+    -------
+    ndarray
+        θ_o after each tick, rad (as the ANC records ``ctl_theta_o``).
+    """
+    from scorpio.controllers.cog import CoGCompensator
+
+    c = params["cog"]
+    cog = CoGCompensator(c["window"], c["d0"], c["mu"], c["h_max"], c["c0"],
+                         c["threshold"], c["theta_o0"], c["theta_max"], enabled=c["enabled"])
+    n = len(theta)
+    th = np.asarray(theta, float).tolist()
+    ui = None if u_i is None else np.asarray(u_i, float).tolist()
+    bal = [True] * n if balance is None else np.asarray(balance, bool).tolist()
+    cmd = [False] * n if command is None else np.asarray(command, bool).tolist()
+    out = np.full(n, np.nan)
+    res = []
+    was = False
+    d0 = cog.d0
+    upd = cog.update
+    start = -1
+    for k in range(n):
+        x = th[k]
+        if x != x:  # NaN: not a tick of the controller
+            if start >= 0:
+                break
+            continue
+        if start < 0:
+            start = k
+        if not bal[k]:
+            if was:
+                cog.reset()
+            was = False
+            res.append(cog.theta_o)
+            continue
+        was = True
+        u = ui[k] if ui is not None else d0 * (x - cog.theta_o)
+        upd(u, x, cmd[k])
+        res.append(cog.theta_o)
+    if start >= 0:
+        out[start:start + len(res)] = res
+    return out
+
+
+def batch_offset(theta: np.ndarray, omega: np.ndarray, t: np.ndarray,
+                 v: np.ndarray | None = None, balance: np.ndarray | None = None
+                 ) -> tuple[float, float, np.ndarray]:
+    """Batch estimate of the balance offset from the whole log.
+
+    ``θ̄ = median{θ̂_k : k ∈ S}``, ``S = {k : t_k ≥ SETTLE_S, |ω̂_k| < QS_OMEGA,
+    |v̂_k| < QS_V (when the log has a speed), balancing (when known)}`` — the robust mean
+    of the offline pitch over the quasi-static stretches, where a balancing robot's
+    pitch averages its balance point (gravity torque zero) and a parked vehicle's its
+    mounting offset.
+
+    Returns
+    -------
+    median, mean : float
+        Over S (NaN if S is empty).
+    mask : ndarray of bool
+        S.
+    """
+    m = np.isfinite(theta) & np.isfinite(omega) & (t >= SETTLE_S) & (np.abs(omega) < QS_OMEGA)
+    if v is not None:
+        m &= np.isfinite(v) & (np.abs(v) < QS_V)
+    if balance is not None:
+        m &= np.asarray(balance, bool)
+    if not m.any():
+        return math.nan, math.nan, m
+    return float(np.median(theta[m])), float(np.mean(theta[m])), m

@@ -1,0 +1,294 @@
+"""The log a reanalysis reads and its canonical channels on the 5 ms grid.
+
+:func:`resolve_source` decides how a log is read (kind, signal map, DBC, run metadata);
+:func:`build_grid` reads it (:func:`~scorpio.pipeline.logs.signal_map.load_channels`)
+and aligns the channels onto the controller's 5 ms grid
+(:func:`~scorpio.pipeline.logs.align.align`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from scorpio.data import SCORPIO_DBC, data_path
+from scorpio.errors import ConfigError, LogFormatError
+from scorpio.pipeline.logs.writers import DEFAULT_START_EPOCH
+
+MAPS_DIR = data_path("signal_maps")
+PERIOD_NS = 5_000_000
+#: The project's bus sends a tick's frames 0 to 3.125 ms after the tick
+#: (``GenMsgStartDelayTime``); frames up to this late count for the tick they belong to.
+SCORPIO_CAN_TOLERANCE_NS = 4_000_000
+#: IMU signals of the project's DBC: (channel, message, signal), for MCAP value recovery.
+_IMU_SIGNALS = (("acc_x", "IMU_Accel", "ImuAccX"), ("acc_z", "IMU_Accel", "ImuAccZ"),
+                ("gyro_y", "IMU_Gyro", "ImuGyroY"), ("gyro_z", "IMU_Gyro", "ImuGyroZ"))
+#: Canonical channels read from a log (besides every ``ctl_*``).
+USED_CHANNELS = frozenset({
+    "acc_x", "acc_z", "gyro_y", "gyro_z", "enc_left", "enc_right", "heading", "support",
+    "v_target", "yaw_rate_target", "fallen", "theta", "omega", "theta_eq", "v",
+    "ref_pitch", "ref_roll"})
+CAN_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4", ".db")
+
+
+@dataclass
+class Source:
+    """What a log is and how it is read (the choices are reported in ``metrics.json``).
+
+    Attributes
+    ----------
+    path : Path
+        The log file (or the run directory's ``timeseries.parquet``).
+    kind : str
+        ``"parquet"``, ``"mcap"``, ``"can"`` or ``"csv"``.
+    project : bool
+        A log the project wrote (run metadata found).
+    signal_map, dbc : Path or None
+        The map and DBC used.
+    meta : dict
+        The run's metadata (``run.json`` or the MCAP's ``scorpio.run``), or empty.
+    notes : list of str
+        Each choice made, in words.
+    """
+
+    path: Path
+    kind: str
+    project: bool = False
+    signal_map: Path | None = None
+    dbc: Path | None = None
+    meta: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def _mcap_meta(path: Path) -> dict:
+    """The ``scorpio.run`` metadata record of an MCAP file (decoded), or empty."""
+    try:
+        from mcap.reader import make_reader
+
+        with path.open("rb") as fh:
+            for rec in make_reader(fh).iter_metadata():
+                if rec.name == "scorpio.run":
+                    out = {}
+                    for k, v in rec.metadata.items():
+                        try:
+                            out[k] = json.loads(v)
+                        except ValueError:
+                            out[k] = v
+                    return out
+    except Exception:  # noqa: BLE001 - a damaged file: the reader reports it later
+        return {}
+    return {}
+
+
+def _run_json(directory: Path) -> dict:
+    p = directory / "run.json"
+    if not p.is_file():
+        return {}
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def resolve_source(log: str | Path, dbc: str | Path | None = None,
+                   signal_map: str | Path | None = None) -> Source:
+    """Decide how to read ``log`` (defaults by suffix and a ``run.json`` beside it).
+
+    Raises
+    ------
+    ConfigError
+        A foreign CAN log without ``--dbc`` / ``--signal-map``, or a missing file.
+    """
+    p = Path(log)
+    if p.is_dir():
+        if not (p / "timeseries.parquet").is_file():
+            raise ConfigError(f"{p}: a directory but not a run directory "
+                              "(no timeseries.parquet)")
+        src = Source(p / "timeseries.parquet", "parquet", True, meta=_run_json(p))
+        src.notes.append("run directory: read timeseries.parquet (exact values)")
+        return src
+    if not p.exists():
+        raise LogFormatError(f"{p}: no such file")
+    suffix = p.suffix.lower()
+    meta = _run_json(p.parent)
+    sm = Path(signal_map) if signal_map else None
+    if suffix == ".parquet":
+        src = Source(p, "parquet", True, meta=meta)
+        src.notes.append("Parquet timeseries (docs/interfaces.md): read directly")
+        return src
+    if suffix == ".mcap":
+        if not meta:
+            meta = _mcap_meta(p)
+        project = bool(meta)
+        if sm is None:
+            sm = MAPS_DIR / "scorpio_mcap.toml"
+            src = Source(p, "mcap", project, sm, meta=meta)
+            src.notes.append(f"MCAP: signal map {sm.name} (default for MCAP)")
+        else:
+            src = Source(p, "mcap", project, sm, meta=meta)
+        return src
+    if suffix in CAN_SUFFIXES:
+        project = bool(meta) or (dbc is None and sm is None)
+        d = Path(dbc) if dbc else None
+        if d is None:
+            if not project:
+                raise ConfigError(f"{p}: a foreign CAN log needs --dbc (and --signal-map)")
+            d = SCORPIO_DBC
+        if sm is None:
+            if d.resolve() != SCORPIO_DBC.resolve():
+                raise ConfigError(f"{p}: --dbc {d} needs --signal-map (which DBC signal "
+                                  "is which channel)")
+            sm = MAPS_DIR / "scorpio.toml"
+        src = Source(p, "can", project and d.resolve() == SCORPIO_DBC.resolve(), sm, d,
+                     meta=meta)
+        src.notes.append(f"CAN log: DBC {d.name}, signal map {sm.name}"
+                         + (" (run.json beside it)" if meta else
+                            " (default: no --dbc given, taken as the project's bus)"
+                            if dbc is None else ""))
+        return src
+    if suffix == ".csv":
+        src = Source(p, "csv", bool(meta), sm, meta=meta)
+        src.notes.append("CSV table: " + (f"signal map {sm.name}" if sm else
+                                          "canonical column names (identity map)"))
+        return src
+    raise LogFormatError(f"{p}: unknown log suffix {p.suffix!r} (expected a run "
+                         "directory, .parquet, .mcap, .csv or a CAN log "
+                         f"{' '.join(CAN_SUFFIXES)})")
+
+
+# ---------------------------------------------------------------------------- grid
+
+
+@dataclass
+class Grid:
+    """Canonical channels on the 5 ms grid and what reading them found.
+
+    Attributes
+    ----------
+    frame : DataFrame
+        ``timestamp_ns``, ``t`` and one column per channel.
+    fresh : dict of str to ndarray of bool
+        Per online (``ctl_*``) channel: grid points holding a new sample (the CAN log's
+        10 ms telemetry is held in between).
+    read : dict
+        The reader's report (``partial``, ``broke_at``, frames read / dropped).
+    align : dict
+        The alignment report (gaps, duplicates, alive counters), or empty.
+    notes : list of str
+    """
+
+    frame: pd.DataFrame
+    fresh: dict[str, np.ndarray] = field(default_factory=dict)
+    read: dict = field(default_factory=dict)
+    align: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def _identity_csv_map(path: Path) -> Any:
+    from scorpio.pipeline.logs.signal_map import CANONICAL, UNITS, ChannelSpec, SignalMap
+
+    head = pd.read_csv(path, nrows=0).columns
+    chans = {}
+    for c in head:
+        if c in CANONICAL or c.startswith("ctl_"):
+            unit = CANONICAL.get(c, "1")
+            chans[c] = ChannelSpec(c, "", c, unit, UNITS[unit][1], 0.0)
+    if not {"acc_x", "acc_z", "gyro_y"} <= set(chans):
+        raise ConfigError(f"{path}: a CSV table needs --signal-map, or columns named "
+                          "acc_x, acc_z, gyro_y (SI units)")
+    return SignalMap(str(path), "identity", "csv", "canonical columns", chans)
+
+
+def _fresh(ts: np.ndarray, grid: np.ndarray, tol: int) -> np.ndarray:
+    ts = np.sort(np.asarray(ts, np.int64))
+    idx = np.searchsorted(ts, grid + tol, side="right") - 1
+    out = idx >= 0
+    out[1:] &= idx[1:] != idx[:-1]
+    return out
+
+
+def _snap_imu(frame: pd.DataFrame, notes: list[str]) -> None:
+    """Restore the exact IMU doubles of a project MCAP (15 significant digits).
+
+    The FMU quantises the IMU to the 16-bit grid of ``data/scorpio.dbc``; when every
+    sample of a channel lies within 1e-13 (relative) of that grid, the nearest grid value
+    ``round(v / scale) * scale`` (the decoder's expression) is the exact logged double.
+    """
+    from scorpio.pipeline.logs.decode import load_dbc
+
+    db = load_dbc(SCORPIO_DBC)
+    for ch, msg, sig in _IMU_SIGNALS:
+        if ch not in frame:
+            continue
+        scale = db.get_message_by_name(msg).get_signal_by_name(sig).scale
+        v = frame[ch].to_numpy()
+        ok = np.isfinite(v)
+        snapped = np.round(v / scale) * scale
+        err = np.abs(snapped[ok] - v[ok])
+        if err.size and np.all(err <= 1e-13 * np.maximum(np.abs(v[ok]), scale)):
+            frame[ch] = np.where(ok, snapped, v)
+            notes.append(f"{ch}: MCAP values snapped to the DBC's 16-bit grid "
+                         f"(max change {err.max():.1e}): the exact logged doubles")
+        else:
+            notes.append(f"{ch}: not on the DBC grid (noise off?), MCAP values used as read")
+
+
+def build_grid(src: Source, progress: Callable[[int], None] | None = None) -> Grid:
+    """Read the log of ``src`` and put its canonical channels on the 5 ms grid."""
+    from scorpio.pipeline.logs.align import DEFAULT_TOLERANCE_NS, align
+    from scorpio.pipeline.logs.signal_map import load_channels
+
+    if src.kind == "parquet":
+        try:
+            ts = pd.read_parquet(src.path)
+        except Exception as exc:  # noqa: BLE001 - pyarrow raises many types
+            raise LogFormatError(f"{src.path}: not a readable Parquet file "
+                                 f"({type(exc).__name__})") from None
+        if "t" not in ts or "acc_x" not in ts:
+            raise LogFormatError(f"{src.path}: not a run timeseries (no 't', 'acc_x')")
+        start = float(src.meta.get("start_epoch", DEFAULT_START_EPOCH))
+        frame = ts.copy()
+        frame.insert(0, "timestamp_ns",
+                     int(round(start * 1e9)) + np.round(ts["t"].to_numpy() * 1e9)
+                     .astype(np.int64))
+        for c in frame.columns:
+            if frame[c].dtype == bool:
+                frame[c] = frame[c].astype(np.float64)
+        size = src.path.stat().st_size
+        read = {"format": "parquet", "frames_read": len(ts), "partial": False,
+                "file_size": size, "broke_at": None}
+        return Grid(frame, read=read)
+    from scorpio.pipeline.logs.signal_map import load_signal_map
+
+    smap: Any = src.signal_map
+    if src.kind == "csv" and smap is None:
+        smap = _identity_csv_map(src.path)
+    elif smap is not None:
+        smap = load_signal_map(smap)
+    # only the channels the reanalysis uses (memory: an hour is 720,000 ticks)
+    smap.channels = {k: v for k, v in smap.channels.items()
+                     if k in USED_CHANNELS or k.startswith("ctl_")}
+    data = load_channels(src.path, smap, dbc=src.dbc, progress=progress)
+    tol = (SCORPIO_CAN_TOLERANCE_NS if (src.kind == "can" and src.project)
+           else DEFAULT_TOLERANCE_NS)
+    alive = {k: (t, c, smap.alive[k].modulo) for k, (t, c) in data.alive.items()}
+    unknown = (data.decode_stats or {}).get("unknown_ids")
+    frame, rep = align(data.channels, period_ns=PERIOD_NS, alive=alive,
+                       unknown_ids=unknown, tolerance_ns=tol)
+    g = Grid(frame, read=data.read_report.to_dict(), align=rep.to_dict())
+    if tol != DEFAULT_TOLERANCE_NS:
+        g.notes.append(f"aligned with a {tol / 1e6:g} ms tolerance: the project's bus "
+                       "sends each tick's frames up to 3.125 ms after the tick")
+    grid = frame["timestamp_ns"].to_numpy()
+    for name, (t, _) in data.channels.items():
+        if name.startswith("ctl_"):
+            g.fresh[name] = _fresh(t, grid, tol)
+    if src.kind == "mcap" and src.project:
+        _snap_imu(frame, g.notes)
+    return g
