@@ -51,7 +51,8 @@ def temporary_name(path: Path, kind: str = "partial") -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(path: Path, *, durable: bool = False) -> Iterator[Path]:
+def atomic_path(path: Path, *, durable: bool = False, parents: bool = False
+                ) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` on success.
 
     The temporary name keeps ``path``'s suffix (python-can picks writers by suffix).
@@ -65,6 +66,8 @@ def atomic_path(path: Path, *, durable: bool = False) -> Iterator[Path]:
     durable : bool
         Flush the file to disk (``fsync``) before the rename, so that it survives a power
         cut, not only a kill.
+    parents : bool
+        Create ``path``'s missing parent folders first.
 
     Yields
     ------
@@ -72,6 +75,8 @@ def atomic_path(path: Path, *, durable: bool = False) -> Iterator[Path]:
         Where to write.
     """
     path = Path(path)
+    if parents:
+        path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_name(path)
     try:
         yield tmp
@@ -88,18 +93,19 @@ def atomic_path(path: Path, *, durable: bool = False) -> Iterator[Path]:
         raise
 
 
-def write_bytes_atomic(path: Path, data: bytes, *, durable: bool = False) -> Path:
+def write_bytes_atomic(path: Path, data: bytes, *, durable: bool = False,
+                       parents: bool = False) -> Path:
     """Write ``data`` to ``path`` atomically (:func:`atomic_path`); return ``path``."""
     path = Path(path)
-    with atomic_path(path, durable=durable) as tmp:
+    with atomic_path(path, durable=durable, parents=parents) as tmp:
         tmp.write_bytes(data)
     return path
 
 
-def write_text_atomic(path: Path, text: str, *, durable: bool = False,
+def write_text_atomic(path: Path, text: str, *, durable: bool = False, parents: bool = False,
                       encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically (:func:`atomic_path`); return ``path``."""
-    return write_bytes_atomic(path, text.encode(encoding), durable=durable)
+    return write_bytes_atomic(path, text.encode(encoding), durable=durable, parents=parents)
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -120,14 +126,14 @@ def to_jsonable(obj: Any) -> Any:
 
 
 def write_json_atomic(path: Path, obj: Any, *, indent: int = 2, sort_keys: bool = False,
-                      durable: bool = False) -> Path:
+                      durable: bool = False, parents: bool = False) -> Path:
     """Write ``obj`` as JSON (after :func:`to_jsonable`, one trailing newline) atomically.
 
     Raises ``OSError`` (disk full, permission, ...) after removing the temporary file;
     a previous file under ``path`` is left as it was.
     """
     text = json.dumps(to_jsonable(obj), indent=indent, sort_keys=sort_keys) + "\n"
-    return write_text_atomic(path, text, durable=durable)
+    return write_text_atomic(path, text, durable=durable, parents=parents)
 
 
 # --------------------------------------------------------------------------------------

@@ -101,7 +101,7 @@ def test_missing_runs_exit_2(setup):
     data = json.loads(base.read_text())
     df = pd.read_parquet(d / "res" / "results.parquet")
     with pytest.raises(chk.CheckError, match="missing from the results"):
-        chk.compare(df[df.variant == "pid"], data)
+        chk.check_against_baseline(df[df.variant == "pid"], data)
 
 
 def test_judgement_rules():

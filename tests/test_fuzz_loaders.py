@@ -274,7 +274,7 @@ def test_baseline_files(tmp_path: Path) -> None:
 
     def load(p: Path) -> None:
         base = check.load_baseline(p)
-        check.compare(df, base, str(p))
+        check.check_against_baseline(df, base, str(p))
 
     _fuzz_file("baseline", load, doc, tmp_path / "ci.json",
                dump=lambda d: json.dumps(d, indent=1), n=80)

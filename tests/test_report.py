@@ -18,7 +18,7 @@ import pytest
 
 from scorpio.errors import ConfigError, ScorpioError
 from scorpio.pipeline import metrics as M
-from scorpio.pipeline.analysis import compare as report
+from scorpio.pipeline.analysis import compare as compare_mod
 from scorpio.pipeline.analysis.figures import FIGURES
 from scorpio.pipeline.sim import rundir
 
@@ -113,7 +113,7 @@ def two_runs(tmp_path_factory) -> tuple[list[Path], Path]:
 def test_compare_two_runs_writes_the_table_and_every_figure(two_runs):
     dirs, root = two_runs
     out = root / "cmp"
-    res = report.compare(dirs, out)
+    res = compare_mod.compare_runs(dirs, out)
     assert set(res.figures) == set(FIGURES) == {"fig4a", "fig4b", "fig6", "fig8"}
     for name, path in res.figures.items():
         assert path == out / f"{name}.png"
@@ -148,7 +148,7 @@ def test_compare_two_runs_writes_the_table_and_every_figure(two_runs):
 def test_table_rows_values_and_best_marks(two_runs):
     dirs, _ = two_runs
     runs = rundir.load_runs(dirs)
-    rows = report.table(runs)
+    rows = compare_mod.table(runs)
     assert rows[0] == ["metric", "unit", "better", "anc/synthetic/s1", "pid/synthetic/s1"]
     by_name = {r[0]: r for r in rows[1:]}
     # primary event is the push; the PID-like run (gain 1.8) draws more current
@@ -161,7 +161,7 @@ def test_table_rows_values_and_best_marks(two_runs):
     # unprefixed + run rows come first, then the per-event rows
     names = [r[0] for r in rows[1:]]
     assert names.index("run_final_displacement") < names.index("release1_event_t")
-    assert report.fmt(None) == "–" and report.fmt(0.000123456) == "0.0001235"
+    assert compare_mod.fmt(None) == "–" and compare_mod.fmt(0.000123456) == "0.0001235"
 
 
 def test_cli_compare_prints_the_table(two_runs, capsys):
@@ -186,7 +186,7 @@ def test_not_a_run_directory_is_a_one_line_config_error(tmp_path, two_runs, caps
     bogus.mkdir()
     (bogus / "notes.txt").write_text("hello")
     with pytest.raises(ConfigError, match="not-a-run: not a run directory"):
-        report.compare([dirs[0], bogus], tmp_path / "o")
+        compare_mod.compare_runs([dirs[0], bogus], tmp_path / "o")
     with pytest.raises(ConfigError, match="not a run directory"):
         rundir.read_run_dir(tmp_path / "missing")
     with pytest.raises(SystemExit) as exc:
@@ -206,7 +206,7 @@ def test_damaged_run_json_is_named(tmp_path):
 def test_compare_with_a_run_that_fell(tmp_path):
     anc = make_run_dir(tmp_path / "anc", "anc", 2, 1.0)
     pid = make_run_dir(tmp_path / "pid", "pid", 2, 1.8, fall_at=8.5, theta_o=False)
-    res = report.compare([anc, pid], tmp_path / "out")
+    res = compare_mod.compare_runs([anc, pid], tmp_path / "out")
     fallen = res.runs[1]
     assert fallen.fell and fallen.metrics["t_fall"] == pytest.approx(8.5)
     # the fall is 1.5 s after the payload at 7 s, not in the primary (push) window
@@ -228,7 +228,7 @@ def test_compare_two_real_short_runs(tmp_path):
         except ScorpioError as exc:
             pytest.skip(f"the co-simulation runner cannot run here yet: {exc}")
         dirs.append(tmp_path / ctl)
-    res = report.compare(dirs, tmp_path / "out")
+    res = compare_mod.compare_runs(dirs, tmp_path / "out")
     assert all(p.read_bytes()[:8] == PNG for p in res.figures.values())
     for r in res.runs:
         assert not r.recomputed

@@ -13,9 +13,10 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
+from scorpio.data import SCORPIO_DBC
 from scorpio.pipeline.sim.runner import simulate
 
-DBC = cantools.database.load_file("data/scorpio.dbc")
+DBC = cantools.database.load_file(SCORPIO_DBC)
 
 
 @pytest.fixture(scope="module")

@@ -12,13 +12,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from scorpio.data import SCORPIO_DBC
 from scorpio.fmu.variables import default_parameters
 from scorpio.pipeline.logs.readers import read_all
-from scorpio.pipeline.logs.writers import can_writer
+from scorpio.pipeline.logs.writers import DEFAULT_START_EPOCH, can_writer
 from scorpio.pipeline.logs.writers._synthetic import synthetic_timeseries
-from scorpio.pipeline.logs.writers.can_writer import DEFAULT_DBC, FRAME_SLOT_S, write_can
+from scorpio.pipeline.logs.writers.can_writer import FRAME_SLOT_S, write_can
 
-EPOCH = 1_767_225_600.0
+EPOCH = DEFAULT_START_EPOCH
 N = 1200  # 6 s of 5 ms rows
 DT = 0.005
 
@@ -42,7 +43,7 @@ RATES_MS = {"IMU_Accel": 5, "IMU_Gyro": 5, "MotorCmd": 5, "DrvStatusLeft": 5,
 
 @pytest.fixture(scope="module")
 def db() -> cantools.database.Database:
-    return cantools.database.load_file(DEFAULT_DBC)
+    return cantools.database.load_file(SCORPIO_DBC)
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +55,7 @@ def test_dbc_loads_cleanly(caplog) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with caplog.at_level(logging.WARNING):
-            db = cantools.database.load_file(DEFAULT_DBC)
+            db = cantools.database.load_file(SCORPIO_DBC)
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert {m.name: m.cycle_time for m in db.messages} == RATES_MS
     assert all(m.length == 8 and not m.is_extended_frame for m in db.messages)

@@ -20,7 +20,6 @@ import base64
 import html
 import json
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ from typing import Any
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline import metrics as M
+from scorpio.pipeline.output import html_table, markdown_table, write_text_atomic
 from scorpio.pipeline.sim.rundir import RunData, load_runs
 
 # --------------------------------------------------------------------------------------
@@ -117,42 +117,9 @@ def runs_table(runs: Sequence[RunData]) -> list[list[str]]:
     return rows
 
 
-def _md_escape(s: str) -> str:
-    return s.replace("|", "\\|")
-
-
-def markdown_table(rows: list[list[str]]) -> str:
-    """Rows of strings as a Markdown table."""
-    head, *body = rows
-    lines = ["| " + " | ".join(_md_escape(c) for c in head) + " |",
-             "| " + " | ".join("---" for _ in head) + " |"]
-    lines += ["| " + " | ".join(_md_escape(c) for c in row) + " |" for row in body]
-    return "\n".join(lines)
-
-
-def html_table(rows: list[list[str]]) -> str:
-    """Rows of strings as an HTML table (``**x**`` cells become bold)."""
-    def cell(tag: str, c: str) -> str:
-        if c.startswith("**") and c.endswith("**") and len(c) > 4:
-            return f"<{tag}><b>{html.escape(c[2:-2])}</b></{tag}>"
-        return f"<{tag}>{html.escape(c)}</{tag}>"
-
-    head, *body = rows
-    out = ["<table>", "<tr>" + "".join(cell("th", c) for c in head) + "</tr>"]
-    out += ["<tr>" + "".join(cell("td", c) for c in row) + "</tr>" for row in body]
-    out.append("</table>")
-    return "\n".join(out)
-
-
 # --------------------------------------------------------------------------------------
 # Writing
 # --------------------------------------------------------------------------------------
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
 
 _CSS = """body{font-family:sans-serif;margin:1.5em;max-width:1200px}
 table{border-collapse:collapse;margin:1em 0;font-size:13px}
@@ -163,7 +130,7 @@ th{background:#eee}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"""
 
 @dataclass
 class CompareResult:
-    """What :func:`compare` wrote."""
+    """What :func:`compare_runs` wrote."""
 
     runs: list[RunData]
     out: Path
@@ -173,8 +140,8 @@ class CompareResult:
     figures: dict[str, Path]
 
 
-def compare(run_dirs: Sequence[str | Path], out: str | Path,
-            recompute: bool = False) -> CompareResult:
+def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
+                 recompute: bool = False) -> CompareResult:
     """Compare run directories: metrics table (Markdown, HTML, JSON) and figures.
 
     Parameters
@@ -216,7 +183,7 @@ def compare(run_dirs: Sequence[str | Path], out: str | Path,
     md += [f"![{name}]({path.name})\n\n*{FIGURES[name][0]}*\n" for name, path in
            figures.items()]
     md_path = out / "metrics.md"
-    _write_text(md_path, "\n".join(md))
+    write_text_atomic(md_path, "\n".join(md))
 
     imgs = []
     for name, path in figures.items():
@@ -233,14 +200,14 @@ def compare(run_dirs: Sequence[str | Path], out: str | Path,
             "are per event. The best value of a row is bold.</p>",
             html_table(rows), "<h2>Figures</h2>", *imgs, "</body></html>"]
     html_path = out / "index.html"
-    _write_text(html_path, "\n".join(page))
+    write_text_atomic(html_path, "\n".join(page))
 
     json_path = out / "metrics_table.json"
     payload = {"runs": [{"label": r.label, "path": str(r.path), "controller": r.controller,
                          "scenario": r.meta.get("scenario_name"), "seed": r.meta.get("seed"),
                          "status": r.meta.get("status")} for r in runs],
                "metrics": {r.label: r.metrics for r in runs}}
-    _write_text(json_path, json.dumps(payload, indent=2, allow_nan=False) + "\n")
+    write_text_atomic(json_path, json.dumps(payload, indent=2, allow_nan=False) + "\n")
     return CompareResult(runs=runs, out=out, markdown=md_path, html=html_path, json=json_path,
                          figures=figures)
 
@@ -252,7 +219,7 @@ def print_table(result: CompareResult, include_events: bool = False,
     Parameters
     ----------
     result : CompareResult
-        What :func:`compare` returned.
+        What :func:`compare_runs` returned.
     include_events : bool
         Also the per-event (``<kind><n>_``) rows.
     console : rich.console.Console, optional

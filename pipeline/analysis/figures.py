@@ -14,7 +14,6 @@ run. Each event of the runs gets one vertical marker, labelled with its kind.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,8 @@ matplotlib.use("Agg")  # files only; never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+
+from scorpio.pipeline.output import atomic_path  # noqa: E402
 
 if TYPE_CHECKING:
     from scorpio.pipeline.sim.rundir import RunData
@@ -220,13 +221,11 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        fig.savefig(tmp, format="png", dpi=110)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -2,7 +2,8 @@
 
 :func:`run_paper` runs the paper batch (``data/batches/paper.toml``: five scenarios ×
 ANC, PID, LQR and four ANC ablations × seeds) into ``OUT/batch/`` with
-:func:`scorpio.pipeline.batch.engine.run_batch`, then :func:`write_report` writes into ``OUT``:
+:func:`scorpio.pipeline.batch.engine.run_batch`, then :func:`write_paper_report` writes
+into ``OUT``:
 
 * ``claims.md``, ``claims.json`` — the claims of ``data/claims.toml`` tested on the
   results (:func:`scorpio.pipeline.analysis.claims.evaluate_claims`);
@@ -22,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 import html
 import json
-import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -37,6 +37,7 @@ from scorpio.pipeline import metrics as M
 from scorpio.pipeline.analysis import claims as C
 from scorpio.pipeline.analysis import figures as F
 from scorpio.pipeline.batch.spec import BatchSpec
+from scorpio.pipeline.output import markdown_table, write_text_atomic
 
 #: Default output directory.
 DEFAULT_OUT = Path("results/paper")
@@ -96,7 +97,7 @@ EXTRA_METRICS: dict[str, tuple[str, ...]] = {
 
 @dataclass
 class PaperReport:
-    """What :func:`run_paper` / :func:`write_report` produced.
+    """What :func:`run_paper` / :func:`write_paper_report` produced.
 
     Attributes
     ----------
@@ -196,7 +197,7 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
     batch_dir = out / "batch"
     _prepare_batch_dir(batch_dir, resume)
     df = run_batch(spec, batch_dir, workers=workers, resume=resume, progress=progress)
-    report = write_report(df, out, batch_dir, claims=claims, claims_file=claims_file,
+    report = write_paper_report(df, out, batch_dir, claims=claims, claims_file=claims_file,
                           t_start=t0)
     return report
 
@@ -204,25 +205,6 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
 # --------------------------------------------------------------------------------------
 # Writing
 # --------------------------------------------------------------------------------------
-
-def _write_text(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
-
-
-def _md_cell(s: Any) -> str:
-    return str(s).replace("|", "\\|").replace("\n", " ")
-
-
-def _md_table(rows: Sequence[Sequence[Any]]) -> str:
-    head, *body = rows
-    lines = ["| " + " | ".join(_md_cell(c) for c in head) + " |",
-             "| " + " | ".join("---" for _ in head) + " |"]
-    lines += ["| " + " | ".join(_md_cell(c) for c in r) + " |" for r in body]
-    return "\n".join(lines)
-
 
 def _variants(df: pd.DataFrame) -> list[str]:
     present = list(dict.fromkeys(df["variant"])) if len(df) else []
@@ -335,15 +317,15 @@ def write_claims_md(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: d
           f"({', '.join(c['id'] for c in claims if c['holds']) or 'none'}); not reproduced: "
           f"{', '.join(c['id'] for c in claims if not c['holds']) or 'none'}.", "",
           *_notes(df, info), "",
-          "| id | claim | metric | ANC | PID | compared with | holds |",
-          "| --- | --- | --- | --- | --- | --- | --- |",
-          *[f"| {r['id']} | {_md_cell(r['claim'])} | " + " | ".join(
-              "<br>".join(_md_cell(x) for x in r[k])
-              for k in ("metrics", "anc", "pid", "other"))
-            + f" | {_yes(r['holds'])} |" for r in claim_summary(claims)],
-          "", "## The tests behind the verdicts", "", _md_table(verdict_rows(claims)), "",
+          markdown_table(
+              [["id", "claim", "metric", "ANC", "PID", "compared with", "holds"]]
+              + [[r["id"], r["claim"],
+                  *("<br>".join(str(x).replace("\n", " ") for x in r[k])
+                    for k in ("metrics", "anc", "pid", "other")),
+                  _yes(r["holds"])] for r in claim_summary(claims)]),
+          "", "## The tests behind the verdicts", "", markdown_table(verdict_rows(claims)), "",
           "Ablations: `ablation.md`; all metrics: `metrics.md`; figures: `index.html`.", ""]
-    return _write_text(out / "claims.md", "\n".join(md))
+    return write_text_atomic(out / "claims.md", "\n".join(md))
 
 
 def write_claims_json(claims: Sequence[dict], out: Path) -> Path:
@@ -351,7 +333,7 @@ def write_claims_json(claims: Sequence[dict], out: Path) -> Path:
     ``anc``, ``pid``, ``holds``, ``verdict``, ``tests``)."""
     from scorpio.pipeline.output import to_jsonable
 
-    return _write_text(out / "claims.json",
+    return write_text_atomic(out / "claims.json",
                        json.dumps(to_jsonable(list(claims)), indent=2, allow_nan=False) + "\n")
 
 
@@ -387,8 +369,8 @@ def write_metrics_md(df: pd.DataFrame, claims: Sequence[C.Claim], out: Path) -> 
         rows = [["metric", "unit", *variants]]
         for m in scenario_metrics(scen, claims):
             rows.append([m, _unit(m), *[_median_cell(idx, scen, v, m) for v in variants]])
-        md += [f"## {titles.get(scen, scen)} — `{scen}`", "", _md_table(rows), ""]
-    return _write_text(out / "metrics.md", "\n".join(md))
+        md += [f"## {titles.get(scen, scen)} — `{scen}`", "", markdown_table(rows), ""]
+    return write_text_atomic(out / "metrics.md", "\n".join(md))
 
 
 def ablation_tables(df: pd.DataFrame, claims: Sequence[C.Claim]) -> dict[str, list[list[str]]]:
@@ -438,15 +420,15 @@ def write_ablation_md(df: pd.DataFrame, claims: Sequence[C.Claim],
           "with the PID is tested again with the ablated ANC in place of the ANC (same tests, "
           "same thresholds): a part *earns* a claim when the claim holds with the full ANC "
           "and fails without that part. Cells: verdict (tests holding / tests).", "",
-          _md_table(tabs["earns"]), "",
+          markdown_table(tabs["earns"]), "",
           "## The ablation claims", "",
           *[f"- **{c['id']}** ({'holds' if c['holds'] else 'not reproduced'}): {c['claim']} "
             + "; ".join(f"`{t['test']}` on `{t['scenario']}` · `{t['metric']}`: "
                         f"{t['verdict']}, {t['detail']}" for t in c["tests"])
             for c in direct], "",
           "## The metric of each claim test (median over seeds)", "",
-          _md_table(tabs["metrics"]), ""]
-    return _write_text(out / "ablation.md", "\n".join(md))
+          markdown_table(tabs["metrics"]), ""]
+    return write_text_atomic(out / "ablation.md", "\n".join(md))
 
 
 def write_paper_figures(df: pd.DataFrame, batch_dir: Path, out: Path,
@@ -555,10 +537,10 @@ def write_index(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict,
             *(f"<p>{html.escape(x)}</p>" for x in notes),
             "<h2>Figures (first seed; ANC solid, PID dotted, LQR dash-dot)</h2>", figs,
             "</body></html>"]
-    return _write_text(out / "index.html", "\n".join(page))
+    return write_text_atomic(out / "index.html", "\n".join(page))
 
 
-def write_report(results: pd.DataFrame, out: str | Path, batch_dir: str | Path, *,
+def write_paper_report(results: pd.DataFrame, out: str | Path, batch_dir: str | Path, *,
                  claims: Sequence[C.Claim] | None = None,
                  claims_file: str | Path | None = None,
                  t_start: float | None = None) -> PaperReport:

@@ -36,7 +36,6 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +46,12 @@ import pandas as pd
 from scorpio.config import Field, load_toml, validate
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
-from scorpio.pipeline.output import to_jsonable
+from scorpio.pipeline.output import (
+    markdown_table,
+    to_jsonable,
+    write_json_atomic,
+    write_text_atomic,
+)
 
 FORMAT, VERSION = "scorpio-baseline", 1
 TOLERANCES = data_path("baselines", "tolerances.toml")
@@ -132,7 +136,8 @@ _METRIC_KEYS = ("value", "direction", "abs_tol", "rel_tol")
 
 
 def _check_baseline_keys(p: Path, data: dict) -> None:
-    """Every key and value of a baseline that :func:`compare` uses (one-line CheckError)."""
+    """Every key and value of a baseline that :func:`check_against_baseline` uses
+    (one-line CheckError)."""
     def unknown(where: str, key: str, allowed: tuple) -> CheckError:
         return CheckError(f"{p}: unknown key '{where}{key}' (allowed: {', '.join(allowed)})")
 
@@ -209,7 +214,8 @@ def make_baseline(df: pd.DataFrame, batch: str, spec_hash: str, code_version: st
         "runs": runs})
 
 
-def compare(df: pd.DataFrame, baseline: dict, source: str = "baseline") -> list[Comparison]:
+def check_against_baseline(df: pd.DataFrame, baseline: dict, source: str = "baseline"
+                           ) -> list[Comparison]:
     """Compare a results table with a baseline; missing runs are a :class:`CheckError`."""
     rows = {r["label"]: r for _, r in df.iterrows()}
     missing = sorted(set(baseline["runs"]) - set(rows))
@@ -268,7 +274,8 @@ def write_junit(path: Path, comps: list[Comparison], suite: str) -> None:
         elif c.verdict == "improvement":
             so = ET.SubElement(tc, "system-out")
             so.text = f"improved beyond tolerance: {c.baseline!r} -> {c.now!r} ({c.change})"
-    _atomic_write(Path(path), ET.tostring(root, encoding="unicode", xml_declaration=True))
+    write_text_atomic(Path(path), ET.tostring(root, encoding="unicode", xml_declaration=True),
+                      parents=True)
 
 
 def markdown_summary(comps: list[Comparison], batch: str) -> str:
@@ -281,11 +288,12 @@ def markdown_summary(comps: list[Comparison], batch: str) -> str:
              f"Batch `{batch}`: {len(comps)} metric checks, {len(reg)} regressions, "
              f"{len(imp)} improvements beyond tolerance, {len(moved)} moved.", ""]
     if moved:
-        lines += ["| run | metric | baseline | now | change | tolerance | verdict |",
-                  "|---|---|---|---|---|---|---|"]
-        for c in sorted(moved, key=lambda c: (c.verdict != "regression", c.label, c.metric)):
-            lines.append(f"| {c.label} | {c.metric} | {_fmt(c.baseline)} | {_fmt(c.now)} | "
-                         f"{c.change} | {c.tolerance:.3g} | {c.verdict} |")
+        rows = [["run", "metric", "baseline", "now", "change", "tolerance", "verdict"]]
+        rows += [[c.label, c.metric, _fmt(c.baseline), _fmt(c.now), c.change,
+                  f"{c.tolerance:.3g}", c.verdict]
+                 for c in sorted(moved, key=lambda c: (c.verdict != "regression", c.label,
+                                                      c.metric))]
+        lines += markdown_table(rows, compact_rule=True).split("\n")
     if imp:
         lines += ["", "Improvements beyond tolerance: consider `scorpio check --update-baseline`."]
     return "\n".join(lines) + "\n"
@@ -295,13 +303,6 @@ def _fmt(v: Any) -> str:
     return f"{v:.5g}" if _num(v) else str(v)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_baseline(path: Path, baseline: dict) -> None:
     """Write a baseline file atomically."""
-    _atomic_write(Path(path), json.dumps(baseline, indent=1, sort_keys=True) + "\n")
+    write_json_atomic(Path(path), baseline, indent=1, sort_keys=True, parents=True)

@@ -37,7 +37,7 @@ import pandas as pd
 
 from scorpio.errors import ConfigError, RunFailed
 from scorpio.pipeline.batch.spec import BatchSpec, RunSpec, code_version, run_id
-from scorpio.pipeline.output import atomic_dir, to_jsonable
+from scorpio.pipeline.output import atomic_dir, atomic_path, to_jsonable, write_bytes_atomic
 from scorpio.pipeline.sim.rundir import disk_error, write_json
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
@@ -82,10 +82,7 @@ def _fmu_file(fmu: str | bytes, sha: str) -> str:
     cache = Path(os.environ.get("SCORPIO_CACHE", Path.home() / ".cache" / "scorpio"))
     path = cache / "fmu-by-hash" / f"{sha}.fmu"
     if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}")
-        tmp.write_bytes(fmu)
-        os.replace(tmp, path)
+        write_bytes_atomic(path, fmu, parents=True)
     return str(path)
 
 
@@ -491,12 +488,10 @@ def write_results(out: Path, rows: Iterable[dict]) -> pd.DataFrame:
     if len(df):
         df = df.sort_values("label", kind="stable").reset_index(drop=True)
         df = df[_column_order(df.columns)]
-    tmp = out / f".results.parquet.{os.getpid()}"
     try:
-        df.to_parquet(tmp, index=False)
-        os.replace(tmp, out / "results.parquet")
+        with atomic_path(out / "results.parquet") as tmp:
+            df.to_parquet(tmp, index=False)
     except OSError as exc:  # disk full: the previous results.parquet stays as it was
-        tmp.unlink(missing_ok=True)
         raise disk_error(out / "results.parquet", exc) from None
     return df
 

@@ -6,11 +6,12 @@ summarised by their median and interquartile range over the runs of each group.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from scorpio.pipeline.output import atomic_path, markdown_table, write_text_atomic
 
 #: Metrics summarised per group, when present in the results (``m.`` columns).
 MAIN_METRICS = ("peak_pitch_error", "peak_pitch_rate", "peak_current", "max_displacement",
@@ -42,38 +43,28 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
 
 def _markdown(table: pd.DataFrame) -> str:
     cols = list(table.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for _, r in table.iterrows():
-        cells = []
-        for c in cols:
-            v = r[c]
-            cells.append(f"{v:.4g}" if isinstance(v, float) else str(v))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    rows = [cols] + [[f"{v:.4g}" if isinstance(v, float) else str(v) for v in
+                      (r[c] for c in cols)] for _, r in table.iterrows()]
+    return markdown_table(rows, compact_rule=True) + "\n"
 
 
 def write_summary(out: Path, df: pd.DataFrame) -> pd.DataFrame:
     """Write ``summary.md``, ``summary.csv`` and ``figures/*.png`` into the batch directory."""
     out = Path(out)
     table = summarise(df)
-    tmp = out / f".summary.csv.{os.getpid()}"
-    table.to_csv(tmp, index=False)
-    os.replace(tmp, out / "summary.csv")
+    with atomic_path(out / "summary.csv") as tmp:
+        table.to_csv(tmp, index=False)
     text = "# Batch summary\n\nSuccess: completed without a fall. Medians and IQR over " \
            "the runs of each scenario × controller.\n\n" + _markdown(table)
-    tmp = out / f".summary.md.{os.getpid()}"
-    tmp.write_text(text)
-    os.replace(tmp, out / "summary.md")
+    write_text_atomic(out / "summary.md", text)
     if not df.empty:
         _figures(out / "figures", df)
     return table
 
 
 def _save(fig, path: Path, dpi: int = 110) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.png")
-    fig.savefig(tmp, dpi=dpi)
-    os.replace(tmp, path)
+    with atomic_path(path, parents=True) as tmp:
+        fig.savefig(tmp, dpi=dpi)
 
 
 def _figures(folder: Path, df: pd.DataFrame) -> None:

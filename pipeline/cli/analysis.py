@@ -6,7 +6,8 @@ from pathlib import Path
 
 import typer
 
-from scorpio.errors import EXIT_INTERRUPTED, ConfigError
+from scorpio.errors import ConfigError
+from scorpio.pipeline.cli._common import on_interrupt
 
 
 def compare_command(
@@ -20,9 +21,9 @@ def compare_command(
                                   help="Also print the per-event metrics in the terminal."),
 ) -> None:
     """Compare runs side by side: metrics table and the paper's figures (4a, 4b, 6, 8)."""
-    from scorpio.pipeline.analysis.compare import compare, print_table
+    from scorpio.pipeline.analysis.compare import compare_runs, print_table
 
-    result = compare(run_dirs, out, recompute=recompute)
+    result = compare_runs(run_dirs, out, recompute=recompute)
     print_table(result, include_events=all_rows)
 
 
@@ -62,14 +63,11 @@ def paper_command(
         def progress(done: int, n: int, row: dict | None) -> None:
             bar.update(task, completed=done, total=n)
 
-        try:
+        with on_interrupt(f"interrupted: finished runs are kept in {out / 'batch'}; "
+                          f"`scorpio paper --out {out} --resume` finishes it",
+                          progress=bar, stderr=False):
             report = run_paper(out, workers=workers, seeds=seeds, resume=resume,
                                progress=progress)
-        except KeyboardInterrupt:
-            bar.stop()
-            print(f"interrupted: finished runs are kept in {out / 'batch'}; "
-                  f"`scorpio paper --out {out} --resume` finishes it")
-            raise typer.Exit(EXIT_INTERRUPTED) from None
     df = report.results
     ok = int((df["status"] == "complete").sum()) if len(df) else 0
     held = sum(c["holds"] for c in report.claims)

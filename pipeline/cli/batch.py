@@ -7,7 +7,8 @@ from pathlib import Path
 
 import typer
 
-from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
+from scorpio.errors import EXIT_RUN_FAILED, ConfigError
+from scorpio.pipeline.cli._common import on_interrupt
 
 
 def register(app: typer.Typer) -> None:
@@ -73,14 +74,12 @@ def register(app: typer.Typer) -> None:
             bar.update(task, completed=done, failed=failed[0])
 
         try:
-            df = run_batch(s, out, workers=workers, scheduler=scheduler,
-                           dask_local=dask_local, resume=resume, logs=logs,
-                           progress=progress)
-        except KeyboardInterrupt:
-            bar.stop()
-            print(f"interrupted: finished runs are kept in {out}; "
-                  f"`scorpio batch {spec} --out {out} --resume` finishes the batch")
-            raise typer.Exit(EXIT_INTERRUPTED) from None
+            with on_interrupt(f"interrupted: finished runs are kept in {out}; "
+                              f"`scorpio batch {spec} --out {out} --resume` finishes the batch",
+                              progress=bar, stderr=False):
+                df = run_batch(s, out, workers=workers, scheduler=scheduler,
+                               dask_local=dask_local, resume=resume, logs=logs,
+                               progress=progress)
         finally:
             bar.stop()
         ok = int((df["status"] == "complete").sum()) if len(df) else 0

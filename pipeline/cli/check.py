@@ -89,7 +89,7 @@ def register(app: typer.Typer) -> None:
             chk.write_baseline(baseline, new)
             print(f"baseline written: {baseline} ({len(new['runs'])} runs)")
             return
-        comps = chk.compare(df, base, str(baseline))
+        comps = chk.check_against_baseline(df, base, str(baseline))
         moved = [c for c in comps if c.moved]
         table = Table("run", "metric", "baseline", "now", "change", "tolerance", "verdict",
                       title=f"scorpio check: {spec.name}", header_style="bold")
@@ -105,7 +105,9 @@ def register(app: typer.Typer) -> None:
         if junit:
             chk.write_junit(junit, comps, spec.name)
         if markdown:
-            chk._atomic_write(markdown, chk.markdown_summary(comps, spec.name))
+            from scorpio.pipeline.output import write_text_atomic
+
+            write_text_atomic(markdown, chk.markdown_summary(comps, spec.name), parents=True)
         print(f"scorpio check {spec.name}: {len(comps)} checks, {len(moved)} moved, "
               f"{len(reg)} regressions, {len(imp)} improvements beyond tolerance")
         if imp and not reg:

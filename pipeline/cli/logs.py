@@ -42,7 +42,8 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
                       progress: bool | None = None) -> dict[str, Any]:
     """Decode ``log`` with ``dbc`` into ``out/<message>.parquet`` files.
 
-    Each file is written under a temporary name (``.<name>.parquet.partial``) and renamed
+    Each file is written under a temporary name (``.<name>.partial-PID.parquet``,
+    :func:`scorpio.pipeline.output.temporary_name`) and renamed
     when the log has been read to the end (also when the log was damaged: the file then
     holds what was salvaged, and the summary says the log was partial).
 
@@ -58,6 +59,7 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
 
     from scorpio.pipeline.logs.decode import Decoder, key_label, load_dbc
     from scorpio.pipeline.logs.readers import open_log
+    from scorpio.pipeline.output import temporary_name
 
     reader = open_log(log, chunk_frames=chunk_frames)
     db = load_dbc(dbc)
@@ -85,7 +87,7 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
                 for fid, blk in decoder.decode_chunk(chunk).items():
                     if fid not in writers:
                         schema = _parquet_schema(decoder, fid, blk)
-                        tmp[fid] = out / f".{decoder.label(fid)}.parquet.partial"
+                        tmp[fid] = temporary_name(out / f"{decoder.label(fid)}.parquet")
                         writers[fid] = pq.ParquetWriter(tmp[fid], schema)
                         rows[fid] = 0
                     w = writers[fid]
@@ -203,7 +205,8 @@ def register_reanalyze(app: typer.Typer) -> None:
         Exit status 2 on bad input, 3 if a log was damaged (what was read is analysed),
         130 on Ctrl-C (nothing half-written under the final names).
         """
-        from scorpio.errors import EXIT_INTERRUPTED, EXIT_PARTIAL, ScorpioError
+        from scorpio.errors import EXIT_PARTIAL, ScorpioError
+        from scorpio.pipeline.cli._common import on_interrupt
 
         worst = 0
         stems: dict[str, int] = {}
@@ -227,10 +230,8 @@ def register_reanalyze(app: typer.Typer) -> None:
             show = progress if progress is not None else (size >= PROGRESS_MIN_BYTES
                                                           and sys.stderr.isatty())
             try:
-                m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
-            except KeyboardInterrupt:
-                print("interrupted", file=sys.stderr)
-                raise typer.Exit(EXIT_INTERRUPTED) from None
+                with on_interrupt():
+                    m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
             except ScorpioError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 worst = max(worst, exc.exit_code)

@@ -11,13 +11,16 @@ every fresh batch worker.
 from importlib import import_module
 
 #: Start epoch (Unix s) of a run's logs when the run metadata gives none:
-#: 2026-01-01T00:00:00Z. Fixed, so that the same run gives the same log bytes.
+#: 2026-01-01T00:00:00Z. Fixed, so that the same run gives the same log bytes. The one
+#: definition: the writers, run directories and the reanalysis of a Parquet timeseries
+#: (which has no wall-clock time of its own) use it. The project's DBC is
+#: :data:`scorpio.data.SCORPIO_DBC`.
 DEFAULT_START_EPOCH = 1_767_225_600.0
 
-_LAZY = {"DEFAULT_DBC": "can_writer", "write_can": "can_writer",
+_LAZY = {"write_can": "can_writer",
          "write_mcap": "mcap_writer", "write_parquet": "parquet_writer"}
 
-__all__ = ["DEFAULT_DBC", "DEFAULT_START_EPOCH", "write_can", "write_mcap", "write_parquet"]
+__all__ = ["DEFAULT_START_EPOCH", "write_can", "write_mcap", "write_parquet"]
 
 
 def __getattr__(name: str):

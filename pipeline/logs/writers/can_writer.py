@@ -32,9 +32,6 @@ from scorpio.pipeline.output import atomic_path
 
 LOG = logging.getLogger(__name__)
 
-#: The project's DBC (``data/scorpio.dbc``).
-DEFAULT_DBC = SCORPIO_DBC
-
 #: Spacing of frames due at the same instant: one 8-byte classic frame with stuffing
 #: takes ~125 µs at 1 Mbit/s, so frames sharing a start delay follow each other.
 FRAME_SLOT_S = 125e-6
@@ -191,7 +188,7 @@ def _raw(sig: _SignalLayout, phys: np.ndarray) -> np.ndarray:
 
 def encode_frames(
     ts: pd.DataFrame,
-    dbc: Path = DEFAULT_DBC,
+    dbc: Path = SCORPIO_DBC,
     params: Mapping[str, float] | None = None,
     start_epoch: float = DEFAULT_START_EPOCH,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -332,7 +329,7 @@ def write_can(
     path: Path,
     ts: pd.DataFrame,
     fmt: str | None = None,
-    dbc: Path = DEFAULT_DBC,
+    dbc: Path = SCORPIO_DBC,
     *,
     params: Mapping[str, float] | None = None,
     start_epoch: float = DEFAULT_START_EPOCH,
