@@ -35,12 +35,16 @@ def _tree(d: Path) -> dict[str, str]:
     return {p.name: p.read_text() for p in d.iterdir()}
 
 
-def test_replace_dir_swaps_whole_directories(tmp_path: Path):
+def _old_and_new(tmp_path: Path) -> tuple[Path, Path]:
     out, new = tmp_path / "run", tmp_path / ".run.partial-1"
-    out.mkdir()
-    (out / "old.txt").write_text("old")
-    new.mkdir()
-    (new / "new.txt").write_text("new")
+    for d, text in ((out, "old"), (new, "new")):
+        d.mkdir()
+        (d / f"{text}.txt").write_text(text)
+    return new, out
+
+
+def test_replace_dir_swaps_whole_directories(tmp_path: Path):
+    new, out = _old_and_new(tmp_path)
     O.replace_dir(new, out)
     assert _tree(out) == {"new.txt": "new"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
@@ -80,11 +84,7 @@ def test_stale_aside_is_removed_when_the_name_exists(tmp_path: Path):
 
 def test_replace_dir_fallback_without_exchange(tmp_path: Path, monkeypatch):
     monkeypatch.setattr(O, "_exchange", lambda a, b: False)
-    out, new = tmp_path / "run", tmp_path / ".run.partial-1"
-    out.mkdir()
-    (out / "old.txt").write_text("old")
-    new.mkdir()
-    (new / "new.txt").write_text("new")
+    new, out = _old_and_new(tmp_path)
     O.replace_dir(new, out)
     assert _tree(out) == {"new.txt": "new"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
@@ -97,3 +97,36 @@ def test_tables():
     assert O.html_table([["h"], ["**1**"], ["<"]]) == (
         "<table>\n<tr><th>h</th></tr>\n<tr><td><b>1</b></td></tr>\n<tr><td>&lt;</td></tr>"
         "\n</table>")
+
+
+_KILLED_BETWEEN_RENAMES = """
+import os, signal, sys
+from pathlib import Path
+from scorpio.pipeline import output as O
+
+O._exchange = lambda a, b: False        # the fallback: two renames
+real, calls = os.replace, []
+
+
+def replace(a, b):
+    calls.append(a)
+    if len(calls) == 2:                  # the old one is aside, the new one not in yet
+        os.kill(os.getpid(), signal.SIGKILL)
+    return real(a, b)
+
+
+os.replace = replace
+O.replace_dir(Path(sys.argv[1]), Path(sys.argv[2]))
+"""
+
+
+def test_a_kill_between_the_two_renames_leaves_the_old_directory(tmp_path: Path):
+    new, out = _old_and_new(tmp_path)
+    proc = subprocess.run([sys.executable, "-c", _KILLED_BETWEEN_RENAMES, str(new), str(out)])
+    assert proc.returncode == -9
+    assert not out.exists()                      # what the kill left: the name missing
+    with O.atomic_dir(out) as tmp:               # the next writer restores it first
+        assert _tree(out) == {"old.txt": "old"}
+        (tmp / "newer.txt").write_text("newer")
+    assert _tree(out) == {"newer.txt": "newer"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".run.partial-1", "run"]
