@@ -1,4 +1,4 @@
-"""``scorpio compare`` and ``scorpio paper``: reports over run directories and the paper."""
+"""``scorpio compare`` and ``scorpio paper``: the run comparison and the paper's experiments."""
 
 from __future__ import annotations
 
