@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import errno
+import functools
 import html
 import json
 import math
@@ -143,6 +144,15 @@ def write_json_atomic(path: Path, obj: Any, *, indent: int = 2, sort_keys: bool 
 _RENAME_EXCHANGE = 2  # linux/fs.h
 
 
+@functools.lru_cache(maxsize=1)
+def _renameat2() -> Any:
+    """The C library's ``renameat2``, or None (not Linux, or a C library without it)."""
+    try:
+        return ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return None
+
+
 def _exchange(a: Path, b: Path) -> bool:
     """Swap the names ``a`` and ``b`` in one atomic step (Linux ``renameat2`` with
     ``RENAME_EXCHANGE``); False where the system or file system does not offer it.
@@ -150,9 +160,8 @@ def _exchange(a: Path, b: Path) -> bool:
     The standard library has no binding for it (``os.rename`` is ``rename(2)``), hence
     ctypes.
     """
-    try:
-        fn = ctypes.CDLL(None, use_errno=True).renameat2
-    except (AttributeError, OSError):
+    fn = _renameat2()
+    if fn is None:
         return False
     at_fdcwd = -100
     rc = fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
@@ -165,41 +174,22 @@ def _exchange(a: Path, b: Path) -> bool:
 
 
 def _aside_name(out: Path) -> Path:
-    return out.parent / f".{out.name}.old-{os.getpid()}"
+    """Where :func:`replace_dir`'s fallback moves the old directory: ``.NAME.old``.
 
-
-def _asides(out: Path) -> list[Path]:
-    """Directories left aside for ``out`` by :func:`replace_dir` (``.NAME.old-PID``)."""
-    if not out.parent.is_dir():
-        return []
-    prefix = f".{out.name}.old-"
-    found = []
-    for p in out.parent.iterdir():
-        if p.name.startswith(prefix) and p.name[len(prefix):].isdigit():
-            found.append(p)
-    return sorted(found, key=lambda p: p.stat(follow_symlinks=False).st_mtime_ns)
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+    One fixed name, so that :func:`recover_dir` costs one ``lstat`` per directory written
+    (a batch writes thousands beside each other; listing their folder each time would
+    not scale).
+    """
+    return out.parent / f".{out.name}.old"
 
 
 def recover_dir(out: Path) -> Path | None:
     """Restore the directory ``out`` if a kill during :func:`replace_dir` left it aside.
 
     Only on systems without an atomic exchange (:func:`replace_dir`) can a kill leave the
-    old directory under ``.NAME.old-PID`` and nothing under ``NAME``: when ``out`` is
-    missing, the most recent aside of a process that no longer runs is renamed back. When
-    ``out`` exists, asides of processes that no longer run are removed (they hold a
-    directory that was replaced). Asides of running processes are left alone.
+    old directory under ``.NAME.old`` and nothing under ``NAME``: then it is renamed back.
+    When ``out`` exists, a leftover ``.NAME.old`` holds a directory that was replaced and
+    is removed.
 
     Returns
     -------
@@ -207,14 +197,14 @@ def recover_dir(out: Path) -> Path | None:
         The aside that was restored, or None.
     """
     out = Path(out)
-    stale = [p for p in _asides(out) if not _alive(int(p.name.rsplit("-", 1)[1]))]
-    restored = None
-    if stale and not os.path.lexists(out):
-        restored = stale.pop()
-        os.rename(restored, out)
-    for p in stale:
-        shutil.rmtree(p, ignore_errors=True)
-    return restored
+    aside = _aside_name(out)
+    if not os.path.lexists(aside):
+        return None
+    if os.path.lexists(out):
+        shutil.rmtree(aside, ignore_errors=True)
+        return None
+    os.rename(aside, out)
+    return aside
 
 
 def replace_dir(tmp: Path, out: Path) -> None:
@@ -227,7 +217,7 @@ def replace_dir(tmp: Path, out: Path) -> None:
       names are exchanged in one atomic ``renameat2(RENAME_EXCHANGE)``, then the old
       directory, now under ``tmp``'s hidden name, is removed.
     * Elsewhere (a rename cannot replace a non-empty directory) the old directory is
-      renamed aside to ``.NAME.old-PID`` only now that the new one is complete, and the new
+      renamed aside to ``.NAME.old`` only now that the new one is complete, and the new
       one renamed in right after. A kill between those two renames leaves the old
       directory aside: :func:`recover_dir`, which runs at the start of every
       :func:`replace_dir` (and of the commands that write a run directory), renames it

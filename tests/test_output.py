@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -55,16 +54,10 @@ def test_replace_dir_swaps_whole_directories(tmp_path: Path):
     assert (tmp_path / "other").is_dir() and not new2.exists()
 
 
-def _dead_pid() -> int:
-    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True, check=True)
-    return int(proc.stdout)
-
-
 def test_aside_left_by_a_kill_is_restored_when_the_name_is_missing(tmp_path: Path):
     """The fallback path (no atomic exchange) killed between its two renames."""
     out = tmp_path / "run"
-    aside = tmp_path / f".run.old-{_dead_pid()}"
+    aside = tmp_path / ".run.old"
     aside.mkdir()
     (aside / "old.txt").write_text("old")
     assert O.recover_dir(out) == aside
@@ -74,12 +67,9 @@ def test_aside_left_by_a_kill_is_restored_when_the_name_is_missing(tmp_path: Pat
 def test_stale_aside_is_removed_when_the_name_exists(tmp_path: Path):
     out = tmp_path / "run"
     out.mkdir()
-    aside = tmp_path / f".run.old-{_dead_pid()}"
-    aside.mkdir()
-    live = tmp_path / f".run.old-{os.getpid()}"  # a running process's: left alone
-    live.mkdir()
+    (tmp_path / ".run.old").mkdir()
     assert O.recover_dir(out) is None
-    assert out.is_dir() and not aside.exists() and live.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
 def test_replace_dir_fallback_without_exchange(tmp_path: Path, monkeypatch):
