@@ -5,8 +5,8 @@ offset of logs, :mod:`scorpio.pipeline.reanalysis`).
 
 from __future__ import annotations
 
+import contextlib
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Annotated, Any
@@ -43,7 +43,7 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
     """Decode ``log`` with ``dbc`` into ``out/<message>.parquet`` files.
 
     Each file is written under a temporary name (``.<name>.partial-PID.parquet``,
-    :func:`scorpio.pipeline.output.temporary_name`) and renamed
+    :func:`scorpio.pipeline.output.atomic_path`) and renamed
     when the log has been read to the end (also when the log was damaged: the file then
     holds what was salvaged, and the summary says the log was partial).
 
@@ -59,7 +59,7 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
 
     from scorpio.pipeline.logs.decode import Decoder, key_label, load_dbc
     from scorpio.pipeline.logs.readers import open_log
-    from scorpio.pipeline.output import temporary_name
+    from scorpio.pipeline.output import atomic_path
 
     reader = open_log(log, chunk_frames=chunk_frames)
     db = load_dbc(dbc)
@@ -73,38 +73,32 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
     decoder = Decoder(db)
     writers: dict[int, Any] = {}
     rows: dict[int, int] = {}
-    tmp: dict[int, Path] = {}
     size = reader.report.file_size
     show = progress if progress is not None else (size >= PROGRESS_MIN_BYTES
                                                   and sys.stderr.isatty())
     bar = Progress(TextColumn("decoding"), BarColumn(), DownloadColumn(),
                    TimeRemainingColumn(), transient=True, disable=not show)
-    done = False
-    try:
-        with reader, bar:
-            task = bar.add_task("decode", total=size)
-            for chunk in reader:
-                for fid, blk in decoder.decode_chunk(chunk).items():
-                    if fid not in writers:
-                        schema = _parquet_schema(decoder, fid, blk)
-                        tmp[fid] = temporary_name(out / f"{decoder.label(fid)}.parquet")
-                        writers[fid] = pq.ParquetWriter(tmp[fid], schema)
-                        rows[fid] = 0
-                    w = writers[fid]
-                    arrays = [pa.array(blk.timestamps_ns)] + [
-                        pa.array(np.ascontiguousarray(blk.columns[name]))
-                        for name in w.schema.names[1:]]
-                    w.write_table(pa.Table.from_arrays(arrays, schema=w.schema))
-                    rows[fid] += len(blk)
-                bar.update(task, completed=reader.position())
-        done = True
-    finally:
-        for fid, w in writers.items():
-            w.close()
-            if done:
-                os.replace(tmp[fid], out / f"{decoder.label(fid)}.parquet")
-            else:
-                tmp[fid].unlink(missing_ok=True)
+    # every file under its temporary name until the log has been read to the end: on
+    # leaving the stack each writer is closed, then its file renamed (or, on an
+    # exception, removed)
+    with contextlib.ExitStack() as files, reader, bar:
+        task = bar.add_task("decode", total=size)
+        for chunk in reader:
+            for fid, blk in decoder.decode_chunk(chunk).items():
+                if fid not in writers:
+                    schema = _parquet_schema(decoder, fid, blk)
+                    tmp = files.enter_context(
+                        atomic_path(out / f"{decoder.label(fid)}.parquet"))
+                    writers[fid] = pq.ParquetWriter(tmp, schema)
+                    files.callback(writers[fid].close)
+                    rows[fid] = 0
+                w = writers[fid]
+                arrays = [pa.array(blk.timestamps_ns)] + [
+                    pa.array(np.ascontiguousarray(blk.columns[name]))
+                    for name in w.schema.names[1:]]
+                w.write_table(pa.Table.from_arrays(arrays, schema=w.schema))
+                rows[fid] += len(blk)
+            bar.update(task, completed=reader.position())
     files = {decoder.label(fid): {"file": str(out / f"{decoder.label(fid)}.parquet"),
                                   "rows": rows[fid], "frame_id": key_label(fid)}
              for fid in sorted(writers)}
