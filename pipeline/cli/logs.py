@@ -5,8 +5,8 @@ offset of logs, :mod:`scorpio.pipeline.reanalysis`).
 
 from __future__ import annotations
 
+import contextlib
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Annotated, Any
@@ -42,7 +42,8 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
                       progress: bool | None = None) -> dict[str, Any]:
     """Decode ``log`` with ``dbc`` into ``out/<message>.parquet`` files.
 
-    Each file is written under a temporary name (``.<name>.parquet.partial``) and renamed
+    Each file is written under a temporary name (``.<name>.partial-PID.parquet``,
+    :func:`scorpio.pipeline.output.atomic_path`) and renamed
     when the log has been read to the end (also when the log was damaged: the file then
     holds what was salvaged, and the summary says the log was partial).
 
@@ -58,6 +59,7 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
 
     from scorpio.pipeline.logs.decode import Decoder, key_label, load_dbc
     from scorpio.pipeline.logs.readers import open_log
+    from scorpio.pipeline.output import atomic_path
 
     reader = open_log(log, chunk_frames=chunk_frames)
     db = load_dbc(dbc)
@@ -71,38 +73,32 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
     decoder = Decoder(db)
     writers: dict[int, Any] = {}
     rows: dict[int, int] = {}
-    tmp: dict[int, Path] = {}
     size = reader.report.file_size
     show = progress if progress is not None else (size >= PROGRESS_MIN_BYTES
                                                   and sys.stderr.isatty())
     bar = Progress(TextColumn("decoding"), BarColumn(), DownloadColumn(),
                    TimeRemainingColumn(), transient=True, disable=not show)
-    done = False
-    try:
-        with reader, bar:
-            task = bar.add_task("decode", total=size)
-            for chunk in reader:
-                for fid, blk in decoder.decode_chunk(chunk).items():
-                    if fid not in writers:
-                        schema = _parquet_schema(decoder, fid, blk)
-                        tmp[fid] = out / f".{decoder.label(fid)}.parquet.partial"
-                        writers[fid] = pq.ParquetWriter(tmp[fid], schema)
-                        rows[fid] = 0
-                    w = writers[fid]
-                    arrays = [pa.array(blk.timestamps_ns)] + [
-                        pa.array(np.ascontiguousarray(blk.columns[name]))
-                        for name in w.schema.names[1:]]
-                    w.write_table(pa.Table.from_arrays(arrays, schema=w.schema))
-                    rows[fid] += len(blk)
-                bar.update(task, completed=reader.position())
-        done = True
-    finally:
-        for fid, w in writers.items():
-            w.close()
-            if done:
-                os.replace(tmp[fid], out / f"{decoder.label(fid)}.parquet")
-            else:
-                tmp[fid].unlink(missing_ok=True)
+    # every file under its temporary name until the log has been read to the end: on
+    # leaving the stack each writer is closed, then its file renamed (or, on an
+    # exception, removed)
+    with contextlib.ExitStack() as files, reader, bar:
+        task = bar.add_task("decode", total=size)
+        for chunk in reader:
+            for fid, blk in decoder.decode_chunk(chunk).items():
+                if fid not in writers:
+                    schema = _parquet_schema(decoder, fid, blk)
+                    tmp = files.enter_context(
+                        atomic_path(out / f"{decoder.label(fid)}.parquet"))
+                    writers[fid] = pq.ParquetWriter(tmp, schema)
+                    files.callback(writers[fid].close)
+                    rows[fid] = 0
+                w = writers[fid]
+                arrays = [pa.array(blk.timestamps_ns)] + [
+                    pa.array(np.ascontiguousarray(blk.columns[name]))
+                    for name in w.schema.names[1:]]
+                w.write_table(pa.Table.from_arrays(arrays, schema=w.schema))
+                rows[fid] += len(blk)
+            bar.update(task, completed=reader.position())
     files = {decoder.label(fid): {"file": str(out / f"{decoder.label(fid)}.parquet"),
                                   "rows": rows[fid], "frame_id": key_label(fid)}
              for fid in sorted(writers)}
@@ -203,7 +199,8 @@ def register_reanalyze(app: typer.Typer) -> None:
         Exit status 2 on bad input, 3 if a log was damaged (what was read is analysed),
         130 on Ctrl-C (nothing half-written under the final names).
         """
-        from scorpio.errors import EXIT_INTERRUPTED, EXIT_PARTIAL, ScorpioError
+        from scorpio.errors import EXIT_PARTIAL, ScorpioError
+        from scorpio.pipeline.cli._common import on_interrupt
 
         worst = 0
         stems: dict[str, int] = {}
@@ -227,10 +224,8 @@ def register_reanalyze(app: typer.Typer) -> None:
             show = progress if progress is not None else (size >= PROGRESS_MIN_BYTES
                                                           and sys.stderr.isatty())
             try:
-                m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
-            except KeyboardInterrupt:
-                print("interrupted", file=sys.stderr)
-                raise typer.Exit(EXIT_INTERRUPTED) from None
+                with on_interrupt():
+                    m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
             except ScorpioError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 worst = max(worst, exc.exit_code)

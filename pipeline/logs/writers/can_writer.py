@@ -28,12 +28,9 @@ from scorpio.data import SCORPIO_DBC
 from scorpio.errors import ConfigError
 from scorpio.pipeline.logs.readers.base import EARLY_END_EVENT
 from scorpio.pipeline.logs.writers import DEFAULT_START_EPOCH
-from scorpio.pipeline.logs.writers._atomic import atomic_path
+from scorpio.pipeline.output import atomic_path
 
 LOG = logging.getLogger(__name__)
-
-#: The project's DBC (``data/scorpio.dbc``).
-DEFAULT_DBC = SCORPIO_DBC
 
 #: Spacing of frames due at the same instant: one 8-byte classic frame with stuffing
 #: takes ~125 µs at 1 Mbit/s, so frames sharing a start delay follow each other.
@@ -191,7 +188,7 @@ def _raw(sig: _SignalLayout, phys: np.ndarray) -> np.ndarray:
 
 def encode_frames(
     ts: pd.DataFrame,
-    dbc: Path = DEFAULT_DBC,
+    dbc: Path = SCORPIO_DBC,
     params: Mapping[str, float] | None = None,
     start_epoch: float = DEFAULT_START_EPOCH,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -332,7 +329,7 @@ def write_can(
     path: Path,
     ts: pd.DataFrame,
     fmt: str | None = None,
-    dbc: Path = DEFAULT_DBC,
+    dbc: Path = SCORPIO_DBC,
     *,
     params: Mapping[str, float] | None = None,
     start_epoch: float = DEFAULT_START_EPOCH,
