@@ -17,7 +17,30 @@ from scorpio.errors import ConfigError
 CONTROLLERS: tuple[str, ...] = ("anc", "pid", "lqr")
 
 __all__ = ["CONTROLLERS", "Actuation", "Command", "Controller", "Measurement",
-           "make_controller"]
+           "build_controller", "make_controller"]
+
+
+def controller_class(name: str) -> type[Controller]:
+    """The class of controller ``name`` (``anc``, ``pid`` or ``lqr``)."""
+    if name not in CONTROLLERS:
+        raise ConfigError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+    if name == "anc":
+        from scorpio.controllers.anc import ANC as cls
+    elif name == "pid":
+        from scorpio.controllers.pid import PID as cls
+    else:
+        from scorpio.controllers.lqr import LQR as cls
+    return cls
+
+
+def build_controller(name: str, params: Mapping[str, Any]) -> Controller:
+    """Controller ``name`` from a complete, validated parameter set.
+
+    ``params`` is what :func:`scorpio.controllers.params.load_params` returns, or what a
+    run recorded (``run.json["controller"]["params"]``): the reanalysis rebuilds a
+    run's controller from it to replay it.
+    """
+    return controller_class(name)(params)
 
 
 def make_controller(name: str, overrides: Mapping[str, Any] | None = None,
@@ -37,19 +60,12 @@ def make_controller(name: str, overrides: Mapping[str, Any] | None = None,
     ConfigError
         Unknown name, or an invalid parameter file or override.
     """
-    if name not in CONTROLLERS:
-        raise ConfigError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+    controller_class(name)  # an unknown name fails before its file is looked for
     from scorpio.controllers.params import default_file, load_params
 
     params = load_params(name, params_file, overrides)
-    if name == "anc":
-        from scorpio.controllers.anc import ANC as cls
-    elif name == "pid":
-        from scorpio.controllers.pid import PID as cls
-    else:
-        from scorpio.controllers.lqr import LQR as cls
     try:
-        return cls(params)
+        return build_controller(name, params)
     except ConfigError as exc:
         # a setting valid key by key but refused as a whole (an unstable ESO, an LQR
         # without solution) is reported against the file it came from

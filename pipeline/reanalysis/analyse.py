@@ -15,7 +15,12 @@ import pandas as pd
 from scorpio.config import parse_assignments
 from scorpio.errors import ConfigError, LogFormatError
 from scorpio.pipeline.reanalysis.cog import QS_OMEGA, QS_V, SETTLE_S, batch_offset, replay_cog
-from scorpio.pipeline.reanalysis.replay import replay_controller, replay_kalman, resolve_params
+from scorpio.pipeline.reanalysis.replay import (
+    replay_controller,
+    replay_kalman,
+    resolve_params,
+    run_controller,
+)
 from scorpio.pipeline.reanalysis.source import Grid, Source, build_grid, resolve_source
 
 
@@ -105,18 +110,19 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
         wt = f["yaw_rate_target"].to_numpy() if "yaw_rate_target" in f else np.zeros(len(f))
         command = (np.nan_to_num(vt) != 0.0) | (np.nan_to_num(wt) != 0.0)
     rep = None
-    if controller and src.project and params.get("cog") is not None and \
-            src.meta.get("controller", {}).get("name", "anc") == "anc":
-        rep = replay_controller(f, params, delay, None if progress is None
+    ctl_name, ctl_params = run_controller(src.meta)
+    if controller and src.project and ctl_name is not None:
+        # the run's own controller, with the --set overrides of the sections it has
+        rep = replay_controller(f, ctl_name, {k: params[k] for k in ctl_params}, delay,
+                                None if progress is None
                                 else (lambda n: progress("replay", n)))
     if rep is not None:
-        out["replay_theta_hat"] = rep["theta_hat"]
-        out["replay_theta_o"] = rep["theta_o"]
-        out["replay_u_I"] = rep["u_I"]
+        for k, v in rep.items():
+            out[f"replay_{k}"] = v
     # CoG identification: u_I logged > replayed > pitch only
     if "ctl_u_I" in f:
         u_i, ui_from = f["ctl_u_I"].to_numpy(), "logged ctl_u_I"
-    elif rep is not None:
+    elif rep is not None and "u_I" in rep:
         u_i, ui_from = rep["u_I"], "u_I of the replayed online controller"
     else:
         u_i, ui_from = None, ("none in the log: pitch only (u_I := d0 (theta - theta_o), "
@@ -130,7 +136,7 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
         if name in f:
             v = f[name].to_numpy()
     if v is None and rep is not None:
-        v = rep["v_hat"]
+        v = rep.get("v_hat")
     b_med, b_mean, qs = batch_offset(kal["theta_off"], kal["omega_off"], t, v, balance)
     out["quasi_static"] = qs
     out["batch_offset"] = b_med

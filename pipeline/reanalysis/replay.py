@@ -21,21 +21,48 @@ from scorpio.pipeline.reanalysis.offline_kalman import run_fast, run_step, theta
 REPLAY_BLOCK = 65536
 
 
+def run_controller(meta: Mapping[str, Any]) -> tuple[str | None, dict | None]:
+    """The controller a run recorded: its name and parameters, or ``(None, None)``.
+
+    ``run.json`` (and an MCAP's ``scorpio.run`` metadata) hold
+    ``{"controller": {"name": ..., "params": {...}}}`` for every controller — the ANC,
+    the PID, the LQR, an ANC ablation (name ``anc``, its switches in the parameters).
+    """
+    ctl = meta.get("controller") if isinstance(meta, Mapping) else None
+    if not isinstance(ctl, Mapping):
+        return None, None
+    name, params = ctl.get("name"), ctl.get("params")
+    if not isinstance(name, str) or not isinstance(params, Mapping) or "kalman" not in params:
+        return None, None
+    return name, copy.deepcopy(dict(params))
+
+
 def resolve_params(meta: Mapping[str, Any], overrides: Mapping[str, Any]
                    ) -> tuple[dict, str]:
-    """The controller parameters to replay with, and where they came from.
+    """The parameters of the offline estimators, and where they came from.
 
-    ``kf.KEY`` overrides ``kalman.KEY``, ``cog.KEY`` overrides ``cog.KEY``.
+    The offline analysis runs the ANC's estimators — the attitude Kalman filter and the
+    CoG identification (eqs. 29–30) — on every log, as the paper's offline analysis
+    would: with the run's own sections where its controller has them (every controller
+    has the Kalman front end, so that replay is bit-exact), and
+    ``data/controllers/anc.toml``'s for the sections it lacks (a PID or LQR run has no
+    ``[cog]``). ``kf.KEY`` overrides ``kalman.KEY``, ``cog.KEY`` overrides ``cog.KEY``.
     """
     from scorpio.controllers.params import ANC_SCHEMA, load_params
 
-    ctl = meta.get("controller") if isinstance(meta, Mapping) else None
-    if isinstance(ctl, Mapping) and isinstance(ctl.get("params"), Mapping) \
-            and "kalman" in ctl["params"]:
-        params = copy.deepcopy(dict(ctl["params"]))
-        where = f"the log's run metadata (controller {ctl.get('name', '?')!r})"
+    name, run_params = run_controller(meta)
+    anc = load_params("anc")
+    if run_params is not None:
+        params = run_params
+        where = f"the log's run metadata (controller {name!r})"
+        missing = [s for s in ("robot", "kalman", "cog") if s not in params]
+        for section in missing:
+            params[section] = anc[section]
+        if missing:
+            where += (f"; [{'], ['.join(missing)}] from data/controllers/anc.toml (the "
+                      f"run's controller has none: the ANC's estimators run offline)")
     else:
-        params = load_params("anc")
+        params = anc
         where = "data/controllers/anc.toml (the log has no run metadata)"
     for key, value in overrides.items():
         group, _, name = key.partition(".")
@@ -124,18 +151,38 @@ def replay_kalman(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0
     return out, info
 
 
-def replay_controller(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0,
-                      progress: Callable[[int], None] | None = None
+#: Telemetry of the replayed controller kept by :func:`replay_controller` (where it has it).
+REPLAYED = ("theta_hat", "theta_o", "u_I", "v_hat")
+
+
+def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
+                      delay: int = 0, progress: Callable[[int], None] | None = None
                       ) -> dict[str, np.ndarray] | None:
-    """The whole online ANC on the logged measurements and commands, or None if the log
-    lacks them. Returns the replayed ``theta_hat``, ``theta_o``, ``u_I``, ``v_hat``."""
+    """The run's whole online controller on the logged measurements and commands.
+
+    Parameters
+    ----------
+    frame : DataFrame
+        The log on the controller grid (canonical channels).
+    name : {"anc", "pid", "lqr"}
+        The run's controller; ``params`` its recorded parameters.
+    delay : int
+        The run's measurement delay, ticks.
+
+    Returns
+    -------
+    dict or None
+        The replayed telemetry of :data:`REPLAYED` the controller has (``u_I``: the
+        ANC's and the PID's speed-loop integral; the LQR has none), per row; None if the
+        log lacks a measurement the controller reads.
+    """
     need = ("acc_x", "acc_z", "gyro_y", "gyro_z", "enc_left", "enc_right", "heading")
-    if not set(need) <= set(frame) or "cog" not in params:
+    if not set(need) <= set(frame):
         return None
-    from scorpio.controllers.anc import ANC
+    from scorpio.controllers import build_controller
     from scorpio.controllers.base import Command, Measurement
 
-    ctl = ANC(params)
+    ctl = build_controller(name, params)
     ctl.reset()
     n = len(frame)
     src, first, _ = _inputs(frame, delay)
@@ -152,8 +199,9 @@ def replay_controller(frame: pd.DataFrame, params: Mapping[str, Any], delay: int
     fallen = col("fallen", 0.0) != 0.0
     stop = int(np.argmax(fallen[first:])) + first if fallen[first:].any() else n
     names = ctl.telemetry_names
-    j_th, j_to, j_ui, j_v = (names.index(k) for k in ("theta_hat", "theta_o", "u_I", "v_hat"))
-    out = np.full((n, 4), np.nan)
+    kept = [k for k in REPLAYED if k in names]
+    index = [names.index(k) for k in kept]
+    out = np.full((n, len(kept)), np.nan)
     dt = ctl.dt
     step, tel = ctl.step, ctl.telemetry
     # in blocks: Python floats for the online code without lists of the whole log
@@ -167,9 +215,8 @@ def replay_controller(frame: pd.DataFrame, params: Mapping[str, Any], delay: int
             step(Measurement((a + j) * dt, ax[j], az[j], gy[j], gz[j], el[j], er[j], hd[j]),
                  Command(vt[j], wt[j], not sup[j]))
             t = tel()
-            rows.append((t[j_th], t[j_to], t[j_ui], t[j_v]))
+            rows.append([t[i] for i in index])
         out[a:b] = rows
         if progress is not None:
             progress(b - a)
-    return {"theta_hat": out[:, 0], "theta_o": out[:, 1], "u_I": out[:, 2],
-            "v_hat": out[:, 3]}
+    return {k: out[:, i] for i, k in enumerate(kept)}
