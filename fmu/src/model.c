@@ -324,6 +324,18 @@ static void sample_outputs(SmModel *m) {
     double th = s[SM_THETA], om = s[SM_OMEGA], h = V(h_imu), g = V(g);
     double ax = ds[SM_V] * cos(th) + h * ds[SM_OMEGA] - g * sin(th);
     double az = ds[SM_V] * sin(th) - h * om * om + g * cos(th);
+    /* An IMU mounted rotated by beta about the pitch axis measures the same specific
+     * force in axes rotated by beta: its tilt atan2(-a_x, a_z) reads theta + beta. The
+     * rotation axis is the pitch axis, so the gyro's pitch rate is unchanged, and the
+     * yaw gyro (modelled as the yaw rate, not its body-axis projection) too. Skipped
+     * at 0 so that the default leaves every output bit-identical. */
+    double beta = V(imu_pitch_offset);
+    if (beta != 0.0) {
+        double cb = cos(beta), sb = sin(beta);
+        double ax_m = ax * cb - az * sb;
+        az = ax * sb + az * cb;
+        ax = ax_m;
+    }
     double gy = om, gz = s[SM_YAW_RATE];
     double hd = s[SM_YAW];
     if (V(noise) != 0.0) {

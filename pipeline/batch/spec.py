@@ -17,6 +17,7 @@ Format::
     controllers = ["anc", "pid"]          # names, or variant names defined below
     seeds = [0, 1, 2]                     # or {count = 3, start = 0}
     logs = "none"                         # default for --logs: all | mcap | none
+    plant = "identified.toml"             # optional: plant parameter file for every run
 
     [variants.anc_no_cog]                 # a controller with parameter overrides
     controller = "anc"
@@ -54,6 +55,8 @@ _TOP = {
     "controllers": Field(list),
     "seeds": Field((list, dict), default=[0]),
     "logs": Field(str, default="none", choices=("all", "mcap", "none")),
+    "plant": Field(str, default="", doc="plant parameter file for every run (relative to "
+                   "the batch file); grid, random and variant values win over it"),
 }
 
 
@@ -168,6 +171,16 @@ def load(name_or_path: str | Path) -> BatchSpec:
     if count is None or not isinstance(count, int) or isinstance(count, bool) or count < 0:
         raise ConfigError(f"{src}: key 'random.count': expected an integer >= 0, got {count!r}")
     draws = {k: check_random(v, f"{src}: key 'random.{k}'") for k, v in sorted(rnd.items())}
+    plant_set: dict = {}
+    if top["plant"]:
+        from scorpio.pipeline.sim.plant_file import plant_overrides
+
+        pf = Path(top["plant"])
+        pf = pf if pf.is_absolute() else path.parent / pf
+        try:
+            plant_set = plant_overrides(pf)
+        except ConfigError as exc:
+            raise ConfigError(f"{src}: key 'plant': {exc}") from None
 
     runs: list[RunSpec] = []
     grid_points = [dict(zip(grid_keys, vals, strict=True))
@@ -186,7 +199,7 @@ def load(name_or_path: str | Path) -> BatchSpec:
                     vals[k] = draw_random(kind, a, b, rng)
                 members.append((f"{scen}/{ctl}/s{seed}{grid_label}/mc{j}", vals))
         for label, vals in members:
-            overrides = {**point, **vals, **ctl_set}
+            overrides = {**plant_set, **point, **vals, **ctl_set}
             runs.append(RunSpec(label=label, scenario=scen, controller=base, variant=ctl,
                                 seed=int(seed), overrides=overrides))
     # validate every run's overrides now (scenario keys, plant names, controller keys)
@@ -205,6 +218,10 @@ def load(name_or_path: str | Path) -> BatchSpec:
             make_controller(r.controller, overrides=ctl_over or None)
         except ConfigError as exc:
             raise ConfigError(f"{src}: run {r.label}: {exc}") from None
+    if not top["plant"]:
+        del top["plant"]  # a spec without it keeps its hash (and its baseline)
+    else:
+        top["plant_values"] = plant_set
     data = {**top, "seeds": seeds, "variants": {k: [c, s] for k, (c, s) in variants.items()},
             "grid": dict(grid_raw), "random": {"count": count, **rnd}}
     return BatchSpec(name=path.stem, source=src, data=data, runs=tuple(runs))

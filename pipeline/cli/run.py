@@ -80,6 +80,9 @@ def register(app: typer.Typer) -> None:
                                        help="CAN log format: blf, asc, log, csv"),
         logs: str = typer.Option("all", "--logs", help="all, mcap or none"),
         fmi_version: int = typer.Option(None, "--fmi-version", help="2 or 3"),
+        plant: Path = typer.Option(None, "--plant", help="plant parameter file ([plant] "
+                                   "table, e.g. scorpio identify's identified.toml); "
+                                   "--set plant.NAME wins over it"),
     ) -> None:
         """Run one closed-loop co-simulation and write its run directory."""
         from rich.console import Console
@@ -93,6 +96,10 @@ def register(app: typer.Typer) -> None:
         if fmi_version not in (None, 2, 3):
             raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
         overrides = dict(parse_assignment(s) for s in set_)
+        if plant is not None:
+            from scorpio.pipeline.sim.plant_file import plant_overrides
+
+            overrides = {**plant_overrides(plant), **overrides}
         name = Path(scenario).stem if scenario.endswith(".toml") else scenario
         scenario_mod.find(scenario)
         out = out or Path("runs") / f"{name}-{controller}-s{seed}"

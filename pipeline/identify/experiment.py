@@ -1,0 +1,176 @@
+"""A recorded log as an identification experiment: the channels the plant's equations need,
+on the 5 ms grid, and the inputs as the plant saw them.
+
+The log is read like every log of the pipeline (:func:`~scorpio.pipeline.reanalysis.resolve_source`,
+:func:`~scorpio.pipeline.reanalysis.build_grid`): a run directory, Parquet, MCAP, a CAN log
+with its DBC and signal map, or a CSV table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from scorpio.errors import ConfigError, LogFormatError
+
+#: Channels the fit cannot do without (besides a motor current pair).
+REQUIRED = ("acc_x", "acc_z", "gyro_y", "enc_left", "enc_right")
+#: Current pairs, in order of preference: the set-points (with the driver's known
+#: first-order response, exactly what the plant integrates), else the measured currents.
+CURRENTS = (("i_ref_left", "i_ref_right"), ("i_left", "i_right"))
+
+
+@dataclass
+class Experiment:
+    """The log's samples the identification uses (SI units, one row per 5 ms tick).
+
+    Attributes
+    ----------
+    t : ndarray
+        Time, s.
+    acc_x, acc_z, gyro, enc : ndarray
+        IMU specific force (m/s²), pitch gyro (rad/s), mean encoder angle of the wheels
+        relative to the body ``(φ_L + φ_R)/2`` (rad, centre of the count).
+    i_sample : ndarray
+        Total motor current ``i_L + i_R`` at each sample time, A (what the IMU's
+        acceleration at that instant is driven by).
+    i_step : ndarray
+        Total current averaged over the step ``[t_k, t_k+1)``, A (what moves the plant).
+    F_step, F_sample : ndarray
+        Push force during the step and at the sample (zero when the log has none), N.
+    usable : ndarray of bool
+        Balancing, not fallen, every needed channel finite.
+    theta_kf, omega_kf, bias_kf : ndarray
+        The offline attitude Kalman filter's pitch (as the IMU sees it), rate and gyro
+        bias (:func:`~scorpio.pipeline.reanalysis.replay_kalman`).
+    truth : dict
+        Truth channels of a simulated log (``theta``, ``x``), for the report only.
+    meta : dict
+        The run's metadata (``run.json``), or empty.
+    partial : str or None
+        Where a damaged log broke (what was read before is used).
+    notes : list of str
+    """
+
+    path: Path
+    t: np.ndarray
+    acc_x: np.ndarray
+    acc_z: np.ndarray
+    gyro: np.ndarray
+    enc: np.ndarray
+    i_sample: np.ndarray
+    i_step: np.ndarray
+    F_step: np.ndarray
+    F_sample: np.ndarray
+    usable: np.ndarray
+    theta_kf: np.ndarray
+    omega_kf: np.ndarray
+    bias_kf: np.ndarray
+    dt: float
+    truth: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    partial: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def driver_currents(i_ref: np.ndarray, dt: float, tau_i: float, i_max: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The current of a first-order driver loop ``di/dt = (i_cmd − i)/τ_i`` (docs/model.md §2)
+    held set-point by set-point: the current at each sample and its mean over the step.
+
+    The set-point is clamped to ``±I_max``; the voltage limit is not modelled (it binds
+    only above ≈ 25 rad/s of wheel speed). Exact for a piecewise-constant set-point:
+    ``i_{k+1} = c + (i_k − c) e^{−h/τ}``, mean ``c − (c − i_k) τ/h (1 − e^{−h/τ})``.
+    """
+    c = np.clip(np.nan_to_num(np.asarray(i_ref, float)), -i_max, i_max)
+    e = math.exp(-dt / tau_i)
+    w = tau_i / dt * (1.0 - e)
+    # a first-order recursion: scipy's IIR filter, i_{k+1} = e i_k + (1 - e) c_k
+    from scipy.signal import lfilter
+
+    nxt = lfilter([1.0 - e], [1.0, -e], c)
+    cur = np.concatenate([[0.0], nxt[:-1]])
+    return cur, c - (c - cur) * w
+
+
+def load_experiment(log: str | Path, dbc: str | Path | None = None,
+                    signal_map: str | Path | None = None,
+                    plant: dict | None = None) -> Experiment:
+    """Read ``log`` into an :class:`Experiment`.
+
+    Raises
+    ------
+    ConfigError
+        A needed channel missing (named), or no usable stretch.
+    LogFormatError
+        Not a readable log.
+    """
+    from scorpio.pipeline.reanalysis import build_grid, replay_kalman, resolve_source
+
+    src = resolve_source(log, dbc, signal_map)
+    grid = build_grid(src)
+    f = grid.frame
+    if len(f) == 0:
+        raise LogFormatError(f"{src.path}: no samples")
+    for need in REQUIRED:
+        if need not in f:
+            raise ConfigError(f"{src.path}: the log has no channel {need!r}, which the "
+                              "identification needs (map it with --signal-map)")
+    pair = next((p for p in CURRENTS if set(p) <= set(f)), None)
+    if pair is None:
+        raise ConfigError(f"{src.path}: the log has no motor currents (channels "
+                          "'i_ref_left'/'i_ref_right' or 'i_left'/'i_right'), which the "
+                          "identification needs")
+    p = plant or {}
+    dt = 0.005
+    n = len(f)
+    notes = list(src.notes) + list(grid.notes)
+    col = {c: f[c].to_numpy(dtype=np.float64) for c in f.columns if c != "timestamp_ns"}
+    if pair[0] == "i_ref_left":
+        il, il_m = driver_currents(col["i_ref_left"], dt, p["tau_i"], p["I_max"])
+        ir, ir_m = driver_currents(col["i_ref_right"], dt, p["tau_i"], p["I_max"])
+        notes.append(f"currents: set-points through the driver model (tau_i = {p['tau_i']} s, "
+                     f"I_max = {p['I_max']} A)")
+    else:
+        il, ir = col["i_left"], col["i_right"]
+        il_m = np.concatenate([(il[:-1] + il[1:]) / 2, il[-1:]])
+        ir_m = np.concatenate([(ir[:-1] + ir[1:]) / 2, ir[-1:]])
+        notes.append("currents: measured i_left/i_right (step mean: trapezoid)")
+    cpr = float(p["enc_cpr"])
+    enc = ((col["enc_left"] + col["enc_right"]) / 2 + 0.5) * 2 * math.pi / cpr
+    if "F_push" in col:
+        F = np.nan_to_num(col["F_push"])
+        notes.append("push force: logged F_push used as a known input")
+    else:
+        F = np.zeros(n)
+        notes.append("push force: not in the log (pushes act as unmodelled disturbances)")
+    F_sample = np.concatenate([[0.0], F[:-1]])
+    usable = np.ones(n, bool)
+    for c in REQUIRED + pair:
+        usable &= np.isfinite(col[c])
+    if "support" in col:
+        usable &= np.nan_to_num(col["support"]) == 0
+    if "fallen" in col:
+        fallen = np.nan_to_num(col["fallen"]) != 0
+        if fallen.any():
+            usable[int(np.argmax(fallen)):] = False
+    if usable.sum() < 200:
+        raise ConfigError(f"{src.path}: fewer than 1 s of usable samples (balancing, all of "
+                          f"{', '.join(REQUIRED + pair)} present)")
+    from scorpio.pipeline.reanalysis import resolve_params
+
+    params, _ = resolve_params(src.meta, {})
+    kal, _info = replay_kalman(f, params, 0, fast=True)
+    truth = {c: col[c] for c in ("theta", "x", "v", "omega") if c in col}
+    partial = None
+    if grid.read.get("partial"):
+        partial = str(grid.read.get("broke_at") or "damaged log")
+    return Experiment(
+        path=src.path, t=col["t"] if "t" in col else np.arange(n) * dt,
+        acc_x=col["acc_x"], acc_z=col["acc_z"], gyro=col["gyro_y"], enc=enc,
+        i_sample=il + ir, i_step=il_m + ir_m, F_step=F, F_sample=F_sample, usable=usable,
+        theta_kf=kal["theta_off"], omega_kf=kal["omega_off"], bias_kf=kal["bias_off"], dt=dt,
+        truth=truth, meta=src.meta, partial=partial, notes=notes)

@@ -1,0 +1,488 @@
+"""The fit: equation error, then output error over short windows, then the uncertainty.
+
+1. **Equation error** (linear least squares, :func:`equation_error`): the two pitch-plane
+   equations with every term measured — ``θ̈`` from the gyro, the wheel angle rate ``φ̇``
+   and ``ẍ = r (φ̈ + θ̈)`` from the encoders, all through one Savitzky–Golay filter — and the
+   gravity term of the pitch equation replaced by the accelerometer
+   (``g sin θ = ẍ cos θ + h θ̈ − a_x``), which removes the need for an unbiased pitch::
+
+       M L (cos θ θ̈ − sin θ ω²) − K_m i/r + 2 b_m φ̇/r + b_r ẋ = F − K_x ẍ
+       (K_θ − M L h) θ̈ + M L a_x + M L (β − α) a_z + K_m i − 2 b_m φ̇ = F h_F cos θ
+
+   linear in ``(K_θ − M L h, M L, M L (β − α), K_m, b_m, b_r)``; the known ``K_x`` (``M``
+   weighed) sets the scale. It is the starting point.
+2. **Output error** (:func:`output_error`): the log is cut into windows of ``window_s``;
+   each window is integrated (:func:`~.model.simulate_windows`) from its own initial state
+   and gyro bias — fitted with it, started at the Kalman filter's estimate — and the
+   predicted accelerometer, gyro and encoder are compared with the log, each channel
+   weighted by its noise. The open-loop plant is unstable (pole +3.7 rad/s): it is never
+   integrated over more than one window. ``scipy.optimize.least_squares`` with the
+   Jacobian's sparsity (a window's residuals depend on the global parameters and its own
+   five).
+3. **Uncertainty** (:func:`uncertainty`): the window states profiled out of the Jacobian
+   (Schur complement per window) give the global parameters' Fisher matrix; its inverse
+   times the residual variance is the covariance. A bootstrap over windows (one
+   Gauss–Newton step from the optimum per resample, with the same per-window blocks)
+   checks it; the 95 % interval uses the larger of the two standard errors.
+4. **Identifiability** (:func:`identifiability`): eigen-decomposition (the SVD of the scaled
+   Jacobian) of the scaled Fisher matrix, with the CoG angle ``α`` added beside the
+   mounting offset ``β``. A direction whose scaled standard error exceeds 0.1 (10 % of a
+   parameter's nominal value, 0.5 mrad of an angle) is poorly determined; a parameter
+   whose own scaled standard error exceeds it is *not identifiable*, and the
+   well-determined combination it takes part in is reported.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import savgol_filter
+from scipy.sparse import lil_matrix
+
+from scorpio.errors import ConfigError
+from scorpio.pipeline.identify.experiment import Experiment
+from scorpio.pipeline.identify.model import (
+    ALPHA_SCALE,
+    FITTABLE,
+    LOCAL_SCALE,
+    simulate_windows,
+)
+
+#: Scaled standard error above which a parameter or direction is not identifiable.
+SE_LIMIT = 0.1
+#: Savitzky–Golay filter of the equation error: 21 samples (0.1 s), cubic.
+SG_WINDOW, SG_ORDER = 21, 3
+CHANNELS = ("acc_x", "acc_z", "gyro", "enc")
+
+
+def _sg(y: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
+    return savgol_filter(y, SG_WINDOW, SG_ORDER, deriv=deriv, delta=dt, mode="interp")
+
+
+def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Contiguous runs ``[a, b)`` of True."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
+def equation_error(exp: Experiment, p: Mapping[str, float], free: Sequence[str]) -> dict:
+    """Linear least-squares estimate of the free parameters (see the module docstring).
+
+    Returns
+    -------
+    dict
+        Parameter values by FMU name (the fixed ones as given) and ``rows`` used.
+    """
+    dt, r, h, M = exp.dt, p["r"], p["h_imu"], p["M"]
+    Kx0 = 2 * p["m"] + 2 * p["J_W"] / r**2
+    rows = np.zeros(len(exp.t), bool)
+    for a, b in _segments(exp.usable):
+        if b - a > 3 * SG_WINDOW:  # filter edges excluded
+            rows[a + SG_WINDOW:b - SG_WINDOW] = True
+    if rows.sum() < 100:
+        raise ConfigError(f"{exp.path}: too short a usable stretch for the fit")
+    gy = np.where(exp.usable, exp.gyro, 0.0)
+    enc = np.where(exp.usable, exp.enc, 0.0)
+    th = np.nan_to_num(exp.theta_kf)
+    om = _sg(gy - np.nan_to_num(exp.bias_kf), dt)
+    thdd = _sg(gy, dt, 1)
+    phid = _sg(enc, dt, 1)
+    xdd = r * (_sg(enc, dt, 2) + thdd)
+    v = r * (phid + om)
+    # the same smoothing on every regressor, so that the filtered equation still holds
+    i = _sg(exp.i_sample, dt)
+    F = _sg(exp.F_sample, dt)
+    ax, az = _sg(np.nan_to_num(exp.acc_x), dt), _sg(np.nan_to_num(exp.acc_z), dt)
+    cth, sth = np.cos(th), np.sin(th)
+    z = np.zeros(len(th))
+    # columns: A = K_th - M L h, ML, C = ML (beta - alpha), K_m, b_m, b_r, M
+    eq1 = np.column_stack([z, cth * thdd - sth * om**2, z, -i / r, 2 * phid / r, v, xdd])
+    rhs1 = F - Kx0 * xdd
+    eq2 = np.column_stack([thdd, ax, az, i, -2 * phid, z, z])
+    rhs2 = F * p["h_F"] * cth
+    names = ["A", "ML", "C", "K_m", "b_motor", "b_roll", "M"]
+    known = {"K_m": p["K_m"], "b_motor": p["b_motor"], "b_roll": p["b_roll"], "M": M}
+    fixed = [n for n in ("K_m", "b_motor", "b_roll", "M") if n not in free]
+    if "M" not in free:
+        rhs1 = rhs1 - M * xdd
+    keep = [j for j, n in enumerate(names) if n not in fixed]
+    X1, X2 = eq1[rows], eq2[rows]
+    y1, y2 = rhs1[rows], rhs2[rows]
+    for j, n in enumerate(names):
+        if n in fixed and n != "M":
+            y1 = y1 - X1[:, j] * known[n]
+            y2 = y2 - X2[:, j] * known[n]
+    X1, X2 = X1[:, keep], X2[:, keep]
+    w1 = w2 = 1.0
+    for _ in range(2):  # weights: each equation by its residual's spread
+        X = np.vstack([X1 * w1, X2 * w2])
+        y = np.concatenate([y1 * w1, y2 * w2])
+        sol, *_ = np.linalg.lstsq(X, y, rcond=None)
+        w1 = 1.0 / max(np.std(X1 @ sol - y1), 1e-12)
+        w2 = 1.0 / max(np.std(X2 @ sol - y2), 1e-12)
+    u = dict(known)
+    u.update({names[j]: float(s) for j, s in zip(keep, sol, strict=True)})
+    Mv = u["M"]
+    out = dict(p)
+    if "L" in free or "J_p" in free:
+        out["L"] = u["ML"] / Mv
+        out["J_p"] = u["A"] + u["ML"] * h - u["ML"] ** 2 / Mv
+    for n in ("K_m", "b_motor", "b_roll", "M"):
+        if n in free:
+            out[n] = u[n]
+    if "imu_pitch_offset" in free:
+        out["imu_pitch_offset"] = u["C"] / u["ML"]
+    # a wild equation-error value (a log with little excitation) is no starting point
+    for n in free:
+        nominal = p[n]
+        if n != "imu_pitch_offset" and not (0.2 * abs(nominal) < out[n] < 5 * abs(nominal)):
+            out[n] = nominal
+        if n == "imu_pitch_offset" and not abs(out[n]) < 0.2:
+            out[n] = 0.0
+    return {"params": {n: float(out[n]) for n in free}, "rows": int(rows.sum())}
+
+
+@dataclass
+class Windows:
+    """The log cut into windows of equal length (index arrays into the experiment)."""
+
+    start: np.ndarray
+    n: int
+    meas: dict
+    sigma: dict
+    i_step: np.ndarray
+    F_step: np.ndarray
+    i_sample: np.ndarray
+    F_sample: np.ndarray
+
+
+def make_windows(exp: Experiment, window_s: float, p: Mapping[str, float]) -> Windows:
+    """Non-overlapping windows of ``window_s`` inside the usable stretches."""
+    n = int(round(window_s / exp.dt))
+    starts = []
+    for a, b in _segments(exp.usable):
+        starts += list(range(a, b - n + 1, n))
+    if len(starts) < 2:
+        raise ConfigError(f"{exp.path}: fewer than two {window_s:g} s windows of usable "
+                          "samples")
+    st = np.asarray(starts)
+    idx = st[:, None] + np.arange(n)[None, :]
+    meas = {"acc_x": exp.acc_x[idx], "acc_z": exp.acc_z[idx], "gyro": exp.gyro[idx],
+            "enc": exp.enc[idx]}
+    # noise of each channel: the spread of its second difference (white noise: sqrt(6)
+    # times the noise; the motion of a 200 Hz signal adds little), the encoder's count
+    # quantization as a floor
+    sigma = {}
+    for c in ("acc_x", "acc_z", "gyro"):
+        d2 = np.diff(meas[c], 2, axis=1).ravel()
+        sigma[c] = float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6))
+        sigma[c] = max(sigma[c], 1e-6)
+    sigma["enc"] = float(2 * np.pi / p["enc_cpr"] / np.sqrt(12))
+    return Windows(st, n, meas, sigma, exp.i_step[idx], exp.F_step[idx], exp.i_sample[idx],
+                   exp.F_sample[idx])
+
+
+@dataclass
+class OutputErrorFit:
+    """Result of :func:`output_error`."""
+
+    free: list[str]
+    params: dict
+    locals: np.ndarray
+    z: np.ndarray
+    jac: object
+    residual: np.ndarray
+    cost: float
+    nfev: int
+    wall_s: float
+    windows: Windows
+    pred: dict = field(default_factory=dict)
+    status: str = ""
+
+
+def _unpack(z: np.ndarray, free: Sequence[str], W: int, base: Mapping[str, float]
+            ) -> tuple[dict, np.ndarray]:
+    g = len(free)
+    p = dict(base)
+    for j, n in enumerate(free):
+        p[n] = z[j] * FITTABLE[n]
+    loc = z[g:].reshape(W, 5) * LOCAL_SCALE
+    return p, loc
+
+
+def residuals(z: np.ndarray, free: Sequence[str], base: Mapping[str, float], win: Windows,
+              dt: float, alpha: float = 0.0) -> np.ndarray:
+    """Weighted residuals ``(prediction − log)/σ``, window-major ``[w, channel, k]``."""
+    W = len(win.start)
+    p, loc = _unpack(z, free, W, base)
+    pred = simulate_windows(p, alpha, loc, win.i_step, win.F_step, win.i_sample,
+                            win.F_sample, dt)
+    r = np.stack([(pred[c] - win.meas[c]) / win.sigma[c] for c in CHANNELS], axis=1)
+    return r.ravel()
+
+
+def initial_locals(exp: Experiment, win: Windows, p: Mapping[str, float]) -> np.ndarray:
+    """Each window's ``[x0, v0, θ0, ω0, b]`` from the Kalman filter and the encoders."""
+    st = win.start
+    beta = p["imu_pitch_offset"]
+    th = np.nan_to_num(exp.theta_kf[st]) - beta
+    om = np.nan_to_num(exp.omega_kf[st])
+    phid = _sg(np.where(exp.usable, exp.enc, 0.0), exp.dt, 1)[st]
+    x0 = p["r"] * (exp.enc[st] + th)
+    v0 = p["r"] * (phid + om)
+    b = np.nan_to_num(exp.bias_kf[st])
+    return np.column_stack([x0, v0, th, om, b])
+
+
+def _jacobian(z: np.ndarray, r0: np.ndarray, free: Sequence[str], base, win: Windows,
+              dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Forward-difference Jacobian in its block structure: ``G`` (W, rows, globals) and
+    ``S`` (W, rows, 5). A window's residuals depend only on its own five states, so one
+    simulation with local ``j`` perturbed in every window gives column ``j`` of all of
+    them: 5 + len(free) simulations per Jacobian."""
+    W, g = len(win.start), len(free)
+    R0 = r0.reshape(W, -1)
+    G = np.empty((W, R0.shape[1], g))
+    S = np.empty((W, R0.shape[1], 5))
+    for j in range(g):
+        h = 1e-6 * max(1.0, abs(z[j]))
+        zz = z.copy()
+        zz[j] += h
+        G[:, :, j] = (residuals(zz, free, base, win, dt).reshape(W, -1) - R0) / h
+    for j in range(5):
+        zz = z.copy()
+        cols = g + 5 * np.arange(W) + j
+        h = 1e-6 * np.maximum(1.0, np.abs(z[cols]))
+        zz[cols] += h
+        S[:, :, j] = (residuals(zz, free, base, win, dt).reshape(W, -1) - R0) / h[:, None]
+    return G, S
+
+
+def _block_lm(z: np.ndarray, free: Sequence[str], base, win: Windows, dt: float,
+              lo: np.ndarray, max_iter: int) -> tuple[np.ndarray, np.ndarray, int, str]:
+    """Levenberg–Marquardt on the block-arrow normal equations (globals + per-window
+    states): each window's 5×5 block is eliminated by its Schur complement, so a step
+    costs a few small solves besides the 5 + len(free) simulations of the Jacobian.
+
+    Written here rather than left to ``least_squares``: its sparse trust-region solver
+    (LSMR) on the ~300–600 columns took most of the 54 s a 60 s log needed (see
+    docs/identification.md); this reaches the same optimum in a few seconds.
+    """
+    W, g = len(win.start), len(free)
+    r = residuals(z, free, base, win, dt)
+    cost = 0.5 * float(r @ r)
+    lam = 1e-3
+    it = 0
+    msg = "maximum number of iterations reached"
+    while it < max_iter:
+        it += 1
+        G, S = _jacobian(z, r, free, base, win, dt)
+        R = r.reshape(W, -1)
+        Hgg = np.einsum("wri,wrj->ij", G, G)
+        Hgl = np.einsum("wri,wrj->wij", G, S)
+        Hll = np.einsum("wri,wrj->wij", S, S)
+        bg = np.einsum("wri,wr->i", G, R)
+        bl = np.einsum("wri,wr->wi", S, R)
+        dg_ = np.diag(Hgg).copy()
+        dl_ = np.diagonal(Hll, axis1=1, axis2=2).copy()
+        improved = False
+        for _ in range(12):
+            Hl = Hll + lam * dl_[:, :, None] * np.eye(5)[None]
+            Hl_inv = np.linalg.inv(Hl)
+            T = np.einsum("wij,wjk->wik", Hgl, Hl_inv)  # (W, g, 5)
+            A = Hgg + lam * np.diag(dg_) - np.einsum("wik,wjk->ij", T, Hgl)
+            b = bg - np.einsum("wik,wk->i", T, bl)
+            dgl = -np.linalg.solve(A, b)
+            dll = -np.einsum("wij,wj->wi", Hl_inv, bl + np.einsum("wij,i->wj", Hgl, dgl))
+            zn = z + np.concatenate([dgl, dll.ravel()])
+            zn = np.maximum(zn, lo)
+            rn = residuals(zn, free, base, win, dt)
+            cn = 0.5 * float(rn @ rn)
+            if np.isfinite(cn) and cn < cost:
+                improved = True
+                break
+            lam *= 10.0
+        if not improved:
+            msg = "no further decrease of the cost"
+            break
+        rel = (cost - cn) / max(cost, 1e-300)
+        step = float(np.max(np.abs(zn[:g] - z[:g]) / np.maximum(1.0, np.abs(z[:g]))))
+        z, r, cost = zn, rn, cn
+        lam = max(lam / 10.0, 1e-9)
+        if rel < 1e-10 or step < 1e-9:
+            msg = "converged (relative cost decrease < 1e-10 or step < 1e-9)"
+            break
+    return z, r, it, msg
+
+
+def output_error(exp: Experiment, start: Mapping[str, float], base: Mapping[str, float],
+                 free: Sequence[str], window_s: float = 1.0, max_iter: int = 40,
+                 solver: str = "block") -> OutputErrorFit:
+    """Fit the free parameters and every window's initial state by output error.
+
+    ``solver = "block"``: :func:`_block_lm`; ``"least_squares"``: scipy's
+    ``least_squares`` (trust-region reflective, sparse Jacobian) on the same residuals,
+    kept as the cross-check the benchmark runs.
+    """
+    t0 = time.perf_counter()
+    p0 = {**base, **start}
+    win = make_windows(exp, window_s, p0)
+    W, g = len(win.start), len(free)
+    loc0 = initial_locals(exp, win, p0)
+    z0 = np.concatenate([[p0[n] / FITTABLE[n] for n in free], (loc0 / LOCAL_SCALE).ravel()])
+    lo = np.full(len(z0), -np.inf)
+    for j, n in enumerate(free):
+        if n in ("L", "J_p", "K_m", "M"):
+            lo[j] = 0.05
+        elif n in ("b_motor", "b_roll"):
+            lo[j] = 0.0
+    z0 = np.maximum(z0, lo)
+    if solver == "least_squares":
+        nr = len(CHANNELS) * win.n
+        sp = lil_matrix((W * nr, g + 5 * W), dtype=np.int8)
+        for w in range(W):
+            sp[w * nr:(w + 1) * nr, :g] = 1
+            sp[w * nr:(w + 1) * nr, g + 5 * w:g + 5 * w + 5] = 1
+        res = least_squares(residuals, z0 + 1e-9 * (lo > -np.inf), jac_sparsity=sp.tocsr(),
+                            bounds=(lo, np.inf), method="trf", x_scale="jac",
+                            max_nfev=10 * max_iter, args=(free, base, win, exp.dt),
+                            ftol=1e-10, xtol=1e-10, gtol=1e-10)
+        z, r, nfev, msg = res.x, res.fun, int(res.nfev), str(res.message)
+    elif solver == "block":
+        z, r, nfev, msg = _block_lm(z0, free, base, win, exp.dt, lo, max_iter)
+    else:
+        raise ConfigError(f"solver {solver!r}: expected 'block' or 'least_squares'")
+    G, S = _jacobian(z, r, free, base, win, exp.dt)
+    p, loc = _unpack(z, free, W, base)
+    pred = simulate_windows(p, 0.0, loc, win.i_step, win.F_step, win.i_sample, win.F_sample,
+                            exp.dt)
+    return OutputErrorFit(list(free), {n: float(p[n]) for n in free}, loc, z, (G, S),
+                          r, 0.5 * float(r @ r), nfev, time.perf_counter() - t0, win, pred,
+                          msg)
+
+
+def _blocks(fit: OutputErrorFit, extra: np.ndarray | None = None):
+    """Per window: the profiled Fisher block ``A_w`` and gradient ``g_w`` of the globals
+    (the window's own five states eliminated by their Schur complement); ``extra``: more
+    global columns (the CoG angle's), residual-ordered."""
+    G, S = fit.jac
+    W = G.shape[0]
+    if extra is not None:
+        G = np.concatenate([G, extra.reshape(W, -1, 1)], axis=2)
+    R = fit.residual.reshape(W, -1)
+    A, Gr = [], []
+    for w in range(W):
+        Q, _ = np.linalg.qr(S[w])
+        Gp = G[w] - Q @ (Q.T @ G[w])
+        rp = R[w] - Q @ (Q.T @ R[w])
+        A.append(Gp.T @ Gp)
+        Gr.append(Gp.T @ rp)
+    return np.asarray(A), np.asarray(Gr)
+
+
+def uncertainty(fit: OutputErrorFit, n_boot: int = 200, seed: int = 0) -> dict:
+    """Standard errors (Jacobian and bootstrap over windows), 95 % intervals, correlation.
+
+    Returns
+    -------
+    dict
+        ``se_jac``, ``se_boot``, ``se``, ``lo``, ``hi`` (by parameter, SI), ``corr``
+        (matrix, free-parameter order), ``sigma2`` (residual variance, 1 = the noise
+        the channels were weighted by).
+    """
+    A, G = _blocks(fit)
+    W = len(A)
+    nres = fit.residual.size
+    npar = len(fit.free) + 5 * W
+    sigma2 = float(np.sum(fit.residual**2) / max(nres - npar, 1))
+    Fi = A.sum(axis=0)
+    cov_z = sigma2 * np.linalg.pinv(Fi)
+    scale = np.array([FITTABLE[n] for n in fit.free])
+    cov = cov_z * np.outer(scale, scale)
+    se_jac = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    rng = np.random.Generator(np.random.PCG64(seed))
+    boot = []
+    for _ in range(n_boot):
+        pick = rng.integers(0, W, W)
+        dz = -np.linalg.pinv(A[pick].sum(axis=0)) @ G[pick].sum(axis=0)
+        boot.append(dz * scale)
+    boot = np.asarray(boot)
+    se_boot = boot.std(axis=0, ddof=1)
+    se = np.maximum(se_jac, se_boot)
+    d = np.where(se_jac > 0, se_jac, 1.0)
+    corr = cov / np.outer(d, d)
+    val = np.array([fit.params[n] for n in fit.free])
+    return {"sigma2": sigma2,
+            "se_jac": dict(zip(fit.free, se_jac.tolist(), strict=True)),
+            "se_boot": dict(zip(fit.free, se_boot.tolist(), strict=True)),
+            "se": dict(zip(fit.free, se.tolist(), strict=True)),
+            "lo": dict(zip(fit.free, (val - 1.96 * se).tolist(), strict=True)),
+            "hi": dict(zip(fit.free, (val + 1.96 * se).tolist(), strict=True)),
+            "corr": corr.tolist(), "n_boot": n_boot, "windows": W}
+
+
+def alpha_column(fit: OutputErrorFit, base: Mapping[str, float], dt: float) -> np.ndarray:
+    """The Jacobian column of the CoG angle ``α`` (scaled by ``ALPHA_SCALE``) at the
+    optimum, by central differences (α is not fitted: only β − α is determinable)."""
+    e = 1e-3
+    rp = residuals(fit.z, fit.free, base, fit.windows, dt, alpha=e * ALPHA_SCALE)
+    rm = residuals(fit.z, fit.free, base, fit.windows, dt, alpha=-e * ALPHA_SCALE)
+    return (rp - rm) / (2 * e)
+
+
+def identifiability(fit: OutputErrorFit, base: Mapping[str, float], dt: float,
+                    sigma2: float) -> dict:
+    """Which parameters the log determines, and which combinations (module docstring).
+
+    Returns
+    -------
+    dict
+        ``parameters`` (scaled SE and the verdict per parameter, ``alpha`` included),
+        ``directions`` (eigen-directions, scaled SE, components), ``combinations`` (the
+        well-determined combinations a non-identifiable parameter takes part in).
+    """
+    names = list(fit.free)
+    has_beta = "imu_pitch_offset" in names
+    extra = alpha_column(fit, base, dt) if has_beta else None
+    if has_beta:
+        names = names + ["alpha"]
+    A, _ = _blocks(fit, extra)
+    Fi = A.sum(axis=0) / sigma2
+    lam, V = np.linalg.eigh(Fi)
+    lam = np.maximum(lam, 1e-300)
+    se_dir = 1.0 / np.sqrt(lam)
+    cov = V @ np.diag(1.0 / lam) @ V.T
+    se_par = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    params = {}
+    for j, n in enumerate(names):
+        params[n] = {"scaled_se": float(se_par[j]), "identifiable": bool(se_par[j] <= SE_LIMIT)}
+    dirs = []
+    for i in np.argsort(se_dir)[::-1]:
+        comp = {n: float(V[j, i]) for j, n in enumerate(names) if abs(V[j, i]) > 0.1}
+        dirs.append({"scaled_se": float(se_dir[i]), "determined": bool(se_dir[i] <= SE_LIMIT),
+                     "components": comp})
+    combos = []
+    bad = [n for n in names if not params[n]["identifiable"]]
+    for d in dirs:
+        if not d["determined"]:
+            continue
+        involved = [n for n in bad if abs(d["components"].get(n, 0.0)) > 0.3]
+        if involved:
+            combos.append({"parameters": involved, **d})
+    out = {"limit": SE_LIMIT, "parameters": params, "directions": dirs,
+           "combinations": combos,
+           "scales": {**{n: FITTABLE[n] for n in fit.free}, "alpha": ALPHA_SCALE}}
+    if has_beta:
+        # the balance point as the IMU sees it, beta - alpha: its scaled SE from the same
+        # covariance (the fitted offset is this difference, alpha being held at 0)
+        jb, ja = names.index("imu_pitch_offset"), names.index("alpha")
+        c = np.zeros(len(names))
+        c[jb], c[ja] = FITTABLE["imu_pitch_offset"], -ALPHA_SCALE
+        se_d = float(np.sqrt(max(c @ cov @ c, 0.0)))
+        out["balance_offset"] = {"value": fit.params["imu_pitch_offset"], "se": se_d,
+                                 "identifiable": bool(se_d <= SE_LIMIT * ALPHA_SCALE)}
+    return out
