@@ -1,0 +1,71 @@
+"""``scorpio identify``: fit the plant to a robot from its recorded log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``identify`` to the app."""
+
+    @app.command()
+    def identify(
+        log: Path = typer.Argument(..., help="run directory, .parquet, .mcap, CAN log or .csv"),
+        out: Path = typer.Option(..., "--out", help="output directory (replaced)"),
+        signal_map: Path = typer.Option(None, "--signal-map", help="signal map of a "
+                                        "foreign log"),
+        dbc: Path = typer.Option(None, "--dbc", help="DBC of a foreign CAN log"),
+        known: list[str] = typer.Option([], "--known", help="known FMU parameters, "
+                                        "NAME=VALUE[,NAME=VALUE...] (default: "
+                                        "fmu/variables.toml; M is known unless freed)"),
+        free: list[str] = typer.Option([], "--free", help="also fit this parameter (M)"),
+        window: float = typer.Option(1.0, "--window", min=0.2, max=5.0,
+                                     help="output-error window, s"),
+        do_validate: bool = typer.Option(False, "--validate", help="re-run the experiment "
+                                         "closed loop with the identified and the nominal "
+                                         "plant"),
+        controller: str = typer.Option(None, "--controller", help="controller for "
+                                       "--validate (default: the run's, from run.json)"),
+    ) -> None:
+        """Identify L, J_p, K_m, frictions, balance offset and gyro bias from a log.
+
+        Writes identified.toml (an FMU parameter file for `scorpio simulate --plant`),
+        identify.json, report.md and report.html into --out. Exit status 2 on bad input
+        (a needed channel missing is named), 3 if the log was damaged (the part read
+        before the damage is identified and written).
+        """
+        from rich.console import Console
+        from rich.table import Table
+
+        from scorpio.errors import EXIT_PARTIAL
+        from scorpio.pipeline.identify import report as rep
+
+        known_values = rep.parse_known(known)
+        names = [p for item in free for p in item.split(",") if p]
+        result = rep.identify(log, dbc, signal_map, known_values, names, window_s=window)
+        if do_validate:
+            result["validation"] = rep.validate(result, controller)
+        fmu_s = result.get("validation", {}).get("time_s", 0.0)
+        result["time"]["validation_s"] = fmu_s
+        rep.write_outputs(result, out)
+        table = Table("parameter", "value", "95 % interval", "identifiable",
+                      header_style="bold")
+        for n, p in result["parameters"].items():
+            table.add_row(rep.LABELS.get(n, n), f"{p['value']:.6g} {p['unit']}",
+                          f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]",
+                          "yes" if p["identifiable"] else "NO")
+        Console().print(table)
+        if "validation" in result:
+            v = result["validation"]
+            print(f"validation pitch NRMSE: identified {v['identified']['pitch_nrmse']:.4f}, "
+                  f"nominal {v['nominal']['pitch_nrmse']:.4f}")
+        print(f"output: {out}")
+        if result["partial"]:
+            import sys
+
+            print(f"error: damaged log {result['log']}: {result['partial']}; identified "
+                  f"from the {result['method']['samples_usable'] * 0.005:.1f} s read "
+                  "before the damage", file=sys.stderr)
+            raise typer.Exit(EXIT_PARTIAL)

@@ -1,0 +1,491 @@
+"""``scorpio identify``: the whole identification of one log, its outputs and the
+closed-loop validation of the identified plant.
+
+Outputs (written into a temporary directory renamed to ``DIR`` at the end, so an
+interruption leaves nothing under the final name):
+
+- ``identified.toml`` — an FMU parameter file (``[plant]``) for ``scorpio simulate
+  --plant`` and batch specs' ``plant = "FILE"``; a parameter the log cannot determine
+  keeps its nominal value there, with a comment saying so;
+- ``identify.json`` — everything below, for scripts;
+- ``report.md`` and ``report.html`` — the parameter table with intervals, the fit per
+  channel (NRMSE), identifiability, the figures (fit, residuals, correlation matrix).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scorpio.errors import ConfigError
+from scorpio.fmu.variables import default_parameters, variables_by_name
+from scorpio.pipeline.identify import fit as fitmod
+from scorpio.pipeline.identify.experiment import Experiment, load_experiment
+from scorpio.pipeline.identify.model import DEFAULT_FREE, FITTABLE
+
+UNITS = {n: v.unit for n, v in variables_by_name().items()}
+#: What each fitted parameter is called in the report.
+LABELS = {"imu_pitch_offset": "balance offset β − α (IMU frame)"}
+
+
+def parse_known(items: Sequence[str]) -> dict[str, float]:
+    """``["M=175,h_imu=0.5", "r=0.19"]`` -> ``{"M": 175.0, ...}``, FMU parameter names."""
+    table = variables_by_name()
+    out: dict[str, float] = {}
+    for item in items:
+        for part in str(item).split(","):
+            part = part.strip()
+            if not part:
+                continue
+            if "=" not in part:
+                raise ConfigError(f"--known {part!r}: expected NAME=VALUE (e.g. M=175)")
+            k, v = (s.strip() for s in part.split("=", 1))
+            var = table.get(k)
+            if var is None or var.causality != "parameter":
+                raise ConfigError(f"--known {k}: not an FMU parameter (fmu/variables.toml)")
+            try:
+                out[k] = float(v)
+            except ValueError:
+                raise ConfigError(f"--known {k}={v!r}: not a number") from None
+    return out
+
+
+def choose_free(free: Sequence[str], known: Mapping[str, float]) -> list[str]:
+    """The fitted parameters: the defaults, plus ``--free`` names, minus ``--known``."""
+    for n in free:
+        if n not in FITTABLE:
+            raise ConfigError(f"--free {n}: not a parameter the identification fits "
+                              f"(one of {', '.join(FITTABLE)})")
+    out = [n for n in FITTABLE if (n in DEFAULT_FREE or n in free) and n not in known]
+    if not out:
+        raise ConfigError("--known: every fittable parameter is known: nothing to fit")
+    return out
+
+
+def _nrmse(pred: np.ndarray, meas: np.ndarray) -> float:
+    ok = np.isfinite(pred) & np.isfinite(meas)
+    s = float(np.std(meas[ok]))
+    return float(np.sqrt(np.mean((pred[ok] - meas[ok]) ** 2)) / s) if s > 0 else math.nan
+
+
+def channel_fit(exp: Experiment, fit: fitmod.OutputErrorFit, beta: float) -> dict:
+    """NRMSE (RMS error over the logged signal's standard deviation) per channel."""
+    win, pred = fit.windows, fit.pred
+    idx = win.start[:, None] + np.arange(win.n)[None, :]
+    out = {c: _nrmse(pred[c], win.meas[c]) for c in fitmod.CHANNELS}
+    out["pitch rate"] = out.pop("gyro")
+    out["encoder angle"] = out.pop("enc")
+    wheel_meas = np.gradient(win.meas["enc"], exp.dt, axis=1)
+    wheel_pred = np.gradient(pred["enc"], exp.dt, axis=1)
+    out["wheel speed"] = _nrmse(wheel_pred, wheel_meas)
+    out["pitch (vs Kalman)"] = _nrmse(pred["theta"] + beta, exp.theta_kf[idx])
+    if "theta" in exp.truth:
+        out["pitch (vs truth)"] = _nrmse(pred["theta"], exp.truth["theta"][idx])
+    return out
+
+
+def identify(log: str | Path, dbc: str | Path | None = None,
+             signal_map: str | Path | None = None, known: Mapping[str, float] | None = None,
+             free: Sequence[str] = (), window_s: float = 1.0, n_boot: int = 200,
+             solver: str = "block") -> dict:
+    """Identify the plant from ``log`` (see :mod:`scorpio.pipeline.identify.fit`).
+
+    Parameters
+    ----------
+    log : path
+        Any log the pipeline reads.
+    known : mapping, optional
+        FMU parameters known (fixed at these values; default: ``fmu/variables.toml``).
+    free : sequence of str
+        Parameters to fit besides the defaults (``M``).
+    window_s : float
+        Output-error window, s.
+
+    Returns
+    -------
+    dict
+        What ``identify.json`` holds, plus the experiment and fit objects under ``_``.
+    """
+    t0 = time.perf_counter()
+    known = dict(known or {})
+    base = {k: v for k, v in default_parameters().items()}
+    base.update(known)
+    names = choose_free(free, known)
+    exp = load_experiment(log, dbc, signal_map, plant=base)
+    t_read = time.perf_counter() - t0
+    ee = fitmod.equation_error(exp, base, names)
+    fit = fitmod.output_error(exp, ee["params"], base, names, window_s=window_s,
+                              solver=solver)
+    unc = fitmod.uncertainty(fit, n_boot=n_boot)
+    idn = fitmod.identifiability(fit, base, exp.dt, unc["sigma2"])
+    params = {}
+    for n in names:
+        if n == "imu_pitch_offset":
+            ok = idn["balance_offset"]["identifiable"]
+        else:
+            ok = idn["parameters"][n]["identifiable"]
+        params[n] = {"value": fit.params[n], "nominal": float(base[n]),
+                     "se": unc["se"][n], "se_jacobian": unc["se_jac"][n],
+                     "se_bootstrap": unc["se_boot"][n], "ci95": [unc["lo"][n], unc["hi"][n]],
+                     "unit": UNITS.get(n, ""), "identifiable": bool(ok),
+                     "equation_error": ee["params"][n]}
+    bias = fit.locals[:, 4]
+    beta = fit.params.get("imu_pitch_offset", base["imu_pitch_offset"])
+    result = {
+        "log": str(exp.path),
+        "partial": exp.partial,
+        "notes": exp.notes,
+        "known": {k: base[k] for k in ("M", "m", "r", "J_W", "h_imu", "h_F", "g", "tau_i",
+                                       "enc_cpr") if k not in names},
+        "known_from_user": known,
+        "free": names,
+        "method": {"window_s": window_s, "windows": len(fit.windows.start),
+                   "solver": solver, "iterations": fit.nfev, "status": fit.status,
+                   "samples_used": int(len(fit.windows.start) * fit.windows.n),
+                   "samples_usable": int(exp.usable.sum()),
+                   "noise_sigma": fit.windows.sigma, "residual_variance": unc["sigma2"],
+                   "equation_error_rows": ee["rows"], "bootstrap": n_boot},
+        "parameters": params,
+        "gyro_bias": {"first_window": float(bias[0]), "mean": float(np.mean(bias)),
+                      "min": float(np.min(bias)), "max": float(np.max(bias)), "unit": "rad/s"},
+        "correlation": {"names": names, "matrix": unc["corr"]},
+        "identifiability": idn,
+        "fit": channel_fit(exp, fit, beta),
+        "time": {"read_s": t_read, "output_error_s": fit.wall_s,
+                 "total_s": time.perf_counter() - t0},
+    }
+    result["_"] = {"exp": exp, "fit": fit, "base": base}
+    return result
+
+
+def identified_plant(result: Mapping[str, Any]) -> dict[str, float]:
+    """The FMU parameters of ``identified.toml``: fitted values where identifiable, the
+    nominal ones elsewhere; the first window's gyro bias as ``gyro_bias0``."""
+    out = {}
+    for n, p in result["parameters"].items():
+        out[n] = p["value"] if p["identifiable"] else p["nominal"]
+    for k, v in result["known_from_user"].items():
+        out.setdefault(k, v)
+    out["gyro_bias0"] = result["gyro_bias"]["first_window"]
+    return out
+
+
+def _toml(result: Mapping[str, Any]) -> str:
+    plant = identified_plant(result)
+    lines = ["# Plant parameters identified by `scorpio identify` (docs/identification.md)",
+             f"# from {result['log']}",
+             "# Use with: scorpio simulate SCENARIO --plant identified.toml, or plant = "
+             "\"identified.toml\" in a batch spec.",
+             "# imu_pitch_offset holds the balance point as the IMU sees it (beta - alpha):",
+             "# with the CoG on the body axis (no payload) the FMU then balances where the",
+             "# robot did.", "", "[plant]"]
+    for n, v in plant.items():
+        p = result["parameters"].get(n)
+        if p is None:
+            note = "known (--known)" if n in result["known_from_user"] else \
+                "first window's gyro bias, rad/s"
+        elif p["identifiable"]:
+            note = f"+- {1.96 * p['se']:.3g} (95 %) {p['unit']}"
+        else:
+            note = f"NOT IDENTIFIABLE from this log: nominal kept (fit gave {p['value']:.6g})"
+        lines.append(f"{n} = {v!r}  # {note}")
+    return "\n".join(lines) + "\n"
+
+
+def _figures(result: Mapping[str, Any], tmp: Path) -> list[tuple[str, str]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fit: fitmod.OutputErrorFit = result["_"]["fit"]
+    exp: Experiment = result["_"]["exp"]
+    win = fit.windows
+    t = exp.t[win.start[:, None] + np.arange(win.n)[None, :]]
+    show = slice(0, min(len(win.start), 10))
+    labels = {"acc_x": "a_x, m/s²", "acc_z": "a_z, m/s²", "gyro": "pitch rate, rad/s",
+              "enc": "wheel angle rel. body, rad"}
+    figs = []
+    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    for ax, c in zip(axes, fitmod.CHANNELS, strict=True):
+        for w in range(*show.indices(len(win.start))):
+            ax.plot(t[w], win.meas[c][w], color="0.6", lw=0.6,
+                    label="log" if w == 0 else None)
+            ax.plot(t[w], fit.pred[c][w], color="C0", lw=1.0,
+                    label="identified model (window re-started)" if w == 0 else None)
+        ax.set_ylabel(labels[c])
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t, s")
+    fig.suptitle("Fit per channel (first windows)")
+    fig.tight_layout()
+    fig.savefig(tmp / "fit.png", dpi=100)
+    plt.close(fig)
+    figs.append(("fit.png", "Fit per channel: log and identified model, window by window"))
+    fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
+    for ax, c in zip(axes, fitmod.CHANNELS, strict=True):
+        ax.plot(t.ravel(), (fit.pred[c] - win.meas[c]).ravel(), ".", ms=1, color="C3")
+        ax.set_ylabel(f"{c} residual")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t, s")
+    fig.suptitle("Residuals (model − log) per channel")
+    fig.tight_layout()
+    fig.savefig(tmp / "residuals.png", dpi=100)
+    plt.close(fig)
+    figs.append(("residuals.png", "Residuals (model − log) per channel"))
+    names = result["correlation"]["names"]
+    C = np.asarray(result["correlation"]["matrix"])
+    fig, ax = plt.subplots(figsize=(6, 5))
+    im = ax.imshow(C, vmin=-1, vmax=1, cmap="RdBu_r")
+    ax.set_xticks(range(len(names)), names, rotation=45, ha="right")
+    ax.set_yticks(range(len(names)), names)
+    for i in range(len(names)):
+        for j in range(len(names)):
+            ax.text(j, i, f"{C[i, j]:.2f}", ha="center", va="center", fontsize=7)
+    fig.colorbar(im)
+    ax.set_title("Correlation matrix of the estimates")
+    fig.tight_layout()
+    fig.savefig(tmp / "correlation.png", dpi=100)
+    plt.close(fig)
+    figs.append(("correlation.png", "Correlation matrix of the estimates"))
+    return figs
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def report_markdown(result: Mapping[str, Any], figs: Sequence[tuple[str, str]]) -> str:
+    """``report.md``."""
+    m = result["method"]
+    lines = [f"# Identification of `{result['log']}`", ""]
+    if result["partial"]:
+        lines += [f"**Damaged log** ({result['partial']}): identified from the part read "
+                  "before the damage.", ""]
+    lines += [f"- fitted: {', '.join(result['free'])}; known: "
+              + ", ".join(f"{k} = {v:g}" for k, v in result["known"].items()),
+              f"- {m['windows']} windows of {m['window_s']:g} s ({m['samples_used']} of "
+              f"{m['samples_usable']} usable samples), {m['solver']} solver, "
+              f"{m['iterations']} iterations: {m['status']}",
+              f"- residual variance {m['residual_variance']:.3g} (1 = the channels' noise)",
+              f"- time {result['time']['total_s']:.1f} s"]
+    lines += [f"- {n}" for n in result["notes"]]
+    lines += ["", "## Parameters", "",
+              "| parameter | value | SE | 95 % interval | nominal | identifiable |",
+              "| --- | ---: | ---: | --- | ---: | --- |"]
+    for n, p in result["parameters"].items():
+        lines.append(f"| {LABELS.get(n, n)} ({p['unit']}) | {_fmt(p['value'])} | "
+                     f"{p['se']:.3g} | [{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}] | "
+                     f"{_fmt(p['nominal'])} | {'yes' if p['identifiable'] else '**no**'} |")
+    gb = result["gyro_bias"]
+    lines += ["", f"Gyro bias (per window): first {gb['first_window']:.5f} rad/s, mean "
+              f"{gb['mean']:.5f}, range [{gb['min']:.5f}, {gb['max']:.5f}].", "",
+              "SE: the larger of the Jacobian's and the bootstrap's over windows "
+              f"({m['bootstrap']} resamples); both are in `identify.json`.", "",
+              "## Identifiability", ""]
+    idn = result["identifiability"]
+    for n, v in idn["parameters"].items():
+        what = "mounting offset β alone" if n == "imu_pitch_offset" else (
+            "CoG angle α alone" if n == "alpha" else n)
+        lines.append(f"- {what}: scaled SE {v['scaled_se']:.3g} — "
+                     + ("identifiable" if v["identifiable"] else "**not identifiable**"))
+    if "balance_offset" in idn:
+        b = idn["balance_offset"]
+        lines.append(f"- balance offset β − α: {b['value']:.6g} rad ± {b['se']:.2g} — "
+                     + ("identifiable" if b["identifiable"] else "**not identifiable**"))
+    for c in idn["combinations"]:
+        comb = " ".join(f"{v:+.3f}·{k}" for k, v in c["components"].items())
+        lines.append(f"- identifiable combination (scaled): {comb} (scaled SE "
+                     f"{c['scaled_se']:.2g})")
+    scales = ", ".join(f"{k} {v:g}" for k, v in idn["scales"].items())
+    lines += ["", f"(scaled: divided by {scales}; not identifiable = scaled SE > "
+              f"{idn['limit']})", "",
+              "## Fit per channel (NRMSE)", "", "| channel | NRMSE |", "| --- | ---: |"]
+    lines += [f"| {k} | {v:.4f} |" for k, v in result["fit"].items()]
+    if "validation" in result:
+        v = result["validation"]
+        lines += ["", "## Closed-loop validation", "",
+                  f"Scenario `{v['scenario']}`, controller `{v['controller']}`, seed "
+                  f"{v['seed']}; compared with the log's {v['pitch_from']} pitch and "
+                  f"{v['x_from']} displacement.", "",
+                  "| plant | pitch NRMSE | displacement NRMSE | fell |",
+                  "| --- | ---: | ---: | --- |"]
+        for k in ("identified", "nominal"):
+            r = v[k]
+            lines.append(f"| {k} | {r['pitch_nrmse']:.4f} | {r['x_nrmse']:.4f} | "
+                         f"{'yes' if r['fell'] else 'no'} |")
+        lines.append("")
+        lines.append(f"Pitch NRMSE ratio identified/nominal: {v['pitch_ratio']:.3f}.")
+    lines.append("")
+    for f, title in figs:
+        lines += [f"### {title}", "", f"![{title}]({f})", ""]
+    return "\n".join(lines)
+
+
+def report_html(md: str, tmp: Path, figs: Sequence[tuple[str, str]]) -> str:
+    """``report.html``: the Markdown's text and tables as HTML, the figures embedded."""
+    import html
+
+    out = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>scorpio identify</title>"
+           "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
+           "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px}"
+           "</style></head><body>"]
+    table: list[str] = []
+
+    def flush() -> None:
+        if table:
+            rows = [r.strip("|").split("|") for r in table if not set(r) <= set("|-: ")]
+            out.append("<table>" + "".join(
+                "<tr>" + "".join(f"<{'th' if i == 0 else 'td'}>{html.escape(c.strip())}"
+                                 f"</{'th' if i == 0 else 'td'}>" for c in r) + "</tr>"
+                for i, r in enumerate(rows)) + "</table>")
+            table.clear()
+
+    figmap = dict(figs)
+    for line in md.splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        flush()
+        if line.startswith("!["):
+            name = line[line.rindex("(") + 1:-1]
+            data = base64.b64encode((tmp / name).read_bytes()).decode()
+            out.append(f"<figure><img src='data:image/png;base64,{data}' "
+                       f"alt='{html.escape(figmap.get(name, name))}'></figure>")
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            out.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
+        elif line.startswith("- "):
+            out.append(f"<li>{html.escape(line[2:])}</li>")
+        elif line.strip():
+            out.append(f"<p>{html.escape(line)}</p>")
+    flush()
+    out.append("</body></html>")
+    return "\n".join(out)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items() if k != "_"}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def write_outputs(result: Mapping[str, Any], out: str | Path) -> Path:
+    """Write ``identified.toml``, ``identify.json``, ``report.md``, ``report.html`` and
+    the figures into ``out`` (a temporary directory beside it, renamed at the end)."""
+    out = Path(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{out}: cannot create the output directory ({exc.strerror})") \
+            from None
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        (tmp / "identified.toml").write_text(_toml(result))
+        figs = _figures(result, tmp)
+        md = report_markdown(result, figs)
+        (tmp / "report.md").write_text(md)
+        (tmp / "report.html").write_text(report_html(md, tmp, figs))
+        (tmp / "identify.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
+        if out.exists():
+            trash = out.parent / f".{out.name}.old-{os.getpid()}"
+            os.replace(out, trash)
+            shutil.rmtree(trash, ignore_errors=True)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+# ------------------------------------------------------------------------- validation
+
+
+def _controller(meta: Mapping[str, Any], name: str | None):
+    """The run's controller with its logged parameters, or ``name`` with its defaults."""
+    from scorpio.controllers import make_controller
+
+    if name:
+        return make_controller(name), name, "data/controllers"
+    ctl = meta.get("controller") if isinstance(meta, Mapping) else None
+    if not isinstance(ctl, Mapping) or not isinstance(ctl.get("params"), Mapping):
+        raise ConfigError("--validate: the log has no run metadata with the controller's "
+                          "parameters (run.json): give --controller NAME")
+    cname = ctl.get("name", "anc")
+    if cname == "anc":
+        from scorpio.controllers.anc import ANC as cls
+    elif cname == "pid":
+        from scorpio.controllers.pid import PID as cls
+    elif cname == "lqr":
+        from scorpio.controllers.lqr import LQR as cls
+    else:
+        raise ConfigError(f"--validate: the log's controller {cname!r} is unknown: give "
+                          "--controller NAME")
+    return cls(dict(ctl["params"])), cname, "the run's parameters (run.json)"
+
+
+def validate(result: dict, controller: str | None = None) -> dict:
+    """Re-run the logged experiment closed loop with the identified and the nominal plant.
+
+    The scenario (and seed: the same sensor-noise sequence) are the run's (``run.json``);
+    the controller is the run's with its logged parameters, or ``controller``. Returns
+    the pitch and displacement NRMSE of each against the log, and the time spent.
+    """
+    from scorpio.pipeline.sim.runner import simulate
+
+    exp: Experiment = result["_"]["exp"]
+    meta = exp.meta
+    scen = meta.get("scenario") if isinstance(meta, Mapping) else None
+    if not isinstance(scen, Mapping):
+        raise ConfigError(f"{exp.path}: --validate needs the run's scenario (run.json "
+                          "beside the log)")
+    seed = int(meta.get("seed", 0))
+    n = len(exp.t)
+    log_pitch, pitch_from = (exp.truth["theta"], "true") if "theta" in exp.truth else (
+        exp.theta_kf, "Kalman-estimated")
+    if "x" in exp.truth:
+        log_x, x_from = exp.truth["x"], "true"
+    else:
+        log_x = result["_"]["base"]["r"] * (exp.enc + np.nan_to_num(exp.theta_kf))
+        x_from = "encoder-derived"
+    plant = identified_plant(result)
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {"scenario": meta.get("scenario_name", "?"), "seed": seed,
+                           "pitch_from": pitch_from, "x_from": x_from}
+    for label, table in (("identified", plant), ("nominal", {})):
+        ctl, cname, ctl_from = _controller(meta, controller)
+        sc = {**dict(scen), "plant": dict(table)}
+        res = simulate(sc, ctl, seed, compute=False)
+        ts = res.timeseries
+        k = min(n, len(ts))
+        ok = exp.usable[:k]
+        th = ts["theta"].to_numpy()[:k]
+        if pitch_from != "true":
+            th = th + table.get("imu_pitch_offset", 0.0)
+        x = ts["x"].to_numpy()[:k]
+        out[label] = {"pitch_nrmse": _nrmse(th[ok], log_pitch[:k][ok]),
+                      "x_nrmse": _nrmse(x[ok], log_x[:k][ok]),
+                      "fell": bool(res.fell), "steps": int(len(ts))}
+        out["controller"] = f"{cname} ({ctl_from})"
+    out["pitch_ratio"] = out["identified"]["pitch_nrmse"] / out["nominal"]["pitch_nrmse"]
+    out["time_s"] = time.perf_counter() - t0
+    return out
