@@ -202,6 +202,8 @@ class OutputErrorFit:
     windows: Windows
     pred: dict = field(default_factory=dict)
     status: str = ""
+    converged: bool = True
+    correlation_times: dict = field(default_factory=dict)
 
 
 def _unpack(z: np.ndarray, free: Sequence[str], W: int, base: Mapping[str, float]
@@ -319,8 +321,28 @@ def _block_lm(z: np.ndarray, free: Sequence[str], base, win: Windows, dt: float,
     return z, r, it, msg
 
 
+def correlation_times(r: np.ndarray, win: Windows, max_lag: int = 100) -> dict[str, float]:
+    """Integrated autocorrelation time ``1 + 2 Σ ρ_k`` of each channel's residuals within
+    the windows (summed until the autocorrelation first drops below zero): 1 for white
+    residuals, the number of samples one independent sample is worth otherwise."""
+    W = len(win.start)
+    R = r.reshape(W, len(CHANNELS), win.n)
+    out = {}
+    for j, c in enumerate(CHANNELS):
+        x = R[:, j, :] - R[:, j, :].mean(axis=1, keepdims=True)
+        var = float(np.mean(x * x))
+        tau = 1.0
+        for k in range(1, min(max_lag, win.n - 1)):
+            rho = float(np.mean(x[:, k:] * x[:, :-k])) / var if var > 0 else 0.0
+            if rho <= 0:
+                break
+            tau += 2 * rho
+        out[c] = tau
+    return out
+
+
 def output_error(exp: Experiment, start: Mapping[str, float], base: Mapping[str, float],
-                 free: Sequence[str], window_s: float = 1.0, max_iter: int = 40,
+                 free: Sequence[str], window_s: float = 1.0, max_iter: int = 30,
                  solver: str = "block") -> OutputErrorFit:
     """Fit the free parameters and every window's initial state by output error.
 
@@ -356,13 +378,26 @@ def output_error(exp: Experiment, start: Mapping[str, float], base: Mapping[str,
         z, r, nfev, msg = _block_lm(z0, free, base, win, exp.dt, lo, max_iter)
     else:
         raise ConfigError(f"solver {solver!r}: expected 'block' or 'least_squares'")
+    tau = correlation_times(r, win)
+    if solver == "block" and max(tau.values()) > 1.5:
+        # correlated residuals (the encoder's count quantization while the wheels barely
+        # turn, the bias drift) carry less information than white ones: the channels are
+        # re-weighted by sqrt(tau) and the fit polished, so that neither the estimate nor
+        # its standard error treats them as independent samples
+        for c in CHANNELS:
+            win.sigma[c] *= float(np.sqrt(tau[c]))
+        z, r, n2, msg = _block_lm(z, free, base, win, exp.dt, lo, max_iter)
+        nfev += n2
     G, S = _jacobian(z, r, free, base, win, exp.dt)
     p, loc = _unpack(z, free, W, base)
     pred = simulate_windows(p, 0.0, loc, win.i_step, win.F_step, win.i_sample, win.F_sample,
                             exp.dt)
+    # the iteration limit in a flat valley is no optimum: its Jacobian's standard errors
+    # do not describe the estimate (a log without excitation ends there)
+    converged = not msg.startswith("maximum") and "exceeded" not in msg
     return OutputErrorFit(list(free), {n: float(p[n]) for n in free}, loc, z, (G, S),
                           r, 0.5 * float(r @ r), nfev, time.perf_counter() - t0, win, pred,
-                          msg)
+                          msg, converged, tau)
 
 
 def _blocks(fit: OutputErrorFit, extra: np.ndarray | None = None):
@@ -459,7 +494,8 @@ def identifiability(fit: OutputErrorFit, base: Mapping[str, float], dt: float,
     se_par = np.sqrt(np.maximum(np.diag(cov), 0.0))
     params = {}
     for j, n in enumerate(names):
-        params[n] = {"scaled_se": float(se_par[j]), "identifiable": bool(se_par[j] <= SE_LIMIT)}
+        params[n] = {"scaled_se": float(se_par[j]),
+                     "identifiable": bool(se_par[j] <= SE_LIMIT and fit.converged)}
     dirs = []
     for i in np.argsort(se_dir)[::-1]:
         comp = {n: float(V[j, i]) for j, n in enumerate(names) if abs(V[j, i]) > 0.1}
@@ -484,5 +520,7 @@ def identifiability(fit: OutputErrorFit, base: Mapping[str, float], dt: float,
         c[jb], c[ja] = FITTABLE["imu_pitch_offset"], -ALPHA_SCALE
         se_d = float(np.sqrt(max(c @ cov @ c, 0.0)))
         out["balance_offset"] = {"value": fit.params["imu_pitch_offset"], "se": se_d,
-                                 "identifiable": bool(se_d <= SE_LIMIT * ALPHA_SCALE)}
+                                 "identifiable": bool(se_d <= SE_LIMIT * ALPHA_SCALE
+                                                      and fit.converged)}
+    out["converged"] = fit.converged
     return out

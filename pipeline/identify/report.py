@@ -150,6 +150,8 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         "free": names,
         "method": {"window_s": window_s, "windows": len(fit.windows.start),
                    "solver": solver, "iterations": fit.nfev, "status": fit.status,
+                   "converged": fit.converged,
+                   "residual_correlation_times": fit.correlation_times,
                    "samples_used": int(len(fit.windows.start) * fit.windows.n),
                    "samples_usable": int(exp.usable.sum()),
                    "noise_sigma": fit.windows.sigma, "residual_variance": unc["sigma2"],
@@ -293,6 +295,10 @@ def report_markdown(result: Mapping[str, Any], figs: Sequence[tuple[str, str]]) 
               f"({m['bootstrap']} resamples); both are in `identify.json`.", "",
               "## Identifiability", ""]
     idn = result["identifiability"]
+    if not idn["converged"]:
+        lines += ["The fit ended on its iteration limit: the cost is flat along some "
+                  "direction (too little excitation), so **no parameter is determined** by "
+                  "this log; the values above are where the search stopped.", ""]
     for n, v in idn["parameters"].items():
         what = "mounting offset β alone" if n == "imu_pitch_offset" else (
             "CoG angle α alone" if n == "alpha" else n)
