@@ -363,30 +363,33 @@ def output_error(exp: Experiment, start: Mapping[str, float], base: Mapping[str,
         elif n in ("b_motor", "b_roll"):
             lo[j] = 0.0
     z0 = np.maximum(z0, lo)
-    if solver == "least_squares":
+    if solver not in ("block", "least_squares"):
+        raise ConfigError(f"solver {solver!r}: expected 'block' or 'least_squares'")
+
+    def solve(z_start: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, str]:
+        if solver == "block":
+            return _block_lm(z_start, free, base, win, exp.dt, lo, max_iter)
         nr = len(CHANNELS) * win.n
         sp = lil_matrix((W * nr, g + 5 * W), dtype=np.int8)
         for w in range(W):
             sp[w * nr:(w + 1) * nr, :g] = 1
             sp[w * nr:(w + 1) * nr, g + 5 * w:g + 5 * w + 5] = 1
-        res = least_squares(residuals, z0 + 1e-9 * (lo > -np.inf), jac_sparsity=sp.tocsr(),
-                            bounds=(lo, np.inf), method="trf", x_scale="jac",
+        res = least_squares(residuals, np.maximum(z_start, lo + 1e-9), bounds=(lo, np.inf),
+                            jac_sparsity=sp.tocsr(), method="trf", x_scale="jac",
                             max_nfev=10 * max_iter, args=(free, base, win, exp.dt),
                             ftol=1e-10, xtol=1e-10, gtol=1e-10)
-        z, r, nfev, msg = res.x, res.fun, int(res.nfev), str(res.message)
-    elif solver == "block":
-        z, r, nfev, msg = _block_lm(z0, free, base, win, exp.dt, lo, max_iter)
-    else:
-        raise ConfigError(f"solver {solver!r}: expected 'block' or 'least_squares'")
+        return res.x, res.fun, int(res.nfev), str(res.message)
+
+    z, r, nfev, msg = solve(z0)
     tau = correlation_times(r, win)
-    if solver == "block" and max(tau.values()) > 1.5:
+    if max(tau.values()) > 1.5:
         # correlated residuals (the encoder's count quantization while the wheels barely
         # turn, the bias drift) carry less information than white ones: the channels are
         # re-weighted by sqrt(tau) and the fit polished, so that neither the estimate nor
         # its standard error treats them as independent samples
         for c in CHANNELS:
             win.sigma[c] *= float(np.sqrt(tau[c]))
-        z, r, n2, msg = _block_lm(z, free, base, win, exp.dt, lo, max_iter)
+        z, r, n2, msg = solve(z)
         nfev += n2
     G, S = _jacobian(z, r, free, base, win, exp.dt)
     p, loc = _unpack(z, free, W, base)
