@@ -85,6 +85,15 @@ def test_outputs_and_plant_file(identified: Path, tmp_path: Path) -> None:
     assert p.returncode == 0, p.stderr
     meta = json.loads((out / "run.json").read_text())
     assert meta["scenario"]["plant"]["L"] == pytest.approx(plant["L"])
+    # and a batch spec's plant key, relative to the spec; a grid value wins over it
+    from scorpio.pipeline.batch import spec as batch_spec
+
+    (tmp_path / "id.toml").write_text((identified / "identified.toml").read_text())
+    (tmp_path / "b.toml").write_text('scenarios = ["stand"]\ncontrollers = ["anc"]\n'
+                                     'plant = "id.toml"\n[grid]\n"plant.L" = [0.2]\n')
+    run = batch_spec.load(tmp_path / "b.toml").runs[0]
+    assert run.overrides["plant.L"] == 0.2
+    assert run.overrides["plant.J_p"] == pytest.approx(plant["J_p"])
 
 
 def test_no_excitation_is_not_identifiable(tmp_path: Path) -> None:
