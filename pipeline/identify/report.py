@@ -217,33 +217,37 @@ def _figures(result: Mapping[str, Any], tmp: Path) -> list[tuple[str, str]]:
     labels = {"acc_x": "a_x, m/s²", "acc_z": "a_z, m/s²", "gyro": "pitch rate, rad/s",
               "enc": "wheel angle rel. body, rad"}
     figs = []
-    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
-    for ax, c in zip(axes, fitmod.CHANNELS, strict=True):
+
+    def channels_figure(name: str, title: str, height: float, draw) -> None:
+        """One panel per channel, ``draw(ax, channel)``; saved as ``name``."""
+        fig, axes = plt.subplots(4, 1, figsize=(10, height), sharex=True)
+        for ax, c in zip(axes, fitmod.CHANNELS, strict=True):
+            draw(ax, c)
+            ax.grid(alpha=0.3)
+        if axes[0].get_legend_handles_labels()[0]:
+            axes[0].legend(loc="upper right", fontsize=8)
+        axes[-1].set_xlabel("t, s")
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(tmp / name, dpi=100)
+        plt.close(fig)
+        figs.append((name, title))
+
+    def draw_fit(ax, c: str) -> None:
         for w in range(*show.indices(len(win.start))):
             ax.plot(t[w], win.meas[c][w], color="0.6", lw=0.6,
                     label="log" if w == 0 else None)
             ax.plot(t[w], fit.pred[c][w], color="C0", lw=1.0,
                     label="identified model (window re-started)" if w == 0 else None)
         ax.set_ylabel(labels[c])
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[-1].set_xlabel("t, s")
-    fig.suptitle("Fit per channel (first windows)")
-    fig.tight_layout()
-    fig.savefig(tmp / "fit.png", dpi=100)
-    plt.close(fig)
-    figs.append(("fit.png", "Fit per channel: log and identified model, window by window"))
-    fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
-    for ax, c in zip(axes, fitmod.CHANNELS, strict=True):
+
+    def draw_residual(ax, c: str) -> None:
         ax.plot(t.ravel(), (fit.pred[c] - win.meas[c]).ravel(), ".", ms=1, color="C3")
         ax.set_ylabel(f"{c} residual")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("t, s")
-    fig.suptitle("Residuals (model − log) per channel")
-    fig.tight_layout()
-    fig.savefig(tmp / "residuals.png", dpi=100)
-    plt.close(fig)
-    figs.append(("residuals.png", "Residuals (model − log) per channel"))
+
+    channels_figure("fit.png", "Fit per channel: log and identified model, window by window",
+                    9, draw_fit)
+    channels_figure("residuals.png", "Residuals (model − log) per channel", 8, draw_residual)
     names = result["correlation"]["names"]
     C = np.asarray(result["correlation"]["matrix"])
     fig, ax = plt.subplots(figsize=(6, 5))
