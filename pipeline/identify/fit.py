@@ -449,7 +449,12 @@ def uncertainty(fit: OutputErrorFit, n_boot: int = 200, seed: int = 0) -> dict:
         dz = -np.linalg.pinv(A[pick].sum(axis=0)) @ G[pick].sum(axis=0)
         boot.append(dz * scale)
     boot = np.asarray(boot)
-    se_boot = boot.std(axis=0, ddof=1)
+    # robust spread (1.4826 MAD): where a parameter is weakly determined (M freed: the
+    # scale rests on the few windows where the wheels' own inertia shows) a resample
+    # without those windows is near-singular and its one linearised step unbounded,
+    # a step no refit would take; those rare draws must not be the standard error
+    med = np.median(boot, axis=0)
+    se_boot = 1.4826 * np.median(np.abs(boot - med), axis=0)
     se = np.maximum(se_jac, se_boot)
     d = np.where(se_jac > 0, se_jac, 1.0)
     corr = cov / np.outer(d, d)

@@ -132,7 +132,9 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         if n == "imu_pitch_offset":
             ok = idn["balance_offset"]["identifiable"]
         else:
-            ok = idn["parameters"][n]["identifiable"]
+            # the Fisher matrix's verdict, and the interval actually reported agreeing
+            ok = idn["parameters"][n]["identifiable"] and \
+                unc["se"][n] <= fitmod.SE_LIMIT * FITTABLE[n]
         params[n] = {"value": fit.params[n], "nominal": float(base[n]),
                      "se": unc["se"][n], "se_jacobian": unc["se_jac"][n],
                      "se_bootstrap": unc["se_boot"][n], "ci95": [unc["lo"][n], unc["hi"][n]],
