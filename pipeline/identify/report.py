@@ -17,8 +17,6 @@ from __future__ import annotations
 import base64
 import json
 import math
-import os
-import shutil
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -31,6 +29,7 @@ from scorpio.fmu.variables import default_parameters, variables_by_name
 from scorpio.pipeline.identify import fit as fitmod
 from scorpio.pipeline.identify.experiment import Experiment, load_experiment
 from scorpio.pipeline.identify.model import DEFAULT_FREE, FITTABLE
+from scorpio.pipeline.output import atomic_dir
 
 UNITS = {n: v.unit for n, v in variables_by_name().items()}
 #: What each fitted parameter is called in the report.
@@ -408,24 +407,14 @@ def write_outputs(result: Mapping[str, Any], out: str | Path) -> Path:
     except OSError as exc:
         raise ConfigError(f"{out}: cannot create the output directory ({exc.strerror})") \
             from None
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
+    # the same atomic replacement as every command's output (pipeline/output.py)
+    with atomic_dir(out) as tmp:
         (tmp / "identified.toml").write_text(_toml(result))
         figs = _figures(result, tmp)
         md = report_markdown(result, figs)
         (tmp / "report.md").write_text(md)
         (tmp / "report.html").write_text(report_html(md, tmp, figs))
         (tmp / "identify.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
-        if out.exists():
-            trash = out.parent / f".{out.name}.old-{os.getpid()}"
-            os.replace(out, trash)
-            shutil.rmtree(trash, ignore_errors=True)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 
