@@ -18,14 +18,14 @@ checked by ``tests/test_architecture.py``):
 for scripts.
 """
 
-from __future__ import annotations
-
-from typing import Any
+# Nothing is imported here at module level: the console script's entry point
+# (scorpio.pipeline.cli.entry) is imported through this package before it installs its
+# Ctrl-C handling, and a KeyboardInterrupt in an import here would print a traceback.
 
 __all__ = ["simulate"]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     # lazy, so that ``import scorpio.pipeline.logs`` does not load the runner and fmpy
     if name == "simulate":
         from scorpio.pipeline.sim.runner import simulate
