@@ -5,7 +5,7 @@ A signal map is a TOML file under ``data/signal_maps/`` (format in
 
     [map]
     name = "css_gnss_imu"
-    source = "can"              # "can" | "mcap" | "csv"
+    source = "can"              # one of SOURCES: "can" | "mcap" | "csv" | "ros2"
 
     [channels.acc_x]
     message = "gnss_imu"        # CAN: DBC message name (or "0x9")
@@ -17,8 +17,12 @@ A signal map is a TOML file under ``data/signal_maps/`` (format in
     signal = "Counter"
     modulo = 16
 
-MCAP channels name ``topic`` and ``field`` (dotted for nested fields), CSV channels
-``column``. Every channel's unit is converted to the canonical unit of the channel
+MCAP and ROS 2 channels name ``topic`` and ``field`` (dotted for nested fields), CSV
+channels ``column`` (the whole header, ``"Gyroscope Y (deg/s)"``, or the name before its
+unit, ``"Gyroscope Y"``). A CSV map may name its time column, its unit, the separator
+and the header line in ``[map]`` (``time_column``, ``time_unit``, ``separator``,
+``header_row``); a channel without ``unit`` takes it from a ``Name (unit)`` header (CSV) or
+is SI (ROS 2, REP 103). Every channel's unit is converted to the canonical unit of the channel
 (:data:`CANONICAL`), e.g. deg/s -> rad/s, g -> m/s², deg -> rad. A map that names a
 message, signal, topic, field or column that does not exist is a one-line
 :class:`~scorpio.errors.ConfigError` naming it (:meth:`SignalMap.check_dbc`,
@@ -28,8 +32,7 @@ message, signal, topic, field or column that does not exist is a one-line
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +41,7 @@ import numpy as np
 from scorpio.config import Field, load_toml, validate
 from scorpio.errors import ConfigError
 from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, ReadReport, open_log
+from scorpio.pipeline.logs.readers.csv_table import TIME_UNITS, split_unit
 
 #: Canonical channels and their units (``docs/interfaces.md``); ``ctl_*`` channels
 #: (online estimates) keep their unit (``unit = "1"`` or the canonical one of the
@@ -57,13 +61,25 @@ CANONICAL: dict[str, str] = {
     "ref_pitch": "rad", "ref_roll": "rad", "ref_heading": "rad",
 }
 
-#: Source unit -> (canonical unit, factor).
+#: The kinds of log a signal map can describe (``[map] source``): the one list the
+#: CLI, its help and the docs use.
+SOURCES: dict[str, str] = {
+    "can": "CAN log decoded with a DBC: message + signal",
+    "mcap": "MCAP with JSON messages (the project's own): topic + field",
+    "csv": "CSV table: column (time column named in [map] or found by name)",
+    "ros2": "ROS 2 bag (rosbag2 directory, .mcap or .db3, CDR): topic + field",
+}
+
+#: Source unit -> (canonical unit, factor): the one unit table of signal maps and of
+#: ``Name (unit)`` CSV headers (spellings of the same unit are separate entries).
 UNITS: dict[str, tuple[str, float]] = {
-    "m/s^2": ("m/s^2", 1.0), "m/s2": ("m/s^2", 1.0), "g": ("m/s^2", 9.80665),
-    "mg": ("m/s^2", 9.80665e-3),
+    "m/s^2": ("m/s^2", 1.0), "m/s2": ("m/s^2", 1.0), "m/s²": ("m/s^2", 1.0),
+    "g": ("m/s^2", 9.80665), "mg": ("m/s^2", 9.80665e-3),
     "rad/s": ("rad/s", 1.0), "deg/s": ("rad/s", math.pi / 180), "dps": ("rad/s", math.pi / 180),
+    "°/s": ("rad/s", math.pi / 180),
     "rpm": ("rad/s", 2 * math.pi / 60), "mrad/s": ("rad/s", 1e-3),
-    "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180), "mrad": ("rad", 1e-3),
+    "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180), "°": ("rad", math.pi / 180),
+    "mrad": ("rad", 1e-3),
     "counts": ("counts", 1.0), "count": ("counts", 1.0),
     "A": ("A", 1.0), "mA": ("A", 1e-3),
     "m": ("m", 1.0), "mm": ("m", 1e-3), "cm": ("m", 1e-2),
@@ -74,8 +90,13 @@ UNITS: dict[str, tuple[str, float]] = {
 _MAP_SCHEMA = {
     "name": Field(str, doc="name of the map"),
     "description": Field(str, default="", doc="what the map is for"),
-    "source": Field(str, choices=("can", "mcap", "csv"), doc="kind of log"),
+    "source": Field(str, choices=tuple(SOURCES), doc="kind of log"),
     "dbc": Field(str, default="", doc="the DBC the map was written for (information)"),
+    "time_column": Field(str, default="", doc="CSV: the time column (default: by name)"),
+    "time_unit": Field(str, default="", choices=("", *TIME_UNITS),
+                       doc="CSV: unit of the time column (default: from its name)"),
+    "separator": Field(str, default=",", doc="CSV: field separator"),
+    "header_row": Field(int, default=1, min=1, doc="CSV: line number of the header"),
 }
 _CHANNEL_SCHEMA = {
     "message": Field(str, default="", doc="CAN: DBC message name or frame ID ('0x9')"),
@@ -83,7 +104,9 @@ _CHANNEL_SCHEMA = {
     "topic": Field(str, default="", doc="MCAP: topic"),
     "field": Field(str, default="", doc="MCAP: field (dotted for nested)"),
     "column": Field(str, default="", doc="CSV: column"),
-    "unit": Field(str, choices=tuple(UNITS), doc="unit of the source value"),
+    "unit": Field(str, default="", choices=("", *UNITS),
+                  doc="unit of the source value (default: CSV header's, ROS 2: SI)"),
+    "optional": Field(bool, default=False, doc="skip the channel if the log lacks it"),
     "sign": Field(int, default=1, choices=(1, -1), doc="axis sign, after conversion"),
     "scale": Field(float, default=1.0, doc="extra factor (e.g. counts per tick)"),
     "offset": Field(float, default=0.0, doc="added after conversion, canonical unit"),
@@ -107,6 +130,7 @@ class ChannelSpec:
     factor: float  # unit factor * scale * sign
     offset: float
     unwrap: int = 0  # modulus of a wrapping source counter, 0 if none
+    optional: bool = False  # the log may lack it (e.g. wheel joints of a ROS 2 bag)
 
     def convert(self, values: np.ndarray) -> np.ndarray:
         """Source values to the canonical unit (float64; unwrapping is done later)."""
@@ -135,6 +159,8 @@ class SignalMap:
     description: str
     channels: dict[str, ChannelSpec]
     alive: dict[str, AliveSpec] = field(default_factory=dict)
+    #: CSV reading options of ``[map]`` (time_column, time_unit, separator, header_row).
+    csv: dict[str, Any] = field(default_factory=dict)
 
     def sources(self) -> set[str]:
         """The messages (CAN) or topics (MCAP) the map reads."""
@@ -163,9 +189,11 @@ class SignalMap:
         """
         for spec in [*self.channels.values(), *self.alive.values()]:
             what = spec.name if isinstance(spec, ChannelSpec) else f"alive.{spec.source}"
+            if isinstance(spec, ChannelSpec) and spec.optional:
+                continue
             if self.source == "csv":
                 cols = set().union(*fields.values()) if fields else set()
-                if spec.field not in cols:
+                if find_column(spec.field, cols) is None:
                     raise ConfigError(f"{self.path}: channel '{what}': column "
                                       f"{spec.field!r} is not in the log")
                 continue
@@ -187,8 +215,29 @@ def _find_messages(db: Any, ref: str) -> list[Any]:
     return [m for m in db.messages if m.name == ref]
 
 
+def find_column(name: str, columns: Any) -> str | None:
+    """The column ``name`` names: itself, or a ``name (unit)`` header of the table."""
+    if name in columns:
+        return name
+    for col in columns:
+        if split_unit(col)[0] == name:
+            return col
+    return None
+
+
+def resolve_map_path(ref: str | Path) -> Path:
+    """A map file, or the name of a shipped map (``ros2_imu`` -> data/signal_maps/)."""
+    p = Path(ref)
+    if p.is_file() or p.suffix or len(p.parts) > 1:
+        return p
+    from scorpio.data import data_path
+
+    shipped = data_path("signal_maps") / f"{p.name}.toml"
+    return shipped if shipped.is_file() else p
+
+
 def load_signal_map(path: str | Path) -> SignalMap:
-    """Load and validate a signal map TOML file.
+    """Load and validate a signal map TOML file (or a shipped map by name).
 
     Raises
     ------
@@ -196,7 +245,7 @@ def load_signal_map(path: str | Path) -> SignalMap:
         Unknown or missing key, unknown channel or unit, a unit that does not fit
         the channel (one line naming the file and the key).
     """
-    p = Path(path)
+    p = resolve_map_path(path)
     raw = load_toml(p)
     src = str(p)
     for key in raw:
@@ -215,14 +264,22 @@ def load_signal_map(path: str | Path) -> SignalMap:
         if canonical is None and not name.startswith("ctl_"):
             raise ConfigError(f"{src}: key 'channels.{name}': not a canonical channel "
                               f"(expected one of {', '.join(CANONICAL)} or ctl_*)")
-        target, factor = UNITS[c["unit"]]
-        if canonical is not None and target != canonical:
-            raise ConfigError(f"{src}: key '{prefix}unit': {c['unit']!r} cannot be "
-                              f"converted to {canonical} (channel {name})")
+        unit = c["unit"]
+        if not unit and kind == "ros2":
+            unit = canonical or "1"  # ROS messages are SI (REP 103)
+        if not unit and kind != "csv":
+            raise ConfigError(f"{src}: key '{prefix}unit': missing, expected one of "
+                              f"{', '.join(UNITS)}")
+        factor = 1.0
+        if unit:  # CSV without unit: taken from the column's "Name (unit)" header
+            target, factor = UNITS[unit]
+            if canonical is not None and target != canonical:
+                raise ConfigError(f"{src}: key '{prefix}unit': {unit!r} cannot be "
+                                  f"converted to {canonical} (channel {name})")
         source, fld = _source_field(c, kind, src, prefix)
-        channels[name] = ChannelSpec(name, source, fld, c["unit"],
+        channels[name] = ChannelSpec(name, source, fld, unit,
                                      factor * c["scale"] * c["sign"], c["offset"],
-                                     c["unwrap"])
+                                     c["unwrap"], c["optional"])
     alive: dict[str, AliveSpec] = {}
     alive_raw = raw.get("alive", {})
     if not isinstance(alive_raw, dict):
@@ -230,11 +287,17 @@ def load_signal_map(path: str | Path) -> SignalMap:
     for source, body in alive_raw.items():
         a = validate(body, _ALIVE_SCHEMA, src, f"alive.{source}.")
         alive[source] = AliveSpec(source, a["signal"], a["modulo"])
-    return SignalMap(src, head["name"], kind, head["description"], channels, alive)
+    csv_opts = {k: head[k] for k in ("time_column", "time_unit", "separator", "header_row")
+                if head[k] != _MAP_SCHEMA[k].default}
+    if csv_opts and kind != "csv":
+        raise ConfigError(f"{src}: key 'map.{next(iter(csv_opts))}': only for a 'csv' map")
+    return SignalMap(src, head["name"], kind, head["description"], channels, alive,
+                     csv_opts)
 
 
 def _source_field(c: dict, kind: str, src: str, prefix: str) -> tuple[str, str]:
-    need = {"can": ("message", "signal"), "mcap": ("topic", "field"), "csv": ("column",)}[kind]
+    need = {"can": ("message", "signal"), "mcap": ("topic", "field"), "csv": ("column",),
+            "ros2": ("topic", "field")}[kind]
     other = {"message", "signal", "topic", "field", "column"} - set(need)
     for k in need:
         if not c[k]:
@@ -299,9 +362,10 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
         The log cannot be read at all.
     """
     smap = signal_map if isinstance(signal_map, SignalMap) else load_signal_map(signal_map)
-    reader = open_log(log, chunk_frames=chunk_frames)
-    kind = "can" if reader.kind == "can" else ("csv" if reader.format == "csv-table"
-                                               else "mcap")
+    options = smap.csv if Path(log).suffix.lower() == ".csv" else {}
+    reader = open_log(log, chunk_frames=chunk_frames, **options)
+    kind = "can" if reader.kind == "can" else {"csv-table": "csv", "ros2": "ros2"}.get(
+        reader.format, "mcap")
     if kind != smap.source:
         raise ConfigError(f"{smap.path}: map source is {smap.source!r} but {log} is a "
                           f"{reader.format} log")
@@ -341,7 +405,10 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
                     progress(len(chunk))
                 seen.setdefault(chunk.topic, set()).update(chunk.columns)
                 ref = "" if kind == "csv" else chunk.topic
-                _collect(smap, ref, chunk.timestamp_ns, chunk.columns, parts, alive_parts)
+                cols = chunk.columns
+                if kind == "csv":
+                    cols = _csv_columns(smap, cols, chunk.units)
+                _collect(smap, ref, chunk.timestamp_ns, cols, parts, alive_parts)
             smap.check_tables(seen)
     channels = {}
     for name, lst in parts.items():
@@ -355,6 +422,41 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
     alive = {k: (np.concatenate([t for t, _ in lst]), np.concatenate([v for _, v in lst]))
              for k, lst in alive_parts.items()}
     return ChannelData(channels, alive, reader.report, stats)
+
+
+def _csv_columns(smap: SignalMap, cols: dict[str, np.ndarray],
+                 units: dict[str, str]) -> dict[str, np.ndarray]:
+    """The CSV columns under the names the map uses, each channel's unit resolved.
+
+    A channel naming ``"Gyroscope Y"`` reads the column ``"Gyroscope Y (deg/s)"``; a
+    channel without ``unit`` takes the header's unit (converted through :data:`UNITS`).
+    """
+    out = dict(cols)
+    for name, spec in list(smap.channels.items()):
+        col = find_column(spec.field, cols)
+        if col is None:
+            continue
+        out[spec.field] = cols[col]
+        if spec.unit:
+            continue
+        unit = units.get(col)
+        if unit is None:
+            raise ConfigError(f"{smap.path}: key 'channels.{name}.unit': missing, and "
+                              f"column {col!r} names no unit (expected 'Name (unit)')")
+        if unit not in UNITS:
+            raise ConfigError(f"{smap.path}: column {col!r}: unknown unit {unit!r} "
+                              f"(expected one of {', '.join(UNITS)})")
+        target, factor = UNITS[unit]
+        canonical = CANONICAL.get(name)
+        if canonical is not None and target != canonical:
+            raise ConfigError(f"{smap.path}: column {col!r}: {unit!r} cannot be "
+                              f"converted to {canonical} (channel {name})")
+        smap.channels[name] = replace(spec, unit=unit, factor=spec.factor * factor)
+    for a in smap.alive.values():
+        col = find_column(a.field, cols)
+        if col is not None:
+            out[a.field] = cols[col]
+    return out
 
 
 def _collect(smap: SignalMap, ref: str, ts: np.ndarray, cols: dict[str, np.ndarray],
@@ -381,8 +483,3 @@ def unwrap(values: np.ndarray, modulus: int) -> np.ndarray:
     d = np.diff(v)
     d = np.mod(d + modulus / 2, modulus) - modulus / 2
     return np.concatenate([v[:1], v[0] + np.cumsum(d)])
-
-
-def canonical_names() -> Iterable[str]:
-    """The canonical channel names (plus any ``ctl_*``)."""
-    return CANONICAL.keys()

@@ -116,11 +116,14 @@ class TableChunk:
     columns : dict of str to numpy.ndarray
         One float64 (or int64 / bool) array per numeric field; nested JSON fields
         are flattened with dots (``imu.acc_x``). Missing values are NaN.
+    units : dict of str to str
+        A column's unit when the log states it (CSV ``Name (unit)`` headers).
     """
 
     topic: str
     timestamp_ns: np.ndarray
     columns: dict[str, np.ndarray]
+    units: dict[str, str] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.timestamp_ns.shape[0])
@@ -296,12 +299,17 @@ def _file_size(path: Path) -> int:
 READERS: dict[str, Callable[[Path, int], LogReader]] = {}
 
 
+#: ``(is_log_directory(path), factory)`` for logs that are directories (rosbag2).
+DIRECTORY_READER: tuple[Callable[[Path], bool], Callable[[Path, int], LogReader]] | None = None
+
+
 def register_reader(suffix: str, factory: Callable[[Path, int], LogReader]) -> None:
     """Register (or replace) the reader for a file suffix such as ``".blf"``."""
     READERS[suffix.lower()] = factory
 
 
-def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> LogReader:
+def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+             **options: Any) -> LogReader:
     """Open a log file with the reader its suffix selects.
 
     Parameters
@@ -312,6 +320,9 @@ def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> LogR
         ``.mcap``.
     chunk_frames : int
         Maximum frames (rows) per chunk.
+    **options
+        Reading options of the format's reader (CSV tables: ``time_column``,
+        ``time_unit``, ``separator``, ``header_row``, from a signal map's ``[map]``).
 
     Returns
     -------
@@ -326,10 +337,14 @@ def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> LogR
     from scorpio.pipeline.logs.readers import formats  # noqa: F401  (fills the registry)
 
     p = Path(path)
+    if p.is_dir() and DIRECTORY_READER is not None and DIRECTORY_READER[0](p):
+        return DIRECTORY_READER[1](p, chunk_frames)
     suffix = p.suffix.lower()
     if suffix not in READERS:
         known = ", ".join(sorted(READERS))
         raise LogFormatError(f"{p}: unknown log suffix {p.suffix!r}, expected one of {known}")
+    if options:
+        return READERS[suffix](p, chunk_frames, **options)
     return READERS[suffix](p, chunk_frames)
 
 
