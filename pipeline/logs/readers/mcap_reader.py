@@ -84,6 +84,8 @@ class McapReader(LogReader):
     def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
         super().__init__(path, chunk_frames)
         self._check_magic((MCAP_MAGIC,), "MCAP magic")
+        #: topic -> schema name (message type), filled while reading
+        self.topic_types: dict[str, str] = {}
 
     def _chunks(self) -> Iterator[TableChunk]:
         from mcap.exceptions import McapError
@@ -128,6 +130,8 @@ class McapReader(LogReader):
                             yield self._flush(ch.topic, buffers)
                     elif isinstance(rec, Channel):
                         channels[rec.id] = rec
+                        sch = schemas.get(rec.schema_id)
+                        self.topic_types[rec.topic] = sch.name if sch is not None else ""
                     elif isinstance(rec, Schema):
                         schemas[rec.id] = rec
                     elif isinstance(rec, Statistics):

@@ -1,0 +1,50 @@
+"""``scorpio info``: what a log holds (format, duration, IDs or topics, rates), no DBC
+needed (:mod:`scorpio.pipeline.logs.info`)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def _json_safe(obj: object) -> object:
+    """NaN rates (one frame) as null: JSON has no NaN."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``scorpio info`` to the app."""
+
+    @app.command("info")
+    def info_cmd(
+        log: Annotated[Path, typer.Argument(
+            help="any log: CAN log, MCAP, ROS 2 bag (file or directory), CSV table")],
+        dbc: Annotated[Path | None, typer.Option(
+            "--dbc", help="DBC: name each ID's message and signals, list unknown IDs")] = None,
+        json_out: Annotated[bool, typer.Option("--json", help="print the summary as JSON")
+                            ] = False,
+    ) -> None:
+        """List a log's IDs (count, rate, DLC, first/last time) or topics (type, count, rate).
+
+        Exit status 3 if the log was damaged (what could be read is listed).
+        """
+        from scorpio.errors import EXIT_PARTIAL
+        from scorpio.pipeline.logs.info import format_info, log_info
+
+        info = log_info(log, dbc)
+        if json_out:
+            print(json.dumps(_json_safe(info), indent=2))
+        else:
+            print(format_info(info))
+        if info["read"]["partial"]:
+            raise typer.Exit(EXIT_PARTIAL)
