@@ -14,11 +14,24 @@ import typer
 from scorpio.errors import EXIT_INTERRUPTED, ScorpioError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  # plain click help: no "<bool>" type column, no boxes (issue 16)
+                  rich_markup_mode=None,
                   help="Scorpio ANC: plant FMU, co-simulation, log reanalysis, metrics.")
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        import scorpio
+
+        print(f"scorpio {scorpio.__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="print the version and exit"),
+) -> None:
     """Scorpio ANC: plant FMU, co-simulation, log reanalysis, metrics."""
 
 _COMMAND_MODULES = (

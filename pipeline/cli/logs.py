@@ -15,12 +15,19 @@ import numpy as np
 import typer
 
 from scorpio.errors import ConfigError, PartialLogError
+from scorpio.pipeline.logs.catalog import CAN_READ_FORMATS
 
 #: Files larger than this get a progress bar (when stderr is a terminal or forced).
 PROGRESS_MIN_BYTES = 4 << 20
+#: The suffixes of CAN logs the readers take (the one list: logs.catalog).
+CAN_READ_SUFFIXES = tuple(f".{f}" for f in CAN_READ_FORMATS)
 
 
-def _parquet_schema(decoder: Any, fid: int, block: Any) -> Any:
+#: Output formats of ``scorpio decode``.
+DECODE_FORMATS = ("parquet", "csv")
+
+
+def _parquet_schema(decoder: Any, fid: int, block: Any, names: list[str]) -> Any:
     import pyarrow as pa
 
     from scorpio.pipeline.logs.decode import key_label
@@ -28,6 +35,8 @@ def _parquet_schema(decoder: Any, fid: int, block: Any) -> Any:
     msg = decoder.by_id[fid].message
     fields = [pa.field("timestamp_ns", pa.int64())]
     for sig in msg.signals:
+        if sig.name not in names:
+            continue
         col = block.columns[sig.name]
         meta = {"unit": sig.unit or "", "scale": repr(sig.scale), "offset": repr(sig.offset)}
         if sig.choices:
@@ -38,11 +47,43 @@ def _parquet_schema(decoder: Any, fid: int, block: Any) -> Any:
     return pa.schema(fields, metadata=meta)
 
 
-def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 16,
-                      progress: bool | None = None) -> dict[str, Any]:
-    """Decode ``log`` with ``dbc`` into ``out/<message>.parquet`` files.
+def _signal_selection(db: Any, signals: list[str] | None) -> dict[str, list[str]] | None:
+    """``--signals`` (``Signal`` or ``Message.Signal``, repeatable or comma-separated) ->
+    message name -> its selected signals; None: every signal."""
+    if not signals:
+        return None
+    wanted = [x.strip() for s in signals for x in s.split(",") if x.strip()]
+    out: dict[str, list[str]] = {}
+    for w in wanted:
+        msg_name, _, sig_name = w.rpartition(".")
+        hits = [(m.name, s.name) for m in db.messages for s in m.signals
+                if s.name == sig_name and (not msg_name or m.name == msg_name)]
+        if not hits:
+            raise ConfigError(f"--signals: {w!r} is not a signal of the DBC")
+        for m, sname in hits:
+            if sname not in out.setdefault(m, []):
+                out[m].append(sname)
+    return out
 
-    Each file is written under a temporary name (``.<name>.parquet.partial``) and renamed
+
+def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
+               signals: list[str] | None = None, start: float | None = None,
+               stop: float | None = None, chunk_frames: int = 1 << 16,
+               progress: bool | None = None) -> dict[str, Any]:
+    """Decode ``log`` with ``dbc`` into ``out/<message>.parquet`` (or ``.csv``) files.
+
+    Parameters
+    ----------
+    fmt : str
+        ``parquet`` (signal units, scales and value tables in the field metadata) or
+        ``csv`` (``timestamp_ns`` and one column per signal).
+    signals : list of str, optional
+        Only these signals (``Signal`` or ``Message.Signal``); messages without any of
+        them are not written.
+    start, stop : float, optional
+        Only frames from ``start`` to before ``stop``, in s from the log's first frame.
+
+    Each file is written under a temporary name (``.<name>.<fmt>.partial``) and renamed
     when the log has been read to the end (also when the log was damaged: the file then
     holds what was salvaged, and the summary says the log was partial).
 
@@ -50,26 +91,34 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
     -------
     dict
         Summary: ``read`` (the reader's report), ``decode`` (the decoder's counts),
-        ``files`` (message label -> file, rows).
+        ``files`` (message label -> file, rows), ``warning`` (why few frames decoded, or
+        None; :func:`~scorpio.pipeline.logs.decode.diagnose`).
     """
     import pyarrow as pa
+    import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
     from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from scorpio.pipeline.logs.decode import Decoder, key_label, load_dbc
+    from scorpio.pipeline.logs.decode import Decoder, diagnose, key_label, load_dbc
     from scorpio.pipeline.logs.readers import open_log
 
+    if fmt not in DECODE_FORMATS:
+        raise ConfigError(f"--format: expected one of {', '.join(DECODE_FORMATS)}, got {fmt!r}")
+    if start is not None and stop is not None and stop <= start:
+        raise ConfigError(f"--stop {stop} must be after --start {start}")
     reader = open_log(log, chunk_frames=chunk_frames)
     db = load_dbc(dbc)
     if reader.kind != "can":
         raise ConfigError(f"{log}: a {reader.format} log has no CAN frames to decode")
+    selection = _signal_selection(db, signals)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"{out}: cannot create the output directory ({exc.strerror})") \
             from None
-    decoder = Decoder(db)
+    decoder = Decoder(db, only=None if selection is None else list(selection))
     writers: dict[int, Any] = {}
+    schemas: dict[int, Any] = {}
     rows: dict[int, int] = {}
     tmp: dict[int, Path] = {}
     size = reader.report.file_size
@@ -77,22 +126,37 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
                                                   and sys.stderr.isatty())
     bar = Progress(TextColumn("decoding"), BarColumn(), DownloadColumn(),
                    TimeRemainingColumn(), transient=True, disable=not show)
+    t0: int | None = None
     done = False
     try:
         with reader, bar:
             task = bar.add_task("decode", total=size)
             for chunk in reader:
+                if t0 is None:
+                    t0 = int(chunk.timestamps_ns.min())
+                if start is not None or stop is not None:
+                    rel = chunk.timestamps_ns - t0
+                    keep = np.ones(len(chunk), bool)
+                    if start is not None:
+                        keep &= rel >= round(start * 1e9)
+                    if stop is not None:
+                        keep &= rel < round(stop * 1e9)
+                    chunk = chunk.take(keep)
                 for fid, blk in decoder.decode_chunk(chunk).items():
                     if fid not in writers:
-                        schema = _parquet_schema(decoder, fid, blk)
-                        tmp[fid] = out / f".{decoder.label(fid)}.parquet.partial"
-                        writers[fid] = pq.ParquetWriter(tmp[fid], schema)
+                        msg = decoder.by_id[fid].message
+                        names = [s.name for s in msg.signals
+                                 if selection is None or s.name in selection[msg.name]]
+                        schema = schemas[fid] = _parquet_schema(decoder, fid, blk, names)
+                        tmp[fid] = out / f".{decoder.label(fid)}.{fmt}.partial"
+                        writers[fid] = (pq.ParquetWriter(tmp[fid], schema) if fmt == "parquet"
+                                        else pacsv.CSVWriter(tmp[fid], schema))
                         rows[fid] = 0
-                    w = writers[fid]
+                    schema = schemas[fid]
                     arrays = [pa.array(blk.timestamps_ns)] + [
                         pa.array(np.ascontiguousarray(blk.columns[name]))
-                        for name in w.schema.names[1:]]
-                    w.write_table(pa.Table.from_arrays(arrays, schema=w.schema))
+                        for name in schema.names[1:]]
+                    writers[fid].write_table(pa.Table.from_arrays(arrays, schema=schema))
                     rows[fid] += len(blk)
                 bar.update(task, completed=reader.position())
         done = True
@@ -100,14 +164,21 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
         for fid, w in writers.items():
             w.close()
             if done:
-                os.replace(tmp[fid], out / f"{decoder.label(fid)}.parquet")
+                os.replace(tmp[fid], out / f"{decoder.label(fid)}.{fmt}")
             else:
                 tmp[fid].unlink(missing_ok=True)
-    files = {decoder.label(fid): {"file": str(out / f"{decoder.label(fid)}.parquet"),
+    files = {decoder.label(fid): {"file": str(out / f"{decoder.label(fid)}.{fmt}"),
                                   "rows": rows[fid], "frame_id": key_label(fid)}
              for fid in sorted(writers)}
+    warning = diagnose(decoder.stats, db) if selection is None else None
     return {"read": reader.report.to_dict(), "decode": decoder.stats.to_dict(),
-            "files": files}
+            "files": files, "warning": warning}
+
+
+def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 16,
+                      progress: bool | None = None) -> dict[str, Any]:
+    """Every DBC message of ``log`` into ``out/<message>.parquet`` (:func:`decode_log`)."""
+    return decode_log(log, dbc, out, "parquet", chunk_frames=chunk_frames, progress=progress)
 
 
 def register(app: typer.Typer) -> None:
@@ -116,9 +187,21 @@ def register(app: typer.Typer) -> None:
 
     @app.command("decode")
     def decode_cmd(
-        log: Annotated[Path, typer.Argument(help="CAN log: .blf .asc .log .csv .trc .mf4")],
-        dbc: Annotated[Path, typer.Option("--dbc", help="DBC file")],
+        log: Annotated[Path, typer.Argument(help="CAN log: " + " ".join(CAN_READ_SUFFIXES))],
         out: Annotated[Path, typer.Option("--out", help="output directory")],
+        dbc: Annotated[Path | None, typer.Option("--dbc", help="DBC file (required)")] = None,
+        fmt: Annotated[str, typer.Option(
+            "--format", help="output format: " + ", ".join(DECODE_FORMATS))] = "parquet",
+        signals: Annotated[list[str] | None, typer.Option(
+            "--signals", help="only these signals (NAME or MESSAGE.NAME; repeatable or "
+                              "comma-separated)")] = None,
+        start: Annotated[float | None, typer.Option(
+            "--start", help="from this time, s from the first frame")] = None,
+        stop: Annotated[float | None, typer.Option(
+            "--stop", help="up to this time, s from the first frame")] = None,
+        strict: Annotated[bool, typer.Option(
+            "--strict", help="exit 3 when few frames decode (wrong DBC, ID collision)")
+        ] = False,
         chunk_frames: Annotated[int, typer.Option(help="frames per chunk", min=1)] = 1 << 16,
         progress: Annotated[bool | None, typer.Option(
             "--progress/--no-progress", help="progress bar (default: long logs, terminal)"
@@ -126,11 +209,18 @@ def register(app: typer.Typer) -> None:
         json_summary: Annotated[bool, typer.Option(
             "--json", help="print the summary as JSON")] = False,
     ) -> None:
-        """Decode every DBC message of a CAN log into Parquet (one file per message).
+        """Decode the DBC messages of a CAN log into Parquet or CSV (one file per message).
 
-        Exit status 3 if the log was damaged (what could be read is written).
+        Warns when nothing or under half of the frames decode, naming the likely cause.
+        Exit status 3 if the log was damaged (what could be read is written), or with
+        --strict when few frames decode.
         """
-        summary = decode_to_parquet(log, dbc, out, chunk_frames, progress)
+        from scorpio.errors import EXIT_PARTIAL
+
+        if dbc is None:
+            raise ConfigError(f"{log}: decode needs --dbc FILE (scorpio info {log} lists "
+                              "its IDs without one)")
+        summary = decode_log(log, dbc, out, fmt, signals, start, stop, chunk_frames, progress)
         rd, dc = summary["read"], summary["decode"]
         if json_summary:
             print(json.dumps(summary, indent=2))
@@ -150,6 +240,11 @@ def register(app: typer.Typer) -> None:
             raise PartialLogError(
                 f"{log}: damaged log, read {rd['frames_read']} frames up to {rd['broke_at']};"
                 f" what was read is written to {out}", report=summary["read"])
+        if summary["warning"]:
+            print(f"{'error' if strict else 'warning'}: {log}: {summary['warning']}",
+                  file=sys.stderr)
+            if strict:
+                raise typer.Exit(EXIT_PARTIAL)
 
 
 def _reanalyze_one(log: Path, out: Path, dbc: Path | None, signal_map: Path | None,

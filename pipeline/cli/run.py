@@ -10,6 +10,7 @@ import typer
 
 from scorpio.config import parse_assignment
 from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
+from scorpio.pipeline.logs.catalog import CAN_WRITE_FORMATS
 
 
 def _progress_callback(console, label: str):
@@ -64,6 +65,22 @@ def headline(result) -> list[tuple[str, str]]:
             ("final x", f"{ts['x'].iloc[-1]:+.3f} m")]
 
 
+def write_output_csv(ts, variables: list[str], path: Path) -> None:
+    """``time`` (s) and the chosen timeseries columns as CSV, like fmpy's ``--output-file``
+    (every column when ``variables`` is empty)."""
+    names = [x.strip() for v in variables for x in v.split(",") if x.strip()]
+    missing = [n for n in names if n not in ts.columns]
+    if missing:
+        raise ConfigError(f"--output-variables: {missing[0]!r} is not a timeseries column "
+                          f"(expected some of {', '.join(c for c in ts.columns if c != 't')})")
+    cols = names or [c for c in ts.columns if c != "t"]
+    frame = ts[["t", *cols]].rename(columns={"t": "time"})
+    try:
+        frame.to_csv(path, index=False)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot write the output file ({exc.strerror})") from None
+
+
 def register(app: typer.Typer) -> None:
     """Add ``simulate`` and ``scenarios`` to the app."""
 
@@ -77,9 +94,15 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, "--out", help="run directory "
                                  "(default runs/SCENARIO-CONTROLLER-sSEED)"),
         can_format: str = typer.Option("blf", "--can-format",
-                                       help="CAN log format: blf, asc, log, csv"),
+                                       help="CAN log format: " + ", ".join(CAN_WRITE_FORMATS)),
         logs: str = typer.Option("all", "--logs", help="all, mcap or none"),
         fmi_version: int = typer.Option(None, "--fmi-version", help="2 or 3"),
+        output_variables: list[str] = typer.Option(
+            [], "--output-variables", help="timeseries columns for the CSV output, like "
+            "fmpy's (repeatable or comma-separated)"),
+        output_file: Path = typer.Option(
+            None, "--output-file", help="CSV of time and --output-variables (default with "
+            "--output-variables: RUN_DIR/outputs.csv)"),
     ) -> None:
         """Run one closed-loop co-simulation and write its run directory."""
         from rich.console import Console
@@ -87,8 +110,8 @@ def register(app: typer.Typer) -> None:
         from scorpio.pipeline.sim import scenario as scenario_mod
         from scorpio.pipeline.sim.runner import simulate as run
 
-        if can_format not in ("blf", "asc", "log", "csv", "trc"):
-            raise ConfigError(f"--can-format: expected blf, asc, log, csv or trc, "
+        if can_format not in CAN_WRITE_FORMATS:
+            raise ConfigError(f"--can-format: expected one of {', '.join(CAN_WRITE_FORMATS)}, "
                               f"got {can_format!r}")
         if fmi_version not in (None, 2, 3):
             raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
@@ -106,6 +129,10 @@ def register(app: typer.Typer) -> None:
         Console().print(summary_table([(f"{name} / {controller} / seed {seed}",
                                         headline(result))]))
         print(f"run directory: {result.path}")
+        if output_variables or output_file is not None:
+            target = output_file or Path(result.path) / "outputs.csv"
+            write_output_csv(result.timeseries, output_variables, target)
+            print(f"output file: {target}")
         if result.status == "interrupted":
             print("interrupted: the run directory holds what ran, flagged 'interrupted'")
             raise typer.Exit(EXIT_INTERRUPTED)

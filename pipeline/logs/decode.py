@@ -384,3 +384,43 @@ def decode_all(chunks: Iterable[CanChunk], dbc: str | Path | Any,
             blks[0].name, fid, np.concatenate([b.timestamps_ns for b in blks]),
             {k: np.concatenate([b.columns[k] for b in blks]) for k in blks[0].columns})
     return merged, dec.stats, dec
+
+
+#: Below this fraction of decoded frames, ``scorpio decode`` warns (and fails with
+#: ``--strict``): a DBC that fits the bus decodes nearly every frame.
+LOW_DECODE_FRACTION = 0.5
+
+
+def diagnose(stats: DecodeStats, db: Any | None = None,
+             threshold: float = LOW_DECODE_FRACTION) -> str | None:
+    """Why few frames decoded, in one sentence, or None when enough did.
+
+    The likely cause is named from the counts: no frame of any DBC message (wrong DBC:
+    the log's most frequent IDs are listed), frames shorter than their message (an ID
+    collision: another device sends the same ID with fewer bytes, or the DBC's length
+    is wrong), or most of the bus unknown to the DBC.
+    """
+    total = stats.frames - stats.remote_frames
+    decoded = sum(stats.decoded.values())
+    if total <= 0 or decoded >= threshold * total:
+        return None
+    short = sum(stats.short_frames.values())
+    unknown = sum(stats.unknown_ids.values())
+    top = ", ".join(key_label(k) for k, _ in stats.unknown_ids.most_common(5))
+    head = (f"only {decoded} of {total} frames decoded ({100 * decoded / total:.1f} %)"
+            if decoded else f"no frame of {total} decoded")
+    if short >= unknown and short:
+        key, n = stats.short_frames.most_common(1)[0]
+        length = ""
+        if db is not None:
+            for m in db.messages:
+                if message_key(m.frame_id, m.is_extended_frame) == key:
+                    length = f" of {m.name} ({m.length} bytes in the DBC)"
+        return (f"{head}: {short} frames shorter than their message, most of them ID "
+                f"{key_label(key)}{length} ({n} frames): an ID collision (another "
+                "device sends this ID) or a DBC written for another version of the bus")
+    if not decoded:
+        return (f"{head}: none of the log's {len(stats.unknown_ids)} IDs is in the DBC "
+                f"(most frequent: {top}): wrong DBC? (list the IDs with scorpio info LOG)")
+    return (f"{head}: {unknown} frames of {len(stats.unknown_ids)} IDs are not in the DBC "
+            f"(most frequent: {top}): a DBC for part of the bus, or the wrong DBC")
