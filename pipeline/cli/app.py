@@ -39,6 +39,7 @@ _COMMAND_MODULES = (
     "scorpio.pipeline.cli.run",   # scorpio simulate, scorpio scenarios
     "scorpio.pipeline.cli.logs",  # scorpio decode, scorpio reanalyze
     "scorpio.pipeline.cli.info",  # scorpio info
+    "scorpio.pipeline.cli.plot",  # scorpio plot
     "scorpio.pipeline.cli.analysis",  # scorpio compare, scorpio paper
     "scorpio.pipeline.cli.batch",  # scorpio batch, scorpio batch status
     "scorpio.pipeline.cli.check",  # scorpio check

@@ -1,0 +1,39 @@
+"""``scorpio plot``: decoded signals of a log over time, one axis per unit
+(:mod:`scorpio.pipeline.logs.plot`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``scorpio plot`` to the app."""
+
+    @app.command("plot")
+    def plot_cmd(
+        log: Annotated[Path, typer.Argument(help="any log the readers take")],
+        signals: Annotated[list[str], typer.Argument(
+            help="DBC signals (NAME or MESSAGE.NAME), canonical channels with "
+                 "--signal-map, or fields of a table log (FIELD or TOPIC:FIELD)")],
+        out: Annotated[Path, typer.Option("--out", help="the figure (.png, .svg, .pdf)")],
+        dbc: Annotated[Path | None, typer.Option("--dbc", help="DBC of a CAN log")] = None,
+        signal_map: Annotated[Path | None, typer.Option(
+            "--signal-map", help="signal map (file or shipped name): plot canonical channels")
+        ] = None,
+        start: Annotated[float | None, typer.Option(
+            "--start", help="from this time, s from the first sample")] = None,
+        stop: Annotated[float | None, typer.Option(
+            "--stop", help="up to this time, s from the first sample")] = None,
+    ) -> None:
+        """Plot decoded signals over time with their units, one axis per unit."""
+        from scorpio.errors import ConfigError
+        from scorpio.pipeline.logs.plot import log_signals, plot_signals
+
+        if start is not None and stop is not None and stop <= start:
+            raise ConfigError(f"--stop {stop} must be after --start {start}")
+        series = log_signals(log, list(signals), dbc=dbc, signal_map=signal_map)
+        plot_signals(series, out, start, stop, title=log.name)
+        print(f"{out}: {', '.join(f'{n} ({len(s[0])} samples)' for n, s in series.items())}")
