@@ -51,10 +51,13 @@ def test_phone_export_reanalyses(tmp_path: Path) -> None:
     from scorpio.pipeline.reanalysis import reanalyze
 
     res = reanalyze(PHONE, signal_map=PHONE_MAP)
-    theta = res.frame["theta_off"].to_numpy() if hasattr(res, "frame") else None
     assert res.metrics["read"]["frames_read"] == 1200
-    if theta is not None:
-        assert np.isfinite(theta[-100:]).all()
+    # the export's pitch: 0.02 rad + a decaying 0.06 rad oscillation (tests/data); the
+    # offline filter's estimate follows the accelerometer's to within the gyro bias
+    theta = res.frame["theta_off"].to_numpy()
+    t = res.frame["t"].to_numpy() + 0.0031
+    truth = 0.02 + 0.06 * np.sin(2 * np.pi * 0.4 * t) * np.exp(-0.1 * t)
+    assert np.abs(theta - truth)[400:].max() < 0.01
 
 
 def test_time_unit_ms_separator_header_row(tmp_path: Path) -> None:

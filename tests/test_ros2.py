@@ -158,3 +158,34 @@ def test_not_a_bag(tmp_path: Path) -> None:
     f.write_bytes(b"not sqlite at all" * 10)
     with pytest.raises(LogFormatError, match="x.db3: not a ros2 log"):
         read_all(f)
+
+
+@pytest.mark.parametrize("kind", ["dir", "db3"])
+def test_reanalyze_bag_same_as_any_log(bags: dict[str, Path], kind: str,
+                                       tmp_path: Path) -> None:
+    """The bag's IMU reanalysed through ros2_imu gives the same estimates as the same
+    samples in a CSV table, and tracks the true pitch."""
+    import pandas as pd
+
+    from scorpio.pipeline.cli.app import main
+    from scorpio.pipeline.reanalysis import reanalyze
+
+    res = reanalyze(bags[kind], signal_map="ros2_imu")
+    assert res.source.kind == "ros2"
+    v = imu_values(np.arange(N))
+    t = np.arange(N) * IMU_PERIOD
+    csv = tmp_path / "same.csv"
+    pd.DataFrame({"timestamp_ns": T0 + t, "acc_x": v["ax"], "acc_z": v["az"],
+                  "gyro_y": v["gy"], "gyro_z": -0.002}).to_csv(csv, index=False,
+                                                              float_format="%.17g")
+    ref = reanalyze(csv)
+    np.testing.assert_array_equal(res.frame["theta_off"].to_numpy(),
+                                  ref.frame["theta_off"].to_numpy())
+    truth = 0.01 + 0.05 * np.sin(2 * math.pi * 0.5 * res.frame["t"].to_numpy())
+    assert np.abs(res.frame["theta_off"].to_numpy() - truth)[100:].max() < 2e-3
+    out = tmp_path / "re"
+    try:
+        main(["reanalyze", str(bags[kind]), "--signal-map", "ros2_imu", "--out", str(out)])
+    except SystemExit as exc:
+        assert not exc.code
+    assert (out / "metrics.json").is_file() and (out / "report.md").is_file()

@@ -105,7 +105,17 @@ def resolve_source(log: str | Path, dbc: str | Path | None = None,
     ConfigError
         A foreign CAN log without ``--dbc`` / ``--signal-map``, or a missing file.
     """
+    from scorpio.pipeline.logs.readers.ros2 import is_ros2_mcap, is_rosbag_dir
+    from scorpio.pipeline.logs.signal_map import resolve_map_path
+
     p = Path(log)
+    sm = resolve_map_path(signal_map) if signal_map else None  # a file or a shipped name
+    if is_rosbag_dir(p) or p.suffix.lower() == ".db3" or (
+            p.suffix.lower() == ".mcap" and p.is_file() and is_ros2_mcap(p)):
+        sm = sm or MAPS_DIR / "ros2_imu.toml"
+        src = Source(p, "ros2", False, sm)
+        src.notes.append(f"ROS 2 bag: signal map {sm.name}")
+        return src
     if p.is_dir():
         if not (p / "timeseries.parquet").is_file():
             raise ConfigError(f"{p}: a directory but not a run directory "
@@ -117,7 +127,6 @@ def resolve_source(log: str | Path, dbc: str | Path | None = None,
         raise LogFormatError(f"{p}: no such file")
     suffix = p.suffix.lower()
     meta = _run_json(p.parent)
-    sm = Path(signal_map) if signal_map else None
     if suffix == ".parquet":
         src = Source(p, "parquet", True, meta=meta)
         src.notes.append("Parquet timeseries (docs/interfaces.md): read directly")
