@@ -161,3 +161,51 @@ def test_can_csv_told_apart_by_header(tmp_path: Path) -> None:
     path = write_can(tmp_path / "can.csv", make_messages(10))
     reader = open_log(path)
     assert reader.format == "can-csv" and reader.kind == "can"
+
+
+def _blf_chunks(path: Path, chunk_frames: int) -> list[CanChunk]:
+    chunks, rep = read_all(path, chunk_frames=chunk_frames)
+    return chunks, rep
+
+
+@pytest.mark.parametrize("chunk_frames", [777, 65536])
+def test_blf_columnar_runs_equal_per_object_parser(tmp_path: Path, chunk_frames: int,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """The columnar reading of classic CAN runs gives the per-object parser's chunks,
+    field for field and with the same boundaries: a log mixing classic frames (standard,
+    extended, remote, short DLC) with CAN FD frames and error frames, in many
+    containers, and the project's own BLF (ns timestamps)."""
+    from scorpio.pipeline.logs.readers import blf
+
+    rng = np.random.default_rng(5)
+    msgs = make_messages(6000, seed=11)
+    for i, m in enumerate(msgs):
+        if i % 97 == 0:
+            m.is_remote_frame, m.data, m.dlc = True, bytearray(), int(rng.integers(0, 9))
+        elif i % 13 == 0:
+            m.dlc = int(rng.integers(0, 8))
+            m.data = m.data[: m.dlc]
+    fd = make_messages(900, seed=3, fd=True)
+    mixed = sorted(msgs + fd[::3], key=lambda m: m.timestamp)
+    mixed.insert(2500, can.Message(timestamp=mixed[2500].timestamp, is_error_frame=True,
+                                   channel=0))
+    logs = [write_can(tmp_path / "mixed.blf", mixed)]
+    from scorpio.pipeline.sim.runner import simulate
+
+    run = simulate("stand", "pid", seed=1, overrides={"duration": 1.0}, out=tmp_path / "run",
+                   logs="all", can_format="blf", compute=False)
+    logs.append(Path(run.path) / "can.blf")
+    for log in logs:
+        fast, rep_fast = _blf_chunks(log, chunk_frames)
+        monkeypatch.setattr(blf, "_CAN_RECORDS", {})
+        slow, rep_slow = _blf_chunks(log, chunk_frames)
+        monkeypatch.undo()
+        assert rep_fast.to_dict() == rep_slow.to_dict()
+        assert [len(c) for c in fast] == [len(c) for c in slow]
+        for a, b in zip(fast, slow, strict=True):
+            for f in ("timestamps_ns", "arbitration_id", "is_extended", "dlc", "length",
+                      "data", "channel", "is_remote"):
+                x, y = getattr(a, f), getattr(b, f)
+                assert x.dtype == y.dtype and x.shape == y.shape, f
+                np.testing.assert_array_equal(x, y, err_msg=f)
+    assert rep_fast.frames_read > 1000

@@ -448,6 +448,36 @@ class ChunkBuilder:
             return self.flush()
         return None
 
+    def add_many(self, ts_ns: np.ndarray, aid: np.ndarray, ext: np.ndarray, dlc: np.ndarray,
+                 length: np.ndarray, data: np.ndarray, channel: np.ndarray,
+                 remote: np.ndarray) -> Iterator[CanChunk]:
+        """Add a block of classic frames (``data`` of shape (n, 8), zero beyond
+        ``length``) as :meth:`add` would one by one; yield each chunk that fills up.
+
+        The chunk boundaries are the same as with :meth:`add`, so a reader may mix both.
+        """
+        n = len(ts_ns)
+        i = 0
+        while i < n:
+            j0 = self.n
+            k = min(n - i, self.capacity - j0)
+            sl = slice(j0, j0 + k)
+            src = slice(i, i + k)
+            self.ts[sl] = ts_ns[src]
+            self.aid[sl] = aid[src]
+            self.ext[sl] = ext[src]
+            self.dlc[sl] = dlc[src]
+            self.length[sl] = length[src]
+            self.data[sl, :8] = data[src]
+            self.channel[sl] = channel[src]
+            self.remote[sl] = remote[src]
+            self.n = j0 + k
+            i += k
+            if self.n == self.capacity:
+                chunk = self.flush()
+                if chunk is not None:
+                    yield chunk
+
     def flush(self) -> CanChunk | None:
         """The frames added so far as a chunk (None if there are none)."""
         n = self.n

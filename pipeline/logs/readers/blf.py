@@ -13,7 +13,15 @@ layouts (``can.io.blf``) and adding the checks that make every step advance:
   declares, ends the read there (``partial``), keeping the frames before it;
 - a truncated last container is decompressed as far as it goes and reported.
 
-It also fills numpy buffers directly (no ``can.Message`` per frame).
+It also fills numpy buffers directly (no ``can.Message`` per frame), and reads runs of
+classic CAN objects in columns: a log container's objects are all the same 48- or
+56-byte record (``CAN_MESSAGE`` / ``CAN_MESSAGE2`` with a version-1 header) in nearly
+every log, so from each such object on the parser views the rest of the decompressed
+container as a numpy structured array of that record, checks every record's signature,
+type, size and header (the run ends at the first that differs) and converts the whole
+run with array operations; whatever is not such a run (CAN FD, error frames, events,
+a damaged object) goes through the per-object parser. The frames, their order and the
+chunk boundaries are identical to the per-object parser's.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 from can.io import blf as _b
 
 from scorpio.pipeline.logs.readers.base import (
@@ -40,7 +49,19 @@ _V2 = _b.OBJ_HEADER_V2_STRUCT
 _CAN = _b.CAN_MSG_STRUCT
 _FD = _b.CAN_FD_MSG_STRUCT
 _FD64 = _b.CAN_FD_MSG_64_STRUCT
-_DLC2LEN = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+#: A classic CAN object with a version-1 header as one record: base header, V1 header
+#: (python-can's ``OBJ_HEADER_V1_STRUCT``) and ``CAN_MSG_STRUCT``; CAN_MESSAGE2 has 8
+#: more bytes (frame length, bit count) the reader does not use.
+_CAN_FIELDS = [("sig", "S4"), ("hsize", "<u2"), ("hver", "<u2"), ("osize", "<u4"),
+               ("otype", "<u4"), ("flags", "<u4"), ("client", "<u2"), ("over", "<u2"),
+               ("ts", "<u8"), ("ch", "<u2"), ("fl", "u1"), ("dlc", "u1"), ("cid", "<u4"),
+               ("data", "u1", (8,))]
+_CAN_RECORDS = {
+    _b.CAN_MESSAGE: np.dtype(_CAN_FIELDS),
+    _b.CAN_MESSAGE2: np.dtype([*_CAN_FIELDS, ("extra", "V8")]),
+}
+_BYTE_INDEX = np.arange(8, dtype=np.uint8)
 
 
 class _Damage(Exception):
@@ -201,6 +222,17 @@ class BlfReader(LogReader):
             if k + osize > n:
                 pos = k
                 break
+            rec = _CAN_RECORDS.get(otype)
+            if rec is not None and hver == 1 and osize == rec.itemsize:
+                done = 0
+                for item in self._run(buf, k, rec, hsize, builder):
+                    if isinstance(item, int):
+                        done = item
+                    else:
+                        yield item
+                if done:
+                    pos = k + done * osize
+                    continue
             p = k + _BASE.size
             nxt = k + osize  # > k: the parser always advances
             try:
@@ -258,3 +290,35 @@ class BlfReader(LogReader):
             pos = nxt
         if not final:
             yield buf[pos:]
+
+    def _run(self, buf: bytes, k: int, rec: np.dtype, hsize: int,
+             builder: ChunkBuilder) -> Iterator[CanChunk | int]:
+        """Frames of the run of identical classic CAN records from ``k`` (columnar).
+
+        Yields the chunks that fill up, then the number of records taken (0: none, the
+        per-object parser takes the object). The values are those of the per-object
+        parser: time in ns from the file's start (10 µs units with TIME_TEN_MICS), the
+        ID without its extended flag, channel - 1, no payload for remote frames.
+        """
+        m = (len(buf) - k) // rec.itemsize
+        arr = np.frombuffer(buf, dtype=rec, count=m, offset=k)
+        ok = ((arr["sig"] == b"LOBJ") & (arr["otype"] == arr["otype"][0])
+              & (arr["osize"] == rec.itemsize) & (arr["hver"] == 1)
+              & (arr["hsize"] == hsize))
+        run = m if ok.all() else int(np.argmin(ok))
+        if run == 0:
+            yield 0
+            return
+        a = arr[:run]
+        ts = a["ts"].astype(np.int64)
+        ts = self._start_ns + np.where(a["flags"] == _b.TIME_TEN_MICS, ts * 10_000, ts)
+        cid = a["cid"]
+        remote = (a["fl"] & _b.REMOTE_FLAG) != 0
+        length = np.where(remote, 0, np.minimum(a["dlc"], 8)).astype(np.uint8)
+        data = np.where(_BYTE_INDEX[None, :] < length[:, None], a["data"], 0).astype(np.uint8)
+        ch = a["ch"].astype(np.int32) - 1
+        channel = np.where(ch < 32768, ch, -1).astype(np.int16)
+        yield from builder.add_many(ts, (cid & 0x1FFFFFFF).astype(np.uint32),
+                                    (cid & _b.CAN_MSG_EXT) != 0, a["dlc"], length, data,
+                                    channel, remote)
+        yield run
