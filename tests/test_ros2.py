@@ -189,3 +189,23 @@ def test_reanalyze_bag_same_as_any_log(bags: dict[str, Path], kind: str,
     except SystemExit as exc:
         assert not exc.code
     assert (out / "metrics.json").is_file() and (out / "report.md").is_file()
+
+
+def test_set_map_overrides(bags: dict[str, Path], tmp_path: Path) -> None:
+    """``--set map.…``: another topic for every channel reading it, another field."""
+    from scorpio.pipeline.reanalysis import reanalyze
+
+    smap = load_signal_map("ros2_imu", {"topic./imu/data": "/robot/imu",
+                                        "enc_left.field": "position.0"})
+    assert {c.source for c in smap.channels.values()} == {"/robot/imu", "/joint_states"}
+    assert smap.channels["enc_left"].field == "position.0"
+    with pytest.raises(ConfigError, match="no channel of .* reads topic '/nope'"):
+        load_signal_map("ros2_imu", {"topic./nope": "/x"})
+    with pytest.raises(ConfigError, match="'wheel' is not a channel"):
+        load_signal_map("ros2_imu", {"wheel.field": "x"})
+    with pytest.raises(ConfigError, match="topic '/robot/imu' is not in the log"):
+        reanalyze(bags["dir"], signal_map="ros2_imu",
+                  overrides=["map.topic./imu/data=/robot/imu"])
+    res = reanalyze(bags["dir"], signal_map="ros2_imu",
+                    overrides=["map.enc_left.field=position.right_wheel_joint"])
+    np.testing.assert_array_equal(res.frame["enc_left"], res.frame["enc_right"])

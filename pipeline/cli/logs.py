@@ -284,7 +284,9 @@ def register_reanalyze(app: typer.Typer) -> None:
             "--signal-map", help="signal map TOML (default by suffix, data/signal_maps/)")
         ] = None,
         set_: Annotated[list[str] | None, typer.Option(
-            "--set", help="override kf.KEY=VALUE or cog.KEY=VALUE (repeatable)")] = None,
+            "--set", help="override kf.KEY=VALUE, cog.KEY=VALUE, or the signal map: "
+                             "map.CHANNEL.KEY=VALUE, map.topic.OLD=NEW, map.KEY=VALUE "
+                             "(repeatable)")] = None,
         out: Annotated[Path | None, typer.Option(
             "--out", help="output directory (default reanalysis/<log stem>); with several "
                           "logs, one subdirectory per log")] = None,

@@ -236,8 +236,41 @@ def resolve_map_path(ref: str | Path) -> Path:
     return shipped if shipped.is_file() else p
 
 
-def load_signal_map(path: str | Path) -> SignalMap:
+def apply_overrides(raw: dict, overrides: dict[str, Any], src: str) -> None:
+    """Apply ``--set map.…`` overrides (without the ``map.`` prefix) to a map's raw TOML.
+
+    - ``CHANNEL.KEY=VALUE``: a key of a channel (``gyro_y.field=angular_velocity.x``);
+    - ``topic.OLD=NEW``: every channel reading topic ``OLD`` reads ``NEW``
+      (``topic./imu/data=/robot/imu``);
+    - ``KEY=VALUE``: a key of ``[map]`` (``time_column="Zeit (s)"``, ``separator=";"``).
+
+    The values are validated afterwards like the file's own.
+    """
+    chans = raw.setdefault("channels", {})
+    for key, value in overrides.items():
+        head, _, rest = key.partition(".")
+        if head == "topic" and rest:
+            hits = [c for c in chans.values() if isinstance(c, dict) and c.get("topic") == rest]
+            if not hits:
+                raise ConfigError(f"--set map.{key}: no channel of {src} reads topic {rest!r}")
+            for c in hits:
+                c["topic"] = value
+        elif rest:
+            if head not in chans and head not in CANONICAL and not head.startswith("ctl_"):
+                raise ConfigError(f"--set map.{key}: {head!r} is not a channel of {src} "
+                                  f"(channels: {', '.join(chans)})")
+            if "." in rest:
+                raise ConfigError(f"--set map.{key}: expected map.CHANNEL.KEY")
+            chans.setdefault(head, {})[rest] = value
+        else:
+            raw.setdefault("map", {})[head] = value
+
+
+def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -> SignalMap:
     """Load and validate a signal map TOML file (or a shipped map by name).
+
+    ``overrides`` are ``--set map.…`` assignments without the prefix
+    (:func:`apply_overrides`).
 
     Raises
     ------
@@ -248,6 +281,8 @@ def load_signal_map(path: str | Path) -> SignalMap:
     p = resolve_map_path(path)
     raw = load_toml(p)
     src = str(p)
+    if overrides:
+        apply_overrides(raw, dict(overrides), src)
     for key in raw:
         if key not in ("map", "channels", "alive"):
             raise ConfigError(f"{src}: unknown key '{key}' (allowed: alive, channels, map)")

@@ -74,7 +74,9 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     """
     src = resolve_source(log, dbc, signal_map)
     ov = parse_assignments(overrides)
-    grid = build_grid(src, None if progress is None else (lambda n: progress("read", n)))
+    map_ov = {k[4:]: ov.pop(k) for k in list(ov) if k.startswith("map.")}  # signal map
+    grid = build_grid(src, None if progress is None else (lambda n: progress("read", n)),
+                      map_overrides=map_ov)
     f = grid.frame
     if len(f) == 0:
         raise LogFormatError(f"{src.path}: no samples")

@@ -248,8 +248,12 @@ def _snap_imu(frame: pd.DataFrame, notes: list[str]) -> None:
             notes.append(f"{ch}: not on the DBC grid (noise off?), MCAP values used as read")
 
 
-def build_grid(src: Source, progress: Callable[[int], None] | None = None) -> Grid:
-    """Read the log of ``src`` and put its canonical channels on the 5 ms grid."""
+def build_grid(src: Source, progress: Callable[[int], None] | None = None,
+               map_overrides: dict[str, Any] | None = None) -> Grid:
+    """Read the log of ``src`` and put its canonical channels on the 5 ms grid.
+
+    ``map_overrides``: ``--set map.…`` assignments for the signal map
+    (:func:`~scorpio.pipeline.logs.signal_map.apply_overrides`)."""
     from scorpio.pipeline.logs.align import DEFAULT_TOLERANCE_NS, align
     from scorpio.pipeline.logs.signal_map import load_channels
 
@@ -279,7 +283,7 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None) -> Gr
     if src.kind == "csv" and smap is None:
         smap = _identity_csv_map(src.path)
     elif smap is not None:
-        smap = load_signal_map(smap)
+        smap = load_signal_map(smap, map_overrides)
     # only the channels the reanalysis uses (memory: an hour is 720,000 ticks)
     smap.channels = {k: v for k, v in smap.channels.items()
                      if k in USED_CHANNELS or k.startswith("ctl_")}
