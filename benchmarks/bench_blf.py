@@ -11,7 +11,7 @@ the project's writer (``bench_reanalysis_memory.make_log``: 1,270 frames/s, 4.57
 and 54 MiB for an hour); ``--dir`` keeps it for the next run.
 
 Measured in the same process on the same file (medians of ``--reps``; python-can's
-reader ``--ref-reps`` times, it is the slow one):
+reader and the per-object parser ``--ref-reps`` times, they are the slow ones):
 
 - ``read``: :func:`~scorpio.pipeline.logs.readers.open_log` over every chunk (columnar
   runs of classic CAN records);
@@ -29,6 +29,7 @@ Frames/s counts every frame of the log. Targets (issue 16): read + decode + alig
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import sys
@@ -106,7 +107,7 @@ def main() -> None:
         log = make_log(base, args.duration)
         size = log.stat().st_size
         t_read, (frames, fast) = timed(lambda: read_digest(log), args.reps)
-        t_obj, (frames_obj, slow) = timed(lambda: read_per_object(log), args.reps)
+        t_obj, (frames_obj, slow) = timed(lambda: read_per_object(log), args.ref_reps)
         if frames_obj != frames or slow != fast:
             raise SystemExit("the columnar and per-object readers disagree")
         t_rda, n_rda = timed(lambda: read_decode_align(log), args.reps)
@@ -117,7 +118,9 @@ def main() -> None:
         print(f"log: {log} ({size / 2**20:.1f} MiB, {frames:,} frames, "
               f"{args.duration:g} s); {platform.machine()}, Python "
               f"{platform.python_version()}, numpy {np.__version__}, python-can "
-              f"{can.__version__}; medians of {args.reps} (python-can: {args.ref_reps})")
+              f"{can.__version__}; medians of {args.reps} (python-can and per-object: "
+              f"{args.ref_reps}); load average {os.getloadavg()[0]:.1f} on "
+              f"{os.cpu_count()} CPUs")
         print("| stage | s | frames/s | vs python-can BLFReader |")
         print("| --- | ---: | ---: | ---: |")
         for name, t in (("read (columnar)", t_read), ("read, per-object parser", t_obj),

@@ -125,3 +125,20 @@ def test_project_can_log_end_to_end(tmp_path: Path) -> None:
     assert (data.channels["support"][1] == ts["support"].to_numpy()[::10]).all()  # 50 ms
     # the IMU frames sit on the grid: zero-order hold returns them unchanged
     assert np.array_equal(frame["acc_x"].to_numpy()[: len(acc)], acc)
+
+
+def test_last_sample_index_equals_searchsorted() -> None:
+    """The one-pass index on the uniform grid is searchsorted's, on jittered, duplicated,
+    early and late samples."""
+    from scorpio.pipeline.logs.align import last_sample_index
+
+    rng = np.random.default_rng(16)
+    for tol in (0, 1000, 4_000_000):
+        ts = np.sort(np.r_[rng.integers(-10**9, 3 * 10**9, 5000),
+                           np.arange(0, 2 * 10**9, 5_000_000),
+                           np.arange(0, 10**9, 5_000_000) + 1]).astype(np.int64)
+        grid = np.arange(3, 400, dtype=np.int64) * 5_000_000
+        want = np.searchsorted(ts, grid + tol, side="right") - 1
+        np.testing.assert_array_equal(last_sample_index(ts, grid, tol), want)
+        np.testing.assert_array_equal(last_sample_index(ts[:1], grid, tol),
+                                      np.searchsorted(ts[:1], grid + tol, side="right") - 1)

@@ -27,9 +27,11 @@ chunk boundaries are identical to the per-object parser's.
 from __future__ import annotations
 
 import zlib
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from can.io import blf as _b
@@ -43,6 +45,8 @@ from scorpio.pipeline.logs.readers.base import (
 
 MAX_OBJECT_SIZE = 1 << 20  # CAN objects are < 200 bytes; markers/text a few kB
 MAX_CONTAINER_SIZE = 64 << 20
+#: Containers decompressed ahead of the parser (each ~128 KiB once decompressed).
+DECOMPRESS_AHEAD = 4
 _BASE = _b.OBJ_HEADER_BASE_STRUCT
 _V1 = _b.OBJ_HEADER_V1_STRUCT
 _V2 = _b.OBJ_HEADER_V2_STRUCT
@@ -100,57 +104,70 @@ class BlfReader(LogReader):
             start = _b.systemtime_to_timestamp(header[14:22])
             self._start_ns = int(round(start * 1000)) * 1_000_000
             fh.seek(header_size)
-            pos = header_size
             tail = b""
-            while True:
-                base = fh.read(_BASE.size)
-                if not base:
-                    break
-                if len(base) < _BASE.size:
-                    self.report.mark_partial(f"byte {pos}: truncated object header")
-                    break
-                sig, _, _, obj_size, obj_type = _BASE.unpack(base)
-                if sig != b"LOBJ":
-                    self.report.mark_partial(f"byte {pos}: no 'LOBJ' signature")
-                    break
-                if obj_size < _BASE.size or obj_size > MAX_CONTAINER_SIZE:
-                    self.report.mark_partial(f"byte {pos}: implausible object size {obj_size}")
-                    break
-                body = fh.read(obj_size - _BASE.size)
-                truncated = len(body) < obj_size - _BASE.size
-                fh.read(obj_size % 4)  # padding
-                if obj_type != _b.LOG_CONTAINER:
-                    skipped[f"top-level object type {obj_type}"] += 1
-                    pos = fh.tell()
-                    if truncated:
-                        self.report.mark_partial(f"byte {pos}: truncated object")
-                        break
-                    continue
+            tell = header_size
+            # the containers are decompressed in a thread, a few ahead of the parser
+            # (zlib releases the GIL): the same results in the same order, the damage
+            # found at the same place; what was read ahead past damage is discarded
+            with ThreadPoolExecutor(max_workers=1) as pool:
+                pending: deque = deque()
+                events = self._objects(fh, header_size)
                 try:
-                    data = self._container_data(body, truncated, pos)
-                except _Damage as exc:
-                    # args: (where, the data decompressed before the damage)
-                    self.report.mark_partial(str(exc.args[0]))
-                    data = exc.args[1] if len(exc.args) > 1 else b""
-                    yield from self._parse(tail + data, builder, skipped, pos, final=True)
-                    tail = b""
-                    break
-                buf = tail + data
-                tail = b""
-                try:
-                    for item in self._parse(buf, builder, skipped, pos, final=False):
-                        if isinstance(item, bytes):
-                            tail = item
-                        else:
-                            yield item
-                except _Damage as exc:
-                    self.report.mark_partial(str(exc))
-                    break
-                pos = fh.tell()
-                if truncated:
-                    self.report.mark_partial(f"byte {pos}: file ends inside a log container")
-                    break
-            self.report.bytes_read = min(fh.tell(), self.report.file_size)
+                    while True:
+                        while len(pending) < DECOMPRESS_AHEAD:
+                            ev = next(events, None)
+                            if ev is None:
+                                break
+                            fut = (pool.submit(self._container_data, ev[1], ev[2], ev[3])
+                                   if ev[0] == "container" else None)
+                            pending.append((ev, fut))
+                            if ev[0] == "stop":
+                                break
+                        if not pending:
+                            break
+                        ev, fut = pending.popleft()
+                        tell = ev[-1]
+                        if ev[0] == "stop":
+                            if ev[1]:
+                                self.report.mark_partial(ev[1])
+                            break
+                        if ev[0] == "other":
+                            skipped[f"top-level object type {ev[1]}"] += 1
+                            if ev[2]:
+                                self.report.mark_partial(f"byte {tell}: truncated object")
+                                break
+                            continue
+                        _, _, truncated, pos, tell = ev
+                        try:
+                            data = fut.result()
+                        except _Damage as exc:
+                            # args: (where, the data decompressed before the damage)
+                            self.report.mark_partial(str(exc.args[0]))
+                            data = exc.args[1] if len(exc.args) > 1 else b""
+                            yield from self._parse(tail + data, builder, skipped, pos,
+                                                   final=True)
+                            tail = b""
+                            break
+                        buf = tail + data
+                        tail = b""
+                        try:
+                            for item in self._parse(buf, builder, skipped, pos, final=False):
+                                if isinstance(item, bytes):
+                                    tail = item
+                                else:
+                                    yield item
+                        except _Damage as exc:
+                            self.report.mark_partial(str(exc))
+                            break
+                        if truncated:
+                            self.report.mark_partial(
+                                f"byte {tell}: file ends inside a log container")
+                            break
+                finally:
+                    for _, f in pending:
+                        if f is not None:
+                            f.cancel()
+            self.report.bytes_read = min(tell, self.report.file_size)
         # an object whose size is not a multiple of 4 is followed by up to 3 zero bytes
         # of padding (python-can and CANoe write them, e.g. after a global marker): at
         # the end of the file they are not an incomplete object
@@ -164,6 +181,39 @@ class BlfReader(LogReader):
         last = builder.flush()
         if last is not None:
             yield last
+
+    def _objects(self, fh: BinaryIO, pos: int) -> Iterator[tuple]:
+        """The top-level objects from ``pos`` on, each with the file position after it.
+
+        ``("container", body, truncated, start, after)``, ``("other", type, truncated,
+        after)`` for other objects, and last ``("stop", damage or None, after)``.
+        """
+        while True:
+            base = fh.read(_BASE.size)
+            if not base:
+                yield ("stop", None, fh.tell())
+                return
+            if len(base) < _BASE.size:
+                yield ("stop", f"byte {pos}: truncated object header", fh.tell())
+                return
+            sig, _, _, obj_size, obj_type = _BASE.unpack(base)
+            if sig != b"LOBJ":
+                yield ("stop", f"byte {pos}: no 'LOBJ' signature", fh.tell())
+                return
+            if obj_size < _BASE.size or obj_size > MAX_CONTAINER_SIZE:
+                yield ("stop", f"byte {pos}: implausible object size {obj_size}", fh.tell())
+                return
+            body = fh.read(obj_size - _BASE.size)
+            truncated = len(body) < obj_size - _BASE.size
+            fh.read(obj_size % 4)  # padding
+            after = fh.tell()
+            if obj_type != _b.LOG_CONTAINER:
+                yield ("other", obj_type, truncated, after)
+            else:
+                yield ("container", body, truncated, pos, after)
+            if truncated:
+                return
+            pos = after
 
     def _container_data(self, body: bytes, truncated: bool, pos: int) -> bytes:
         if len(body) < _b.LOG_CONTAINER_STRUCT.size:
