@@ -7,21 +7,13 @@ from pathlib import Path
 
 import can
 import pytest
+from test_cli_decode import _run
 from test_io_common import write_can
 
 from scorpio.data import SCORPIO_DBC
-from scorpio.pipeline.cli.app import main
 from scorpio.pipeline.logs.info import log_info
 
 T0 = 1_765_000_000.0
-
-
-def _run(argv: list[str]) -> int:
-    try:
-        main(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    return 0
 
 
 def _candump(path: Path, n_ids: int = 180, frames: int = 3600) -> Path:

@@ -7,8 +7,7 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
-from test_cli_decode import _imu_log
-from test_info import _run
+from test_cli_decode import _imu_log, _run
 
 from scorpio.data import SCORPIO_DBC
 from scorpio.errors import ConfigError

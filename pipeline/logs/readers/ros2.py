@@ -37,7 +37,7 @@ from scorpio.pipeline.logs.readers.base import (
     TableChunk,
     _file_size,
 )
-from scorpio.pipeline.logs.readers.mcap_reader import MCAP_MAGIC, rows_to_columns
+from scorpio.pipeline.logs.readers.mcap_reader import MCAP_MAGIC, McapReader
 
 #: Arrays longer than this are not flattened (images, point clouds, laser scans).
 MAX_ARRAY = 64
@@ -147,10 +147,7 @@ class Ros2Reader(LogReader):
             if buffers[topic][1]:
                 yield self._flush(topic, buffers)
 
-    @staticmethod
-    def _flush(topic: str, buffers: dict[str, tuple[list[int], list[dict]]]) -> TableChunk:
-        ts, rows = buffers.pop(topic)
-        return TableChunk(topic, np.asarray(ts, np.int64), rows_to_columns(rows))
+    _flush = staticmethod(McapReader._flush)  # per-topic rows to a TableChunk
 
 
 def flatten_message(msg: Any, prefix: str, out: dict[str, Any]) -> None:
@@ -192,8 +189,6 @@ def flatten_message(msg: Any, prefix: str, out: dict[str, Any]) -> None:
 
 def open_mcap(path: Path, chunk_frames: int) -> LogReader:
     """The ROS 2 reader for a ROS 2 MCAP, the project's MCAP reader otherwise."""
-    from scorpio.pipeline.logs.readers.mcap_reader import McapReader
-
     if _file_size(path) and is_ros2_mcap(path):
         return Ros2Reader(path, chunk_frames)
     return McapReader(path, chunk_frames)
