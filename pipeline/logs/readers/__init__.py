@@ -1,4 +1,5 @@
-"""Log readers: one interface over CAN logs (python-can formats), MCAP and CSV tables.
+"""Log readers: one interface over CAN logs (python-can formats), MCAP, ROS 2 bags
+(rosbags) and CSV tables.
 
 ``open_log(path)`` picks the reader by suffix and returns a :class:`LogReader`;
 iterating it yields columnar chunks (:class:`CanChunk` or :class:`TableChunk`), and its
