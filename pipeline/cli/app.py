@@ -14,17 +14,32 @@ import typer
 from scorpio.errors import EXIT_INTERRUPTED, ScorpioError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  # plain click help: no "<bool>" type column, no boxes (issue 16)
+                  rich_markup_mode=None,
                   help="Scorpio ANC: plant FMU, co-simulation, log reanalysis, metrics.")
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        import scorpio
+
+        print(f"scorpio {scorpio.__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="print the version and exit"),
+) -> None:
     """Scorpio ANC: plant FMU, co-simulation, log reanalysis, metrics."""
 
 _COMMAND_MODULES = (
     "scorpio.pipeline.cli.fmu",            # scorpio fmu build
     "scorpio.pipeline.cli.run",   # scorpio simulate, scorpio scenarios
     "scorpio.pipeline.cli.logs",  # scorpio decode, scorpio reanalyze
+    "scorpio.pipeline.cli.info",  # scorpio info
+    "scorpio.pipeline.cli.plot",  # scorpio plot
     "scorpio.pipeline.cli.analysis",  # scorpio compare, scorpio paper
     "scorpio.pipeline.cli.batch",  # scorpio batch, scorpio batch status
     "scorpio.pipeline.cli.check",  # scorpio check

@@ -115,11 +115,14 @@ class TableChunk:
     columns : dict of str to numpy.ndarray
         One float64 (or int64 / bool) array per numeric field; nested JSON fields
         are flattened with dots (``imu.acc_x``). Missing values are NaN.
+    units : dict of str to str
+        A column's unit when the log states it (CSV ``Name (unit)`` headers).
     """
 
     topic: str
     timestamp_ns: np.ndarray
     columns: dict[str, np.ndarray]
+    units: dict[str, str] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.timestamp_ns.shape[0])
@@ -295,12 +298,17 @@ def _file_size(path: Path) -> int:
 READERS: dict[str, Callable[[Path, int], LogReader]] = {}
 
 
+#: ``(is_log_directory(path), factory)`` for logs that are directories (rosbag2).
+DIRECTORY_READER: tuple[Callable[[Path], bool], Callable[[Path, int], LogReader]] | None = None
+
+
 def register_reader(suffix: str, factory: Callable[[Path, int], LogReader]) -> None:
     """Register (or replace) the reader for a file suffix such as ``".blf"``."""
     READERS[suffix.lower()] = factory
 
 
-def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> LogReader:
+def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+             **options: Any) -> LogReader:
     """Open a log file with the reader its suffix selects.
 
     Parameters
@@ -311,6 +319,9 @@ def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> LogR
         ``.mcap``.
     chunk_frames : int
         Maximum frames (rows) per chunk.
+    **options
+        Reading options of the format's reader (CSV tables: ``time_column``,
+        ``time_unit``, ``separator``, ``header_row``, from a signal map's ``[map]``).
 
     Returns
     -------
@@ -325,10 +336,14 @@ def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> LogR
     from scorpio.pipeline.logs.readers import formats  # noqa: F401  (fills the registry)
 
     p = Path(path)
+    if p.is_dir() and DIRECTORY_READER is not None and DIRECTORY_READER[0](p):
+        return DIRECTORY_READER[1](p, chunk_frames)
     suffix = p.suffix.lower()
     if suffix not in READERS:
         known = ", ".join(sorted(READERS))
         raise LogFormatError(f"{p}: unknown log suffix {p.suffix!r}, expected one of {known}")
+    if options:
+        return READERS[suffix](p, chunk_frames, **options)
     return READERS[suffix](p, chunk_frames)
 
 
@@ -431,6 +446,36 @@ class ChunkBuilder:
         if self.n == self.capacity:
             return self.flush()
         return None
+
+    def add_many(self, ts_ns: np.ndarray, aid: np.ndarray, ext: np.ndarray, dlc: np.ndarray,
+                 length: np.ndarray, data: np.ndarray, channel: np.ndarray,
+                 remote: np.ndarray) -> Iterator[CanChunk]:
+        """Add a block of classic frames (``data`` of shape (n, 8), zero beyond
+        ``length``) as :meth:`add` would one by one; yield each chunk that fills up.
+
+        The chunk boundaries are the same as with :meth:`add`, so a reader may mix both.
+        """
+        n = len(ts_ns)
+        i = 0
+        while i < n:
+            j0 = self.n
+            k = min(n - i, self.capacity - j0)
+            sl = slice(j0, j0 + k)
+            src = slice(i, i + k)
+            self.ts[sl] = ts_ns[src]
+            self.aid[sl] = aid[src]
+            self.ext[sl] = ext[src]
+            self.dlc[sl] = dlc[src]
+            self.length[sl] = length[src]
+            self.data[sl, :8] = data[src]
+            self.channel[sl] = channel[src]
+            self.remote[sl] = remote[src]
+            self.n = j0 + k
+            i += k
+            if self.n == self.capacity:
+                chunk = self.flush()
+                if chunk is not None:
+                    yield chunk
 
     def flush(self) -> CanChunk | None:
         """The frames added so far as a chunk (None if there are none)."""
