@@ -49,6 +49,15 @@ MIN_RECOVERY_DISPLACEMENT = 1e-3
 #: Span at the end of a window over which the final speed is averaged, s.
 FINAL_SPAN = 1.0
 
+#: Span after an event's onset over which the saturation-robust current metrics are taken,
+#: s: the start-up (after a release) or the answer to a push, where the drivers saturate.
+INITIAL_SPAN = 0.5
+#: The drivers' current limit, A, when the run does not say (the FMU's ``I_max`` start).
+CURRENT_LIMIT = 40.0
+#: A wheel current within this fraction of the limit is *at* the limit: the drivers' current
+#: loop (first order, 1.5 ms) reaches a clamped set-point to within 0.1 % in two 5 ms samples.
+LIMIT_TOLERANCE = 0.005
+
 #: Event kinds that open a metric window (a remote command only closes one).
 DISTURBANCE_KINDS = ("release", "push", "payload")
 
@@ -102,6 +111,14 @@ METRICS: dict[str, MetricInfo] = {
                                   "hysteresis"),
     "peak_current": MetricInfo("A", "lower", "event", "max |i| over both wheels"),
     "rms_current": MetricInfo("A", "lower", "event", "max over wheels of RMS(i)"),
+    "initial_rms_current": MetricInfo("A", "lower", "event",
+                                      f"max over wheels of RMS(i) over the first "
+                                      f"{INITIAL_SPAN:g} s"),
+    "initial_charge": MetricInfo("A·s", "lower", "event",
+                                 f"max over wheels of integral |i| dt over the first "
+                                 f"{INITIAL_SPAN:g} s"),
+    "time_at_limit": MetricInfo("s", "lower", "event",
+                                "time with a wheel current at the driver's limit"),
     "energy": MetricInfo("J", "lower", "event", "integral of sum u·i dt (net)"),
     "energy_abs": MetricInfo("J", "lower", "event", "integral of sum |u·i| dt (gross)"),
     "max_displacement": MetricInfo("m", "lower", "event", "max |x - x(t_e)|"),
@@ -116,6 +133,12 @@ METRICS: dict[str, MetricInfo] = {
                           "opposite the push, after the peak"),
     "rebound_ratio": MetricInfo("-", "lower", "event",
                                 "push only: rebound / peak displacement along the push"),
+    "rebound_travel": MetricInfo("m", "lower", "event",
+                                 "push only: travel back from the furthest point along "
+                                 "the push, after it"),
+    "speed_trend": MetricInfo("m/s²", "lower", "event",
+                              "least-squares slope of |v| over the window's second half "
+                              "(speed still growing?)"),
     "time_to_fall": MetricInfo("s", "higher", "event",
                                "t_fall - t_e if the robot fell in the window"),
     "zero_offset_error": MetricInfo("rad", "lower", "event",
@@ -421,6 +444,93 @@ def rms_current(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray) -> float
     return math.sqrt(max(_trapezoid(il * il, t), _trapezoid(ir * ir, t)) / span)
 
 
+def charge(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray) -> float:
+    """Charge drawn by the more loaded wheel, ``Q = max_side ∫ |i_side| dt``, A·s.
+
+    Unlike the peak current, it keeps discriminating when both drivers sit at their
+    current limit: the longer (or more often) a controller saturates, the more it draws.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s.
+    i_left, i_right : ndarray
+        Wheel motor currents, A.
+
+    Returns
+    -------
+    float
+        Charge (trapezoidal; NaN for fewer than two samples).
+    """
+    t = np.asarray(t, dtype=float)
+    il, ir = np.abs(np.asarray(i_left, dtype=float)), np.abs(np.asarray(i_right, dtype=float))
+    return max(_trapezoid(il, t), _trapezoid(ir, t))
+
+
+def time_at_limit(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray,
+                  limit: float = CURRENT_LIMIT, tolerance: float = LIMIT_TOLERANCE) -> float:
+    """Time a wheel current spends at the driver's current limit, s.
+
+    ``T_lim = Δt · #{k : max(|i_L,k|, |i_R,k|) >= (1 - tolerance) · I_max}`` with ``Δt``
+    the median sample interval: each sample at the limit stands for one controller
+    period. A peak current equal to ``I_max`` says only that the limit was reached; this
+    says for how long.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, s.
+    i_left, i_right : ndarray
+        Wheel motor currents, A.
+    limit : float
+        The drivers' current limit ``I_max``, A (the plant's ``I_max``).
+    tolerance : float
+        Relative band below the limit that counts as at the limit.
+
+    Returns
+    -------
+    float
+        Time at the limit, s (0 for fewer than two samples).
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        return 0.0
+    il, ir = np.abs(np.asarray(i_left, dtype=float)), np.abs(np.asarray(i_right, dtype=float))
+    at = np.maximum(il, ir) >= (1.0 - tolerance) * float(limit)
+    return float(np.count_nonzero(at) * np.median(np.diff(t)))
+
+
+def speed_trend(t: np.ndarray, v: np.ndarray) -> float | None:
+    """Is the speed still growing? The slope of ``|v|`` over the window's second half.
+
+    ``a_v`` = least-squares slope of ``|v_k|`` against ``t_k`` over the samples with
+    ``t_k >= (t_0 + t_end) / 2``, m/s². A robot that holds its position or creeps at a
+    constant speed has ``a_v ≈ 0`` whatever the window's length; one that keeps
+    accelerating away (diverging) has ``a_v > 0``. The first half, with the transient of
+    the event, is left out. ``numpy.polyfit`` does the fit.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times of the window, s.
+    v : ndarray
+        Forward speed, m/s.
+
+    Returns
+    -------
+    float or None
+        Slope, m/s²; None if the second half holds fewer than 1 s of samples.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2 or t[-1] - t[0] < 2.0 - 1e-9:
+        return None
+    sel = t >= 0.5 * (t[0] + t[-1])
+    v = np.abs(np.asarray(v, dtype=float)[sel])
+    if not np.isfinite(v).all():
+        return None
+    return float(np.polyfit(t[sel] - t[sel][0], v, 1)[0])
+
+
 def electrical_energy(t: np.ndarray, u_left: np.ndarray, i_left: np.ndarray,
                       u_right: np.ndarray, i_right: np.ndarray,
                       absolute: bool = False) -> float:
@@ -574,6 +684,37 @@ def rebound(x: np.ndarray, x0: float, direction: float) -> tuple[float | None, f
     k = int(np.argmax(d))
     back = max(0.0, float(np.max(-d[k:])))
     return back, (back / d[k] if d[k] > 0.0 else None)
+
+
+def rebound_travel(x: np.ndarray, x0: float, direction: float) -> float | None:
+    """Travel back after a push, from the furthest point the push carried the robot to.
+
+    With ``d_k = s (x_k - x0)`` the displacement along the push (``s = sign(direction)``)
+    and ``k*`` the first sample of ``max d``: ``travel = max(0, d[k*] - min_{k >= k*} d_k)``,
+    m. It counts the swing back from the furthest point whether or not it passes the start
+    (:func:`rebound` counts only what passes it); a robot that returns to its start has
+    ``travel = d[k*]``.
+
+    Parameters
+    ----------
+    x : ndarray
+        Wheel-centre position in the push window, m.
+    x0 : float
+        Position at the push onset, m.
+    direction : float
+        Push direction (its sign is used: positive forward).
+
+    Returns
+    -------
+    float or None
+        Travel back, m; None for an empty window.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size == 0 or not np.isfinite(x).all():
+        return None
+    d = math.copysign(1.0, direction) * (x - x0)
+    k = int(np.argmax(d))
+    return max(0.0, float(d[k] - np.min(d[k:])))
 
 
 def fall_time(t: np.ndarray, fallen: np.ndarray | None, fell: bool | None = None) -> float | None:
@@ -760,7 +901,8 @@ def _push_direction(ev: Mapping[str, Any], t: np.ndarray, f_push: np.ndarray | N
 
 def _window_metrics(ts: pd.DataFrame, t: np.ndarray, i0: int, i1: int, t_e: float,
                     t_end: float, t_fall: float | None,
-                    ev: Mapping[str, Any] | None) -> dict[str, Value]:
+                    ev: Mapping[str, Any] | None,
+                    current_limit: float = CURRENT_LIMIT) -> dict[str, Value]:
     """Every event-window metric on rows ``[i0, i1)``: event onset ``t_e``, window end
     ``t_end`` (the next event's onset or +inf), rows already cut after a fall."""
     m: dict[str, Value] = dict.fromkeys(EVENT_METRICS)
@@ -791,6 +933,13 @@ def _window_metrics(ts: pd.DataFrame, t: np.ndarray, i0: int, i1: int, t_e: floa
     il, ir = _col(ts, "i_left"), _col(ts, "i_right")
     if il is not None and ir is not None:
         m["peak_current"] = peak_current(il[sl], ir[sl])
+        m["time_at_limit"] = time_at_limit(tw, il[sl], ir[sl], current_limit)
+        # the first INITIAL_SPAN s, if the window (and the run, unfallen) covers it
+        k = int(np.searchsorted(tw, t_e + INITIAL_SPAN + 1e-9, side="right"))
+        if k >= 2 and tw[k - 1] >= t_e + INITIAL_SPAN - 1e-6 and (
+                t_fall is None or t_fall > t_e + INITIAL_SPAN):
+            m["initial_rms_current"] = rms_current(tw[:k], il[sl][:k], ir[sl][:k])
+            m["initial_charge"] = charge(tw[:k], il[sl][:k], ir[sl][:k])
         if complete:
             m["rms_current"] = rms_current(tw, il[sl], ir[sl])
             ul, ur = _col(ts, "u_left"), _col(ts, "u_right")
@@ -809,9 +958,11 @@ def _window_metrics(ts: pd.DataFrame, t: np.ndarray, i0: int, i1: int, t_e: floa
         v = _col(ts, "v")
         if complete and v is not None:
             m["final_speed"] = final_speed(tw, v[sl])
+            m["speed_trend"] = speed_trend(tw, v[sl])
         if ev is not None and ev.get("kind") == "push":
             direction = _push_direction(ev, t, _col(ts, "F_push"))
             m["rebound"], m["rebound_ratio"] = rebound(xw, x0, direction)
+            m["rebound_travel"] = rebound_travel(xw, x0, direction)
 
     theta_o = _col(ts, "ctl_theta_o")
     if theta_o is not None and theta_eq is not None and complete:
@@ -822,7 +973,8 @@ def _window_metrics(ts: pd.DataFrame, t: np.ndarray, i0: int, i1: int, t_e: floa
 
 
 def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
-                    fell: bool | None = None) -> dict[str, Value]:
+                    fell: bool | None = None,
+                    current_limit: float | None = None) -> dict[str, Value]:
     """All metrics of one run, as a flat JSON-serialisable dict.
 
     Keys (``docs/metrics.md`` defines each, :data:`METRICS` in code):
@@ -842,6 +994,9 @@ def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
     fell : bool or None
         The run's verdict if known (``run.json["fell"]``); the robot fell if this is true
         or any ``fallen`` sample is.
+    current_limit : float, optional
+        The drivers' current limit ``I_max``, A, for ``time_at_limit`` (default
+        :data:`CURRENT_LIMIT`, the plant's default).
 
     Returns
     -------
@@ -868,7 +1023,8 @@ def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
         i0 = int(np.searchsorted(t, t_e - 1e-9, side="left"))
         t_end = _window_end(evs, t_e) if ev is not None else math.inf
         i1 = min(int(np.searchsorted(t, t_end - 1e-9, side="left")), n)
-        return _window_metrics(ts, t, i0, max(i0, i1), t_e, t_end, t_fall, ev)
+        return _window_metrics(ts, t, i0, max(i0, i1), t_e, t_end, t_fall, ev,
+                               CURRENT_LIMIT if current_limit is None else current_limit)
 
     out: dict[str, Value] = window(primary_event(evs))
     for prefix, ev in disturbance_events(evs):

@@ -15,7 +15,8 @@ from scorpio.errors import ConfigError
 from scorpio.pipeline import metrics as M
 from scorpio.pipeline.analysis import claims as C
 
-SCENARIOS = ("mode_switch", "push_150N", "cog_change", "mode_switch_loaded", "push_loaded")
+SCENARIOS = ("mode_switch", "push_150N", "cog_change", "mode_switch_loaded", "push_loaded",
+             "push_loaded_late")
 VARIANTS = ("anc", "pid", "lqr", "anc_no_adapt", "anc_no_cog", "anc_no_eso", "anc_linear")
 
 
@@ -75,8 +76,13 @@ def test_shipped_claims_cover_c1_to_c8_with_known_metrics():
     c4 = next(c for c in claims if c.id == "C4")
     div = c4.tests[0]
     assert div.relation == "any" and div.a.variant == "pid"
-    assert {x.metric for x in div.any} == {"fell", "payload2_final_speed",
-                                          "payload2_max_displacement"}
+    # "diverges" = a fall or a growing speed: no threshold that grows with the window
+    assert {x.metric for x in div.any} == {"fell", "payload2_speed_trend"}
+    c2 = next(c for c in claims if c.id == "C2")
+    assert "rebound_travel" in {t.metric for t in c2.tests}
+    c6 = next(c for c in claims if c.id == "C6")
+    assert {t.scenario for t in c6.tests} == {"push_loaded_late"}
+    assert any(t.b is not None and t.b.variant == "pid" for t in c6.tests)
     c5 = next(c for c in claims if c.id == "C5")
     assert c5.tests[0].b == C.Side("anc", "mode_switch")
     assert c5.tests[0].a == C.Side("anc", "mode_switch_loaded")
@@ -158,7 +164,7 @@ def test_whole_claims_hold_and_fail_from_the_numbers():
                                  "max_displacement": 0.10, "pitch_crossings": 4},
         ("mode_switch", "anc_no_adapt"): {"peak_current": 38.0},
         ("cog_change", "pid"): {"payload2_final_speed": [0.05, 0.05, 0.05],
-                                "payload2_max_displacement": [0.5, 0.6, 0.4]},
+                                "payload2_speed_trend": [0.0, 0.001, -0.001]},
     }
     df = table(vals)
     res = by_id(C.evaluate_claims(df))
@@ -167,7 +173,7 @@ def test_whole_claims_hold_and_fail_from_the_numbers():
     # C4's divergence test: PID neither fell nor ran away -> fails
     div = res["C4"]["tests"][0]
     assert div["relation"] == "any" and div["verdict"] == "fails"
-    assert [x["verdict"] for x in div["any"]] == ["fails", "fails", "fails"]
+    assert [x["verdict"] for x in div["any"]] == ["fails", "fails"]
 
     # a fall on one seed makes "any_true" (and so the divergence) hold
     df.loc[(df.scenario == "cog_change") & (df.variant == "pid") & (df.seed == 2),
@@ -182,6 +188,28 @@ def test_whole_claims_hold_and_fail_from_the_numbers():
     df.loc[(df.scenario == "mode_switch") & (df.variant == "anc_no_adapt"),
            "m.peak_current"] = 40.0 + 1e-9
     assert not by_id(C.evaluate_claims(df))["C7"]["holds"]
+
+
+def test_saturated_sides_are_marked_and_decided_by_the_robust_metric():
+    # both peaks at the 40 A limit: without time_at_limit a tie (fails); with it both
+    # sides are saturated and C1's current test is decided by initial_rms_current
+    vals = {("mode_switch", "anc"): {"peak_current": 40.0, "time_at_limit": 0.025,
+                                     "initial_rms_current": 18.0},
+            ("mode_switch", "pid"): {"peak_current": 40.0, "time_at_limit": 0.040,
+                                     "initial_rms_current": 20.0}}
+    df = table(vals)
+    t = by_id(C.evaluate_claims(df))["C1"]["tests"][1]
+    assert t["metric"] == "peak_current" and t["saturated"]
+    assert t["a"]["saturated"] and t["b"]["saturated"] and "saturated (25 ms" in t["a"]["text"]
+    assert t["verdict"] == "holds" and "decided by initial_rms_current" in t["detail"]
+    df.loc[(df.variant == "anc"), "m.initial_rms_current"] = 21.0
+    assert by_id(C.evaluate_claims(df))["C1"]["tests"][1]["verdict"] == "fails"
+    # one side below the limit: the peaks compare as usual
+    df.loc[(df.variant == "anc"), "m.time_at_limit"] = 0.0
+    df.loc[(df.variant == "anc"), "m.peak_current"] = 35.0
+    t = by_id(C.evaluate_claims(df))["C1"]["tests"][1]
+    assert not t["saturated"] and not t["a"]["saturated"] and t["b"]["saturated"]
+    assert t["verdict"] == "holds" and t["detail"].startswith("35 < 40")
 
 
 def test_similar_band_cross_scenario_and_factor():
@@ -200,28 +228,28 @@ def test_similar_band_cross_scenario_and_factor():
 
 
 def test_per_seed_relations_and_failed_runs(tmp_path):
-    df = table({("push_loaded", "anc"): {"settling_time": [2.0, None, 2.1],
+    df = table({("push_loaded_late", "anc"): {"settling_time": [2.0, None, 2.1],
                                          "final_speed": 0.01}})
     c6 = by_id(C.evaluate_claims(df))["C6"]
     assert c6["tests"][0]["verdict"] == "holds"  # fell on no seed
     assert c6["tests"][1]["verdict"] == "fails"  # settled on 2 of 3 seeds
     assert c6["tests"][1]["detail"] == "defined on 2/3 seeds"
     # a failed run is left out and counted
-    df.loc[(df.scenario == "push_loaded") & (df.variant == "anc") & (df.seed == 1),
+    df.loc[(df.scenario == "push_loaded_late") & (df.variant == "anc") & (df.seed == 1),
            "status"] = "failed"
     c6 = by_id(C.evaluate_claims(df))["C6"]
     assert c6["tests"][1]["verdict"] == "holds"
     assert c6["tests"][1]["a"]["failed"] == 1 and c6["tests"][1]["a"]["runs"] == 2
     assert "(1 failed)" in c6["anc"]["settling_time"]["text"]
     # no runs at all: undefined, does not hold
-    assert by_id(C.evaluate_claims(df[df.scenario != "push_loaded"]))["C6"]["holds"] is False
+    assert by_id(C.evaluate_claims(df[df.scenario != "push_loaded_late"]))["C6"]["holds"] is False
 
 
 def test_output_objects_are_json_and_substitution_tests_an_ablation():
     vals = {("cog_change", "anc"): {"payload2_final_speed": 0.01,
-                                    "payload2_max_displacement": 0.3},
+                                    "payload2_speed_trend": -0.001},
             ("cog_change", "anc_no_cog"): {"payload2_final_speed": 0.3,
-                                           "payload2_max_displacement": 3.0}}
+                                           "payload2_speed_trend": 0.02}}
     df = table(vals)
     res = C.evaluate_claims(df)
     for c in res:

@@ -376,3 +376,42 @@ def test_every_key_is_documented_with_its_direction():
     for name, info in M.METRICS.items():
         row = re.search(rf"^\| `{name}` \|.*\| {info.direction} \|", doc, re.MULTILINE)
         assert row, f"docs/metrics.md lacks a table row for {name} ({info.direction})"
+
+
+def test_saturation_robust_current_metrics_in_closed_form():
+    t = np.arange(0.0, 1.0 + 1e-9, 0.005)
+    il = np.where(t < 0.1, 40.0, 10.0)  # 20 samples at the limit, then 10 A
+    ir = np.zeros_like(t)
+    assert M.time_at_limit(t, il, ir, 40.0) == pytest.approx(20 * 0.005)
+    assert M.time_at_limit(t, il, ir, 60.0) == 0.0  # a higher limit: never reached
+    sel = t <= 0.5 + 1e-9
+    # ∫|i| dt over 0.5 s: 40 A for 0.1 s, 10 A for 0.4 s, one trapezoid across the step
+    assert M.charge(t[sel], il[sel], ir[sel]) == pytest.approx(
+        40 * 0.095 + 0.5 * (40 + 10) * 0.005 + 10 * 0.4, rel=1e-9)
+    assert M.charge(t[sel], -il[sel], ir[sel]) == M.charge(t[sel], il[sel], ir[sel])
+
+
+def test_rebound_travel_counts_the_swing_back_from_the_furthest_point():
+    x = np.array([0.0, 0.2, 0.5, 0.4, 0.1, 0.15])
+    assert M.rebound_travel(x, 0.0, 1.0) == pytest.approx(0.4)
+    assert M.rebound(x, 0.0, 1.0)[0] == 0.0  # never back past the start
+    assert M.rebound_travel(-x, 0.0, -1.0) == pytest.approx(0.4)
+    assert M.rebound_travel(np.array([]), 0.0, 1.0) is None
+
+
+def test_speed_trend_is_independent_of_the_window_length():
+    for length in (10.0, 20.0, 40.0):
+        t = np.arange(0.0, length, 0.005)
+        creep = np.full_like(t, 0.078)  # a constant creep does not diverge
+        assert M.speed_trend(t, creep) == pytest.approx(0.0, abs=1e-12)
+        accel = 0.02 * t  # a speed growing by 0.02 m/s per second
+        assert M.speed_trend(t, accel) == pytest.approx(0.02)
+    assert M.speed_trend(np.arange(0.0, 1.0, 0.005), np.zeros(200)) is None
+
+
+def test_time_at_limit_follows_the_run_current_limit():
+    ts = synthetic_run()
+    m40 = M.compute_metrics(ts, EVENTS)
+    mhi = M.compute_metrics(ts, EVENTS, current_limit=1e6)
+    assert mhi["time_at_limit"] == 0.0
+    assert m40["time_at_limit"] >= 0.0

@@ -59,6 +59,7 @@ _TEST = {
     "tolerance": Field(float, default=None, min=0.0, max=1.0),
     "value": Field(float, default=None),
     "any": Field(list, default=None),
+    "when_saturated": Field(str, default=None),
 }
 _SIDE = {"variant": Field(str), "scenario": Field(str, default=None)}
 
@@ -113,6 +114,11 @@ class Test:
         Threshold of ``below`` / ``above``, in the metric's unit.
     any : tuple of Test
         The alternatives of ``any``.
+    when_saturated : str or None
+        A ``*peak_current`` test only: the saturation-robust metric (``initial_rms_current``,
+        ``initial_charge``) that decides, with the same relation, when both sides are
+        *saturated* (their ``time_at_limit`` median is > 0: both peaks are the drivers'
+        limit, a tie that says nothing about the controllers).
     """
 
     scenario: str
@@ -125,6 +131,7 @@ class Test:
     tolerance: float | None = None
     value: float | None = None
     any: tuple[Test, ...] = ()
+    when_saturated: str | None = None
 
 
 @dataclass(frozen=True)
@@ -195,9 +202,16 @@ def _test(raw: Any, where: str, src: str, parent: Test | None = None) -> Test:
     if rel in TWO_SIDED + THRESHOLD and info.unit == "bool":
         raise ConfigError(f"{src}: key '{where}.relation': {rel!r} compares numbers; "
                           f"{t['metric']!r} is true/false (use all_false / any_true)")
+    ws = t["when_saturated"]
+    if ws is not None:
+        if not t["metric"].endswith("peak_current") or rel not in TWO_SIDED:
+            raise ConfigError(f"{src}: key '{where}.when_saturated': only for a two-sided "
+                              "test of a peak_current metric")
+        if M.metric_info(ws) is None:
+            raise ConfigError(f"{src}: key '{where}.when_saturated': unknown metric {ws!r}")
     test = Test(scenario=t["scenario"], metric=t["metric"], relation=rel, a=a, b=b,
                 band=t["band"], factor=t["factor"], tolerance=t["tolerance"],
-                value=t["value"])
+                value=t["value"], when_saturated=ws)
     if rel == "any":
         alts = t["any"]
         if not alts:
@@ -346,9 +360,45 @@ def side_values(results: pd.DataFrame | ResultsIndex, side: Side,
         med = float(pd.Series(nums).median()) if nums else None
         out.update(median=med, min=nums[0] if nums else None, max=nums[-1] if nums else None)
         out["text"] = _fmt_stats(out)
+        if metric.endswith("peak_current"):
+            sat = saturation(results, side, metric)
+            out["saturated"] = sat is not None
+            if sat is not None:
+                out["time_at_limit"] = sat
+                out["text"] += f" saturated ({1000 * sat:.0f} ms at the limit)"
     if out["failed"]:
         out["text"] += f" ({out['failed']} failed)"
     return out
+
+
+def saturation(results: pd.DataFrame | ResultsIndex, side: Side,
+               metric: str) -> float | None:
+    """The median ``time_at_limit``, s, of a side whose ``peak_current`` is saturated.
+
+    Parameters
+    ----------
+    results : pandas.DataFrame or ResultsIndex
+        The batch results.
+    side : Side
+        Variant and scenario.
+    metric : str
+        A ``peak_current`` metric (``payload2_peak_current``: the same window's
+        ``payload2_time_at_limit`` is read).
+
+    Returns
+    -------
+    float or None
+        The median time at the current limit over the seeds, s, when it is > 0 (the side
+        is *saturated*: its peak current is the drivers' limit); None otherwise or when
+        the results have no ``time_at_limit``.
+    """
+    name = metric[: -len("peak_current")] + "time_at_limit"
+    raw, _ = _index(results).column(side, name)
+    nums = sorted(float(v) for v in (_value(x) for x in raw.values()) if v is not None)
+    if not nums:
+        return None
+    med = float(pd.Series(nums).median())
+    return med if med > 0.0 else None
 
 
 def _fmt(v: float | None) -> str:
@@ -451,7 +501,8 @@ def evaluate_test(results: pd.DataFrame | ResultsIndex, t: Test) -> dict[str, An
     results = _index(results)
     out: dict[str, Any] = {"scenario": t.scenario, "metric": t.metric, "relation": t.relation,
                            "test": describe(t), "band": t.band, "factor": t.factor,
-                           "tolerance": t.tolerance, "value": t.value, "seeds_agree": None}
+                           "tolerance": t.tolerance, "value": t.value, "seeds_agree": None,
+                           "saturated": False}
     a = side_values(results, t.a, t.metric)
     b = side_values(results, t.b, t.metric) if t.b is not None else None
     out["a"], out["b"] = a, b
@@ -484,6 +535,16 @@ def evaluate_test(results: pd.DataFrame | ResultsIndex, t: Test) -> dict[str, An
             holds = _compare(t.relation, a["median"], 0.0, t)
             op = "<" if t.relation == "below" else ">"
             out["detail"] = f"{_fmt(a['median'])} {op} {t.value:g}"
+    elif (t.when_saturated and b is not None and a.get("saturated") and b.get("saturated")):
+        # both peaks are the drivers' limit: the saturation-robust metric decides
+        alt = evaluate_test(results, replace(t, metric=t.when_saturated, when_saturated=None))
+        holds = None if alt["verdict"] == "undefined" else alt["holds"]
+        out["saturated"] = True
+        out["detail"] = (f"both saturated ({1000 * a['time_at_limit']:.0f} ms, "
+                         f"{1000 * b['time_at_limit']:.0f} ms at the limit): decided by "
+                         f"{t.when_saturated}: {alt['detail']}")
+        out["seeds_agree"] = alt["seeds_agree"]
+        out["decided_by"] = alt
     else:
         if a["median"] is None or b is None or b["median"] is None:
             holds = None
@@ -501,6 +562,8 @@ def evaluate_test(results: pd.DataFrame | ResultsIndex, t: Test) -> dict[str, An
             if t.relation in ("less", "greater") and _tie(a["median"], bb, t):
                 tol = TIE_TOLERANCE if t.tolerance is None else t.tolerance
                 extra = f" (a tie: within {100 * tol:g} %)"
+                if a.get("saturated") and b.get("saturated"):
+                    extra = " (both saturated at the drivers' limit: a tie)"
             if t.relation == "similar":
                 rel = abs(a["median"] - b["median"]) / abs(b["median"]) if b["median"] else math.inf
                 extra = f" (differ by {100 * rel:.0f} %, band {100 * float(t.band):g} %)"

@@ -49,6 +49,8 @@ EXPERIMENTS: tuple[tuple[str, str], ...] = (
     ("cog_change", "3. Two 5 kg weights, centre-of-gravity change (V-C, Figs. 7-8)"),
     ("mode_switch_loaded", "4. Mode switch with a 5 kg weight (V-C, Fig. 9)"),
     ("push_loaded", "5. 150 N push with a 5 kg weight (V-C, Fig. 10)"),
+    ("push_loaded_late", "5b. The same push 13 s after the weight, the ANC's balance "
+     "estimate converged (C6)"),
 )
 #: Variants drawn in the figures (the paper's two, and the LQR as a third line).
 FIGURE_VARIANTS = ("anc", "pid", "lqr")
@@ -85,12 +87,16 @@ MAIN_METRICS = ("peak_pitch_error", "peak_pitch_rate", "pitch_overshoot", "pitch
                 "max_displacement", "final_displacement", "final_speed", "fell")
 #: Extra metrics of metrics.md per scenario.
 EXTRA_METRICS: dict[str, tuple[str, ...]] = {
-    "push_150N": ("rebound",),
-    "push_loaded": ("rebound", "zero_offset_error"),
+    "push_150N": ("rebound", "rebound_travel", "initial_rms_current", "time_at_limit"),
+    "push_loaded": ("rebound", "rebound_travel", "zero_offset_error"),
+    "push_loaded_late": ("rebound", "rebound_travel", "zero_offset_error"),
+    "mode_switch": ("initial_rms_current", "initial_charge", "time_at_limit"),
+    "mode_switch_loaded": ("initial_rms_current", "initial_charge", "time_at_limit"),
     "cog_change": ("zero_offset_error", "payload1_peak_pitch_error",
                    "payload1_final_displacement", "payload1_position_recovery",
                    "payload1_zero_offset_error", "payload1_zero_offset_convergence_time",
-                   "payload2_final_speed", "payload2_max_displacement"),
+                   "payload2_final_speed", "payload2_speed_trend",
+                   "payload2_max_displacement"),
 }
 
 

@@ -292,7 +292,11 @@ def read_run_dir(path: str | Path, recompute: bool = False) -> RunData:
     recomputed = not metrics or any(k not in metrics for k in M.METRICS)
     if recomputed:
         fell = meta.get("fell")
-        metrics = M.compute_metrics(ts, events, fell=bool(fell) if fell is not None else None)
+        plant = (meta.get("scenario") or {}).get("plant") or {}
+        limit = plant.get("I_max") if isinstance(plant, dict) else None
+        metrics = M.compute_metrics(ts, events, fell=bool(fell) if fell is not None else None,
+                                    current_limit=limit if isinstance(limit, int | float)
+                                    else None)
     return RunData(path=p, label=default_label(meta), meta=meta, ts=ts, metrics=metrics,
                    recomputed=recomputed, events=events)
 

@@ -266,7 +266,7 @@ def simulate(
     result = RunResult(timeseries=ts, events=prof.events, status=status, fell=fell,
                        t_fall=t_fall, error=error, meta=meta)
     if compute:
-        result.metrics = _metrics(ts, prof.events, fell)
+        result.metrics = _metrics(ts, prof.events, fell, sc.data["plant"].get("I_max"))
     meta["sim_wall_time_s"] = time.perf_counter() - t_wall
     if out is not None:
         from scorpio.pipeline.sim.rundir import write_run
@@ -275,10 +275,12 @@ def simulate(
     return result
 
 
-def _metrics(ts: pd.DataFrame, events: list, fell: bool) -> dict:
+def _metrics(ts: pd.DataFrame, events: list, fell: bool,
+             current_limit: float | None = None) -> dict:
     from scorpio.pipeline.metrics import compute_metrics
 
-    return compute_metrics(ts, events, fell=fell)
+    # the plant's I_max as the scenario (or a batch override) sets it: time_at_limit
+    return compute_metrics(ts, events, fell=fell, current_limit=current_limit)
 
 
 def _loop(plant: PlantFMU, ctl: Controller, sc: scenario_mod.Scenario,
