@@ -1,8 +1,10 @@
-"""``scorpio paper --seeds 1`` end to end: the paper batch on the real FMU, the claims
-table, the ablation and metrics tables, the figures and the index page.
+"""``scorpio paper --seeds 1 --conditions 3`` end to end: the paper batch on the real FMU,
+the claims over three sampled conditions, the claims table, the ablation and metrics
+tables, the figures, the claim maps and the index page.
 
-One reduced run (35 runs, one seed) is shared by the tests of this module (~20 s on two
-cores); the verdicts are then recomputed from its results table with one value changed.
+One reduced run (42 paper runs, one seed, and 3 × 12 condition runs) is shared by the
+tests of this module (~40 s on two cores); the verdicts are then recomputed from its
+results table with one value changed.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from scorpio.pipeline.analysis import claims as C
 from scorpio.pipeline.analysis import paper
 
 PNG = b"\x89PNG\r\n\x1a\n"
+CONDITIONS = 3
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +30,8 @@ def report_dir(tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("paper") / "report"
     try:
-        main(["paper", "--seeds", "1", "--workers", "2", "--out", str(out)])
+        main(["paper", "--seeds", "1", "--conditions", str(CONDITIONS), "--workers", "2",
+              "--out", str(out)])
     except SystemExit as exc:  # typer exits 0 after a command
         assert exc.code in (0, None)
     return out
@@ -45,7 +49,7 @@ def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys
             assert t["verdict"] in ("holds", "fails", "undefined")
     # the verdicts are those computed from the batch's results table
     df = pd.read_parquet(report_dir / "batch" / "results.parquet")
-    assert len(df) == 5 * 7 and set(df["seed"]) == {0}
+    assert len(df) == len(paper.EXPERIMENTS) * 7 and set(df["seed"]) == {0}
     assert (df["status"] == "complete").all()
     again = C.evaluate_claims(df)
     assert [c["holds"] for c in again] == [c["holds"] for c in claims]
@@ -78,7 +82,9 @@ def test_paper_writes_every_file_atomically(report_dir):
     for name in ("claims.md", "claims.json", "metrics.md", "ablation.md", "index.html"):
         assert (report_dir / name).stat().st_size > 500, name
     figs = sorted(p.stem for p in (report_dir / "figures").glob("*.png"))
-    assert figs == sorted(paper.PAPER_FIGURES)
+    claims = json.loads((report_dir / "claims.json").read_text())
+    maps = [f"claim_map_{c['id']}" for c in claims]
+    assert figs == sorted([*paper.PAPER_FIGURES, *maps])
     for p in (report_dir / "figures").glob("*.png"):
         assert p.read_bytes()[:8] == PNG and p.stat().st_size > 20_000
     assert not [p for p in report_dir.rglob(".*tmp*")]
@@ -100,7 +106,8 @@ def test_paper_writes_every_file_atomically(report_dir):
 def test_resume_reuses_the_runs_and_rewrites_the_report(report_dir):
     before = json.loads((report_dir / "claims.json").read_text())
     ids = pd.read_parquet(report_dir / "batch" / "results.parquet").set_index("label")["run_id"]
-    rep = paper.run_paper(report_dir, seeds=1, workers=2, resume=True)
+    rep = paper.run_paper(report_dir, seeds=1, workers=2, resume=True,
+                          conditions=CONDITIONS)
     after = rep.results.set_index("label")
     same = after["run_id"] == ids.reindex(after.index)
     # runs of the same code and configuration are kept; a source file edited meanwhile
@@ -128,3 +135,41 @@ def test_paper_option_and_directory_errors(tmp_path):
     with pytest.raises(ConfigError, match=r"claims\.toml: key 'claim\[0\]\.tests\[0\]\.metric'"):
         paper.run_paper(tmp_path / "out2", seeds=1, claims_file=bad)
     assert not (tmp_path / "out2" / "batch").exists()  # fails before anything runs
+
+
+def test_claims_over_the_conditions_are_counted_from_the_condition_runs(report_dir):
+    from scorpio.pipeline.analysis import conditions as K
+
+    claims = json.loads((report_dir / "claims.json").read_text())
+    cdf = pd.read_parquet(report_dir / "conditions" / "results.parquet")
+    table = pd.read_parquet(report_dir / "conditions" / "conditions.parquet")
+    cs = K.load_conditions()
+    assert len(table) == CONDITIONS
+    assert len(cdf) == CONDITIONS * len(K.claim_pairs(C.load_claims()))
+    # the sample is the seeded hypercube: drawn again, bit for bit the same
+    pd.testing.assert_frame_equal(table, K.sample(cs, CONDITIONS))
+    v = K.verdicts(cdf, C.load_claims())
+    for c in claims:
+        k = c["conditions"]
+        assert set(k) == {"n", "holds", "fraction", "ci_low", "ci_high"}
+        assert k["n"] == CONDITIONS and k["holds"] == int(v[c["id"]].sum())
+        assert k["ci_low"] <= k["fraction"] <= k["ci_high"]
+        assert set(c["sensitivity"]) == set(cs.names())
+    # one condition's runs alone give that condition's verdicts
+    j = 1
+    sub = cdf[cdf["label"].str.endswith(f"/c{j}")]
+    assert {r["id"]: r["holds"] for r in C.evaluate_claims(sub)} == v.loc[j].to_dict()
+
+
+def test_index_tells_the_story_in_order(report_dir):
+    page = (report_dir / "index.html").read_text()
+    heads = re.findall(r"<h2>([^<]+)</h2>", page)
+    assert heads[0] == "Claims" and heads[1] == "Tuning fronts"
+    assert heads[2].startswith("Where each claim holds") and heads[3].startswith("Figures")
+    assert heads.index("Method") > 3
+    story = page.split("<h2>Claims</h2>", 1)[1].split("<h2>", 1)[0]
+    for col in ("nominal verdict", "holds in conditions", "saturated", "ANC − PID"):
+        assert col in story
+    assert "(deg/s)" in story and "(rad" not in story  # angles in degrees
+    assert "saturated (" in story  # the mode switch's 40 A peaks are marked, not a tie
+    assert "claim_map_C1.png" in page and "conditions.md" in page

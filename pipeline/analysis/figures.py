@@ -246,3 +246,57 @@ def write_figures(runs: Sequence[RunData], out: Path) -> dict[str, Path]:
         ``{name: path}`` of the PNG files.
     """
     return {name: plot_figure(runs, name, Path(out) / f"{name}.png") for name in FIGURES}
+
+
+def _save(fig, path: Path) -> Path:
+    """Write a figure as PNG under a temporary name and rename it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        fig.savefig(tmp, format="png", dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def plot_claim_map(x: Sequence[float], y: Sequence[float], holds: Sequence[bool], path: Path,
+                   *, xlabel: str, ylabel: str, title: str,
+                   nominal: tuple[float, float] | None = None) -> Path:
+    """A claim's map over two conditions: each condition a point, held or not.
+
+    Parameters
+    ----------
+    x, y : sequence of float
+        The two conditions' values of each sampled condition (their units in the labels).
+    holds : sequence of bool
+        Whether the claim holds in each condition.
+    path : Path
+        PNG to write.
+    xlabel, ylabel, title : str
+        Axis labels (with units) and title.
+    nominal : (float, float), optional
+        The paper's point, marked with a star.
+
+    Returns
+    -------
+    Path
+        The PNG written.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    h = np.asarray(holds, dtype=bool)
+    fig, ax = plt.subplots(figsize=(5.2, 4.2))
+    ax.scatter(x[h], y[h], marker="o", s=28, color="tab:green", label=f"holds ({h.sum()})")
+    ax.scatter(x[~h], y[~h], marker="x", s=32, color="tab:red",
+               label=f"does not hold ({(~h).sum()})")
+    if nominal is not None:
+        ax.scatter([nominal[0]], [nominal[1]], marker="*", s=160, color="k", zorder=3,
+                   label="paper's point")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return _save(fig, path)

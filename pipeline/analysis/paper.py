@@ -12,7 +12,15 @@ ANC, PID, LQR and four ANC ablations × seeds) into ``OUT/batch/`` with
 * ``figures/fig4a.png``, ``fig4b.png`` (mode switch), ``fig6.png`` (push), ``fig8.png``
   (centre-of-gravity change), ``fig9.png`` (loaded mode switch), ``fig10.png`` (loaded
   push): the first seed of each experiment, ANC solid, PID dotted, LQR dash-dot;
-* ``index.html`` — the claims table and links to everything, the figures shown.
+* ``conditions.md``, ``figures/claim_map_CN.png`` — each claim over the conditions the
+  paper leaves open (``data/conditions.toml``, run as a second batch into
+  ``OUT/conditions/``: :mod:`scorpio.pipeline.analysis.conditions`): the fraction of
+  conditions in which it holds with its 95 % interval, the sensitivity of its verdict to
+  each condition, a map over the two that move it most;
+* ``index.html`` — the story: the claims table (nominal verdict, fraction of
+  conditions, saturated sides, angles in degrees, ANC − PID in %), the tuning fronts
+  (when the caller draws them: ``fronts``), the claim maps, the paper-layout figures,
+  then the method and the files.
 
 Every file is written under a temporary name and renamed.
 """
@@ -25,7 +33,7 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,6 +43,7 @@ import pandas as pd
 from scorpio.errors import ConfigError
 from scorpio.pipeline import metrics as M
 from scorpio.pipeline.analysis import claims as C
+from scorpio.pipeline.analysis import conditions as K
 from scorpio.pipeline.analysis import figures as F
 from scorpio.pipeline.batch.spec import BatchSpec
 
@@ -123,6 +132,7 @@ class PaperReport:
     claims: list[dict]
     files: dict[str, Path] = field(default_factory=dict)
     wall_time_s: float | None = None
+    conditions: pd.DataFrame | None = None
 
 
 def paper_spec(seeds: int | None = None) -> BatchSpec:
@@ -148,8 +158,9 @@ def paper_spec(seeds: int | None = None) -> BatchSpec:
                                runs=tuple(r for r in spec.runs if r.seed in keep))
 
 
-def _prepare_batch_dir(batch_dir: Path, resume: bool) -> None:
-    """Without ``--resume``, a previous ``scorpio paper`` batch is replaced."""
+def _prepare_batch_dir(batch_dir: Path, resume: bool, batch: str = BATCH) -> None:
+    """Without ``--resume``, a previous ``scorpio paper`` batch (named ``batch``) is
+    replaced."""
     info = batch_dir / "batch.json"
     if resume or not batch_dir.exists():
         return
@@ -157,7 +168,7 @@ def _prepare_batch_dir(batch_dir: Path, resume: bool) -> None:
         name = json.loads(info.read_text()).get("name")
     except (OSError, json.JSONDecodeError, AttributeError):
         name = None
-    if name != BATCH:
+    if name != batch:
         if batch_dir.is_dir() and not any(batch_dir.iterdir()):
             return
         raise ConfigError(f"{batch_dir}: exists and is not a `scorpio paper` batch; "
@@ -165,27 +176,50 @@ def _prepare_batch_dir(batch_dir: Path, resume: bool) -> None:
     shutil.rmtree(batch_dir)
 
 
+def conditions_batch(claims: Sequence[C.Claim], n: int | None = None,
+                     conditions_file: str | Path | None = None,
+                     seeds: int | None = None) -> tuple[BatchSpec, pd.DataFrame, K.ConditionSet]:
+    """The conditions batch of ``scorpio paper`` (``--conditions N``; default: the file's
+    ``count``): the spec, the sampled conditions and the conditions file."""
+    cs = K.load_conditions(conditions_file)
+    spec, table = K.conditions_spec(claims, paper_spec(seeds), cs, n)
+    return spec, table, cs
+
+
 def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
               seeds: int | None = None, resume: bool = False,
               claims_file: str | Path | None = None,
+              conditions: int | None = None, conditions_file: str | Path | None = None,
+              scheduler: str | None = None, dask_local: int | None = None,
+              fronts: Callable[[Path], Path | None] | None = None,
               progress: Callable[[int, int, dict | None], None] | None = None) -> PaperReport:
-    """Run the paper batch and write the report.
+    """Run the paper batch and the conditions batch, and write the report.
 
     Parameters
     ----------
     out : path
-        Report directory (the batch goes to ``out/batch``).
+        Report directory (the batches go to ``out/batch`` and ``out/conditions``).
     workers : int, optional
         Local worker processes (default: the core count).
     seeds : int, optional
         Use only the first ``seeds`` seeds of the paper batch.
     resume : bool
-        Keep the runs of ``out/batch`` already complete with the same code and
-        configuration; without it, a previous paper batch there is replaced.
+        Keep the runs of ``out/batch`` and ``out/conditions`` already complete with the
+        same code and configuration; without it, previous paper batches there are replaced.
     claims_file : path, optional
         Claims file (default ``data/claims.toml``).
+    conditions : int, optional
+        Number of conditions of the claim maps (default: ``count`` of the conditions
+        file; 0: no conditions batch).
+    conditions_file : path, optional
+        Conditions file (default ``data/conditions.toml``).
+    scheduler, dask_local : optional
+        Run both batches on a Dask cluster (as :func:`run_batch`).
+    fronts : callable, optional
+        ``fronts(png_path) -> path or None``: draws the tuning fronts for the report
+        (the CLI passes the tuning package's drawing; None: no fronts figure).
     progress : callable, optional
-        ``progress(done, total, row)`` after each run (as :func:`run_batch`).
+        ``progress(done, total, row)`` after each run of either batch (``total``: both).
 
     Returns
     -------
@@ -199,11 +233,30 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
         raise ConfigError(f"--out {out}: exists and is not a directory")
     claims = C.load_claims(claims_file)  # a bad claims file fails before anything runs
     spec = paper_spec(seeds)
+    cond = None
+    if conditions != 0:
+        cond = conditions_batch(claims, conditions, conditions_file, seeds)
+    total = len(spec.runs) + (len(cond[0].runs) if cond else 0)
     batch_dir = out / "batch"
     _prepare_batch_dir(batch_dir, resume)
-    df = run_batch(spec, batch_dir, workers=workers, resume=resume, progress=progress)
+    executor = {"workers": workers, "scheduler": scheduler, "dask_local": dask_local}
+
+    def shifted(offset: int) -> Callable[[int, int, dict | None], None] | None:
+        if progress is None:
+            return None
+        return lambda done, n, row: progress(offset + done, total, row)
+
+    df = run_batch(spec, batch_dir, resume=resume, progress=shifted(0), **executor)
+    cdf = table = None
+    if cond is not None:
+        cdir = out / "conditions"
+        _prepare_batch_dir(cdir, resume, K.BATCH)
+        cdf = run_batch(cond[0], cdir, resume=resume, progress=shifted(len(spec.runs)),
+                        **executor)
+        table = cond[1]
     report = write_report(df, out, batch_dir, claims=claims, claims_file=claims_file,
-                          t_start=t0)
+                          t_start=t0, conditions=(cdf, table, cond[2]) if cond else None,
+                          fronts=fronts)
     return report
 
 
@@ -499,6 +552,191 @@ def write_paper_figures(df: pd.DataFrame, batch_dir: Path, out: Path,
     return written, notes
 
 
+# --------------------------------------------------------------------------------------
+# The claims over the conditions; the story table
+# --------------------------------------------------------------------------------------
+
+#: Angle units shown in degrees in the story table: unit -> (shown unit, factor).
+_DEGREES = {"rad": ("deg", F.DEG), "rad/s": ("deg/s", F.DEG), "rad·s": ("deg·s", F.DEG),
+            "rad·s²": ("deg·s²", F.DEG), "rad²·s": ("deg²·s", F.DEG ** 2)}
+
+
+def shown_unit(metric: str) -> tuple[str, float]:
+    """The unit a metric is shown in (angles in degrees) and the factor from its own."""
+    u = _unit(metric)
+    return _DEGREES.get(u, (u, 1.0))
+
+
+def _side_text(s: Mapping[str, Any] | None, factor: float) -> str:
+    """``median [min–max]`` of a side in the shown unit, with its saturation."""
+    if s is None:
+        return "–"
+    if "true" in s:
+        return s["text"]
+    if not s["n"]:
+        return "–"
+    scaled = {**s, **{k: None if s[k] is None else s[k] * factor
+                      for k in ("median", "min", "max")}}
+    text = C._fmt_stats(scaled)
+    if s.get("saturated"):
+        text += f" saturated ({1000 * s['time_at_limit']:.0f} ms at the limit)"
+    return text
+
+
+def difference_pct(anc: Mapping[str, Any], pid: Mapping[str, Any]) -> float | None:
+    """ANC − PID as a percentage of the PID's median (None without two numbers)."""
+    a, b = anc.get("median"), pid.get("median")
+    if a is None or b is None or "true" in anc or not b:
+        return None
+    return 100.0 * (a - b) / abs(b)
+
+
+def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
+    """The report's first table, one entry per claim: ``id``, ``claim``, ``nominal``
+    (verdict of the paper batch), ``conditions`` (``k/n = f % [lo–hi %]`` or ``–``),
+    ``saturated`` (the sides whose peak current is the drivers' limit), ``metrics``,
+    ``anc``, ``pid`` (angles in degrees), ``diff`` (ANC − PID in % of the PID) and
+    ``influential`` (the conditions that move the verdict most)."""
+    out = []
+    for c in claims:
+        keys = list(c["anc"])
+        metrics, anc, pid, diff = [], [], [], []
+        for k in keys:
+            unit, f = shown_unit(k.split("@", 1)[0])
+            metrics.append(f"{k} ({unit})")
+            anc.append(_side_text(c["anc"][k], f))
+            pid.append(_side_text(c["pid"][k], f))
+            d = difference_pct(c["anc"][k], c["pid"][k])
+            diff.append("–" if d is None else f"{d:+.0f} %")
+        sat = []
+        for t in c["tests"]:
+            for s in (t["a"], t["b"]):
+                if s is not None and s.get("saturated"):
+                    name = f"{s['variant']}@{s['scenario']}"
+                    if name not in sat:
+                        sat.append(name)
+        cond = c.get("conditions")
+        ctext = "–"
+        if cond and cond["n"]:
+            ctext = (f"{cond['holds']}/{cond['n']} = {100 * cond['fraction']:.0f} % "
+                     f"[{100 * cond['ci_low']:.0f}–{100 * cond['ci_high']:.0f} %]")
+        out.append({"id": c["id"], "claim": f"{c['claim']} ({c['source']})",
+                    "nominal": "holds" if c["holds"] else "not reproduced",
+                    "holds": c["holds"], "conditions": ctext, "saturated": sat or ["–"],
+                    "metrics": metrics, "anc": anc, "pid": pid, "diff": diff,
+                    "influential": c.get("influential") or []})
+    return out
+
+
+def attach_conditions(evaluated: list[dict], mapped: Sequence[dict]) -> None:
+    """Put each claim's ``conditions``, ``sensitivity`` and ``influential`` (from
+    :func:`scorpio.pipeline.analysis.conditions.map_claims`) into its claim object."""
+    by_id = {m["id"]: m for m in mapped}
+    for c in evaluated:
+        m = by_id.get(c["id"])
+        if m is None:
+            continue
+        changes = any(v > 0 for v in m["sensitivity"].values())
+        c["conditions"] = m["conditions"]
+        c["sensitivity"] = m["sensitivity"]
+        c["influential"] = m["influential"] if changes else []
+
+
+def write_claim_maps(mapped: Sequence[dict], table: pd.DataFrame, cs: K.ConditionSet,
+                     out: Path) -> dict[str, Path]:
+    """Draw ``figures/claim_map_CN.png`` for each claim: its verdict in every condition
+    over the two conditions that move it most (the first two when none does)."""
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    by_name = {c.name: c for c in cs.conditions}
+    written = {}
+    for m in mapped:
+        ax = m["influential"]
+        if len(ax) < 2:
+            continue
+        cx, cy = by_name[ax[0]], by_name[ax[1]]
+        holds = [m["verdicts"].get(int(j), False) for j in table.index]
+        k = m["conditions"]
+        title = (f"{m['id']}: holds in {k['holds']}/{k['n']} conditions "
+                 f"({100 * k['fraction']:.0f} %, 95 % CI {100 * k['ci_low']:.0f}–"
+                 f"{100 * k['ci_high']:.0f} %)")
+        stem = f"claim_map_{m['id']}"
+        written[stem] = F.plot_claim_map(
+            table[cx.name], table[cy.name], holds, fig_dir / f"{stem}.png",
+            xlabel=f"{cx.name} ({cx.unit}; S1 = {m['sensitivity'][cx.name]:.2f})",
+            ylabel=f"{cy.name} ({cy.unit}; S1 = {m['sensitivity'][cy.name]:.2f})",
+            title=title, nominal=(cx.nominal, cy.nominal))
+    return written
+
+
+def sensitivity_rows(mapped: Sequence[dict], cs: K.ConditionSet) -> list[list[str]]:
+    """The sensitivity table: one row per claim, the first-order index of its verdict to
+    each condition (header first)."""
+    names = cs.names()
+    rows = [["claim", "holds in", *names]]
+    for m in mapped:
+        k = m["conditions"]
+        rows.append([m["id"], f"{k['holds']}/{k['n']}",
+                     *[f"{m['sensitivity'][n]:.2f}" for n in names]])
+    return rows
+
+
+def write_conditions_md(mapped: Sequence[dict], table: pd.DataFrame, cs: K.ConditionSet,
+                        cdf: pd.DataFrame, out: Path) -> Path:
+    """Write ``conditions.md``: the conditions drawn, each claim's fraction and its
+    sensitivity table."""
+    n_ok = int((cdf["status"] == "complete").sum()) if len(cdf) else 0
+    cond_rows = [["condition", "what", "unit", "range", "nominal", "applied to"]]
+    for c in cs.conditions:
+        cond_rows.append([c.name, c.doc, c.unit, f"{c.low:g}–{c.high:g}", f"{c.nominal:g}",
+                          ", ".join(c.scenarios) if c.scenarios else "every scenario"])
+    frac = [["claim", "holds in", "fraction", "95 % interval (Wilson)", "moved most by"]]
+    for m in mapped:
+        k = m["conditions"]
+        top = [f"{n} ({m['sensitivity'][n]:.2f})" for n in m["influential"]
+               if m["sensitivity"][n] > 0]
+        frac.append([m["id"], f"{k['holds']}/{k['n']}", f"{100 * k['fraction']:.0f} %",
+                     f"{100 * k['ci_low']:.0f}–{100 * k['ci_high']:.0f} %",
+                     ", ".join(top) or "– (the same verdict in every condition)"])
+    md = ["# The claims over the conditions the paper leaves open", "",
+          f"{len(table)} conditions, a Latin hypercube (seed {cs.seed}) over "
+          f"`{Path(cs.source).name}`; {len(cdf)} runs ({n_ok} complete), sensor-noise seed "
+          f"{cs.run_seed}. In each condition every claim is tested by its own tests on that "
+          "condition's runs; a claim whose runs failed or whose metrics are undefined does "
+          "not hold there. Sensitivity: first-order indices S1 of the verdict (1 holds, "
+          "0 not) by SALib's RBD-FAST on the same sample — the share of the verdict's "
+          "variance that each condition explains alone (0: does not move it).", "",
+          "## Conditions", "", _md_table(cond_rows), "",
+          "## Where each claim holds", "", _md_table(frac), "",
+          "## Sensitivity of each verdict (S1)", "", _md_table(sensitivity_rows(mapped, cs)),
+          "", "Maps: `figures/claim_map_CN.png`; the conditions drawn: "
+          "`conditions/conditions.parquet`.", ""]
+    return _write_text(out / "conditions.md", "\n".join(md))
+
+
+def _html_story(claims: Sequence[dict]) -> str:
+    """The claims table the report opens with."""
+    def lines(items: Sequence[str]) -> str:
+        return "<br>".join(html.escape(x) for x in items)
+
+    out = ["<table>", "<tr><th>id</th><th>claim</th><th>nominal verdict</th>"
+           "<th>holds in conditions [95 % CI]</th><th>saturated</th><th>metric</th>"
+           "<th>ANC</th><th>PID</th><th>ANC − PID</th></tr>"]
+    for r in story_rows(claims):
+        cls = "ok" if r["holds"] else "no"
+        infl = (f"<br><small>moved most by {html.escape(', '.join(r['influential']))}"
+                "</small>" if r["influential"] else "")
+        out.append(f'<tr><td class="{cls}">{html.escape(r["id"])}</td>'
+                   f'<td class="txt">{html.escape(r["claim"])}</td>'
+                   f'<td class="{cls}">{html.escape(r["nominal"])}</td>'
+                   f"<td>{html.escape(r['conditions'])}{infl}</td>"
+                   f"<td>{lines(r['saturated'])}</td><td>{lines(r['metrics'])}</td>"
+                   f"<td>{lines(r['anc'])}</td><td>{lines(r['pid'])}</td>"
+                   f"<td>{lines(r['diff'])}</td></tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
 def _html_claims(claims: Sequence[dict]) -> str:
     def lines(items: Sequence[str]) -> str:
         return "<br>".join(html.escape(x) for x in items)
@@ -534,8 +772,14 @@ td.txt{max-width:22em}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}""
 
 def write_index(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict,
                 figures: dict[str, Path], links: dict[str, Path], notes: list[str],
-                wall_time_s: float | None) -> Path:
-    """Write ``index.html``: the claims table, links to every file, the figures."""
+                wall_time_s: float | None, *, maps: Mapping[str, Path] | None = None,
+                fronts: Path | None = None,
+                sensitivity: list[list[str]] | None = None,
+                n_conditions: int | None = None) -> Path:
+    """Write ``index.html``, in the order of the story: the claims table (nominal
+    verdict, fraction of conditions, saturated sides, degrees, ANC − PID in %), the
+    tuning fronts, the claim maps with the sensitivity table, the paper-layout figures;
+    then the method (how verdicts are computed, the tests) and the files."""
     n = sum(c["holds"] for c in claims)
     note_html = "".join(f"<p>{html.escape(p)}</p>" for p in _notes(df, info) if p)
     note_html = note_html.replace("**", "")
@@ -550,16 +794,40 @@ def write_index(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict,
         f"<code>{html.escape(PAPER_FIGURES[stem][0])}</code></figcaption></figure>"
         for stem, p in figures.items())
     timing = f" in {wall_time_s:.0f} s" if wall_time_s is not None else ""
+    cond_line = (f", each claim also tested in {n_conditions} sampled conditions"
+                 if n_conditions else "")
+    if fronts is not None:
+        fronts_html = (f'<figure><img alt="fronts" src="{rel(fronts)}"><figcaption>Effort '
+                       "against disturbance rejection of every evaluation of each "
+                       "controller's tuning study (one curve per controller, the shipped "
+                       "points marked; <code>data/tuning/</code>)</figcaption></figure>")
+    else:
+        fronts_html = ("<p>No tuning fronts (<code>data/tuning/*/front.parquet</code>) were "
+                       "available to draw.</p>")
+    map_html = "".join(f'<figure><img alt="{html.escape(k)}" src="{rel(p)}"></figure>'
+                       for k, p in (maps or {}).items())
+    if sensitivity:
+        map_html += ("<p>Sensitivity of each verdict to each condition (first-order index "
+                     "S1, SALib RBD-FAST; <code>conditions.md</code>):</p><table>"
+                     + "<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in sensitivity[0])
+                     + "</tr>" + "".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>"
+                                                          for x in r) + "</tr>"
+                                         for r in sensitivity[1:]) + "</table>")
+    if not map_html:
+        map_html = "<p>No conditions were run (<code>--conditions 0</code>).</p>"
     page = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
             "<title>Scorpio ANC — the paper's experiments</title>",
             f"<style>{_CSS}</style>", "</head><body>",
             "<h1>The paper's experiments and claims, in simulation</h1>",
-            f"<p><b>{n} of {len(claims)} claims reproduced</b> "
-            f"({len(df)} runs{timing}).</p>", note_html,
-            "<h2>Claims</h2>", _html_claims(claims),
+            f"<p><b>{n} of {len(claims)} claims reproduced</b> at the paper's point "
+            f"({len(df)} runs{cond_line}{timing}).</p>",
+            "<h2>Claims</h2>", _html_story(claims),
+            "<h2>Tuning fronts</h2>", fronts_html,
+            "<h2>Where each claim holds: maps over the conditions</h2>", map_html,
+            "<h2>Figures (first seed; ANC solid, PID dotted, LQR dash-dot)</h2>", figs,
+            "<h2>Method</h2>", note_html, _html_claims(claims),
             "<h2>Files</h2>", f"<ul>{link_items}</ul>",
             *(f"<p>{html.escape(x)}</p>" for x in notes),
-            "<h2>Figures (first seed; ANC solid, PID dotted, LQR dash-dot)</h2>", figs,
             "</body></html>"]
     return _write_text(out / "index.html", "\n".join(page))
 
@@ -567,7 +835,9 @@ def write_index(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict,
 def write_report(results: pd.DataFrame, out: str | Path, batch_dir: str | Path, *,
                  claims: Sequence[C.Claim] | None = None,
                  claims_file: str | Path | None = None,
-                 t_start: float | None = None) -> PaperReport:
+                 t_start: float | None = None,
+                 conditions: tuple[pd.DataFrame, pd.DataFrame, K.ConditionSet] | None = None,
+                 fronts: Callable[[Path], Path | None] | None = None) -> PaperReport:
     """Write the report of a finished paper batch.
 
     Parameters
@@ -584,6 +854,11 @@ def write_report(results: pd.DataFrame, out: str | Path, batch_dir: str | Path, 
         Claims file (default ``data/claims.toml``).
     t_start : float, optional
         ``time.perf_counter()`` at the start of the command, for the wall time.
+    conditions : (DataFrame, DataFrame, ConditionSet), optional
+        The conditions batch's results, the sampled conditions and the conditions file:
+        adds ``conditions`` to each claim, ``conditions.md`` and the claim maps.
+    fronts : callable, optional
+        ``fronts(png_path) -> path or None`` draws the tuning fronts into the report.
 
     Returns
     -------
@@ -600,23 +875,53 @@ def write_report(results: pd.DataFrame, out: str | Path, batch_dir: str | Path, 
         info = {}
     evaluated = C.evaluate_claims(results, claims=claims)
     files: dict[str, Path] = {}
+    maps: dict[str, Path] = {}
+    sens = None
+    n_cond = None
+    if conditions is not None:
+        cdf, table, cs = conditions
+        mapped = K.map_claims(cdf, table, claims, cs)
+        attach_conditions(evaluated, mapped)
+        (out / "conditions").mkdir(parents=True, exist_ok=True)
+        tmp = out / "conditions" / f".conditions.parquet.{os.getpid()}"
+        table.to_parquet(tmp)
+        os.replace(tmp, out / "conditions" / "conditions.parquet")
+        files["conditions.md"] = write_conditions_md(mapped, table, cs, cdf, out)
+        maps = write_claim_maps(mapped, table, cs, out)
+        sens = sensitivity_rows(mapped, cs)
+        n_cond = len(table)
     files["claims.md"] = write_claims_md(evaluated, results, out, info)
     files["claims.json"] = write_claims_json(evaluated, out)
     files["metrics.md"] = write_metrics_md(results, claims, out)
     files["ablation.md"] = write_ablation_md(results, claims, evaluated, out)
     figures, notes = write_paper_figures(results, batch_dir, out, info)
     files.update(figures)
-    links = {k: v for k, v in files.items() if k not in figures}
+    files.update(maps)
+    fronts_png = None
+    if fronts is not None:
+        (out / "figures").mkdir(parents=True, exist_ok=True)
+        fronts_png = fronts(out / "figures" / "fronts.png")
+        if fronts_png is not None:
+            files["fronts"] = fronts_png
+    links = {k: v for k, v in files.items() if k not in figures and k not in maps
+             and k != "fronts"}
     for name in ("summary.md", "results.parquet", "batch.json"):
         p = batch_dir / name
         if p.is_file() and p.resolve().is_relative_to(out.resolve()):
             links[f"batch/{name}"] = p
+    if conditions is not None:
+        for name in ("results.parquet", "conditions.parquet"):
+            p = out / "conditions" / name
+            if p.is_file():
+                links[f"conditions/{name}"] = p
     wall = None if t_start is None else time.perf_counter() - t_start
     files["index.html"] = write_index(evaluated, results, out, info, figures, links, notes,
-                                      wall)
+                                      wall, maps=maps, fronts=fronts_png, sensitivity=sens,
+                                      n_conditions=n_cond)
     wall = None if t_start is None else time.perf_counter() - t_start
     return PaperReport(out=out, results=results, claims=evaluated, files=files,
-                       wall_time_s=wall)
+                       wall_time_s=wall,
+                       conditions=conditions[0] if conditions is not None else None)
 
 
 def summary_lines(report: PaperReport) -> list[str]:
@@ -624,5 +929,10 @@ def summary_lines(report: PaperReport) -> list[str]:
     lines = []
     for c in report.claims:
         tests = ", ".join(f"{t['metric']} {t['verdict']}" for t in c["tests"])
-        lines.append(f"{c['id']:<4} {'holds' if c['holds'] else 'NOT REPRODUCED':<15} {tests}")
+        cond = c.get("conditions")
+        where = (f"in {cond['holds']:>3}/{cond['n']:<3} conditions "
+                 f"[{100 * cond['ci_low']:.0f}-{100 * cond['ci_high']:.0f} %]  "
+                 if cond else "")
+        lines.append(f"{c['id']:<4} {'holds' if c['holds'] else 'NOT REPRODUCED':<15} "
+                     f"{where}{tests}")
     return lines

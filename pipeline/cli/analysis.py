@@ -34,11 +34,19 @@ def paper_command(
     seeds: int = typer.Option(None, "--seeds",
                               help="Use only the first N seeds of the paper batch (default 3)."),
     resume: bool = typer.Option(False, "--resume",
-                                help="Keep runs of OUT/batch already complete with the same "
-                                     "code and configuration."),
+                                help="Keep runs of OUT/batch and OUT/conditions already "
+                                     "complete with the same code and configuration."),
+    conditions: int = typer.Option(None, "--conditions",
+                                   help="Conditions of the claim maps (default: `count` of "
+                                        "data/conditions.toml; 0: none)."),
+    scheduler: str = typer.Option(None, "--scheduler",
+                                  help="Address of a Dask scheduler (tcp://host:8786)."),
+    dask_local: int = typer.Option(None, "--dask-local",
+                                   help="Start a Dask LocalCluster of N workers."),
 ) -> None:
-    """Run the paper's five experiments (ANC, PID, LQR, ANC ablations) and write the claims
-    table (claims.md, claims.json), metrics.md, ablation.md, the figures and index.html."""
+    """Run the paper's five experiments (ANC, PID, LQR, ANC ablations) and the claims over
+    the conditions the paper leaves open; write the claims table (claims.md, claims.json),
+    conditions.md, metrics.md, ablation.md, the figures, the claim maps and index.html."""
     from rich.console import Console
     from rich.progress import (
         BarColumn,
@@ -48,12 +56,22 @@ def paper_command(
         TimeElapsedColumn,
     )
 
-    from scorpio.pipeline.analysis.paper import paper_spec, run_paper, summary_lines
+    from scorpio.pipeline.analysis.claims import load_claims
+    from scorpio.pipeline.analysis.paper import (
+        conditions_batch,
+        paper_spec,
+        run_paper,
+        summary_lines,
+    )
 
-    for name, v in (("--workers", workers), ("--seeds", seeds)):
+    for name, v in (("--workers", workers), ("--seeds", seeds), ("--dask-local", dask_local)):
         if v is not None and v < 1:
             raise ConfigError(f"{name}: expected a positive number, got {v}")
+    if conditions is not None and conditions < 0:
+        raise ConfigError(f"--conditions: expected a number >= 0, got {conditions}")
     total = len(paper_spec(seeds).runs)
+    if conditions != 0:
+        total += len(conditions_batch(load_claims(), conditions, seeds=seeds)[0].runs)
     console = Console(stderr=True)
     with Progress(TextColumn("paper batch"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console) as bar:
@@ -64,7 +82,8 @@ def paper_command(
 
         try:
             report = run_paper(out, workers=workers, seeds=seeds, resume=resume,
-                               progress=progress)
+                               conditions=conditions, scheduler=scheduler,
+                               dask_local=dask_local, fronts=draw_fronts, progress=progress)
         except KeyboardInterrupt:
             bar.stop()
             print(f"interrupted: finished runs are kept in {out / 'batch'}; "
@@ -75,10 +94,34 @@ def paper_command(
     held = sum(c["holds"] for c in report.claims)
     for line in summary_lines(report):
         print(line)
-    print(f"{ok}/{len(df)} runs complete; {held}/{len(report.claims)} claims reproduced; "
-          f"{report.wall_time_s:.0f} s")
+    cdf = report.conditions
+    cond = ""
+    if cdf is not None:
+        c_ok = int((cdf["status"] == "complete").sum()) if len(cdf) else 0
+        cond = f" (+ {c_ok}/{len(cdf)} condition runs)"
+    print(f"{ok}/{len(df)} runs complete{cond}; {held}/{len(report.claims)} claims "
+          f"reproduced at the paper's point; {report.wall_time_s:.0f} s")
     print(f"report: {report.files['index.html'].resolve()} "
           f"(claims table: {report.files['claims.md'].resolve()})")
+
+
+def draw_fronts(png: Path) -> Path | None:
+    """The tuning fronts figure of ``scorpio paper`` (issue 15: effort against rejection,
+    one curve per controller, the shipped points marked), drawn by the tuning package
+    from the committed studies ``data/tuning/*/front.parquet``; None (no figure) when
+    there are no studies or the tuning package does not draw fronts. The analysis
+    package may not import the tuning package, so the report gets it through here."""
+    from scorpio.data import data_path
+
+    paths = sorted(data_path("tuning").glob("*/front.parquet"))
+    if not paths:
+        return None
+    try:
+        from scorpio.pipeline.tuning import plot_fronts
+    except ImportError:
+        return None
+    plot_fronts(paths, png)
+    return png if png.is_file() else None
 
 
 def register(app: typer.Typer) -> None:
