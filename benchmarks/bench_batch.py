@@ -6,7 +6,7 @@ fresh directory. Reported, as medians:
 - the time to plan and execute the batch (``prepare_s + execute_s`` of ``run_batch``:
   from the start to the last run's result, including starting the workers or the
   cluster) and its throughput (runs/s); the speed-ups of 2 local workers and of a
-  2-worker Dask ``LocalCluster`` over 1 local worker (goals: ≥ 1.8× and ≥ 1.7×). Stopping
+  2-worker Dask ``LocalCluster`` over 1 local worker. Stopping
   the workers or the cluster afterwards (``teardown_s``) and the batch's summary and
   figures, written after the runs in the client whatever the executor, are reported
   apart;
@@ -26,6 +26,12 @@ fresh directory. Reported, as medians:
   each about as long as a run, on a forkserver pool of 1 and of 2 processes. It is the
   ceiling that any two-process job reaches on this machine at that moment (a shared,
   virtualised host: two busy vCPUs do not each run as fast as one).
+
+**Goals, against that reference.** A fixed speed-up goal (such as 1.8×) passes or fails
+with the host's load, not with the executors; so each executor's speed-up is divided by
+the machine reference *of the same repetition*, and the median of those ratios is judged:
+2 local workers ≥ 0.95 × the reference's speed-up, a 2-worker Dask cluster ≥ 0.9 ×, and
+a per-run overhead under 5 %. The last lines print each goal with ``pass`` / ``FAIL``.
 
 Usage::
 
@@ -204,7 +210,19 @@ def main() -> None:
           f"{statistics.median(ref):.2f}x ({min(ref):.2f}-{max(ref):.2f})")
     print(f"summary table and figures after the runs (any executor): "
           f"{statistics.median(summaries):.2f} s")
-    print("goals: 2 local workers >= 1.8x, 2-worker Dask >= 1.7x, per-run overhead < 5 %")
+    # the goals, each speed-up against the machine reference of the same repetition
+    goals = {"local, 2 workers": 0.95, "dask LocalCluster, 2 workers": 0.90}
+    for name, goal in goals.items():
+        rel = [(b / x) / r for b, x, r in zip(walls["local, 1 worker"], walls[name], ref,
+                                                strict=True)]
+        med = statistics.median(rel)
+        print(f"goal: {name} speed-up >= {goal:.2f} x machine reference: "
+              f"{med:.2f} x ({min(rel):.2f}-{max(rel):.2f}) "
+              f"{'pass' if med >= goal else 'FAIL'}")
+    for name in names:
+        o = statistics.median(over[name])
+        print(f"goal: {name} per-run overhead < 5 %: {100 * o:.1f} % "
+              f"{'pass' if o < 0.05 else 'FAIL'}")
 
 
 if __name__ == "__main__":

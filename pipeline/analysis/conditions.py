@@ -24,6 +24,7 @@ Nothing here decides what a claim means: each condition's verdict is
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -199,6 +200,7 @@ def claim_pairs(claims: Sequence[C.Claim]) -> list[tuple[str, str]]:
     return list(out)
 
 
+@functools.cache
 def _base(scenario: str, key: str, seed: int) -> float:
     """The value a key has in a scenario (resolved with ``seed``), for offset / scale."""
     from scorpio.fmu.variables import variables_by_name
@@ -216,12 +218,19 @@ def _base(scenario: str, key: str, seed: int) -> float:
     return float(node)
 
 
-def overrides_for(cs: ConditionSet, row: Mapping[str, Any], scenario: str,
-                  seed: int) -> dict[str, Any]:
-    """The override keys that put one scenario in one condition (``row`` of :func:`sample`)."""
+@functools.cache
+def _list_lengths(scenario: str) -> dict[str, int]:
+    """How many pushes, payloads, … a scenario has (for ``payload.*.mass``)."""
     from scorpio.pipeline.sim import scenario as scenario_mod
 
     raw = scenario_mod.load(scenario)
+    return {k: len(v) for k, v in raw.items() if isinstance(v, list)}
+
+
+def overrides_for(cs: ConditionSet, row: Mapping[str, Any], scenario: str,
+                  seed: int) -> dict[str, Any]:
+    """The override keys that put one scenario in one condition (``row`` of :func:`sample`)."""
+    n_items = _list_lengths(scenario)
     out: dict[str, Any] = {}
     for c in cs.conditions:
         if c.scenarios is not None and scenario not in c.scenarios:
@@ -231,7 +240,7 @@ def overrides_for(cs: ConditionSet, row: Mapping[str, Any], scenario: str,
             keys = [key]
             if "*" in key:  # every item of a list: payload.*.mass
                 head, _, tail = key.partition(".*.")
-                keys = [f"{head}.{i}.{tail}" for i in range(len(raw.get(head, [])))]
+                keys = [f"{head}.{i}.{tail}" for i in range(n_items.get(head, 0))]
             for k in keys:
                 if c.mode == "offset":
                     out[k] = _base(scenario, k, seed) + v
