@@ -327,16 +327,22 @@ def condition_of(label: str) -> int:
     return int(label.rsplit("/c", 1)[1])
 
 
-def verdicts(results: pd.DataFrame, claims: Sequence[C.Claim]) -> pd.DataFrame:
+def verdicts(results: pd.DataFrame, claims: Sequence[C.Claim],
+             tests: bool = False) -> pd.DataFrame:
     """Each claim's verdict in each condition: rows ``condition``, columns claim ids
-    (True: the claim holds with that condition's runs)."""
+    (True: the claim holds with that condition's runs); with ``tests``, one column per
+    test instead, ``ID/i`` for test ``i`` (0-based) of claim ``ID``."""
     if not len(results):
         return pd.DataFrame(columns=[c.id for c in claims])
     cond = results["label"].map(condition_of)
     rows = {}
     for j, sub in results.groupby(cond, sort=True):
         ev = C.evaluate_claims(sub, claims=claims)
-        rows[int(j)] = {c["id"]: bool(c["holds"]) for c in ev}
+        if tests:
+            rows[int(j)] = {f"{c['id']}/{i}": bool(t["holds"]) for c in ev
+                            for i, t in enumerate(c["tests"])}
+        else:
+            rows[int(j)] = {c["id"]: bool(c["holds"]) for c in ev}
     df = pd.DataFrame.from_dict(rows, orient="index")
     df.index.name = "condition"
     return df
@@ -368,7 +374,7 @@ def sensitivity(table: pd.DataFrame, holds: pd.Series, names: Sequence[str]) -> 
 
     y = holds.reindex(table.index).fillna(False).astype(float).to_numpy()
     x = table[[f"u.{n}" for n in names]].to_numpy()
-    if len(y) < 2 or y.min() == y.max():
+    if len(y) < 2 or y.min() == y.max() or not len(names):
         return dict.fromkeys(names, 0.0)
     harmonics = min(10, len(y) // 8)
     if harmonics < 2:
@@ -380,44 +386,77 @@ def sensitivity(table: pd.DataFrame, holds: pd.Series, names: Sequence[str]) -> 
         return out
     problem = {"num_vars": len(names), "names": list(names),
                "bounds": [[0.0, 1.0]] * len(names)}
-    res = rbd_fast.analyze(problem, x, y, M=harmonics, print_to_console=False, seed=0)
+    import warnings
+
+    with warnings.catch_warnings():  # a resample with one verdict only: 0/0, a NaN we zero
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = rbd_fast.analyze(problem, x, y, M=harmonics, print_to_console=False, seed=0)
     s1 = np.nan_to_num(np.asarray(res["S1"], dtype=float), nan=0.0)
     return {n: float(min(1.0, max(0.0, v))) for n, v in zip(names, s1, strict=True)}
 
 
+def _relevant(cs: ConditionSet, scenarios: set[str]) -> list[str]:
+    """The conditions applied to one of these scenarios (only they can move a verdict)."""
+    return [x.name for x in cs.conditions if x.scenarios is None or scenarios & set(x.scenarios)]
+
+
 def map_claims(results: pd.DataFrame, table: pd.DataFrame, claims: Sequence[C.Claim],
                cs: ConditionSet) -> list[dict[str, Any]]:
-    """Per claim: how often it holds over the conditions, and what moves it.
+    """Per claim: how often it holds over the conditions, which test blocks it, and what
+    moves it.
 
     Returns
     -------
     list of dict
-        One per claim: ``id``, ``conditions`` (``{n, holds, fraction, ci_low, ci_high}``:
+        One per claim: ``id``; ``conditions`` (``{n, holds, fraction, ci_low, ci_high}``:
         ``n`` conditions, ``holds`` of them with the claim holding, the Wilson 95 %
-        interval of the fraction), ``sensitivity`` (``{condition: S1}``, largest first;
-        0 for a condition applied to none of the claim's scenarios),
-        ``influential`` (the two conditions with the largest index: the map's axes) and
-        ``verdicts`` (``{condition index: bool}``).
+        interval of the fraction); ``tests`` (per test: ``test`` in words, ``scenario``,
+        ``metric``, ``holds`` / ``n`` conditions, ``fraction``); ``mapped`` (what the
+        sensitivity and the map are of: ``"claim"``, or — when the claim's verdict is the
+        same in every condition — its bottleneck, the test holding in the fewest
+        conditions among those whose verdict varies, ``"test i"``);
+        ``sensitivity`` (``{condition: S1}`` of that verdict, largest first; 0 for a
+        condition applied to none of the scenarios read); ``influential`` (the two
+        conditions with the largest index: the map's axes) and ``verdicts``
+        (``{condition index: bool}`` of what is mapped).
     """
     v = verdicts(results, claims)
+    vt = verdicts(results, claims, tests=True)
     names = cs.names()
     out = []
+
+    def col_of(df: pd.DataFrame, key: str) -> pd.Series:
+        col = df[key] if key in df.columns else pd.Series(False, index=table.index)
+        return col.reindex(table.index).fillna(False).astype(bool)
+
     for c in claims:
-        col = (v[c.id] if c.id in v.columns else pd.Series(False, index=table.index))
-        col = col.reindex(table.index).fillna(False).astype(bool)
+        col = col_of(v, c.id)
         n, k = len(col), int(col.sum())
         lo, hi = wilson_interval(k, n)
-        # only the conditions applied to a scenario the claim's tests read can move it
-        scen = {p[0] for p in claim_pairs([c])}
-        relevant = [x.name for x in cs.conditions
-                    if x.scenarios is None or scen & set(x.scenarios)]
+        tests = []
+        for i, t in enumerate(c.tests):
+            tc = col_of(vt, f"{c.id}/{i}")
+            tests.append({"index": i, "test": C.describe(t), "scenario": t.scenario,
+                          "metric": t.metric, "holds": int(tc.sum()), "n": n,
+                          "fraction": float(tc.mean()) if n else None, "_col": tc})
+        mapped, target, scen = "claim", col, {p[0] for p in claim_pairs([c])}
+        if k in (0, n):
+            varying = [t for t in tests if 0 < t["holds"] < n]
+            if varying:  # the bottleneck: of the tests that turn, the one holding least
+                best = min(varying, key=lambda t: (t["fraction"], t["index"]))
+                mapped, target = f"test {best['index']}", best["_col"]
+                scen = {p[0] for p in claim_pairs([dataclasses.replace(
+                    c, tests=(c.tests[best["index"]],))])}
         sens = dict.fromkeys(names, 0.0)
-        sens.update(sensitivity(table, col, relevant))
+        sens.update(sensitivity(table, target, _relevant(cs, scen)))
         order = sorted(names, key=lambda x: (-sens[x], names.index(x)))
         out.append({"id": c.id,
                     "conditions": {"n": n, "holds": k, "fraction": k / n if n else None,
                                    "ci_low": lo, "ci_high": hi},
+                    "tests": [{kk: vv for kk, vv in t.items() if kk != "_col"}
+                              for t in tests],
+                    "mapped": mapped,
                     "sensitivity": {x: sens[x] for x in order},
                     "influential": order[:2],
-                    "verdicts": {int(j): bool(b) for j, b in col.items()}})
+                    "verdicts": {int(j): bool(b) for j, b in target.items()}})
     return out

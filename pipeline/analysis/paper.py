@@ -638,6 +638,8 @@ def attach_conditions(evaluated: list[dict], mapped: Sequence[dict]) -> None:
             continue
         changes = any(v > 0 for v in m["sensitivity"].values())
         c["conditions"] = m["conditions"]
+        c["tests_over_conditions"] = m["tests"]
+        c["mapped"] = m["mapped"]
         c["sensitivity"] = m["sensitivity"]
         c["influential"] = m["influential"] if changes else []
 
@@ -660,6 +662,10 @@ def write_claim_maps(mapped: Sequence[dict], table: pd.DataFrame, cs: K.Conditio
         title = (f"{m['id']}: holds in {k['holds']}/{k['n']} conditions "
                  f"({100 * k['fraction']:.0f} %, 95 % CI {100 * k['ci_low']:.0f}–"
                  f"{100 * k['ci_high']:.0f} %)")
+        if m["mapped"] != "claim":  # the claim never turns: the map of its bottleneck test
+            t = m["tests"][int(m["mapped"].split()[1])]
+            title += (f"\nshown: its test {t['metric']} ({t['test']}), "
+                      f"holds in {t['holds']}/{t['n']}")
         stem = f"claim_map_{m['id']}"
         written[stem] = F.plot_claim_map(
             table[cx.name], table[cy.name], holds, fig_dir / f"{stem}.png",
@@ -673,10 +679,14 @@ def sensitivity_rows(mapped: Sequence[dict], cs: K.ConditionSet) -> list[list[st
     """The sensitivity table: one row per claim, the first-order index of its verdict to
     each condition (header first)."""
     names = cs.names()
-    rows = [["claim", "holds in", *names]]
+    rows = [["claim", "holds in", "of", *names]]
     for m in mapped:
         k = m["conditions"]
-        rows.append([m["id"], f"{k['holds']}/{k['n']}",
+        of = "claim"
+        if m["mapped"] != "claim":
+            t = m["tests"][int(m["mapped"].split()[1])]
+            of = f"{t['metric']} ({t['holds']}/{t['n']})"
+        rows.append([m["id"], f"{k['holds']}/{k['n']}", of,
                      *[f"{m['sensitivity'][n]:.2f}" for n in names]])
     return rows
 
@@ -698,6 +708,11 @@ def write_conditions_md(mapped: Sequence[dict], table: pd.DataFrame, cs: K.Condi
         frac.append([m["id"], f"{k['holds']}/{k['n']}", f"{100 * k['fraction']:.0f} %",
                      f"{100 * k['ci_low']:.0f}–{100 * k['ci_high']:.0f} %",
                      ", ".join(top) or "– (the same verdict in every condition)"])
+    blocks = [["claim", "test", "scenario", "holds in"]]
+    for m in mapped:
+        for t in m["tests"]:
+            blocks.append([m["id"], f"{t['metric']}: {t['test']}", t["scenario"],
+                           f"{t['holds']}/{t['n']}"])
     md = ["# The claims over the conditions the paper leaves open", "",
           f"{len(table)} conditions, a Latin hypercube (seed {cs.seed}) over "
           f"`{Path(cs.source).name}`; {len(cdf)} runs ({n_ok} complete), sensor-noise seed "
@@ -708,7 +723,14 @@ def write_conditions_md(mapped: Sequence[dict], table: pd.DataFrame, cs: K.Condi
           "variance that each condition explains alone (0: does not move it).", "",
           "## Conditions", "", _md_table(cond_rows), "",
           "## Where each claim holds", "", _md_table(frac), "",
-          "## Sensitivity of each verdict (S1)", "", _md_table(sensitivity_rows(mapped, cs)),
+          "## Which test blocks each claim", "",
+          "A claim holds in a condition when all its tests hold there; each test's count "
+          "says which one blocks it, and where.", "", _md_table(blocks), "",
+          "## Sensitivity of each verdict (S1)", "",
+          "Of the claim's verdict; when that is the same in every condition, of its "
+          "bottleneck (`of`): the test holding in the fewest conditions among those whose "
+          "verdict varies. The maps show the same verdict.", "",
+          _md_table(sensitivity_rows(mapped, cs)),
           "", "Maps: `figures/claim_map_CN.png`; the conditions drawn: "
           "`conditions/conditions.parquet`.", ""]
     return _write_text(out / "conditions.md", "\n".join(md))

@@ -117,7 +117,7 @@ def draw_fronts(png: Path) -> Path | None:
     if not paths:
         return None
     try:
-        from scorpio.pipeline.tuning import plot_fronts
+        from scorpio.pipeline.tuning.fronts import plot_fronts
     except ImportError:
         return None
     plot_fronts(paths, png)
