@@ -2,6 +2,8 @@
 
 - :mod:`~.claims` — the paper's claims tested on metrics (``data/claims.toml``);
 - :mod:`~.compare` — ``scorpio compare``: side-by-side metrics of run directories;
+- :mod:`~.conditions` — the claims over the conditions the paper leaves open
+  (``data/conditions.toml``): the sample, its batch, fractions and sensitivities;
 - :mod:`~.figures` — the paper-layout figures;
 - :mod:`~.paper` — ``scorpio paper``: the paper's experiments through the batch engine;
 - :mod:`~.regression` — ``scorpio check``: metrics against a baseline with tolerances.
