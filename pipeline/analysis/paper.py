@@ -607,7 +607,7 @@ def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
             anc.append(_side_text(c["anc"][k], f))
             pid.append(_side_text(c["pid"][k], f))
             d = difference_pct(c["anc"][k], c["pid"][k])
-            diff.append("–" if d is None else f"{d:+.0f} %")
+            diff.append("–" if d is None else "0 %" if round(d) == 0 else f"{d:+.0f} %")
         sat = []
         for t in c["tests"]:
             for s in (t["a"], t["b"]):
@@ -624,8 +624,17 @@ def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
                     "nominal": "holds" if c["holds"] else "not reproduced",
                     "holds": c["holds"], "conditions": ctext, "saturated": sat or ["–"],
                     "metrics": metrics, "anc": anc, "pid": pid, "diff": diff,
-                    "influential": c.get("influential") or []})
+                    "influential": c.get("influential") or [],
+                    "influential_of": _mapped_test(c)})
     return out
+
+
+def _mapped_test(c: Mapping[str, Any]) -> str | None:
+    """The metric of the test the sensitivity is of, when it is not the claim's verdict."""
+    mapped = c.get("mapped")
+    if not mapped or mapped == "claim":
+        return None
+    return c["tests_over_conditions"][int(mapped.split()[1])]["metric"]
 
 
 def attach_conditions(evaluated: list[dict], mapped: Sequence[dict]) -> None:
@@ -746,7 +755,9 @@ def _html_story(claims: Sequence[dict]) -> str:
            "<th>ANC</th><th>PID</th><th>ANC − PID</th></tr>"]
     for r in story_rows(claims):
         cls = "ok" if r["holds"] else "no"
-        infl = (f"<br><small>moved most by {html.escape(', '.join(r['influential']))}"
+        of = (f" (its bottleneck test, {r['influential_of']})" if r["influential_of"]
+              else "")
+        infl = (f"<br><small>moved most by {html.escape(', '.join(r['influential']) + of)}"
                 "</small>" if r["influential"] else "")
         out.append(f'<tr><td class="{cls}">{html.escape(r["id"])}</td>'
                    f'<td class="txt">{html.escape(r["claim"])}</td>'
