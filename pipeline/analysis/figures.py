@@ -295,7 +295,10 @@ def plot_claim_map(x: Sequence[float], y: Sequence[float], holds: Sequence[bool]
                    label="paper's point")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=9)
+    import textwrap
+
+    ax.set_title("\n".join(textwrap.fill(line, 72) for line in title.splitlines()),
+                 fontsize=8)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
