@@ -677,43 +677,39 @@ def rebound(x: np.ndarray, x0: float, direction: float) -> tuple[float | None, f
         Rebound, m, and rebound ratio, -; None for an empty window, ratio None when the
         robot never moved along the push.
     """
-    x = np.asarray(x, dtype=float)
-    if x.size == 0 or not np.isfinite(x).all():
+    along = _along_push(x, x0, direction)
+    if along is None:
         return None, None
-    d = math.copysign(1.0, direction) * (x - x0)
-    k = int(np.argmax(d))
+    d, k = along
     back = max(0.0, float(np.max(-d[k:])))
     return back, (back / d[k] if d[k] > 0.0 else None)
+
+
+def _along_push(x: np.ndarray, x0: float,
+                direction: float) -> tuple[np.ndarray, int] | None:
+    """``(d, k*)``: the displacement along the push and its first maximum's index; None
+    for an empty or non-finite window (shared by :func:`rebound` and
+    :func:`rebound_travel`)."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0 or not np.isfinite(x).all():
+        return None
+    d = math.copysign(1.0, direction) * (x - x0)
+    return d, int(np.argmax(d))
 
 
 def rebound_travel(x: np.ndarray, x0: float, direction: float) -> float | None:
     """Travel back after a push, from the furthest point the push carried the robot to.
 
-    With ``d_k = s (x_k - x0)`` the displacement along the push (``s = sign(direction)``)
-    and ``k*`` the first sample of ``max d``: ``travel = max(0, d[k*] - min_{k >= k*} d_k)``,
-    m. It counts the swing back from the furthest point whether or not it passes the start
-    (:func:`rebound` counts only what passes it); a robot that returns to its start has
-    ``travel = d[k*]``.
-
-    Parameters
-    ----------
-    x : ndarray
-        Wheel-centre position in the push window, m.
-    x0 : float
-        Position at the push onset, m.
-    direction : float
-        Push direction (its sign is used: positive forward).
-
-    Returns
-    -------
-    float or None
-        Travel back, m; None for an empty window.
+    With ``d`` and ``k*`` as in :func:`rebound` (same parameters):
+    ``travel = max(0, d[k*] - min_{k >= k*} d_k)``, m. It counts the swing back from the
+    furthest point whether or not it passes the start (:func:`rebound` counts only what
+    passes it); a robot that returns to its start has ``travel = d[k*]``. None for an
+    empty window.
     """
-    x = np.asarray(x, dtype=float)
-    if x.size == 0 or not np.isfinite(x).all():
+    along = _along_push(x, x0, direction)
+    if along is None:
         return None
-    d = math.copysign(1.0, direction) * (x - x0)
-    k = int(np.argmax(d))
+    d, k = along
     return max(0.0, float(d[k] - np.min(d[k:])))
 
 

@@ -219,15 +219,7 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
     axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        fig.savefig(tmp, format="png", dpi=110)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        tmp.unlink(missing_ok=True)
-    return path
+    return _save(fig, path)
 
 
 def write_figures(runs: Sequence[RunData], out: Path) -> dict[str, Path]:
