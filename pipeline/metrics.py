@@ -449,18 +449,8 @@ def charge(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray) -> float:
 
     Unlike the peak current, it keeps discriminating when both drivers sit at their
     current limit: the longer (or more often) a controller saturates, the more it draws.
-
-    Parameters
-    ----------
-    t : ndarray
-        Sample times, s.
-    i_left, i_right : ndarray
-        Wheel motor currents, A.
-
-    Returns
-    -------
-    float
-        Charge (trapezoidal; NaN for fewer than two samples).
+    Parameters as :func:`rms_current` (times in s, currents in A); trapezoidal, NaN for
+    fewer than two samples.
     """
     t = np.asarray(t, dtype=float)
     il, ir = np.abs(np.asarray(i_left, dtype=float)), np.abs(np.asarray(i_right, dtype=float))
