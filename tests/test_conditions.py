@@ -117,3 +117,13 @@ def test_a_bad_override_key_fails_before_anything_runs(tmp_path):
                  "nominal = 0.5\nkeys = ['plant.nope']\n")
     with pytest.raises(ConfigError, match=r"conditions\.toml: scenario mode_switch: .*nope"):
         K.conditions_spec(C.load_claims(), paper.paper_spec(), K.load_conditions(p))
+
+
+def test_cli_rejects_a_negative_number_of_conditions(tmp_path, capsys):
+    from scorpio.pipeline.cli.app import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["paper", "--conditions", "-1", "--out", str(tmp_path / "r")])
+    assert exc.value.code == 2
+    assert "error: --conditions: expected a number >= 0, got -1" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()  # nothing written
