@@ -14,12 +14,13 @@ import numpy as np
 
 from scorpio.controllers.base import Measurement
 from scorpio.pipeline.sim.runner import simulate
-from scorpio.pipeline.tuning.procedure import SCENARIO_FILES as SHIPPED_UNLOADED  # the tuning's
 
 __all__ = ["BALANCE", "PUSH", "RELEASE", "SHIPPED_UNLOADED", "check_balances",
            "check_settles_on_shipped", "check_survives_push_and_release", "run",
            "synthetic_measurement"]
 
+#: The shipped unloaded scenarios (those of the tuning, pipeline/tuning/objectives.py).
+SHIPPED_UNLOADED = ("mode_switch", "push_150N")
 #: Balancing from t = 0, starting at a 0.05 rad forward lean (no support), 5 s.
 BALANCE = {"description": "balancing from a 0.05 rad lean", "duration": 5.0,
            "initial": {"theta": 0.05}}

@@ -1,6 +1,5 @@
 """PID baseline: structure, integral limit from the paper's rule, closed loop on the FMU."""
 
-import numpy as np
 import pytest
 from closed_loop import (
     SHIPPED_UNLOADED,
@@ -63,16 +62,3 @@ def test_tuned_pid_survives_unloaded_scenarios():
 @pytest.mark.parametrize("scenario", SHIPPED_UNLOADED)
 def test_shipped_unloaded_scenarios_through_runner(scenario):
     check_settles_on_shipped(scenario, make_controller("pid"))
-
-
-def test_tuning_cost_and_fall_penalty():
-    from scorpio.pipeline.tuning.procedure import FALL_PENALTY, evaluate, scenario_cost
-
-    t = np.arange(200) * 0.005
-    ok = {"t": t, "theta": np.full(200, 0.01), "theta_eq": np.zeros(200), "x": np.zeros(200),
-          "i_left": np.zeros(200), "i_right": np.zeros(200), "fallen": np.zeros(200, bool)}
-    assert scenario_cost(ok, 1.0, 0.005) == pytest.approx(0.01)
-    fell = dict(ok, fallen=t >= 0.5)
-    assert scenario_cost(fell, 1.0, 0.005) == pytest.approx(0.01 + FALL_PENALTY + 50.0)
-    cost, parts = evaluate("pid")
-    assert np.isfinite(cost) and cost < FALL_PENALTY and len(parts) == 2

@@ -28,6 +28,7 @@ _COMMAND_MODULES = (
     "scorpio.pipeline.cli.analysis",  # scorpio compare, scorpio paper
     "scorpio.pipeline.cli.batch",  # scorpio batch, scorpio batch status
     "scorpio.pipeline.cli.check",  # scorpio check
+    "scorpio.pipeline.cli.tune",  # scorpio tune
 )
 
 

@@ -1,7 +1,8 @@
-"""``python -m scorpio.pipeline.tuning {pid,anc,lqr}``: run the tuning procedure."""
+"""``python -m scorpio.pipeline.tuning CONTROLLER --budget N --seed S --out DIR``: the
+same procedure as ``scorpio tune`` (the command line's ``tune`` command)."""
 
 import sys
 
-from scorpio.pipeline.tuning.procedure import main
+from scorpio.pipeline.cli.entry import main
 
-sys.exit(main())
+sys.exit(main(["tune", *sys.argv[1:]]))

@@ -1,0 +1,88 @@
+"""``scorpio tune CONTROLLER``: the multi-objective tuning study of a controller."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import typer
+
+from scorpio.errors import EXIT_INTERRUPTED, ConfigError
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``tune`` command."""
+
+    @app.command("tune", no_args_is_help=True)
+    def tune(
+        controller: str = typer.Argument(..., help="anc, pid, lqr or an ANC ablation "
+                                         "(the tables of data/tuning/spaces.toml)"),
+        budget: int = typer.Option(..., "--budget", help="closed-loop evaluations (the same "
+                                   "for every controller)"),
+        seed: int = typer.Option(0, "--seed", help="sampler seed (same seed, same study)"),
+        out: Path = typer.Option(..., "--out", help="study directory (new or empty)"),
+        workers: int = typer.Option(None, "--workers", help="local worker processes "
+                                    "(default: the core count)"),
+        scheduler: str = typer.Option(None, "--scheduler", help="address of a Dask scheduler"),
+        dask_local: int = typer.Option(None, "--dask-local",
+                                       help="start a Dask LocalCluster with N workers"),
+        resume: bool = typer.Option(False, "--resume", help="continue the study in --out"),
+        keep_runs: bool = typer.Option(False, "--keep-runs", help="keep every run directory "
+                                       "under OUT/batches (default: removed once read)"),
+    ) -> None:
+        """Tune a controller: multi-objective search (optuna TPE) of start-up effort vs
+        disturbance rejection over its box in data/tuning/spaces.toml; writes
+        OUT/trials.parquet, front.parquet, study.json, selected.toml and front.png."""
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        from scorpio.pipeline.tuning.study import run_study, tunable
+
+        names = tunable()
+        if controller not in names:
+            raise ConfigError(f"tune: unknown controller {controller!r} "
+                              f"(tunable: {', '.join(names)})")
+        for name, v in (("--workers", workers), ("--dask-local", dask_local),
+                        ("--budget", budget)):
+            if v is not None and v < 1:
+                raise ConfigError(f"{name}: expected a positive number, got {v}")
+        if seed < 0:
+            raise ConfigError(f"--seed: expected an integer >= 0, got {seed}")
+        if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
+            raise ConfigError("choose one of --workers, --scheduler, --dask-local")
+        executor = {k: v for k, v in (("workers", workers), ("scheduler", scheduler),
+                                      ("dask_local", dask_local)) if v is not None}
+        command = (f"scorpio tune {shlex.quote(controller)} --budget {budget} --seed {seed}")
+        bar = Progress(TextColumn(f"tune {controller}"), BarColumn(), MofNCompleteColumn(),
+                       TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                       console=Console(stderr=True))
+        task = bar.add_task("evaluations", total=budget)
+
+        def progress(n: int) -> None:
+            # started on the first report, once the batch engine's workers are up
+            if not bar.live.is_started:
+                bar.start()
+            bar.advance(task, n)
+
+        try:
+            info = run_study(controller, budget, seed, out, executor=executor, resume=resume,
+                             keep_runs=keep_runs, command=command, progress=progress)
+        except KeyboardInterrupt:
+            bar.stop()
+            print(f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
+                  f"--resume` continues the study")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        finally:
+            bar.stop()
+        pk = info["picked"]
+        print(f"{info['n_trials']} evaluations, {info['n_feasible']} without a fall, "
+              f"{info['n_front']} on the front; picked trial {pk['number']}: effort "
+              f"{pk['effort']:.4g} A, rejection {pk['rejection']:.4g} rad; "
+              f"study: {out / 'study.json'}, parameters: {out / 'selected.toml'}")

@@ -1,0 +1,75 @@
+"""Reading and drawing the Pareto fronts of ``scorpio tune`` studies.
+
+:func:`plot_fronts` draws effort against rejection, one curve per study (controller),
+its shipped (picked) point marked; the paper report calls it with the committed studies
+(``data/tuning/*/``). :func:`load_front` reads one study.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+import pandas as pd
+
+from scorpio.errors import ConfigError
+
+
+def _study_dir(path: str | Path) -> Path:
+    p = Path(path)
+    return p.parent if p.suffix == ".parquet" or p.name == "study.json" else p
+
+
+def load_front(path: str | Path) -> tuple[str, pd.DataFrame, dict]:
+    """A study's (name, front table sorted by effort, study.json content).
+
+    ``path`` is the study directory, or its ``front.parquet`` / ``study.json``.
+    """
+    d = _study_dir(path)
+    try:
+        info = json.loads((d / "study.json").read_text())
+        front = pd.read_parquet(d / "front.parquet")
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{exc.filename}: not found (not a `scorpio tune` study)") from None
+    except (json.JSONDecodeError, OSError) as exc:
+        raise ConfigError(f"{d}: unreadable study ({exc})") from None
+    return info["name"], front.sort_values(["effort", "number"]), info
+
+
+def plot_fronts(paths: Iterable[str | Path], out_png: str | Path) -> Path:
+    """Draw the fronts of the studies in ``paths`` into ``out_png``.
+
+    x: effort, the RMS wheel current over the 0.5 s after the release, A; y: rejection,
+    rad (``pipeline/tuning/objectives.py``). Each study's Pareto front is a step line
+    (a front point dominates everything up and to its right), its picked point a star.
+    Written atomically; returns the path.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_png = Path(out_png)
+    fig, ax = plt.subplots(figsize=(7.0, 4.6))
+    for p in paths:
+        name, front, info = load_front(p)
+        if front.empty:
+            continue
+        line, = ax.step(front["effort"], front["rejection"], where="post", marker="o",
+                        markersize=3, label=f"{name} ({info['n_trials']} evaluations)")
+        pk = info["picked"]
+        ax.plot([pk["effort"]], [pk["rejection"]], marker="*", markersize=14,
+                color=line.get_color(), markeredgecolor="black", linestyle="none")
+    ax.set_xlabel("start-up effort: RMS current over 0.5 s after release (A)")
+    ax.set_ylabel("disturbance rejection cost (rad)")
+    ax.set_title("Pareto fronts of `scorpio tune` (star: shipped point)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = out_png.with_name(f".{out_png.stem}.{os.getpid()}.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, out_png)
+    return out_png

@@ -1,0 +1,145 @@
+"""The two objectives of ``scorpio tune``, computed from the runs' time series.
+
+Every controller is scored on the same three shipped scenarios (:data:`SCENARIOS`, seed 0,
+sensor noise on) and by the same two objectives, both minimised:
+
+- **effort** (A): the RMS wheel current ``sqrt(mean((i_L² + i_R²)/2))`` over the first
+  :data:`EFFORT_WINDOW` = 0.5 s after the release in ``mode_switch`` — the start-up current
+  the paper credits the adaptive regulator with lowering (claims C1, C7);
+- **rejection** (rad): summed over the three scenarios, the mean from the disturbance
+  ``t_d`` (release, push onset, first payload) to the end ``T`` of
+  ``|θ − θ_eq| + W_X |x − x(t_d)|`` with ``W_X`` = 0.1 rad/m — the pitch error and the
+  displacement the disturbance causes, and how long they last. The mean, not the
+  integral: with integrals the 34 s after the first weight of ``cog_change`` outweighed
+  the 8 s after the push (1.27 against 0.19 rad·s for the old ANC), so the push hardly
+  counted; as means each scenario weighs by its errors, not by its length.
+
+A run that falls is penalised so that it is dominated by every run that does not:
+effort ``I_MAX + (T − t_fall)`` and rejection ``+ FALL_PENALTY + (T − t_fall)/T`` per fall
+(the earlier the fall, the worse). A run that fails (the controller raises, the FMU
+errors) or a setting the controller refuses gets :data:`FAILED` (and is infeasible).
+
+Also recorded per evaluation (not optimised; for the claims and the report): the charge
+``∫ (|i_L|+|i_R|)/2 dt`` (A·s) and the time at the current limit (s) in the start-up window,
+the RMS current and time at the limit in the 0.5 s after the push, and each scenario's
+rejection. These are computed here from the time series rather than taken from
+:mod:`scorpio.pipeline.metrics`, so the tuning does not depend on the metrics' evolution.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import pandas as pd
+
+#: Shipped scenarios of every evaluation, in order (run with seed 0).
+SCENARIOS: tuple[str, ...] = ("mode_switch", "push_150N", "cog_change")
+#: The scenario whose start-up window gives the effort objective.
+EFFORT_SCENARIO = "mode_switch"
+#: The scenario whose push window gives the recorded push effort.
+PUSH_SCENARIO = "push_150N"
+EFFORT_WINDOW = 0.5   # s after the release / push onset
+W_X = 0.1             # rad/m: displacement weight of the rejection
+I_MAX = 40.0          # A: the drivers' limit (robot.i_max of every shipped controller)
+FALL_PENALTY = 10.0   # rad per fallen scenario (a balancing run scores < 1)
+#: Objectives of a failed evaluation (effort A, rejection rad).
+FAILED = (1000.0, 1000.0)
+
+OBJECTIVES = ("effort", "rejection")
+
+
+def disturbance_time(ts: pd.DataFrame) -> float:
+    """Time of a run's first disturbance, s: the release (``support`` drops), the onset
+    of the first push (``F_push`` non-zero) or the first payload change; 0 if none."""
+    t = ts["t"].to_numpy()
+    cands = []
+    sup = ts["support"].to_numpy().astype(bool)
+    if sup[0] and not sup.all():
+        cands.append(t[np.argmax(~sup)])
+    push = ts["F_push"].to_numpy() != 0.0
+    if push.any():
+        cands.append(t[np.argmax(push)])
+    m = ts["payload_mass"].to_numpy()
+    if (m != m[0]).any():
+        cands.append(t[np.argmax(m != m[0])])
+    return float(min(cands)) if cands else 0.0
+
+
+def window_effort(ts: pd.DataFrame, t0: float, length: float = EFFORT_WINDOW,
+                  i_max: float = I_MAX) -> dict[str, float]:
+    """Current over ``[t0, t0 + length)``: RMS (A), charge (A·s), time at the limit (s).
+
+    The time at the limit counts the ticks where either wheel's set-point is within
+    1e-6 A of ``i_max`` (the controllers saturate the set-point there).
+    """
+    t = ts["t"].to_numpy()
+    dt = float(t[1] - t[0])
+    sel = (t >= t0 - 1e-9) & (t < t0 + length - 1e-9)
+    il, ir = ts["i_left"].to_numpy()[sel], ts["i_right"].to_numpy()[sel]
+    ref = np.maximum(np.abs(ts["i_ref_left"].to_numpy()[sel]),
+                     np.abs(ts["i_ref_right"].to_numpy()[sel]))
+    return {"rms": float(np.sqrt(np.mean(0.5 * (il**2 + ir**2)))) if sel.any() else 0.0,
+            "charge": float(dt * np.sum(0.5 * (np.abs(il) + np.abs(ir)))),
+            "t_limit": float(dt * np.count_nonzero(ref >= i_max - 1e-6))}
+
+
+def rejection(ts: pd.DataFrame, t0: float) -> float:
+    """Mean of ``|θ − θ_eq| + W_X |x − x(t0)|`` over ``t >= t0`` (rad)."""
+    t = ts["t"].to_numpy()
+    sel = t >= t0 - 1e-9
+    th = ts["theta"].to_numpy()[sel] - ts["theta_eq"].to_numpy()[sel]
+    x = ts["x"].to_numpy()[sel]
+    return float(np.mean(np.abs(th) + W_X * np.abs(x - x[0])))
+
+
+def fall_time(ts: pd.DataFrame) -> float | None:
+    """Time of the fall, s, or None."""
+    f = ts["fallen"].to_numpy().astype(bool)
+    return float(ts["t"].to_numpy()[np.argmax(f)]) if f.any() else None
+
+
+def evaluate_runs(runs: Mapping[str, tuple[pd.DataFrame | None, float]]) -> dict[str, float]:
+    """Objectives and recorded extras of one evaluation.
+
+    Parameters
+    ----------
+    runs : mapping
+        Scenario name → (time series, or None for a failed run; planned duration T, s),
+        for every scenario of :data:`SCENARIOS`.
+
+    Returns
+    -------
+    dict
+        ``effort`` (A), ``rejection`` (rad), ``feasible`` (0/1 as float: no fall, no
+        failure), ``falls``, and the extras named in the module docstring.
+    """
+    out: dict[str, float] = {}
+    if any(runs[s][0] is None for s in SCENARIOS):
+        return {"effort": FAILED[0], "rejection": FAILED[1], "feasible": 0.0,
+                "falls": float(len(SCENARIOS))}
+    total, falls, effort_pen = 0.0, 0, 0.0
+    for s in SCENARIOS:
+        ts, t_end = runs[s]
+        t0 = disturbance_time(ts)
+        r = rejection(ts, t0)
+        tf = fall_time(ts)
+        if tf is not None:
+            falls += 1
+            r += FALL_PENALTY + (t_end - tf) / t_end
+            effort_pen = max(effort_pen, I_MAX + (t_end - tf))
+        out[f"rejection.{s}"] = r
+        total += r
+        if s == EFFORT_SCENARIO:
+            w = window_effort(ts, t0)
+            out.update({"startup.rms": w["rms"], "startup.charge": w["charge"],
+                        "startup.t_limit": w["t_limit"]})
+        if s == PUSH_SCENARIO:
+            w = window_effort(ts, t0)
+            out.update({"push.rms": w["rms"], "push.charge": w["charge"],
+                        "push.t_limit": w["t_limit"]})
+    out["effort"] = max(out["startup.rms"], effort_pen) if falls else out["startup.rms"]
+    out["rejection"] = total
+    out["feasible"] = 0.0 if falls else 1.0
+    out["falls"] = float(falls)
+    return out
