@@ -508,7 +508,8 @@ def write_results(out: Path, rows: Iterable[dict]) -> pd.DataFrame:
 def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
               scheduler: str | None = None, dask_local: int | None = None,
               resume: bool = False, logs: str | None = None, fmu: Path | None = None,
-              progress: Callable[[int, int, dict | None], None] | None = None) -> pd.DataFrame:
+              progress: Callable[[int, int, dict | None], None] | None = None,
+              summary: bool = True) -> pd.DataFrame:
     """Run (or finish) a batch and write its directory; return the results table.
 
     Parameters
@@ -529,6 +530,9 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     progress : callable, optional
         ``progress(done, total, None)`` once the workers are up, then
         ``progress(done, total, row)`` after each run.
+    summary : bool
+        Write ``summary.md``, ``summary.csv`` and the figures (``scorpio tune`` does not:
+        its batches of ten trials spent a third of their time drawing them).
     """
     out = Path(out)
     if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
@@ -576,7 +580,8 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     from scorpio.pipeline.batch.summary import write_summary
 
     try:
-        write_summary(out, df)
+        if summary:
+            write_summary(out, df)
     except OSError as exc:
         raise disk_error(Path(exc.filename) if exc.filename else out, exc) from None
     # phase timings, for the benchmark (benchmarks/bench_batch.py): executing ends with

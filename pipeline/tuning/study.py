@@ -176,7 +176,7 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
                 counter[0] = done // len(obj.SCENARIOS)
 
         df = run_batch(spec, out, resume=resume, logs="none", progress=on_progress,
-                       **executor)
+                       summary=False, **executor)
         by_label = {r["label"]: r for r in df.to_dict("records")}
     durations = {s: float(scenario_mod.load(s).get("duration")) for s in obj.SCENARIOS}
     result = []
@@ -371,3 +371,41 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, (int, float)):
         return repr(v)
     return json.dumps(v)
+
+
+def update_parameter_file(path: str | Path, overrides: Mapping[str, Any],
+                          header: str | None = None) -> None:
+    """Set dotted ``overrides`` (``attitude.kp``) in a parameter file, keeping its comments.
+
+    Each ``key = value`` line of the named table gets the new value (the line's comment
+    stays); ``header`` replaces the file's leading comment line that starts with
+    ``# Tuned`` or ``# Gains`` (the provenance line), or is inserted after the first line.
+    How the shipped ``data/controllers/*.toml`` are set to a study's picked point.
+    """
+    import re
+
+    path = Path(path)
+    lines = path.read_text().splitlines()
+    todo = dict(overrides)
+    table = None
+    for i, line in enumerate(lines):
+        m = re.match(r"\s*\[([^\]]+)\]", line)
+        if m:
+            table = m.group(1).strip()
+            continue
+        m = re.match(r"(\s*)([A-Za-z0-9_]+)(\s*=\s*)([^#]*?)(\s*)(#.*)?$", line)
+        if m and table and f"{table}.{m.group(2)}" in todo:
+            new = _toml_value(todo.pop(f"{table}.{m.group(2)}"))
+            pad = max(1, len(m.group(4)) + len(m.group(5)) - len(new)) if m.group(6) else 0
+            lines[i] = f"{m.group(1)}{m.group(2)}{m.group(3)}{new}{' ' * pad}{m.group(6) or ''}"
+    if todo:
+        raise ConfigError(f"{path}: no line for {', '.join(sorted(todo))}")
+    if header is not None:
+        for i, line in enumerate(lines):
+            if not line.startswith("#"):
+                lines.insert(1, header)
+                break
+            if line.startswith(("# Tuned", "# Gains", "# Picked")):
+                lines[i] = header
+                break
+    path.write_text("\n".join(lines) + "\n")
