@@ -8,10 +8,10 @@ Same measurement front end as the ANC (Kalman filter, sliding-window speed). Loo
     steering (P):    u_s = kp_s (ω_T - gyro_z)
     output:          i_L = sat(u - u_s),  i_R = sat(u + u_s)
 
-The integral limit is *larger* than the ANC's (the paper: the PID needs it to resist a
-CoG deviation, at the price of a stronger "spring effect"): it is set to hold the
-balance pitch shift of one 5 kg weight (docs/controllers.md gives the computation) and
-not two, as in the paper's Fig. 8. Gains come from :mod:`scorpio.pipeline.tuning.procedure`.
+The integral limit ``speed.i_limit`` (rad) bounds the integral term's contribution to the
+target pitch. It is tuned with the gains by ``scorpio tune pid``
+(:mod:`scorpio.pipeline.tuning.study`), not set by hand: one 5 kg weight needs 0.039 rad,
+two need 0.075 rad (docs/controllers.md), so this value decides claim C4.
 """
 
 from __future__ import annotations

@@ -19,15 +19,16 @@ from scorpio.fmu.variables import default_parameters
 WEIGHT = (5.0, 0.3, 0.3)
 
 
-def test_integral_limit_holds_one_weight_not_two():
+def test_integral_limit_against_the_weights_balance_pitch():
+    # the balance-pitch shifts the integral limit is read against (docs/controllers.md);
+    # the limit itself is searched by `scorpio tune pid` (tests/test_tune.py checks the
+    # shipped value is the study's pick), no longer set to hold one weight and not two
     p = default_parameters()
     one = body_properties(p, *WEIGHT).theta_eq
     two = body_properties(p, 2 * WEIGHT[0], WEIGHT[1], WEIGHT[2]).theta_eq
+    assert one == pytest.approx(-0.039, abs=5e-4) and two == pytest.approx(-0.075, abs=5e-4)
     pid = load_params("pid")["speed"]
-    anc = load_params("anc")["speed"]
-    assert abs(one) < pid["i_limit"] < abs(two)
-    # the PID's integral limit is larger than the ANC's (one third of its output)
-    assert pid["i_limit"] > anc["out_max"] / 3.0
+    assert 0.0 < pid["i_limit"] <= pid["out_max"]
 
 
 def test_pd_law_by_hand():

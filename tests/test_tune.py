@@ -68,7 +68,7 @@ def test_picked_point_is_on_the_front_by_the_rule(tiny):
     # no trial dominates the picked one
     dom = ((trials["effort"] <= row["effort"]) & (trials["rejection"] <= row["rejection"])
            & ((trials["effort"] < row["effort"]) | (trials["rejection"] < row["rejection"]))
-           & (trials["feasible"] > 0))
+           & (trials["feasible"] >= row["feasible"]))
     assert not dom.any()
     sel = load_params("pid", overrides=None)  # the schema accepts the selected file's keys
     assert set(info["picked"]["overrides"]) <= {f"{t}.{k}" for t in sel for k in sel[t]}

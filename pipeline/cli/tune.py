@@ -82,7 +82,7 @@ def register(app: typer.Typer) -> None:
         finally:
             bar.stop()
         pk = info["picked"]
-        print(f"{info['n_trials']} evaluations, {info['n_feasible']} without a fall, "
+        print(f"{info['n_trials']} evaluations, {info['n_feasible']} feasible (no fall, settled), "
               f"{info['n_front']} on the front; picked trial {pk['number']}: effort "
               f"{pk['effort']:.4g} A, rejection {pk['rejection']:.4g} rad; "
               f"study: {out / 'study.json'}, parameters: {out / 'selected.toml'}")

@@ -73,3 +73,24 @@ def plot_fronts(paths: Iterable[str | Path], out_png: str | Path) -> Path:
     plt.close(fig)
     os.replace(tmp, out_png)
     return out_png
+
+
+def effort_at_rejection(front: pd.DataFrame, rejection: float) -> float:
+    """The least effort (A) on ``front`` among points with rejection ≤ ``rejection`` (rad).
+
+    The front's attainment curve read at one rejection level: how two fronts compare "at
+    equal disturbance rejection" (claim C7). ``inf`` when no point of the front reaches
+    that rejection.
+    """
+    ok = front[front["rejection"] <= rejection]
+    return float(ok["effort"].min()) if len(ok) else float("inf")
+
+
+def compare_fronts(a: pd.DataFrame, b: pd.DataFrame, levels: Iterable[float]) -> pd.DataFrame:
+    """Effort of fronts ``a`` and ``b`` at each rejection level (:func:`effort_at_rejection`);
+    columns ``rejection``, ``effort_a``, ``effort_b``, ``diff`` (a − b, A)."""
+    rows = []
+    for r in levels:
+        ea, eb = effort_at_rejection(a, r), effort_at_rejection(b, r)
+        rows.append({"rejection": float(r), "effort_a": ea, "effort_b": eb, "diff": ea - eb})
+    return pd.DataFrame(rows)

@@ -14,6 +14,14 @@ sensor noise on) and by the same two objectives, both minimised:
   the 8 s after the push (1.27 against 0.19 rad·s for the old ANC), so the push hardly
   counted; as means each scenario weighs by its errors, not by its length.
 
+**Settling** is a constraint, not an objective: after each disturbance (the release,
+each push, each payload change) the pitch error must stay below :data:`SETTLE_TOL`
+(0.03 rad) from :data:`SETTLE_AFTER` (3 s) after it until the next disturbance or the end.
+An evaluation that misses it is infeasible (it is kept in the trials, off the front). It
+is there because the two means alone let the search pick gains that swing for seconds
+(0.05-0.08 rad three seconds after a 0.05 rad lean), which the closed-loop tests
+(``tests/closed_loop.py``: |θ| < 0.03 rad after 3 s) rightly refuse.
+
 A run that falls is penalised so that it is dominated by every run that does not:
 effort ``I_MAX + (T − t_fall)`` and rejection ``+ FALL_PENALTY + (T − t_fall)/T`` per fall
 (the earlier the fall, the worse). A run that fails (the controller raises, the FMU
@@ -42,6 +50,8 @@ PUSH_SCENARIO = "push_150N"
 EFFORT_WINDOW = 0.5   # s after the release / push onset
 W_X = 0.1             # rad/m: displacement weight of the rejection
 I_MAX = 40.0          # A: the drivers' limit (robot.i_max of every shipped controller)
+SETTLE_AFTER = 3.0    # s after a disturbance
+SETTLE_TOL = 0.03     # rad
 FALL_PENALTY = 10.0   # rad per fallen scenario (a balancing run scores < 1)
 #: Objectives of a failed evaluation (effort A, rejection rad).
 FAILED = (1000.0, 1000.0)
@@ -64,6 +74,36 @@ def disturbance_time(ts: pd.DataFrame) -> float:
     if (m != m[0]).any():
         cands.append(t[np.argmax(m != m[0])])
     return float(min(cands)) if cands else 0.0
+
+
+def disturbance_times(ts: pd.DataFrame) -> list[float]:
+    """Times of every disturbance of a run, s, sorted: the release, each push onset, each
+    payload change."""
+    t = ts["t"].to_numpy()
+    sup = ts["support"].to_numpy().astype(bool)
+    out = list(t[1:][sup[:-1] & ~sup[1:]])
+    push = ts["F_push"].to_numpy() != 0.0
+    out += list(t[1:][~push[:-1] & push[1:]])
+    if push[0]:
+        out.append(t[0])
+    m = ts["payload_mass"].to_numpy()
+    out += list(t[1:][m[1:] != m[:-1]])
+    return sorted(float(x) for x in out)
+
+
+def settle_error(ts: pd.DataFrame, after: float = SETTLE_AFTER) -> float:
+    """Largest ``|θ − θ_eq|`` (rad) from ``after`` s after each disturbance to the next one
+    (or the end); over the whole run if there is none."""
+    t = ts["t"].to_numpy()
+    err = np.abs(ts["theta"].to_numpy() - ts["theta_eq"].to_numpy())
+    times = disturbance_times(ts)
+    if not times:
+        return float(err.max())
+    sel = np.zeros(len(t), bool)
+    for k, td in enumerate(times):
+        end = times[k + 1] if k + 1 < len(times) else np.inf
+        sel |= (t >= td + after - 1e-9) & (t < end - 1e-9)
+    return float(err[sel].max()) if sel.any() else 0.0
 
 
 def window_effort(ts: pd.DataFrame, t0: float, length: float = EFFORT_WINDOW,
@@ -112,13 +152,15 @@ def evaluate_runs(runs: Mapping[str, tuple[pd.DataFrame | None, float]]) -> dict
     -------
     dict
         ``effort`` (A), ``rejection`` (rad), ``feasible`` (0/1 as float: no fall, no
-        failure), ``falls``, and the extras named in the module docstring.
+        failure, settled), ``falls``, ``unsettled`` (rad: the sum over the scenarios of
+        the settling error beyond :data:`SETTLE_TOL`), ``settle.SCENARIO`` (rad), and
+        the extras named in the module docstring.
     """
     out: dict[str, float] = {}
     if any(runs[s][0] is None for s in SCENARIOS):
         return {"effort": FAILED[0], "rejection": FAILED[1], "feasible": 0.0,
-                "falls": float(len(SCENARIOS))}
-    total, falls, effort_pen = 0.0, 0, 0.0
+                "falls": float(len(SCENARIOS)), "unsettled": 1.0}
+    total, falls, effort_pen, unsettled = 0.0, 0, 0.0, 0.0
     for s in SCENARIOS:
         ts, t_end = runs[s]
         t0 = disturbance_time(ts)
@@ -130,6 +172,9 @@ def evaluate_runs(runs: Mapping[str, tuple[pd.DataFrame | None, float]]) -> dict
             effort_pen = max(effort_pen, I_MAX + (t_end - tf))
         out[f"rejection.{s}"] = r
         total += r
+        se = settle_error(ts) if tf is None else float("nan")
+        out[f"settle.{s}"] = se
+        unsettled += max(0.0, se - SETTLE_TOL) if tf is None else 1.0
         if s == EFFORT_SCENARIO:
             w = window_effort(ts, t0)
             out.update({"startup.rms": w["rms"], "startup.charge": w["charge"],
@@ -140,6 +185,7 @@ def evaluate_runs(runs: Mapping[str, tuple[pd.DataFrame | None, float]]) -> dict
                         "push.t_limit": w["t_limit"]})
     out["effort"] = max(out["startup.rms"], effort_pen) if falls else out["startup.rms"]
     out["rejection"] = total
-    out["feasible"] = 0.0 if falls else 1.0
+    out["feasible"] = 0.0 if falls or unsettled > 0.0 else 1.0
     out["falls"] = float(falls)
+    out["unsettled"] = unsettled
     return out

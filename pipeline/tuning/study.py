@@ -18,6 +18,8 @@ For a controller (``anc``, ``pid``, ``lqr``) or an ANC ablation (``anc_no_adapt`
    :data:`~.objectives.SCENARIOS`, seed 0. Parameters are rounded to 4 significant
    digits before they run, so the shipped file holds exactly the evaluated point.
 4. **Objectives** — effort and rejection (:mod:`~.objectives`), the same for all.
+   Falls and a pitch error that does not settle (3 s after a disturbance, 0.03 rad)
+   are constraints (optuna's ``Trial.set_constraint``).
 5. **Front and pick** — the feasible Pareto front (optuna's ``best_trials``); the shipped
    point is chosen by :func:`pick`: *the least effort among the front points whose
    rejection is within* :data:`REJECTION_SLACK` *(10 %) of the front's best rejection*.
@@ -275,8 +277,10 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
                           out / "batches" / f"b{b:03d}", executor or {}, resume, keep_runs,
                           progress)
         for t, tr, o in zip(asked, trials, objs, strict=True):
-            # a fall or a failure is infeasible: the sampler and the front know it
+            # a fall, a failure or a run that does not settle is infeasible: the
+            # sampler and the front know it
             t.set_constraint("falls", o["falls"])
+            t.set_constraint("unsettled", o["unsettled"])
             study.tell(t, [o["effort"], o["rejection"]])
             records.append({"number": tr["number"], "batch": b,
                             **{f"p.{key}": v for key, v in tr["point"].items()},
@@ -285,6 +289,10 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
         b += 1
     trials_df = pd.DataFrame(records)
     front_numbers = {t.number for t in study.best_trials}
+    if not front_numbers:
+        # no feasible trial (a tiny budget): optuna's best_trials is then empty; the
+        # front of all trials is kept so that the study still names a point
+        front_numbers = set(nondominated(trials_df))
     trials_df["pareto"] = trials_df["number"].isin(front_numbers)
     picked = pick(trials_df)
     trials_df["picked"] = trials_df["number"] == picked
@@ -307,12 +315,16 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
                          f"{obj.W_X} |x - x(t_d)| from the disturbance t_d to the end, rad "
                          f"(minimised)",
             "falls": f"a fall costs effort {obj.I_MAX} + (T - t_fall) A and rejection "
-                     f"+{obj.FALL_PENALTY} + (T - t_fall)/T rad; infeasible"},
+                     f"+{obj.FALL_PENALTY} + (T - t_fall)/T rad; infeasible",
+            "settling": f"constraint: |theta - theta_eq| < {obj.SETTLE_TOL} rad from "
+                        f"{obj.SETTLE_AFTER} s after each disturbance to the next; infeasible "
+                        f"otherwise"},
         "pick_rule": PICK_RULE,
         "picked": {"number": int(picked), "params": point, "overrides": overrides,
                    "effort": float(row["effort"]), "rejection": float(row["rejection"])},
         "n_trials": len(trials_df), "n_front": int(trials_df["pareto"].sum()),
         "n_feasible": int((trials_df["feasible"] > 0).sum()),
+        "front_feasible": bool((trials_df.loc[trials_df["pareto"], "feasible"] > 0).all()),
         "command": command or f"scorpio tune {name} --budget {budget} --seed {seed}",
     }
     _write_parquet(trials_df, out / "trials.parquet")
@@ -325,6 +337,16 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
 
     plot_fronts([out], out / "front.png")
     return info
+
+
+def nondominated(trials: pd.DataFrame) -> list[int]:
+    """Trial numbers of the (effort, rejection) non-dominated set, both minimised."""
+    out, best = [], math.inf
+    for _, r in trials.sort_values(["effort", "rejection", "number"]).iterrows():
+        if r["rejection"] < best:
+            out.append(int(r["number"]))
+            best = r["rejection"]
+    return out
 
 
 def pick(trials: pd.DataFrame, slack: float = REJECTION_SLACK) -> int:
