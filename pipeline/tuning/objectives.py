@@ -1,21 +1,21 @@
 """The two objectives of ``scorpio tune``, computed from the runs' time series.
 
-Every controller is scored on the same three shipped scenarios (:data:`SCENARIOS`, seed 0,
+Every controller is scored on the same four scenarios (:data:`SCENARIO_RUNS`, seed 0,
 sensor noise on) and by the same two objectives, both minimised:
 
 - **effort** (A): the RMS wheel current ``sqrt(mean((i_L² + i_R²)/2))`` over the first
   :data:`EFFORT_WINDOW` = 0.5 s after the release in ``mode_switch`` — the start-up current
   the paper credits the adaptive regulator with lowering (claims C1, C7);
-- **rejection** (rad): summed over the three scenarios, the mean from the disturbance
-  ``t_d`` (release, push onset, first payload) to the end ``T`` of
+- **rejection** (rad): summed over the scenarios, the mean from the disturbance
+  ``t_d`` (release, push onset, first payload; the start if none) to the end ``T`` of
   ``|θ − θ_eq| + W_X |x − x(t_d)|`` with ``W_X`` = 0.1 rad/m — the pitch error and the
   displacement the disturbance causes, and how long they last. The mean, not the
   integral: with integrals the 34 s after the first weight of ``cog_change`` outweighed
   the 8 s after the push (1.27 against 0.19 rad·s for the old ANC), so the push hardly
   counted; as means each scenario weighs by its errors, not by its length.
 
-**Settling** is a constraint, not an objective: after each disturbance (the release,
-each push, each payload change) the pitch error must stay below :data:`SETTLE_TOL`
+**Settling** is a constraint, not an objective: after the start and each disturbance
+(the release, each push, each payload change) the pitch error must stay below :data:`SETTLE_TOL`
 (0.03 rad) from :data:`SETTLE_AFTER` (3 s) after it until the next disturbance or the end.
 An evaluation that misses it is infeasible (it is kept in the trials, off the front). It
 is there because the two means alone let the search pick gains that swing for seconds
@@ -41,8 +41,18 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-#: Shipped scenarios of every evaluation, in order (run with seed 0).
-SCENARIOS: tuple[str, ...] = ("mode_switch", "push_150N", "cog_change")
+#: The scenarios of every evaluation (run with seed 0): name -> (shipped scenario,
+#: scenario overrides). ``lean_start`` is ``mode_switch`` without the support: balancing
+#: from a 0.05 rad lean at t = 0, while the attitude estimate still converges (the
+#: closed-loop tests' ``BALANCE``), for 6 s.
+SCENARIO_RUNS: dict[str, tuple[str, dict]] = {
+    "mode_switch": ("mode_switch", {}),
+    "push_150N": ("push_150N", {}),
+    "cog_change": ("cog_change", {}),
+    "lean_start": ("mode_switch", {"initial.theta": 0.05, "initial.release_time": -1.0,
+                                   "duration": 6.0}),
+}
+SCENARIOS: tuple[str, ...] = tuple(SCENARIO_RUNS)
 #: The scenario whose start-up window gives the effort objective.
 EFFORT_SCENARIO = "mode_switch"
 #: The scenario whose push window gives the recorded push effort.
@@ -92,13 +102,12 @@ def disturbance_times(ts: pd.DataFrame) -> list[float]:
 
 
 def settle_error(ts: pd.DataFrame, after: float = SETTLE_AFTER) -> float:
-    """Largest ``|θ − θ_eq|`` (rad) from ``after`` s after each disturbance to the next one
-    (or the end); over the whole run if there is none."""
+    """Largest ``|θ − θ_eq|`` (rad) from ``after`` s after the start and each disturbance
+    to the next disturbance (or the end)."""
     t = ts["t"].to_numpy()
     err = np.abs(ts["theta"].to_numpy() - ts["theta_eq"].to_numpy())
-    times = disturbance_times(ts)
-    if not times:
-        return float(err.max())
+    # the start counts as a disturbance: a run may begin away from balance (lean_start)
+    times = [0.0, *(x for x in disturbance_times(ts) if x > 0.0)]
     sel = np.zeros(len(t), bool)
     for k, td in enumerate(times):
         end = times[k + 1] if k + 1 < len(times) else np.inf

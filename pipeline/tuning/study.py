@@ -85,7 +85,11 @@ def load_space(name: str) -> dict[str, Any]:
                           f"(tunable: {', '.join(raw)})")
     d = raw[name]
     base = d.get("base", name)
-    space = d.get("space") or raw[base].get("space")
+    space = raw[base].get("space") if base in raw else None
+    if base != name and isinstance(space, Mapping) and isinstance(d.get("space"), Mapping):
+        space = {**space, **d["space"]}  # a variant's own boxes replace or add keys
+    elif base == name or space is None:
+        space = d.get("space")
     if not isinstance(space, Mapping):
         raise ConfigError(f"{SPACES_FILE}: key '{name}.space': expected a table")
     drop = list(d.get("drop", []))
@@ -155,10 +159,11 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
         if tr["overrides"] is None:
             continue
         over = {f"ctl.{k}": v for k, v in {**study["set"], **tr["overrides"]}.items()}
-        for s in obj.SCENARIOS:
-            runs.append(RunSpec(label=f"{s}/{study['name']}/t{tr['number']:04d}", scenario=s,
-                                controller=study["base"], variant=study["name"],
-                                seed=SEED_RUNS, overrides=over))
+        for s, (shipped, sc_over) in obj.SCENARIO_RUNS.items():
+            runs.append(RunSpec(label=f"{s}/{study['name']}/t{tr['number']:04d}",
+                                scenario=shipped, controller=study["base"],
+                                variant=study["name"], seed=SEED_RUNS,
+                                overrides={**sc_over, **over}))
     data = {"tuning": study["name"], "runs": [[r.label, r.overrides] for r in runs]}
     spec = BatchSpec(name=spec_name, source="scorpio tune", data=data, runs=tuple(runs))
     done_file = out / "objectives.json"
@@ -180,7 +185,8 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
         df = run_batch(spec, out, resume=resume, logs="none", progress=on_progress,
                        summary=False, **executor)
         by_label = {r["label"]: r for r in df.to_dict("records")}
-    durations = {s: float(scenario_mod.load(s).get("duration")) for s in obj.SCENARIOS}
+    durations = {s: float(scenario_mod.load(shipped, sc_over)["duration"])
+                 for s, (shipped, sc_over) in obj.SCENARIO_RUNS.items()}
     result = []
     for tr in trials:
         if tr["overrides"] is None:
@@ -200,7 +206,8 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
                 refs = ts[["i_ref_left", "i_ref_right"]].to_numpy()
                 if not np.isfinite(refs).all():
                     ts = None
-            parts[r.scenario] = (ts, durations[r.scenario])
+            name = r.label.split("/", 1)[0]
+            parts[name] = (ts, durations[name])
         result.append(obj.evaluate_runs(parts))
     if progress and not runs:
         progress(len(trials))
@@ -307,7 +314,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
         "sampler": {"name": "optuna.samplers.TPESampler", "multivariate": True,
                     "constant_liar": True, "n_startup_trials": N_STARTUP,
                     "batch_size": BATCH_SIZE, "optuna": optuna.__version__},
-        "scenarios": list(obj.SCENARIOS), "scenario_seed": SEED_RUNS,
+        "scenarios": {k: {"scenario": v[0], "set": v[1]} for k, v in obj.SCENARIO_RUNS.items()},
+        "scenario_seed": SEED_RUNS,
         "objectives": {
             "effort": f"RMS wheel current over the {obj.EFFORT_WINDOW} s after the release "
                       f"in {obj.EFFORT_SCENARIO}, A (minimised)",
