@@ -101,7 +101,7 @@ def test_objectives_and_fall_penalty():
     o = obj.evaluate_runs(ok)
     assert o["effort"] == pytest.approx(np.sqrt((9 + 16) / 2))  # RMS over 0.5 s after release
     assert o["startup.t_limit"] == pytest.approx(0.5)          # right set-point at 40 A
-    assert o["rejection"] == pytest.approx(3 * 0.01) and o["feasible"] == 1.0
+    assert o["rejection"] == pytest.approx(len(obj.SCENARIOS) * 0.01) and o["feasible"] == 1.0
     fell = dict(ok, push_150N=(_ts(fall_at=1.0), 2.0))
     f = obj.evaluate_runs(fell)
     assert f["feasible"] == 0.0 and f["effort"] > obj.I_MAX
@@ -159,3 +159,18 @@ def test_ablation_studies_have_the_same_budget():
 def test_plot_fronts_of_the_committed_studies(tmp_path):
     out = plot_fronts([TUNING / name for name in SHIPPED], tmp_path / "fronts.png")
     assert out.stat().st_size > 10_000
+
+
+def test_settling_is_a_constraint():
+    n = 1400  # 7 s: released at 0.5 s, settled from 3.5 s unless the pitch error says not
+    ok = {s: (_ts(n), 7.0) for s in obj.SCENARIOS}
+    assert obj.evaluate_runs(ok)["feasible"] == 1.0
+    swing = _ts(n)
+    swing.loc[swing["t"] > 5.0, "theta"] = 0.05  # still 0.05 rad off 4.5 s after release
+    o = obj.evaluate_runs(dict(ok, mode_switch=(swing, 7.0)))
+    assert o["feasible"] == 0.0 and o["falls"] == 0.0
+    assert o["unsettled"] == pytest.approx(0.02) and o["settle.mode_switch"] == 0.05
+    # before 3 s after the release the error does not count
+    early = _ts(n)
+    early.loc[early["t"] < 3.4, "theta"] = 0.2
+    assert obj.evaluate_runs(dict(ok, mode_switch=(early, 7.0)))["feasible"] == 1.0
