@@ -16,12 +16,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from scorpio.data import data_path
 from scorpio.errors import ConfigError
 from scorpio.pipeline.analysis import claims as C
 from scorpio.pipeline.analysis import paper
 
 PNG = b"\x89PNG\r\n\x1a\n"
 CONDITIONS = 3
+STUDIES = sorted(data_path("tuning").glob("*/front.parquet"))
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +86,9 @@ def test_paper_writes_every_file_atomically(report_dir):
     figs = sorted(p.stem for p in (report_dir / "figures").glob("*.png"))
     claims = json.loads((report_dir / "claims.json").read_text())
     maps = [f"claim_map_{c['id']}" for c in claims]
-    assert figs == sorted([*paper.PAPER_FIGURES, *maps])
+    # the tuning fronts, drawn from the committed studies (data/tuning/*/front.parquet)
+    fronts = ["fronts"] if STUDIES else []
+    assert figs == sorted([*paper.PAPER_FIGURES, *maps, *fronts])
     for p in (report_dir / "figures").glob("*.png"):
         assert p.read_bytes()[:8] == PNG and p.stat().st_size > 20_000
     assert not [p for p in report_dir.rglob(".*tmp*")]
@@ -173,3 +177,5 @@ def test_index_tells_the_story_in_order(report_dir):
     assert "(deg/s)" in story and "(rad" not in story  # angles in degrees
     assert "saturated (" in story  # the mode switch's 40 A peaks are marked, not a tie
     assert "claim_map_C1.png" in page and "conditions.md" in page
+    fronts = page.split("<h2>Tuning fronts</h2>", 1)[1].split("<h2>", 1)[0]
+    assert ('src="figures/fronts.png"' in fronts) == bool(STUDIES)
