@@ -377,12 +377,12 @@ def _notes(df: pd.DataFrame, info: dict) -> list[str]:
         "all its tests hold; otherwise it is reported as **not reproduced**, with its "
         "numbers. The controllers are never adjusted to make a claim hold.",
         "",
-        "**Baselines.** The PID's gains come from the documented, repeatable tuning "
-        "procedure (`docs/controllers.md`, \"Tuning procedure and result\"; "
-        "`python -m scorpio.pipeline.tuning pid`): the same scenarios, cost, search and "
-        "budget as for the ANC, nothing hand-adjusted afterwards; its integral limit follows "
-        "the paper's rule. It is never detuned to make a claim hold. The LQR, tuned the same "
-        "way, is shown beside them, outside the claims.",
+        "**Baselines.** Every controller's gains come from the same documented, repeatable "
+        "multi-objective tuning (`scorpio tune`, `docs/controllers.md`: the same optimiser, "
+        "budget, scenarios and objectives for all; the studies in `data/tuning/`, their "
+        "fronts in the figure above), the shipped point picked from each front by one rule, "
+        "nothing hand-adjusted afterwards. The PID is never detuned to make a claim hold. "
+        "The LQR, tuned the same way, is shown beside them, outside the claims.",
     ]
 
 
