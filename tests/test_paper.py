@@ -110,8 +110,10 @@ def test_paper_writes_every_file_atomically(report_dir):
 def test_resume_reuses_the_runs_and_rewrites_the_report(report_dir):
     before = json.loads((report_dir / "claims.json").read_text())
     ids = pd.read_parquet(report_dir / "batch" / "results.parquet").set_index("label")["run_id"]
+    from scorpio.pipeline.cli.analysis import draw_fronts
+
     rep = paper.run_paper(report_dir, seeds=1, workers=2, resume=True,
-                          conditions=CONDITIONS)
+                          conditions=CONDITIONS, fronts=draw_fronts)
     after = rep.results.set_index("label")
     same = after["run_id"] == ids.reindex(after.index)
     # runs of the same code and configuration are kept; a source file edited meanwhile
