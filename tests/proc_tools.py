@@ -56,3 +56,11 @@ def wait_until_python_catches_sigint(proc: subprocess.Popen, timeout: float = 60
         if caught & (1 << (signal.SIGINT - 1)):
             return
         time.sleep(0.002)
+
+
+def scorpio_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run ``python -m scorpio.pipeline ARGS`` (the CLI, as a user runs it) to completion."""
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "scorpio.pipeline", *args],
+                          capture_output=True, text=True, timeout=timeout)

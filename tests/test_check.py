@@ -1,12 +1,11 @@
 """`scorpio check` end to end through the CLI, on real runs of a small batch."""
 
 import json
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 
 import pandas as pd
 import pytest
+from proc_tools import scorpio_cli
 
 from scorpio.pipeline.analysis import regression as chk
 
@@ -22,9 +21,7 @@ logs = "none"
 """
 
 
-def scorpio(*args):
-    return subprocess.run([sys.executable, "-m", "scorpio.pipeline", *args],
-                          capture_output=True, text=True, timeout=300)
+scorpio = scorpio_cli
 
 
 @pytest.fixture(scope="module")

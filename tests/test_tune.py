@@ -2,12 +2,11 @@
 committed studies behind the shipped parameter files."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
+from proc_tools import scorpio_cli
 
 from scorpio.controllers.params import load_params
 from scorpio.data import data_path
@@ -20,9 +19,7 @@ TUNING = data_path("tuning")
 SHIPPED = ("anc", "pid", "lqr")
 
 
-def scorpio(*args):
-    return subprocess.run([sys.executable, "-m", "scorpio.pipeline", *args],
-                          capture_output=True, text=True, timeout=300)
+scorpio = scorpio_cli
 
 
 @pytest.fixture(scope="module")

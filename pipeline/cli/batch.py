@@ -7,7 +7,8 @@ from pathlib import Path
 
 import typer
 
-from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
+from scorpio.errors import EXIT_RUN_FAILED, ConfigError
+from scorpio.pipeline.cli import options as opts
 
 
 def register(app: typer.Typer) -> None:
@@ -19,25 +20,15 @@ def register(app: typer.Typer) -> None:
                                    "'status' followed by a batch directory"),
         status_dir: Path = typer.Argument(None, help="with 'status': the batch directory"),
         out: Path = typer.Option(None, "--out", help="batch directory (default batches/SPEC)"),
-        workers: int = typer.Option(None, "--workers", help="local worker processes "
-                                    "(default: the core count)"),
-        scheduler: str = typer.Option(None, "--scheduler", help="address of a Dask scheduler"),
-        dask_local: int = typer.Option(None, "--dask-local",
-                                       help="start a Dask LocalCluster with N workers"),
+        workers: opts.Workers = None,
+        scheduler: opts.Scheduler = None,
+        dask_local: opts.DaskLocal = None,
         resume: bool = typer.Option(False, "--resume", help="skip runs already complete"),
         logs: str = typer.Option(None, "--logs", help="all, mcap or none (default: the spec's)"),
     ) -> None:
         """Run a batch (scenarios x controllers x seeds x grid x random draws), or
         `scorpio batch status DIR` to print a batch directory's progress and failures."""
-        from rich.console import Console
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
+        from rich.progress import TextColumn
 
         from scorpio.pipeline.batch import spec as batch_spec
         from scorpio.pipeline.batch.engine import run_batch
@@ -51,16 +42,11 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"batch: unexpected argument {str(status_dir)!r}")
         if logs not in (None, "all", "mcap", "none"):
             raise ConfigError(f"--logs: expected all, mcap or none, got {logs!r}")
-        for name, v in (("--workers", workers), ("--dask-local", dask_local)):
-            if v is not None and v < 1:
-                raise ConfigError(f"{name}: expected a positive number, got {v}")
+        opts.check_positive(workers=workers, dask_local=dask_local)
         s = batch_spec.load(spec)
         out = out or Path("batches") / s.name
-        console = Console(stderr=True)
         failed = [0]
-        bar = Progress(TextColumn(f"batch {s.name}"), BarColumn(), MofNCompleteColumn(),
-                       TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn(),
-                       TextColumn("ETA"), TimeRemainingColumn(), console=console)
+        bar = opts.progress_bar(f"batch {s.name}", TextColumn("failed {task.fields[failed]}"))
         task = bar.add_task("runs", total=len(s.runs), failed=0)
 
         def progress(done: int, total: int, row: dict | None) -> None:
@@ -72,17 +58,12 @@ def register(app: typer.Typer) -> None:
                 failed[0] += 1
             bar.update(task, completed=done, failed=failed[0])
 
-        try:
-            df = run_batch(s, out, workers=workers, scheduler=scheduler,
-                           dask_local=dask_local, resume=resume, logs=logs,
-                           progress=progress)
-        except KeyboardInterrupt:
-            bar.stop()
-            print(f"interrupted: finished runs are kept in {out}; "
-                  f"`scorpio batch {spec} --out {out} --resume` finishes the batch")
-            raise typer.Exit(EXIT_INTERRUPTED) from None
-        finally:
-            bar.stop()
+        df = opts.run_with_bar(
+            bar, lambda: run_batch(s, out, workers=workers, scheduler=scheduler,
+                                   dask_local=dask_local, resume=resume, logs=logs,
+                                   progress=progress),
+            f"interrupted: finished runs are kept in {out}; "
+            f"`scorpio batch {spec} --out {out} --resume` finishes the batch")
         ok = int((df["status"] == "complete").sum()) if len(df) else 0
         print(f"{ok}/{len(df)} runs complete, {len(df) - ok} failed; "
               f"results: {out / 'results.parquet'}, summary: {out / 'summary.md'}")

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import typer
 
-from scorpio.errors import EXIT_INTERRUPTED, ConfigError
+from scorpio.errors import ConfigError
+from scorpio.pipeline.cli import options as opts
 
 
 def register(app: typer.Typer) -> None:
@@ -21,11 +22,9 @@ def register(app: typer.Typer) -> None:
                                    "for every controller)"),
         seed: int = typer.Option(0, "--seed", help="sampler seed (same seed, same study)"),
         out: Path = typer.Option(..., "--out", help="study directory (new or empty)"),
-        workers: int = typer.Option(None, "--workers", help="local worker processes "
-                                    "(default: the core count)"),
-        scheduler: str = typer.Option(None, "--scheduler", help="address of a Dask scheduler"),
-        dask_local: int = typer.Option(None, "--dask-local",
-                                       help="start a Dask LocalCluster with N workers"),
+        workers: opts.Workers = None,
+        scheduler: opts.Scheduler = None,
+        dask_local: opts.DaskLocal = None,
         resume: bool = typer.Option(False, "--resume", help="continue the study in --out"),
         keep_runs: bool = typer.Option(False, "--keep-runs", help="keep every run directory "
                                        "under OUT/batches (default: removed once read)"),
@@ -33,26 +32,13 @@ def register(app: typer.Typer) -> None:
         """Tune a controller: multi-objective search (optuna TPE) of start-up effort vs
         disturbance rejection over its box in data/tuning/spaces.toml; writes
         OUT/trials.parquet, front.parquet, study.json, selected.toml and front.png."""
-        from rich.console import Console
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
         from scorpio.pipeline.tuning.study import run_study, tunable
 
         names = tunable()
         if controller not in names:
             raise ConfigError(f"tune: unknown controller {controller!r} "
                               f"(tunable: {', '.join(names)})")
-        for name, v in (("--workers", workers), ("--dask-local", dask_local),
-                        ("--budget", budget)):
-            if v is not None and v < 1:
-                raise ConfigError(f"{name}: expected a positive number, got {v}")
+        opts.check_positive(workers=workers, dask_local=dask_local, budget=budget)
         if seed < 0:
             raise ConfigError(f"--seed: expected an integer >= 0, got {seed}")
         if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
@@ -60,9 +46,7 @@ def register(app: typer.Typer) -> None:
         executor = {k: v for k, v in (("workers", workers), ("scheduler", scheduler),
                                       ("dask_local", dask_local)) if v is not None}
         command = (f"scorpio tune {shlex.quote(controller)} --budget {budget} --seed {seed}")
-        bar = Progress(TextColumn(f"tune {controller}"), BarColumn(), MofNCompleteColumn(),
-                       TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                       console=Console(stderr=True))
+        bar = opts.progress_bar(f"tune {controller}")
         task = bar.add_task("evaluations", total=budget)
 
         def progress(n: int) -> None:
@@ -71,16 +55,12 @@ def register(app: typer.Typer) -> None:
                 bar.start()
             bar.advance(task, n)
 
-        try:
-            info = run_study(controller, budget, seed, out, executor=executor, resume=resume,
-                             keep_runs=keep_runs, command=command, progress=progress)
-        except KeyboardInterrupt:
-            bar.stop()
-            print(f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
-                  f"--resume` continues the study")
-            raise typer.Exit(EXIT_INTERRUPTED) from None
-        finally:
-            bar.stop()
+        info = opts.run_with_bar(
+            bar, lambda: run_study(controller, budget, seed, out, executor=executor,
+                                   resume=resume, keep_runs=keep_runs, command=command,
+                                   progress=progress),
+            f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
+            f"--resume` continues the study")
         pk = info["picked"]
         print(f"{info['n_trials']} evaluations, {info['n_feasible']} feasible (no fall, settled), "
               f"{info['n_front']} on the front; picked trial {pk['number']}: effort "
