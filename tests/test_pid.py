@@ -1,6 +1,5 @@
 """PID baseline: structure, integral limit from the paper's rule, closed loop on the FMU."""
 
-import numpy as np
 import pytest
 from closed_loop import (
     SHIPPED_UNLOADED,
@@ -20,15 +19,16 @@ from scorpio.fmu.variables import default_parameters
 WEIGHT = (5.0, 0.3, 0.3)
 
 
-def test_integral_limit_holds_one_weight_not_two():
+def test_integral_limit_against_the_weights_balance_pitch():
+    # the balance-pitch shifts the integral limit is read against (docs/controllers.md);
+    # the limit itself is searched by `scorpio tune pid` (tests/test_tune.py checks the
+    # shipped value is the study's pick), no longer set to hold one weight and not two
     p = default_parameters()
     one = body_properties(p, *WEIGHT).theta_eq
     two = body_properties(p, 2 * WEIGHT[0], WEIGHT[1], WEIGHT[2]).theta_eq
+    assert one == pytest.approx(-0.039, abs=5e-4) and two == pytest.approx(-0.075, abs=5e-4)
     pid = load_params("pid")["speed"]
-    anc = load_params("anc")["speed"]
-    assert abs(one) < pid["i_limit"] < abs(two)
-    # the PID's integral limit is larger than the ANC's (one third of its output)
-    assert pid["i_limit"] > anc["out_max"] / 3.0
+    assert 0.0 < pid["i_limit"] <= pid["out_max"]
 
 
 def test_pd_law_by_hand():
@@ -63,16 +63,3 @@ def test_tuned_pid_survives_unloaded_scenarios():
 @pytest.mark.parametrize("scenario", SHIPPED_UNLOADED)
 def test_shipped_unloaded_scenarios_through_runner(scenario):
     check_settles_on_shipped(scenario, make_controller("pid"))
-
-
-def test_tuning_cost_and_fall_penalty():
-    from scorpio.pipeline.tuning.procedure import FALL_PENALTY, evaluate, scenario_cost
-
-    t = np.arange(200) * 0.005
-    ok = {"t": t, "theta": np.full(200, 0.01), "theta_eq": np.zeros(200), "x": np.zeros(200),
-          "i_left": np.zeros(200), "i_right": np.zeros(200), "fallen": np.zeros(200, bool)}
-    assert scenario_cost(ok, 1.0, 0.005) == pytest.approx(0.01)
-    fell = dict(ok, fallen=t >= 0.5)
-    assert scenario_cost(fell, 1.0, 0.005) == pytest.approx(0.01 + FALL_PENALTY + 50.0)
-    cost, parts = evaluate("pid")
-    assert np.isfinite(cost) and cost < FALL_PENALTY and len(parts) == 2

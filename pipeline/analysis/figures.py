@@ -220,13 +220,7 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
     axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=110)
-    finally:
-        plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def write_figures(runs: Sequence[RunData], out: Path) -> dict[str, Path]:
@@ -245,3 +239,58 @@ def write_figures(runs: Sequence[RunData], out: Path) -> dict[str, Path]:
         ``{name: path}`` of the PNG files.
     """
     return {name: plot_figure(runs, name, Path(out) / f"{name}.png") for name in FIGURES}
+
+
+def _save(fig, path: Path) -> Path:
+    """Write a figure as PNG under a temporary name and rename it."""
+    path = Path(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_claim_map(x: Sequence[float], y: Sequence[float], holds: Sequence[bool], path: Path,
+                   *, xlabel: str, ylabel: str, title: str,
+                   nominal: tuple[float, float] | None = None) -> Path:
+    """A claim's map over two conditions: each condition a point, held or not.
+
+    Parameters
+    ----------
+    x, y : sequence of float
+        The two conditions' values of each sampled condition (their units in the labels).
+    holds : sequence of bool
+        Whether the claim holds in each condition.
+    path : Path
+        PNG to write.
+    xlabel, ylabel, title : str
+        Axis labels (with units) and title.
+    nominal : (float, float), optional
+        The paper's point, marked with a star.
+
+    Returns
+    -------
+    Path
+        The PNG written.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    h = np.asarray(holds, dtype=bool)
+    fig, ax = plt.subplots(figsize=(5.2, 4.2))
+    ax.scatter(x[h], y[h], marker="o", s=28, color="tab:green", label=f"holds ({h.sum()})")
+    ax.scatter(x[~h], y[~h], marker="x", s=32, color="tab:red",
+               label=f"does not hold ({(~h).sum()})")
+    if nominal is not None:
+        ax.scatter([nominal[0]], [nominal[1]], marker="*", s=160, color="k", zorder=3,
+                   label="paper's point")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    import textwrap
+
+    ax.set_title("\n".join(textwrap.fill(line, 72) for line in title.splitlines()),
+                 fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -44,6 +44,7 @@ _COMMAND_MODULES = (
     "scorpio.pipeline.cli.batch",  # scorpio batch, scorpio batch status
     "scorpio.pipeline.cli.check",  # scorpio check
     "scorpio.pipeline.cli.identify",  # scorpio identify
+    "scorpio.pipeline.cli.tune",  # scorpio tune
 )
 
 
