@@ -7,7 +7,8 @@
   the runs' time series;
 - :mod:`~.fronts` — reading studies and drawing their fronts (:func:`~.fronts.plot_fronts`).
 
-``python -m scorpio.pipeline.tuning CONTROLLER ...`` is ``scorpio tune CONTROLLER ...``.
+``scorpio tune CONTROLLER ...`` (:mod:`scorpio.pipeline.cli.tune`) runs a study; this
+package knows no command line.
 
 May import: :mod:`scorpio.pipeline.sim`, :mod:`scorpio.pipeline.batch`,
 :mod:`scorpio.pipeline.metrics`, :mod:`scorpio.pipeline.output`, :mod:`scorpio.controllers`,
