@@ -24,6 +24,9 @@ _SCHEMA = {
     "start": Field((float, int, bool)),
     "description": Field(str),
     "source": Field(str, choices=("paper", "chosen", "derived")),
+    "min": Field(float, default=None, doc="smallest physical value (SI)"),
+    "min_exclusive": Field(bool, default=False, doc="the value must exceed min"),
+    "max": Field(float, default=None, doc="largest physical value (SI)"),
 }
 
 
@@ -40,6 +43,18 @@ class Variable:
     description: str
     source: str
     vr: int
+    min: float | None = None
+    min_exclusive: bool = False
+    max: float | None = None
+
+    def range_error(self, value: float) -> str | None:
+        """Why ``value`` is outside the physical range, or None when it is inside."""
+        if self.min is not None and (value <= self.min if self.min_exclusive
+                                     else value < self.min):
+            return f"must be {'>' if self.min_exclusive else '>='} {self.min:g}"
+        if self.max is not None and value > self.max:
+            return f"must be <= {self.max:g}"
+        return None
 
 
 @lru_cache(maxsize=1)

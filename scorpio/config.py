@@ -28,6 +28,20 @@ else:  # pragma: no cover
 
 _REQUIRED = object()
 
+#: largest seed: seeds are stored as int64 (Parquet, JSON readers); numpy takes any int >= 0
+MAX_SEED = 2**63 - 1
+#: limits of a configuration file: a TOML file is read whole and parsed recursively, so a
+#: huge file or a deeply nested value (RecursionError in tomllib) is refused up front
+MAX_TOML_BYTES = 16 * 1024 * 1024
+MAX_TOML_DEPTH = 32
+
+
+def check_seed(seed: object, where: str = "--seed") -> int:
+    """A run's seed: an integer in [0, 2**63 - 1]; a one-line ConfigError otherwise."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"{where}: expected an integer in [0, 2**63 - 1], got {seed!r}")
+    return seed
+
 
 @dataclass(frozen=True)
 class Field:
@@ -92,7 +106,15 @@ def load_toml(path: str | Path) -> dict:
     """
     p = Path(path)
     try:
-        return copy.deepcopy(_parse_toml(p.read_bytes()))
+        with open(p, "rb") as fh:
+            data = fh.read(MAX_TOML_BYTES + 1)
+        if len(data) > MAX_TOML_BYTES:
+            raise ConfigError(f"{p}: larger than {MAX_TOML_BYTES // 2**20} MiB, "
+                              "not a configuration file")
+        if _too_deep(data):
+            raise ConfigError(f"{p}: nested deeper than {MAX_TOML_DEPTH} levels (arrays "
+                              "or inline tables), not a configuration file")
+        return copy.deepcopy(_parse_toml(data))
     except FileNotFoundError:
         raise ConfigError(f"{p}: file not found") from None
     except IsADirectoryError:
@@ -103,6 +125,46 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"{p}: not a text file, expected TOML") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+
+
+@lru_cache(maxsize=256)
+def _too_deep(data: bytes) -> bool:
+    """True if TOML ``data`` nests deeper than :data:`MAX_TOML_DEPTH` (checked before
+    tomllib parses it).
+
+    tomllib parses arrays and inline tables recursively: ``[[[[...]]]]`` a few thousand
+    deep raised RecursionError (a traceback). The brackets and braces outside strings
+    and comments are counted here (a cheap upper bound of the nesting).
+    """
+    if data.count(b"[") + data.count(b"{") <= MAX_TOML_DEPTH:
+        return False
+    depth = 0
+    quote = None
+    comment = False
+    i, n = 0, len(data)
+    while i < n:
+        c = data[i]
+        if comment:
+            comment = c != 0x0A
+        elif quote is not None:
+            if data.startswith(quote, i):
+                i += len(quote) - 1
+                quote = None
+            elif c == 0x5C and quote[:1] == b'"':  # backslash escape in basic strings
+                i += 1
+        elif c == 0x23:  # '#'
+            comment = True
+        elif c in (0x22, 0x27):  # '"' or "'"
+            quote = data[i:i + 3] if data[i:i + 3] in (b'"""', b"'''") else data[i:i + 1]
+            i += len(quote) - 1
+        elif c in (0x5B, 0x7B):  # '[' '{'
+            depth += 1
+            if depth > MAX_TOML_DEPTH:
+                return True
+        elif c in (0x5D, 0x7D):
+            depth = max(0, depth - 1)
+        i += 1
+    return False
 
 
 def check_value(value: Any, field: Field, where: str) -> Any:

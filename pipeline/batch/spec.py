@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scorpio.config import Field, check_random, draw_random, load_toml, validate
+from scorpio.config import MAX_SEED, Field, check_random, draw_random, load_toml, validate
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
 
@@ -149,10 +149,11 @@ def load(name_or_path: str | Path) -> BatchSpec:
     seeds = top["seeds"]
     if isinstance(seeds, dict):
         sd = validate(seeds, {"count": Field(int, min=1, max=100000),
-                              "start": Field(int, default=0, min=0)}, src, prefix="seeds.")
+                              "start": Field(int, default=0, min=0,
+                                               max=MAX_SEED - 100000)}, src, prefix="seeds.")
         seeds = list(range(sd["start"], sd["start"] + sd["count"]))
-    if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
-                            for s in seeds):
+    if not seeds or not all(isinstance(s, int) and not isinstance(s, bool)
+                            and 0 <= s <= MAX_SEED for s in seeds):
         raise ConfigError(f"{src}: key 'seeds': expected a list of integers >= 0 or "
                           f"{{count = N, start = S}}, got {top['seeds']!r}")
     if not isinstance(grid_raw, Mapping):

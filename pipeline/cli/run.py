@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from scorpio.config import parse_assignment
+from scorpio.config import check_seed, parse_assignment
 from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
 
 
@@ -92,6 +92,7 @@ def register(app: typer.Typer) -> None:
                               f"got {can_format!r}")
         if fmi_version not in (None, 2, 3):
             raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
+        check_seed(seed)
         overrides = dict(parse_assignment(s) for s in set_)
         name = Path(scenario).stem if scenario.endswith(".toml") else scenario
         scenario_mod.find(scenario)

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from scorpio.config import check_seed
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Controller, Measurement
 from scorpio.errors import ConfigError, FMUError, one_line
@@ -224,6 +225,7 @@ def simulate(
     RunResult
     """
     t_wall = time.perf_counter()
+    seed = check_seed(seed, "seed")
     sc, ctl = _resolve_inputs(scenario, controller, seed, overrides)
     version = int(fmi_version or sc.data["fmi_version"])
     if fmu is None:

@@ -38,7 +38,7 @@ _TOP = {
     "initial": {
         "theta": Field(float, default=0.0, min=-0.6, max=0.6,
                        doc="initial (resting) pitch, rad"),
-        "release_time": Field(float, default=-1.0, min=-1.0,
+        "release_time": Field(float, default=-1.0, min=-1.0, max=86400.0,
                               doc="time the support drops, s; negative: no support"),
     },
 }
@@ -59,15 +59,21 @@ _PAYLOAD = {
     "z": Field((float, dict), default=0.4, doc="upward offset from the axle, m"),
 }
 _REMOTE = {
-    "t": Field(float, doc="time the command starts, s"),
+    "t": Field(float, min=0.0, max=86400.0, doc="time the command starts, s"),
     "v_target": Field(float, default=0.0, min=-3.0, max=3.0, doc="target speed, m/s"),
     "yaw_rate_target": Field(float, default=0.0, min=-3.0, max=3.0,
                              doc="target yaw rate, rad/s"),
-    "ramp": Field(float, default=0.5, min=0.0, doc="time to ramp to the new target, s"),
+    "ramp": Field(float, default=0.5, min=0.0, max=86400.0,
+                  doc="time to ramp to the new target, s"),
 }
+#: latest time of an event, s: the longest run (``duration``'s bound); a time beyond it
+#: never acts, and 1e300 s overflowed the int64 ns of the logs after the whole run
+MAX_EVENT_TIME_S = 86400.0
 _RANGES = {  # bounds on resolved event values
-    "push": {"t": (0.0, None), "peak": (-1000.0, 1000.0), "duration": (0.005, 10.0)},
-    "payload": {"t": (0.0, None), "mass": (0.0, 100.0), "x": (-1.0, 1.0), "z": (-0.5, 2.0)},
+    "push": {"t": (0.0, MAX_EVENT_TIME_S), "peak": (-1000.0, 1000.0),
+             "duration": (0.005, 10.0)},
+    "payload": {"t": (0.0, MAX_EVENT_TIME_S), "mass": (0.0, 100.0), "x": (-1.0, 1.0),
+                "z": (-0.5, 2.0)},
 }
 EVENT_SCHEMAS = {"push": _PUSH, "payload": _PAYLOAD, "remote": _REMOTE}
 
@@ -193,6 +199,12 @@ def _validate_plant(plant: Any, source: str) -> dict:
             raise ConfigError(f"{source}: key 'plant.{key}': set by the run "
                               f"(use the seed, 'noise' or 'initial.theta')")
         out[key] = check_value(value, Field(kinds[var.type]), f"{source}: key 'plant.{key}'")
+        # the FMU refuses an unphysical value only once instantiated (exit 4, "run
+        # failed"); it is a configuration error, said here naming the key (exit 2)
+        why = var.range_error(out[key]) if var.type != "Boolean" else None
+        if why is not None:
+            raise ConfigError(f"{source}: key 'plant.{key}': {out[key]!r} is not physical: "
+                              f"{why} ({var.unit or 'no unit'})")
     return out
 
 

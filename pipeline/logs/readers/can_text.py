@@ -60,8 +60,23 @@ def _first_line(text: str) -> str:
     return ""
 
 
+#: a frame whose time is this much (ns) before the latest one ends the read: time
+#: going back is another log appended (two logs concatenated); a smaller step back is
+#: loggers' reordering across channels, left to the alignment (which sorts and counts it)
+BACKWARD_LIMIT_NS = 1_000_000
+
+
+class NotText(ValueError):
+    """A line of a text log holds bytes that are not UTF-8."""
+
+
 class _CountingText(io.TextIOWrapper):
-    """A text stream that counts the lines matching ``event`` but not ``non_frame``."""
+    """A text stream that counts the lines matching ``event`` but not ``non_frame``.
+
+    Opened with ``errors="surrogateescape"``: a strict decoder fails on a whole 8 kB
+    buffer, so one bad byte lost the ~100 intact lines decoded with it; here the line
+    holding the bad byte raises :class:`NotText`, and every line before it is read.
+    """
 
     event: re.Pattern | None = None
     non_frame: re.Pattern | None = None
@@ -69,6 +84,8 @@ class _CountingText(io.TextIOWrapper):
 
     def __next__(self) -> str:
         line = super().__next__()
+        if not line.isascii() and any("\udc80" <= ch <= "\udcff" for ch in line):
+            raise NotText("a line holds bytes that are not UTF-8 text")
         if self.event is not None and self.event.match(line) and not (
                 self.non_frame is not None and self.non_frame.search(line)):
             self.events += 1
@@ -107,12 +124,13 @@ class PythonCanTextReader(LogReader):
         view = CompleteLines(self.path)
         self._position = lambda: view.consumed
         text = _CountingText(io.BufferedReader(view, buffer_size=1 << 16),
-                             encoding="utf-8", errors="strict", newline=None)
+                             encoding="utf-8", errors="surrogateescape", newline=None)
         text.event, text.non_frame = self.event_line, self.non_frame_line
         builder = ChunkBuilder(self.chunk_frames)
         skipped: Counter = Counter()
         res = self.resolution_ns
         n = 0
+        latest = None
         try:
             reader = self.can_reader(text, **self.reader_kwargs)
             for msg in reader:
@@ -120,6 +138,13 @@ class PythonCanTextReader(LogReader):
                     skipped["error frame"] += 1
                     continue
                 ts = int(round(msg.timestamp * 1e9 / res)) * res
+                if latest is not None and ts < latest - BACKWARD_LIMIT_NS:
+                    self.report.mark_partial(
+                        f"frame {n}, near byte {view.consumed}: time goes back by "
+                        f"{(latest - ts) / 1e9:.6g} s (another log appended?); the read "
+                        "stops there")
+                    break
+                latest = ts if latest is None else max(latest, ts)
                 payload = bytes(msg.data) if not msg.is_remote_frame else b""
                 chunk = builder.add(ts, msg.arbitration_id, msg.is_extended_id, msg.dlc,
                                     payload, _channel(msg.channel), msg.is_remote_frame)

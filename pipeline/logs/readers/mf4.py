@@ -14,6 +14,8 @@ from __future__ import annotations
 import datetime as _dt
 import gc
 import logging
+import mmap
+import struct
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -91,6 +93,15 @@ class Mf4Reader(LogReader):
                 if cycles:
                     self.report.dropped_reasons[kind] = (
                         self.report.dropped_reasons.get(kind, 0) + cycles)
+        valid = _unfinalised_records(self.path, mdf, self.report)
+        if valid is not None:
+            # no frame past the last valid record (asammdf counted to the end of file)
+            extra = sum(max(0, c - valid.get(gi, c)) for gi, c in groups)
+            if extra:
+                self.report.mark_partial(
+                    f"{extra} record(s) asammdf counted lie past the last valid record")
+                self.report.drop("records past the last valid record", extra)
+            groups = [(gi, min(cycles, valid.get(gi, cycles))) for gi, cycles in groups]
         if not groups:
             if not any("CAN_" in str(c.name) for g in mdf.groups for c in g.channels):
                 raise self.not_a_log("no CAN bus logging channel group")
@@ -168,6 +179,106 @@ class Mf4Reader(LogReader):
         ts = start_ns + np.round(t * 1e9).astype(np.int64)
         return CanChunk(ts, (ids & 0x1FFFFFFF).astype(np.uint32), ext, dlc, length, data,
                         channel, np.zeros(n, bool))
+
+
+#: ``id_unfin_flags`` bit: the length of the last DT block is not valid (the logger
+#: was still writing; its data run to the end of the file)
+_UNFIN_LAST_DT_LENGTH = 1 << 2
+_RECORD_ID = {1: "<B", 2: "<H", 4: "<I", 8: "<Q"}
+
+
+def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, int] | None:
+    """Valid records per CAN_DataFrame group of an unfinalised file, by a walk of its data.
+
+    An unfinalised MDF 4 (``UnFinMF``, as a CANedge logger leaves every file) has no valid
+    cycle counters nor length of its last DT block: asammdf takes the data to run to the
+    end of the file, so a file cut short or with bytes appended would decode without a
+    word (a cut record ignored, garbage read as frames). The records of the data group are
+    walked here (record id, then the fixed record or a VLSD length and bytes), as the
+    MDF 4 standard lays them out; the walk must end exactly at the end of the file. A cut
+    record, an unknown record id (appended garbage) or a frame without its VLSD payload
+    makes the read partial, and no frame beyond the last valid record is read. Returns
+    ``{group index: valid records}``, or None when the file is finalised (asammdf's counts
+    then come from the file and are checked against the data by the reader).
+    """
+    with open(path, "rb") as fh:
+        head = fh.read(64)
+        if len(head) < 64 or not head.startswith(b"UnFinMF"):
+            return None
+        (flags,) = struct.unpack_from("<H", head, 60)
+        if not flags & _UNFIN_LAST_DT_LENGTH:
+            return None
+        size = report.file_size
+        try:
+            raw = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except (ValueError, OSError):
+            return None
+    valid: dict[int, int] = {}
+    try:
+        by_block: dict[int, list[int]] = {}
+        for gi, group in enumerate(mdf.groups):
+            addr = int(group.data_group.data_block_addr or 0)
+            if addr:
+                by_block.setdefault(addr, []).append(gi)
+        for addr, members in by_block.items():
+            if raw[addr:addr + 4] != b"##DT":
+                continue  # a list of blocks: the last one's length is asammdf's to fix
+            rid_len = int(mdf.groups[members[0]].data_group.record_id_len)
+            fmt = _RECORD_ID.get(rid_len)
+            if fmt is None:
+                continue
+            fixed: dict[int, tuple[int, int]] = {}
+            vlsd: dict[int, int] = {}
+            for gi in members:
+                cg = mdf.groups[gi].channel_group
+                if int(cg.flags) & 1:  # a VLSD channel group: length + bytes
+                    vlsd[int(cg.record_id)] = gi
+                else:
+                    fixed[int(cg.record_id)] = (
+                        gi, int(cg.samples_byte_nr) + int(cg.invalidation_bytes_nr))
+            counts: dict[int, int] = {}
+            pos, end, damage = addr + 24, size, None
+            while pos < end:
+                if pos + rid_len > end:
+                    damage = f"byte {pos}: the file ends inside a record id (cut short)"
+                    break
+                (rid,) = struct.unpack_from(fmt, raw, pos)
+                if rid in fixed:
+                    n = rid_len + fixed[rid][1]
+                    gi = fixed[rid][0]
+                elif rid in vlsd and pos + rid_len + 4 <= end:
+                    n = rid_len + 4 + struct.unpack_from("<I", raw, pos + rid_len)[0]
+                    gi = vlsd[rid]
+                elif rid in vlsd:
+                    damage = f"byte {pos}: the file ends inside a record (cut short)"
+                    break
+                else:
+                    damage = (f"byte {pos}: record id {rid} belongs to no channel group "
+                              f"(bytes after the data: {end - pos})")
+                    break
+                if pos + n > end:
+                    damage = f"byte {pos}: the file ends inside a record (cut short)"
+                    break
+                counts[gi] = counts.get(gi, 0) + 1
+                pos += n
+            for gi, _ in fixed.values():
+                valid[gi] = counts.get(gi, 0)
+            if vlsd and damage is None:
+                # the CANedge layout: each frame's payload is a VLSD record right after
+                # its frame record; a frame left without it was cut
+                frames = sum(counts.get(gi, 0) for gi, _ in fixed.values())
+                payloads = sum(counts.get(gi, 0) for gi in vlsd.values())
+                if payloads < frames and frames - payloads <= len(fixed):
+                    damage = f"byte {pos}: the last frame has no payload record (cut short)"
+            if vlsd:
+                payloads = sum(counts.get(gi, 0) for gi in vlsd.values())
+                for gi, _ in fixed.values():
+                    valid[gi] = min(valid[gi], payloads)
+            if damage is not None:
+                report.mark_partial(f"unfinalised MF4: {damage}")
+    finally:
+        raw.close()
+    return valid
 
 
 #: MDF 4 channel types with no bytes in the record (virtual master, virtual data)
