@@ -75,15 +75,19 @@ def test_random_draws_follow_the_seed(tmp_path):
 
 
 def test_local_and_dask_give_identical_results_and_failures_are_recorded(tmp_path):
-    text = SPEC.replace('"duration" = [1.5]', '"duration" = [1.5]\n"plant.M" = [175.0, -1.0]')
+    # a run that fails while it runs (the FMU's step refuses): a plant value outside its
+    # physical range (plant.M = -1) is now refused when the batch is planned
+    text = SPEC.replace('"duration" = [1.5]',
+                        '"duration" = [1.5]\n"plant.tau_i" = [0.0015, 1e-300]')
     spec = batch_spec.load(write_spec(tmp_path, text))
     local = run_batch(spec, tmp_path / "local", workers=2)
     dask = run_batch(spec, tmp_path / "dask", dask_local=2)
     assert len(local) == len(spec.runs) == 16
     failed = local[local.status == "failed"]
-    assert len(failed) == 8 and failed["label"].str.contains("plant.M=-1.0").all()
-    assert failed["error"].str.contains("refused the parameters").all()
-    assert (local[local.status == "complete"]["label"].str.contains("plant.M=175.0")).all()
+    assert len(failed) == 8 and failed["label"].str.contains("plant.tau_i=1e-300").all()
+    assert failed["error"].str.contains("RK4 sub-steps").all()
+    complete = local[local.status == "complete"]
+    assert complete["label"].str.contains("plant.tau_i=0.0015").all()
     assert results_digest(local) == results_digest(dask)
     assert (tmp_path / "local" / "summary.md").exists()
     assert status(tmp_path / "local")["counts"]["failed"] == 8
@@ -92,7 +96,7 @@ def test_local_and_dask_give_identical_results_and_failures_are_recorded(tmp_pat
 def test_cli_batch_with_a_failed_run_writes_everything_and_exits_4(tmp_path):
     text = (SPEC.replace('["stand", "push_150N"]', '["stand"]')
             .replace('["pid", "anc_no_cog"]', '["pid"]').replace("[0, 1]", "[0]")
-            .replace('"duration" = [1.5]', '"duration" = [1.0]\n"plant.M" = [175.0, -1.0]'))
+            .replace('"duration" = [1.5]', '"duration" = [1.0]\n"plant.tau_i" = [0.0015, 1e-300]'))
     out = tmp_path / "b"
     p = subprocess.run([sys.executable, "-m", "scorpio.pipeline", "batch",
                         str(write_spec(tmp_path, text)), "--out", str(out)],

@@ -176,8 +176,12 @@ def test_plant_overrides_reach_the_fmu():
     r = simulate("stand", "pid", overrides={"duration": 0.2, "plant.U_bus": 12.0,
                                             "initial.theta": 0.0}, compute=False)
     assert r.status == "complete"
-    with pytest.raises(Exception, match="refused the parameters"):
-        simulate("stand", "pid", overrides={"duration": 0.2, "plant.M": -1.0}, compute=False)
+    # an unphysical value is a configuration error naming the key, before the FMU
+    # is instantiated (it was the FMU's "refused the parameters", a failed run)
+    for key, value in (("plant.M", -1.0), ("plant.M", 0.0), ("plant.r", 0.0),
+                       ("plant.theta_fall", 2.0)):
+        with pytest.raises(ConfigError, match=rf"key '{key}': .* is not physical"):
+            simulate("stand", "pid", overrides={"duration": 0.2, key: value}, compute=False)
 
 
 def test_controller_overrides_apply():

@@ -27,9 +27,10 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -178,16 +179,52 @@ def completed_row(run_dir: Path, rid: str) -> dict | None:
     try:
         meta = json.loads((run_dir / "run.json").read_text())
         metrics = json.loads((run_dir / "metrics.json").read_text())
-    except (OSError, json.JSONDecodeError):
+    except (OSError, ValueError):
+        return None
+    if not isinstance(meta, dict) or not isinstance(metrics, dict):
         return None
     b = meta.get("batch", {})
+    if not isinstance(b, dict):
+        return None
     if meta.get("status") != "complete" or b.get("run_id") != rid:
         return None
     if not _parquet_complete(run_dir / "timeseries.parquet"):
         return None  # e.g. cut short by a power loss before the data reached the disk
-    if any(not (run_dir / name).is_file() for name in meta.get("logs", {})):
-        return None
+    logs = meta.get("logs", {})
+    if not isinstance(logs, dict) or not all(_log_complete(run_dir / str(n)) for n in logs):
+        return None  # a log cut short (a power loss, a copy that stopped) is run again
     return meta, metrics
+
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _log_complete(path: Path) -> bool:
+    """A cheap structural check of a run's log: whole, as its writer closed it.
+
+    MCAP starts and ends with its magic (the footer follows the summary); BLF's header
+    (``LOGG``) holds the file size the writer stamped at close; a text log ends with a
+    newline (ASC with ``End TriggerBlock``). Anything else: not empty.
+    """
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            head = fh.read(32)
+            fh.seek(max(0, size - 32))
+            tail = fh.read()
+    except OSError:
+        return False
+    suffix = path.suffix.lower()
+    if suffix == ".mcap":
+        return size >= 16 and head.startswith(_MCAP_MAGIC) and tail.endswith(_MCAP_MAGIC)
+    if suffix == ".blf":
+        return (len(head) >= 24 and head[:4] == b"LOGG"
+                and int.from_bytes(head[16:24], "little") == size)
+    if suffix == ".asc":
+        return tail.rstrip().lower().endswith(b"end triggerblock")
+    if suffix in (".log", ".csv", ".trc"):
+        return tail.endswith(b"\n")
+    return size > 0
 
 
 def _parquet_complete(path: Path) -> bool:
@@ -234,6 +271,94 @@ def _longest_first(tasks: list[Task]) -> list[tuple[Task, float]]:
     return sorted(pairs, key=lambda tc: tc[1], reverse=True)
 
 
+def _end_with_parent(parent: int) -> None:
+    """Worker initializer: end this worker soon after the batch process is gone.
+
+    The workers are children of the forkserver, not of the batch process, and block in
+    their run: a batch process killed (SIGKILL, a closed terminal) left them running
+    for tens of seconds. A daemon thread checks every 0.2 s that the batch process is
+    alive (``kill(pid, 0)``; Linux's PR_SET_PDEATHSIG would watch the forkserver) and
+    ends the worker when it is not; its run directory is written under a temporary
+    name, so nothing incomplete is left under a final name.
+    """
+    import threading
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.2)
+            try:
+                os.kill(parent, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except OSError:
+                pass
+            if os.getppid() == 1:  # the forkserver is gone too (orphaned)
+                os._exit(1)
+
+    threading.Thread(target=watch, name="end-with-parent", daemon=True).start()
+
+
+#: the lock file of a batch directory: one batch (or --resume) at a time
+LOCK_NAME = ".scorpio-batch.lock"
+
+
+@contextmanager
+def batch_lock(out: Path) -> Iterator[None]:
+    """Hold ``OUT/.scorpio-batch.lock`` while a batch runs in ``out``.
+
+    The lock is an ``flock`` on the file, which also holds the owner's pid: the kernel
+    releases it when its owner dies, so a lock file left by a killed batch is stale and
+    is taken over (said on stderr). A second batch or a ``--resume`` started while one
+    runs is refused with one line naming the owner's pid.
+    """
+    import fcntl
+    import sys
+
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ConfigError(f"{out}: exists and is not a directory") from None
+    except OSError as exc:
+        raise ConfigError(f"{out}: cannot create ({exc.strerror})") from None
+    path = out / LOCK_NAME
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot create the batch lock ({exc.strerror})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+            os.close(fd)
+            raise ConfigError(f"{out}: another batch (pid {owner}) is running in it; "
+                              "wait for it to end, or use another --out") from None
+        # the file may have been removed by its previous owner between our open and
+        # our lock: then the lock is on a file no one else sees; take it again
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    stale = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+    if stale:
+        print(f"note: {path}: stale lock of pid {stale} (no longer running) taken over",
+              file=sys.stderr)
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    try:
+        yield
+    finally:
+        try:
+            path.unlink()
+        except OSError:
+            pass
+        os.close(fd)
+
+
 class _LocalExecutor:
     """Local worker processes with bounded in-flight work and pool restarts."""
 
@@ -255,9 +380,11 @@ class _LocalExecutor:
         ctx.set_forkserver_preload(worker_imports(tasks[0].logs))
         on_start()
         while pending:
-            pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+            pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
+                                       initializer=_end_with_parent, initargs=(os.getpid(),))
             inflight: dict = {}
             broken = False
+            interrupted = True
             try:
                 while pending or inflight:
                     # two runs per worker in flight: a worker never waits for the parent
@@ -281,8 +408,17 @@ class _LocalExecutor:
                                 self._retry_or_fail(t, tries, pending, on_row)
                         inflight.clear()
                         break
+                interrupted = False
             finally:
                 pool.shutdown(wait=not broken, cancel_futures=True)
+                if interrupted:
+                    # Ctrl-C (or an error) while runs were in flight: the workers finish
+                    # them and write their run directories; their rows go into the table
+                    # too, so that results.parquet lists every run complete on disk (the
+                    # killed-worker test saw 8 run directories and 7 rows)
+                    for fut in inflight:
+                        if fut.done() and not fut.cancelled() and fut.exception() is None:
+                            on_row(fut.result())
 
     @staticmethod
     def _retry_or_fail(t: Task, tries: dict, pending: list, on_row) -> None:
@@ -445,14 +581,14 @@ def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
     version = code_version(sha)
     info_path = out / "batch.json"
     if info_path.exists():
-        old = json.loads(info_path.read_text())
+        old = load_batch_info(out)
         if old.get("spec_hash") != spec.spec_hash():
             raise ConfigError(f"{out}: holds another batch ({old.get('name')}); "
                               f"use another --out")
         if not resume:
             raise ConfigError(f"{out}: a batch is already there; add --resume to finish "
                               f"it or choose another --out")
-    elif out.exists() and any(out.iterdir()):
+    elif out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()):
         raise ConfigError(f"{out}: exists and is not a batch directory")
     logs = logs or spec.data["logs"]
     tasks, done = [], []
@@ -533,6 +669,15 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     out = Path(out)
     if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
         raise ConfigError("choose one of --workers, --scheduler, --dask-local")
+    with batch_lock(out):
+        return _run_locked(spec, out, workers, scheduler, dask_local, resume, logs, fmu,
+                           progress)
+
+
+def _run_locked(spec: BatchSpec, out: Path, workers: int | None, scheduler: str | None,
+                dask_local: int | None, resume: bool, logs: str | None, fmu: Path | None,
+                progress: Callable[[int, int, dict | None], None] | None) -> pd.DataFrame:
+    """:func:`run_batch` once the batch directory's lock is held."""
     t_start = time.perf_counter()
     tasks, rows, info = prepare(spec, out, resume, logs, fmu)
     t_prepared = time.perf_counter()
@@ -589,24 +734,47 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     return df
 
 
+def load_batch_info(out: Path) -> dict:
+    """``OUT/batch.json``, checked: a one-line ConfigError when it is missing, cut short,
+    not JSON or not the batch's table (``[]``, runs without label, id or dir)."""
+    path = Path(out) / "batch.json"
+    try:
+        info = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{out}: not a batch directory (no batch.json)") from None
+    except NotADirectoryError:
+        raise ConfigError(f"{out}: not a directory") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc}); the file is damaged, "
+                          "start the batch again in another --out") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    runs = info.get("runs") if isinstance(info, dict) else None
+    if (not isinstance(runs, list) or not isinstance(info.get("spec_hash"), str)
+            or not all(isinstance(r, dict) and all(isinstance(r.get(k), str)
+                                                   for k in ("label", "run_id", "dir"))
+                       for r in runs)):
+        raise ConfigError(f"{path}: not a batch table (expected an object with "
+                          "'spec_hash' and 'runs' [{label, run_id, dir}]); the file is "
+                          "damaged, start the batch again in another --out")
+    return info
+
+
 def status(out: str | Path) -> dict:
     """Progress of a batch directory: counts per status and the failures."""
     out = Path(out)
-    try:
-        info = json.loads((out / "batch.json").read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{out}: not a batch directory (no batch.json)") from None
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{out}/batch.json: not valid JSON ({exc})") from None
+    info = load_batch_info(out)
     counts = {"complete": 0, "failed": 0, "interrupted": 0, "missing": 0}
     failures = []
     for r in info["runs"]:
         try:
             meta = json.loads((out / "runs" / r["dir"] / "run.json").read_text())
-        except (OSError, json.JSONDecodeError):
+        except (OSError, ValueError):
+            meta = None
+        if not isinstance(meta, dict):
             counts["missing"] += 1
             continue
-        st = meta.get("status", "missing")
+        st = str(meta.get("status", "missing"))
         if meta.get("batch", {}).get("run_id") != r["run_id"]:
             st = "missing"  # a result of other code or configuration
         counts[st] = counts.get(st, 0) + 1

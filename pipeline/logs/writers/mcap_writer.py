@@ -358,9 +358,16 @@ def _event_json(ev: Mapping[str, Any]) -> bytes:
                       default=str).encode()
 
 
+#: run.json keys that hold wall-clock measurements: kept out of the log, so that identical
+#: runs give byte-identical ``log.mcap`` files (they stay in run.json)
+WALL_TIME_KEYS = frozenset({"sim_wall_time_s"})
+
+
 def _meta_strings(meta: Mapping[str, Any]) -> dict[str, str]:
     out = {}
     for k, v in meta.items():
+        if k in WALL_TIME_KEYS:
+            continue
         out[str(k)] = v if isinstance(v, str) else json.dumps(v, default=str)
     return out
 
