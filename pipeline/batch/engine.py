@@ -25,7 +25,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -39,7 +38,8 @@ import pandas as pd
 
 from scorpio.errors import ConfigError, RunFailed
 from scorpio.pipeline.batch.spec import BatchSpec, RunSpec, code_version, run_id
-from scorpio.pipeline.sim.rundir import disk_error, replace_dir, to_jsonable, write_json
+from scorpio.pipeline.output import atomic_dir, atomic_path, to_jsonable, write_bytes_atomic
+from scorpio.pipeline.sim.rundir import disk_error, write_json
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
 #: local executor's forkserver, this process before a Dask LocalCluster forks): in
@@ -83,10 +83,7 @@ def _fmu_file(fmu: str | bytes, sha: str) -> str:
     cache = Path(os.environ.get("SCORPIO_CACHE", Path.home() / ".cache" / "scorpio"))
     path = cache / "fmu-by-hash" / f"{sha}.fmu"
     if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}")
-        tmp.write_bytes(fmu)
-        os.replace(tmp, path)
+        write_bytes_atomic(path, fmu, parents=True)
     return str(path)
 
 
@@ -156,16 +153,12 @@ def _write_failed(run_dir: Path, task: Task, error: str) -> None:
     its run.json flags it failed with the error. Written under a temporary name and
     renamed, like every run directory; if even that cannot be written (a full disk),
     nothing is left under the run's name and the batch's table records the failure."""
-    tmp = run_dir.parent / f".{run_dir.name}.failed-{os.getpid()}"
     try:
-        run_dir.parent.mkdir(parents=True, exist_ok=True)
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        write_json(tmp / "run.json", {"status": "failed", "error": error,
-                                      "batch": _batch_stamp(task)}, durable=False)
-        replace_dir(tmp, run_dir)
+        with atomic_dir(run_dir, kind="failed") as tmp:
+            write_json(tmp / "run.json", {"status": "failed", "error": error,
+                                          "batch": _batch_stamp(task)}, durable=False)
     except (OSError, RunFailed):
-        shutil.rmtree(tmp, ignore_errors=True)
+        pass
 
 
 def _failed(task: Task, error: str) -> dict:
@@ -631,12 +624,10 @@ def write_results(out: Path, rows: Iterable[dict]) -> pd.DataFrame:
     if len(df):
         df = df.sort_values("label", kind="stable").reset_index(drop=True)
         df = df[_column_order(df.columns)]
-    tmp = out / f".results.parquet.{os.getpid()}"
     try:
-        df.to_parquet(tmp, index=False)
-        os.replace(tmp, out / "results.parquet")
+        with atomic_path(out / "results.parquet") as tmp:
+            df.to_parquet(tmp, index=False)
     except OSError as exc:  # disk full: the previous results.parquet stays as it was
-        tmp.unlink(missing_ok=True)
         raise disk_error(out / "results.parquet", exc) from None
     return df
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from scorpio.config import check_seed, parse_assignment
+from scorpio.config import check_seed, parse_assignments
 from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
 
 
@@ -93,7 +93,7 @@ def register(app: typer.Typer) -> None:
         if fmi_version not in (None, 2, 3):
             raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
         check_seed(seed)
-        overrides = dict(parse_assignment(s) for s in set_)
+        overrides = parse_assignments(set_)
         name = Path(scenario).stem if scenario.endswith(".toml") else scenario
         scenario_mod.find(scenario)
         out = out or Path("runs") / f"{name}-{controller}-s{seed}"
