@@ -35,7 +35,7 @@ import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from scorpio.errors import FMUError
+from scorpio.errors import ConfigError, FMUError
 from scorpio.fmu.variables import TABLE, Variable, load_variables
 
 MODEL_NAME = "ScorpioPlant"
@@ -439,6 +439,13 @@ def fmu_path(fmi_version: int = 2) -> Path:
     entry = _cache_entry(v)
     if entry.is_file():
         return entry
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        # an unwritable SCORPIO_CACHE was a traceback: one line naming it (exit 2)
+        raise ConfigError(f"SCORPIO_CACHE={os.environ.get('SCORPIO_CACHE', '~/.cache/scorpio')}"
+                          f": cannot create the FMU cache {entry.parent} "
+                          f"({exc.strerror or exc})") from None
     return build_fmu(v, entry)
 
 

@@ -13,6 +13,12 @@ One module so that every command (``simulate``, ``reanalyze``, ``compare``, ``pa
 * :func:`replace_dir` — a finished directory takes the place of an existing one so that a
   kill at any moment leaves either the old or the new directory under the name (see its
   docstring for how), and :func:`recover_dir` restores a directory left aside by a kill.
+* :func:`claim_output` — the output policy every command applies to its ``--out``
+  (``docs/cli.md``): it creates the directory, or reuses one that it wrote itself (the
+  marker file ``.scorpio-output`` names the command), and refuses any other non-empty
+  directory, a file or a symbolic link; an input is never inside the output.
+* :func:`safe_name`, :func:`inside` — names taken from data (DBC messages, batch
+  variants, scenarios, logs) become file names that stay inside the output.
 * :func:`markdown_table`, :func:`html_table` — rows of strings as a table.
 * :func:`to_jsonable` — numpy values and non-finite floats made fit for JSON.
 
@@ -35,6 +41,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from scorpio.errors import ConfigError
 
 # --------------------------------------------------------------------------------------
 # Files
@@ -259,16 +267,201 @@ def replace_dir(tmp: Path, out: Path) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
+# --------------------------------------------------------------------------------------
+# The output policy
+# --------------------------------------------------------------------------------------
+
+#: the file that says a directory was written by a scorpio command (it names the command)
+MARKER = ".scorpio-output"
+
+
+class OutputError(ConfigError):
+    """An output the command may not write to (exit 2): nothing was changed."""
+
+
+def marked_by(directory: Path) -> str | None:
+    """The command named by ``directory``'s marker file, or None (no marker)."""
+    try:
+        text = (Path(directory) / MARKER).read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return None
+    words = text.split()
+    return words[1] if len(words) >= 2 and words[0] == "scorpio" else "?"
+
+
+def mark_output(directory: Path, command: str) -> None:
+    """Write ``directory``'s marker file naming ``command``."""
+    (Path(directory) / MARKER).write_text(f"scorpio {command}\n", encoding="utf-8")
+
+
+def _is_within(path: Path, root: Path) -> bool:
+    try:
+        path.relative_to(root)
+    except ValueError:
+        return False
+    return True
+
+
+def claim_output(out: Path, command: str, *, force: bool = False,
+                 inputs: Sequence[Path | str] = (), create: bool = True) -> Path:
+    """Claim ``out`` as the output directory of ``scorpio COMMAND``; return it.
+
+    The policy (``docs/cli.md``, "Output directories"):
+
+    * a missing ``out`` is created (with its parents) and marked;
+    * an empty directory is marked and used;
+    * a directory whose marker names ``command`` was written by this command before and
+      is reused (its files are replaced by the new ones); ``force`` also lets a command
+      replace a directory that *another* scorpio command wrote (its contents are removed);
+    * anything else — a non-empty directory without the marker, a file, a symbolic link —
+      is refused with one line (exit 2), ``force`` or not: a command never renames or
+      deletes what it did not create;
+    * an input (a log, a run directory, a spec) inside ``out`` is refused: writing the
+      output would replace it.
+
+    With ``create=False`` nothing is created (the command writes ``out`` whole, through
+    :func:`atomic_dir`, which marks it).
+    """
+    out = Path(out)
+    command = str(command)
+    if os.path.islink(out):
+        raise OutputError(f"{out}: is a symbolic link; give a directory path for --out "
+                          "(nothing was changed)")
+    if os.path.lexists(out) and not out.is_dir():
+        raise OutputError(f"{out}: exists and is not a directory; give a directory path "
+                          "for --out (nothing was changed)")
+    try:
+        target = out.resolve()
+    except (OSError, RuntimeError) as exc:
+        raise OutputError(f"{out}: cannot resolve the path ({exc})") from None
+    for item in inputs:
+        try:
+            src = Path(item).resolve()
+        except (OSError, RuntimeError):
+            continue
+        if _is_within(src, target):
+            raise OutputError(f"{item}: an input inside the output {out}; writing the "
+                              "output would replace it, choose another --out")
+    if out.is_dir():
+        try:
+            entries = [p.name for p in out.iterdir()]
+        except OSError as exc:
+            raise OutputError(f"{out}: cannot list the directory ({exc.strerror})") from None
+        owner = marked_by(out)
+        if owner is None and entries:
+            raise OutputError(f"{out}: not empty and not written by a scorpio command (no "
+                              f"{MARKER}); choose another --out (nothing was changed)")
+        if owner is not None and owner != command:
+            if not force:
+                raise OutputError(f"{out}: holds the output of `scorpio {owner}`, not of "
+                                  f"`scorpio {command}`; choose another --out, or --force "
+                                  "to replace it")
+            for name in entries:
+                if name == MARKER:
+                    continue
+                p = out / name
+                if p.is_dir() and not p.is_symlink():
+                    shutil.rmtree(p)
+                else:
+                    p.unlink()
+        if owner != command and create:
+            _mark_or_fail(out, command)
+        return out
+    if not create:
+        return out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"{out}: a parent folder is a file") from None
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create the output directory "
+                          f"({exc.strerror})") from None
+    _mark_or_fail(out, command)
+    return out
+
+
+def _mark_or_fail(out: Path, command: str) -> None:
+    try:
+        mark_output(out, command)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write ({exc.strerror})") from None
+
+
+#: longest file name made from data (bytes): far below the usual 255-byte limit, so a
+#: suffix (``.parquet``) and a collision counter (``_2``) still fit
+MAX_NAME_BYTES = 120
+_UNSAFE = set('/\\:*?"<>|')
+_RESERVED = {"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(10)),
+             *(f"LPT{i}" for i in range(10))}
+
+
+def safe_name(name: object, taken: set[str] | None = None, default: str = "unnamed") -> str:
+    """A file name made from ``name`` (a DBC message, a variant, a scenario, a log name).
+
+    Path separators, ``..``, control characters and the characters Windows refuses become
+    ``_``; leading dots and spaces are removed (no hidden or relative names); the result
+    is at most :data:`MAX_NAME_BYTES` bytes of UTF-8 and never empty, ``.`` or ``..``.
+    With ``taken`` (the names already used in one directory, compared case-insensitively
+    for case-insensitive file systems), a collision gets ``_2``, ``_3``, ... and the name
+    is added to ``taken``.
+    """
+    text = str(name)
+    chars = []
+    for ch in text:
+        if ch in _UNSAFE or ord(ch) < 32 or ord(ch) == 127 or ch.isspace() and ch != " ":
+            chars.append("_")
+        else:
+            chars.append(ch)
+    text = "".join(chars).replace("..", "_").strip(" .")
+    while text.encode("utf-8") and len(text.encode("utf-8")) > MAX_NAME_BYTES:
+        text = text[:-1]
+    text = text.strip(" .") or default
+    if text.split(".")[0].upper() in _RESERVED:
+        text = f"_{text}"
+    if taken is not None:
+        base, n = text, 1
+        while text.casefold() in {t.casefold() for t in taken}:
+            n += 1
+            text = f"{base}_{n}"
+        taken.add(text)
+    return text
+
+
+def inside(root: Path, *names: str) -> Path:
+    """``root / names...``, checked to stay inside ``root`` once resolved (symbolic links
+    included); an :class:`OutputError` otherwise. ``names`` should come from
+    :func:`safe_name`; this is the second line of defence."""
+    root = Path(root)
+    path = root.joinpath(*names)
+    base = root.resolve()
+    if not _is_within(path.resolve(), base) or path.resolve() == base:
+        raise OutputError(f"{path}: a name from the data leads outside {root}")
+    return path
+
+
 @contextlib.contextmanager
-def atomic_dir(out: Path, kind: str = "partial") -> Iterator[Path]:
+def atomic_dir(out: Path, kind: str = "partial", command: str | None = None
+               ) -> Iterator[Path]:
     """Yield a new empty hidden directory beside ``out`` (``.NAME.KIND-PID``); when the
     block ends without an exception it takes ``out``'s place (:func:`replace_dir`),
     otherwise it is removed and ``out`` is left as it was.
 
     ``out``'s parent is created. ``OSError`` (permission, disk full) is raised as is,
     after the temporary directory is removed: callers turn it into their one-line error.
+
+    Output policy: with ``command``, the new directory holds the marker naming it, and an
+    existing ``out`` is replaced only if a scorpio command wrote it (its marker) or it is
+    empty; a foreign directory, a file or a symbolic link under ``out`` is refused
+    (:class:`OutputError`) before anything is written.
     """
     out = Path(out)
+    if command is not None and os.path.lexists(out):
+        if os.path.islink(out) or not out.is_dir():
+            raise OutputError(f"{out}: exists and is not a directory (or is a symbolic "
+                              "link); nothing was changed")
+        if marked_by(out) is None and any(out.iterdir()):
+            raise OutputError(f"{out}: not empty and not written by a scorpio command (no "
+                              f"{MARKER}); choose another --out (nothing was changed)")
     tmp = out.parent / f".{out.name}.{kind}-{os.getpid()}"
     out.parent.mkdir(parents=True, exist_ok=True)
     recover_dir(out)  # a directory left aside by a kill during a previous replacement
@@ -276,6 +469,8 @@ def atomic_dir(out: Path, kind: str = "partial") -> Iterator[Path]:
         shutil.rmtree(tmp)
     tmp.mkdir()
     try:
+        if command is not None:
+            mark_output(tmp, command)
         yield tmp
         replace_dir(tmp, out)
     except BaseException:
@@ -335,6 +530,7 @@ def html_table(rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join(out)
 
 
-__all__ = ["atomic_dir", "atomic_path", "html_table", "markdown_table", "recover_dir",
-           "replace_dir", "temporary_name", "to_jsonable", "write_bytes_atomic",
-           "write_json_atomic", "write_text_atomic"]
+__all__ = ["MARKER", "OutputError", "atomic_dir", "atomic_path", "claim_output",
+           "html_table", "inside", "mark_output", "markdown_table", "marked_by",
+           "recover_dir", "replace_dir", "safe_name", "temporary_name", "to_jsonable",
+           "write_bytes_atomic", "write_json_atomic", "write_text_atomic"]

@@ -30,7 +30,7 @@ def test_decode_real_mf4(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert code == 0
     text = capsys.readouterr().out
     assert "5588 frames" in text and "9 messages" in text and "512 frames of 3 unknown" in text
-    files = sorted(p.name for p in out.iterdir())
+    files = sorted(p.name for p in out.iterdir() if p.name != ".scorpio-output")
     assert "gnss_imu_0x9.parquet" in files and len(files) == 9  # no temporary names left
     imu = pd.read_parquet(out / "gnss_imu_0x9.parquet")
     assert len(imu) == 4724 and imu.columns[0] == "timestamp_ns"

@@ -35,10 +35,15 @@ def test_outputs_of_several_logs(tmp_path: Path, run_dir: Path) -> None:
     for name in ("stand", "stand_log", "stand_can"):
         d = tmp_path / "o" / name
         assert sorted(x.name for x in d.iterdir()) == [
-            "metrics.json", "pitch.png", "reanalysis.parquet", "report.md", "theta_o.png"]
+            ".scorpio-output", "metrics.json", "pitch.png", "reanalysis.parquet", "report.md",
+            "theta_o.png"]
         m = json.loads((d / "metrics.json").read_text())
         assert m["theta_off_vs_ctl_theta_hat"]["n"] > 0
-    assert not [x for x in (tmp_path / "o").iterdir() if x.name.startswith(".")]
+    # no temporary name left; the marker of the output policy (docs/cli.md) names the
+    # command
+    assert [x.name for x in (tmp_path / "o").iterdir()
+            if x.name.startswith(".")] == [".scorpio-output"]
+    assert (tmp_path / "o" / ".scorpio-output").read_text() == "scorpio reanalyze\n"
 
 
 def test_default_out_and_real_log(tmp_path: Path) -> None:

@@ -28,8 +28,9 @@ def run(tmp_path_factory):
 
 def test_run_directory_is_complete(run):
     r, out = run
-    assert {p.name for p in out.iterdir()} == {"run.json", "timeseries.parquet",
-                                              "metrics.json", "log.mcap", "can.blf"}
+    assert {p.name for p in out.iterdir()} == {".scorpio-output", "run.json",
+                                               "timeseries.parquet",
+                                               "metrics.json", "log.mcap", "can.blf"}
     meta = json.loads((out / "run.json").read_text())
     assert meta["status"] == "complete" and meta["seed"] == 2
     assert meta["controller"]["name"] == "anc" and meta["controller"]["params"]

@@ -25,9 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from scorpio.errors import ConfigError
 from scorpio.pipeline import metrics as M
-from scorpio.pipeline.output import html_table, markdown_table, write_text_atomic
+from scorpio.pipeline.output import claim_output, html_table, markdown_table, write_text_atomic
 from scorpio.pipeline.sim.rundir import RunData, load_runs
 
 # --------------------------------------------------------------------------------------
@@ -141,7 +140,7 @@ class CompareResult:
 
 
 def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
-                 recompute: bool = False) -> CompareResult:
+                 recompute: bool = False, force: bool = False) -> CompareResult:
     """Compare run directories: metrics table (Markdown, HTML, JSON) and figures.
 
     Parameters
@@ -167,9 +166,7 @@ def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
 
     runs = load_runs(run_dirs, recompute)
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    claim_output(out, "compare", force=force, inputs=run_dirs)
     figures = write_figures(runs, out)
 
     rows = table(runs)

@@ -152,7 +152,9 @@ def _prepare_batch_dir(batch_dir: Path, resume: bool) -> None:
         name = json.loads(info.read_text()).get("name")
     except (OSError, json.JSONDecodeError, AttributeError):
         name = None
-    if name != BATCH:
+    from scorpio.pipeline.output import marked_by
+
+    if name != BATCH or marked_by(batch_dir) != "batch":
         if batch_dir.is_dir() and not any(batch_dir.iterdir()):
             return
         raise ConfigError(f"{batch_dir}: exists and is not a `scorpio paper` batch; "
@@ -163,8 +165,12 @@ def _prepare_batch_dir(batch_dir: Path, resume: bool) -> None:
 def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
               seeds: int | None = None, resume: bool = False,
               claims_file: str | Path | None = None,
-              progress: Callable[[int, int, dict | None], None] | None = None) -> PaperReport:
+              progress: Callable[[int, int, dict | None], None] | None = None,
+              force: bool = False) -> PaperReport:
     """Run the paper batch and write the report.
+
+    ``out`` is claimed by the output policy (:func:`scorpio.pipeline.output.claim_output`;
+    ``force`` lets it replace a directory another scorpio command wrote).
 
     Parameters
     ----------
@@ -189,10 +195,12 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
     from scorpio.pipeline.batch.engine import run_batch
 
     t0 = time.perf_counter()
+    from scorpio.pipeline.output import claim_output
+
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a directory")
-    claims = C.load_claims(claims_file)  # a bad claims file fails before anything runs
+    claims = C.load_claims(claims_file)  # a bad claims file fails before anything is made
+    claim_output(out, "paper", force=force,
+                 inputs=[claims_file] if claims_file is not None else ())
     spec = paper_spec(seeds)
     batch_dir = out / "batch"
     _prepare_batch_dir(batch_dir, resume)

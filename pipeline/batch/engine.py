@@ -38,7 +38,14 @@ import pandas as pd
 
 from scorpio.errors import ConfigError, RunFailed
 from scorpio.pipeline.batch.spec import BatchSpec, RunSpec, code_version, run_id
-from scorpio.pipeline.output import atomic_dir, atomic_path, to_jsonable, write_bytes_atomic
+from scorpio.pipeline.output import (
+    MARKER,
+    atomic_dir,
+    atomic_path,
+    claim_output,
+    to_jsonable,
+    write_bytes_atomic,
+)
 from scorpio.pipeline.sim.rundir import disk_error, write_json
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
@@ -154,7 +161,7 @@ def _write_failed(run_dir: Path, task: Task, error: str) -> None:
     renamed, like every run directory; if even that cannot be written (a full disk),
     nothing is left under the run's name and the batch's table records the failure."""
     try:
-        with atomic_dir(run_dir, kind="failed") as tmp:
+        with atomic_dir(run_dir, kind="failed", command="simulate") as tmp:
             write_json(tmp / "run.json", {"status": "failed", "error": error,
                                           "batch": _batch_stamp(task)}, durable=False)
     except (OSError, RunFailed):
@@ -581,7 +588,7 @@ def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
         if not resume:
             raise ConfigError(f"{out}: a batch is already there; add --resume to finish "
                               f"it or choose another --out")
-    elif out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()):
+    elif out.exists() and any(p.name not in (LOCK_NAME, MARKER) for p in out.iterdir()):
         raise ConfigError(f"{out}: exists and is not a batch directory")
     logs = logs or spec.data["logs"]
     tasks, done = [], []
@@ -635,7 +642,8 @@ def write_results(out: Path, rows: Iterable[dict]) -> pd.DataFrame:
 def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
               scheduler: str | None = None, dask_local: int | None = None,
               resume: bool = False, logs: str | None = None, fmu: Path | None = None,
-              progress: Callable[[int, int, dict | None], None] | None = None) -> pd.DataFrame:
+              progress: Callable[[int, int, dict | None], None] | None = None,
+              force: bool = False) -> pd.DataFrame:
     """Run (or finish) a batch and write its directory; return the results table.
 
     Parameters
@@ -656,10 +664,14 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     progress : callable, optional
         ``progress(done, total, None)`` once the workers are up, then
         ``progress(done, total, row)`` after each run.
+    force : bool
+        Let the batch replace a directory another scorpio command wrote (the output
+        policy, :func:`scorpio.pipeline.output.claim_output`).
     """
     out = Path(out)
     if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
         raise ConfigError("choose one of --workers, --scheduler, --dask-local")
+    claim_output(out, "batch", force=force, inputs=[spec.source] if spec.source else ())
     with batch_lock(out):
         return _run_locked(spec, out, workers, scheduler, dask_local, resume, logs, fmu,
                            progress)

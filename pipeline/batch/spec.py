@@ -76,8 +76,16 @@ class RunSpec:
 
     def dirname(self) -> str:
         """The run directory's name inside the batch's ``runs/``."""
+        from scorpio.pipeline.output import safe_name
+
         h = hashlib.sha256(self.label.encode()).hexdigest()[:8]
-        return f"{self.scenario}-{self.variant}-s{self.seed}-{h}"
+        # names from the spec are never paths: a scenario given by path gives its stem, a
+        # variant name with '/' or '..' is reduced to a safe file name (the hash keeps
+        # the directory names of a batch unique)
+        scen = self.scenario
+        if scen.endswith(".toml") or "/" in scen or "\\" in scen:
+            scen = Path(scen).stem
+        return f"{safe_name(f'{scen}-{self.variant}-s{self.seed}')}-{h}"
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,10 @@ import typer
 
 from scorpio.errors import EXIT_INTERRUPTED
 
+#: the help of every command's --force (the output policy, docs/cli.md)
+FORCE_HELP = ("Replace an --out directory that another scorpio command wrote (never one "
+              "that scorpio did not write).")
+
 
 @contextlib.contextmanager
 def on_interrupt(message: str = "interrupted", *, progress: Any = None,

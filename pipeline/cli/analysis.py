@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline.cli._common import on_interrupt
+from scorpio.pipeline.cli._common import FORCE_HELP, on_interrupt
 
 
 def compare_command(
@@ -19,11 +19,12 @@ def compare_command(
                                    help="Recompute metrics instead of reading metrics.json."),
     all_rows: bool = typer.Option(False, "--all",
                                   help="Also print the per-event metrics in the terminal."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Compare runs side by side: metrics table and the paper's figures (4a, 4b, 6, 8)."""
     from scorpio.pipeline.analysis.compare import compare_runs, print_table
 
-    result = compare_runs(run_dirs, out, recompute=recompute)
+    result = compare_runs(run_dirs, out, recompute=recompute, force=force)
     print_table(result, include_events=all_rows)
 
 
@@ -37,6 +38,7 @@ def paper_command(
     resume: bool = typer.Option(False, "--resume",
                                 help="Keep runs of OUT/batch already complete with the same "
                                      "code and configuration."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Run the paper's five experiments (ANC, PID, LQR, ANC ablations) and write the claims
     table (claims.md, claims.json), metrics.md, ablation.md, the figures and index.html."""
@@ -67,7 +69,7 @@ def paper_command(
                           f"`scorpio paper --out {out} --resume` finishes it",
                           progress=bar, stderr=False):
             report = run_paper(out, workers=workers, seeds=seeds, resume=resume,
-                               progress=progress)
+                               progress=progress, force=force)
     df = report.results
     ok = int((df["status"] == "complete").sum()) if len(df) else 0
     held = sum(c["holds"] for c in report.claims)

@@ -7,11 +7,18 @@ with the documented exit codes (:mod:`scorpio.errors`).
 
 from __future__ import annotations
 
+import errno
 import sys
 
 import typer
 
-from scorpio.errors import EXIT_INTERRUPTED, ScorpioError
+from scorpio.errors import (
+    EXIT_INTERRUPTED,
+    EXIT_RUN_FAILED,
+    EXIT_USAGE,
+    ScorpioError,
+    one_line,
+)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Scorpio ANC: plant FMU, co-simulation, log reanalysis, metrics.")
@@ -46,6 +53,19 @@ def _register_all() -> None:
         importlib.import_module(name).register(app)
 
 
+def os_error_line(exc: OSError) -> str:
+    """``PATH: what went wrong`` for an OSError, on one line."""
+    where = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    what = exc.strerror or str(exc)
+    if exc.errno == errno.EROFS:
+        what += ": choose an --out on a writable file system"
+    elif exc.errno in (errno.EACCES, errno.EPERM):
+        what += ": no permission to write there"
+    return one_line(f"{where}: {what}" if where else what)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: run the app, print user errors on one line.
 
@@ -60,6 +80,16 @@ def main(argv: list[str] | None = None) -> None:
     except ScorpioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(exc.exit_code)
+    except OSError as exc:
+        # what the commands did not turn into their own message (an unwritable
+        # SCORPIO_CACHE, a read-only or full disk, a path through a file): one line
+        # naming the path; a full disk is a failed run (4), the rest the user's setup (2)
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
+        sys.exit(EXIT_RUN_FAILED if exc.errno in (errno.ENOSPC, errno.EDQUOT) else EXIT_USAGE)
+    except MemoryError:
+        print("error: out of memory (the input is too large for this machine)",
+              file=sys.stderr)
+        sys.exit(EXIT_RUN_FAILED)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         sys.exit(EXIT_INTERRUPTED)

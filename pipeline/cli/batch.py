@@ -8,7 +8,8 @@ from pathlib import Path
 import typer
 
 from scorpio.errors import EXIT_RUN_FAILED, ConfigError
-from scorpio.pipeline.cli._common import on_interrupt
+from scorpio.pipeline.cli._common import FORCE_HELP, on_interrupt
+from scorpio.pipeline.output import safe_name
 
 
 def register(app: typer.Typer) -> None:
@@ -20,6 +21,7 @@ def register(app: typer.Typer) -> None:
                                    "'status' followed by a batch directory"),
         status_dir: Path = typer.Argument(None, help="with 'status': the batch directory"),
         out: Path = typer.Option(None, "--out", help="batch directory (default batches/SPEC)"),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         workers: int = typer.Option(None, "--workers", help="local worker processes "
                                     "(default: the core count)"),
         scheduler: str = typer.Option(None, "--scheduler", help="address of a Dask scheduler"),
@@ -56,7 +58,7 @@ def register(app: typer.Typer) -> None:
             if v is not None and v < 1:
                 raise ConfigError(f"{name}: expected a positive number, got {v}")
         s = batch_spec.load(spec)
-        out = out or Path("batches") / s.name
+        out = out or Path("batches") / safe_name(s.name)
         console = Console(stderr=True)
         failed = [0]
         bar = Progress(TextColumn(f"batch {s.name}"), BarColumn(), MofNCompleteColumn(),
@@ -79,7 +81,7 @@ def register(app: typer.Typer) -> None:
                               progress=bar, stderr=False):
                 df = run_batch(s, out, workers=workers, scheduler=scheduler,
                                dask_local=dask_local, resume=resume, logs=logs,
-                               progress=progress)
+                               progress=progress, force=force)
         finally:
             bar.stop()
         ok = int((df["status"] == "complete").sum()) if len(df) else 0

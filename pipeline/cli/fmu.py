@@ -22,7 +22,27 @@ def build(
 
     if fmi_version not in (2, 3):
         raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
+    if out is not None:
+        _claim_fmu_out(out)
     print(build_fmu(fmi_version, out))
+
+
+def _claim_fmu_out(out: Path) -> None:
+    """The output policy for ``--out``: a ``.fmu`` file path may replace only an FMU
+    (a zip archive) and never a symbolic link; any other path is a directory claimed
+    like every command's output (:func:`scorpio.pipeline.output.claim_output`)."""
+    import os
+    import zipfile
+
+    from scorpio.pipeline.output import OutputError, claim_output
+
+    if out.suffix.lower() == ".fmu" and not out.is_dir():
+        if os.path.islink(out):
+            raise OutputError(f"{out}: is a symbolic link; nothing was changed")
+        if out.exists() and not zipfile.is_zipfile(out):
+            raise OutputError(f"{out}: exists and is not an FMU; nothing was changed")
+        return
+    claim_output(out, "fmu")
 
 
 def register(app: typer.Typer) -> None:

@@ -15,6 +15,7 @@ import numpy as np
 import typer
 
 from scorpio.errors import ConfigError, PartialLogError
+from scorpio.pipeline.cli._common import FORCE_HELP
 
 #: Files larger than this get a progress bar (when stderr is a terminal or forced).
 PROGRESS_MIN_BYTES = 4 << 20
@@ -39,7 +40,7 @@ def _parquet_schema(decoder: Any, fid: int, block: Any) -> Any:
 
 
 def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 16,
-                      progress: bool | None = None) -> dict[str, Any]:
+                      progress: bool | None = None, force: bool = False) -> dict[str, Any]:
     """Decode ``log`` with ``dbc`` into ``out/<message>.parquet`` files.
 
     Each file is written under a temporary name (``.<name>.partial-PID.parquet``,
@@ -59,18 +60,24 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
 
     from scorpio.pipeline.logs.decode import Decoder, key_label, load_dbc
     from scorpio.pipeline.logs.readers import open_log
-    from scorpio.pipeline.output import temporary_name
+    from scorpio.pipeline.output import claim_output, inside, safe_name, temporary_name
 
     reader = open_log(log, chunk_frames=chunk_frames)
     db = load_dbc(dbc)
     if reader.kind != "can":
         raise ConfigError(f"{log}: a {reader.format} log has no CAN frames to decode")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"{out}: cannot create the output directory ({exc.strerror})") \
-            from None
+    claim_output(out, "decode", force=force, inputs=[log, dbc])
     decoder = Decoder(db)
+    names: dict[int, str] = {}
+    taken: set[str] = set()
+
+    def file_of(fid: int) -> Path:
+        # message names come from the DBC (cantools takes them from the attribute
+        # SystemMessageLongSymbol when it is there): never a path, unique in `out`
+        if fid not in names:
+            names[fid] = safe_name(decoder.label(fid), taken)
+        return inside(out, f"{names[fid]}.parquet")
+
     writers: dict[int, Any] = {}
     rows: dict[int, int] = {}
     tmp: dict[int, Path] = {}
@@ -87,7 +94,7 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
                 for fid, blk in decoder.decode_chunk(chunk).items():
                     if fid not in writers:
                         schema = _parquet_schema(decoder, fid, blk)
-                        tmp[fid] = temporary_name(out / f"{decoder.label(fid)}.parquet")
+                        tmp[fid] = temporary_name(file_of(fid))
                         writers[fid] = pq.ParquetWriter(tmp[fid], schema)
                         rows[fid] = 0
                     w = writers[fid]
@@ -102,10 +109,10 @@ def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 
         for fid, w in writers.items():
             w.close()
             if done:
-                os.replace(tmp[fid], out / f"{decoder.label(fid)}.parquet")
+                os.replace(tmp[fid], file_of(fid))
             else:
                 tmp[fid].unlink(missing_ok=True)
-    files = {decoder.label(fid): {"file": str(out / f"{decoder.label(fid)}.parquet"),
+    files = {decoder.label(fid): {"file": str(file_of(fid)),
                                   "rows": rows[fid], "frame_id": key_label(fid)}
              for fid in sorted(writers)}
     return {"read": reader.report.to_dict(), "decode": decoder.stats.to_dict(),
@@ -127,12 +134,13 @@ def register(app: typer.Typer) -> None:
         )] = None,
         json_summary: Annotated[bool, typer.Option(
             "--json", help="print the summary as JSON")] = False,
+        force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False,
     ) -> None:
         """Decode every DBC message of a CAN log into Parquet (one file per message).
 
         Exit status 3 if the log was damaged (what could be read is written).
         """
-        summary = decode_to_parquet(log, dbc, out, chunk_frames, progress)
+        summary = decode_to_parquet(log, dbc, out, chunk_frames, progress, force=force)
         rd, dc = summary["read"], summary["decode"]
         if json_summary:
             print(json.dumps(summary, indent=2))
@@ -198,6 +206,7 @@ def register_reanalyze(app: typer.Typer) -> None:
         progress: Annotated[bool | None, typer.Option(
             "--progress/--no-progress", help="progress bar (default: long logs, terminal)"
         )] = None,
+        force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False,
     ) -> None:
         """Re-run the attitude filter and the CoG identification on logs, offline.
 
@@ -207,20 +216,29 @@ def register_reanalyze(app: typer.Typer) -> None:
         """
         from scorpio.errors import EXIT_PARTIAL, ScorpioError
         from scorpio.pipeline.cli._common import on_interrupt
+        from scorpio.pipeline.output import claim_output, inside, safe_name
 
         worst = 0
-        stems: dict[str, int] = {}
+        taken: set[str] = set()
+        if out is not None and len(logs) > 1:
+            # several logs: OUT holds one reanalysis per log
+            claim_output(out, "reanalyze", force=force, inputs=logs)
         for log in logs:
-            stem = log.name if log.is_dir() else log.stem
-            if stem in ("log", "can", "timeseries") and log.parent.name:
-                stem = f"{log.parent.name}_{stem}"
-            stems[stem] = stems.get(stem, 0) + 1
-            if stems[stem] > 1:
-                stem = f"{stem}_{stems[stem]}"
+            stem = log.resolve().name if log.is_dir() else log.stem
+            if stem in ("log", "can", "timeseries") and log.resolve().parent.name:
+                stem = f"{log.resolve().parent.name}_{stem}"
+            # a log's name is never a path; two logs of one name get _2, _3, ...
+            stem = safe_name(stem, taken)
             if out is None:
-                target = Path("reanalysis") / stem
+                target = inside(Path("reanalysis"), stem)
             else:
-                target = out if len(logs) == 1 else out / stem
+                target = out if len(logs) == 1 else inside(out, stem)
+            try:
+                claim_output(target, "reanalyze", force=force, create=False, inputs=logs)
+            except ScorpioError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                worst = max(worst, exc.exit_code)
+                continue
             size = 0
             try:
                 size = sum(f.stat().st_size for f in log.iterdir()) if log.is_dir() \

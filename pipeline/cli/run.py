@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 
@@ -10,6 +11,8 @@ import typer
 
 from scorpio.config import check_seed, parse_assignments
 from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
+from scorpio.pipeline.cli._common import FORCE_HELP
+from scorpio.pipeline.output import claim_output, safe_name
 
 
 def _progress_callback(console, label: str):
@@ -80,6 +83,7 @@ def register(app: typer.Typer) -> None:
                                        help="CAN log format: blf, asc, log, csv"),
         logs: str = typer.Option("all", "--logs", help="all, mcap or none"),
         fmi_version: int = typer.Option(None, "--fmi-version", help="2 or 3"),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
     ) -> None:
         """Run one closed-loop co-simulation and write its run directory."""
         from rich.console import Console
@@ -94,9 +98,14 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
         check_seed(seed)
         overrides = parse_assignments(set_)
-        name = Path(scenario).stem if scenario.endswith(".toml") else scenario
-        scenario_mod.find(scenario)
-        out = out or Path("runs") / f"{name}-{controller}-s{seed}"
+        path = scenario_mod.find(scenario)
+        # a scenario given by path (with or without .toml) is named by its file's stem:
+        # the default run directory is always under runs/, never beside the file
+        by_path = scenario.endswith(".toml") or "/" in scenario or os.sep in scenario
+        name = safe_name(Path(scenario).stem if by_path else scenario)
+        out = out or Path("runs") / safe_name(f"{name}-{controller}-s{seed}")
+        claim_output(out, "simulate", force=force, create=False,
+                     inputs=[path] if isinstance(path, Path) else ())
         console = Console(stderr=True)
         cb, stop = _progress_callback(console, f"{name} / {controller}")
         try:

@@ -13,10 +13,16 @@ import numpy as np
 import pandas as pd
 
 from scorpio.config import parse_assignments
-from scorpio.errors import ConfigError, LogFormatError
+from scorpio.errors import ConfigError, LogFormatError, PartialLogError
 from scorpio.pipeline.reanalysis.cog import QS_OMEGA, QS_V, SETTLE_S, batch_offset, replay_cog
 from scorpio.pipeline.reanalysis.replay import replay_controller, replay_kalman, resolve_params
-from scorpio.pipeline.reanalysis.source import Grid, Source, build_grid, resolve_source
+from scorpio.pipeline.reanalysis.source import (
+    Grid,
+    Source,
+    build_grid,
+    log_damage,
+    resolve_source,
+)
 
 
 def agreement(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> dict:
@@ -74,18 +80,28 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     """
     src = resolve_source(log, dbc, signal_map)
     ov = parse_assignments(overrides)
-    grid = build_grid(src, None if progress is None else (lambda n: progress("read", n)))
-    f = grid.frame
-    if len(f) == 0:
-        raise LogFormatError(f"{src.path}: no samples")
-    for need in ("acc_x", "acc_z", "gyro_y"):
-        if need not in f and src.kind == "can" and dbc is None:
-            raise ConfigError(f"{src.path}: no frame of the project's bus "
-                              "(data/scorpio.dbc) carries the IMU; a foreign CAN log "
-                              "needs --dbc and --signal-map")
-        if need not in f:
-            raise ConfigError(f"{src.path}: the log has no channel {need!r} (the signal "
-                              "map must map it)")
+    try:
+        grid = build_grid(src, None if progress is None else (lambda n: progress("read", n)))
+        f = grid.frame
+        if len(f) == 0:
+            raise LogFormatError(f"{src.path}: no samples")
+        for need in ("acc_x", "acc_z", "gyro_y"):
+            if need not in f and src.kind == "can" and dbc is None:
+                raise ConfigError(f"{src.path}: no frame of the project's bus "
+                                  "(data/scorpio.dbc) carries the IMU; a foreign CAN log "
+                                  "needs --dbc and --signal-map")
+            if need not in f:
+                raise ConfigError(f"{src.path}: the log has no channel {need!r} (the "
+                                  "signal map must map it)")
+    except (ConfigError, LogFormatError) as exc:
+        # a log damaged so early that what is missing is missing because of the damage
+        # ("topic '/imu' is not in the log", "needs --dbc") is a damaged log (exit 3,
+        # the reader's reason, as `scorpio decode` says), not a usage error
+        damage = log_damage(src.path)
+        if damage is None:
+            raise
+        raise PartialLogError(f"{src.path}: damaged log, {damage}; nothing usable was "
+                              f"salvaged ({exc})") from None
     params, params_from = resolve_params(src.meta, ov)
     scen = src.meta.get("scenario") if isinstance(src.meta.get("scenario"), Mapping) else {}
     delay = int(scen.get("delay_steps", 0) or 0)

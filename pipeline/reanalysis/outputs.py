@@ -106,7 +106,7 @@ def write_outputs(res: Reanalysis, out: str | Path) -> Path:
     except OSError as exc:
         raise ConfigError(f"{out}: cannot create the output directory ({exc.strerror})") \
             from None
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, command="reanalyze") as tmp:
         res.frame.to_parquet(tmp / "reanalysis.parquet", index=False)
         figs = _figures(res.frame, tmp)
         (tmp / "report.md").write_text(_report_markdown(res, figs))

@@ -8,6 +8,7 @@ and aligns the channels onto the controller's 5 ms grid
 
 from __future__ import annotations
 
+import io
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -86,14 +87,34 @@ def _mcap_meta(path: Path) -> dict:
     return {}
 
 
+def log_damage(path: Path) -> str | None:
+    """Where ``path`` is damaged, as its reader reports it (``read N frames up to
+    WHERE``), or None for an intact file or one no reader takes."""
+    from scorpio.errors import ScorpioError
+    from scorpio.pipeline.logs.readers import open_log
+
+    try:
+        reader = open_log(path)
+        with reader:
+            for _ in reader:
+                pass
+    except ScorpioError:
+        return None
+    rep = reader.report
+    return f"read {rep.frames_read} frames up to {rep.broke_at}" if rep.partial else None
+
+
 def _run_json(directory: Path) -> dict:
     p = directory / "run.json"
     if not p.is_file():
         return {}
     try:
-        return json.loads(p.read_text())
+        meta = json.loads(p.read_text())
     except (OSError, ValueError):
         return {}
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{p}: expected a JSON object, got {type(meta).__name__}")
+    return meta
 
 
 def resolve_source(log: str | Path, dbc: str | Path | None = None,
@@ -191,9 +212,16 @@ class Grid:
 
 
 def _identity_csv_map(path: Path) -> Any:
+    from scorpio.pipeline.logs.readers import open_log
     from scorpio.pipeline.logs.signal_map import CANONICAL, UNITS, ChannelSpec, SignalMap
 
-    head = pd.read_csv(path, nrows=0).columns
+    # the reader refuses an empty, binary or non-table file with one line (pandas raised
+    # EmptyDataError); only the first line is parsed, whatever the file's size
+    with open_log(path):
+        pass
+    with open(path, "rb") as fh:
+        first = fh.readline(1 << 16)
+    head = pd.read_csv(io.BytesIO(first), nrows=0).columns
     chans = {}
     for c in head:
         if c in CANONICAL or c.startswith("ctl_"):

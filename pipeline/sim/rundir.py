@@ -96,7 +96,7 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
         raise ConfigError(f"--logs: expected all, mcap or none, got {logs!r}")
     out = Path(out)
     try:
-        with atomic_dir(out) as tmp:
+        with atomic_dir(out, command="simulate") as tmp:
             meta = dict(result.meta)
             meta["versions"] = package_versions()
             meta["git_revision"] = git_revision()

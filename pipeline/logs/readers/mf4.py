@@ -11,8 +11,10 @@ timestamp would lose.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import gc
+import io
 import logging
 import mmap
 import struct
@@ -50,7 +52,10 @@ class Mf4Reader(LogReader):
             try:
                 # the bus-logging scan asammdf does on open (IDs per group, for its own
                 # decoding) is not needed here
-                mdf = MDF(str(self.path), process_bus_logging=False)
+                # asammdf prints the traceback of a failed finalisation of an unfinalised
+                # file to stdout before it raises (MDF4._finalize): not the user's to see
+                with contextlib.redirect_stdout(io.StringIO()):
+                    mdf = MDF(str(self.path), process_bus_logging=False)
             except Exception as exc:  # asammdf raises many kinds on a damaged file
                 self.report.mark_partial(
                     f"byte 0: asammdf cannot open the file ({type(exc).__name__}: "
