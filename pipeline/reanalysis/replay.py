@@ -34,6 +34,13 @@ def resolve_params(meta: Mapping[str, Any], overrides: Mapping[str, Any]
             and "kalman" in ctl["params"]:
         params = copy.deepcopy(dict(ctl["params"]))
         where = f"the log's run metadata (controller {ctl.get('name', '?')!r})"
+        missing = [t for t, v in load_params("anc").items() if t not in params]
+        if missing:
+            # a PID or LQR run logs its Kalman filter but no CoG identification: the
+            # ANC's defaults fill the tables it lacks (a KeyError traceback before)
+            defaults = load_params("anc")
+            params.update({t: copy.deepcopy(defaults[t]) for t in missing})
+            where += f" + {', '.join(missing)} from data/controllers/anc.toml"
     else:
         params = load_params("anc")
         where = "data/controllers/anc.toml (the log has no run metadata)"
