@@ -338,6 +338,64 @@ def test_cut_or_zero_length_lines(fmt: str, originals: dict, worker: Worker,
     case()
 
 
+#: concatenations and appended bytes (issue 14): a second copy of the log, or bytes after
+#: its end, must never become frames; a concatenation of a format that has time stamps
+#: (time going back) must be reported
+APPENDED = st.one_of(
+    st.tuples(st.just("concatenated"), st.integers(2, 3)),
+    st.tuples(st.just("appended"), st.binary(min_size=1, max_size=2000)),
+    st.tuples(st.just("appended tail"), st.floats(0.0, 1.0)),
+)
+#: formats whose readers see a concatenation (time going back; BLF and MCAP: a second
+#: file header after the first file's end); SQLite is a database file, whose pages after
+#: its declared size are not part of it
+SEES_CONCATENATION = {"asc", "candump", "trc", "can-csv", "blf", "mcap", "csv-table", "mf4"}
+
+
+@pytest.mark.parametrize("fmt", list(FILES))
+def test_concatenated_or_appended_log(fmt: str, originals: dict, worker: Worker,
+                                      tmp_path: Path) -> None:
+    path, raw, frames = originals[fmt]
+
+    @settings(SETTINGS, max_examples=20)
+    @given(op=APPENDED)
+    def case(op: tuple) -> None:
+        kind = op[0]
+        if kind == "concatenated":
+            damaged = raw * op[1]
+        elif kind == "appended":
+            damaged = raw + op[1]
+        else:  # a piece of the log itself after its end: the most plausible garbage
+            k = int(len(raw) * op[1])
+            if fmt in TEXT:
+                # from a line start: a fragment of a line can be a valid line of its own
+                # (indistinguishable, like a text log cut at a line end)
+                k = raw.find(b"\n", k) + 1 or len(raw)
+            damaged = raw + raw[k:]
+        q = tmp_path / path.name
+        q.write_bytes(damaged)
+        status, value, seconds = worker.call("fuzz_worker:read_case", str(q),
+                                             timeout=CASE_TIMEOUT)
+        assert status == "ok", (fmt, op[0], status, value)
+        if value["status"] == "error":
+            assert value["type"] in ("LogFormatError", "PartialLogError"), value
+            outcome = value["type"]
+        else:
+            n = value["frames"]
+            # never a frame beyond the original's: the rest is a copy or garbage
+            assert n <= frames, f"{fmt}: {n} frames from a log of {frames} + {kind}"
+            if value["partial"]:
+                outcome = "partial"
+            else:
+                assert n == frames, f"{fmt}: {frames - n} frames lost silently ({kind})"
+                assert not (kind == "concatenated" and fmt in SEES_CONCATENATION), (
+                    f"{fmt}: a concatenation read as complete")
+                outcome = "complete (the bytes after the end ignored)"
+        record("readers", f"{fmt}: {kind}", outcome, seconds)
+
+    case()
+
+
 # ------------------------------------------- regressions of the bugs these tests found
 
 

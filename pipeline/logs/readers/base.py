@@ -216,6 +216,9 @@ class LogReader(ABC):
     kind: str = "can"
     #: What a file of this format is, for error messages.
     expected: str = ""
+    #: Rows of a topic come in time order (a CSV table): time going back by more than
+    #: :data:`BACKWARD_LIMIT_NS` ends the read, reported (another table appended).
+    time_ordered: bool = False
 
     def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
         self.path = Path(path)
@@ -247,7 +250,20 @@ class LogReader(ABC):
         if self._iterated:
             raise RuntimeError(f"{self.path}: a reader can be iterated once; open it again")
         self._iterated = True
+        latest: dict[str, int] = {}
         for chunk in self._chunks():
+            if self.time_ordered and isinstance(chunk, TableChunk) and len(chunk):
+                chunk, back = _until_time_goes_back(chunk, latest)
+                if back is not None:
+                    # rows whose time goes back: another table appended (a concatenation);
+                    # what came before is kept, the read ends there
+                    self.report.mark_partial(
+                        f"row {self.report.frames_read + len(chunk)}: time goes back by "
+                        f"{back / 1e9:.6g} s (another table appended?); the read stops there")
+                    if len(chunk):
+                        self.report.frames_read += len(chunk)
+                        yield chunk
+                    return
             if len(chunk):
                 self.report.frames_read += len(chunk)
                 yield chunk
@@ -276,6 +292,29 @@ class LogReader(ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+#: a step back in time (ns) beyond which a time-ordered log holds a second log appended
+BACKWARD_LIMIT_NS = 1_000_000
+
+
+def _until_time_goes_back(chunk: TableChunk, latest: dict[str, int]
+                          ) -> tuple[TableChunk, int | None]:
+    """The rows of ``chunk`` before its time first goes back by more than
+    :data:`BACKWARD_LIMIT_NS` (per topic, ``latest`` carried between chunks), and by how
+    much it went back (None if it never did)."""
+    ts = chunk.timestamp_ns
+    run = np.maximum.accumulate(ts)
+    if chunk.topic in latest:
+        run = np.maximum(run, latest[chunk.topic])
+    prev = np.concatenate([[latest.get(chunk.topic, ts[0])], run[:-1]])
+    back = np.flatnonzero(ts < prev - BACKWARD_LIMIT_NS)
+    if back.size == 0:
+        latest[chunk.topic] = int(run[-1])
+        return chunk, None
+    k = int(back[0])
+    cut = TableChunk(chunk.topic, ts[:k], {c: v[:k] for c, v in chunk.columns.items()})
+    return cut, int(prev[k] - ts[k])
 
 
 def _file_size(path: Path) -> int:

@@ -49,6 +49,7 @@ class CsvTableReader(LogReader):
     """A numeric CSV table with a time column."""
 
     format = "csv-table"
+    time_ordered = True  # a concatenation (time going back) is reported (base.py)
     kind = "table"
     expected = ("python-can's CAN CSV (header '" + CAN_CSV_HEADER + "') or a numeric "
                 "table with a time column (" + ", ".join(TIME_COLUMNS) + ")")

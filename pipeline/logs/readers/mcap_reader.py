@@ -146,6 +146,12 @@ class McapReader(LogReader):
             self.report.bytes_read = min(fh.tell(), self.report.file_size)
             if not self.report.partial and not footer:
                 self.report.mark_partial("end of file: no footer")
+            if not self.report.partial and fh.tell() < self.report.file_size:
+                # the reader stops at the closing magic: bytes after it (a second file
+                # concatenated, garbage appended) were never read, which must be said
+                self.report.mark_partial(
+                    f"byte {fh.tell()}: {self.report.file_size - fh.tell()} bytes after "
+                    "the end of the MCAP file (another file or garbage appended); not read")
             if declared is not None and declared > n_messages:
                 self.report.drop("messages declared but not found", declared - n_messages)
                 self.report.mark_partial(f"statistics declare {declared} messages, "

@@ -149,6 +149,11 @@ class Mf4Reader(LogReader):
                                      cycles - offset - got)
                     return
         self.report.bytes_read = self.report.file_size
+        second = _second_file_at(self.path)
+        if second is not None:
+            self.report.mark_partial(
+                f"byte {second}: a second MDF file starts there (files concatenated); "
+                "it is not read")
 
     @staticmethod
     def _to_chunk(s: np.ndarray, t: np.ndarray, start_ns: int) -> CanChunk:
@@ -284,6 +289,26 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
     finally:
         raw.close()
     return valid
+
+
+def _second_file_at(path: Path) -> int | None:
+    """Where a second MDF identification block starts in ``path`` (a concatenation; a
+    finalised file's blocks never reach it, so it would be ignored silently), or None."""
+    with open(path, "rb") as fh:
+        try:
+            raw = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except (ValueError, OSError):
+            return None
+    try:
+        for magic in (b"MDF     4.", b"UnFinMF 4."):
+            pos = raw.find(magic, 64)
+            while pos != -1 and pos % 8:
+                pos = raw.find(magic, pos + 1)
+            if pos != -1:
+                return pos
+        return None
+    finally:
+        raw.close()
 
 
 #: MDF 4 channel types with no bytes in the record (virtual master, virtual data)
