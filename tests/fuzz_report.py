@@ -103,6 +103,51 @@ FIXED = [
      '`MDF4.__del__` at exit; non-finite time stamps became garbage int64 times',
      'the half-built object is collected quietly; such frames are dropped and reported '
      '(`test_io_damage.py::test_mf4_*`)'),
+    # issue 14 (data safety and bad input, second round)
+    ('`pipeline/output.py` and every command',
+     '`--out` on an existing directory replaced it whole (a user\'s `thesis.txt` deleted); '
+     '`reanalyze RUN --out RUN` deleted the run it read; a file or symbolic link `--out` '
+     'was renamed aside',
+     'one output policy (`claim_output`, marker `.scorpio-output`): create, or reuse a '
+     'directory the command wrote, refuse anything else with one line, exit 2; an input '
+     'inside the output is refused (`test_output_policy.py`, `test_untrusted.py`)'),
+    ('`pipeline/cli/logs.py`, `pipeline/batch/spec.py`, `pipeline/cli/run.py`',
+     'a DBC message name (`SystemMessageLongSymbol` = `/../../x/pwned`), a batch variant '
+     'with `../`, or an absolute scenario path wrote outside `--out`; a scenario path '
+     'without `.toml` put its run directory beside the file',
+     '`safe_name` + `inside` for every name from data, collisions made unique'),
+    ('`pipeline/logs/readers/mf4.py`',
+     'an unfinalised (CANedge) MF4 cut short decoded complete (4 of 10 cuts); bytes '
+     'appended could be taken as data',
+     'the records of the data block are walked (cut record, unknown record id, frame '
+     'without its payload: partial; no frame past the last valid record)'),
+    ('`pipeline/logs/readers/can_text.py`, `base.py`, `mcap_reader.py`, `mf4.py`',
+     'a log concatenated with itself read complete (time going back); one bad byte lost '
+     'the ~100 lines decoded with it',
+     'time going back ends the read, reported; the bad line ends the read, every line '
+     'before it kept; bytes after an MCAP footer or a second MDF file reported'),
+    ('`pipeline/reanalysis/analyse.py`',
+     'a damaged log reanalysed as a usage error (exit 2: "topic \'/imu\' is not in the '
+     'log", "needs --dbc")',
+     'exit 3 with the reader\'s reason, as `scorpio decode`'),
+    ('`scorpio/config.py`, `pipeline/sim/scenario.py`, `fmu/variables.toml`',
+     'tracebacks: `--seed -1`, a payload at `t = 1e300` (after the whole run), TOML '
+     'nested 2000 deep (RecursionError); `plant.M = 0` exit 4 ("FMU refused")',
+     'seed and event-time bounds, TOML size/nesting limits, plant ranges from '
+     '`variables.toml` checked before the FMU: exit 2 naming the key (`test_bad_input.py`)'),
+    ('`pipeline/batch/engine.py`, `pipeline/reanalysis/source.py`, `pipeline/cli/app.py`',
+     'tracebacks: a cut or `[]` `batch.json` with `--resume`, `batch --out FILE`, an '
+     'unwritable `SCORPIO_CACHE`, a read-only `--out`, an empty `.csv`, `run.json` holding '
+     '`[]`',
+     'state files validated, OS errors one line (exit 2; a full disk 4)'),
+    ('`pipeline/batch/engine.py`',
+     'two batches in one directory both ran; killing the batch left its workers running '
+     'for tens of seconds; `--resume` counted a run with a cut `log.mcap` complete; after '
+     'Ctrl-C `results.parquet` lacked runs finished on disk (the flaky killed-worker test, '
+     '`assert 7 >= 8`)',
+     'an flock\'d lock file with the owner\'s pid (stale locks taken over), workers end '
+     'within 0.2 s of their parent, MCAP/BLF/text logs checked, the rows of runs finished '
+     'during the interrupt kept'),
 ]
 
 FINDINGS = """
@@ -121,7 +166,10 @@ Found and fixed after the first report (each has its regression test):
 
 Seen, not bugs: python-can's ASC, TRC and MF4 writers put the wall-clock time (and TRC
 the temporary file name) in the header, so those logs are not byte-identical between
-runs (the frames and timestamps are); an empty candump or TRC log (a run that failed at
+runs (the frames and timestamps are; `log.mcap`, `can.blf` and `timeseries.parquet` of a
+run are, since the MCAP metadata no longer holds the run's wall time); a text log or an
+unfinalised MF4 cut exactly at a line or record end is indistinguishable from a shorter
+log; an empty candump or TRC log (a run that failed at
 step 0) is refused as "empty file"; a Ctrl-C in the first few tens of milliseconds,
 while Python itself starts (before its SIGINT handler is installed, or while it imports
 the site packages), ends the process as Python does (status -2, or 1 with Python's own
@@ -196,6 +244,12 @@ def render() -> str:
               "- fmu: `ok` (every call returned OK and every output was finite), "
               "`error status` (the FMU returned fmi2Error/fmi3Error for a bad value and "
               "went on), `fell` (the robot fell: an outcome).",
+              "- untrusted, names from data and output policy: every case ended inside the "
+              "output or refused with one line; nothing the command did not create was "
+              "renamed or deleted.",
+              "- readers, concatenated / appended: never a frame beyond the original's; "
+              "`complete (the bytes after the end ignored)` only for bytes that are no "
+              "log (a database's or finalised MF4's trailing bytes).",
               "- faults: what the run or batch ended with; every case then checked that no "
               "completed result was lost, that nothing incomplete sits under a final name, "
               "and (batches) that `--resume` finished the work.",

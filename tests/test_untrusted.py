@@ -212,3 +212,148 @@ def test_a_file_that_is_not_a_zip_is_a_one_line_fmu_error(tmp_path: Path,
     p.write_bytes(b"PK\x03\x04 definitely not a zip")
     with pytest.raises(FMUError, match="not an FMU"):
         extracted(p)
+
+
+# ------------------------------------------------------------ names from data (issue 14)
+
+NAME_SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
+                         suppress_health_check=[HealthCheck.function_scoped_fixture])
+#: text a DBC, a batch spec, a scenario or a log can put where a file name is made
+HOSTILE = st.one_of(
+    st.text(max_size=300),
+    st.lists(st.sampled_from(["..", ".", "/", "\\", "x", "~", "$HOME", "\x00", "\n", "CON",
+                              ":", "é", " "]), max_size=40).map("".join),
+)
+
+
+def test_names_from_data_stay_inside_the_output(tmp_path: Path) -> None:
+    from scorpio.pipeline.output import inside, safe_name
+
+    out = tmp_path / "out"
+    out.mkdir()
+
+    @NAME_SETTINGS
+    @given(names=st.lists(HOSTILE, min_size=1, max_size=5))
+    def case(names: list[str]) -> None:
+        taken: set[str] = set()
+        made = [safe_name(n, taken) for n in names]
+        for m in made:
+            p = inside(out, m + ".parquet")
+            assert p.parent == out and p.resolve().parent == out.resolve(), (names, m)
+        assert len({m.casefold() for m in made}) == len(made), made  # collisions unique
+        record("untrusted", "names from data: safe_name + inside", "inside the output",
+               None)
+
+    case()
+
+
+def test_dbc_message_names_never_leave_decodes_output(tmp_path: Path) -> None:
+    """`scorpio decode`'s file names come from the DBC (cantools takes a message's name
+    from its SystemMessageLongSymbol attribute when it is there)."""
+    from scorpio.pipeline.cli.logs import decode_to_parquet
+
+    log = tmp_path / "a.log"
+    log.write_text("(1.000000) can0 100#0102030405060708\n(1.010000) can0 101#01\n")
+    work = tmp_path / "w" / "v"
+    work.mkdir(parents=True)
+
+    k = [0]
+
+    @settings(NAME_SETTINGS, max_examples=40)
+    @given(a=HOSTILE, b=HOSTILE)
+    def case(a: str, b: str) -> None:
+        k[0] += 1
+        def esc(s: str) -> str:
+            return s.replace("\\", "\\\\").replace('"', "'").replace("\n", " ")[:200]
+
+        dbc = tmp_path / "x.dbc"
+        dbc.write_text(
+            'VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_: ECU\n\n'
+            'BO_ 256 M1: 8 ECU\n SG_ S1 : 0|8@1+ (1,0) [0|255] "" ECU\n\n'
+            'BO_ 257 M2: 1 ECU\n SG_ S2 : 0|8@1+ (1,0) [0|255] "" ECU\n\n'
+            'BA_DEF_ BO_ "SystemMessageLongSymbol" STRING ;\n'
+            'BA_DEF_DEF_ "SystemMessageLongSymbol" "";\n'
+            f'BA_ "SystemMessageLongSymbol" BO_ 256 "{esc(a)}";\n'
+            f'BA_ "SystemMessageLongSymbol" BO_ 257 "{esc(b)}";\n')
+        out = work / f"o{k[0]}"
+        try:
+            summary = decode_to_parquet(log, dbc, out, progress=False, force=True)
+        except Exception as exc:  # noqa: BLE001 - only a one-line project error is fine
+            from scorpio.errors import ScorpioError
+
+            assert isinstance(exc, ScorpioError), f"{type(exc).__name__}: {exc}"
+            record("untrusted", "names from data: DBC message names (decode)",
+                   "refused, one line", None)
+            return
+        files = sorted(p.name for p in out.iterdir() if p.name != ".scorpio-output")
+        assert len(files) == len(summary["files"]) == 2, files
+        assert sorted(tmp_path.iterdir()) == sorted(
+            [tmp_path / "a.log", tmp_path / "w", tmp_path / "x.dbc"])
+        assert [p.name for p in (tmp_path / "w").iterdir()] == ["v"]
+        assert all(p.name.startswith("o") and p.is_dir() for p in work.iterdir())
+        record("untrusted", "names from data: DBC message names (decode)",
+               "inside the output", None)
+
+    case()
+
+
+# ------------------------------------------------------------ the output policy (issue 14)
+
+STATES = ("missing", "empty", "user files", "a file", "a symlink", "own marker",
+          "other command's marker")
+
+
+def test_output_policy_never_touches_what_scorpio_did_not_write(tmp_path: Path) -> None:
+    from scorpio.errors import ConfigError
+    from scorpio.pipeline.output import MARKER, claim_output, marked_by
+
+    k = [0]
+
+    @settings(NAME_SETTINGS, max_examples=120)
+    @given(state=st.sampled_from(STATES), force=st.booleans(),
+           command=st.sampled_from(["simulate", "reanalyze", "compare", "decode", "batch"]),
+           input_inside=st.booleans())
+    def case(state: str, force: bool, command: str, input_inside: bool) -> None:
+        k[0] += 1
+        root = tmp_path / str(k[0])
+        root.mkdir()
+        out = root / "out"
+        other = "paper" if command != "paper" else "decode"
+        if state != "missing" and state not in ("a file", "a symlink"):
+            out.mkdir()
+        if state == "user files":
+            (out / "thesis.txt").write_text("data")
+        elif state == "a file":
+            out.write_text("data")
+        elif state == "a symlink":
+            (root / "target").mkdir()
+            (root / "target" / "thesis.txt").write_text("data")
+            out.symlink_to(root / "target")
+        elif state == "own marker":
+            (out / MARKER).write_text(f"scorpio {command}\n")
+            (out / "old.md").write_text("x")
+        elif state == "other command's marker":
+            (out / MARKER).write_text(f"scorpio {other}\n")
+            (out / "old.md").write_text("x")
+        inputs = [out / "in.mcap"] if input_inside else []
+        before = sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+        try:
+            claim_output(out, command, force=force, inputs=inputs)
+            outcome = "claimed"
+        except ConfigError as exc:
+            assert "\n" not in str(exc)
+            outcome = "refused, one line"
+        after = sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+        user = [p for p in before if "thesis.txt" in p or p in ("out",)]
+        assert all(p in after for p in user), (state, force, before, after)
+        if state in ("user files", "a file", "a symlink") or input_inside:
+            assert outcome == "refused, one line", (state, force, input_inside)
+            assert after == before
+        elif state == "other command's marker" and not force:
+            assert outcome == "refused, one line" and after == before
+        else:
+            assert outcome == "claimed" and marked_by(out) in (command, other)
+        record("untrusted", f"output policy: --out {state}"
+               + (", an input inside" if input_inside else ""), outcome, None)
+
+    case()
