@@ -150,13 +150,25 @@ def test_file_and_symlink_out_are_refused_not_renamed(tmp_path: Path, run_dir: P
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f", "l"]
 
 
+def dbc_with_long_names(*names: str) -> str:
+    """A DBC of messages 0x100, 0x101, ... whose SystemMessageLongSymbol attributes hold
+    ``names`` (cantools then names the messages so)."""
+    def esc(s: str) -> str:
+        return s.replace("\\", "\\\\").replace('"', "'").replace("\n", " ")[:200]
+
+    text = 'VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_: ECU\n\n'
+    for i, _ in enumerate(names):
+        text += f'BO_ {256 + i} M{i}: 8 ECU\n SG_ S{i} : 0|8@1+ (1,0) [0|255] "" ECU\n\n'
+    text += ('BA_DEF_ BO_ "SystemMessageLongSymbol" STRING ;\n'
+             'BA_DEF_DEF_ "SystemMessageLongSymbol" "";\n')
+    for i, name in enumerate(names):
+        text += f'BA_ "SystemMessageLongSymbol" BO_ {256 + i} "{esc(name)}";\n'
+    return text
+
+
 def test_dbc_message_name_is_never_a_path(tmp_path: Path) -> None:
     dbc = tmp_path / "evil.dbc"
-    dbc.write_text('VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_: ECU\n\n'
-                   'BO_ 256 Msg1: 8 ECU\n SG_ Sig1 : 0|8@1+ (1,0) [0|255] "" ECU\n\n'
-                   'BA_DEF_ BO_ "SystemMessageLongSymbol" STRING ;\n'
-                   'BA_DEF_DEF_ "SystemMessageLongSymbol" "";\n'
-                   'BA_ "SystemMessageLongSymbol" BO_ 256 "/../../x/pwned";\n')
+    dbc.write_text(dbc_with_long_names("/../../x/pwned"))
     log = tmp_path / "a.log"
     log.write_text("(1.000000) can0 100#0102030405060708\n(1.010000) can0 100#01\n")
     work = tmp_path / "w" / "v"

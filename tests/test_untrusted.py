@@ -250,10 +250,13 @@ def test_names_from_data_stay_inside_the_output(tmp_path: Path) -> None:
 def test_dbc_message_names_never_leave_decodes_output(tmp_path: Path) -> None:
     """`scorpio decode`'s file names come from the DBC (cantools takes a message's name
     from its SystemMessageLongSymbol attribute when it is there)."""
+    from test_output_policy import dbc_with_long_names
+
     from scorpio.pipeline.cli.logs import decode_to_parquet
 
     log = tmp_path / "a.log"
-    log.write_text("(1.000000) can0 100#0102030405060708\n(1.010000) can0 101#01\n")
+    log.write_text("(1.000000) can0 100#0102030405060708\n"
+                   "(1.010000) can0 101#0102030405060708\n")
     work = tmp_path / "w" / "v"
     work.mkdir(parents=True)
 
@@ -263,18 +266,8 @@ def test_dbc_message_names_never_leave_decodes_output(tmp_path: Path) -> None:
     @given(a=HOSTILE, b=HOSTILE)
     def case(a: str, b: str) -> None:
         k[0] += 1
-        def esc(s: str) -> str:
-            return s.replace("\\", "\\\\").replace('"', "'").replace("\n", " ")[:200]
-
         dbc = tmp_path / "x.dbc"
-        dbc.write_text(
-            'VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_: ECU\n\n'
-            'BO_ 256 M1: 8 ECU\n SG_ S1 : 0|8@1+ (1,0) [0|255] "" ECU\n\n'
-            'BO_ 257 M2: 1 ECU\n SG_ S2 : 0|8@1+ (1,0) [0|255] "" ECU\n\n'
-            'BA_DEF_ BO_ "SystemMessageLongSymbol" STRING ;\n'
-            'BA_DEF_DEF_ "SystemMessageLongSymbol" "";\n'
-            f'BA_ "SystemMessageLongSymbol" BO_ 256 "{esc(a)}";\n'
-            f'BA_ "SystemMessageLongSymbol" BO_ 257 "{esc(b)}";\n')
+        dbc.write_text(dbc_with_long_names(a, b))
         out = work / f"o{k[0]}"
         try:
             summary = decode_to_parquet(log, dbc, out, progress=False, force=True)
