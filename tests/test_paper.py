@@ -119,7 +119,8 @@ def test_paper_option_and_directory_errors(tmp_path):
     other = tmp_path / "out" / "batch"
     other.mkdir(parents=True)
     (other / "something.txt").write_text("mine")
-    with pytest.raises(ConfigError, match="not a `scorpio paper` batch"):
+    # OUT holds a directory scorpio did not write: the output policy refuses OUT itself
+    with pytest.raises(ConfigError, match="not written by a scorpio command"):
         paper.run_paper(tmp_path / "out", seeds=1)
     assert (other / "something.txt").is_file()  # never deleted
     bad = tmp_path / "claims.toml"

@@ -118,8 +118,8 @@ def test_compare_two_runs_writes_the_table_and_every_figure(two_runs):
     for name, path in res.figures.items():
         assert path == out / f"{name}.png"
         assert path.read_bytes()[:8] == PNG and path.stat().st_size > 20_000
-    # nothing left under a temporary name
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    # nothing left under a temporary name (the output policy's marker names the command)
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".scorpio-output"]
 
     labels = ["anc/synthetic/s1", "pid/synthetic/s1"]
     assert [r.label for r in res.runs] == labels
