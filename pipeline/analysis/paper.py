@@ -169,7 +169,9 @@ def _prepare_batch_dir(batch_dir: Path, resume: bool, batch: str = BATCH) -> Non
         name = json.loads(info.read_text()).get("name")
     except (OSError, json.JSONDecodeError, AttributeError):
         name = None
-    if name != batch:
+    from scorpio.pipeline.output import marked_by
+
+    if name != batch or marked_by(batch_dir) != "batch":
         if batch_dir.is_dir() and not any(batch_dir.iterdir()):
             return
         raise ConfigError(f"{batch_dir}: exists and is not a `scorpio paper` batch; "
@@ -193,8 +195,12 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
               conditions: int | None = None, conditions_file: str | Path | None = None,
               scheduler: str | None = None, dask_local: int | None = None,
               fronts: Callable[[Path], Path | None] | None = None,
-              progress: Callable[[int, int, dict | None], None] | None = None) -> PaperReport:
+              progress: Callable[[int, int, dict | None], None] | None = None,
+              force: bool = False) -> PaperReport:
     """Run the paper batch and the conditions batch, and write the report.
+
+    ``out`` is claimed by the output policy (:func:`scorpio.pipeline.output.claim_output`;
+    ``force`` lets it replace a directory another scorpio command wrote).
 
     Parameters
     ----------
@@ -229,10 +235,12 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
     from scorpio.pipeline.batch.engine import run_batch
 
     t0 = time.perf_counter()
+    from scorpio.pipeline.output import claim_output
+
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a directory")
-    claims = C.load_claims(claims_file)  # a bad claims file fails before anything runs
+    claims = C.load_claims(claims_file)  # a bad claims file fails before anything is made
+    claim_output(out, "paper", force=force,
+                 inputs=[claims_file] if claims_file is not None else ())
     spec = paper_spec(seeds)
     cond = None
     if conditions != 0:

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scorpio.config import Field, check_random, draw_random, load_toml, validate
+from scorpio.config import MAX_SEED, Field, check_random, draw_random, load_toml, validate
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
 
@@ -79,8 +79,16 @@ class RunSpec:
 
     def dirname(self) -> str:
         """The run directory's name inside the batch's ``runs/``."""
+        from scorpio.pipeline.output import safe_name
+
         h = hashlib.sha256(self.label.encode()).hexdigest()[:8]
-        return f"{self.scenario}-{self.variant}-s{self.seed}-{h}"
+        # names from the spec are never paths: a scenario given by path gives its stem, a
+        # variant name with '/' or '..' is reduced to a safe file name (the hash keeps
+        # the directory names of a batch unique)
+        scen = self.scenario
+        if scen.endswith(".toml") or "/" in scen or "\\" in scen:
+            scen = Path(scen).stem
+        return f"{safe_name(f'{scen}-{self.variant}-s{self.seed}')}-{h}"
 
 
 @dataclass(frozen=True)
@@ -152,10 +160,11 @@ def load(name_or_path: str | Path) -> BatchSpec:
     seeds = top["seeds"]
     if isinstance(seeds, dict):
         sd = validate(seeds, {"count": Field(int, min=1, max=100000),
-                              "start": Field(int, default=0, min=0)}, src, prefix="seeds.")
+                              "start": Field(int, default=0, min=0,
+                                               max=MAX_SEED - 100000)}, src, prefix="seeds.")
         seeds = list(range(sd["start"], sd["start"] + sd["count"]))
-    if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
-                            for s in seeds):
+    if not seeds or not all(isinstance(s, int) and not isinstance(s, bool)
+                            and 0 <= s <= MAX_SEED for s in seeds):
         raise ConfigError(f"{src}: key 'seeds': expected a list of integers >= 0 or "
                           f"{{count = N, start = S}}, got {top['seeds']!r}")
     if not isinstance(grid_raw, Mapping):

@@ -9,6 +9,8 @@ import typer
 
 from scorpio.errors import EXIT_RUN_FAILED, ConfigError
 from scorpio.pipeline.cli import options as opts
+from scorpio.pipeline.cli._common import FORCE_HELP
+from scorpio.pipeline.output import safe_name
 
 
 def register(app: typer.Typer) -> None:
@@ -20,6 +22,7 @@ def register(app: typer.Typer) -> None:
                                    "'status' followed by a batch directory"),
         status_dir: Path = typer.Argument(None, help="with 'status': the batch directory"),
         out: Path = typer.Option(None, "--out", help="batch directory (default batches/SPEC)"),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         workers: opts.Workers = None,
         scheduler: opts.Scheduler = None,
         dask_local: opts.DaskLocal = None,
@@ -44,7 +47,7 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"--logs: expected all, mcap or none, got {logs!r}")
         opts.check_positive(workers=workers, dask_local=dask_local)
         s = batch_spec.load(spec)
-        out = out or Path("batches") / s.name
+        out = out or Path("batches") / safe_name(s.name)
         failed = [0]
         bar = opts.progress_bar(f"batch {s.name}", TextColumn("failed {task.fields[failed]}"))
         task = bar.add_task("runs", total=len(s.runs), failed=0)
@@ -61,7 +64,7 @@ def register(app: typer.Typer) -> None:
         df = opts.run_with_bar(
             bar, lambda: run_batch(s, out, workers=workers, scheduler=scheduler,
                                    dask_local=dask_local, resume=resume, logs=logs,
-                                   progress=progress),
+                                   progress=progress, force=force),
             f"interrupted: finished runs are kept in {out}; "
             f"`scorpio batch {spec} --out {out} --resume` finishes the batch")
         ok = int((df["status"] == "complete").sum()) if len(df) else 0

@@ -15,6 +15,7 @@ import numpy as np
 import typer
 
 from scorpio.errors import ConfigError, PartialLogError
+from scorpio.pipeline.cli._common import FORCE_HELP
 from scorpio.pipeline.logs.catalog import CAN_READ_FORMATS
 
 #: Files larger than this get a progress bar (when stderr is a terminal or forced).
@@ -69,7 +70,7 @@ def _signal_selection(db: Any, signals: list[str] | None) -> dict[str, list[str]
 def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
                signals: list[str] | None = None, start: float | None = None,
                stop: float | None = None, chunk_frames: int = 1 << 16,
-               progress: bool | None = None) -> dict[str, Any]:
+               progress: bool | None = None, force: bool = False) -> dict[str, Any]:
     """Decode ``log`` with ``dbc`` into ``out/<message>.parquet`` (or ``.csv``) files.
 
     Parameters
@@ -82,6 +83,9 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
         them are not written.
     start, stop : float, optional
         Only frames from ``start`` to before ``stop``, in s from the log's first frame.
+    force : bool
+        Let ``out`` replace a directory another scorpio command wrote (the output
+        policy, :func:`scorpio.pipeline.output.claim_output`).
 
     Each file is written under a temporary name (``.<name>.partial-PID.<fmt>``,
     :func:`scorpio.pipeline.output.atomic_path`) and renamed
@@ -102,7 +106,7 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
 
     from scorpio.pipeline.logs.decode import Decoder, diagnose, key_label, load_dbc
     from scorpio.pipeline.logs.readers import open_log
-    from scorpio.pipeline.output import atomic_path
+    from scorpio.pipeline.output import atomic_path, claim_output, inside, safe_name
 
     if fmt not in DECODE_FORMATS:
         raise ConfigError(f"--format: expected one of {', '.join(DECODE_FORMATS)}, got {fmt!r}")
@@ -113,12 +117,18 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
     if reader.kind != "can":
         raise ConfigError(f"{log}: a {reader.format} log has no CAN frames to decode")
     selection = _signal_selection(db, signals)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"{out}: cannot create the output directory ({exc.strerror})") \
-            from None
+    claim_output(out, "decode", force=force, inputs=[log, dbc])
     decoder = Decoder(db, only=None if selection is None else list(selection))
+    names: dict[int, str] = {}
+    taken: set[str] = set()
+
+    def file_of(fid: int) -> Path:
+        # message names come from the DBC (cantools takes them from the attribute
+        # SystemMessageLongSymbol when it is there): never a path, unique in `out`
+        if fid not in names:
+            names[fid] = safe_name(decoder.label(fid), taken)
+        return inside(out, f"{names[fid]}.{fmt}")
+
     writers: dict[int, Any] = {}
     schemas: dict[int, Any] = {}
     rows: dict[int, int] = {}
@@ -151,7 +161,7 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
                              if selection is None or s.name in selection[msg.name]]
                     schema = schemas[fid] = _parquet_schema(decoder, fid, blk, names)
                     tmp = stack.enter_context(
-                        atomic_path(out / f"{decoder.label(fid)}.{fmt}"))
+                        atomic_path(file_of(fid)))
                     writers[fid] = (pq.ParquetWriter(tmp, schema) if fmt == "parquet"
                                     else pacsv.CSVWriter(tmp, schema))
                     stack.callback(writers[fid].close)
@@ -163,7 +173,7 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
                 writers[fid].write_table(pa.Table.from_arrays(arrays, schema=schema))
                 rows[fid] += len(blk)
             bar.update(task, completed=reader.position())
-    files = {decoder.label(fid): {"file": str(out / f"{decoder.label(fid)}.{fmt}"),
+    files = {decoder.label(fid): {"file": str(file_of(fid)),
                                   "rows": rows[fid], "frame_id": key_label(fid)}
              for fid in sorted(writers)}
     warning = diagnose(decoder.stats, db) if selection is None else None
@@ -172,9 +182,10 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
 
 
 def decode_to_parquet(log: Path, dbc: Path, out: Path, chunk_frames: int = 1 << 16,
-                      progress: bool | None = None) -> dict[str, Any]:
+                      progress: bool | None = None, force: bool = False) -> dict[str, Any]:
     """Every DBC message of ``log`` into ``out/<message>.parquet`` (:func:`decode_log`)."""
-    return decode_log(log, dbc, out, "parquet", chunk_frames=chunk_frames, progress=progress)
+    return decode_log(log, dbc, out, "parquet", chunk_frames=chunk_frames, progress=progress,
+                      force=force)
 
 
 def register(app: typer.Typer) -> None:
@@ -204,6 +215,7 @@ def register(app: typer.Typer) -> None:
         )] = None,
         json_summary: Annotated[bool, typer.Option(
             "--json", help="print the summary as JSON")] = False,
+        force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False,
     ) -> None:
         """Decode the DBC messages of a CAN log into Parquet or CSV (one file per message).
 
@@ -216,7 +228,8 @@ def register(app: typer.Typer) -> None:
         if dbc is None:
             raise ConfigError(f"{log}: decode needs --dbc FILE (scorpio info {log} lists "
                               "its IDs without one)")
-        summary = decode_log(log, dbc, out, fmt, signals, start, stop, chunk_frames, progress)
+        summary = decode_log(log, dbc, out, fmt, signals, start, stop, chunk_frames, progress,
+                             force=force)
         rd, dc = summary["read"], summary["decode"]
         if json_summary:
             print(json.dumps(summary, indent=2))
@@ -289,6 +302,7 @@ def register_reanalyze(app: typer.Typer) -> None:
         progress: Annotated[bool | None, typer.Option(
             "--progress/--no-progress", help="progress bar (default: long logs, terminal)"
         )] = None,
+        force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False,
     ) -> None:
         """Re-run the attitude filter and the CoG identification on logs, offline.
 
@@ -296,21 +310,31 @@ def register_reanalyze(app: typer.Typer) -> None:
         Exit status 2 on bad input, 3 if a log was damaged (what was read is analysed),
         130 on Ctrl-C (nothing half-written under the final names).
         """
-        from scorpio.errors import EXIT_INTERRUPTED, EXIT_PARTIAL, ScorpioError
+        from scorpio.errors import EXIT_PARTIAL, ScorpioError
+        from scorpio.pipeline.cli._common import on_interrupt
+        from scorpio.pipeline.output import claim_output, inside, safe_name
 
         worst = 0
-        stems: dict[str, int] = {}
+        taken: set[str] = set()
+        if out is not None and len(logs) > 1:
+            # several logs: OUT holds one reanalysis per log
+            claim_output(out, "reanalyze", force=force, inputs=logs)
         for log in logs:
-            stem = log.name if log.is_dir() else log.stem
-            if stem in ("log", "can", "timeseries") and log.parent.name:
-                stem = f"{log.parent.name}_{stem}"
-            stems[stem] = stems.get(stem, 0) + 1
-            if stems[stem] > 1:
-                stem = f"{stem}_{stems[stem]}"
+            stem = log.resolve().name if log.is_dir() else log.stem
+            if stem in ("log", "can", "timeseries") and log.resolve().parent.name:
+                stem = f"{log.resolve().parent.name}_{stem}"
+            # a log's name is never a path; two logs of one name get _2, _3, ...
+            stem = safe_name(stem, taken)
             if out is None:
-                target = Path("reanalysis") / stem
+                target = inside(Path("reanalysis"), stem)
             else:
-                target = out if len(logs) == 1 else out / stem
+                target = out if len(logs) == 1 else inside(out, stem)
+            try:
+                claim_output(target, "reanalyze", force=force, create=False, inputs=logs)
+            except ScorpioError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                worst = max(worst, exc.exit_code)
+                continue
             size = 0
             try:
                 size = sum(f.stat().st_size for f in log.iterdir()) if log.is_dir() \
@@ -320,10 +344,8 @@ def register_reanalyze(app: typer.Typer) -> None:
             show = progress if progress is not None else (size >= PROGRESS_MIN_BYTES
                                                           and sys.stderr.isatty())
             try:
-                m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
-            except KeyboardInterrupt:
-                print("interrupted", file=sys.stderr)
-                raise typer.Exit(EXIT_INTERRUPTED) from None
+                with on_interrupt():
+                    m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
             except ScorpioError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 worst = max(worst, exc.exit_code)

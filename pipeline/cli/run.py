@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 
 import typer
 
-from scorpio.config import parse_assignments
+from scorpio.config import check_seed, parse_assignments
 from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
+from scorpio.pipeline.cli._common import FORCE_HELP
 from scorpio.pipeline.logs.catalog import CAN_WRITE_FORMATS
+from scorpio.pipeline.output import claim_output, safe_name
 
 
 def _progress_callback(console, label: str):
@@ -106,6 +109,7 @@ def register(app: typer.Typer) -> None:
         output_file: Path = typer.Option(
             None, "--output-file", help="CSV of time and --output-variables (default with "
             "--output-variables: RUN_DIR/outputs.csv)"),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
     ) -> None:
         """Run one closed-loop co-simulation and write its run directory."""
         from rich.console import Console
@@ -118,14 +122,20 @@ def register(app: typer.Typer) -> None:
                               f"got {can_format!r}")
         if fmi_version not in (None, 2, 3):
             raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
+        check_seed(seed)
         overrides = parse_assignments(set_)
         if plant is not None:
             from scorpio.pipeline.sim.plant_file import plant_overrides
 
             overrides = {**plant_overrides(plant), **overrides}
-        name = Path(scenario).stem if scenario.endswith(".toml") else scenario
-        scenario_mod.find(scenario)
-        out = out or Path("runs") / f"{name}-{controller}-s{seed}"
+        path = scenario_mod.find(scenario)
+        # a scenario given by path (with or without .toml) is named by its file's stem:
+        # the default run directory is always under runs/, never beside the file
+        by_path = scenario.endswith(".toml") or "/" in scenario or os.sep in scenario
+        name = safe_name(Path(scenario).stem if by_path else scenario)
+        out = out or Path("runs") / safe_name(f"{name}-{controller}-s{seed}")
+        claim_output(out, "simulate", force=force, create=False,
+                     inputs=[path] if isinstance(path, Path) else ())
         console = Console(stderr=True)
         cb, stop = _progress_callback(console, f"{name} / {controller}")
         try:
