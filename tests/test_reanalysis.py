@@ -111,14 +111,33 @@ def test_theta_acc_is_math_atan2() -> None:
                                           for a, b in zip(ax, az, strict=True)]
 
 
+#: The ANC as shipped before the tuning, whose CoG compensator converges within these
+#: scenarios. The tuned ANC (data/controllers/anc.toml) converges slower — its objectives
+#: reward holding position, not identifying θ_eq (docs/controllers.md) — so the
+#: identification itself is tested with this set; the tuned gains are checked below.
+BEFORE_TUNING = Path(__file__).parent / "data" / "anc_before_tuning.toml"
+
+
 @pytest.mark.parametrize("scenario", ["cog_change", "push_loaded"])
 def test_identified_offset_near_truth(tmp_path: Path, scenario: str) -> None:
-    simulate(scenario, "anc", seed=2, out=tmp_path / "r", logs="none", compute=False)
+    from scorpio.controllers import make_controller
+
+    simulate(scenario, make_controller("anc", params_file=BEFORE_TUNING), seed=2,
+             out=tmp_path / "r", logs="none", compute=False)
     r = reanalyze(tmp_path / "r")
     e = r.metrics["identified_offset_end"]
     assert abs(e["error"]) < 4e-3, e          # measured <= 2.1 mrad, seeds 1-4
     if scenario == "push_loaded":             # constant theta_eq: the batch offset fits
         assert abs(r.metrics["batch_offset"]["error_vs_theta_eq"]) < 3e-3
+
+
+def test_tuned_anc_identification_is_replayed_and_reported(tmp_path: Path) -> None:
+    # with the shipped (tuned) gains the offline identification is the online one, and
+    # its error at the end of push_loaded is what docs/controllers.md reports (22.6 mrad)
+    simulate("push_loaded", "anc", seed=2, out=tmp_path / "r", logs="none", compute=False)
+    r = reanalyze(tmp_path / "r")
+    assert r.metrics["theta_o_off_vs_ctl_theta_o"]["max_abs"] == 0.0
+    assert 0.015 < abs(r.metrics["identified_offset_end"]["error"]) < 0.030
 
 
 def test_real_log_vs_device_pitch() -> None:
