@@ -13,6 +13,7 @@ from test_io_common import make_messages, write_can
 
 from scorpio.pipeline.cli.app import main
 from scorpio.pipeline.logs.decode import load_dbc
+from scorpio.pipeline.output import MARKER
 
 
 def _run(argv: list[str]) -> int:
@@ -108,7 +109,8 @@ def test_decode_csv_signals_and_time_cut(tmp_path: Path) -> None:
                  "--format", "csv", "--signals", "ImuAccX,IMU_Gyro.ImuGyroY",
                  "--start", "0.0975", "--stop", "0.4975"])
     assert code == 0
-    assert sorted(p.name for p in out.iterdir()) == ["IMU_Accel.csv", "IMU_Gyro.csv"]
+    # the output-policy marker, then one file per decoded message
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "IMU_Accel.csv", "IMU_Gyro.csv"]
     acc = pd.read_csv(out / "IMU_Accel.csv")
     assert list(acc.columns) == ["timestamp_ns", "ImuAccX"]
     t = (acc["timestamp_ns"] - round(1.765e9 * 1e9)) / 1e9

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from scorpio.pipeline.cli._common import FORCE_HELP
+
 
 def register(app: typer.Typer) -> None:
     """Add ``identify`` to the app."""
@@ -13,7 +15,8 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def identify(
         log: Path = typer.Argument(..., help="run directory, .parquet, .mcap, CAN log or .csv"),
-        out: Path = typer.Option(..., "--out", help="output directory (replaced)"),
+        out: Path = typer.Option(..., "--out", help="output directory (new, empty, or "
+                                 "written by scorpio identify before)"),
         signal_map: Path = typer.Option(None, "--signal-map", help="signal map of a "
                                         "foreign log"),
         dbc: Path = typer.Option(None, "--dbc", help="DBC of a foreign CAN log"),
@@ -28,6 +31,7 @@ def register(app: typer.Typer) -> None:
                                          "plant"),
         controller: str = typer.Option(None, "--controller", help="controller for "
                                        "--validate (default: the run's, from run.json)"),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
     ) -> None:
         """Identify L, J_p, K_m, frictions, balance offset and gyro bias from a log.
 
@@ -41,7 +45,11 @@ def register(app: typer.Typer) -> None:
 
         from scorpio.errors import EXIT_PARTIAL
         from scorpio.pipeline.identify import report as rep
+        from scorpio.pipeline.output import claim_output
 
+        # the output policy before any work: never replace what scorpio did not write
+        claim_output(out, "identify", force=force, create=False,
+                     inputs=[p for p in (log, dbc, signal_map) if p is not None])
         known_values = rep.parse_known(known)
         names = [p for item in free for p in item.split(",") if p]
         result = rep.identify(log, dbc, signal_map, known_values, names, window_s=window)

@@ -119,15 +119,15 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
     selection = _signal_selection(db, signals)
     claim_output(out, "decode", force=force, inputs=[log, dbc])
     decoder = Decoder(db, only=None if selection is None else list(selection))
-    names: dict[int, str] = {}
+    file_names: dict[int, str] = {}
     taken: set[str] = set()
 
     def file_of(fid: int) -> Path:
         # message names come from the DBC (cantools takes them from the attribute
         # SystemMessageLongSymbol when it is there): never a path, unique in `out`
-        if fid not in names:
-            names[fid] = safe_name(decoder.label(fid), taken)
-        return inside(out, f"{names[fid]}.{fmt}")
+        if fid not in file_names:
+            file_names[fid] = safe_name(decoder.label(fid), taken)
+        return inside(out, f"{file_names[fid]}.{fmt}")
 
     writers: dict[int, Any] = {}
     schemas: dict[int, Any] = {}

@@ -401,14 +401,9 @@ def _jsonable(x: Any) -> Any:
 def write_outputs(result: Mapping[str, Any], out: str | Path) -> Path:
     """Write ``identified.toml``, ``identify.json``, ``report.md``, ``report.html`` and
     the figures into ``out`` (a temporary directory beside it, renamed at the end)."""
-    out = Path(out)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"{out}: cannot create the output directory ({exc.strerror})") \
-            from None
-    # the same atomic replacement as every command's output (pipeline/output.py)
-    with atomic_dir(out) as tmp:
+    # the output policy and atomic replacement of every command (pipeline/output.py):
+    # a directory scorpio did not write is refused, never replaced
+    with atomic_dir(Path(out), command="identify") as tmp:
         (tmp / "identified.toml").write_text(_toml(result))
         figs = _figures(result, tmp)
         md = report_markdown(result, figs)

@@ -49,6 +49,7 @@ import pandas as pd
 from scorpio.config import load_toml
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
+from scorpio.pipeline.output import claim_output
 from scorpio.pipeline.tuning import objectives as obj
 
 SPACES_FILE = data_path("tuning", "spaces.toml")
@@ -257,10 +258,12 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
         raise ConfigError(f"--budget: expected a positive number of evaluations, got {budget}")
     study_def = load_space(name)
     out = Path(out)
-    if out.exists() and any(out.iterdir()) and not resume:
+    if not resume and out.is_dir() and not out.is_symlink() and any(out.iterdir()):
         raise ConfigError(f"{out}: exists and is not empty; add --resume to continue the "
                           f"study there or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    # the output policy (pipeline/output.py): a file, a symbolic link or a directory that
+    # scorpio tune did not write is refused with one line, never replaced
+    claim_output(out, "tune")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(directions=["minimize", "minimize"], sampler=_sampler(seed))
     space = study_def["space"]
