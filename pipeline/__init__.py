@@ -10,6 +10,9 @@ checked by ``tests/test_architecture.py``):
 - :mod:`~scorpio.pipeline.sim` — the co-simulation runner, scenarios, run directories;
 - :mod:`~scorpio.pipeline.reanalysis` — offline replay of the estimators on a recorded log;
 - :mod:`~scorpio.pipeline.batch` — batch specs, local and Dask executors, batch summary;
+- :mod:`~scorpio.pipeline.tuning` — ``scorpio tune``: one multi-objective tuning procedure
+  for every controller;
+- :mod:`~scorpio.pipeline.identify` — ``scorpio identify``: the plant fitted to a robot's log;
 - :mod:`~scorpio.pipeline.analysis` — claims, run comparison, figures, the paper report,
   the metric regression check;
 - :mod:`~scorpio.pipeline.cli` — the ``scorpio`` command line, one module per command group.
