@@ -10,6 +10,7 @@ string (``dataclasses`` builds methods that way) as unhandled even when it is ca
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -36,6 +37,14 @@ def _python_start_up(err: str) -> bool:
     return "Traceback" in err and not any(code in f for f in frames for code in OUR_CODE)
 
 
+def _lost_by_python(err: str) -> bool:
+    """CPython's "Exception ignored in ..." report of a KeyboardInterrupt raised inside
+    one of its own callbacks, with no frame of ours (before the entry point ran)."""
+    frames = [line for line in err.splitlines() if line.strip().startswith("File ")]
+    return ("Exception ignored in" in err and "KeyboardInterrupt" in err
+            and not any(code in f for f in frames for code in OUR_CODE))
+
+
 def test_ctrl_c_during_the_imports_exits_130(tmp_path: Path) -> None:
     outcomes: Counter[str] = Counter()
     for i in range(24):
@@ -47,6 +56,14 @@ def test_ctrl_c_during_the_imports_exits_130(tmp_path: Path) -> None:
         time.sleep(0.3 * (i // 2) / 12)  # 0 to 0.3 s: Python's start-up, then our imports
         p.send_signal(signal.SIGINT)
         stdout, err = p.communicate(timeout=120)
+        if _lost_by_python(err) and p.returncode == 0:
+            # CPython ran a callback of its own (an import lock's weakref callback) when
+            # the interrupt came, before the entry point's handler was installed, and
+            # printed "Exception ignored" instead of raising it: the interrupt is lost
+            # and the command runs as if never interrupted — to a complete run
+            outcomes["lost by Python"] += 1
+            assert json.loads((out / "run.json").read_text())["status"] == "complete", err
+            continue
         if _python_start_up(err):
             outcomes["Python start-up"] += 1
             assert not out.exists(), err

@@ -10,12 +10,35 @@ command asked for is the one the process ends with (:func:`_keep_exit_status`).
 # this module and the ``try`` below is a window in which a Ctrl-C gives a traceback.
 import sys
 
+#: Set by :func:`_on_sigint` while the command line is imported.
+_interrupted: list[bool] = []
+
+
+def _on_sigint(signum: int, frame: object) -> None:
+    """Python's own Ctrl-C behaviour (raise KeyboardInterrupt), remembered.
+
+    A KeyboardInterrupt raised while CPython runs a callback of its own — an import
+    lock's weakref callback, a ``__del__`` — is printed as "Exception ignored in ..."
+    and lost, and the command went on running (one CI failure of test_entry). The flag
+    lets :func:`main` see such an interrupt once the imports are done.
+    """
+    _interrupted.append(True)
+    raise KeyboardInterrupt
+
 
 def main(argv: "list[str] | None" = None) -> None:
     """Run the ``scorpio`` command line with ``argv`` (default ``sys.argv[1:]``)."""
     try:
         try:
+            # _signal, not signal: the C module imports nothing (signal.py imports enum)
+            import _signal
+
+            _signal.signal(_signal.SIGINT, _on_sigint)
             from scorpio.pipeline.cli.app import main as run
+
+            if _interrupted:  # an interrupt that CPython swallowed during the imports
+                raise KeyboardInterrupt
+            _signal.signal(_signal.SIGINT, _signal.default_int_handler)
         except KeyboardInterrupt:
             from scorpio.errors import EXIT_INTERRUPTED
 
