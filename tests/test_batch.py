@@ -1,5 +1,6 @@
 """Batch jobs on real runs: local processes and a real Dask LocalCluster, failures, resume."""
 
+import json
 import os
 import signal
 import subprocess
@@ -205,3 +206,23 @@ def test_dask_worker_killed_mid_batch_is_restarted_and_the_batch_completes(tmp_p
     # Dask reruns the lost worker's chunk on the other worker or on its restarted one
     assert (final.status == "complete").all(), final[final.status != "complete"]
     assert results_digest(final) == results_digest(reference)
+
+
+@pytest.mark.parametrize("change", ["cut", "grown"])
+def test_resume_counts_a_run_complete_only_with_its_recorded_file_sizes(
+        tmp_path: Path, change: str) -> None:
+    # a candump log that lost or gained whole lines still ends with a newline, so the
+    # structural check passes; run.json's file sizes see it
+    from scorpio.pipeline.batch.engine import completed_row
+    from scorpio.pipeline.sim.runner import simulate
+
+    run = tmp_path / "r"
+    simulate("stand", "anc", overrides={"duration": 0.5}, out=run, can_format="log",
+             compute=False, extra_meta={"batch": {"run_id": "rid"}})
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["file_sizes"]["can.log"] == (run / "can.log").stat().st_size
+    assert completed_row(run, "rid") is not None
+    log = run / "can.log"
+    lines = log.read_bytes().splitlines(keepends=True)
+    log.write_bytes(b"".join(lines[:-3] if change == "cut" else lines + lines[-2:]))
+    assert completed_row(run, "rid") is None

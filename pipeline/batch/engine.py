@@ -194,7 +194,20 @@ def completed_row(run_dir: Path, rid: str) -> dict | None:
     logs = meta.get("logs", {})
     if not isinstance(logs, dict) or not all(_log_complete(run_dir / str(n)) for n in logs):
         return None  # a log cut short (a power loss, a copy that stopped) is run again
+    sizes = meta.get("file_sizes")  # absent in run directories of earlier versions
+    if sizes is not None and not (isinstance(sizes, dict)
+                                  and all(_size_is(run_dir / str(n), s)
+                                          for n, s in sizes.items())):
+        return None  # a file cut or grown since the run wrote it
     return meta, metrics
+
+
+def _size_is(path: Path, size: object) -> bool:
+    """Whether ``path`` has ``size`` bytes, as ``run.json["file_sizes"]`` recorded."""
+    try:
+        return isinstance(size, int) and path.stat().st_size == size
+    except OSError:
+        return False
 
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"

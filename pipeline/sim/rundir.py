@@ -123,6 +123,11 @@ def write_run(out: Path, result, logs: str = "all", can_format: str = "blf") -> 
                                                start_epoch=meta["start_epoch"],
                                                status=meta["status"])
             write_json(tmp / "metrics.json", result.metrics, durable=False)
+            # every file's size, for `scorpio batch --resume`: a file cut short or
+            # changed since is not counted complete (the structural checks see most cuts,
+            # not one that ends at a record boundary)
+            meta["file_sizes"] = {f.name: f.stat().st_size for f in sorted(tmp.iterdir())
+                                  if f.is_file() and not f.name.startswith(".")}
             write_json(tmp / "run.json", meta, durable=False)
     except OSError as exc:
         # disk full, quota, read-only file system: the temporary directory is gone and
