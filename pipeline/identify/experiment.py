@@ -99,43 +99,6 @@ def driver_currents(i_ref: np.ndarray, dt: float, tau_i: float, i_max: float
 #: Channels read from a log (the reanalysis's grid keeps only its own, without currents).
 WANTED = frozenset(REQUIRED + CURRENTS[0] + CURRENTS[1] + (
     "F_push", "support", "fallen", "theta", "omega", "x", "v"))
-PERIOD_NS = 5_000_000
-#: The project's bus sends a tick's frames up to 3.125 ms after it (as the reanalysis).
-PROJECT_CAN_TOLERANCE_NS = 4_000_000
-
-
-def _grid(src):
-    """The identification's channels of a non-Parquet log on the 5 ms grid (the steps of
-    :func:`~scorpio.pipeline.reanalysis.build_grid`, with this channel set)."""
-    from scorpio.pipeline.logs.align import DEFAULT_TOLERANCE_NS, align
-    from scorpio.pipeline.logs.signal_map import (
-        CANONICAL,
-        UNITS,
-        ChannelSpec,
-        SignalMap,
-        load_channels,
-        load_signal_map,
-    )
-    from scorpio.pipeline.reanalysis import Grid
-
-    if src.kind == "csv" and src.signal_map is None:
-        import pandas as pd
-
-        head = pd.read_csv(src.path, nrows=0).columns
-        chans = {c: ChannelSpec(c, "", c, CANONICAL[c], UNITS[CANONICAL[c]][1], 0.0)
-                 for c in head if c in CANONICAL}
-        smap = SignalMap(str(src.path), "identity", "csv", "canonical columns", chans)
-    else:
-        smap = load_signal_map(src.signal_map)
-    smap.channels = {k: v for k, v in smap.channels.items() if k in WANTED}
-    data = load_channels(src.path, smap, dbc=src.dbc)
-    tol = (PROJECT_CAN_TOLERANCE_NS if (src.kind == "can" and src.project)
-           else DEFAULT_TOLERANCE_NS)
-    alive = {k: (t, c, smap.alive[k].modulo) for k, (t, c) in data.alive.items()}
-    unknown = (data.decode_stats or {}).get("unknown_ids")
-    frame, rep = align(data.channels, period_ns=PERIOD_NS, alive=alive,
-                       unknown_ids=unknown, tolerance_ns=tol)
-    return Grid(frame, read=data.read_report.to_dict(), align=rep.to_dict())
 
 
 def load_experiment(log: str | Path, dbc: str | Path | None = None,
@@ -153,7 +116,7 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
     from scorpio.pipeline.reanalysis import build_grid, replay_kalman, resolve_source
 
     src = resolve_source(log, dbc, signal_map)
-    grid = build_grid(src) if src.kind == "parquet" else _grid(src)
+    grid = build_grid(src) if src.kind == "parquet" else build_grid(src, channels=WANTED)
     f = grid.frame
     if len(f) == 0:
         raise LogFormatError(f"{src.path}: no samples")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import io
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -277,11 +277,14 @@ def _snap_imu(frame: pd.DataFrame, notes: list[str]) -> None:
 
 
 def build_grid(src: Source, progress: Callable[[int], None] | None = None,
-               map_overrides: dict[str, Any] | None = None) -> Grid:
+               map_overrides: dict[str, Any] | None = None,
+               channels: Collection[str] | None = None) -> Grid:
     """Read the log of ``src`` and put its canonical channels on the 5 ms grid.
 
     ``map_overrides``: ``--set map.…`` assignments for the signal map
-    (:func:`~scorpio.pipeline.logs.signal_map.apply_overrides`)."""
+    (:func:`~scorpio.pipeline.logs.signal_map.apply_overrides`). ``channels``: the
+    canonical channels to keep (default: those the reanalysis uses and every ``ctl_*``;
+    ``scorpio identify`` asks for the motor currents too)."""
     from scorpio.pipeline.logs.align import DEFAULT_TOLERANCE_NS, align
     from scorpio.pipeline.logs.signal_map import load_channels
 
@@ -312,9 +315,10 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None,
         smap = _identity_csv_map(src.path)
     elif smap is not None:
         smap = load_signal_map(smap, map_overrides)
-    # only the channels the reanalysis uses (memory: an hour is 720,000 ticks)
+    # only the channels asked for (memory: an hour is 720,000 ticks)
     smap.channels = {k: v for k, v in smap.channels.items()
-                     if k in USED_CHANNELS or k.startswith("ctl_")}
+                     if (k in channels if channels is not None
+                         else k in USED_CHANNELS or k.startswith("ctl_"))}
     data = load_channels(src.path, smap, dbc=src.dbc, progress=progress)
     tol = (SCORPIO_CAN_TOLERANCE_NS if (src.kind == "can" and src.project)
            else DEFAULT_TOLERANCE_NS)
