@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable, Mapping
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -199,8 +200,9 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     fallen = col("fallen", 0.0) != 0.0
     stop = int(np.argmax(fallen[first:])) + first if fallen[first:].any() else n
     names = ctl.telemetry_names
-    kept = [k for k in REPLAYED if k in names]
-    index = [names.index(k) for k in kept]
+    kept = [k for k in REPLAYED if k in names]  # theta_hat, theta_o, v_hat at least
+    # one C call per tick (a list comprehension here cost 0.35 µs a tick, ~1 % of a step)
+    pick = itemgetter(*(names.index(k) for k in kept))
     out = np.full((n, len(kept)), np.nan)
     dt = ctl.dt
     step, tel = ctl.step, ctl.telemetry
@@ -215,7 +217,7 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
             step(Measurement((a + j) * dt, ax[j], az[j], gy[j], gz[j], el[j], er[j], hd[j]),
                  Command(vt[j], wt[j], not sup[j]))
             t = tel()
-            rows.append([t[i] for i in index])
+            rows.append(pick(t))
         out[a:b] = rows
         if progress is not None:
             progress(b - a)
