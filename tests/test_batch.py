@@ -112,6 +112,12 @@ def test_cli_batch_with_a_failed_run_writes_everything_and_exits_4(tmp_path):
     st = subprocess.run([sys.executable, "-m", "scorpio.pipeline", "batch", "status",
                          str(out)], capture_output=True, text=True, timeout=60)
     assert st.returncode == 0 and "failed  stand/pid/s0/" in st.stdout, st.stdout
+    st = subprocess.run([sys.executable, "-m", "scorpio.pipeline", "batch", "status",
+                         str(out), "--json"], capture_output=True, text=True, timeout=60)
+    status = json.loads(st.stdout)
+    assert status["counts"]["complete"] == status["counts"]["failed"] == 1
+    assert [f["label"] for f in status["failures"]] == \
+        list(df.loc[df.status == "failed", "label"])
 
 
 def test_resume_skips_complete_runs_and_existing_dir_needs_resume(tmp_path):

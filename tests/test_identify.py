@@ -36,8 +36,13 @@ def sysid_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def identified(sysid_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("identify") / "id"
-    p = _cli(str(sysid_run), "--out", str(out), "--validate")
+    p = _cli(str(sysid_run), "--out", str(out), "--validate", "--json")
     assert p.returncode == 0, (p.stdout, p.stderr)
+    # --json: stdout is one JSON document, the parameters identify.json holds
+    printed = json.loads(p.stdout)
+    written = json.loads((out / "identify.json").read_text())
+    assert printed["parameters"] == written["parameters"] and printed["out"] == str(out)
+    assert "validation" in printed
     return out
 
 

@@ -9,6 +9,8 @@ results table with one value changed.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 from pathlib import Path
@@ -31,12 +33,26 @@ def report_dir(tmp_path_factory) -> Path:
     from scorpio.pipeline.cli.app import main
 
     out = tmp_path_factory.mktemp("paper") / "report"
+    printed = io.StringIO()
     try:
-        main(["paper", "--seeds", "1", "--conditions", str(CONDITIONS), "--workers", "2",
-              "--out", str(out)])
+        with contextlib.redirect_stdout(printed):
+            main(["paper", "--seeds", "1", "--conditions", str(CONDITIONS), "--workers", "2",
+                  "--out", str(out), "--json"])
     except SystemExit as exc:  # typer exits 0 after a command
         assert exc.code in (0, None)
+    (out.parent / "stdout.json").write_text(printed.getvalue())
     return out
+
+
+def test_paper_json_summary_is_the_report(report_dir):
+    # --json: stdout is one JSON document, the claims as claims.json holds them
+    summary = json.loads((report_dir.parent / "stdout.json").read_text())
+    claims = json.loads((report_dir / "claims.json").read_text())
+    assert [c["id"] for c in summary["claims"]] == [c["id"] for c in claims]
+    assert summary["claims_held"] == sum(c["holds"] for c in claims)
+    assert summary["runs"] == summary["runs_complete"] == len(paper.EXPERIMENTS) * 7
+    assert summary["condition_runs"] == summary["condition_runs_complete"] > 0
+    assert Path(summary["files"]["index.html"]) == report_dir / "index.html"
 
 
 def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys):

@@ -50,9 +50,13 @@ def test_same_seed_same_study_bit_for_bit(tiny):
 def test_resume_of_a_finished_study_gives_the_same_files(tiny):
     before = {f: (tiny / "a" / f).read_bytes() for f in FILES}
     p = scorpio("tune", "pid", "--budget", "6", "--seed", "1", "--out", str(tiny / "a"),
-                "--resume")
+                "--resume", "--json")
     assert p.returncode == 0, p.stderr
     assert {f: (tiny / "a" / f).read_bytes() for f in FILES} == before
+    # --json: the summary is the study's own record
+    printed = json.loads(p.stdout)
+    study = json.loads((tiny / "a" / "study.json").read_text())
+    assert printed["picked"] == study["picked"] and printed["n_trials"] == 6
 
 
 def test_picked_point_is_on_the_front_by_the_rule(tiny):

@@ -1,16 +1,25 @@
-"""What several command modules of the CLI share: the Ctrl-C handling of a long command.
+"""What several command modules of the CLI share: the Ctrl-C handling of a long command,
+and the ``--json`` summary of every command that prints one.
 
 Typer (click) turns a KeyboardInterrupt inside a command into "Aborted!" and exit 1, so
 the commands that can be interrupted catch it themselves, through :func:`on_interrupt`:
 one message and exit status 130 (:data:`scorpio.errors.EXIT_INTERRUPTED`).
+
+``--json`` (:data:`Json`, :func:`print_json`): the command prints one JSON document on
+stdout instead of its human summary; numbers are in SI units (rad, not the degrees of the
+tables), NaN and infinities are ``null``, paths are strings. Errors, warnings and
+progress still go to stderr, and the exit status is the same as without ``--json``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
+import math
 import sys
 from collections.abc import Iterator
-from typing import Any
+from pathlib import PurePath
+from typing import Annotated, Any
 
 import typer
 
@@ -19,6 +28,35 @@ from scorpio.errors import EXIT_INTERRUPTED
 #: the help of every command's --force (the output policy, docs/cli.md)
 FORCE_HELP = ("Replace an --out directory that another scorpio command wrote (never one "
               "that scorpio did not write).")
+
+
+#: the ``--json`` option of every command that prints a summary
+Json = Annotated[bool, typer.Option(
+    "--json", help="print the summary as one JSON document (SI units, NaN as null)")]
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` made JSON-able: NaN and infinities as None (JSON has no NaN), numpy scalars
+    and arrays as numbers and lists, paths as strings, tuples and sets as lists."""
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str | int):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | set | frozenset):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, PurePath):
+        return str(obj)
+    if hasattr(obj, "tolist"):  # numpy scalar or array
+        return json_safe(obj.tolist())
+    return str(obj)
+
+
+def print_json(obj: Any) -> None:
+    """Print ``obj`` as one JSON document on stdout (:func:`json_safe`; ``allow_nan``
+    off, so a value that slipped through is an error here, not invalid JSON there)."""
+    print(json.dumps(json_safe(obj), indent=2, allow_nan=False))
 
 
 @contextlib.contextmanager

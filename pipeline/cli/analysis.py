@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline.cli._common import FORCE_HELP, on_interrupt
+from scorpio.pipeline.cli._common import FORCE_HELP, Json, on_interrupt, print_json
 
 
 def compare_command(
@@ -20,11 +20,21 @@ def compare_command(
     all_rows: bool = typer.Option(False, "--all",
                                   help="Also print the per-event metrics in the terminal."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    json_out: Json = False,
 ) -> None:
     """Compare runs side by side: metrics table and the paper's figures (4a, 4b, 6, 8)."""
     from scorpio.pipeline.analysis.compare import compare_runs, print_table
 
     result = compare_runs(run_dirs, out, recompute=recompute, force=force)
+    if json_out:
+        import json
+
+        # the table's data file as written (SI units), and where everything went
+        table = json.loads(result.json.read_text())
+        print_json({**table, "out": result.out, "files": {
+            "metrics.md": result.markdown, "index.html": result.html,
+            "metrics_table.json": result.json, **result.figures}})
+        return
     print_table(result, include_events=all_rows)
 
 
@@ -46,6 +56,7 @@ def paper_command(
     dask_local: int = typer.Option(None, "--dask-local",
                                    help="Start a Dask LocalCluster of N workers."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    json_out: Json = False,
 ) -> None:
     """Run the paper's five experiments (ANC, PID, LQR, ANC ablations) and the claims over
     the conditions the paper leaves open; write the claims table (claims.md, claims.json),
@@ -85,7 +96,7 @@ def paper_command(
 
         with on_interrupt(f"interrupted: finished runs are kept in {out / 'batch'}; "
                           f"`scorpio paper --out {out} --resume` finishes it",
-                          progress=bar, stderr=False):
+                          progress=bar, stderr=json_out):
             report = run_paper(out, workers=workers, seeds=seeds, resume=resume,
                                conditions=conditions, scheduler=scheduler,
                                dask_local=dask_local, fronts=draw_fronts, progress=progress,
@@ -93,12 +104,19 @@ def paper_command(
     df = report.results
     ok = int((df["status"] == "complete").sum()) if len(df) else 0
     held = sum(c["holds"] for c in report.claims)
+    cdf = report.conditions
+    c_ok = int((cdf["status"] == "complete").sum()) if cdf is not None and len(cdf) else 0
+    if json_out:
+        print_json({"out": out, "runs": len(df), "runs_complete": ok,
+                    "condition_runs": None if cdf is None else len(cdf),
+                    "condition_runs_complete": None if cdf is None else c_ok,
+                    "claims_held": held, "claims": report.claims,
+                    "wall_time_s": report.wall_time_s, "files": report.files})
+        return
     for line in summary_lines(report):
         print(line)
-    cdf = report.conditions
     cond = ""
     if cdf is not None:
-        c_ok = int((cdf["status"] == "complete").sum()) if len(cdf) else 0
         cond = f" (+ {c_ok}/{len(cdf)} condition runs)"
     print(f"{ok}/{len(df)} runs complete{cond}; {held}/{len(report.claims)} claims "
           f"reproduced at the paper's point; {report.wall_time_s:.0f} s")

@@ -9,7 +9,7 @@ import typer
 
 from scorpio.errors import EXIT_RUN_FAILED, ConfigError
 from scorpio.pipeline.cli import options as opts
-from scorpio.pipeline.cli._common import FORCE_HELP
+from scorpio.pipeline.cli._common import FORCE_HELP, Json, print_json
 from scorpio.pipeline.output import safe_name
 
 
@@ -28,6 +28,7 @@ def register(app: typer.Typer) -> None:
         dask_local: opts.DaskLocal = None,
         resume: bool = typer.Option(False, "--resume", help="skip runs already complete"),
         logs: str = typer.Option(None, "--logs", help="all, mcap or none (default: the spec's)"),
+        json_out: Json = False,
     ) -> None:
         """Run a batch (scenarios x controllers x seeds x grid x random draws), or
         `scorpio batch status DIR` to print a batch directory's progress and failures."""
@@ -39,7 +40,7 @@ def register(app: typer.Typer) -> None:
         if spec == "status":
             if status_dir is None:
                 raise ConfigError("batch status: expected a batch directory")
-            _print_status(status_dir)
+            _print_status(status_dir, json_out)
             return
         if status_dir is not None:
             raise ConfigError(f"batch: unexpected argument {str(status_dir)!r}")
@@ -66,21 +67,34 @@ def register(app: typer.Typer) -> None:
                                    dask_local=dask_local, resume=resume, logs=logs,
                                    progress=progress, force=force),
             f"interrupted: finished runs are kept in {out}; "
-            f"`scorpio batch {spec} --out {out} --resume` finishes the batch")
+            f"`scorpio batch {spec} --out {out} --resume` finishes the batch", stderr=json_out)
         ok = int((df["status"] == "complete").sum()) if len(df) else 0
-        print(f"{ok}/{len(df)} runs complete, {len(df) - ok} failed; "
-              f"results: {out / 'results.parquet'}, summary: {out / 'summary.md'}")
+        if json_out:
+            bad = df[df["status"] != "complete"] if len(df) else df
+            print_json({"name": s.name, "out": out, "runs": len(df), "complete": ok,
+                        "failed": len(df) - ok, "results": out / "results.parquet",
+                        "summary": out / "summary.md",
+                        "failures": [{"label": r["label"], "status": r["status"],
+                                      "error": r.get("error")}
+                                     for r in bad.to_dict("records")]})
+        else:
+            print(f"{ok}/{len(df)} runs complete, {len(df) - ok} failed; "
+                  f"results: {out / 'results.parquet'}, summary: {out / 'summary.md'}")
         if ok < len(df):  # every output is written; the status tells a script
             print(f"error: {len(df) - ok} of {len(df)} runs failed; `scorpio batch status "
                   f"{out}` lists them, `--resume` retries them", file=sys.stderr)
             raise typer.Exit(EXIT_RUN_FAILED)
 
 
-def _print_status(out: Path) -> None:
-    """Print a batch directory's progress and failures."""
+def _print_status(out: Path, json_out: bool = False) -> None:
+    """Print a batch directory's progress and failures (as JSON with ``json_out``)."""
     from scorpio.pipeline.batch.engine import status
 
     st = status(out)
+    if json_out:
+        print_json({**st, "failures": [{"label": label, "error": err}
+                                       for label, err in st["failures"]]})
+        return
     c = st["counts"]
     print(f"batch {st['name']}: {st['total']} runs: " + ", ".join(
         f"{k} {v}" for k, v in c.items()))

@@ -15,6 +15,7 @@ import typer
 
 from scorpio.config import parse_assignment
 from scorpio.errors import EXIT_REGRESSION
+from scorpio.pipeline.cli._common import Json, print_json
 
 
 def _with_overrides(spec, sets: list[str]):
@@ -53,6 +54,7 @@ def register(app: typer.Typer) -> None:
         set_: list[str] = typer.Option([], "--set", help="[CONTROLLER:]KEY=VALUE override "
                                        "for the runs, e.g. anc:ctl.attitude.k1=5"),
         workers: int = typer.Option(None, "--workers", help="local worker processes"),
+        json_out: Json = False,
     ) -> None:
         """Run the batch (or read its results) and compare its metrics with the baseline."""
         from rich.console import Console
@@ -87,7 +89,11 @@ def register(app: typer.Typer) -> None:
             tol = chk.load_tolerances()
             new = chk.make_baseline(df, spec.name, spec.spec_hash(), info["code_version"], tol)
             chk.write_baseline(baseline, new)
-            print(f"baseline written: {baseline} ({len(new['runs'])} runs)")
+            if json_out:
+                print_json({"batch": spec.name, "baseline_written": baseline,
+                            "runs": len(new["runs"])})
+            else:
+                print(f"baseline written: {baseline} ({len(new['runs'])} runs)")
             return
         comps = chk.check_against_baseline(df, base, str(baseline))
         moved = [c for c in comps if c.moved]
@@ -98,7 +104,7 @@ def register(app: typer.Typer) -> None:
             table.add_row(c.label, c.metric, chk._fmt(c.baseline), chk._fmt(c.now), c.change,
                           f"{c.tolerance:.3g}", f"[{style}]{c.verdict}[/]" if style else c.verdict)
         console = Console()
-        if moved:
+        if moved and not json_out:
             console.print(table)
         reg = [c for c in comps if c.verdict == "regression"]
         imp = [c for c in comps if c.verdict == "improvement"]
@@ -108,6 +114,14 @@ def register(app: typer.Typer) -> None:
             from scorpio.pipeline.output import write_text_atomic
 
             write_text_atomic(markdown, chk.markdown_summary(comps, spec.name), parents=True)
+        if json_out:
+            print_json({"batch": spec.name, "baseline": baseline, "checks": len(comps),
+                        "moved": [{**dataclasses.asdict(c), "change": c.change}
+                                  for c in moved],
+                        "regressions": len(reg), "improvements": len(imp)})
+            if reg:
+                raise typer.Exit(EXIT_REGRESSION)
+            return
         print(f"scorpio check {spec.name}: {len(comps)} checks, {len(moved)} moved, "
               f"{len(reg)} regressions, {len(imp)} improvements beyond tolerance")
         if imp and not reg:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from scorpio.pipeline.cli._common import Json, print_json
+
 fmu_app = typer.Typer(no_args_is_help=True, help="The plant FMU (ScorpioPlant.fmu).")
 
 
@@ -15,6 +17,7 @@ def build(
     out: Path | None = typer.Option(
         None, "--out", help="Where to write the FMU (default: the FMU cache)."
     ),
+    json_out: Json = False,
 ) -> None:
     """Compile and zip ScorpioPlant.fmu with the system C compiler; print its path."""
     from scorpio.errors import ConfigError
@@ -24,7 +27,11 @@ def build(
         raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
     if out is not None:
         _claim_fmu_out(out)
-    print(build_fmu(fmi_version, out))
+    path = build_fmu(fmi_version, out)
+    if json_out:
+        print_json({"fmu": path, "fmi_version": fmi_version})
+    else:
+        print(path)
 
 
 def _claim_fmu_out(out: Path) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from scorpio.pipeline.cli._common import FORCE_HELP
+from scorpio.pipeline.cli._common import FORCE_HELP, Json, print_json
 
 
 def register(app: typer.Typer) -> None:
@@ -32,6 +32,7 @@ def register(app: typer.Typer) -> None:
         controller: str = typer.Option(None, "--controller", help="controller for "
                                        "--validate (default: the run's, from run.json)"),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+        json_out: Json = False,
     ) -> None:
         """Identify L, J_p, K_m, frictions, balance offset and gyro bias from a log.
 
@@ -58,18 +59,22 @@ def register(app: typer.Typer) -> None:
         fmu_s = result.get("validation", {}).get("time_s", 0.0)
         result["time"]["validation_s"] = fmu_s
         rep.write_outputs(result, out)
+        if json_out:
+            print_json({"out": out, **result})
         table = Table("parameter", "value", "95 % interval", "identifiable",
                       header_style="bold")
         for n, p in result["parameters"].items():
             table.add_row(rep.LABELS.get(n, n), f"{p['value']:.6g} {p['unit']}",
                           f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]",
                           "yes" if p["identifiable"] else "NO")
-        Console().print(table)
-        if "validation" in result:
+        if not json_out:
+            Console().print(table)
+        if "validation" in result and not json_out:
             v = result["validation"]
             print(f"validation pitch NRMSE: identified {v['identified']['pitch_nrmse']:.4f}, "
                   f"nominal {v['nominal']['pitch_nrmse']:.4f}")
-        print(f"output: {out}")
+        if not json_out:
+            print(f"output: {out}")
         if result["partial"]:
             import sys
 

@@ -3,23 +3,12 @@ needed (:mod:`scorpio.pipeline.logs.info`)."""
 
 from __future__ import annotations
 
-import json
-import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-
-def _json_safe(obj: object) -> object:
-    """NaN rates (one frame) as null: JSON has no NaN."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_json_safe(v) for v in obj]
-    return obj
+from scorpio.pipeline.cli._common import Json, print_json
 
 
 def register(app: typer.Typer) -> None:
@@ -31,8 +20,7 @@ def register(app: typer.Typer) -> None:
             help="any log: CAN log, MCAP, ROS 2 bag (file or directory), CSV table")],
         dbc: Annotated[Path | None, typer.Option(
             "--dbc", help="DBC: name each ID's message and signals, list unknown IDs")] = None,
-        json_out: Annotated[bool, typer.Option("--json", help="print the summary as JSON")
-                            ] = False,
+        json_out: Json = False,
     ) -> None:
         """List a log's IDs (count, rate, DLC, first/last time) or topics (type, count, rate).
 
@@ -43,7 +31,7 @@ def register(app: typer.Typer) -> None:
 
         info = log_info(log, dbc)
         if json_out:
-            print(json.dumps(_json_safe(info), indent=2))
+            print_json(info)
         else:
             print(format_info(info))
         if info["read"]["partial"]:

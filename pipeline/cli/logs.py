@@ -15,7 +15,7 @@ import numpy as np
 import typer
 
 from scorpio.errors import ConfigError, PartialLogError
-from scorpio.pipeline.cli._common import FORCE_HELP
+from scorpio.pipeline.cli._common import FORCE_HELP, Json, print_json
 from scorpio.pipeline.logs.catalog import CAN_READ_FORMATS
 
 #: Files larger than this get a progress bar (when stderr is a terminal or forced).
@@ -213,8 +213,7 @@ def register(app: typer.Typer) -> None:
         progress: Annotated[bool | None, typer.Option(
             "--progress/--no-progress", help="progress bar (default: long logs, terminal)"
         )] = None,
-        json_summary: Annotated[bool, typer.Option(
-            "--json", help="print the summary as JSON")] = False,
+        json_summary: Json = False,
         force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False,
     ) -> None:
         """Decode the DBC messages of a CAN log into Parquet or CSV (one file per message).
@@ -232,7 +231,7 @@ def register(app: typer.Typer) -> None:
                              force=force)
         rd, dc = summary["read"], summary["decode"]
         if json_summary:
-            print(json.dumps(summary, indent=2))
+            print_json(summary)
         else:
             unknown = dc["unknown_ids"]
             print(f"{log}: {rd['frames_read']} frames ({rd['format']}), "
@@ -303,6 +302,7 @@ def register_reanalyze(app: typer.Typer) -> None:
             "--progress/--no-progress", help="progress bar (default: long logs, terminal)"
         )] = None,
         force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False,
+        json_out: Json = False,
     ) -> None:
         """Re-run the attitude filter and the CoG identification on logs, offline.
 
@@ -316,6 +316,8 @@ def register_reanalyze(app: typer.Typer) -> None:
 
         worst = 0
         taken: set[str] = set()
+        # --json: one entry per log, in the order given (a failed log too, with its error)
+        entries: list[dict[str, Any]] = []
         if out is not None and len(logs) > 1:
             # several logs: OUT holds one reanalysis per log
             claim_output(out, "reanalyze", force=force, inputs=logs)
@@ -329,10 +331,14 @@ def register_reanalyze(app: typer.Typer) -> None:
                 target = inside(Path("reanalysis"), stem)
             else:
                 target = out if len(logs) == 1 else inside(out, stem)
+            entry: dict[str, Any] = {"log": log, "out": target, "status": "error",
+                                     "exit_code": 0, "error": None, "metrics": None}
+            entries.append(entry)
             try:
                 claim_output(target, "reanalyze", force=force, create=False, inputs=logs)
             except ScorpioError as exc:
                 print(f"error: {exc}", file=sys.stderr)
+                entry.update(exit_code=exc.exit_code, error=str(exc))
                 worst = max(worst, exc.exit_code)
                 continue
             size = 0
@@ -348,15 +354,21 @@ def register_reanalyze(app: typer.Typer) -> None:
                     m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
             except ScorpioError as exc:
                 print(f"error: {exc}", file=sys.stderr)
+                entry.update(exit_code=exc.exit_code, error=str(exc))
                 worst = max(worst, exc.exit_code)
                 continue
-            print(_summary_line(log, target, m))
+            entry.update(status="complete", metrics=m)
+            if not json_out:
+                print(_summary_line(log, target, m))
             if m.get("partial"):
                 rd = m["read"]
                 print(f"error: {log}: damaged log, read {rd.get('frames_read')} frames up to "
                       f"{rd.get('broke_at')}; what was read is reanalysed in {target}",
                       file=sys.stderr)
+                entry.update(status="partial", exit_code=EXIT_PARTIAL)
                 worst = max(worst, EXIT_PARTIAL)
+        if json_out:
+            print_json(entries)
         if worst:
             raise typer.Exit(worst)
 

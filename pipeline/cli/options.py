@@ -42,13 +42,14 @@ def progress_bar(title: str, *columns):
                     console=Console(stderr=True))
 
 
-def run_with_bar(bar, call, interrupted: str):
+def run_with_bar(bar, call, interrupted: str, stderr: bool = False):
     """``call()`` with ``bar`` stopped afterwards; Ctrl-C prints ``interrupted`` (how to
-    resume) and exits 130 (:func:`~scorpio.pipeline.cli._common.on_interrupt`)."""
+    resume; on stdout, or stderr with ``stderr``: under ``--json`` stdout holds the JSON
+    document alone) and exits 130 (:func:`~scorpio.pipeline.cli._common.on_interrupt`)."""
     from scorpio.pipeline.cli._common import on_interrupt
 
     try:
-        with on_interrupt(interrupted, progress=bar, stderr=False):
+        with on_interrupt(interrupted, progress=bar, stderr=stderr):
             return call()
     finally:
         bar.stop()

@@ -8,6 +8,8 @@ from typing import Annotated
 
 import typer
 
+from scorpio.pipeline.cli._common import Json, print_json
+
 
 def register(app: typer.Typer) -> None:
     """Add ``scorpio plot`` to the app."""
@@ -27,6 +29,7 @@ def register(app: typer.Typer) -> None:
             "--start", help="from this time, s from the first sample")] = None,
         stop: Annotated[float | None, typer.Option(
             "--stop", help="up to this time, s from the first sample")] = None,
+        json_out: Json = False,
     ) -> None:
         """Plot decoded signals over time with their units, one axis per unit."""
         from scorpio.errors import ConfigError
@@ -36,4 +39,8 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"--stop {stop} must be after --start {start}")
         series = log_signals(log, list(signals), dbc=dbc, signal_map=signal_map)
         plot_signals(series, out, start, stop, title=log.name)
+        if json_out:
+            print_json({"figure": out, "signals": {n: {"samples": len(s[0])}
+                                                   for n, s in series.items()}})
+            return
         print(f"{out}: {', '.join(f'{n} ({len(s[0])} samples)' for n, s in series.items())}")

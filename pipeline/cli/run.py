@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import typer
 
 from scorpio.config import check_seed, parse_assignments
 from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
-from scorpio.pipeline.cli._common import FORCE_HELP
+from scorpio.pipeline.cli._common import FORCE_HELP, Json, print_json
 from scorpio.pipeline.logs.catalog import CAN_WRITE_FORMATS
 from scorpio.pipeline.output import claim_output, safe_name
 
@@ -68,6 +69,21 @@ def headline(result) -> list[tuple[str, str]]:
             ("final x", f"{ts['x'].iloc[-1]:+.3f} m")]
 
 
+def headline_json(result) -> dict:
+    """The summary of a run for ``--json``: the figures of :func:`headline` in SI units
+    (rad, A, m, s) and the run's metrics (``metrics.json``)."""
+    ts = result.timeseries
+    out: dict = {"status": result.status, "fell": bool(result.fell),
+                 "t_fall_s": result.t_fall, "error": result.error,
+                 "peak_pitch_error_rad": None, "peak_current_A": None, "final_x_m": None}
+    if len(ts):
+        out["peak_pitch_error_rad"] = float((ts["theta"] - ts["theta_eq"]).abs().max())
+        out["peak_current_A"] = float(max(ts["i_left"].abs().max(), ts["i_right"].abs().max()))
+        out["final_x_m"] = float(ts["x"].iloc[-1])
+    out["metrics"] = result.metrics
+    return out
+
+
 def write_output_csv(ts, variables: list[str], path: Path) -> None:
     """``time`` (s) and the chosen timeseries columns as CSV, like fmpy's ``--output-file``
     (every column when ``variables`` is empty)."""
@@ -110,6 +126,7 @@ def register(app: typer.Typer) -> None:
             None, "--output-file", help="CSV of time and --output-variables (default with "
             "--output-variables: RUN_DIR/outputs.csv)"),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+        json_out: Json = False,
     ) -> None:
         """Run one closed-loop co-simulation and write its run directory."""
         from rich.console import Console
@@ -143,22 +160,32 @@ def register(app: typer.Typer) -> None:
                          logs=logs, can_format=can_format, progress=cb)
         finally:
             stop()
-        Console().print(summary_table([(f"{name} / {controller} / seed {seed}",
-                                        headline(result))]))
-        print(f"run directory: {result.path}")
+        target = None
         if output_variables or output_file is not None:
             target = output_file or Path(result.path) / "outputs.csv"
             write_output_csv(result.timeseries, output_variables, target)
-            print(f"output file: {target}")
+        if json_out:
+            print_json({"scenario": name, "controller": controller, "seed": seed,
+                        "run_dir": result.path, "output_file": target,
+                        **headline_json(result)})
+        else:
+            Console().print(summary_table([(f"{name} / {controller} / seed {seed}",
+                                            headline(result))]))
+            print(f"run directory: {result.path}")
+            if target is not None:
+                print(f"output file: {target}")
+        # with --json, stdout holds the JSON document alone: the status line goes to stderr
+        where = sys.stderr if json_out else sys.stdout
         if result.status == "interrupted":
-            print("interrupted: the run directory holds what ran, flagged 'interrupted'")
+            print("interrupted: the run directory holds what ran, flagged 'interrupted'",
+                  file=where)
             raise typer.Exit(EXIT_INTERRUPTED)
         if result.status == "failed":
-            print(f"error: run failed: {result.error}")
+            print(f"error: run failed: {result.error}", file=where)
             raise typer.Exit(EXIT_RUN_FAILED)
 
     @app.command()
-    def scenarios() -> None:
+    def scenarios(json_out: Json = False) -> None:
         """List the shipped scenarios with their one-line descriptions."""
         from rich.console import Console
         from rich.table import Table
@@ -166,8 +193,16 @@ def register(app: typer.Typer) -> None:
         from scorpio.config import load_toml
         from scorpio.pipeline.sim.scenario import available
 
-        table = Table("scenario", "duration", "description", header_style="bold")
+        rows = []
         for name, path in available().items():
             raw = load_toml(path)
-            table.add_row(name, f"{raw.get('duration', '?')} s", raw.get("description", ""))
+            rows.append({"name": name, "duration_s": raw.get("duration"),
+                         "description": raw.get("description", ""), "file": path})
+        if json_out:
+            print_json(rows)
+            return
+        table = Table("scenario", "duration", "description", header_style="bold")
+        for r in rows:
+            d = r["duration_s"]
+            table.add_row(r["name"], f"{'?' if d is None else d} s", r["description"])
         Console().print(table)

@@ -9,6 +9,7 @@ import typer
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline.cli import options as opts
+from scorpio.pipeline.cli._common import Json, print_json
 
 
 def register(app: typer.Typer) -> None:
@@ -28,6 +29,7 @@ def register(app: typer.Typer) -> None:
         resume: bool = typer.Option(False, "--resume", help="continue the study in --out"),
         keep_runs: bool = typer.Option(False, "--keep-runs", help="keep every run directory "
                                        "under OUT/batches (default: removed once read)"),
+        json_out: Json = False,
     ) -> None:
         """Tune a controller: multi-objective search (optuna TPE) of start-up effort vs
         disturbance rejection over its box in data/tuning/spaces.toml; writes
@@ -60,7 +62,11 @@ def register(app: typer.Typer) -> None:
                                    resume=resume, keep_runs=keep_runs, command=command,
                                    progress=progress),
             f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
-            f"--resume` continues the study")
+            f"--resume` continues the study", stderr=json_out)
+        if json_out:
+            print_json({"out": out, "study": out / "study.json",
+                        "parameters": out / "selected.toml", **info})
+            return
         pk = info["picked"]
         print(f"{info['n_trials']} evaluations, {info['n_feasible']} feasible (no fall, settled), "
               f"{info['n_front']} on the front; picked trial {pk['number']}: effort "
