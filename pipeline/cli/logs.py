@@ -381,7 +381,7 @@ def _summary_line(log: Path, target: Path, m: dict[str, Any]) -> str:
     on = m.get("theta_off_vs_ctl_theta_hat")
     if on and on.get("n"):
         parts.append("theta vs online: " + ("bit-exact" if on["exact"] else
-                                            f"max |diff| {on['max_abs']:.2g} rad"))
+                                            f"max |diff| {on['max_abs'] * deg:.2g} deg"))
     tr = m.get("theta_off_vs_theta")
     if tr and tr.get("n"):
         parts.append(f"vs truth RMS {tr['rms'] * deg:.3g} deg")
