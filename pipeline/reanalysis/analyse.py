@@ -5,7 +5,7 @@ agreement of the offline estimates with the online ones, the truth and the refer
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,7 @@ from scorpio.pipeline.reanalysis.source import (
     Source,
     build_grid,
     log_damage,
+    log_events,
     resolve_source,
 )
 
@@ -51,11 +52,16 @@ def agreement(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> d
 
 @dataclass
 class Reanalysis:
-    """Result of :func:`reanalyze`: the table and the metrics."""
+    """Result of :func:`reanalyze`: the table, the metrics and the run's events.
+
+    ``events``: the scenario's events (release, push, payload, remote) with ``t`` on the
+    frame's ``t`` axis (:func:`~scorpio.pipeline.reanalysis.source.log_events`); empty
+    for a foreign log."""
 
     frame: pd.DataFrame
     metrics: dict
     source: Source
+    events: list[dict] = field(default_factory=list)
 
 
 def reanalyze(log: str | Path, dbc: str | Path | None = None,
@@ -164,12 +170,14 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
             if c not in out:
                 out[c] = f[c].to_numpy(dtype=np.float64)
     metrics = agreement_table(out, grid, src)
+    events, events_from = log_events(src, f)
     metrics["choices"] = {"log": str(src.path), "kind": src.kind, "project_log": src.project,
                           "signal_map": str(src.signal_map) if src.signal_map else None,
                           "dbc": str(src.dbc) if src.dbc else None,
                           "parameters": params_from, "kalman": params["kalman"],
                           "cog": params.get("cog"), "u_I": ui_from,
-                          "notes": src.notes + grid.notes}
+                          "events": events_from, "notes": src.notes + grid.notes}
+    metrics["events"] = events
     metrics["kalman"] = kinfo
     metrics["batch_offset"] = {
         "median": b_med, "mean": b_mean, "samples": int(qs.sum()),
@@ -195,7 +203,7 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
                              if c["out_of_order"]},
             "alive_dropped": {k: r["dropped"] for k, r in a["alive"].items() if r["dropped"]},
             "unknown_ids": a.get("unknown_ids", {})}
-    return Reanalysis(out, metrics, src)
+    return Reanalysis(out, metrics, src, events)
 
 
 def agreement_table(out: pd.DataFrame, grid: Grid, src: Source) -> dict:

@@ -337,3 +337,90 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None,
     if src.kind == "mcap" and src.project:
         _snap_imu(frame, g.notes)
     return g
+
+
+# -------------------------------------------------------------------------- events
+
+
+def _mcap_events(path: Path) -> list[tuple[int, dict]] | None:
+    """The ``/events`` messages of an MCAP file as (log time in ns, decoded JSON), or None
+    when the file has no such channel or cannot be read to its end (then the run
+    metadata's list, the same events, is used)."""
+    try:
+        from mcap.reader import make_reader
+
+        with path.open("rb") as fh:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            if summary is None or not any(c.topic == "/events"
+                                          for c in summary.channels.values()):
+                return None
+            # the chunk indexes name their channels: only the chunks with an event are read
+            out = [(int(msg.log_time), json.loads(msg.data))
+                   for _, _, msg in reader.iter_messages(topics=["/events"])]
+    except Exception:  # noqa: BLE001 - a damaged file: its reader reports it elsewhere
+        return None
+    return [(t, e) for t, e in out if isinstance(e, dict)]
+
+
+def log_events(src: Source, frame: pd.DataFrame) -> tuple[list[dict], str]:
+    """The run's events (release, push, payload, remote; ``pipeline/sim/scenario.py``
+    ``profiles``) on the time axis of the reanalysis frame, and where they came from.
+
+    Only the project's own logs have events: an MCAP's ``/events`` channel (log times),
+    else the run metadata's ``events`` (``run.json`` beside the log, or the MCAP's
+    ``scorpio.run`` record; scenario times, placed on the log by its ``start_epoch``).
+    A foreign log has none.
+
+    Parameters
+    ----------
+    src : Source
+    frame : DataFrame
+        The grid (``timestamp_ns``: absolute log time in ns, ``t``: s).
+
+    Returns
+    -------
+    events : list of dict
+        Each scenario event's fields, with ``t`` (s) on the frame's ``t`` axis and
+        ``t_scenario`` (s) the scenario's own time (equal for a log that starts at the
+        scenario's t = 0), in time order.
+    origin : str
+        The source, in words (reported in ``metrics.json`` ``choices``).
+    """
+    from scorpio.pipeline.logs.writers import DEFAULT_START_EPOCH
+
+    if not src.project or len(frame) == 0:
+        return [], "none: not the project's own log (no scenario events)"
+    ns0 = int(frame["timestamp_ns"].iloc[0])
+    t0 = float(frame["t"].iloc[0])
+    found: list[tuple[float, dict]] = []
+    origin = ""
+    if src.kind == "mcap":
+        evs = _mcap_events(src.path)
+        if evs is not None:
+            origin = "the log's /events channel"
+            found = [((lt - ns0) / 1e9 + t0, e) for lt, e in evs]
+    if not origin:
+        listed = src.meta.get("events")
+        if not isinstance(listed, list):
+            return [], "none: the run metadata lists no events"
+        origin = ("run.json beside the log" if (src.path.parent / "run.json").is_file()
+                  else "the MCAP's scorpio.run metadata")
+        try:
+            epoch_ns = int(round(float(src.meta.get("start_epoch", DEFAULT_START_EPOCH))
+                                 * 1e9))
+        except (TypeError, ValueError):
+            raise ConfigError(f"{src.path}: run metadata 'start_epoch' is not a number: "
+                              f"{src.meta.get('start_epoch')!r}") from None
+        # the scenario's t = 0 is the log time start_epoch; in integer ns first, so that a
+        # log starting at start_epoch (every project log) puts an event at exactly its t
+        shift = t0 - (ns0 - epoch_ns) / 1e9
+        found = [(float(e["t"]) + shift, e) for e in listed
+                 if isinstance(e, dict) and isinstance(e.get("t"), int | float)]
+    out = []
+    for t, e in sorted(found, key=lambda x: x[0]):
+        ev = dict(e)
+        ev["t_scenario"] = float(e["t"]) if isinstance(e.get("t"), int | float) else None
+        ev["t"] = float(t)
+        out.append(ev)
+    return out, origin
