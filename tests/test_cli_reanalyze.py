@@ -35,7 +35,8 @@ def test_outputs_of_several_logs(tmp_path: Path, run_dir: Path) -> None:
     for name in ("stand", "stand_log", "stand_can"):
         d = tmp_path / "o" / name
         assert sorted(x.name for x in d.iterdir()) == [
-            ".scorpio-output", "metrics.json", "pitch.png", "reanalysis.parquet", "report.md",
+            ".scorpio-output", "metrics.json", "pitch.png", "reanalysis.parquet", "report.html",
+            "report.md",
             "theta_o.png"]
         m = json.loads((d / "metrics.json").read_text())
         assert m["theta_off_vs_ctl_theta_hat"]["n"] > 0

@@ -252,8 +252,10 @@ def report_blocks(res: Reanalysis, figs: list[tuple[str, str]]) -> list[tuple]:
                          if span is not None and t > span[1] else "no: before the log"])
         blocks.append(("table", rows, "rll"))
     else:
-        blocks.append(("p", f"None ({ch.get('events', 'no events')}): the figures have "
-                            "no event markers."))
+        origin = str(ch.get("events") or "none")
+        blocks.append(("p", f"No event markers: {origin.split(': ', 1)[-1]}."
+                       if origin.startswith("none") else
+                       f"The run has no events ({origin}): no event markers."))
     blocks.append(("h2", "Figures"))
     for name, title in figs:
         blocks += [("h3", title), ("fig", name, title)]

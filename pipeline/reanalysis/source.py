@@ -412,9 +412,22 @@ def log_events(src: Source, frame: pd.DataFrame) -> tuple[list[dict], str]:
         except (TypeError, ValueError):
             raise ConfigError(f"{src.path}: run metadata 'start_epoch' is not a number: "
                               f"{src.meta.get('start_epoch')!r}") from None
-        # the scenario's t = 0 is the log time start_epoch; in integer ns first, so that a
-        # log starting at start_epoch (every project log) puts an event at exactly its t
-        shift = t0 - (ns0 - epoch_ns) / 1e9
+        scen = src.meta.get("scenario")
+        dur = scen.get("duration") if isinstance(scen, dict) else None
+        dur_ns = int(float(dur) * 1e9) if isinstance(dur, int | float) else \
+            int(frame["timestamp_ns"].iloc[-1]) - ns0
+        # the log's clock: the run's wall clock (scenario t = 0 at start_epoch: the
+        # writers' logs), or the scenario time itself (a CSV export with a t column);
+        # in integer ns first, so that a log starting at its origin puts an event at
+        # exactly its t
+        if -PERIOD_NS <= ns0 - epoch_ns <= dur_ns:
+            origin_ns = epoch_ns
+        elif -PERIOD_NS <= ns0 <= dur_ns:
+            origin_ns, origin = 0, origin + " (the log's clock: scenario time)"
+        else:
+            return [], (f"none placed: the log's clock (first sample {ns0} ns) is neither "
+                        f"the run's start_epoch nor its scenario time ({origin})")
+        shift = t0 - (ns0 - origin_ns) / 1e9
         found = [(float(e["t"]) + shift, e) for e in listed
                  if isinstance(e, dict) and isinstance(e.get("t"), int | float)]
     out = []
