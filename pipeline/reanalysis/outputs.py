@@ -141,14 +141,15 @@ def _figures(res: Reanalysis, tmp: Path) -> list[tuple[str, str]]:
                 ax.plot(t, d[col].to_numpy() * DEG, label=label, **kw)
         if span is not None and span[1] > span[0]:
             ax.set_xlim(*span)
-        # labels above the axes; one too close to the previous goes one line higher
+        # labels above the axes; one that would overlap the previous (7 pt text: about
+        # 0.0075 of the 9-inch axes' width per character) goes one line higher
         x0, x1 = ax.get_xlim()
-        last, level, top = -1.0, 0, 0
+        last, width, level, top = -1.0, 0.0, 0, 0
         for tm, label in markers:
             ax.axvline(tm, **EVENT_STYLE)
             frac = (tm - x0) / ((x1 - x0) or 1.0)
-            level = level + 1 if frac - last < 0.12 else 0
-            last, top = frac, max(top, level + 1)
+            level = level + 1 if frac - last < width else 0
+            last, width, top = frac, 0.0075 * len(label) + 0.01, max(top, level + 1)
             ax.annotate(label, xy=(tm, 1.0), xycoords=("data", "axes fraction"),
                         xytext=(2, 2 + 9 * level), textcoords="offset points",
                         fontsize=7, color="0.3", va="bottom")
@@ -312,7 +313,7 @@ def _html(blocks: list[tuple], tmp: Path, title: str) -> str:
             data = base64.b64encode((tmp / b[1]).read_bytes()).decode("ascii")
             out.append(f'<figure><img alt="{html.escape(b[2])}" '
                        f'src="data:image/png;base64,{data}">'
-                       f"<figcaption>{html.escape(b[2])} ({html.escape(b[1])})"
+                       f"<figcaption>{html.escape(b[1])}"  # the title is the heading above
                        "</figcaption></figure>")
     out.append("</body></html>")
     return "\n".join(out) + "\n"
