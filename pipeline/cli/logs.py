@@ -306,7 +306,8 @@ def register_reanalyze(app: typer.Typer) -> None:
     ) -> None:
         """Re-run the attitude filter and the CoG identification on logs, offline.
 
-        Writes reanalysis.parquet, metrics.json, report.md and figures per log.
+        Writes reanalysis.parquet, metrics.json, report.md, report.html and figures
+        per log.
         Exit status 2 on bad input, 3 if a log was damaged (what was read is analysed),
         130 on Ctrl-C (nothing half-written under the final names).
         """

@@ -35,7 +35,8 @@ Modules:
 - :mod:`~.cog` — CoG identification (:func:`replay_cog`, :func:`batch_offset`);
 - :mod:`~.analyse` — the reanalysis itself (:func:`reanalyze`, :class:`Reanalysis`,
   :func:`agreement`, :func:`agreement_table`);
-- :mod:`~.outputs` — what it writes (:func:`write_outputs`: data, figures, ``report.md``).
+- :mod:`~.outputs` — what it writes (:func:`write_outputs`: data, figures with event markers,
+  ``report.md`` and ``report.html``).
 
 May import: :mod:`scorpio.pipeline.sim`, :mod:`scorpio.pipeline.logs`,
 :mod:`scorpio.pipeline.metrics`, :mod:`scorpio.pipeline.output`,
