@@ -185,6 +185,98 @@ def metric_info(name: str) -> MetricInfo | None:
 
 
 # --------------------------------------------------------------------------------------
+# Display units: what a person reads (data files stay in SI)
+# --------------------------------------------------------------------------------------
+
+#: Degrees per radian (``math.degrees`` multiplies by the same constant).
+DEG_PER_RAD = 180.0 / math.pi
+
+#: The angle units every human-read table shows in degrees, as the paper does:
+#: SI unit -> (unit shown, factor from the SI value). ``rad²·s`` (ISE) scales by the
+#: square. Every other unit is shown as it is. ``metrics.json``, ``metrics_table.json``,
+#: ``claims.json``, ``summary.csv`` and the Parquet tables keep the SI values.
+DISPLAY_UNITS: dict[str, tuple[str, float]] = {
+    "rad": ("deg", DEG_PER_RAD),
+    "rad/s": ("deg/s", DEG_PER_RAD),
+    "rad·s": ("deg·s", DEG_PER_RAD),
+    "rad²·s": ("deg²·s", DEG_PER_RAD ** 2),
+    "rad·s²": ("deg·s²", DEG_PER_RAD),
+}
+
+
+def display_unit_of(unit: str) -> tuple[str, float]:
+    """The unit a person reads for an SI unit, and the factor from SI to it.
+
+    Parameters
+    ----------
+    unit : str
+        An SI unit as in :data:`METRICS` (``"rad"``, ``"rad/s"``, ``"A"``, …) or a
+        condition's unit (``data/conditions.toml``).
+
+    Returns
+    -------
+    (str, float)
+        ``("deg", 57.29…)`` for ``"rad"`` (:data:`DISPLAY_UNITS`); ``(unit, 1.0)`` for
+        every other unit.
+    """
+    return DISPLAY_UNITS.get(unit, (unit, 1.0))
+
+
+def display_unit(name: str) -> tuple[str, float]:
+    """The unit a metric is shown in, and the factor from its SI value.
+
+    Parameters
+    ----------
+    name : str
+        A metric name, also per event (``push1_peak_pitch_error``: :func:`metric_info`).
+
+    Returns
+    -------
+    (str, float)
+        ``("deg", 57.29…)`` for an angle metric; ``("?", 1.0)`` for an unknown name.
+    """
+    info = metric_info(name)
+    return display_unit_of(info.unit) if info is not None else ("?", 1.0)
+
+
+def display(name: str, value: Any) -> tuple[Any, str]:
+    """A metric's SI value as a person reads it: the value and its unit.
+
+    rad → deg, rad/s → deg/s, rad·s → deg·s, rad²·s → deg²·s, rad·s² → deg·s²
+    (:data:`DISPLAY_UNITS`); other units unchanged. Used by every human-read table
+    (``scorpio compare``, ``scorpio paper``, the batch ``summary.md``); data files keep
+    the SI value.
+
+    Parameters
+    ----------
+    name : str
+        A metric name, also per event (``push1_peak_pitch_error``).
+    value : float, int, bool or None
+        The SI value (as in ``metrics.json``).
+
+    Returns
+    -------
+    (value, str)
+        The value in the shown unit (None, booleans and non-finite values unchanged;
+        integers unchanged when the factor is 1) and the shown unit (``"?"`` for an
+        unknown name).
+
+    Examples
+    --------
+    >>> display("peak_pitch_error", math.pi / 36)
+    (5.0, 'deg')
+    >>> display("push1_peak_current", 30.0)
+    (30.0, 'A')
+    """
+    unit, factor = display_unit(name)
+    if value is None or isinstance(value, bool) or factor == 1.0:
+        return value, unit
+    if not isinstance(value, int | float) or not math.isfinite(value):
+        return value, unit
+    return float(value) * factor, unit
+
+
+# --------------------------------------------------------------------------------------
 # Pure functions on arrays
 # --------------------------------------------------------------------------------------
 

@@ -20,6 +20,7 @@ import base64
 import html
 import json
 import math
+import string
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,21 +82,117 @@ def best_columns(name: str, values: Sequence[Any]) -> set[int]:
     return {i for i, v in nums.items() if v == target}
 
 
-def table(runs: Sequence[RunData], include_events: bool = True) -> list[list[str]]:
+def _shown(name: str, v: Any) -> Any:
+    """A value in the unit a person reads (:func:`scorpio.pipeline.metrics.display`)."""
+    return M.display(name, v)[0]
+
+
+def _number(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+        return None
+    return float(v)
+
+
+def fmt_difference(d: float | None) -> str:
+    """A difference for a table cell: signed, 4 significant digits (``–`` undefined)."""
+    if d is None or not math.isfinite(d):
+        return "–"
+    return "0" if d == 0.0 else f"{d:+.4g}"
+
+
+def difference(name: str, ref: Any, v: Any) -> tuple[float | None, float | None]:
+    """``v − ref`` in the shown unit, and that difference in % of ``|ref|``.
+
+    Parameters
+    ----------
+    name : str
+        Metric name (the unit of both values: SI, as in ``metrics.json``).
+    ref, v : value
+        The reference run's value and the other run's.
+
+    Returns
+    -------
+    (float or None, float or None)
+        The difference in the unit of :func:`scorpio.pipeline.metrics.display` (None when
+        either value is not a number: undefined, true/false); the relative difference,
+        % (None also when ``ref`` is 0 or the metric is descriptive, ``info``: an onset
+        time or a duration in % says nothing).
+    """
+    a, b = _number(_shown(name, ref)), _number(_shown(name, v))
+    if a is None or b is None:
+        return None, None
+    d = b - a
+    info = M.metric_info(name)
+    rel = None if a == 0.0 or (info is not None and info.direction == "info") \
+        else 100.0 * d / abs(a)
+    return d, rel
+
+
+def letter(i: int) -> str:
+    """The short name of the ``i``-th run in the terminal table: A, B, …, Z, AA, …"""
+    return string.ascii_uppercase[i] if i < 26 else letter(i // 26 - 1) + letter(i % 26)
+
+
+def table(runs: Sequence[RunData], include_events: bool = True,
+          differences: bool = True, letters: bool = False) -> list[list[str]]:
     """The metrics table as rows of strings: header, then one row per metric.
 
-    Columns: metric, unit, better (lower / higher / info), one per run. A best cell is
-    wrapped in ``**`` (Markdown bold).
+    Columns: metric, unit (the unit shown: angles in degrees, :func:`scorpio.pipeline.
+    metrics.display`), better (lower / higher / info), one per run, then (``differences``,
+    two runs or more) the differences against the first run, the reference: with two runs
+    ``difference`` (B − A) and ``relative`` (B − A in % of |A|); with more, one ``Δ``
+    column per further run (that run − the first). A best cell is wrapped in ``**``
+    (Markdown bold). ``letters``: the runs' columns headed A, B, … and the differences
+    ``B − A``, ``%`` (the terminal, where the labels do not fit).
     """
-    rows = [["metric", "unit", "better", *[r.label for r in runs]]]
+    diffs = differences and len(runs) > 1
+    names = [letter(i) for i in range(len(runs))] if letters else [r.label for r in runs]
+    head = ["metric", "unit", "better", *names]
+    if diffs and len(runs) == 2:
+        head += ["B − A", "%"] if letters else ["difference (B − A)", "relative (%)"]
+    elif diffs:
+        head += [f"{letter(i)} − A" if letters else f"Δ {r.label}"
+                 for i, r in enumerate(runs) if i]
+    rows = [head]
     for name in metric_rows(runs, include_events):
         info = M.metric_info(name)
         values = [r.metrics.get(name) for r in runs]
-        best = best_columns(name, values)
-        cells = [f"**{fmt(v)}**" if i in best else fmt(v) for i, v in enumerate(values)]
-        rows.append([name, info.unit if info else "?", info.direction if info else "?",
-                     *cells])
+        best = best_columns(name, values)  # on the SI values: the factors are positive
+        shown = [_shown(name, v) for v in values]
+        cells = [f"**{fmt(v)}**" if i in best else fmt(v) for i, v in enumerate(shown)]
+        if diffs and len(runs) == 2:
+            d, rel = difference(name, values[0], values[1])
+            cells += [fmt_difference(d),
+                      "–" if rel is None else "0 %" if rel == 0.0 else f"{rel:+.3g} %"]
+        elif diffs:
+            cells += [fmt_difference(difference(name, values[0], v)[0]) for v in values[1:]]
+        rows.append([name, M.display_unit(name)[0], info.direction if info else "?", *cells])
     return rows
+
+
+def event_table(runs: Sequence[RunData], differences: bool = True) -> list[list[str]]:
+    """The per-event (``<kind><n>_``) rows only, with the same columns as :func:`table`."""
+    full = table(runs, include_events=True, differences=differences)
+    base = {r[0] for r in table(runs, include_events=False, differences=False)[1:]}
+    return [full[0]] + [r for r in full[1:] if r[0] not in base]
+
+
+def caption(runs: Sequence[RunData]) -> str:
+    """The sentence under the metrics table: units, bold, the difference columns' sign."""
+    text = ("Definitions and directions: `docs/metrics.md`. Values in the unit shown "
+            "(angles in degrees; `metrics.json` and `metrics_table.json` keep radians). "
+            "Each metric once: the unprefixed rows are those of each run's primary event "
+            "(its `primary event` above) and of the whole run. The best value of a row "
+            "is bold.")
+    if len(runs) == 2:
+        text += (f" `difference (B − A)`: B = `{runs[1].label}` minus A = "
+                 f"`{runs[0].label}` (the reference), in the row's unit; positive: B's "
+                 "value is larger (better or worse by the `better` column); `relative`: "
+                 "the same in % of |A|.")
+    elif len(runs) > 2:
+        text += (f" `Δ RUN`: that run minus the first run, `{runs[0].label}` (the "
+                 "reference), in the row's unit; positive: larger than the reference.")
+    return text
 
 
 def primary_kind(run: RunData) -> str:
@@ -125,6 +222,12 @@ table{border-collapse:collapse;margin:1em 0;font-size:13px}
 td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}
 td:first-child,th:first-child{text-align:left;font-family:monospace}
 th{background:#eee}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"""
+
+
+def _md_inline(text: str) -> str:
+    """A caption's Markdown (only `code` spans) as HTML."""
+    parts = html.escape(text).split("`")
+    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
 
 
 @dataclass
@@ -162,21 +265,29 @@ def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
     scorpio.errors.ConfigError
         A path is not a run directory, or a file in it cannot be read.
     """
-    from scorpio.pipeline.analysis.figures import FIGURES, write_figures
+    from scorpio.pipeline.analysis.figures import FIGURES, figures_for, write_figures
 
     runs = load_runs(run_dirs, recompute)
     out = Path(out)
     claim_output(out, "compare", force=force, inputs=run_dirs)
-    figures = write_figures(runs, out)
+    figures = write_figures(runs, out, figures_for(runs))
 
-    rows = table(runs)
+    rows = table(runs, include_events=False)
+    events = event_table(runs)
     runs_rows = runs_table(runs)
+    text = caption(runs)
+    kinds = sorted({str(ev.get("kind")) for r in runs for ev in r.events})
+    fig_note = (f"The figures the runs' events call for (events: {', '.join(kinds) or 'none'}; "
+                "`docs/metrics.md`); line style and colour by controller, as in "
+                "`scorpio paper`.")
     md = ["# Run comparison", "", markdown_table(runs_rows), "",
-          "## Metrics", "",
-          "Definitions, units and directions: `docs/metrics.md`. Unprefixed metrics are "
-          "those of each run's primary event; `<kind><n>_` rows are per event. "
-          "The best value of a row is bold.", "",
-          markdown_table(rows), "", "## Figures", ""]
+          "## Metrics", "", text, "", markdown_table(rows), ""]
+    if len(events) > 1:
+        md += ["## Per-event metrics", "",
+               "<details><summary>Every disturbance event's window, "
+               "<code>&lt;kind&gt;&lt;n&gt;_</code>: " f"{len(events) - 1} rows</summary>",
+               "", markdown_table(events), "", "</details>", ""]
+    md += ["## Figures", "", fig_note, ""]
     md += [f"![{name}]({path.name})\n\n*{FIGURES[name][0]}*\n" for name, path in
            figures.items()]
     md_path = out / "metrics.md"
@@ -188,14 +299,18 @@ def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
         imgs.append(f'<figure><img alt="{name}" src="data:image/png;base64,{data}">'
                     f"<figcaption>{html.escape(FIGURES[name][0])} ({path.name})"
                     "</figcaption></figure>")
+    per_event = []
+    if len(events) > 1:
+        per_event = ["<h2>Per-event metrics</h2>",
+                     "<details><summary>Every disturbance event's window, "
+                     f"<code>&lt;kind&gt;&lt;n&gt;_</code>: {len(events) - 1} rows</summary>",
+                     html_table(events), "</details>"]
     page = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
             "<title>Scorpio ANC — run comparison</title>", f"<style>{_CSS}</style>",
             "</head><body>", "<h1>Run comparison</h1>", html_table(runs_rows),
-            "<h2>Metrics</h2>",
-            "<p>Definitions, units and directions: docs/metrics.md. Unprefixed metrics are "
-            "those of each run's primary event; <code>&lt;kind&gt;&lt;n&gt;_</code> rows "
-            "are per event. The best value of a row is bold.</p>",
-            html_table(rows), "<h2>Figures</h2>", *imgs, "</body></html>"]
+            "<h2>Metrics</h2>", f"<p>{_md_inline(text)}</p>",
+            html_table(rows), *per_event, "<h2>Figures</h2>",
+            f"<p>{_md_inline(fig_note)}</p>", *imgs, "</body></html>"]
     html_path = out / "index.html"
     write_text_atomic(html_path, "\n".join(page))
 
@@ -218,29 +333,37 @@ def print_table(result: CompareResult, include_events: bool = False,
     result : CompareResult
         What :func:`compare_runs` returned.
     include_events : bool
-        Also the per-event (``<kind><n>_``) rows.
+        Also the per-event (``<kind><n>_``) rows (``--all``).
     console : rich.console.Console, optional
         Where to print (default: stdout).
+
+    Values are in the unit shown (angles in degrees); with two runs or more the last
+    columns are the differences against the first run (:func:`table`, :func:`caption`).
     """
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
 
     console = console or Console()
-    rows = table(result.runs, include_events)
+    rows = table(result.runs, include_events, letters=True)
     head, *body = rows
     tab = Table(title="metrics (primary event and whole run)" if not include_events
                 else "metrics", show_lines=False)
     for i, h in enumerate(head):
-        # run labels are long (controller/scenario/seed): fold them rather than cut them
-        tab.add_column(escape(h), justify="left" if i < 3 else "right",
-                       no_wrap=i == 0, overflow="fold")
+        # a narrow terminal folds a cell rather than cut its digits
+        tab.add_column(escape(h), justify="left" if i < 3 else "right", no_wrap=i == 0,
+                       overflow="fold")
     for row in body:
         tab.add_row(*[f"[bold green]{escape(c[2:-2])}[/]" if c.startswith("**")
                       and c.endswith("**") and len(c) > 4 else escape(c) for c in row])
     console.print(tab)
-    for r in result.runs:
-        console.print(f"  {escape(r.label)}: {escape(primary_kind(r))}, {escape(str(r.path))}"
+    # the run labels do not fit as column heads: each letter is named here
+    for i, r in enumerate(result.runs):
+        console.print(f"  {letter(i)} = {escape(r.label)}: {escape(primary_kind(r))}, "
+                      f"{escape(str(r.path))}"
                       + (" (metrics recomputed)" if r.recomputed else ""))
+    if len(result.runs) > 1:
+        console.print("  B − A (C − A, …): the run minus A, the reference, in the row's unit "
+                      "(angles in degrees); %: of |A|")
     console.print(f"wrote {escape(str(result.markdown))}, {escape(str(result.html))}, "
                   f"{len(result.figures)} figures in {escape(str(result.out))}")

@@ -7,9 +7,19 @@
   pitch (Fig. 8, the centre-of-gravity change).
 
 Angles are drawn in degrees as in the paper; displacement is ``x − x(t_first)``; motor
-current is the mean of the two wheels (equal unless the robot turns). As in the paper,
-line style tells the controller (ANC solid, PID dotted, LQR dash-dot); colour tells the
-run. Each event of the runs gets one vertical marker, labelled with its kind.
+current is the mean of the two wheels (equal unless the robot turns). Each event of the
+runs gets one vertical marker, labelled with its kind.
+
+Styles: one colour and one line style per controller (:data:`CONTROLLER_STYLES`: ANC
+blue solid, PID orange dotted, LQR green dash-dot, each ANC ablation its own colour,
+dashed), the same in ``scorpio paper`` and ``scorpio compare`` whatever the order of the
+runs; a run's key is its batch variant (``run.json`` ``batch.variant``) or else its
+controller name (:func:`style_key`). A second run of the same key (two seeds, two
+scenarios) keeps the line style in a lighter, then darker shade of the colour.
+
+Which figures: :data:`EVENT_FIGURES` maps a scenario event kind to the figures it calls
+for (release → Figs. 4a, 4b; push → Fig. 6; a payload placed while balancing, i.e. a
+centre-of-gravity change → Fig. 8); :func:`figures_for` applies it to the runs.
 """
 
 from __future__ import annotations
@@ -33,7 +43,40 @@ if TYPE_CHECKING:
     from scorpio.pipeline.sim.rundir import RunData
 
 DEG = 180.0 / np.pi
-LINESTYLES = {"anc": "-", "pid": ":", "lqr": "-."}
+
+#: Controller (or batch variant) -> (colour, line style): the one style of every figure
+#: that overlays controllers (``scorpio paper``'s and ``scorpio compare``'s). The paper's
+#: line styles (ANC solid, PID dotted), the LQR dash-dot, the ANC ablations dashed.
+CONTROLLER_STYLES: dict[str, tuple[str, str]] = {
+    "anc": ("tab:blue", "-"),
+    "pid": ("tab:orange", ":"),
+    "lqr": ("tab:green", "-."),
+    "anc_no_adapt": ("tab:red", "--"),
+    "anc_no_cog": ("tab:purple", "--"),
+    "anc_no_eso": ("tab:brown", "--"),
+    "anc_linear": ("tab:pink", "--"),
+}
+#: Colours of keys :data:`CONTROLLER_STYLES` does not name, in order of appearance.
+OTHER_COLOURS = ("tab:gray", "tab:olive", "tab:cyan", "black")
+#: Line style of keys :data:`CONTROLLER_STYLES` does not name.
+OTHER_LINESTYLE = "--"
+#: Line style per controller (kept for callers that only want the style).
+LINESTYLES = {k: ls for k, (_, ls) in CONTROLLER_STYLES.items()}
+
+#: Scenario event kind (``run.json`` ``events``, :mod:`scorpio.pipeline.sim.scenario`)
+#: -> the figures it calls for. ``payload`` counts only when placed while the robot
+#: balances (after the release, or after the start without one): a weight on board from
+#: the start is no centre-of-gravity change (the loaded mode switch, Fig. 9). Remote
+#: commands call for none of the paper's figures.
+EVENT_FIGURES: dict[str, tuple[str, ...]] = {
+    "release": ("fig4a", "fig4b"),
+    "push": ("fig6",),
+    "payload": ("fig8",),
+    "remote": (),
+}
+#: Figures of runs whose events call for none (standing, driving): the attitude and the
+#: displacement and current over the whole run.
+DEFAULT_FIGURES: tuple[str, ...] = ("fig4a", "fig4b")
 EVENT_STYLE = {"color": "0.45", "linestyle": "--", "linewidth": 0.9, "zorder": 0}
 
 
@@ -109,6 +152,92 @@ FIGURES: dict[str, tuple[str, tuple[Panel, ...]]] = {
 }
 
 
+def style_key(run: RunData) -> str:
+    """The key of a run in :data:`CONTROLLER_STYLES`: its batch variant, else its controller.
+
+    A ``scorpio paper`` / ``scorpio batch`` run records its variant (``run.json``
+    ``batch.variant``: ``anc_no_cog`` is the ANC controller with a part switched off);
+    a ``scorpio simulate`` run only its controller name.
+    """
+    batch = run.meta.get("batch") if isinstance(run.meta, dict) else None
+    variant = batch.get("variant") if isinstance(batch, dict) else None
+    return str(variant) if variant else run.controller
+
+
+#: Shades of a controller's colour for its second, third … run: (blend, towards).
+_SHADES = ((0.0, "white"), (0.45, "white"), (0.35, "black"), (0.7, "white"), (0.6, "black"))
+
+
+def _shade(colour: str, k: int) -> tuple[float, float, float]:
+    from matplotlib.colors import to_rgb
+
+    amount, towards = _SHADES[k % len(_SHADES)]
+    c, t = np.array(to_rgb(colour)), np.array(to_rgb(towards))
+    return tuple(float(x) for x in (1.0 - amount) * c + amount * t)
+
+
+def run_styles(runs: Sequence[RunData]) -> list[tuple[tuple[float, float, float], str]]:
+    """The colour (RGB) and line style of each run, by :func:`style_key`, not by position.
+
+    Keys of :data:`CONTROLLER_STYLES` get their colour and line style; other keys the
+    colours of :data:`OTHER_COLOURS` in order of appearance, dashed. The n-th run of one
+    key (n > 1) gets a lighter or darker shade of the key's colour, the same line style.
+    """
+    others: dict[str, str] = {}
+    seen: dict[str, int] = {}
+    out = []
+    for run in runs:
+        key = style_key(run)
+        if key in CONTROLLER_STYLES:
+            colour, ls = CONTROLLER_STYLES[key]
+        else:
+            if key not in others:
+                others[key] = OTHER_COLOURS[len(others) % len(OTHER_COLOURS)]
+            colour, ls = others[key], OTHER_LINESTYLE
+        k = seen.get(key, 0)
+        seen[key] = k + 1
+        out.append((_shade(colour, k), ls))
+    return out
+
+
+def _cog_changes(events: Sequence[dict]) -> bool:
+    """A payload placed while the robot balances (after the release, or after t = 0)."""
+    releases = [float(ev["t"]) for ev in events if ev.get("kind") == "release"
+                and ev.get("t") is not None]
+    start = min(releases) if releases else 0.0
+    return any(ev.get("kind") == "payload" and ev.get("t") is not None
+               and float(ev["t"]) > start for ev in events)
+
+
+def figures_for(runs: Sequence[RunData]) -> list[str]:
+    """The figures the runs' scenarios call for (:data:`EVENT_FIGURES`), in paper order.
+
+    The union over the runs of the figures of their event kinds (a payload only when it
+    changes the centre of gravity while balancing); :data:`DEFAULT_FIGURES` when no event
+    calls for one.
+
+    Parameters
+    ----------
+    runs : sequence of RunData
+        The runs (their ``events``).
+
+    Returns
+    -------
+    list of str
+        Keys of :data:`FIGURES`.
+    """
+    wanted: set[str] = set()
+    for run in runs:
+        for ev in run.events:
+            kind = ev.get("kind")
+            if kind == "payload" and not _cog_changes(run.events):
+                continue
+            wanted.update(EVENT_FIGURES.get(str(kind), ()))
+    if not wanted:
+        wanted = set(DEFAULT_FIGURES)
+    return [name for name in FIGURES if name in wanted]
+
+
 def _event_text(ev: dict) -> str:
     kind = str(ev.get("kind", "?"))
     if kind == "push" and ev.get("peak") is not None:
@@ -166,7 +295,7 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
     fig, axes = plt.subplots(len(panels), 1, sharex=True, squeeze=False,
                              figsize=(8.0, 1.2 + 2.3 * len(panels)))
     axes = axes[:, 0]
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    styles = run_styles(runs)
     events = _unique_events(runs)
     for ax, panel in zip(axes, panels, strict=True):
         drawn = False
@@ -176,10 +305,11 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
                 continue
             t = run.ts["t"].to_numpy(dtype=float)
             label = run.label + (" (fell)" if run.fell else "")
-            ax.plot(t, y, LINESTYLES.get(run.controller, "--"), color=colors[k % len(colors)],
-                    linewidth=1.3, label=label, zorder=2 + len(runs) - k)  # first on top
+            colour, ls = styles[k]
+            ax.plot(t, y, ls, color=colour, linewidth=1.3, label=label,
+                    zorder=2 + len(runs) - k)  # first on top
             if run.fell and len(t):
-                ax.plot(t[-1], y[-1], "x", color=colors[k % len(colors)], markersize=7)
+                ax.plot(t[-1], y[-1], "x", color=colour, markersize=7)
             drawn = True
         if panel.truth is not None:
             truths = [(k, run, panel.truth(run.ts)) for k, run in enumerate(runs)]
@@ -192,7 +322,7 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
             else:
                 for k, run, y in truths:
                     ax.plot(run.ts["t"].to_numpy(dtype=float), y, "--",
-                            color=colors[k % len(colors)], linewidth=0.9, alpha=0.8,
+                            color=styles[k][0], linewidth=0.9, alpha=0.8,
                             label=f"θ_eq truth, {run.label}")
                     drawn = True
         if not drawn:
@@ -223,8 +353,9 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
     return _save(fig, path)
 
 
-def write_figures(runs: Sequence[RunData], out: Path) -> dict[str, Path]:
-    """Write every figure of :data:`FIGURES` into ``out``.
+def write_figures(runs: Sequence[RunData], out: Path,
+                  names: Sequence[str] | None = None) -> dict[str, Path]:
+    """Write the figures the runs call for into ``out``.
 
     Parameters
     ----------
@@ -232,13 +363,16 @@ def write_figures(runs: Sequence[RunData], out: Path) -> dict[str, Path]:
         The runs to overlay.
     out : Path
         Existing output directory.
+    names : sequence of str, optional
+        Keys of :data:`FIGURES` to draw (default: :func:`figures_for` the runs).
 
     Returns
     -------
     dict
-        ``{name: path}`` of the PNG files.
+        ``{name: path}`` of the PNG files, in paper order.
     """
-    return {name: plot_figure(runs, name, Path(out) / f"{name}.png") for name in FIGURES}
+    names = figures_for(runs) if names is None else list(names)
+    return {name: plot_figure(runs, name, Path(out) / f"{name}.png") for name in names}
 
 
 def _save(fig, path: Path) -> Path:
