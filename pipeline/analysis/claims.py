@@ -354,21 +354,52 @@ def side_values(results: pd.DataFrame | ResultsIndex, side: Side,
                            "n": len(defined)}
     if is_bool:
         out["true"] = sum(bool(v) for v in defined)
-        out["text"] = f"{out['true']}/{len(defined)} {metric}" if defined else "–"
     else:
         nums = sorted(float(v) for v in defined)
         med = float(pd.Series(nums).median()) if nums else None
         out.update(median=med, min=nums[0] if nums else None, max=nums[-1] if nums else None)
-        out["text"] = _fmt_stats(out)
+        out["text"] = ""  # filled below; here for the key order of claims.json
         if metric.endswith("peak_current"):
             sat = saturation(results, side, metric)
             out["saturated"] = sat is not None
             if sat is not None:
                 out["time_at_limit"] = sat
-                out["text"] += f" saturated ({1000 * sat:.0f} ms at the limit)"
-    if out["failed"]:
-        out["text"] += f" ({out['failed']} failed)"
+    out["text"] = side_text(out, metric)
     return out
+
+
+def side_text(s: Mapping[str, Any], metric: str, display: bool = False) -> str:
+    """The cell of one side in a table: ``median [min–max]``, saturation, failed runs.
+
+    Parameters
+    ----------
+    s : dict
+        A side, as :func:`side_values` returns it.
+    metric : str
+        Its metric.
+    display : bool
+        In the unit a person reads (angles in degrees,
+        :func:`scorpio.pipeline.metrics.display_unit`) instead of the metric's SI unit
+        (``text`` of :func:`side_values`, kept in ``claims.json``).
+
+    Returns
+    -------
+    str
+        ``0.0773 [0.0766–0.0779]``, ``40 (all 3) saturated (35 ms at the limit)``,
+        ``0/3 fell``, ``–`` without values; `` (1 failed)`` appended for failed runs.
+    """
+    if "true" in s:
+        text = f"{s['true']}/{s['n']} {metric}" if s["n"] else "–"
+    else:
+        f = M.display_unit(metric)[1] if display else 1.0
+        scaled = {**s, **{k: None if s.get(k) is None else s[k] * f
+                          for k in ("median", "min", "max")}}
+        text = _fmt_stats(scaled)
+        if s.get("saturated"):
+            text += f" saturated ({1000 * s['time_at_limit']:.0f} ms at the limit)"
+    if s["failed"]:
+        text += f" ({s['failed']} failed)"
+    return text
 
 
 def saturation(results: pd.DataFrame | ResultsIndex, side: Side,
@@ -423,17 +454,17 @@ def _fmt_stats(s: Mapping[str, Any]) -> str:
 # Verdicts
 # --------------------------------------------------------------------------------------
 
-def _tie(a: float, b: float, t: Test) -> bool:
-    tol = TIE_TOLERANCE if t.tolerance is None else t.tolerance
+def _tie(a: float, b: float, tolerance: float | None) -> bool:
+    tol = TIE_TOLERANCE if tolerance is None else tolerance
     return abs(a - b) <= tol * max(abs(a), abs(b))
 
 
 def _compare(rel: str, a: float, b: float, t: Test) -> bool:
     f = t.factor or 1.0
     if rel == "less":
-        return a < b / f and not _tie(a, b / f, t)
+        return a < b / f and not _tie(a, b / f, t.tolerance)
     if rel == "greater":
-        return a > f * b and not _tie(a, f * b, t)
+        return a > f * b and not _tie(a, f * b, t.tolerance)
     if rel == "similar":
         return abs(a - b) <= float(t.band) * abs(b)
     if rel == "below":
@@ -443,39 +474,139 @@ def _compare(rel: str, a: float, b: float, t: Test) -> bool:
     raise ValueError(rel)
 
 
-def describe(t: Test) -> str:
-    """The test in words, e.g. ``anc < pid`` or ``anc ≈ anc@mode_switch (±25 %)``."""
-    a = t.a.name(t.scenario)
-    b = t.b.name(t.scenario) if t.b is not None else ""
-    info = M.metric_info(t.metric)
-    unit = info.unit if info else ""
-    f = t.factor or 1.0
+def _fields(t: Test | Mapping[str, Any]) -> dict[str, Any]:
+    """What :func:`describe` needs, from a :class:`Test` or an :func:`evaluate_test` result."""
+    if isinstance(t, Test):
+        return {"relation": t.relation, "metric": t.metric, "a": t.a.name(t.scenario),
+                "b": t.b.name(t.scenario) if t.b is not None else "", "factor": t.factor,
+                "band": t.band, "value": t.value, "any": [_fields(x) for x in t.any]}
+    a, b = t["a"], t.get("b")
+    return {"relation": t["relation"], "metric": t["metric"],
+            "a": Side(a["variant"], a["scenario"]).name(t["scenario"]),
+            "b": Side(b["variant"], b["scenario"]).name(t["scenario"]) if b else "",
+            "factor": t.get("factor"), "band": t.get("band"), "value": t.get("value"),
+            "any": [_fields(x) for x in t.get("any") or ()]}
+
+
+def _threshold(value: float, metric: str, display: bool) -> str:
+    """A threshold with its unit: ``0.005 rad`` (SI) or ``0.286 deg`` (display)."""
+    if not display:
+        info = M.metric_info(metric)
+        return f"{value:g} {info.unit if info else ''}"
+    unit, f = M.display_unit(metric)
+    return f"{value:g} {unit}" if f == 1.0 else f"{_fmt(value * f)} {unit}"
+
+
+def describe(t: Test | Mapping[str, Any], display: bool = False) -> str:
+    """The test in words, e.g. ``anc < pid`` or ``anc ≈ anc@mode_switch (±25 %)``.
+
+    Parameters
+    ----------
+    t : Test or dict
+        A test, or its result (:func:`evaluate_test`).
+    display : bool
+        A threshold in the unit a person reads (``anc < 0.286 deg``) instead of the
+        metric's SI unit (``anc < 0.005 rad``, the ``test`` of :func:`evaluate_test`).
+    """
+    return _describe(_fields(t), display)
+
+
+def _describe(t: Mapping[str, Any], display: bool) -> str:
+    a, b = t["a"], t["b"]
+    f = t["factor"] or 1.0
     fx = "" if f == 1.0 else f"{f:g} × "
-    if t.relation == "less":
+    rel = t["relation"]
+    if rel == "less":
         return f"{fx}{a} < {b}"
-    if t.relation == "greater":
+    if rel == "greater":
         return f"{a} > {fx}{b}"
-    if t.relation == "similar":
-        return f"{a} ≈ {b} (±{100 * float(t.band):g} % of {b})"
-    if t.relation == "below":
-        return f"{a} < {t.value:g} {unit}"
-    if t.relation == "above":
-        return f"{a} > {t.value:g} {unit}"
-    if t.relation == "all_false":
-        return f"{a}: {t.metric} on no seed"
-    if t.relation == "any_true":
-        return f"{a}: {t.metric} on some seed"
-    if t.relation == "all_defined":
-        return f"{a}: {t.metric} defined on every seed"
-    return f"{a}: any of (" + "; ".join(_phrase(x) for x in t.any) + ")"
+    if rel == "similar":
+        return f"{a} ≈ {b} (±{100 * float(t['band']):g} % of {b})"
+    if rel == "below":
+        return f"{a} < {_threshold(t['value'], t['metric'], display)}"
+    if rel == "above":
+        return f"{a} > {_threshold(t['value'], t['metric'], display)}"
+    if rel == "all_false":
+        return f"{a}: {t['metric']} on no seed"
+    if rel == "any_true":
+        return f"{a}: {t['metric']} on some seed"
+    if rel == "all_defined":
+        return f"{a}: {t['metric']} defined on every seed"
+    return f"{a}: any of (" + "; ".join(_phrase(x, display) for x in t["any"]) + ")"
 
 
-def _phrase(t: Test) -> str:
+def _phrase(t: Mapping[str, Any], display: bool) -> str:
     """An alternative of ``any`` without its side: ``fell on some seed``, ``v > 0.1 m/s``."""
-    text = describe(t)
-    if t.relation in PER_SEED or t.relation == "any":
-        return f"{text.split(': ', 1)[1]}" if t.relation != "any" else text
-    return f"{t.metric} {text.split(' ', 1)[1]}"
+    text = _describe(t, display)
+    if t["relation"] in PER_SEED or t["relation"] == "any":
+        return f"{text.split(': ', 1)[1]}" if t["relation"] != "any" else text
+    return f"{t['metric']} {text.split(' ', 1)[1]}"
+
+
+def _num(v: float, f: float) -> str:
+    return _fmt(v * f)
+
+
+def detail(r: Mapping[str, Any], display: bool = False) -> str:
+    """The numbers a test's verdict was computed from, in words.
+
+    Parameters
+    ----------
+    r : dict
+        A test result (:func:`evaluate_test`).
+    display : bool
+        In the unit a person reads (angles in degrees) instead of the metric's SI unit
+        (the ``detail`` of :func:`evaluate_test`, kept in ``claims.json``).
+
+    Returns
+    -------
+    str
+        E.g. ``0.0773 < 0.134`` (``4.43 < 7.68`` in degrees), ``1/3 seeds fell``,
+        ``both saturated (…): decided by initial_rms_current: 13.5 < 13.7``.
+    """
+    rel, a, b = r["relation"], r["a"], r.get("b")
+    f = M.display_unit(r["metric"])[1] if display else 1.0
+    if rel == "any":
+        mark = {"holds": "✓", "fails": "✗", "undefined": "?"}
+        return "; ".join(f"{x['metric']}: {detail(x, display)} {mark[x['verdict']]}"
+                         for x in r["any"])
+    if rel in PER_SEED:
+        vals = list(a["values"].values())
+        if not vals:
+            return "no runs"
+        if rel == "all_defined":
+            return f"defined on {sum(v is not None for v in vals)}/{len(vals)} seeds"
+        known = [v for v in vals if v is not None]
+        return f"{sum(bool(v) for v in known)}/{len(known)} seeds {r['metric']}"
+    if rel in THRESHOLD:
+        if a["median"] is None:
+            return f"{a['variant']}: no values"
+        op = "<" if rel == "below" else ">"
+        value = f"{r['value']:g}" if f == 1.0 else _num(r["value"], f)
+        return f"{_num(a['median'], f)} {op} {value}"
+    if r.get("decided_by") is not None:
+        return (f"both saturated ({1000 * a['time_at_limit']:.0f} ms, "
+                f"{1000 * b['time_at_limit']:.0f} ms at the limit): decided by "
+                f"{r['decided_by']['metric']}: {detail(r['decided_by'], display)}")
+    if a["median"] is None or b is None or b["median"] is None:
+        return "no values for " + " and ".join(
+            s["variant"] for s in (a, b) if s is None or s["median"] is None)
+    fac = r.get("factor") or 1.0
+    op = {"less": "<", "greater": ">", "similar": "≈"}[rel]
+    rhs = _num(b["median"], f) if fac == 1.0 else f"{fac:g} × {_num(b['median'], f)}"
+    if rel == "less" and fac != 1.0:
+        rhs = f"{_num(b['median'], f)} / {fac:g}"
+    extra = ""
+    bb = b["median"] / fac if rel == "less" else fac * b["median"]
+    if rel in ("less", "greater") and _tie(a["median"], bb, r.get("tolerance")):
+        tol = TIE_TOLERANCE if r.get("tolerance") is None else r["tolerance"]
+        extra = f" (a tie: within {100 * tol:g} %)"
+        if a.get("saturated") and b.get("saturated"):
+            extra = " (both saturated at the drivers' limit: a tie)"
+    if rel == "similar":
+        d = abs(a["median"] - b["median"]) / abs(b["median"]) if b["median"] else math.inf
+        extra = f" (differ by {100 * d:.0f} %, band {100 * float(r['band']):g} %)"
+    return f"{_num(a['median'], f)} {op} {rhs}{extra}"
 
 
 def evaluate_test(results: pd.DataFrame | ResultsIndex, t: Test) -> dict[str, Any]:
@@ -506,76 +637,47 @@ def evaluate_test(results: pd.DataFrame | ResultsIndex, t: Test) -> dict[str, An
     a = side_values(results, t.a, t.metric)
     b = side_values(results, t.b, t.metric) if t.b is not None else None
     out["a"], out["b"] = a, b
+    if t.relation != "any":
+        out["detail"] = ""  # filled at the end; here for the key order of claims.json
     holds: bool | None
     if t.relation == "any":
         alts = [evaluate_test(results, x) for x in t.any]
         out["any"] = alts
+        out["detail"] = ""  # filled at the end; here for the key order of claims.json
         defined = [x for x in alts if x["verdict"] != "undefined"]
         holds = any(x["holds"] for x in alts) if defined else None
-        mark = {"holds": "✓", "fails": "✗", "undefined": "?"}
-        out["detail"] = "; ".join(f"{x['metric']}: {x['detail']} {mark[x['verdict']]}"
-                                  for x in alts)
     elif t.relation in PER_SEED:
         vals = list(a["values"].values())
         if not vals:
-            holds, out["detail"] = None, "no runs"
+            holds = None
         elif t.relation == "all_defined":
-            n_def = sum(v is not None for v in vals)
-            holds = n_def == len(vals)
-            out["detail"] = f"defined on {n_def}/{len(vals)} seeds"
+            holds = sum(v is not None for v in vals) == len(vals)
         else:
             known = [v for v in vals if v is not None]
             k = sum(bool(v) for v in known)
             holds = None if not known else (k == 0 if t.relation == "all_false" else k > 0)
-            out["detail"] = f"{k}/{len(known)} seeds {t.metric}"
     elif t.relation in THRESHOLD:
-        if a["median"] is None:
-            holds, out["detail"] = None, f"{t.a.variant}: no values"
-        else:
-            holds = _compare(t.relation, a["median"], 0.0, t)
-            op = "<" if t.relation == "below" else ">"
-            out["detail"] = f"{_fmt(a['median'])} {op} {t.value:g}"
+        holds = None if a["median"] is None else _compare(t.relation, a["median"], 0.0, t)
     elif (t.when_saturated and b is not None and a.get("saturated") and b.get("saturated")):
         # both peaks are the drivers' limit: the saturation-robust metric decides
         alt = evaluate_test(results, replace(t, metric=t.when_saturated, when_saturated=None))
         holds = None if alt["verdict"] == "undefined" else alt["holds"]
         out["saturated"] = True
-        out["detail"] = (f"both saturated ({1000 * a['time_at_limit']:.0f} ms, "
-                         f"{1000 * b['time_at_limit']:.0f} ms at the limit): decided by "
-                         f"{t.when_saturated}: {alt['detail']}")
         out["seeds_agree"] = alt["seeds_agree"]
         out["decided_by"] = alt
+    elif a["median"] is None or b is None or b["median"] is None:
+        holds = None
     else:
-        if a["median"] is None or b is None or b["median"] is None:
-            holds = None
-            out["detail"] = "no values for " + " and ".join(
-                s["variant"] for s in (a, b) if s is None or s["median"] is None)
-        else:
-            holds = _compare(t.relation, a["median"], b["median"], t)
-            op = {"less": "<", "greater": ">", "similar": "≈"}[t.relation]
-            f = t.factor or 1.0
-            rhs = _fmt(b["median"]) if f == 1.0 else f"{f:g} × {_fmt(b['median'])}"
-            if t.relation == "less" and f != 1.0:
-                rhs = f"{_fmt(b['median'])} / {f:g}"
-            extra = ""
-            bb = b["median"] / f if t.relation == "less" else f * b["median"]
-            if t.relation in ("less", "greater") and _tie(a["median"], bb, t):
-                tol = TIE_TOLERANCE if t.tolerance is None else t.tolerance
-                extra = f" (a tie: within {100 * tol:g} %)"
-                if a.get("saturated") and b.get("saturated"):
-                    extra = " (both saturated at the drivers' limit: a tie)"
-            if t.relation == "similar":
-                rel = abs(a["median"] - b["median"]) / abs(b["median"]) if b["median"] else math.inf
-                extra = f" (differ by {100 * rel:.0f} %, band {100 * float(t.band):g} %)"
-            out["detail"] = f"{_fmt(a['median'])} {op} {rhs}{extra}"
-            pairs = [(a["values"][s], b["values"][s]) for s in a["values"]
-                     if s in b["values"] and a["values"][s] is not None
-                     and b["values"][s] is not None]
-            if pairs:
-                k = sum(_compare(t.relation, float(x), float(y), t) for x, y in pairs)
-                out["seeds_agree"] = f"{k}/{len(pairs)}"
+        holds = _compare(t.relation, a["median"], b["median"], t)
+        pairs = [(a["values"][s], b["values"][s]) for s in a["values"]
+                 if s in b["values"] and a["values"][s] is not None
+                 and b["values"][s] is not None]
+        if pairs:
+            k = sum(_compare(t.relation, float(x), float(y), t) for x, y in pairs)
+            out["seeds_agree"] = f"{k}/{len(pairs)}"
     out["holds"] = bool(holds)
     out["verdict"] = "undefined" if holds is None else ("holds" if holds else "fails")
+    out["detail"] = detail(out)
     return out
 
 

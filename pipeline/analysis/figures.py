@@ -270,14 +270,27 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
                 panels: Sequence[Panel] | None = None) -> Path:
     """Draw one of :data:`FIGURES` overlaying ``runs`` and write it as a PNG.
 
+    :func:`draw_figure`, saved under a temporary name and renamed (see there for the
+    parameters).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    return _save(draw_figure(runs, name, title=title, panels=panels), path)
+
+
+def draw_figure(runs: Sequence[RunData], name: str, *, title: str | None = None,
+                panels: Sequence[Panel] | None = None):
+    """Draw one of :data:`FIGURES` overlaying ``runs`` (styles: :func:`run_styles`).
+
     Parameters
     ----------
     runs : sequence of RunData
         The runs (label, controller name, timeseries, events).
     name : str
         A key of :data:`FIGURES` (any name when ``title`` and ``panels`` are given).
-    path : Path
-        PNG file; written under a temporary name, then renamed.
     title : str, optional
         Figure title instead of the one of :data:`FIGURES` (``scorpio paper``'s Fig. 9, 10).
     panels : sequence of Panel, optional
@@ -285,8 +298,8 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
 
     Returns
     -------
-    Path
-        ``path``.
+    matplotlib.figure.Figure
+        The figure (the caller saves and closes it).
     """
     if title is None or panels is None:
         default_title, default_panels = FIGURES[name]
@@ -350,7 +363,7 @@ def plot_figure(runs: Sequence[RunData], name: str, path: Path, *, title: str | 
     axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
 def write_figures(runs: Sequence[RunData], out: Path,
