@@ -284,16 +284,17 @@ def _seeds(df: pd.DataFrame) -> list[int]:
 
 
 def _unit(metric: str) -> str:
-    info = M.metric_info(metric)
-    return info.unit if info else "?"
+    """The unit a metric is shown in (angles in degrees: ``metrics.display_unit``)."""
+    return M.display_unit(metric)[0]
 
 
 def _median_cell(df: pd.DataFrame | C.ResultsIndex, scenario: str, variant: str,
                  metric: str) -> str:
+    """The median over seeds in the shown unit (``fell``: seeds that fell / seeds)."""
     s = C.side_values(df, C.Side(variant, scenario), metric)
     if "true" in s:
         return f"{s['true']}/{s['n']}" if s["n"] else "–"
-    return C._fmt(s["median"]) if s["n"] else "–"
+    return C._fmt(M.display(metric, s["median"])[0]) if s["n"] else "–"
 
 
 def _yes(holds: bool) -> str:
@@ -305,7 +306,8 @@ def claim_summary(claims: Sequence[dict]) -> list[dict[str, Any]]:
     ``metrics`` (``name (unit)`` per metric tested, ``name@scenario`` if tested on two),
     ``anc`` and ``pid`` (``median [min–max]`` per metric, same order), ``other`` (the
     sides a test compares that are not the ANC or PID on the test's scenario: ablations,
-    the unloaded runs of C5), ``holds``."""
+    the unloaded runs of C5), ``holds``. Values and units as a person reads them (angles
+    in degrees, ``metrics.display``); ``claims.json`` keeps the SI ones."""
     out = []
     for c in claims:
         keys = list(c["anc"])
@@ -313,13 +315,14 @@ def claim_summary(claims: Sequence[dict]) -> list[dict[str, Any]]:
         for t in c["tests"]:
             for s in _other_sides(t):
                 name = C.Side(s["variant"], s["scenario"]).name(t["scenario"])
-                line = f"{name} {t['metric']}: {s['text']}"
+                line = f"{name} {t['metric']}: {C.side_text(s, t['metric'], True)}"
                 if line not in other:
                     other.append(line)
         out.append({"id": c["id"], "claim": f"{c['claim']} ({c['source']})",
                     "metrics": [f"{k} ({_unit(k.split('@', 1)[0])})" for k in keys],
-                    "anc": [c["anc"][k]["text"] for k in keys],
-                    "pid": [c["pid"][k]["text"] for k in keys], "other": other or ["–"],
+                    "anc": [C.side_text(c["anc"][k], k.split("@", 1)[0], True) for k in keys],
+                    "pid": [C.side_text(c["pid"][k], k.split("@", 1)[0], True) for k in keys],
+                    "other": other or ["–"],
                     "holds": c["holds"]})
     return out
 
@@ -333,15 +336,16 @@ def verdict_rows(claims: Sequence[dict]) -> list[list[str]]:
     """The tests behind the verdicts, one row per test: header, then rows of strings.
 
     Columns: id, scenario, metric, test (with the values of the sides that are not the
-    ANC/PID columns of the claims table), result (verdict and the numbers compared).
+    ANC/PID columns of the claims table), result (verdict and the numbers compared);
+    thresholds and numbers in the shown unit (angles in degrees).
     """
     rows = [["id", "scenario", "metric", "test", "result"]]
     for c in claims:
         for t in c["tests"]:
-            extra = [f"{C.Side(s['variant'], s['scenario']).name(t['scenario'])} = {s['text']}"
-                     for s in _other_sides(t)]
-            test = t["test"] + (f" [{'; '.join(extra)}]" if extra else "")
-            result = t["verdict"] + f": {t['detail']}"
+            extra = [f"{C.Side(s['variant'], s['scenario']).name(t['scenario'])} = "
+                     f"{C.side_text(s, t['metric'], True)}" for s in _other_sides(t)]
+            test = C.describe(t, True) + (f" [{'; '.join(extra)}]" if extra else "")
+            result = t["verdict"] + f": {C.detail(t, True)}"
             if t["seeds_agree"]:
                 result += f" (per seed {t['seeds_agree']})"
             rows.append([c["id"], t["scenario"], t["metric"], test, result])
@@ -365,7 +369,8 @@ def _notes(df: pd.DataFrame, info: dict) -> list[str]:
         "`fell on no seed`, `defined on every seed` look at every seed. \"per seed k/n\": "
         "on how many seeds, paired by seed, the relation holds as well. A claim holds when "
         "all its tests hold; otherwise it is reported as **not reproduced**, with its "
-        "numbers. The controllers are never adjusted to make a claim hold.",
+        "numbers. The controllers are never adjusted to make a claim hold. Angles are shown "
+        "in degrees, thresholds included (`claims.json` keeps radians).",
         "",
         "**Baselines.** Every controller's gains come from the same documented, repeatable "
         "multi-objective tuning (`scorpio tune`, `docs/controllers.md`: the same optimiser, "
@@ -428,7 +433,8 @@ def write_metrics_md(df: pd.DataFrame, claims: Sequence[C.Claim], out: Path) -> 
     md = ["# Metrics of the paper's experiments", "",
           f"Median over the seeds {_seeds(df)} of each metric (`docs/metrics.md`; unprefixed "
           "metrics are those of the scenario's primary event: the release, the push, or the "
-          "second weight; `payload1_` the first weight). `fell`: seeds that fell / seeds. "
+          "second weight; `payload1_` the first weight), in the unit shown: angles in "
+          "degrees (`batch/results.parquet` keeps radians). `fell`: seeds that fell / seeds. "
           "`–`: undefined (e.g. a settling time when the pitch never settled).", ""]
     scenarios = [s for s, _ in EXPERIMENTS if len(df) and (df["scenario"] == s).any()]
     titles = dict(EXPERIMENTS)
@@ -490,8 +496,8 @@ def write_ablation_md(df: pd.DataFrame, claims: Sequence[C.Claim],
           markdown_table(tabs["earns"]), "",
           "## The ablation claims", "",
           *[f"- **{c['id']}** ({'holds' if c['holds'] else 'not reproduced'}): {c['claim']} "
-            + "; ".join(f"`{t['test']}` on `{t['scenario']}` · `{t['metric']}`: "
-                        f"{t['verdict']}, {t['detail']}" for t in c["tests"])
+            + "; ".join(f"`{C.describe(t, True)}` on `{t['scenario']}` · `{t['metric']}`: "
+                        f"{t['verdict']}, {C.detail(t, True)}" for t in c["tests"])
             for c in direct], "",
           "## The metric of each claim test (median over seeds)", "",
           markdown_table(tabs["metrics"]), ""]
@@ -546,31 +552,10 @@ def write_paper_figures(df: pd.DataFrame, batch_dir: Path, out: Path,
 # The claims over the conditions; the story table
 # --------------------------------------------------------------------------------------
 
-#: Angle units shown in degrees in the story table: unit -> (shown unit, factor).
-_DEGREES = {"rad": ("deg", F.DEG), "rad/s": ("deg/s", F.DEG), "rad·s": ("deg·s", F.DEG),
-            "rad·s²": ("deg·s²", F.DEG), "rad²·s": ("deg²·s", F.DEG ** 2)}
-
-
 def shown_unit(metric: str) -> tuple[str, float]:
-    """The unit a metric is shown in (angles in degrees) and the factor from its own."""
-    u = _unit(metric)
-    return _DEGREES.get(u, (u, 1.0))
-
-
-def _side_text(s: Mapping[str, Any] | None, factor: float) -> str:
-    """``median [min–max]`` of a side in the shown unit, with its saturation."""
-    if s is None:
-        return "–"
-    if "true" in s:
-        return s["text"]
-    if not s["n"]:
-        return "–"
-    scaled = {**s, **{k: None if s[k] is None else s[k] * factor
-                      for k in ("median", "min", "max")}}
-    text = C._fmt_stats(scaled)
-    if s.get("saturated"):
-        text += f" saturated ({1000 * s['time_at_limit']:.0f} ms at the limit)"
-    return text
+    """The unit a metric is shown in (angles in degrees) and the factor from its own
+    (:func:`scorpio.pipeline.metrics.display_unit`)."""
+    return M.display_unit(metric)
 
 
 def difference_pct(anc: Mapping[str, Any], pid: Mapping[str, Any]) -> float | None:
@@ -592,10 +577,10 @@ def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
         keys = list(c["anc"])
         metrics, anc, pid, diff = [], [], [], []
         for k in keys:
-            unit, f = shown_unit(k.split("@", 1)[0])
-            metrics.append(f"{k} ({unit})")
-            anc.append(_side_text(c["anc"][k], f))
-            pid.append(_side_text(c["pid"][k], f))
+            name = k.split("@", 1)[0]
+            metrics.append(f"{k} ({shown_unit(name)[0]})")
+            anc.append(C.side_text(c["anc"][k], name, True))
+            pid.append(C.side_text(c["pid"][k], name, True))
             d = difference_pct(c["anc"][k], c["pid"][k])
             diff.append("–" if d is None else "0 %" if round(d) == 0 else f"{d:+.0f} %")
         sat = []
@@ -691,13 +676,21 @@ def sensitivity_rows(mapped: Sequence[dict], cs: K.ConditionSet) -> list[list[st
 
 
 def write_conditions_md(mapped: Sequence[dict], table: pd.DataFrame, cs: K.ConditionSet,
-                        cdf: pd.DataFrame, out: Path) -> Path:
+                        cdf: pd.DataFrame, out: Path,
+                        claims: Sequence[C.Claim] | None = None) -> Path:
     """Write ``conditions.md``: the conditions drawn, each claim's fraction and its
-    sensitivity table."""
+    sensitivity table. Angles in degrees (``metrics.display_unit_of``; the conditions
+    file and ``conditions.parquet`` keep radians); with ``claims``, their tests'
+    thresholds too."""
     n_ok = int((cdf["status"] == "complete").sum()) if len(cdf) else 0
     cond_rows = [["condition", "what", "unit", "range", "nominal", "applied to"]]
     for c in cs.conditions:
-        cond_rows.append([c.name, c.doc, c.unit, f"{c.low:g}–{c.high:g}", f"{c.nominal:g}",
+        unit, f = M.display_unit_of(c.unit)
+
+        def num(v: float, f: float = f) -> str:
+            return f"{v:g}" if f == 1.0 else f"{v * f:.3g}"
+
+        cond_rows.append([c.name, c.doc, unit, f"{num(c.low)}–{num(c.high)}", num(c.nominal),
                           ", ".join(c.scenarios) if c.scenarios else "every scenario"])
     frac = [["claim", "holds in", "fraction", "95 % interval (Wilson)", "moved most by"]]
     for m in mapped:
@@ -707,10 +700,14 @@ def write_conditions_md(mapped: Sequence[dict], table: pd.DataFrame, cs: K.Condi
         frac.append([m["id"], f"{k['holds']}/{k['n']}", f"{100 * k['fraction']:.0f} %",
                      f"{100 * k['ci_low']:.0f}–{100 * k['ci_high']:.0f} %",
                      ", ".join(top) or "– (the same verdict in every condition)"])
+    by_id = {c.id: c for c in claims or ()}
     blocks = [["claim", "test", "scenario", "holds in"]]
     for m in mapped:
         for t in m["tests"]:
-            blocks.append([m["id"], f"{t['metric']}: {t['test']}", t["scenario"],
+            words = t["test"]
+            if m["id"] in by_id:
+                words = C.describe(by_id[m["id"]].tests[t["index"]], True)
+            blocks.append([m["id"], f"{t['metric']}: {words}", t["scenario"],
                            f"{t['holds']}/{t['n']}"])
     md = ["# The claims over the conditions the paper leaves open", "",
           f"{len(table)} conditions, a Latin hypercube (seed {cs.seed}) over "
@@ -908,7 +905,7 @@ def write_paper_report(results: pd.DataFrame, out: str | Path, batch_dir: str | 
         (out / "conditions").mkdir(parents=True, exist_ok=True)
         with atomic_path(out / "conditions" / "conditions.parquet") as tmp:
             table.to_parquet(tmp)
-        files["conditions.md"] = write_conditions_md(mapped, table, cs, cdf, out)
+        files["conditions.md"] = write_conditions_md(mapped, table, cs, cdf, out, claims)
         maps = write_claim_maps(mapped, table, cs, out)
         sens = sensitivity_rows(mapped, cs)
         n_cond = len(table)
