@@ -2,6 +2,9 @@
 
 The summary's "success" is a run that completed and did not fall. Main metrics are
 summarised by their median and interquartile range over the runs of each group.
+``summary.csv`` keeps the metrics' SI units (radians); ``summary.md`` and the box plots
+show them as a person reads them (angles in degrees, :func:`scorpio.pipeline.metrics.
+display_unit`), the unit in each column head.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from scorpio.pipeline import metrics as M
 from scorpio.pipeline.output import atomic_path, markdown_table, write_text_atomic
 
 #: Metrics summarised per group, when present in the results (``m.`` columns).
@@ -41,10 +45,26 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _column_unit(col: str) -> tuple[str, float] | None:
+    """``(shown unit, factor)`` of a ``<metric>_median`` / ``<metric>_iqr`` column."""
+    for suffix in ("_median", "_iqr"):
+        if col.endswith(suffix) and M.metric_info(col[: -len(suffix)]) is not None:
+            return M.display_unit(col[: -len(suffix)])
+    return None
+
+
 def _markdown(table: pd.DataFrame) -> str:
+    """The summary as a Markdown table, metric columns in the shown unit (in the head)."""
     cols = list(table.columns)
-    rows = [cols] + [[f"{v:.4g}" if isinstance(v, float) else str(v) for v in
-                      (r[c] for c in cols)] for _, r in table.iterrows()]
+    units = {c: _column_unit(c) for c in cols}
+    head = [c if units[c] is None else f"{c} ({units[c][0]})" for c in cols]
+
+    def cell(c: str, v: object) -> str:
+        if not isinstance(v, float):
+            return str(v)
+        return f"{v * (units[c][1] if units[c] else 1.0):.4g}"
+
+    rows = [head] + [[cell(c, r[c]) for c in cols] for _, r in table.iterrows()]
     return markdown_table(rows, compact_rule=True) + "\n"
 
 
@@ -55,7 +75,8 @@ def write_summary(out: Path, df: pd.DataFrame) -> pd.DataFrame:
     with atomic_path(out / "summary.csv") as tmp:
         table.to_csv(tmp, index=False)
     text = "# Batch summary\n\nSuccess: completed without a fall. Medians and IQR over " \
-           "the runs of each scenario × controller.\n\n" + _markdown(table)
+           "the runs of each scenario × controller, angles in degrees (`summary.csv` keeps " \
+           "radians).\n\n" + _markdown(table)
     write_text_atomic(out / "summary.md", text)
     if not df.empty:
         _figures(out / "figures", df)
@@ -76,8 +97,6 @@ def _figures(folder: Path, df: pd.DataFrame) -> None:
     d = df.copy()
     d["group"] = d["scenario"] + "\n" + d["variant"]
     d["success"] = (d["status"] == "complete") & (d["fell"] != True)  # noqa: E712
-    units = {"peak_pitch_error": "rad", "peak_pitch_rate": "rad/s", "peak_current": "A",
-             "max_displacement": "m", "rebound": "m", "settling_time": "s", "energy": "J"}
     # one figure, a panel per main metric: one matplotlib figure costs ~0.3 s to save,
     # which would be a noticeable part of a short batch
     panels = []
@@ -85,7 +104,8 @@ def _figures(folder: Path, df: pd.DataFrame) -> None:
         col = f"m.{m}"
         if col not in d:
             continue
-        groups = [(g, pd.to_numeric(x[col], errors="coerce").dropna().to_numpy())
+        factor = M.display_unit(m)[1]
+        groups = [(g, factor * pd.to_numeric(x[col], errors="coerce").dropna().to_numpy())
                   for g, x in d.groupby("group", sort=True)]
         groups = [(g, v) for g, v in groups if len(v)]
         if groups:
@@ -96,7 +116,7 @@ def _figures(folder: Path, df: pd.DataFrame) -> None:
                                  squeeze=False)
         for ax, (m, groups) in zip(axes[:, 0], panels, strict=True):
             ax.boxplot([v for _, v in groups], tick_labels=[g for g, _ in groups])
-            ax.set_ylabel(f"{m.replace('_', ' ')} [{units.get(m, '')}]")
+            ax.set_ylabel(f"{m.replace('_', ' ')} [{M.display_unit(m)[0]}]")
             ax.tick_params(axis="x", labelsize=7)
             ax.grid(alpha=0.3)
         axes[0, 0].set_title("main metrics per scenario and controller (box: quartiles)")
