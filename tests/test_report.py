@@ -149,7 +149,8 @@ def test_table_rows_values_and_best_marks(two_runs):
     dirs, _ = two_runs
     runs = rundir.load_runs(dirs)
     rows = compare_mod.table(runs)
-    assert rows[0] == ["metric", "unit", "better", "anc/synthetic/s1", "pid/synthetic/s1"]
+    assert rows[0] == ["metric", "unit", "better", "anc/synthetic/s1", "pid/synthetic/s1",
+                       "difference (B − A)", "relative (%)"]
     by_name = {r[0]: r for r in rows[1:]}
     # primary event is the push; the PID-like run (gain 1.8) draws more current
     anc_i, pid_i = (runs[k].metrics["peak_current"] for k in (0, 1))
@@ -157,7 +158,7 @@ def test_table_rows_values_and_best_marks(two_runs):
     assert by_name["peak_current"][3] == f"**{anc_i:.4g}**"
     assert by_name["peak_current"][4] == f"{pid_i:.4g}"
     assert by_name["peak_current"][1:3] == ["A", "lower"]
-    assert by_name["fell"][3:] == ["no", "no"]  # a tie is not marked
+    assert by_name["fell"][3:] == ["no", "no", "–", "–"]  # a tie is not marked, no difference
     # unprefixed + run rows come first, then the per-event rows
     names = [r[0] for r in rows[1:]]
     assert names.index("run_final_displacement") < names.index("release1_event_t")
