@@ -7,6 +7,7 @@ verdict has a known answer; changing one metric value must flip it.
 from __future__ import annotations
 
 import json
+import math
 
 import pandas as pd
 import pytest
@@ -269,3 +270,32 @@ def test_custom_claims_file(tmp_path):
                 ("mode_switch", "pid"): {"peak_pitch_rate": 2.0}})
     (res,) = C.evaluate_claims(df, p)
     assert res["id"] == "X1" and res["holds"] and res["metric"] == "peak_pitch_rate"
+
+
+def test_tables_show_degrees_and_the_data_keeps_radians():
+    """C3's zero-offset test: a threshold in rad (data/claims.toml) shown in degrees."""
+    from scorpio.pipeline.analysis import paper
+
+    vals = {("cog_change", "anc"): {"payload1_zero_offset_error": [0.004, 0.0045, 0.006]},
+            ("push_150N", "anc"): {"peak_pitch_error": [0.077, 0.078, 0.079]},
+            ("push_150N", "pid"): {"peak_pitch_error": [0.134, 0.134, 0.134]}}
+    claims = C.evaluate_claims(table(vals))
+    c3 = by_id(claims)["C3"]
+    t = next(x for x in c3["tests"] if x["metric"] == "payload1_zero_offset_error")
+    # the data (claims.json) in the metric's SI unit
+    assert t["test"] == "anc < 0.005 rad" and t["detail"] == "0.0045 < 0.005"
+    assert c3["anc"]["payload1_zero_offset_error"]["text"] == "0.0045 [0.004–0.006]"
+    # the tables in degrees, through metrics.display_unit
+    assert C.describe(t, display=True) == "anc < 0.286 deg"
+    assert C.detail(t, display=True) == f"{math.degrees(0.0045):.3g} < 0.286"
+    c2 = by_id(claims)["C2"]
+    p = next(x for x in c2["tests"] if x["metric"] == "peak_pitch_error")
+    assert C.detail(p, display=True) == \
+        f"{math.degrees(0.078):.3g} < {math.degrees(0.134):.3g}"
+    summary = {r["id"]: r for r in paper.claim_summary(claims)}
+    assert "payload1_zero_offset_error (deg)" in summary["C3"]["metrics"]
+    assert f"{math.degrees(0.0045):.3g} [{math.degrees(0.004):.3g}–" \
+           f"{math.degrees(0.006):.3g}]" in summary["C3"]["anc"]
+    rows = paper.verdict_rows(claims)
+    assert any(r[3] == "anc < 0.286 deg" for r in rows)
+    assert not any("rad" in cell for r in rows for cell in r)

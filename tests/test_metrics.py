@@ -415,3 +415,22 @@ def test_time_at_limit_follows_the_run_current_limit():
     mhi = M.compute_metrics(ts, EVENTS, current_limit=1e6)
     assert mhi["time_at_limit"] == 0.0
     assert m40["time_at_limit"] >= 0.0
+
+
+def test_display_units_degrees_for_angles_si_otherwise():
+    assert M.display("peak_pitch_error", 0.1) == (math.degrees(0.1), "deg")
+    assert M.display("push1_peak_pitch_error", 0.1) == (math.degrees(0.1), "deg")
+    assert M.display("peak_pitch_rate", 0.5) == (math.degrees(0.5), "deg/s")
+    assert M.display("iae_pitch", 0.2)[1] == "deg·s"
+    assert M.display("itae_pitch", 0.2) == (math.degrees(0.2), "deg·s²")
+    v, unit = M.display("payload2_ise_pitch", 0.01)
+    assert unit == "deg²·s" and v == pytest.approx(0.01 * (180 / math.pi) ** 2, rel=1e-15)
+    assert M.display("peak_current", 30.0) == (30.0, "A")
+    assert M.display("pitch_crossings", 2) == (2, "-")
+    assert M.display("fell", True) == (True, "bool")
+    assert M.display("zero_offset_error", None) == (None, "deg")
+    assert M.display("no_such_metric", 1.5) == (1.5, "?")
+    assert M.display_unit_of("rad") == ("deg", M.DEG_PER_RAD)
+    assert M.display_unit_of("N") == ("N", 1.0)
+    # every angle unit of the metric table is covered by the rule
+    assert {i.unit for i in M.METRICS.values() if "rad" in i.unit} <= set(M.DISPLAY_UNITS)

@@ -18,10 +18,12 @@ def compare_command(
     recompute: bool = typer.Option(False, "--recompute",
                                    help="Recompute metrics instead of reading metrics.json."),
     all_rows: bool = typer.Option(False, "--all",
-                                  help="Also print the per-event metrics in the terminal."),
+                                  help="Also print the per-event (push1_, …) metrics in "
+                                       "the terminal."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
-    """Compare runs side by side: metrics table and the paper's figures (4a, 4b, 6, 8)."""
+    """Compare runs side by side: each metric once (angles in degrees) with the difference
+    against the first run, and the paper's figures the runs' events call for."""
     from scorpio.pipeline.analysis.compare import compare_runs, print_table
 
     result = compare_runs(run_dirs, out, recompute=recompute, force=force)
