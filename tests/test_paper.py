@@ -10,6 +10,7 @@ results table with one value changed.
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -64,6 +65,16 @@ def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys
     for c in claims:
         row = next(line for line in md.splitlines() if line.startswith(f"| {c['id']} |"))
         assert row.rstrip().endswith("| yes |" if c["holds"] else "not reproduced** |")
+    # angles in degrees in the tables (claims.json keeps radians): C2's peak pitch error
+    c2 = next(c for c in claims if c["id"] == "C2")
+    rad = c2["anc"]["peak_pitch_error"]["median"]
+    row = next(line for line in md.splitlines() if line.startswith("| C2 |"))
+    assert "peak_pitch_error (deg)" in row and C._fmt(math.degrees(rad)) in row
+    assert C._fmt(rad) not in row
+    assert "anc < 0.286 deg" in md and "0.005 rad" not in md  # C3's threshold
+    for name in ("metrics.md", "ablation.md", "conditions.md"):
+        text = (report_dir / name).read_text()
+        assert "| rad" not in text and "| deg" in text, name
 
 
 def test_a_changed_metric_value_flips_the_verdict(report_dir):
