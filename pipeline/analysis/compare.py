@@ -4,14 +4,25 @@ Reads each run directory (``docs/interfaces.md``: ``run.json``, ``timeseries.par
 ``metrics.json``; the metrics are recomputed when ``metrics.json`` is missing, empty,
 lacks a metric of this version, or ``recompute`` is asked), then writes into the output directory:
 
-* ``metrics.md`` — the runs and the metrics table (Markdown), with the figures linked;
+* ``metrics.md`` — the runs and the metrics table (Markdown): each metric once (the
+  primary-event and whole-run rows), then the per-event ``<kind><n>_`` rows in a
+  collapsed ``<details>`` section, and the figures linked;
 * ``index.html`` — one self-contained page: the same tables and the figures embedded;
-* ``metrics_table.json`` — ``{"runs": [...], "metrics": {label: {name: value}}}``;
-* ``fig4a.png``, ``fig4b.png``, ``fig6.png``, ``fig8.png``
-  (:mod:`scorpio.pipeline.analysis.figures`).
+* ``metrics_table.json`` — ``{"runs": [...], "metrics": {label: {name: value}}}``, SI
+  units (radians) as ``metrics.json``;
+* the figures the runs' events call for, of ``fig4a.png``, ``fig4b.png``, ``fig6.png``,
+  ``fig8.png`` (:func:`scorpio.pipeline.analysis.figures.figures_for`), styled per
+  controller as on the ``scorpio paper`` page.
 
-Every file is written under a temporary name and renamed, so a reader never sees half a
-file. The best value of a row (by the metric's direction, ``docs/metrics.md``) is bold.
+Units: every table shows a metric in the unit a person reads
+(:func:`scorpio.pipeline.metrics.display`: angles in degrees), named in its ``unit``
+column. Differences: the first run is the reference, A. With two runs,
+``difference (B − A)`` is the second run's shown value minus the first's (positive: B's
+value is larger; better or worse by the row's ``better`` direction) and ``relative (%)``
+that difference in % of |A|; with more runs, one ``Δ RUN`` column per further run (that
+run − A). The terminal heads the runs' columns A, B, … Every file is written under a
+temporary name and renamed, so a reader never sees half a file. The best value of a row
+(by the metric's direction, ``docs/metrics.md``) is bold.
 """
 
 from __future__ import annotations

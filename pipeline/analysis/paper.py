@@ -19,11 +19,15 @@ into ``OUT``:
   conditions in which it holds with its 95 % interval, the sensitivity of its verdict to
   each condition, a map over the two that move it most;
 * ``index.html`` — the story: the claims table (nominal verdict, fraction of
-  conditions, saturated sides, angles in degrees, ANC − PID in %), the tuning fronts
+  conditions, saturated sides, ANC − PID in %), the tuning fronts
   (when the caller draws them: ``fronts``), the claim maps, the paper-layout figures,
   then the method and the files.
 
-Every file is written under a temporary name and renamed.
+Every table shows angles in degrees, thresholds included
+(:func:`scorpio.pipeline.metrics.display_unit`; ``claims.json`` and the Parquet tables keep
+radians). The figures use :data:`scorpio.pipeline.analysis.figures.CONTROLLER_STYLES`, the
+same per-controller styles as ``scorpio compare``. Every file is written under a temporary
+name and renamed.
 """
 
 from __future__ import annotations
