@@ -377,4 +377,5 @@ def print_table(result: CompareResult, include_events: bool = False,
         console.print("  B − A (C − A, …): the run minus A, the reference, in the row's unit "
                       "(angles in degrees); %: of |A|")
     console.print(f"wrote {escape(str(result.markdown))}, {escape(str(result.html))}, "
-                  f"{len(result.figures)} figures in {escape(str(result.out))}")
+                  f"{len(result.figures)} figure{'' if len(result.figures) == 1 else 's'} "
+                  f"in {escape(str(result.out))}")
