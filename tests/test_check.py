@@ -1,6 +1,7 @@
 """`scorpio check` end to end through the CLI, on real runs of a small batch."""
 
 import json
+import math
 import xml.etree.ElementTree as ET
 
 import pandas as pd
@@ -77,6 +78,17 @@ def test_worsened_controller_fails_naming_metric_and_scenario(setup):
     assert int(suite.get("failures")) == len(failures) > 0
     assert int(suite.get("tests")) == len(suite.findall("testcase"))
     assert "REGRESSION" in md.read_text() and "peak_pitch_error" in md.read_text()
+    # the tables a person reads show angles in degrees; the baseline holds radians
+    base_runs = json.loads(base.read_text())["runs"]
+    ppe = base_runs["push_150N/anc/s0/duration=4.0"]["metrics"]["peak_pitch_error"]["value"]
+    row = next(ln for ln in md.read_text().splitlines()
+               if "push_150N/anc" in ln and "| peak_pitch_error |" in ln)
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[2] == "deg" and float(cells[3]) == pytest.approx(math.degrees(ppe), rel=1e-4)
+    from scorpio.pipeline.metrics import display_unit
+
+    for r in reg:  # each regression line in the metric's shown unit
+        assert (r[4] == "deg") == (display_unit(r[2].rstrip(":"))[0] == "deg"), r
 
 
 def test_baseline_of_another_batch_exits_2(setup):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -79,6 +80,14 @@ def test_outputs_and_plant_file(identified: Path, tmp_path: Path) -> None:
         assert (identified / f).is_file(), f
     html = (identified / "report.html").read_text()
     assert "Correlation matrix" in html and "data:image/png;base64" in html
+    # the parameter table shows the balance offset in degrees; identify.json keeps rad
+    res = json.loads((identified / "identify.json").read_text())
+    off = res["parameters"]["imu_pitch_offset"]
+    assert off["unit"] == "rad"
+    row = next(ln for ln in (identified / "report.md").read_text().splitlines()
+               if ln.startswith("| balance offset"))
+    assert "(deg)" in row
+    assert float(row.split("|")[2]) == pytest.approx(math.degrees(off["value"]), rel=1e-5)
     plant = load_toml(identified / "identified.toml")["plant"]
     assert set(TRUTH) <= set(plant)
     # scorpio simulate --plant takes it

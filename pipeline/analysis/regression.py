@@ -46,6 +46,7 @@ import pandas as pd
 from scorpio.config import Field, load_toml, validate
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
+from scorpio.pipeline import metrics as M
 from scorpio.pipeline.output import (
     markdown_table,
     to_jsonable,
@@ -86,6 +87,21 @@ class Comparison:
             rel = f" ({d / abs(self.baseline):+.1%})" if self.baseline else ""
             return f"{d:+.4g}{rel}"
         return "changed" if self.moved else ""
+
+    def shown(self) -> tuple[str, str, str, str, str]:
+        """Baseline, now, change, tolerance and unit as a person reads them: angles in
+        degrees (:func:`scorpio.pipeline.metrics.display`), the relative change as is.
+        The comparison itself is made in SI units, as the baseline holds them."""
+        unit, factor = M.display_unit(self.metric)
+        if unit == "?":
+            unit = ""
+        if not (_num(self.baseline) and _num(self.now)):
+            return _fmt(self.baseline), _fmt(self.now), self.change, \
+                f"{self.tolerance * factor:.3g}", unit
+        d = self.now - self.baseline
+        rel = f" ({d / abs(self.baseline):+.1%})" if self.baseline else ""
+        return (_fmt(self.baseline * factor), _fmt(self.now * factor),
+                f"{d * factor:+.4g}{rel}", f"{self.tolerance * factor:.3g}", unit)
 
 
 def _num(v: Any) -> bool:
@@ -288,9 +304,9 @@ def markdown_summary(comps: list[Comparison], batch: str) -> str:
              f"Batch `{batch}`: {len(comps)} metric checks, {len(reg)} regressions, "
              f"{len(imp)} improvements beyond tolerance, {len(moved)} moved.", ""]
     if moved:
-        rows = [["run", "metric", "baseline", "now", "change", "tolerance", "verdict"]]
-        rows += [[c.label, c.metric, _fmt(c.baseline), _fmt(c.now), c.change,
-                  f"{c.tolerance:.3g}", c.verdict]
+        rows = [["run", "metric", "unit", "baseline", "now", "change", "tolerance",
+                 "verdict"]]
+        rows += [[c.label, c.metric, c.shown()[4], *c.shown()[:4], c.verdict]
                  for c in sorted(moved, key=lambda c: (c.verdict != "regression", c.label,
                                                       c.metric))]
         lines += markdown_table(rows, compact_rule=True).split("\n")

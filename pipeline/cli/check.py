@@ -97,12 +97,14 @@ def register(app: typer.Typer) -> None:
             return
         comps = chk.check_against_baseline(df, base, str(baseline))
         moved = [c for c in comps if c.moved]
-        table = Table("run", "metric", "baseline", "now", "change", "tolerance", "verdict",
-                      title=f"scorpio check: {spec.name}", header_style="bold")
+        # values as a person reads them (angles in degrees); the check is made in SI units
+        table = Table("run", "metric", "unit", "baseline", "now", "change", "tolerance",
+                      "verdict", title=f"scorpio check: {spec.name}", header_style="bold")
         for c in sorted(moved, key=lambda c: (c.verdict != "regression", c.label, c.metric)):
             style = {"regression": "red", "improvement": "green"}.get(c.verdict, "")
-            table.add_row(c.label, c.metric, chk._fmt(c.baseline), chk._fmt(c.now), c.change,
-                          f"{c.tolerance:.3g}", f"[{style}]{c.verdict}[/]" if style else c.verdict)
+            b, n, ch, tol, unit = c.shown()
+            table.add_row(c.label, c.metric, unit, b, n, ch, tol,
+                          f"[{style}]{c.verdict}[/]" if style else c.verdict)
         console = Console()
         if moved and not json_out:
             console.print(table)
@@ -128,7 +130,9 @@ def register(app: typer.Typer) -> None:
             print("improvements beyond tolerance: consider `scorpio check --update-baseline`")
         if reg:
             for c in reg:
-                print(f"REGRESSION {c.label} {c.metric}: {chk._fmt(c.baseline)} -> "
-                      f"{chk._fmt(c.now)} ({c.change}, tolerance {c.tolerance:.3g})")
+                b, n, ch, tol, unit = c.shown()
+                u = f" {unit}" if unit else ""
+                print(f"REGRESSION {c.label} {c.metric}: {b}{u} -> {n}{u} ({ch}, "
+                      f"tolerance {tol}{u})")
             raise typer.Exit(EXIT_REGRESSION)
 

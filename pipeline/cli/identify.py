@@ -46,6 +46,7 @@ def register(app: typer.Typer) -> None:
 
         from scorpio.errors import EXIT_PARTIAL
         from scorpio.pipeline.identify import report as rep
+        from scorpio.pipeline.metrics import display_unit_of
         from scorpio.pipeline.output import claim_output
 
         # the output policy before any work: never replace what scorpio did not write
@@ -64,8 +65,9 @@ def register(app: typer.Typer) -> None:
         table = Table("parameter", "value", "95 % interval", "identifiable",
                       header_style="bold")
         for n, p in result["parameters"].items():
-            table.add_row(rep.LABELS.get(n, n), f"{p['value']:.6g} {p['unit']}",
-                          f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]",
+            unit, k = display_unit_of(p["unit"])  # angles in degrees, as every table
+            table.add_row(rep.LABELS.get(n, n), f"{p['value'] * k:.6g} {unit}",
+                          f"[{p['ci95'][0] * k:.5g}, {p['ci95'][1] * k:.5g}]",
                           "yes" if p["identifiable"] else "NO")
         if not json_out:
             Console().print(table)

@@ -29,6 +29,7 @@ from scorpio.fmu.variables import default_parameters, variables_by_name
 from scorpio.pipeline.identify import fit as fitmod
 from scorpio.pipeline.identify.experiment import Experiment, load_experiment
 from scorpio.pipeline.identify.model import DEFAULT_FREE, FITTABLE
+from scorpio.pipeline.metrics import display_unit_of
 from scorpio.pipeline.output import atomic_dir
 
 UNITS = {n: v.unit for n, v in variables_by_name().items()}
@@ -290,12 +291,17 @@ def report_markdown(result: Mapping[str, Any], figs: Sequence[tuple[str, str]]) 
               "| parameter | value | SE | 95 % interval | nominal | identifiable |",
               "| --- | ---: | ---: | --- | ---: | --- |"]
     for n, p in result["parameters"].items():
-        lines.append(f"| {LABELS.get(n, n)} ({p['unit']}) | {_fmt(p['value'])} | "
-                     f"{p['se']:.3g} | [{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}] | "
-                     f"{_fmt(p['nominal'])} | {'yes' if p['identifiable'] else '**no**'} |")
+        # angles in degrees for a person (metrics.display_unit_of); identify.json and
+        # identified.toml keep the FMU's SI units
+        unit, k = display_unit_of(p["unit"])
+        lines.append(f"| {LABELS.get(n, n)} ({unit}) | {_fmt(p['value'] * k)} | "
+                     f"{p['se'] * k:.3g} | [{_fmt(p['ci95'][0] * k)}, "
+                     f"{_fmt(p['ci95'][1] * k)}] | {_fmt(p['nominal'] * k)} | "
+                     f"{'yes' if p['identifiable'] else '**no**'} |")
     gb = result["gyro_bias"]
-    lines += ["", f"Gyro bias (per window): first {gb['first_window']:.5f} rad/s, mean "
-              f"{gb['mean']:.5f}, range [{gb['min']:.5f}, {gb['max']:.5f}].", "",
+    unit, k = display_unit_of(gb.get("unit", "rad/s"))
+    lines += ["", f"Gyro bias (per window): first {gb['first_window'] * k:.5f} {unit}, mean "
+              f"{gb['mean'] * k:.5f}, range [{gb['min'] * k:.5f}, {gb['max'] * k:.5f}].", "",
               "SE: the larger of the Jacobian's and the bootstrap's over windows "
               f"({m['bootstrap']} resamples); both are in `identify.json`.", "",
               "## Identifiability", ""]
