@@ -655,11 +655,13 @@ def write_claim_maps(mapped: Sequence[dict], table: pd.DataFrame, cs: K.Conditio
             title += (f"\nshown: its test {t['metric']} ({t['test']}), "
                       f"holds in {t['holds']}/{t['n']}")
         stem = f"claim_map_{m['id']}"
+        # axes as a person reads them (an angle condition in degrees, metrics.display_unit_of)
+        (ux, kx), (uy, ky) = M.display_unit_of(cx.unit), M.display_unit_of(cy.unit)
         written[stem] = F.plot_claim_map(
-            table[cx.name], table[cy.name], holds, fig_dir / f"{stem}.png",
-            xlabel=f"{cx.name} ({cx.unit}; S1 = {m['sensitivity'][cx.name]:.2f})",
-            ylabel=f"{cy.name} ({cy.unit}; S1 = {m['sensitivity'][cy.name]:.2f})",
-            title=title, nominal=(cx.nominal, cy.nominal))
+            table[cx.name] * kx, table[cy.name] * ky, holds, fig_dir / f"{stem}.png",
+            xlabel=f"{cx.name} ({ux}; S1 = {m['sensitivity'][cx.name]:.2f})",
+            ylabel=f"{cy.name} ({uy}; S1 = {m['sensitivity'][cy.name]:.2f})",
+            title=title, nominal=(cx.nominal * kx, cy.nominal * ky))
     return written
 
 
