@@ -473,6 +473,11 @@ def atomic_dir(out: Path, kind: str = "partial", command: str | None = None
 # --------------------------------------------------------------------------------------
 
 
+#: the matplotlib style of an event marker (a vertical line at a push, a payload, a
+#: release, a drive command) on every figure: compare, paper, the reanalysis report
+EVENT_STYLE = {"color": "0.45", "linestyle": "--", "linewidth": 0.9, "zorder": 0}
+
+
 def _md_cell(s: Any) -> str:
     return str(s).replace("|", "\\|").replace("\n", " ")
 

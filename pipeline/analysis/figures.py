@@ -37,7 +37,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from scorpio.pipeline.output import atomic_path  # noqa: E402
+from scorpio.pipeline.output import EVENT_STYLE, atomic_path  # noqa: E402
+from scorpio.pipeline.sim.scenario import event_label  # noqa: E402
 
 if TYPE_CHECKING:
     from scorpio.pipeline.sim.rundir import RunData
@@ -77,7 +78,6 @@ EVENT_FIGURES: dict[str, tuple[str, ...]] = {
 #: Figures of runs whose events call for none (standing, driving): the attitude and the
 #: displacement and current over the whole run.
 DEFAULT_FIGURES: tuple[str, ...] = ("fig4a", "fig4b")
-EVENT_STYLE = {"color": "0.45", "linestyle": "--", "linewidth": 0.9, "zorder": 0}
 
 
 @dataclass(frozen=True)
@@ -238,15 +238,6 @@ def figures_for(runs: Sequence[RunData]) -> list[str]:
     return [name for name in FIGURES if name in wanted]
 
 
-def _event_text(ev: dict) -> str:
-    kind = str(ev.get("kind", "?"))
-    if kind == "push" and ev.get("peak") is not None:
-        return f"push {float(ev['peak']):g} N"
-    if kind == "payload" and ev.get("mass") is not None:
-        return f"payload {float(ev['mass']):g} kg"
-    return kind
-
-
 def _unique_events(runs: Sequence[RunData]) -> list[dict]:
     """One entry per distinct (kind, onset) over all runs: one marker per event."""
     seen: dict[tuple[str, float], dict] = {}
@@ -356,7 +347,7 @@ def draw_figure(runs: Sequence[RunData], name: str, *, title: str | None = None,
         frac = (float(ev["t"]) - x0) / ((x1 - x0) or 1.0)
         level = level + 1 if frac - last < 0.12 else 0
         last = frac
-        axes[0].annotate(_event_text(ev), xy=(float(ev["t"]), 1.0),
+        axes[0].annotate(event_label(ev), xy=(float(ev["t"]), 1.0),
                          xycoords=("data", "axes fraction"), xytext=(2, 2 + 9 * level),
                          textcoords="offset points", fontsize=7, color="0.3",
                          rotation=0, va="bottom")

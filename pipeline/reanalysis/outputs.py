@@ -21,12 +21,12 @@ from pathlib import Path
 from typing import Any
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline.output import atomic_dir, html_table, markdown_table
+from scorpio.pipeline.output import EVENT_STYLE, atomic_dir, html_table, markdown_table
 from scorpio.pipeline.reanalysis.analyse import Reanalysis
+from scorpio.pipeline.sim.scenario import event_label
 
 DEG = 180 / math.pi
 #: the event marker lines (grey, dashed, behind the curves: as in ``scorpio compare``)
-EVENT_STYLE = {"color": "0.45", "linestyle": "--", "linewidth": 0.9, "zorder": 0}
 #: the figures: file -> (height in inches, y label, curves (column, label, style))
 FIGURES: dict[str, tuple[float, str, tuple]] = {
     "pitch.png": (4.0, "pitch, deg", (
@@ -44,29 +44,6 @@ FIGURES: dict[str, tuple[float, str, tuple]] = {
 
 
 # ---------------------------------------------------------------------------- events
-
-
-def event_label(ev: dict) -> str:
-    """A short label of one scenario event (``pipeline/sim/scenario.py`` ``profiles``):
-    ``push 150 N``, ``payload 5 kg`` (a CoG / mass change), ``release`` (the support
-    released: the switch to balancing), ``drive 0.5 m/s, 30°/s`` (a remote command; the
-    yaw rate in deg/s)."""
-    kind = str(ev.get("kind", "?"))
-
-    def num(key: str) -> float | None:
-        v = ev.get(key)
-        return float(v) if isinstance(v, int | float) and math.isfinite(v) else None
-
-    if kind == "push" and num("peak") is not None:
-        return f"push {num('peak'):g} N"
-    if kind == "payload" and num("mass") is not None:
-        return f"payload {num('mass'):g} kg"
-    if kind == "remote":
-        v, w = num("v_target"), num("yaw_rate_target")
-        parts = [f"{v:g} m/s" if v is not None else None,
-                 f"{w * DEG:.3g}°/s" if w else None]
-        return "drive " + ", ".join(p for p in parts if p) if any(parts) else "drive stop"
-    return kind
 
 
 def _frame_span(res: Reanalysis) -> tuple[float, float] | None:

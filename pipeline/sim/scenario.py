@@ -13,6 +13,7 @@ A random value is written as a table ``{uniform = [lo, hi]}`` or
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -311,3 +312,27 @@ def profiles(sc: Scenario) -> InputProfiles:
                        "yaw_rate_target": r["yaw_rate_target"]})
     events.sort(key=lambda e: e["t"])
     return InputProfiles(force, mass, px, pz, support, v, w, events)
+
+
+def event_label(ev: dict) -> str:
+    """A short label of one scenario event (:func:`profiles`):
+    ``push 150 N``, ``payload 5 kg`` (a CoG / mass change), ``release`` (the support
+    released: the switch to balancing), ``drive 0.5 m/s, 30°/s`` (a remote command; the
+    yaw rate in deg/s). The one label of an event on every figure (``scorpio compare``,
+    ``scorpio paper``, the reanalysis report)."""
+    kind = str(ev.get("kind", "?"))
+
+    def num(key: str) -> float | None:
+        v = ev.get(key)
+        return float(v) if isinstance(v, int | float) and math.isfinite(v) else None
+
+    if kind == "push" and num("peak") is not None:
+        return f"push {num('peak'):g} N"
+    if kind == "payload" and num("mass") is not None:
+        return f"payload {num('mass'):g} kg"
+    if kind == "remote":
+        v, w = num("v_target"), num("yaw_rate_target")
+        parts = [f"{v:g} m/s" if v is not None else None,
+                 f"{math.degrees(w):.3g}°/s" if w else None]
+        return "drive " + ", ".join(p for p in parts if p) if any(parts) else "drive stop"
+    return kind
