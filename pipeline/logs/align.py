@@ -21,7 +21,7 @@ message describes come from the decoder's statistics and are copied into the rep
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -185,15 +185,29 @@ def align(channels: dict[str, tuple[np.ndarray, np.ndarray]],
                          int(grid.size), unknown_ids=dict(unknown_ids or {}))
     out: dict[str, np.ndarray] = {"timestamp_ns": grid,
                                   "t": (grid - (grid[0] if grid.size else 0)) / 1e9}
+    # channels of one message share one timestamp array (load_channels): its times are
+    # checked, sorted and looked up on the grid once
+    seen: dict[int, tuple[ChannelTiming, np.ndarray, np.ndarray | None, np.ndarray]] = {}
     for name, (t, v) in channels.items():
-        timing, idx = channel_timing(t, gap_factor)
-        report.channels[name] = timing
-        ts = np.asarray(t, np.int64)[idx]
-        vs = np.asarray(v, np.float64)[idx]
-        out[name] = _resample(ts, vs, grid, method, timing, gap_factor, tolerance_ns)
+        hit = seen.get(id(t))
+        if hit is None:
+            timing, idx = channel_timing(t, gap_factor)
+            # in time order with no duplicate (the project's logs): no copy, no gather
+            ident = idx.size == len(t) and (idx.size == 0 or bool(
+                idx[0] == 0 and idx[-1] == idx.size - 1 and np.all(idx[1:] > idx[:-1])))
+            ts = np.asarray(t, np.int64) if ident else np.asarray(t, np.int64)[idx]
+            hit = seen[id(t)] = (timing, None if ident else idx, ts,
+                                 _zoh_pick(ts, grid, timing, gap_factor, tolerance_ns)
+                                 if method == "zoh" and ts.size and grid.size else None)
+        timing, idx, ts, last = hit
+        report.channels[name] = replace(timing, gaps=list(timing.gaps))
+        vs = np.asarray(v, np.float64)
+        vs = vs if idx is None else vs[idx]
+        out[name] = _resample(ts, vs, grid, method, timing, gap_factor, tolerance_ns, last)
     for name, (t, c, modulo) in (alive or {}).items():
         report.alive[name] = check_alive(t, c, modulo)
-    return pd.DataFrame(out), report
+    # copy=False: the columns are not copied into one 2-D block (an hour: ~100 MiB)
+    return pd.DataFrame(out, copy=False), report
 
 
 def last_sample_index(ts: np.ndarray, grid: np.ndarray, tolerance_ns: int) -> np.ndarray:
@@ -216,27 +230,40 @@ def last_sample_index(ts: np.ndarray, grid: np.ndarray, tolerance_ns: int) -> np
     return np.maximum.accumulate(at[:-1])
 
 
+def _zoh_pick(ts: np.ndarray, grid: np.ndarray, timing: ChannelTiming, gap_factor: float,
+              tolerance_ns: int) -> np.ndarray:
+    """Per grid point, the index of the sample the zero-order hold takes, -1 for NaN
+    (before the first sample, or held longer than ``gap_factor`` nominal periods)."""
+    i = last_sample_index(ts, grid, tolerance_ns)
+    if timing.nominal_period_ns:
+        max_age = gap_factor * timing.nominal_period_ns
+        age = grid - ts[np.maximum(i, 0)]
+        i[age > max_age] = -1
+    return i
+
+
 def _resample(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray, method: str,
-              timing: ChannelTiming, gap_factor: float, tolerance_ns: int) -> np.ndarray:
-    res = np.full(grid.size, np.nan)
+              timing: ChannelTiming, gap_factor: float, tolerance_ns: int,
+              pick: np.ndarray | None = None) -> np.ndarray:
     if ts.size == 0 or grid.size == 0:
+        return np.full(grid.size, np.nan)
+    if method == "zoh":
+        # the last sample at or before t_k (+ the tolerance), unless too old; ``pick``
+        # is given when channels share their timestamps
+        if pick is None:
+            pick = _zoh_pick(ts, grid, timing, gap_factor, tolerance_ns)
+        res = vs[np.maximum(pick, 0)]
+        res[pick < 0] = np.nan
         return res
-    # last sample at or before t_k (+ the tolerance)
+    res = np.full(grid.size, np.nan)
     i = last_sample_index(ts, grid, tolerance_ns)
     valid = i >= 0
-    if method == "zoh":
-        res[valid] = vs[i[valid]]
-    else:
-        inside = valid & (grid <= ts[-1])
-        res[inside] = np.interp(grid[inside], ts, vs)
-    max_age = gap_factor * timing.nominal_period_ns if timing.nominal_period_ns else None
-    if max_age is not None:
+    inside = valid & (grid <= ts[-1])
+    res[inside] = np.interp(grid[inside], ts, vs)
+    if timing.nominal_period_ns:
+        max_age = gap_factor * timing.nominal_period_ns
         ii = np.clip(i, 0, ts.size - 1)
-        age = grid - ts[ii]
-        if method == "zoh":
-            res[valid & (age > max_age)] = np.nan
-        else:
-            nxt = np.clip(i + 1, 0, ts.size - 1)
-            span = ts[nxt] - ts[ii]
-            res[valid & (span > max_age)] = np.nan
+        nxt = np.clip(i + 1, 0, ts.size - 1)
+        span = ts[nxt] - ts[ii]
+        res[valid & (span > max_age)] = np.nan
     return res
