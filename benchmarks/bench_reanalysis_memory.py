@@ -13,8 +13,10 @@ then its CAN bus written with :func:`scorpio.pipeline.logs.writers.can_writer.wr
 repetition runs ``scorpio reanalyze DIR/can.blf --out ...`` in a fresh subprocess
 (read + decode + align, the online Kalman, the whole ANC replayed, the CoG
 identification, the vectorised Kalman, Parquet + figures + report) and reads that
-child's peak resident set (``os.wait4`` -> ``ru_maxrss``, KiB on Linux). Wall time and
-peak memory: medians (and max) over ``--reps``. Goal: peak < 1.5 GB.
+child's peak resident set (``os.wait4`` -> ``ru_maxrss``, KiB on Linux); the log is
+made in a separate child so that this process stays small (a child inherits its
+parent's high-water mark). Wall time and peak memory: medians (and max) over
+``--reps``. Goals: peak < 1.5 GB (issue 5); wall ≤ 12 s and peak ≤ 500 MiB (issue 16).
 """
 
 from __future__ import annotations
@@ -69,12 +71,21 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--dir", type=Path, default=None, help="keep the log here (reused)")
     ap.add_argument("--out", type=Path, default=None, help="append a Markdown line here")
+    ap.add_argument("--make-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.make_only:
+        make_log(args.dir, args.duration)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         base = args.dir or Path(tmp)
         base.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
-        log = make_log(base, args.duration)
+        # the log is made in a child of its own: a child started by this process
+        # inherits its peak RSS (vfork + exec keeps the parent's high-water mark in
+        # ru_maxrss), so a log simulated here made every repetition report ~1.4 GB
+        subprocess.run([sys.executable, __file__, "--make-only", "--duration",
+                        str(args.duration), "--dir", str(base)], check=True)
+        log = base / "run" / "can.blf"
         t_make = time.perf_counter() - t0
         size = log.stat().st_size
         walls, peaks = [], []
