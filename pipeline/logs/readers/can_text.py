@@ -15,6 +15,17 @@ python-can parses the lines; this module only batches its messages into columnar
   so a damaged frame line would silently lose its frame: for those formats the lines
   that look like events are counted as they are read, and any that python-can did not
   turn into a frame (and that are not a known non-frame event) make the read partial.
+
+Columnar fast path (ASC and candump): python-can builds a ``can.Message`` per line
+(~10-20 µs a frame). The lines are fed to it by :class:`_LineSource`, which, once
+python-can is past the header, takes every run of *canonical* frame lines (one regular
+expression per format, matched over a whole block of lines at C speed) itself and
+converts the run with numpy into the chunk buffers; every other line (headers, events,
+remote, FD and error frames, damaged or odd lines, a frame whose time goes back) is
+handed to python-can as before. A canonical line is one python-can would read exactly
+so (the same frame, bit for bit): the chunks are identical to the per-line path's
+(:data:`COLUMNAR` = False switches the fast path off; the tests compare both), and so is
+the damage report except the approximate "near byte" offset of a time going back.
 """
 
 from __future__ import annotations
@@ -22,10 +33,11 @@ from __future__ import annotations
 import io
 import re
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
+import numpy as np
 
 from scorpio.pipeline.logs.readers.base import (
     DEFAULT_CHUNK_FRAMES,
@@ -71,7 +83,8 @@ class NotText(ValueError):
 
 
 class _CountingText(io.TextIOWrapper):
-    """A text stream that counts the lines matching ``event`` but not ``non_frame``.
+    """The per-line path (:data:`COLUMNAR` off): a text stream that counts the lines
+    matching ``event`` but not ``non_frame``.
 
     Opened with ``errors="surrogateescape"``: a strict decoder fails on a whole 8 kB
     buffer, so one bad byte lost the ~100 intact lines decoded with it; here the line
@@ -90,6 +103,103 @@ class _CountingText(io.TextIOWrapper):
                 self.non_frame is not None and self.non_frame.search(line)):
             self.events += 1
         return line
+
+
+#: Read the canonical frame lines of ASC and candump logs in columns (False: every line
+#: through python-can, the path before issue 16; the tests compare both).
+COLUMNAR = True
+#: Bytes of a text log read at once by :class:`_LineSource`.
+BLOCK_BYTES = 1 << 20
+
+
+class _LineSource:
+    """The lines of a text log for a python-can reader, counting the lines matching
+    ``event`` but not ``non_frame``, and taking runs of canonical frame lines itself.
+
+    Lines are split and newlines translated as ``io.TextIOWrapper(newline=None)`` does
+    (``\\r\\n`` and ``\\r`` end a line too, and become ``\\n``), decoded as UTF-8 with
+    ``surrogateescape``: a strict decoder fails on a whole buffer, so one bad byte lost
+    the intact lines decoded with it; here the line holding the bad byte raises
+    :class:`NotText`, and every line before it is read.
+
+    ``fast(buf, start, end)``, when set and :attr:`armed`, is offered each run of lines
+    of ``buf[start:end]`` that ``run`` matches; it returns how many bytes of it it took
+    (whole lines; 0: hand the next line to python-can).
+    """
+
+    def __init__(self, raw: io.BufferedReader, event: re.Pattern | None,
+                 non_frame: re.Pattern | None,
+                 run: re.Pattern[bytes] | None = None,
+                 fast: Callable[[bytes, int, int], int] | None = None) -> None:
+        self.raw = raw
+        self.event, self.non_frame = event, non_frame
+        self.events = 0
+        self.run, self.fast = run, fast
+        self.armed = False
+        self.buf = b""
+        self.pos = 0
+        self.eof = False
+        self._cr = False  # the last block ended with \r: a \n opening the next is its pair
+
+    def __iter__(self) -> _LineSource:
+        return self
+
+    def _fill(self) -> bool:
+        """Append the next block (whole lines, newlines translated); False at the end."""
+        while not self.eof:
+            block = self.raw.read(BLOCK_BYTES)
+            if not block:
+                self.eof = True
+                break
+            if self._cr and block[:1] == b"\n":
+                block = block[1:]
+            self._cr = block[-1:] == b"\r"
+            if b"\r" in block:
+                block = block.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+            if block:
+                self.buf = self.buf[self.pos:] + block
+                self.pos = 0
+                return True
+        return False
+
+    def __next__(self) -> str:
+        while True:
+            if self.armed and self.fast is not None:
+                # a run of canonical frame lines from here on: taken in columns; the run
+                # ends before a partial last line (read on with the next block) or the
+                # first other line (python-can's)
+                end = self.buf.rfind(b"\n", self.pos) + 1
+                if end > self.pos:
+                    took = self.fast(self.buf, self.pos, end)
+                    if took:
+                        self.pos += took
+                        continue
+            k = self.buf.find(b"\n", self.pos)
+            if k < 0:
+                if self._fill():
+                    continue
+                if self.pos < len(self.buf):  # no newline at the very end (not read:
+                    k = len(self.buf) - 1     # CompleteLines ends at a newline)
+                else:
+                    raise StopIteration
+            raw = self.buf[self.pos:k + 1]
+            self.pos = k + 1
+            line = raw.decode("utf-8", "surrogateescape")
+            if not line.isascii() and any("\udc80" <= ch <= "\udcff" for ch in line):
+                raise NotText("a line holds bytes that are not UTF-8 text")
+            if self.event is not None and self.event.match(line) and not (
+                    self.non_frame is not None and self.non_frame.search(line)):
+                self.events += 1
+            return line
+
+    def readline(self) -> str:
+        try:
+            return next(self)
+        except StopIteration:
+            return ""
+
+    def close(self) -> None:
+        self.raw.close()
 
 
 class PythonCanTextReader(LogReader):
@@ -120,45 +230,70 @@ class PythonCanTextReader(LogReader):
         """True if ``head`` (the file's first bytes) looks like this format."""
         raise NotImplementedError
 
+    #: a run of canonical frame lines (each ending with its newline) of the format, or
+    #: None (no columnar path); :meth:`_fast_fields` converts them
+    run_lines: re.Pattern[bytes] | None = None
+    #: one canonical frame line, its fields as groups (``findall`` over a run)
+    fast_line: re.Pattern[bytes] | None = None
+
     def _chunks(self) -> Iterator[CanChunk]:
         view = CompleteLines(self.path)
         self._position = lambda: view.consumed
-        text = _CountingText(io.BufferedReader(view, buffer_size=1 << 16),
-                             encoding="utf-8", errors="surrogateescape", newline=None)
-        text.event, text.non_frame = self.event_line, self.non_frame_line
+        raw = io.BufferedReader(view, buffer_size=1 << 16)
+        columnar = COLUMNAR and self.run_lines is not None
+        if columnar:
+            text: _LineSource | _CountingText = _LineSource(
+                raw, self.event_line, self.non_frame_line, self.run_lines, None)
+        else:
+            text = _CountingText(raw, encoding="utf-8", errors="surrogateescape",
+                                 newline=None)
+            text.event, text.non_frame = self.event_line, self.non_frame_line
         builder = ChunkBuilder(self.chunk_frames)
         skipped: Counter = Counter()
         res = self.resolution_ns
-        n = 0
-        latest = None
+        # frames read and the latest time, shared with the columnar runs
+        st = {"n": 0, "latest": None}
+        full: list[CanChunk] = []  # chunks the columnar runs filled, in order
         try:
             reader = self.can_reader(text, **self.reader_kwargs)
+            if columnar:
+                text.fast = lambda buf, a, b: self._fast_run(buf, a, b, reader, text,
+                                                             builder, st, full)
             for msg in reader:
+                yield from full
+                full.clear()
+                # python-can yields from its main loop only: past the header, the
+                # canonical lines that follow may be taken in columns
+                if columnar:
+                    text.armed = True
                 if msg.is_error_frame:
                     skipped["error frame"] += 1
                     continue
                 ts = int(round(msg.timestamp * 1e9 / res)) * res
+                latest = st["latest"]
                 if latest is not None and ts < latest - BACKWARD_LIMIT_NS:
                     self.report.mark_partial(
-                        f"frame {n}, near byte {view.consumed}: time goes back by "
+                        f"frame {st['n']}, near byte {view.consumed}: time goes back by "
                         f"{(latest - ts) / 1e9:.6g} s (another log appended?); the read "
                         "stops there")
                     break
-                latest = ts if latest is None else max(latest, ts)
+                st["latest"] = ts if latest is None else max(latest, ts)
                 payload = bytes(msg.data) if not msg.is_remote_frame else b""
                 chunk = builder.add(ts, msg.arbitration_id, msg.is_extended_id, msg.dlc,
                                     payload, _channel(msg.channel), msg.is_remote_frame)
-                n += 1
+                st["n"] += 1
                 if chunk is not None:
                     yield chunk
         except Exception as exc:  # python-can raises ValueError, IndexError, ... on bad lines
             self.report.mark_partial(
-                f"after frame {n}, near byte {view.consumed}: "
+                f"after frame {st['n']}, near byte {view.consumed}: "
                 f"{type(exc).__name__}: {str(exc)[:120]}")
             self.report.drop("unparseable line", 1)
         finally:
             self.report.bytes_read = view.consumed
             text.close()
+        yield from full
+        n = st["n"]
         seen = n + sum(skipped.values())
         if not self.report.partial and self.event_line is not None and text.events > seen:
             lost = text.events - seen
@@ -181,12 +316,95 @@ class PythonCanTextReader(LogReader):
             yield last
 
 
+    def _fast_run(self, buf: bytes, a: int, b: int, reader: object, text: _LineSource,
+                  builder: ChunkBuilder, st: dict, full: list[CanChunk]) -> int:
+        """Take the canonical frame lines of ``buf[a:b]`` in columns; return the bytes
+        taken (whole lines: up to the first frame python-can must see, one whose time
+        goes back or an error frame)."""
+        rows = self.fast_line.findall(buf, a, b)
+        # the matches (whole lines, in order, not overlapping) cover buf[a:b] only if
+        # every line of it is canonical: else only the run of canonical lines from ``a``
+        if not rows or sum(len(r[0]) for r in rows) != b - a:
+            b = self.run_lines.match(buf, a, b).end()
+            if b == a:
+                return 0
+            rows = self.fast_line.findall(buf, a, b)
+        cols = self._fast_fields(rows, reader)
+        if cols is None:
+            return 0
+        ts_s, aid, ext, dlc, length, data, channel, ok = cols
+        res = self.resolution_ns
+        # int(round(t * 1e9 / res)) * res, as the per-line path (round half to even)
+        ts = np.rint(ts_s * 1e9 / res).astype(np.int64) * res
+        # a frame whose time goes back by more than the limit ends the read: it and what
+        # follows are left to the per-line path, which reports it
+        latest = st["latest"]
+        prev = np.maximum.accumulate(ts)
+        prev = np.concatenate([[ts[0] if latest is None else latest], prev[:-1]])
+        if latest is not None:
+            prev = np.maximum(prev, latest)
+        ok = ok & (ts >= prev - BACKWARD_LIMIT_NS)
+        k = ts.size if ok.all() else int(np.argmin(ok))
+        if k == 0:
+            return 0
+        remote = np.zeros(k, bool)
+        full.extend(builder.add_many(ts[:k], aid[:k], ext[:k], dlc[:k], length[:k],
+                                     data[:k], channel[:k], remote))
+        st["n"] += k
+        st["latest"] = int(ts[:k].max()) if latest is None else max(latest, int(ts[:k].max()))
+        text.events += k if self.event_line is not None else 0
+        if k == ts.size:
+            return b - a
+        # the byte after the k-th line
+        pos = a
+        for _ in range(k):
+            pos = buf.index(b"\n", pos) + 1
+        return pos - a
+
+    def _fast_fields(self, rows: list, reader: object) -> tuple | None:
+        """Columns of canonical frame lines (``fast_line.findall``): times (s, float64),
+        ID, extended, DLC, length, (n, 8) data, channel, and which lines are frames the
+        columnar path may take (False: leave it and what follows to python-can); None
+        if the reader's state does not allow the columnar path."""
+        raise NotImplementedError
+
     #: why :meth:`complete_ending` failed
     missing_ending = ""
 
     def complete_ending(self) -> bool:
         """True if the file ends as a complete file of the format does (if it can tell)."""
         return True
+
+
+_HEX = np.full(256, 0, np.uint8)
+for _i, _c in enumerate(b"0123456789abcdef"):
+    _HEX[_c] = _i
+for _i, _c in enumerate(b"ABCDEF"):
+    _HEX[_c] = 10 + _i
+#: DLC -> data length (``can.util.dlc2len``)
+_DLC2LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.uint8)
+_BYTE_INDEX = np.arange(8)
+
+
+def _hex_ids(ids: list[bytes]) -> np.ndarray:
+    """``int(x, 16)`` of every hex string (a log has few distinct IDs: each parsed once)."""
+    uniq, inv = np.unique(np.array(ids, dtype="S"), return_inverse=True)
+    return np.array([int(u, 16) for u in uniq.tolist()], np.int64)[inv.reshape(-1)]
+
+
+def _hex_bytes(digits: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """Hex digit strings (even lengths) -> ((n, 8) uint8 of their first 8 bytes, number of
+    bytes each holds, up to 255)."""
+    arr = np.array(digits, dtype="S")
+    n = len(digits)
+    width = max(arr.dtype.itemsize, 16)
+    u8 = np.zeros((n, width), np.uint8)
+    if arr.dtype.itemsize:
+        u8[:, :arr.dtype.itemsize] = arr.view(np.uint8).reshape(n, arr.dtype.itemsize)
+    nib = _HEX[u8[:, :16]]
+    data = (nib[:, 0::2] << 4) | nib[:, 1::2]
+    count = np.char.str_len(arr) // 2 if arr.dtype.itemsize else np.zeros(n, np.int64)
+    return data, count
 
 
 def _channel(channel: object) -> int:
@@ -209,6 +427,13 @@ class AscReader(PythonCanTextReader):
     reader_kwargs = {"relative_timestamp": False}
 
     missing_ending = "no 'End TriggerBlock' line: the file is cut off"
+    # a classic data frame as python-can's ASCWriter writes it (hex base): time,
+    # channel, ID (x: extended), Rx/Tx, d, DLC, data bytes
+    # (group 1 is the whole line)
+    fast_line = re.compile(rb"([ \t]*(\d+\.\d+)[ \t]+(\d+)[ \t]+([0-9A-Fa-f]{1,8})([xX]?)"
+                           rb"[ \t]+(?:Rx|Tx)[ \t]+d[ \t]+([0-9A-Fa-f])"
+                           rb"((?:[ \t]+[0-9A-Fa-f]{2})*)[ \t]*\n)")
+    run_lines = re.compile(b"(?:" + fast_line.pattern + b")*")
     # every line but the header and block markers is an event (a damaged time stamp
     # still makes the line an event); CANoe's non-frame events are known
     event_line = re.compile(r"^(?!\s*(date|base|internal events|no internal events|"
@@ -221,6 +446,26 @@ class AscReader(PythonCanTextReader):
     def sniff(self, head: str) -> bool:
         first = _first_line(head).lower()
         return first.startswith(("date", "base", "//", "begin triggerblock"))
+
+    def _fast_fields(self, rows: list, reader: object) -> tuple | None:
+        # what python-can does with such a line: time float(t) + the start time of the
+        # 'date' / 'Begin Triggerblock' line, channel int - 1, ID int(hex), DLC
+        # dlc2len(int(hex)), the first min(8, DLC) data tokens
+        if getattr(reader, "_converted_base", None) != 16:
+            return None
+        start = float(getattr(reader, "start_time", 0.0))
+        _, t, ch, cid, x, dlc, data = zip(*rows, strict=True)
+        ts = np.array(t, dtype="S").astype(np.float64) + start
+        channel = np.array(ch, dtype="S").astype(np.int64) - 1
+        channel = np.where((channel >= -32768) & (channel < 32768), channel, -1)
+        aid = _hex_ids(list(cid)).astype(np.uint32)
+        ext = np.array(x, dtype="S") != b""
+        dlc_len = _DLC2LEN[_HEX[np.array(dlc, dtype="S1").view(np.uint8)]]
+        raw, count = _hex_bytes([d.translate(None, b" \t") for d in data])
+        length = np.minimum(np.minimum(count, 8), dlc_len).astype(np.uint8)
+        raw = np.where(_BYTE_INDEX[None, :] < length[:, None], raw, 0).astype(np.uint8)
+        return (ts, aid, ext, dlc_len, length, raw, channel.astype(np.int16),
+                np.ones(ts.size, bool))
 
     def complete_ending(self) -> bool:
         # an ASC file ends with "End TriggerBlock" (CANoe and python-can write it); the
@@ -239,6 +484,36 @@ class CandumpReader(PythonCanTextReader):
     can_reader = can.CanutilsLogReader
     resolution_ns = 1000
     _line = re.compile(r"^\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#")
+    # a classic data frame as candump -L and python-can write it: (time) interface
+    # ID#data, optionally a direction R / T
+    # (group 1 is the whole line; an ID of 3 or 8 digits and an even number of data digits
+    # are checked on the columns)
+    fast_line = re.compile(rb"(\((\d+\.\d+)\) (\S+) ([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]{0,16})"
+                           rb"(?: [RrTt])?\n)")
+    run_lines = re.compile(b"(?:" + fast_line.pattern + b")*")
+
+    def _fast_fields(self, rows: list, reader: object) -> tuple | None:
+        # what python-can does with such a line: time float, channel int if all digits
+        # (else the name: its trailing number here), extended if the ID has more than 3
+        # digits, ID & 0x1FFFFFFF, DLC = length = bytes of data; an error frame (error
+        # flag and bus-error class) is left to python-can
+        _, t, ch, cid, data = zip(*rows, strict=True)
+        ts = np.array(t, dtype="S").astype(np.float64)
+        names = {}
+        for c in set(ch):
+            names[c] = _channel(int(c) if c.isdigit() else c.decode("ascii", "replace"))
+        channel = np.array([names[c] for c in ch], np.int64)
+        channel = np.where((channel >= -32768) & (channel < 32768), channel, -1)
+        idv = _hex_ids(list(cid))
+        id_len = np.char.str_len(np.array(cid, dtype="S"))
+        ext = id_len > 3
+        raw, count = _hex_bytes(list(data))
+        even = np.char.str_len(np.array(data, dtype="S")) % 2 == 0
+        ok = (((id_len == 3) | (id_len == 8)) & even
+              & ~(((idv & 0x20000000) != 0) & ((idv & 0x00000080) != 0)))
+        length = count.astype(np.uint8)
+        return (ts, (idv & 0x1FFFFFFF).astype(np.uint32), ext, length, length, raw,
+                channel.astype(np.int16), ok)
 
     def sniff(self, head: str) -> bool:
         return bool(self._line.match(_first_line(head)))
