@@ -112,6 +112,12 @@ COLUMNAR = True
 BLOCK_BYTES = 1 << 20
 
 
+#: The per-line path reads the file in pieces of this many bytes (``io.TextIOWrapper``'s
+#: chunk, each one raw read): the byte offsets of its damage reports are multiples of it.
+TEXT_CHUNK = 8192
+_EOL = re.compile(rb"\r\n?|\n")
+
+
 class _LineSource:
     """The lines of a text log for a python-can reader, counting the lines matching
     ``event`` but not ``non_frame``, and taking runs of canonical frame lines itself.
@@ -122,69 +128,73 @@ class _LineSource:
     the intact lines decoded with it; here the line holding the bad byte raises
     :class:`NotText`, and every line before it is read.
 
-    ``fast(buf, start, end)``, when set and :attr:`armed`, is offered each run of lines
-    of ``buf[start:end]`` that ``run`` matches; it returns how many bytes of it it took
-    (whole lines; 0: hand the next line to python-can).
+    ``fast(buf, start, end)``, when set and :attr:`armed`, is offered the whole lines of
+    ``buf[start:end]``; it returns how many bytes of them it took (whole canonical frame
+    lines from ``start``; 0: the next line goes to python-can).
     """
 
-    def __init__(self, raw: io.BufferedReader, event: re.Pattern | None,
+    def __init__(self, raw: io.BufferedReader, limit: int, event: re.Pattern | None,
                  non_frame: re.Pattern | None,
-                 run: re.Pattern[bytes] | None = None,
                  fast: Callable[[bytes, int, int], int] | None = None) -> None:
         self.raw = raw
+        self.limit = limit
         self.event, self.non_frame = event, non_frame
         self.events = 0
-        self.run, self.fast = run, fast
+        self.fast = fast
         self.armed = False
         self.buf = b""
         self.pos = 0
+        self.offset = 0   # file offset of buf[0]
+        self.line_end = 0  # file offset after the last line handed out or taken
         self.eof = False
-        self._cr = False  # the last block ended with \r: a \n opening the next is its pair
 
     def __iter__(self) -> _LineSource:
         return self
 
+    def near(self) -> int:
+        """The byte offset the per-line path reports at this point: what its text
+        stream had read, whole :data:`TEXT_CHUNK` pieces up to the current line."""
+        return min(self.limit, -(-self.line_end // TEXT_CHUNK) * TEXT_CHUNK)
+
     def _fill(self) -> bool:
-        """Append the next block (whole lines, newlines translated); False at the end."""
-        while not self.eof:
-            block = self.raw.read(BLOCK_BYTES)
-            if not block:
-                self.eof = True
-                break
-            if self._cr and block[:1] == b"\n":
-                block = block[1:]
-            self._cr = block[-1:] == b"\r"
-            if b"\r" in block:
-                block = block.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-            if block:
-                self.buf = self.buf[self.pos:] + block
-                self.pos = 0
-                return True
-        return False
+        """Append the next block; False at the end of the file."""
+        if self.eof:
+            return False
+        block = self.raw.read(BLOCK_BYTES)
+        if not block:
+            self.eof = True
+            return False
+        self.offset += self.pos
+        self.buf = self.buf[self.pos:] + block
+        self.pos = 0
+        return True
 
     def __next__(self) -> str:
         while True:
             if self.armed and self.fast is not None:
-                # a run of canonical frame lines from here on: taken in columns; the run
-                # ends before a partial last line (read on with the next block) or the
-                # first other line (python-can's)
                 end = self.buf.rfind(b"\n", self.pos) + 1
                 if end > self.pos:
                     took = self.fast(self.buf, self.pos, end)
                     if took:
                         self.pos += took
+                        self.line_end = self.offset + self.pos
                         continue
-            k = self.buf.find(b"\n", self.pos)
-            if k < 0:
+            m = _EOL.search(self.buf, self.pos)
+            # a \r at the end of what is read may be the first half of \r\n
+            if m is None or (m.end() == len(self.buf) and m.group() == b"\r"
+                             and not self.eof):
                 if self._fill():
                     continue
-                if self.pos < len(self.buf):  # no newline at the very end (not read:
-                    k = len(self.buf) - 1     # CompleteLines ends at a newline)
-                else:
-                    raise StopIteration
-            raw = self.buf[self.pos:k + 1]
-            self.pos = k + 1
-            line = raw.decode("utf-8", "surrogateescape")
+                if m is None:
+                    if self.pos >= len(self.buf):
+                        raise StopIteration
+                    # no newline at the very end (CompleteLines ends at one): as is
+                    m = re.compile(rb"$").search(self.buf, self.pos)
+            raw = self.buf[self.pos:m.start()]
+            self.pos = m.end()
+            self.line_end = self.offset + self.pos
+            line = raw.decode("utf-8", "surrogateescape") + ("\n" if m.end() > m.start()
+                                                           else "")
             if not line.isascii() and any("\udc80" <= ch <= "\udcff" for ch in line):
                 raise NotText("a line holds bytes that are not UTF-8 text")
             if self.event is not None and self.event.match(line) and not (
@@ -243,7 +253,7 @@ class PythonCanTextReader(LogReader):
         columnar = COLUMNAR and self.run_lines is not None
         if columnar:
             text: _LineSource | _CountingText = _LineSource(
-                raw, self.event_line, self.non_frame_line, self.run_lines, None)
+                raw, view.limit, self.event_line, self.non_frame_line)
         else:
             text = _CountingText(raw, encoding="utf-8", errors="surrogateescape",
                                  newline=None)
@@ -254,6 +264,9 @@ class PythonCanTextReader(LogReader):
         # frames read and the latest time, shared with the columnar runs
         st = {"n": 0, "latest": None}
         full: list[CanChunk] = []  # chunks the columnar runs filled, in order
+
+        def near() -> int:  # where the per-line path's text stream is
+            return text.near() if columnar else view.consumed
         try:
             reader = self.can_reader(text, **self.reader_kwargs)
             if columnar:
@@ -273,7 +286,7 @@ class PythonCanTextReader(LogReader):
                 latest = st["latest"]
                 if latest is not None and ts < latest - BACKWARD_LIMIT_NS:
                     self.report.mark_partial(
-                        f"frame {st['n']}, near byte {view.consumed}: time goes back by "
+                        f"frame {st['n']}, near byte {near()}: time goes back by "
                         f"{(latest - ts) / 1e9:.6g} s (another log appended?); the read "
                         "stops there")
                     break
@@ -286,11 +299,11 @@ class PythonCanTextReader(LogReader):
                     yield chunk
         except Exception as exc:  # python-can raises ValueError, IndexError, ... on bad lines
             self.report.mark_partial(
-                f"after frame {st['n']}, near byte {view.consumed}: "
+                f"after frame {st['n']}, near byte {near()}: "
                 f"{type(exc).__name__}: {str(exc)[:120]}")
             self.report.drop("unparseable line", 1)
         finally:
-            self.report.bytes_read = view.consumed
+            self.report.bytes_read = near()
             text.close()
         yield from full
         n = st["n"]

@@ -1,0 +1,198 @@
+"""The columnar path of the text CAN readers (ASC, candump) against their per-line path.
+
+Both paths read the same file: the chunks must be identical field by field (values,
+dtypes, chunk boundaries) and so must the read reports. Files come from the project's
+writer (``write_can``), from python-can's writers, and from a generator of odd lines
+(headers, comments, remote / FD / error frames, extra spaces, odd data, CRLF, bytes
+that are not UTF-8, time going back, damaged lines) mixed with canonical frame lines.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from synthetic import synthetic_timeseries
+from test_io_common import make_messages
+from test_io_common import write_can as write_python_can
+
+from scorpio.pipeline.logs.readers import can_text, read_all
+from scorpio.pipeline.logs.writers.can_writer import write_can
+
+FIELDS = ("timestamps_ns", "arbitration_id", "is_extended", "dlc", "length", "data",
+          "channel", "is_remote")
+
+
+def read_both(path: Path, chunk_frames: int = 500) -> tuple[list, dict, list, dict]:
+    """(chunks, report) of the columnar path, then of the per-line path."""
+    out = []
+    for flag in (True, False):
+        saved = can_text.COLUMNAR
+        can_text.COLUMNAR = flag
+        try:
+            chunks, report = read_all(path, chunk_frames=chunk_frames)
+        finally:
+            can_text.COLUMNAR = saved
+        out += [chunks, report.to_dict()]
+    return tuple(out)
+
+
+def assert_same(path: Path, chunk_frames: int = 500) -> tuple[list, dict]:
+    fast, rep_fast, slow, rep_slow = read_both(path, chunk_frames)
+    assert [len(c) for c in fast] == [len(c) for c in slow]
+    for a, b in zip(fast, slow, strict=True):
+        for f in FIELDS:
+            x, y = getattr(a, f), getattr(b, f)
+            assert x.dtype == y.dtype and x.shape == y.shape, f
+            assert np.array_equal(x, y), f
+    assert rep_fast == rep_slow
+    return fast, rep_fast
+
+
+@pytest.mark.parametrize("fmt", ["asc", "log"])
+def test_project_writer_logs_read_identically(tmp_path: Path, fmt: str) -> None:
+    ts = synthetic_timeseries(1500, seed=3)
+    path = tmp_path / f"can.{fmt}"
+    n = write_can(path, ts, fmt)
+    chunks, rep = assert_same(path, chunk_frames=777)
+    assert sum(len(c) for c in chunks) == n == rep["frames_read"] and not rep["partial"]
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".log"])
+@pytest.mark.parametrize("fd", [False, True])
+def test_python_can_logs_read_identically(tmp_path: Path, suffix: str, fd: bool) -> None:
+    if fd and suffix == ".log":
+        pytest.skip("python-can's candump writer: FD frames are read per line anyway")
+    msgs = make_messages(2000, seed=11, fd=fd)
+    path = write_python_can(tmp_path / f"m{suffix}", msgs)
+    chunks, rep = assert_same(path, chunk_frames=300)
+    assert rep["frames_read"] == len(msgs) and not rep["partial"]
+
+
+def test_a_long_log_crosses_blocks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # small blocks: runs of canonical lines cut by the block ends, lines cut in two
+    monkeypatch.setattr(can_text, "BLOCK_BYTES", 997)
+    for fmt in ("asc", "log"):
+        path = tmp_path / f"b.{fmt}"
+        write_can(path, synthetic_timeseries(300, seed=5), fmt)
+        chunks, rep = assert_same(path, chunk_frames=64)
+        assert rep["frames_read"] > 1500
+
+
+# ------------------------------------------------------------------ odd lines, mixed
+
+_HEX = "0123456789ABCDEFabcdef"
+
+
+def _hexs(draw: st.DrawFn, n: int) -> str:
+    return "".join(draw(st.sampled_from(_HEX)) for _ in range(n))
+
+
+@st.composite
+def candump_line(draw: st.DrawFn, t: float) -> str:
+    kind = draw(st.integers(0, 9))
+    ts = f"({t:.6f})"
+    chan = draw(st.sampled_from(["vcan0", "can1", "0", "7", "can", "x12y"]))
+    cid = _hexs(draw, draw(st.sampled_from([3, 8, 3, 8, 2, 5])))
+    data = _hexs(draw, draw(st.integers(0, 17)))
+    tail = draw(st.sampled_from(["", " R", " T", " r"]))
+    if kind <= 5:  # canonical (or nearly)
+        return f"{ts} {chan} {cid}#{data}{tail}"
+    return draw(st.sampled_from([
+        f"{ts} {chan} {cid}#R{tail}",               # remote
+        f"{ts} {chan} {cid}##1{data}{tail}",        # FD
+        f"{ts} {chan} 20000080#{tail}",             # error frame
+        f"{ts}  {chan} {cid}#{data}",               # two spaces
+        f" {ts} {chan} {cid}#{data} ",              # surrounding spaces
+        "",                                          # blank
+        f"{ts} {chan}",                              # damaged
+        f"({t - 5:.6f}) {chan} {cid}#{data}",        # time goes back
+        f"{ts} {chan} {cid}#{data}\r",               # CRLF
+        f"{ts} {chan} {cid}#\xe9{data}",            # not ASCII
+    ]))
+
+
+@st.composite
+def asc_line(draw: st.DrawFn, t: float) -> str:
+    kind = draw(st.integers(0, 9))
+    ts = f"{t:9.6f}"
+    chan = draw(st.sampled_from(["1", "2", "0", "12"]))
+    cid = _hexs(draw, draw(st.integers(1, 8))) + draw(st.sampled_from(["", "", "x", "X"]))
+    dlc = draw(st.sampled_from("0123456789ABCDEF"))
+    data = " ".join(_hexs(draw, 2) for _ in range(draw(st.integers(0, 10))))
+    dirn = draw(st.sampled_from(["Rx", "Tx"]))
+    if kind <= 5:
+        return f" {ts} {chan}  {cid:<15} {dirn:<4} d {dlc} {data}"
+    return draw(st.sampled_from([
+        f" {ts} {chan}  {cid:<15} {dirn:<4} r {dlc}",     # remote
+        f" {ts} {chan}  ErrorFrame",                       # error frame
+        f" {ts} {chan}  {cid:<15} {dirn:<4} D {dlc} {data}",
+        f" {ts} {chan}  {cid:<15} {dirn:<4} d {dlc} 1 {data}",  # one-digit byte
+        f" {ts} CANFD   1 Rx        12x   1 0 9 12 00 01 02 03 04 05 06 07 08 09 0A 0B "
+        "0 0 3000 0 0 0 0 0",
+        f" {ts} Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%",
+        "// a comment",
+        f" {t - 5:9.6f} {chan}  {cid:<15} {dirn:<4} d {dlc} {data}",  # time goes back
+        f" {ts} {chan}  {cid:<15} {dirn:<4} d",          # damaged
+        f" {ts} {chan}  {cid:<15} {dirn:<4} d {dlc} {data}\r",
+    ]))
+
+
+ASC_HEAD = ("date Wed Nov 15 10:00:00.000 2023\nbase hex  timestamps absolute\n"
+            "internal events logged\nBegin Triggerblock Wed Nov 15 10:00:00.000 2023\n"
+            " 0.000000 Start of measurement\n")
+
+
+@st.composite
+def text_log(draw: st.DrawFn, fmt: str) -> str:
+    n = draw(st.integers(1, 120))
+    t0 = 1_700_000_000.0 if fmt == "log" else 0.0
+    make = candump_line if fmt == "log" else asc_line
+    lines = [draw(make(t0 + 0.001 * i)) for i in range(n)]
+    if fmt == "log":  # the reader takes a file whose first line is a frame
+        lines.insert(0, f"({t0 - 0.001:.6f}) can0 123#00")
+    body = "\n".join(lines) + "\n"
+    if fmt == "asc":
+        body = ASC_HEAD + body + draw(st.sampled_from(["End TriggerBlock\n", ""]))
+    return body
+
+
+@pytest.mark.parametrize("fmt", ["asc", "log"])
+@settings(max_examples=100, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_odd_lines_read_identically(tmp_path: Path, fmt: str, data: st.DataObject) -> None:
+    text = data.draw(text_log(fmt))
+    path = tmp_path / f"odd.{fmt}"
+    path.write_bytes(text.encode("utf-8", "surrogateescape"))
+    assert_same(path, chunk_frames=data.draw(st.integers(1, 50)))
+
+
+def test_non_utf8_byte_keeps_the_lines_before(tmp_path: Path) -> None:
+    # past the first 4 kB the reader sniffs: a damaged line, not a binary file
+    lines = [f"({1_700_000_000 + i / 100:.6f}) can0 123#0011" for i in range(500)]
+    raw = ("\n".join(lines[:300]) + "\n").encode() + b"(1700000003.0) can0 123#\xff\n" + \
+        ("\n".join(lines[301:]) + "\n").encode()
+    path = tmp_path / "bad.log"
+    path.write_bytes(raw)
+    chunks, rep = assert_same(path)
+    assert rep["partial"] and rep["frames_read"] == 300
+
+
+@pytest.mark.parametrize("fmt", ["asc", "log"])
+def test_time_going_back_reported_at_the_same_place(tmp_path: Path, fmt: str) -> None:
+    path = tmp_path / f"two.{fmt}"
+    write_can(path, synthetic_timeseries(400, seed=2), fmt)
+    text = path.read_text()
+    if fmt == "asc":  # a second log's frames appended inside the trigger block
+        body = text[:text.rindex("End TriggerBlock")]
+        frames = [ln for ln in body.splitlines() if " Rx " in ln]
+        text = body + "\n".join(frames[:50]) + "\nEnd TriggerBlock\n"
+    else:
+        text = text + text[: len(text) // 3].rsplit("\n", 1)[0] + "\n"
+    path.write_text(text)
+    chunks, rep = assert_same(path, chunk_frames=1000)
+    assert rep["partial"] and "time goes back" in rep["broke_at"]
