@@ -157,6 +157,48 @@ class ANC(SensorFedController):
         self._record(th, om, kf.bias, v, yaw.yaw, u_v)
         return Actuation(il, ir)
 
+    #: What :meth:`step_estimates` returns, in order (names of :attr:`telemetry_names`).
+    ESTIMATES = ("theta_hat", "theta_o", "u_I", "v_hat")
+
+    def step_estimates(self, meas: Measurement, cmd: Command) -> tuple[float, float, float,
+                                                                       float]:
+        """:meth:`step` for an offline replay of the estimates: the same blocks in the
+        same order with the same arithmetic, except those that only shape the currents.
+
+        The front end (Kalman filter, speed, yaw), the adaptive schedule, the speed loop
+        and the CoG compensator (eqs. 13–19, 24–25, 29–30) are run exactly as in
+        :meth:`step`; the attitude law, the ESO and the steering loop (eqs. 20–23, 28)
+        are not: nothing of theirs feeds back into the estimates (the ESO is fed the
+        applied current, which is an output). The state they would hold is left stale,
+        so after this method only :meth:`step_estimates` may be called until
+        :meth:`reset`.
+
+        Returns
+        -------
+        tuple of float
+            ``θ̂`` (rad), ``θ_o`` (rad), the speed loop's integral ``u_I`` (rad) and
+            ``v̂`` (m/s) after the tick (:attr:`ESTIMATES`), bit for bit what
+            :meth:`telemetry` reports after :meth:`step` on the same inputs.
+        """
+        fe = self.fe
+        fe.update(meas)
+        kf = fe.kf
+        th = kf.theta
+        v = fe.vel.v
+        speed, cog = self.speed, self.cog
+        vt = cmd.v_target
+        if not cmd.balance:
+            speed.hold(vt, v)
+            if self._was_balancing:
+                cog.reset()
+            self._was_balancing = False
+            return th, cog.theta_o, speed.u_i, v
+        self._was_balancing = True
+        k_v, _ = self.adapt.update(th - cog.theta_o, v)
+        speed.step(vt, v, k_v)
+        cog.update(speed.u_i, th, (vt != 0.0) or (cmd.yaw_rate_target != 0.0))
+        return th, cog.theta_o, speed.u_i, v
+
     def _record(self, th: float, om: float, b: float, v: float, yaw: float,
                 u_v: float) -> None:
         eso, ad, cog = self.eso, self.adapt, self.cog

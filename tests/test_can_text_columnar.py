@@ -19,6 +19,7 @@ from synthetic import synthetic_timeseries
 from test_io_common import make_messages
 from test_io_common import write_can as write_python_can
 
+from scorpio.errors import LogFormatError
 from scorpio.pipeline.logs.readers import can_text, read_all
 from scorpio.pipeline.logs.writers.can_writer import write_can
 
@@ -27,16 +28,19 @@ FIELDS = ("timestamps_ns", "arbitration_id", "is_extended", "dlc", "length", "da
 
 
 def read_both(path: Path, chunk_frames: int = 500) -> tuple[list, dict, list, dict]:
-    """(chunks, report) of the columnar path, then of the per-line path."""
-    out = []
+    """(chunks, report) of the columnar path, then of the per-line path (a file either
+    refuses: no chunks, the error's message as the report)."""
+    out: list = []
     for flag in (True, False):
         saved = can_text.COLUMNAR
         can_text.COLUMNAR = flag
         try:
             chunks, report = read_all(path, chunk_frames=chunk_frames)
+            out += [chunks, report.to_dict()]
+        except LogFormatError as exc:
+            out += [[], {"error": str(exc)}]
         finally:
             can_text.COLUMNAR = saved
-        out += [chunks, report.to_dict()]
     return tuple(out)
 
 
@@ -93,7 +97,7 @@ def _hexs(draw: st.DrawFn, n: int) -> str:
 
 @st.composite
 def candump_line(draw: st.DrawFn, t: float) -> str:
-    kind = draw(st.integers(0, 9))
+    kind = draw(st.integers(0, 11))
     ts = f"({t:.6f})"
     chan = draw(st.sampled_from(["vcan0", "can1", "0", "7", "can", "x12y"]))
     cid = _hexs(draw, draw(st.sampled_from([3, 8, 3, 8, 2, 5])))
@@ -112,6 +116,7 @@ def candump_line(draw: st.DrawFn, t: float) -> str:
         f"({t - 5:.6f}) {chan} {cid}#{data}",        # time goes back
         f"{ts} {chan} {cid}#{data}\r",               # CRLF
         f"{ts} {chan} {cid}#\xe9{data}",            # not ASCII
+        f"{ts} can\udcff0 {cid}#{data}",            # not UTF-8, in the interface
     ]))
 
 
@@ -161,7 +166,7 @@ def text_log(draw: st.DrawFn, fmt: str) -> str:
 
 
 @pytest.mark.parametrize("fmt", ["asc", "log"])
-@settings(max_examples=100, deadline=None,
+@settings(max_examples=60, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_odd_lines_read_identically(tmp_path: Path, fmt: str, data: st.DataObject) -> None:

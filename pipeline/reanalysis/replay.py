@@ -20,6 +20,10 @@ from scorpio.pipeline.reanalysis.offline_kalman import run_fast, run_step, theta
 
 #: Ticks converted to Python floats at a time by the step-by-step replays.
 REPLAY_BLOCK = 65536
+#: Replay a controller that has ``step_estimates`` (the ANC) through it: only the blocks
+#: its estimates depend on, the same values (False: the whole ``step`` every tick, the
+#: path before issue 16; the tests compare both).
+ESTIMATES_ONLY = True
 
 
 def run_controller(meta: Mapping[str, Any]) -> tuple[str | None, dict | None]:
@@ -201,6 +205,11 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     stop = int(np.argmax(fallen[first:])) + first if fallen[first:].any() else n
     names = ctl.telemetry_names
     kept = [k for k in REPLAYED if k in names]  # theta_hat, theta_o, v_hat at least
+    # the ANC's estimates do not depend on its attitude law, ESO and steering (they only
+    # shape the currents): step_estimates skips them, ~40 % of a tick
+    estimates = getattr(ctl, "step_estimates", None) if ESTIMATES_ONLY else None
+    if estimates is not None and list(ctl.ESTIMATES) != kept:
+        estimates = None
     # one C call per tick (a list comprehension here cost 0.35 µs a tick, ~1 % of a step)
     pick = itemgetter(*(names.index(k) for k in kept))
     out = np.full((n, len(kept)), np.nan)
@@ -212,12 +221,17 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
         ax, az, gy, gz, hd = (meas[i][a:b].tolist() for i in (0, 1, 2, 3, 6))
         el, er = enc[0][a:b].tolist(), enc[1][a:b].tolist()
         vt, wt, sup = (c[a:b].tolist() for c in cmd)
-        rows = []
-        for j in range(b - a):
-            step(Measurement((a + j) * dt, ax[j], az[j], gy[j], gz[j], el[j], er[j], hd[j]),
-                 Command(vt[j], wt[j], not sup[j]))
-            t = tel()
-            rows.append(pick(t))
+        if estimates is not None:
+            rows = [estimates(Measurement((a + j) * dt, ax[j], az[j], gy[j], gz[j], el[j],
+                                          er[j], hd[j]), Command(vt[j], wt[j], not sup[j]))
+                    for j in range(b - a)]
+        else:
+            rows = []
+            for j in range(b - a):
+                step(Measurement((a + j) * dt, ax[j], az[j], gy[j], gz[j], el[j], er[j],
+                                 hd[j]), Command(vt[j], wt[j], not sup[j]))
+                t = tel()
+                rows.append(pick(t))
         out[a:b] = rows
         if progress is not None:
             progress(b - a)

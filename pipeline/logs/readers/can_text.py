@@ -501,7 +501,7 @@ class CandumpReader(PythonCanTextReader):
     # ID#data, optionally a direction R / T
     # (group 1 is the whole line; an ID of 3 or 8 digits and an even number of data digits
     # are checked on the columns)
-    fast_line = re.compile(rb"(\((\d+\.\d+)\) (\S+) ([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]{0,16})"
+    fast_line = re.compile(rb"(\((\d+\.\d+)\) ([!-~]+) ([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]{0,16})"
                            rb"(?: [RrTt])?\n)")
     run_lines = re.compile(b"(?:" + fast_line.pattern + b")*")
 
