@@ -192,15 +192,25 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     n = len(frame)
     src, first, _ = _inputs(frame, delay)
 
-    def col(name: str, default: float) -> np.ndarray:
+    def col(name: str, default: float, rows: Any = slice(None)) -> np.ndarray:
+        """Column ``name`` at ``rows``, non-finite values (and a missing column) as
+        ``default``."""
         if name in frame:
-            v = frame[name].to_numpy(dtype=np.float64)
+            v = frame[name].to_numpy(dtype=np.float64)[rows]
             return np.where(np.isfinite(v), v, default)
-        return np.full(n, default)
+        return np.full(len(range(n)[rows]) if isinstance(rows, slice) else len(rows),
+                       default)
 
-    meas = [col(c, 0.0)[src] for c in need]
-    enc = [m.astype(np.int64) for m in meas[4:6]]
-    cmd = [col("v_target", 0.0), col("yaw_rate_target", 0.0), col("support", 0.0) != 0.0]
+    # the inputs are taken block by block (an hour's whole columns, copied, were ~75 MB)
+    def block(a: int, b: int) -> tuple[list, ...]:
+        rows = src[a:b]
+        ax, az, gy, gz, el, er, hd = (col(c, 0.0, rows) for c in need)
+        return (ax.tolist(), az.tolist(), gy.tolist(), gz.tolist(),
+                el.astype(np.int64).tolist(), er.astype(np.int64).tolist(), hd.tolist(),
+                col("v_target", 0.0, slice(a, b)).tolist(),
+                col("yaw_rate_target", 0.0, slice(a, b)).tolist(),
+                (col("support", 0.0, slice(a, b)) != 0.0).tolist())
+
     fallen = col("fallen", 0.0) != 0.0
     stop = int(np.argmax(fallen[first:])) + first if fallen[first:].any() else n
     names = ctl.telemetry_names
@@ -215,16 +225,22 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     out = np.full((n, len(kept)), np.nan)
     dt = ctl.dt
     step, tel = ctl.step, ctl.telemetry
+    m, c = Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0), Command()
     # in blocks: Python floats for the online code without lists of the whole log
     for a in range(first, stop, REPLAY_BLOCK):
         b = min(a + REPLAY_BLOCK, stop)
-        ax, az, gy, gz, hd = (meas[i][a:b].tolist() for i in (0, 1, 2, 3, 6))
-        el, er = enc[0][a:b].tolist(), enc[1][a:b].tolist()
-        vt, wt, sup = (c[a:b].tolist() for c in cmd)
+        ax, az, gy, gz, el, er, hd, vt, wt, sup = block(a, b)
         if estimates is not None:
-            rows = [estimates(Measurement((a + j) * dt, ax[j], az[j], gy[j], gz[j], el[j],
-                                          er[j], hd[j]), Command(vt[j], wt[j], not sup[j]))
-                    for j in range(b - a)]
+            # one Measurement and one Command refilled every tick (building them cost
+            # ~2 µs a tick, a fifth of it): step_estimates reads them, keeps neither
+            rows = []
+            append = rows.append
+            for j, x, z, g, w, l, r, h, v, y, s in zip(range(a, b), ax, az, gy, gz, el, er,
+                                                        hd, vt, wt, sup, strict=True):
+                m.t, m.acc_x, m.acc_z, m.gyro_y, m.gyro_z = j * dt, x, z, g, w
+                m.enc_left, m.enc_right, m.heading = l, r, h
+                c.v_target, c.yaw_rate_target, c.balance = v, y, not s
+                append(estimates(m, c))
         else:
             rows = []
             for j in range(b - a):
