@@ -335,9 +335,10 @@ class PythonCanTextReader(LogReader):
         taken (whole lines: up to the first frame python-can must see, one whose time
         goes back or an error frame)."""
         rows = self.fast_line.findall(buf, a, b)
-        # the matches (whole lines, in order, not overlapping) cover buf[a:b] only if
-        # every line of it is canonical: else only the run of canonical lines from ``a``
-        if not rows or sum(len(r[0]) for r in rows) != b - a:
+        # each match starts at a line start and ends with its newline: as many matches as
+        # lines only if every line of buf[a:b] is canonical; else only the run of
+        # canonical lines from ``a``
+        if not rows or len(rows) != buf.count(b"\n", a, b):
             b = self.run_lines.match(buf, a, b).end()
             if b == a:
                 return 0
@@ -399,25 +400,25 @@ _DLC2LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.
 _BYTE_INDEX = np.arange(8)
 
 
-def _hex_ids(ids: list[bytes]) -> np.ndarray:
-    """``int(x, 16)`` of every hex string (a log has few distinct IDs: each parsed once)."""
-    uniq, inv = np.unique(np.array(ids, dtype="S"), return_inverse=True)
+def _hex_ids(ids: np.ndarray) -> np.ndarray:
+    """``int(x, 16)`` of every hex string of a bytes array (a log has few distinct IDs:
+    each is parsed once)."""
+    uniq, inv = np.unique(ids, return_inverse=True)
     return np.array([int(u, 16) for u in uniq.tolist()], np.int64)[inv.reshape(-1)]
 
 
-def _hex_bytes(digits: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
-    """Hex digit strings (even lengths) -> ((n, 8) uint8 of their first 8 bytes, number of
-    bytes each holds, up to 255)."""
-    arr = np.array(digits, dtype="S")
-    n = len(digits)
+def _hex_bytes(arr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hex digit strings (a bytes array) -> (n, 8) uint8 of their first 8 bytes, how
+    many whole bytes each holds, and whether its number of digits is even."""
+    n = len(arr)
     width = max(arr.dtype.itemsize, 16)
     u8 = np.zeros((n, width), np.uint8)
     if arr.dtype.itemsize:
         u8[:, :arr.dtype.itemsize] = arr.view(np.uint8).reshape(n, arr.dtype.itemsize)
     nib = _HEX[u8[:, :16]]
     data = (nib[:, 0::2] << 4) | nib[:, 1::2]
-    count = np.char.str_len(arr) // 2 if arr.dtype.itemsize else np.zeros(n, np.int64)
-    return data, count
+    digits = np.char.str_len(arr) if arr.dtype.itemsize else np.zeros(n, np.int64)
+    return data, digits // 2, digits % 2 == 0
 
 
 def _channel(channel: object) -> int:
@@ -442,11 +443,10 @@ class AscReader(PythonCanTextReader):
     missing_ending = "no 'End TriggerBlock' line: the file is cut off"
     # a classic data frame as python-can's ASCWriter writes it (hex base): time,
     # channel, ID (x: extended), Rx/Tx, d, DLC, data bytes
-    # (group 1 is the whole line)
-    fast_line = re.compile(rb"([ \t]*(\d+\.\d+)[ \t]+(\d+)[ \t]+([0-9A-Fa-f]{1,8})([xX]?)"
+    fast_line = re.compile(rb"^[ \t]*(\d+\.\d+)[ \t]+(\d+)[ \t]+([0-9A-Fa-f]{1,8})([xX]?)"
                            rb"[ \t]+(?:Rx|Tx)[ \t]+d[ \t]+([0-9A-Fa-f])"
-                           rb"((?:[ \t]+[0-9A-Fa-f]{2})*)[ \t]*\n)")
-    run_lines = re.compile(b"(?:" + fast_line.pattern + b")*")
+                           rb"((?:[ \t]+[0-9A-Fa-f]{2})*)[ \t]*\n", re.MULTILINE)
+    run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
     # every line but the header and block markers is an event (a damaged time stamp
     # still makes the line an event); CANoe's non-frame events are known
     event_line = re.compile(r"^(?!\s*(date|base|internal events|no internal events|"
@@ -467,14 +467,15 @@ class AscReader(PythonCanTextReader):
         if getattr(reader, "_converted_base", None) != 16:
             return None
         start = float(getattr(reader, "start_time", 0.0))
-        _, t, ch, cid, x, dlc, data = zip(*rows, strict=True)
+        t, ch, cid, x, dlc, data = zip(*rows, strict=True)
         ts = np.array(t, dtype="S").astype(np.float64) + start
         channel = np.array(ch, dtype="S").astype(np.int64) - 1
         channel = np.where((channel >= -32768) & (channel < 32768), channel, -1)
-        aid = _hex_ids(list(cid)).astype(np.uint32)
+        aid = _hex_ids(np.array(cid, dtype="S")).astype(np.uint32)
         ext = np.array(x, dtype="S") != b""
         dlc_len = _DLC2LEN[_HEX[np.array(dlc, dtype="S1").view(np.uint8)]]
-        raw, count = _hex_bytes([d.translate(None, b" \t") for d in data])
+        raw, count, _ = _hex_bytes(np.array([d.translate(None, b" \t") for d in data],
+                                            dtype="S"))
         length = np.minimum(np.minimum(count, 8), dlc_len).astype(np.uint8)
         raw = np.where(_BYTE_INDEX[None, :] < length[:, None], raw, 0).astype(np.uint8)
         return (ts, aid, ext, dlc_len, length, raw, channel.astype(np.int16),
@@ -499,29 +500,27 @@ class CandumpReader(PythonCanTextReader):
     _line = re.compile(r"^\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#")
     # a classic data frame as candump -L and python-can write it: (time) interface
     # ID#data, optionally a direction R / T
-    # (group 1 is the whole line; an ID of 3 or 8 digits and an even number of data digits
-    # are checked on the columns)
-    fast_line = re.compile(rb"(\((\d+\.\d+)\) ([!-~]+) ([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]{0,16})"
-                           rb"(?: [RrTt])?\n)")
-    run_lines = re.compile(b"(?:" + fast_line.pattern + b")*")
+    # (an ID of 3 or 8 digits and an even number of data digits are checked on the columns)
+    fast_line = re.compile(rb"^\((\d+\.\d+)\) ([!-~]+) ([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]{0,16})"
+                           rb"(?: [RrTt])?\n", re.MULTILINE)
+    run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
 
     def _fast_fields(self, rows: list, reader: object) -> tuple | None:
         # what python-can does with such a line: time float, channel int if all digits
         # (else the name: its trailing number here), extended if the ID has more than 3
         # digits, ID & 0x1FFFFFFF, DLC = length = bytes of data; an error frame (error
         # flag and bus-error class) is left to python-can
-        _, t, ch, cid, data = zip(*rows, strict=True)
+        t, ch, cid, data = zip(*rows, strict=True)
         ts = np.array(t, dtype="S").astype(np.float64)
-        names = {}
-        for c in set(ch):
-            names[c] = _channel(int(c) if c.isdigit() else c.decode("ascii", "replace"))
-        channel = np.array([names[c] for c in ch], np.int64)
+        names, inv = np.unique(np.array(ch, dtype="S"), return_inverse=True)
+        channel = np.array([_channel(int(c) if c.isdigit() else c.decode("ascii"))
+                            for c in names.tolist()], np.int64)[inv.reshape(-1)]
         channel = np.where((channel >= -32768) & (channel < 32768), channel, -1)
-        idv = _hex_ids(list(cid))
-        id_len = np.char.str_len(np.array(cid, dtype="S"))
+        cida = np.array(cid, dtype="S")
+        idv = _hex_ids(cida)
+        id_len = np.char.str_len(cida)
         ext = id_len > 3
-        raw, count = _hex_bytes(list(data))
-        even = np.char.str_len(np.array(data, dtype="S")) % 2 == 0
+        raw, count, even = _hex_bytes(np.array(data, dtype="S"))
         ok = (((id_len == 3) | (id_len == 8)) & even
               & ~(((idv & 0x20000000) != 0) & ((idv & 0x00000080) != 0)))
         length = count.astype(np.uint8)
