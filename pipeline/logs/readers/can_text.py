@@ -443,9 +443,11 @@ class AscReader(PythonCanTextReader):
     missing_ending = "no 'End TriggerBlock' line: the file is cut off"
     # a classic data frame as python-can's ASCWriter writes it (hex base): time,
     # channel, ID (x: extended), Rx/Tx, d, DLC, data bytes
+    # (the data: blanks and hex digits after a blank; that its tokens are all of two digits
+    # is checked on the columns, a flat class matches ~1.7 x faster than a repetition)
     fast_line = re.compile(rb"^[ \t]*(\d+\.\d+)[ \t]+(\d+)[ \t]+([0-9A-Fa-f]{1,8})([xX]?)"
                            rb"[ \t]+(?:Rx|Tx)[ \t]+d[ \t]+([0-9A-Fa-f])"
-                           rb"((?:[ \t]+[0-9A-Fa-f]{2})*)[ \t]*\n", re.MULTILINE)
+                           rb"((?:[ \t][ \t0-9A-Fa-f]*)?)\n", re.MULTILINE)
     run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
     # every line but the header and block markers is an event (a damaged time stamp
     # still makes the line an event); CANoe's non-frame events are known
@@ -474,12 +476,24 @@ class AscReader(PythonCanTextReader):
         aid = _hex_ids(np.array(cid, dtype="S")).astype(np.uint32)
         ext = np.array(x, dtype="S") != b""
         dlc_len = _DLC2LEN[_HEX[np.array(dlc, dtype="S1").view(np.uint8)]]
-        raw, count, _ = _hex_bytes(np.array([d.translate(None, b" \t") for d in data],
-                                            dtype="S"))
+        # the data tokens: runs of hex digits between blanks, each of exactly two digits
+        # (else the line is python-can's); packed to the front, blanks dropped
+        arr = np.array(data, dtype="S")
+        w = max(arr.dtype.itemsize, 1)
+        u8 = np.zeros((len(data), w + 2), np.uint8)
+        if arr.dtype.itemsize:
+            u8[:, 1:w + 1] = arr.view(np.uint8).reshape(len(data), w)
+        digit = (u8 != 0) & (u8 != 32) & (u8 != 9)
+        lone = digit[:, 1:-1] & ~digit[:, :-2] & ~digit[:, 2:]
+        three = digit[:, 2:] & digit[:, 1:-1] & digit[:, :-2]
+        ok = ~(lone.any(axis=1) | three.any(axis=1))
+        order = np.argsort(~digit[:, 1:-1], axis=1, kind="stable")
+        packed = np.take_along_axis(u8[:, 1:-1], order, axis=1)
+        packed[~np.take_along_axis(digit[:, 1:-1], order, axis=1)] = 0
+        raw, count, _ = _hex_bytes(packed.view(f"S{w}").reshape(-1))
         length = np.minimum(np.minimum(count, 8), dlc_len).astype(np.uint8)
         raw = np.where(_BYTE_INDEX[None, :] < length[:, None], raw, 0).astype(np.uint8)
-        return (ts, aid, ext, dlc_len, length, raw, channel.astype(np.int16),
-                np.ones(ts.size, bool))
+        return (ts, aid, ext, dlc_len, length, raw, channel.astype(np.int16), ok)
 
     def complete_ending(self) -> bool:
         # an ASC file ends with "End TriggerBlock" (CANoe and python-can write it); the
