@@ -182,9 +182,14 @@ class ANC(SensorFedController):
         """
         fe = self.fe
         fe.update(meas)
-        kf = fe.kf
-        th = kf.theta
-        v = fe.vel.v
+        return self.loop_estimates(fe.kf.theta, fe.vel.v, cmd)
+
+    def loop_estimates(self, th: float, v: float, cmd: Command
+                       ) -> tuple[float, float, float, float]:
+        """The second half of :meth:`step_estimates`: the adaptive schedule, the speed
+        loop and the CoG compensator fed the front end's ``θ̂`` (rad) and ``v̂`` (m/s) of
+        the tick (the front end depends on the measurements only, so a replay may run it
+        ahead, elsewhere); returns :attr:`ESTIMATES`."""
         speed, cog = self.speed, self.cog
         vt = cmd.v_target
         if not cmd.balance:

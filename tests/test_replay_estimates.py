@@ -3,10 +3,13 @@
 ``step_estimates`` skips the attitude law, the ESO and the steering loop (they only
 shape the currents): on real closed-loop runs — resting and balancing (mode switches),
 remote commands, a CoG change, a push — the replayed θ̂, θ_o, u_I and v̂ must be those
-of the full step, bit for bit, tick by tick.
+of the full step, bit for bit, tick by tick; and so must the replay pipelined in two
+processes (the front end in a forked child), also when that child fails.
 """
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
@@ -68,3 +71,46 @@ def test_step_estimates_tick_by_tick(grids: dict) -> None:
         got = b.step_estimates(m, c)
         want = tuple(a.telemetry()[j] for j in idx)
         assert got == want, i
+
+
+@pytest.mark.skipif(not replay._two_cpus(), reason="the pipeline needs Linux and 2 CPUs")
+@pytest.mark.parametrize("scenario", ["mode_switch", "cog_change"])
+def test_pipelined_replay_equals_one_process(grids: dict, scenario: str,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    frame, name, params = grids[scenario]
+    monkeypatch.setattr(replay, "PIPELINE_MIN", 100)
+    monkeypatch.setattr(replay, "REPLAY_BLOCK", 333)  # many blocks through the pipe
+    calls = []
+    real = replay._replay_pipelined
+    monkeypatch.setattr(replay, "_replay_pipelined",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    two = replay.replay_controller(frame, name, params)
+    assert calls  # it did run in two processes
+    monkeypatch.setattr(replay, "PIPELINE", False)
+    one = replay.replay_controller(frame, name, params)
+    for k in one:
+        assert two[k].tobytes() == one[k].tobytes(), k
+
+
+@pytest.mark.skipif(not replay._two_cpus(), reason="the pipeline needs Linux and 2 CPUs")
+def test_a_failing_front_end_process_falls_back(grids: dict,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    frame, name, params = grids["mode_switch"]
+    monkeypatch.setattr(replay, "PIPELINE_MIN", 100)
+    monkeypatch.setattr(replay, "REPLAY_BLOCK", 500)
+    parent = os.getpid()
+    real = replay._replay_pipelined
+
+    def broken(ctl, blocks, measurements, *rest):
+        def meas(a, b):
+            if os.getpid() != parent and a > blocks[1][0]:
+                raise RuntimeError("the child dies after two blocks")
+            return measurements(a, b)
+        return real(ctl, blocks, meas, *rest)
+
+    monkeypatch.setattr(replay, "_replay_pipelined", broken)
+    got = replay.replay_controller(frame, name, params)
+    monkeypatch.setattr(replay, "PIPELINE", False)
+    want = replay.replay_controller(frame, name, params)
+    for k in want:
+        assert got[k].tobytes() == want[k].tobytes(), k

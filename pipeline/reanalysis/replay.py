@@ -7,6 +7,9 @@ measurements and commands, so running it again on them reproduces what ran onlin
 from __future__ import annotations
 
 import copy
+import os
+import signal
+import sys
 from collections.abc import Callable, Mapping
 from operator import itemgetter
 from typing import Any
@@ -24,6 +27,13 @@ REPLAY_BLOCK = 65536
 #: its estimates depend on, the same values (False: the whole ``step`` every tick, the
 #: path before issue 16; the tests compare both).
 ESTIMATES_ONLY = True
+#: Replay the ANC's estimates in two processes on Linux with two CPUs or more: a forked
+#: child runs the front end (Kalman filter, speed, yaw: the measurements only) block by
+#: block ahead of this process, which runs the schedule, speed loop and CoG on its
+#: θ̂ and v̂ (sent as float64 bytes, exact). Same values; False: one process.
+PIPELINE = True
+#: Fewer ticks than this are replayed in one process (a fork costs ~10-50 ms).
+PIPELINE_MIN = 100_000
 
 
 def run_controller(meta: Mapping[str, Any]) -> tuple[str | None, dict | None]:
@@ -202,12 +212,14 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
                        default)
 
     # the inputs are taken block by block (an hour's whole columns, copied, were ~75 MB)
-    def block(a: int, b: int) -> tuple[list, ...]:
+    def measurements(a: int, b: int) -> tuple[list, ...]:
         rows = src[a:b]
         ax, az, gy, gz, el, er, hd = (col(c, 0.0, rows) for c in need)
         return (ax.tolist(), az.tolist(), gy.tolist(), gz.tolist(),
-                el.astype(np.int64).tolist(), er.astype(np.int64).tolist(), hd.tolist(),
-                col("v_target", 0.0, slice(a, b)).tolist(),
+                el.astype(np.int64).tolist(), er.astype(np.int64).tolist(), hd.tolist())
+
+    def commands(a: int, b: int) -> tuple[list, ...]:
+        return (col("v_target", 0.0, slice(a, b)).tolist(),
                 col("yaw_rate_target", 0.0, slice(a, b)).tolist(),
                 (col("support", 0.0, slice(a, b)) != 0.0).tolist())
 
@@ -224,12 +236,22 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     pick = itemgetter(*(names.index(k) for k in kept))
     out = np.full((n, len(kept)), np.nan)
     dt = ctl.dt
-    step, tel = ctl.step, ctl.telemetry
+    blocks = [(a, min(a + REPLAY_BLOCK, stop)) for a in range(first, stop, REPLAY_BLOCK)]
+    if estimates is not None and PIPELINE and _two_cpus() and stop - first >= PIPELINE_MIN:
+        try:
+            _replay_pipelined(ctl, blocks, measurements, commands, out, progress)
+            return {k: out[:, i] for i, k in enumerate(kept)}
+        except _PipelineBroken:
+            ctl = build_controller(name, params)  # start again, in this process
+            ctl.reset()
+            estimates = ctl.step_estimates
+            out[:] = np.nan
     m, c = Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0), Command()
+    step, tel = ctl.step, ctl.telemetry
     # in blocks: Python floats for the online code without lists of the whole log
-    for a in range(first, stop, REPLAY_BLOCK):
-        b = min(a + REPLAY_BLOCK, stop)
-        ax, az, gy, gz, el, er, hd, vt, wt, sup = block(a, b)
+    for a, b in blocks:
+        ax, az, gy, gz, el, er, hd = measurements(a, b)
+        vt, wt, sup = commands(a, b)
         if estimates is not None:
             # one Measurement and one Command refilled every tick (building them cost
             # ~2 µs a tick, a fifth of it): step_estimates reads them, keeps neither
@@ -252,3 +274,84 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
         if progress is not None:
             progress(b - a)
     return {k: out[:, i] for i, k in enumerate(kept)}
+
+
+class _PipelineBroken(Exception):
+    """The front-end process of a pipelined replay ended before sending every block."""
+
+
+def _two_cpus() -> bool:
+    if not sys.platform.startswith("linux") or not hasattr(os, "fork"):
+        return False
+    try:
+        return len(os.sched_getaffinity(0)) >= 2
+    except OSError:  # pragma: no cover
+        return False
+
+
+def _replay_pipelined(ctl: Any, blocks: list[tuple[int, int]],
+                      measurements: Callable[[int, int], tuple[list, ...]],
+                      commands: Callable[[int, int], tuple[list, ...]], out: np.ndarray,
+                      progress: Callable[[int], None] | None) -> None:
+    """:meth:`ANC.step_estimates` over ``blocks`` split in two processes (see
+    :data:`PIPELINE`): the child's ``ctl.fe.update``, then here ``ctl.loop_estimates``
+    on its θ̂ and v̂; the rows of ``out`` filled. Raises :class:`_PipelineBroken` if the
+    child fails (nothing of ``out`` is to be trusted then)."""
+    from scorpio.controllers.base import Command, Measurement
+
+    fe, dt = ctl.fe, ctl.dt
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: front end only, its θ̂ and v̂ down the pipe
+        code = 1
+        try:
+            os.close(r)
+            m = Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)
+            update, kf, vel = fe.update, fe.kf, fe.vel
+            for a, b in blocks:
+                th, vv = [], []
+                for j, x, z, g, gz_, el, er, h in zip(range(a, b), *measurements(a, b),
+                                                       strict=True):
+                    m.t, m.acc_x, m.acc_z, m.gyro_y, m.gyro_z = j * dt, x, z, g, gz_
+                    m.enc_left, m.enc_right, m.heading = el, er, h
+                    update(m)
+                    th.append(kf.theta)
+                    vv.append(vel.v)
+                view = memoryview(np.array([th, vv], np.float64).tobytes())
+                while view:
+                    view = view[os.write(w, view):]
+            code = 0
+        except BaseException:  # noqa: BLE001, S110 - the parent sees the short read
+            pass
+        finally:
+            os._exit(code)
+    os.close(w)
+    try:
+        c = Command()
+        loop = ctl.loop_estimates
+        for a, b in blocks:
+            need = 16 * (b - a)
+            parts, got = [], 0
+            while got < need:
+                piece = os.read(r, need - got)
+                if not piece:
+                    raise _PipelineBroken
+                parts.append(piece)
+                got += len(piece)
+            fr = np.frombuffer(b"".join(parts), np.float64).reshape(2, b - a)
+            rows = []
+            append = rows.append
+            for th, v, vt, wt, sup in zip(fr[0].tolist(), fr[1].tolist(), *commands(a, b),
+                                          strict=True):
+                c.v_target, c.yaw_rate_target, c.balance = vt, wt, not sup
+                append(loop(th, v, c))
+            out[a:b] = rows
+            if progress is not None:
+                progress(b - a)
+    finally:
+        os.close(r)
+        try:
+            os.kill(pid, signal.SIGKILL)  # done (or interrupted): never left running
+        except ProcessLookupError:  # pragma: no cover
+            pass
+        os.waitpid(pid, 0)
