@@ -97,8 +97,10 @@ def check_alive(timestamps_ns: np.ndarray, counter: np.ndarray, modulo: int) -> 
     duplicated frame. A step larger than half the modulo is counted as a reset (the
     sender restarted), not as losses.
     """
-    order = np.argsort(timestamps_ns, kind="stable")
-    c = np.asarray(counter, np.int64)[order]
+    c = np.asarray(counter, np.int64)
+    ts = np.asarray(timestamps_ns)
+    if ts.size > 1 and not bool(np.all(ts[1:] >= ts[:-1])):  # sorted: the stable order
+        c = c[np.argsort(ts, kind="stable")]
     if c.size < 2:
         return AliveReport(int(c.size), 0, 0, 0)
     step = np.mod(np.diff(c), modulo)
@@ -113,8 +115,9 @@ def channel_timing(t: np.ndarray, gap_factor: float = DEFAULT_GAP_FACTOR
     """Check one channel's timestamps; return the timing and the sort/keep index."""
     t = np.asarray(t, np.int64)
     ooo = int((np.diff(t) < 0).sum()) if t.size > 1 else 0
-    order = np.argsort(t, kind="stable")
-    ts = t[order]
+    # in time order (the stable sort's order is the identity then): no sort
+    order = np.arange(t.size) if ooo == 0 else np.argsort(t, kind="stable")
+    ts = t if ooo == 0 else t[order]
     keep = np.ones(ts.size, bool)
     if ts.size > 1:
         same = ts[1:] == ts[:-1]

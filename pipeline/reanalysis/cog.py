@@ -13,6 +13,8 @@ import numpy as np
 QS_OMEGA = 0.05   # rad/s
 QS_V = 0.05       # m/s
 SETTLE_S = 2.0    # s after the start (filter transient) excluded
+#: Ticks converted to Python floats at a time by :func:`replay_cog`.
+BLOCK = 65536
 
 
 def replay_cog(theta: np.ndarray, u_i: np.ndarray | None, params: Mapping[str, Any],
@@ -44,36 +46,50 @@ def replay_cog(theta: np.ndarray, u_i: np.ndarray | None, params: Mapping[str, A
     cog = CoGCompensator(c["window"], c["d0"], c["mu"], c["h_max"], c["c0"],
                          c["threshold"], c["theta_o0"], c["theta_max"], enabled=c["enabled"])
     n = len(theta)
-    th = np.asarray(theta, float).tolist()
-    ui = None if u_i is None else np.asarray(u_i, float).tolist()
-    bal = [True] * n if balance is None else np.asarray(balance, bool).tolist()
-    cmd = [False] * n if command is None else np.asarray(command, bool).tolist()
+    theta = np.asarray(theta, float)
+    u_i = None if u_i is None else np.asarray(u_i, float)
+    balance = None if balance is None else np.asarray(balance, bool)
+    command = None if command is None else np.asarray(command, bool)
     out = np.full(n, np.nan)
-    res = []
     was = False
     d0 = cog.d0
     upd = cog.update
     start = -1
-    for k in range(n):
-        x = th[k]
-        if x != x:  # NaN: not a tick of the controller
-            if start >= 0:
-                break
-            continue
-        if start < 0:
-            start = k
-        if not bal[k]:
-            if was:
-                cog.reset()
-            was = False
+    done = False
+    # in blocks of Python floats: an hour's whole columns as lists were ~80 MB
+    for a in range(0, n, BLOCK):
+        b = min(a + BLOCK, n)
+        th = theta[a:b].tolist()
+        ui = None if u_i is None else u_i[a:b].tolist()
+        bal = [True] * (b - a) if balance is None else balance[a:b].tolist()
+        cmd = [False] * (b - a) if command is None else command[a:b].tolist()
+        res = []
+        first = -1  # the first tick of this block written
+        for j in range(b - a):
+            x = th[j]
+            if x != x:  # NaN: not a tick of the controller
+                if start >= 0:
+                    done = True
+                    break
+                continue
+            if start < 0:
+                start = a + j
+            if first < 0:
+                first = a + j
+            if not bal[j]:
+                if was:
+                    cog.reset()
+                was = False
+                res.append(cog.theta_o)
+                continue
+            was = True
+            u = ui[j] if ui is not None else d0 * (x - cog.theta_o)
+            upd(u, x, cmd[j])
             res.append(cog.theta_o)
-            continue
-        was = True
-        u = ui[k] if ui is not None else d0 * (x - cog.theta_o)
-        upd(u, x, cmd[k])
-        res.append(cog.theta_o)
-    if start >= 0:
-        out[start:start + len(res)] = res
+        if res:
+            out[first:first + len(res)] = res
+        if done:
+            break
     return out
 
 

@@ -351,5 +351,10 @@ def run_step(theta_meas: np.ndarray, gyro: np.ndarray, dt: float,
 
 def theta_acc(acc_x: np.ndarray, acc_z: np.ndarray) -> np.ndarray:
     """Accelerometer pitch ``atan2(-a_x, a_z)`` with :func:`math.atan2` (the online one)."""
-    return np.fromiter(map(math.atan2, (-np.asarray(acc_x, float)).tolist(),
-                           np.asarray(acc_z, float).tolist()), float, count=len(acc_x))
+    ax = -np.asarray(acc_x, float)
+    az = np.asarray(acc_z, float)
+    out = np.empty(ax.size)
+    for s in range(0, ax.size, 65536):  # blocks: no Python list of the whole log
+        out[s:s + 65536] = list(map(math.atan2, ax[s:s + 65536].tolist(),
+                                    az[s:s + 65536].tolist()))
+    return out
