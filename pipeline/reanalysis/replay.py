@@ -276,6 +276,15 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     return {k: out[:, i] for i, k in enumerate(kept)}
 
 
+class _NoYaw:
+    """Stands for the front end's yaw estimator where nothing reads the yaw."""
+
+    __slots__ = ()
+
+    def update(self, gyro_z: float, heading: float) -> None:
+        return None
+
+
 class _PipelineBroken(Exception):
     """The front-end process of a pipelined replay ended before sending every block."""
 
@@ -306,14 +315,17 @@ def _replay_pipelined(ctl: Any, blocks: list[tuple[int, int]],
         code = 1
         try:
             os.close(r)
+            # this process is the bottleneck: the yaw estimate, which only the steering
+            # loop reads (not run here), is not computed (its state is this copy's)
+            fe.yaw = _NoYaw()
             m = Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)
             update, kf, vel = fe.update, fe.kf, fe.vel
             for a, b in blocks:
                 th, vv = [], []
-                for j, x, z, g, gz_, el, er, h in zip(range(a, b), *measurements(a, b),
-                                                       strict=True):
-                    m.t, m.acc_x, m.acc_z, m.gyro_y, m.gyro_z = j * dt, x, z, g, gz_
-                    m.enc_left, m.enc_right, m.heading = el, er, h
+                ax, az, gy, _, el, er, _ = measurements(a, b)
+                for j, x, z, g, le, ri in zip(range(a, b), ax, az, gy, el, er, strict=True):
+                    m.t, m.acc_x, m.acc_z, m.gyro_y = j * dt, x, z, g
+                    m.enc_left, m.enc_right = le, ri
                     update(m)
                     th.append(kf.theta)
                     vv.append(vel.v)
