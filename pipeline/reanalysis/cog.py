@@ -90,6 +90,9 @@ def replay_cog(theta: np.ndarray, u_i: np.ndarray | None, params: Mapping[str, A
             out[first:first + len(res)] = res
         if done:
             break
+    from scorpio.pipeline.reanalysis.source import release_memory
+
+    release_memory()  # the replay's Python floats
     return out
 
 

@@ -20,6 +20,7 @@ import pandas as pd
 from scorpio.config import Field, check_value
 from scorpio.errors import ConfigError
 from scorpio.pipeline.reanalysis.offline_kalman import run_fast, run_step, theta_acc
+from scorpio.pipeline.reanalysis.source import release_memory
 
 #: Ticks converted to Python floats at a time by the step-by-step replays.
 REPLAY_BLOCK = 65536
@@ -163,6 +164,7 @@ def replay_kalman(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0
         info["fast"] = {"max_abs_diff_theta": float(np.max(np.abs(fr.theta - res[:, 0])))
                         if len(res) else 0.0, "stepped": fr.stepped, "gated": fr.gated,
                         "n_transient": fr.n_transient}
+    release_memory()  # the step-by-step filter's Python floats
     return out, info
 
 
@@ -240,6 +242,7 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     if estimates is not None and PIPELINE and _two_cpus() and stop - first >= PIPELINE_MIN:
         try:
             _replay_pipelined(ctl, blocks, measurements, commands, out, progress)
+            release_memory()
             return {k: out[:, i] for i, k in enumerate(kept)}
         except _PipelineBroken:
             ctl = build_controller(name, params)  # start again, in this process
@@ -273,6 +276,7 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
         out[a:b] = rows
         if progress is not None:
             progress(b - a)
+    release_memory()  # the replay's Python floats
     return {k: out[:, i] for i, k in enumerate(kept)}
 
 

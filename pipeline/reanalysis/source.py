@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import sys
 from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -192,6 +193,35 @@ def resolve_source(log: str | Path, dbc: str | Path | None = None,
                          f"{' '.join(CAN_SUFFIXES)})")
 
 
+# ---------------------------------------------------------------------------- memory
+
+
+def release_memory() -> None:
+    """Give the C heap's free pages back to the system (glibc ``malloc_trim``; nothing
+    elsewhere).
+
+    Why: a stage of an hour's reanalysis frees hundreds of MB of arrays and Python
+    floats that the heap keeps (fragmented by what is still alive), so the next stage's
+    arrays come on top of them: ~200 MB of the peak resident memory. Called between
+    the stages; costs a few ms.
+    """
+    global _TRIM
+    if _TRIM is None:
+        _TRIM = False
+        if sys.platform.startswith("linux"):
+            try:
+                import ctypes
+
+                _TRIM = ctypes.CDLL("libc.so.6").malloc_trim
+            except (OSError, AttributeError):  # not glibc
+                _TRIM = False
+    if _TRIM:
+        _TRIM(0)
+
+
+_TRIM: Any = None
+
+
 # ---------------------------------------------------------------------------- grid
 
 
@@ -324,6 +354,7 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None,
            else DEFAULT_TOLERANCE_NS)
     alive = {k: (t, c, smap.alive[k].modulo) for k, (t, c) in data.alive.items()}
     unknown = (data.decode_stats or {}).get("unknown_ids")
+    release_memory()  # what reading and decoding freed, before the grid is built
     frame, rep = align(data.channels, period_ns=PERIOD_NS, alive=alive,
                        unknown_ids=unknown, tolerance_ns=tol)
     g = Grid(frame, read=data.read_report.to_dict(), align=rep.to_dict())
@@ -336,4 +367,6 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None,
             g.fresh[name] = _fresh(t, grid, tol)
     if src.kind == "mcap" and src.project:
         _snap_imu(frame, g.notes)
+    del data, alive
+    release_memory()
     return g
