@@ -334,14 +334,26 @@ class PythonCanTextReader(LogReader):
         """Take the canonical frame lines of ``buf[a:b]`` in columns; return the bytes
         taken (whole lines: up to the first frame python-can must see, one whose time
         goes back or an error frame)."""
+        # the next line first (one match): a log of many odd lines costs one match each
+        if self.fast_line.match(buf, a) is None:
+            return 0
+        # at most a window of lines at a time: it doubles while whole windows are
+        # canonical and shrinks to about the runs' length when odd lines cut them, so
+        # that odd lines every few hundred lines are not each followed by a scan of the
+        # whole block
+        win = st.get("window", 1 << 16)
+        if b - a > win:
+            cut = buf.rfind(b"\n", a, a + win) + 1
+            b = cut if cut > a else buf.index(b"\n", a) + 1
         rows = self.fast_line.findall(buf, a, b)
         # each match starts at a line start and ends with its newline: as many matches as
         # lines only if every line of buf[a:b] is canonical; else only the run of
         # canonical lines from ``a``
-        if not rows or len(rows) != buf.count(b"\n", a, b):
+        if len(rows) == buf.count(b"\n", a, b):
+            st["window"] = min(2 * win, BLOCK_BYTES)
+        else:
             b = self.run_lines.match(buf, a, b).end()
-            if b == a:
-                return 0
+            st["window"] = max(2 * (b - a), 1 << 12)
             rows = self.fast_line.findall(buf, a, b)
         cols = self._fast_fields(rows, reader)
         if cols is None:
