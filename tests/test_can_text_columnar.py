@@ -201,3 +201,22 @@ def test_time_going_back_reported_at_the_same_place(tmp_path: Path, fmt: str) ->
     path.write_text(text)
     chunks, rep = assert_same(path, chunk_frames=1000)
     assert rep["partial"] and "time goes back" in rep["broke_at"]
+
+
+@pytest.mark.parametrize("fmt", ["asc", "log"])
+def test_odd_lines_spread_through_a_log(tmp_path: Path, fmt: str,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    # canonical runs cut every 37 lines (the scan window shrinks and grows again)
+    monkeypatch.setattr(can_text, "BLOCK_BYTES", 1 << 14)
+    path = tmp_path / f"spread.{fmt}"
+    write_can(path, synthetic_timeseries(800, seed=9), fmt)
+    lines = path.read_text().splitlines()
+    odd = " 0.0 Statistic: D 0 R 0 XD 0" if fmt == "asc" else None
+    out = []
+    for i, ln in enumerate(lines):
+        out.append(ln)
+        if i % 37 == 36 and ("Rx" in ln if fmt == "asc" else "#" in ln):
+            out.append(odd if odd else ln.replace(" ", "  ", 1))  # two blanks: per line
+    path.write_text("\n".join(out) + "\n")
+    chunks, rep = assert_same(path, chunk_frames=999)
+    assert rep["frames_read"] > 5000 and not rep["partial"]
