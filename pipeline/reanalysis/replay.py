@@ -35,6 +35,8 @@ ESTIMATES_ONLY = True
 PIPELINE = True
 #: Fewer ticks than this are replayed in one process (a fork costs ~10-50 ms).
 PIPELINE_MIN = 100_000
+#: Ticks per block sent through the pipeline's pipe.
+PIPELINE_BLOCK = 8192
 
 
 def run_controller(meta: Mapping[str, Any]) -> tuple[str | None, dict | None]:
@@ -240,8 +242,11 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     dt = ctl.dt
     blocks = [(a, min(a + REPLAY_BLOCK, stop)) for a in range(first, stop, REPLAY_BLOCK)]
     if estimates is not None and PIPELINE and _two_cpus() and stop - first >= PIPELINE_MIN:
+        # smaller blocks: this process waits for the first one, the child idles on the last
+        small = min(PIPELINE_BLOCK, REPLAY_BLOCK)
+        piped = [(a, min(a + small, stop)) for a in range(first, stop, small)]
         try:
-            _replay_pipelined(ctl, blocks, measurements, commands, out, progress)
+            _replay_pipelined(ctl, piped, measurements, commands, out, progress)
             release_memory()
             return {k: out[:, i] for i, k in enumerate(kept)}
         except _PipelineBroken:
