@@ -7,6 +7,9 @@ measurements and commands, so running it again on them reproduces what ran onlin
 from __future__ import annotations
 
 import copy
+import os
+import signal
+import sys
 from collections.abc import Callable, Mapping
 from operator import itemgetter
 from typing import Any
@@ -17,9 +20,23 @@ import pandas as pd
 from scorpio.config import Field, check_value
 from scorpio.errors import ConfigError
 from scorpio.pipeline.reanalysis.offline_kalman import run_fast, run_step, theta_acc
+from scorpio.pipeline.reanalysis.source import release_memory
 
 #: Ticks converted to Python floats at a time by the step-by-step replays.
 REPLAY_BLOCK = 65536
+#: Replay a controller that has ``step_estimates`` (the ANC) through it: only the blocks
+#: its estimates depend on, the same values (False: the whole ``step`` every tick, the
+#: path before issue 16; the tests compare both).
+ESTIMATES_ONLY = True
+#: Replay the ANC's estimates in two processes on Linux with two CPUs or more: a forked
+#: child runs the front end (Kalman filter, speed, yaw: the measurements only) block by
+#: block ahead of this process, which runs the schedule, speed loop and CoG on its
+#: θ̂ and v̂ (sent as float64 bytes, exact). Same values; False: one process.
+PIPELINE = True
+#: Fewer ticks than this are replayed in one process (a fork costs ~10-50 ms).
+PIPELINE_MIN = 100_000
+#: Ticks per block sent through the pipeline's pipe.
+PIPELINE_BLOCK = 8192
 
 
 def run_controller(meta: Mapping[str, Any]) -> tuple[str | None, dict | None]:
@@ -149,6 +166,7 @@ def replay_kalman(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0
         info["fast"] = {"max_abs_diff_theta": float(np.max(np.abs(fr.theta - res[:, 0])))
                         if len(res) else 0.0, "stepped": fr.stepped, "gated": fr.gated,
                         "n_transient": fr.n_transient}
+    release_memory()  # the step-by-step filter's Python floats
     return out, info
 
 
@@ -188,37 +206,173 @@ def replay_controller(frame: pd.DataFrame, name: str, params: Mapping[str, Any],
     n = len(frame)
     src, first, _ = _inputs(frame, delay)
 
-    def col(name: str, default: float) -> np.ndarray:
+    def col(name: str, default: float, rows: Any = slice(None)) -> np.ndarray:
+        """Column ``name`` at ``rows``, non-finite values (and a missing column) as
+        ``default``."""
         if name in frame:
-            v = frame[name].to_numpy(dtype=np.float64)
+            v = frame[name].to_numpy(dtype=np.float64)[rows]
             return np.where(np.isfinite(v), v, default)
-        return np.full(n, default)
+        return np.full(len(range(n)[rows]) if isinstance(rows, slice) else len(rows),
+                       default)
 
-    meas = [col(c, 0.0)[src] for c in need]
-    enc = [m.astype(np.int64) for m in meas[4:6]]
-    cmd = [col("v_target", 0.0), col("yaw_rate_target", 0.0), col("support", 0.0) != 0.0]
+    # the inputs are taken block by block (an hour's whole columns, copied, were ~75 MB)
+    def measurements(a: int, b: int) -> tuple[list, ...]:
+        rows = src[a:b]
+        ax, az, gy, gz, el, er, hd = (col(c, 0.0, rows) for c in need)
+        return (ax.tolist(), az.tolist(), gy.tolist(), gz.tolist(),
+                el.astype(np.int64).tolist(), er.astype(np.int64).tolist(), hd.tolist())
+
+    def commands(a: int, b: int) -> tuple[list, ...]:
+        return (col("v_target", 0.0, slice(a, b)).tolist(),
+                col("yaw_rate_target", 0.0, slice(a, b)).tolist(),
+                (col("support", 0.0, slice(a, b)) != 0.0).tolist())
+
     fallen = col("fallen", 0.0) != 0.0
     stop = int(np.argmax(fallen[first:])) + first if fallen[first:].any() else n
     names = ctl.telemetry_names
     kept = [k for k in REPLAYED if k in names]  # theta_hat, theta_o, v_hat at least
+    # the ANC's estimates do not depend on its attitude law, ESO and steering (they only
+    # shape the currents): step_estimates skips them, ~40 % of a tick
+    estimates = getattr(ctl, "step_estimates", None) if ESTIMATES_ONLY else None
+    if estimates is not None and list(ctl.ESTIMATES) != kept:
+        estimates = None
     # one C call per tick (a list comprehension here cost 0.35 µs a tick, ~1 % of a step)
     pick = itemgetter(*(names.index(k) for k in kept))
     out = np.full((n, len(kept)), np.nan)
     dt = ctl.dt
+    blocks = [(a, min(a + REPLAY_BLOCK, stop)) for a in range(first, stop, REPLAY_BLOCK)]
+    if estimates is not None and PIPELINE and _two_cpus() and stop - first >= PIPELINE_MIN:
+        # smaller blocks: this process waits for the first one, the child idles on the last
+        small = min(PIPELINE_BLOCK, REPLAY_BLOCK)
+        piped = [(a, min(a + small, stop)) for a in range(first, stop, small)]
+        try:
+            _replay_pipelined(ctl, piped, measurements, commands, out, progress)
+            release_memory()
+            return {k: out[:, i] for i, k in enumerate(kept)}
+        except _PipelineBroken:
+            ctl = build_controller(name, params)  # start again, in this process
+            ctl.reset()
+            estimates = ctl.step_estimates
+            out[:] = np.nan
+    m, c = Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0), Command()
     step, tel = ctl.step, ctl.telemetry
     # in blocks: Python floats for the online code without lists of the whole log
-    for a in range(first, stop, REPLAY_BLOCK):
-        b = min(a + REPLAY_BLOCK, stop)
-        ax, az, gy, gz, hd = (meas[i][a:b].tolist() for i in (0, 1, 2, 3, 6))
-        el, er = enc[0][a:b].tolist(), enc[1][a:b].tolist()
-        vt, wt, sup = (c[a:b].tolist() for c in cmd)
-        rows = []
-        for j in range(b - a):
-            step(Measurement((a + j) * dt, ax[j], az[j], gy[j], gz[j], el[j], er[j], hd[j]),
-                 Command(vt[j], wt[j], not sup[j]))
-            t = tel()
-            rows.append(pick(t))
+    for a, b in blocks:
+        ax, az, gy, gz, el, er, hd = measurements(a, b)
+        vt, wt, sup = commands(a, b)
+        if estimates is not None:
+            # one Measurement and one Command refilled every tick (building them cost
+            # ~2 µs a tick, a fifth of it): step_estimates reads them, keeps neither
+            rows = []
+            append = rows.append
+            for j, x, z, g, w, l, r, h, v, y, s in zip(range(a, b), ax, az, gy, gz, el, er,
+                                                        hd, vt, wt, sup, strict=True):
+                m.t, m.acc_x, m.acc_z, m.gyro_y, m.gyro_z = j * dt, x, z, g, w
+                m.enc_left, m.enc_right, m.heading = l, r, h
+                c.v_target, c.yaw_rate_target, c.balance = v, y, not s
+                append(estimates(m, c))
+        else:
+            rows = []
+            for j in range(b - a):
+                step(Measurement((a + j) * dt, ax[j], az[j], gy[j], gz[j], el[j], er[j],
+                                 hd[j]), Command(vt[j], wt[j], not sup[j]))
+                t = tel()
+                rows.append(pick(t))
         out[a:b] = rows
         if progress is not None:
             progress(b - a)
+    release_memory()  # the replay's Python floats
     return {k: out[:, i] for i, k in enumerate(kept)}
+
+
+class _NoYaw:
+    """Stands for the front end's yaw estimator where nothing reads the yaw."""
+
+    __slots__ = ()
+
+    def update(self, gyro_z: float, heading: float) -> None:
+        return None
+
+
+class _PipelineBroken(Exception):
+    """The front-end process of a pipelined replay ended before sending every block."""
+
+
+def _two_cpus() -> bool:
+    if not sys.platform.startswith("linux") or not hasattr(os, "fork"):
+        return False
+    try:
+        return len(os.sched_getaffinity(0)) >= 2
+    except OSError:  # pragma: no cover
+        return False
+
+
+def _replay_pipelined(ctl: Any, blocks: list[tuple[int, int]],
+                      measurements: Callable[[int, int], tuple[list, ...]],
+                      commands: Callable[[int, int], tuple[list, ...]], out: np.ndarray,
+                      progress: Callable[[int], None] | None) -> None:
+    """:meth:`ANC.step_estimates` over ``blocks`` split in two processes (see
+    :data:`PIPELINE`): the child's ``ctl.fe.update``, then here ``ctl.loop_estimates``
+    on its θ̂ and v̂; the rows of ``out`` filled. Raises :class:`_PipelineBroken` if the
+    child fails (nothing of ``out`` is to be trusted then)."""
+    from scorpio.controllers.base import Command, Measurement
+
+    fe, dt = ctl.fe, ctl.dt
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: front end only, its θ̂ and v̂ down the pipe
+        code = 1
+        try:
+            os.close(r)
+            # this process is the bottleneck: the yaw estimate, which only the steering
+            # loop reads (not run here), is not computed (its state is this copy's)
+            fe.yaw = _NoYaw()
+            m = Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)
+            update, kf, vel = fe.update, fe.kf, fe.vel
+            for a, b in blocks:
+                th, vv = [], []
+                ax, az, gy, _, el, er, _ = measurements(a, b)
+                for j, x, z, g, le, ri in zip(range(a, b), ax, az, gy, el, er, strict=True):
+                    m.t, m.acc_x, m.acc_z, m.gyro_y = j * dt, x, z, g
+                    m.enc_left, m.enc_right = le, ri
+                    update(m)
+                    th.append(kf.theta)
+                    vv.append(vel.v)
+                view = memoryview(np.array([th, vv], np.float64).tobytes())
+                while view:
+                    view = view[os.write(w, view):]
+            code = 0
+        except BaseException:  # noqa: BLE001, S110 - the parent sees the short read
+            pass
+        finally:
+            os._exit(code)
+    os.close(w)
+    try:
+        c = Command()
+        loop = ctl.loop_estimates
+        for a, b in blocks:
+            need = 16 * (b - a)
+            parts, got = [], 0
+            while got < need:
+                piece = os.read(r, need - got)
+                if not piece:
+                    raise _PipelineBroken
+                parts.append(piece)
+                got += len(piece)
+            fr = np.frombuffer(b"".join(parts), np.float64).reshape(2, b - a)
+            rows = []
+            append = rows.append
+            for th, v, vt, wt, sup in zip(fr[0].tolist(), fr[1].tolist(), *commands(a, b),
+                                          strict=True):
+                c.v_target, c.yaw_rate_target, c.balance = vt, wt, not sup
+                append(loop(th, v, c))
+            out[a:b] = rows
+            if progress is not None:
+                progress(b - a)
+    finally:
+        os.close(r)
+        try:
+            os.kill(pid, signal.SIGKILL)  # done (or interrupted): never left running
+        except ProcessLookupError:  # pragma: no cover
+            pass
+        os.waitpid(pid, 0)
