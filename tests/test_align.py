@@ -142,3 +142,25 @@ def test_last_sample_index_equals_searchsorted() -> None:
         np.testing.assert_array_equal(last_sample_index(ts, grid, tol), want)
         np.testing.assert_array_equal(last_sample_index(ts[:1], grid, tol),
                                       np.searchsorted(ts[:1], grid + tol, side="right") - 1)
+
+
+def test_consume_gives_the_same_frame_and_empties_the_channels() -> None:
+    # shared timestamps (one message, two signals), one out of order, one duplicated
+    rng = np.random.default_rng(3)
+    t1 = np.sort(rng.integers(0, 2_000 * MS, 300)).astype(np.int64)
+    t1[[5, 6]] = t1[[6, 5]]
+    t2 = np.arange(0, 2_000 * MS, 10 * MS, dtype=np.int64)
+    t2[40] = t2[39]
+
+    def channels() -> dict:
+        return {"a": (t1, rng.normal(size=t1.size)), "b": (t1, rng.normal(size=t1.size)),
+                "c": (t2, rng.normal(size=t2.size))}
+
+    rng = np.random.default_rng(4)
+    kept = channels()
+    rng = np.random.default_rng(4)
+    eaten = channels()
+    f1, r1 = align(kept)
+    f2, r2 = align(eaten, consume=True)
+    assert f1.equals(f2) and r1 == r2
+    assert eaten == {} and list(kept) == ["a", "b", "c"]

@@ -140,7 +140,8 @@ def align(channels: dict[str, tuple[np.ndarray, np.ndarray]],
           t_end_ns: int | None = None,
           alive: dict[str, tuple[np.ndarray, np.ndarray, int]] | None = None,
           unknown_ids: dict[str, int] | None = None,
-          tolerance_ns: int = DEFAULT_TOLERANCE_NS) -> tuple[pd.DataFrame, AlignReport]:
+          tolerance_ns: int = DEFAULT_TOLERANCE_NS, consume: bool = False
+          ) -> tuple[pd.DataFrame, AlignReport]:
     """Resample channels onto a uniform grid.
 
     Parameters
@@ -165,6 +166,10 @@ def align(channels: dict[str, tuple[np.ndarray, np.ndarray]],
     tolerance_ns : int
         A sample stamped up to this much after ``t_k`` is taken as available at ``t_k``
         (timestamp rounding noise; default 1 µs).
+    consume : bool
+        Remove each channel from ``channels`` once it is on the grid, so that its samples
+        can be freed while the next ones are resampled (a caller that needs them no
+        more: an hour of the project's bus holds ~100 MiB of samples). The same frame.
 
     Returns
     -------
@@ -191,7 +196,13 @@ def align(channels: dict[str, tuple[np.ndarray, np.ndarray]],
     # channels of one message share one timestamp array (load_channels): its times are
     # checked, sorted and looked up on the grid once
     seen: dict[int, tuple[ChannelTiming, np.ndarray, np.ndarray | None, np.ndarray]] = {}
-    for name, (t, v) in channels.items():
+    # how many channels still to come share each timestamp array: its sort and grid
+    # lookup (an int64 per grid point) are dropped after its last channel
+    users: dict[int, int] = {}
+    for t, _ in channels.values():
+        users[id(t)] = users.get(id(t), 0) + 1
+    for name in list(channels):
+        t, v = channels.pop(name) if consume else channels[name]
         hit = seen.get(id(t))
         if hit is None:
             timing, idx = channel_timing(t, gap_factor)
@@ -207,6 +218,10 @@ def align(channels: dict[str, tuple[np.ndarray, np.ndarray]],
         vs = np.asarray(v, np.float64)
         vs = vs if idx is None else vs[idx]
         out[name] = _resample(ts, vs, grid, method, timing, gap_factor, tolerance_ns, last)
+        users[id(t)] -= 1
+        if not users[id(t)]:
+            del seen[id(t)]
+        del t, v, vs, ts, idx, last, hit
     for name, (t, c, modulo) in (alive or {}).items():
         report.alive[name] = check_alive(t, c, modulo)
     # copy=False: the columns are not copied into one 2-D block (an hour: ~100 MiB)

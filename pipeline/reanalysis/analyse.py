@@ -120,13 +120,17 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     delay = int(scen.get("delay_steps", 0) or 0)
     t = f["t"].to_numpy()
     kal, kinfo = replay_kalman(f, params, delay, fast=fast)
-    out = pd.DataFrame({"timestamp_ns": f["timestamp_ns"].to_numpy(), "t": t})
+    # the output's columns collected as arrays and made one frame at the end without a
+    # copy (pd.DataFrame(copy=False): one block per column, which pyarrow also takes
+    # without a copy): assigning them one by one copied each and consolidated the blocks
+    # (~160 MiB more on an hour's log); the grid's float64 columns are shared, not copied
+    cols: dict[str, np.ndarray] = {"timestamp_ns": f["timestamp_ns"].to_numpy(), "t": t}
     for c in ("acc_x", "acc_z", "gyro_y", "gyro_z", "enc_left", "enc_right", "heading",
               "support", "v_target", "yaw_rate_target"):
         if c in f:
-            out[c] = f[c].to_numpy(dtype=np.float64)
+            cols[c] = f[c].to_numpy(dtype=np.float64)
     for k, v in kal.items():
-        out[k] = v
+        cols[k] = v
     balance = (f["support"].to_numpy() == 0) if "support" in f else None
     command = None
     if "v_target" in f or "yaw_rate_target" in f:
@@ -142,7 +146,7 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
                                 else (lambda n: progress("replay", n)))
     if rep is not None:
         for k, v in rep.items():
-            out[f"replay_{k}"] = v
+            cols[f"replay_{k}"] = v
     # CoG identification: u_I logged > replayed > pitch only
     if "ctl_u_I" in f:
         u_i, ui_from = f["ctl_u_I"].to_numpy(), "logged ctl_u_I"
@@ -152,9 +156,9 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
         u_i, ui_from = None, ("none in the log: pitch only (u_I := d0 (theta - theta_o), "
                               "theta_Sigma = window mean of the pitch)")
     theta_o = replay_cog(kal["theta_off"], u_i, params, balance, command)
-    out["theta_o_off"] = theta_o
+    cols["theta_o_off"] = theta_o
     if u_i is not None:
-        out["u_I"] = u_i
+        cols["u_I"] = u_i
     v = None
     for name in ("ctl_v_hat",):
         if name in f:
@@ -162,13 +166,15 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     if v is None and rep is not None:
         v = rep.get("v_hat")
     b_med, b_mean, qs = batch_offset(kal["theta_off"], kal["omega_off"], t, v, balance)
-    out["quasi_static"] = qs
-    out["batch_offset"] = b_med
+    cols["quasi_static"] = qs
+    cols["batch_offset"] = np.full(len(t), b_med)
     for c in f.columns:
         if c.startswith("ctl_") or c in ("theta", "omega", "theta_eq", "ref_pitch",
                                           "ref_roll", "v", "fallen"):
-            if c not in out:
-                out[c] = f[c].to_numpy(dtype=np.float64)
+            if c not in cols:
+                cols[c] = f[c].to_numpy(dtype=np.float64)
+    out = pd.DataFrame(cols, copy=False)
+    del cols
     metrics = agreement_table(out, grid, src)
     events, events_from = log_events(src, f)
     metrics["choices"] = {"log": str(src.path), "kind": src.kind, "project_log": src.project,

@@ -23,10 +23,13 @@ from typing import Any
 from scorpio.errors import ConfigError
 from scorpio.pipeline.output import EVENT_STYLE, atomic_dir, html_table, markdown_table
 from scorpio.pipeline.reanalysis.analyse import Reanalysis
+from scorpio.pipeline.reanalysis.source import release_memory
 from scorpio.pipeline.sim.scenario import event_label
 
 DEG = 180 / math.pi
 #: the event marker lines (grey, dashed, behind the curves: as in ``scorpio compare``)
+#: Ticks per row group of ``reanalysis.parquet``.
+PARQUET_ROW_GROUP = 65536
 #: the figures: file -> (height in inches, y label, curves (column, label, style))
 FIGURES: dict[str, tuple[float, str, tuple]] = {
     "pitch.png": (4.0, "pitch, deg", (
@@ -296,6 +299,14 @@ def _html(blocks: list[tuple], tmp: Path, title: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def _release_arrow() -> None:
+    """Give pyarrow's memory pool's free pages back (mimalloc/jemalloc keep them): the
+    figures drawn next come on top of them otherwise (~35 MiB of an hour's peak)."""
+    import pyarrow as pa
+
+    pa.default_memory_pool().release_unused()
+
+
 def write_outputs(res: Reanalysis, out: str | Path) -> Path:
     """Write ``reanalysis.parquet``, ``metrics.json``, ``report.md``, ``report.html``
     and the figures into ``out``, atomically: a temporary directory beside it takes the
@@ -309,8 +320,13 @@ def write_outputs(res: Reanalysis, out: str | Path) -> Path:
     except OSError as exc:
         raise ConfigError(f"{out}: cannot create the output directory ({exc.strerror})") \
             from None
+    release_memory()  # what the analysis freed, before the writer's buffers come on top
     with atomic_dir(out, command="reanalyze") as tmp:
-        res.frame.to_parquet(tmp / "reanalysis.parquet", index=False)
+        # row groups of 65,536 ticks: the writer then holds one group's pages, not the
+        # whole hour's (~60 MiB less at the peak); the same columns and values
+        res.frame.to_parquet(tmp / "reanalysis.parquet", index=False,
+                             row_group_size=PARQUET_ROW_GROUP)
+        _release_arrow()  # the writer's pages, kept by pyarrow's pool, under the figures
         figs = _figures(res, tmp)
         blocks = report_blocks(res, figs)
         (tmp / "report.md").write_text(_markdown(blocks))

@@ -354,17 +354,19 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None,
            else DEFAULT_TOLERANCE_NS)
     alive = {k: (t, c, smap.alive[k].modulo) for k, (t, c) in data.alive.items()}
     unknown = (data.decode_stats or {}).get("unknown_ids")
+    # the ctl_* channels' sample times, for their freshness on the grid below; the
+    # samples themselves are consumed by align (freed channel by channel)
+    times = {k: t for k, (t, _) in data.channels.items() if k.startswith("ctl_")}
     release_memory()  # what reading and decoding freed, before the grid is built
     frame, rep = align(data.channels, period_ns=PERIOD_NS, alive=alive,
-                       unknown_ids=unknown, tolerance_ns=tol)
+                       unknown_ids=unknown, tolerance_ns=tol, consume=True)
     g = Grid(frame, read=data.read_report.to_dict(), align=rep.to_dict())
     if tol != DEFAULT_TOLERANCE_NS:
         g.notes.append(f"aligned with a {tol / 1e6:g} ms tolerance: the project's bus "
                        "sends each tick's frames up to 3.125 ms after the tick")
     grid = frame["timestamp_ns"].to_numpy()
-    for name, (t, _) in data.channels.items():
-        if name.startswith("ctl_"):
-            g.fresh[name] = _fresh(t, grid, tol)
+    for name, t in times.items():
+        g.fresh[name] = _fresh(t, grid, tol)
     if src.kind == "mcap" and src.project:
         _snap_imu(frame, g.notes)
     del data, alive
