@@ -73,3 +73,33 @@ def test_ctrl_c_during_the_imports_exits_130(tmp_path: Path) -> None:
         outcomes["130"] += 1
     # most interrupts must land in our code, else the test tests nothing
     assert outcomes["130"] >= 16, outcomes
+
+
+SWALLOWED = """
+import os, signal
+from scorpio.pipeline.cli import app, entry
+
+command = app.main
+
+def swallowing(argv):
+    try:  # Ctrl-C while the command runs, in code that swallows the interrupt
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(10_000):
+            pass
+    except KeyboardInterrupt:
+        pass
+    command(argv)
+
+app.main = swallowing
+entry.main(["scenarios"])
+"""
+
+
+def test_an_interrupt_swallowed_while_the_command_runs_still_exits_130() -> None:
+    # a library that loses the KeyboardInterrupt lets the command finish (its output is
+    # complete); the entry point's handler remembered the Ctrl-C: status 130, one line
+    p = subprocess.run([sys.executable, "-c", SWALLOWED], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == EXIT_INTERRUPTED, (p.stdout, p.stderr)
+    assert p.stderr == "interrupted (the command had finished: its output is complete)\n"
+    assert "push_150N" in p.stdout  # the command ran to its end

@@ -63,11 +63,19 @@ def version() -> None:
     print(scorpio.__version__)
 
 
+_registered: list[bool] = []
+
+
 def _register_all() -> None:
+    """Import the command modules and add their commands to :data:`app`, once (the entry
+    point does it inside its Ctrl-C handling of the imports; ``main`` again is a no-op)."""
     import importlib
 
+    if _registered:
+        return
     for name in _COMMAND_MODULES:
         importlib.import_module(name).register(app)
+    _registered.append(True)
 
 
 def os_error_line(exc: OSError) -> str:

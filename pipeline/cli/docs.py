@@ -100,9 +100,7 @@ def reference(app: typer.Typer) -> str:
 def _app() -> typer.Typer:
     from scorpio.pipeline.cli.app import _register_all, app
 
-    names = {c.name or c.callback.__name__ for c in app.registered_commands if c.callback}
-    if "decode" not in names:  # registering twice would duplicate every command
-        _register_all()
+    _register_all()  # once per process
     return app
 
 

@@ -10,7 +10,7 @@ command asked for is the one the process ends with (:func:`_keep_exit_status`).
 # this module and the ``try`` below is a window in which a Ctrl-C gives a traceback.
 import sys
 
-#: Set by :func:`_on_sigint` while the command line is imported.
+#: Set by :func:`_on_sigint` at each Ctrl-C (the handler from the imports to the end).
 _interrupted: list[bool] = []
 
 
@@ -19,8 +19,13 @@ def _on_sigint(signum: int, frame: object) -> None:
 
     A KeyboardInterrupt raised while CPython runs a callback of its own — an import
     lock's weakref callback, a ``__del__`` — is printed as "Exception ignored in ..."
-    and lost, and the command went on running (one CI failure of test_entry). The flag
-    lets :func:`main` see such an interrupt once the imports are done.
+    and lost, and the command went on running (one CI failure of test_entry); raised
+    in Python code that a C function calls and whose errors it clears (an attribute
+    lookup that may fail, a lazy module ``__getattr__``), it is lost without a word
+    (another CI failure: a Ctrl-C during the command modules' imports, exit 0). The
+    flag lets :func:`main` see such an interrupt once the imports are done, and once
+    the command has ended. Installed for the whole command: it is otherwise what
+    Python's own handler does.
     """
     _interrupted.append(True)
     raise KeyboardInterrupt
@@ -34,19 +39,35 @@ def main(argv: "list[str] | None" = None) -> None:
             import _signal
 
             _signal.signal(_signal.SIGINT, _on_sigint)
+            from scorpio.pipeline.cli.app import _register_all
             from scorpio.pipeline.cli.app import main as run
 
-            if _interrupted:  # an interrupt that CPython swallowed during the imports
+            _register_all()  # the command modules' imports, under the same handling
+            if _interrupted:  # an interrupt that was swallowed during the imports
                 raise KeyboardInterrupt
-            _signal.signal(_signal.SIGINT, _signal.default_int_handler)
         except KeyboardInterrupt:
-            from scorpio.errors import EXIT_INTERRUPTED
-
-            print("interrupted", file=sys.stderr)
-            sys.exit(EXIT_INTERRUPTED)
-        run(argv)
+            _exit_interrupted()
+        code: object = 0
+        try:
+            run(argv)
+        except SystemExit as exc:
+            code = exc.code
+        if _interrupted and code in (0, None):
+            # the command ran to its end although Ctrl-C was pressed: the interrupt was
+            # swallowed on the way (see _on_sigint); what it wrote is complete, and the
+            # status says that the user interrupted it
+            _exit_interrupted("interrupted (the command had finished: its output is "
+                              "complete)")
+        sys.exit(code)
     finally:
         _keep_exit_status()
+
+
+def _exit_interrupted(message: str = "interrupted") -> None:
+    from scorpio.errors import EXIT_INTERRUPTED
+
+    print(message, file=sys.stderr)
+    sys.exit(EXIT_INTERRUPTED)
 
 
 def _keep_exit_status() -> None:
