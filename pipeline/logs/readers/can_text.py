@@ -38,6 +38,7 @@ from pathlib import Path
 
 import can
 import numpy as np
+from can.io.trc import TRCFileVersion
 
 from scorpio.pipeline.logs.readers.base import (
     DEFAULT_CHUNK_FRAMES,
@@ -334,8 +335,12 @@ class PythonCanTextReader(LogReader):
         """Take the canonical frame lines of ``buf[a:b]`` in columns; return the bytes
         taken (whole lines: up to the first frame python-can must see, one whose time
         goes back or an error frame)."""
+        pats = self._patterns(reader)
+        if pats is None:
+            return 0
+        fast_line, run_lines = pats
         # the next line first (one match): a log of many odd lines costs one match each
-        if self.fast_line.match(buf, a) is None:
+        if fast_line.match(buf, a) is None:
             return 0
         # at most a window of lines at a time: it doubles while whole windows are
         # canonical and shrinks to about the runs' length when odd lines cut them, so
@@ -345,16 +350,16 @@ class PythonCanTextReader(LogReader):
         if b - a > win:
             cut = buf.rfind(b"\n", a, a + win) + 1
             b = cut if cut > a else buf.index(b"\n", a) + 1
-        rows = self.fast_line.findall(buf, a, b)
+        rows = fast_line.findall(buf, a, b)
         # each match starts at a line start and ends with its newline: as many matches as
         # lines only if every line of buf[a:b] is canonical; else only the run of
         # canonical lines from ``a``
         if len(rows) == buf.count(b"\n", a, b):
             st["window"] = min(2 * win, BLOCK_BYTES)
         else:
-            b = self.run_lines.match(buf, a, b).end()
+            b = run_lines.match(buf, a, b).end()
             st["window"] = max(2 * (b - a), 1 << 12)
-            rows = self.fast_line.findall(buf, a, b)
+            rows = fast_line.findall(buf, a, b)
         cols = self._fast_fields(rows, reader)
         if cols is None:
             return 0
@@ -386,6 +391,11 @@ class PythonCanTextReader(LogReader):
         for _ in range(k):
             pos = buf.index(b"\n", pos) + 1
         return pos - a
+
+    def _patterns(self, reader: object) -> tuple[re.Pattern[bytes], re.Pattern[bytes]] | None:
+        """(:attr:`fast_line`, :attr:`run_lines`) for the file being read by ``reader``
+        (past its header), or None: no columnar path for this file."""
+        return self.fast_line, self.run_lines
 
     def _fast_fields(self, rows: list, reader: object) -> tuple | None:
         """Columns of canonical frame lines (``fast_line.findall``): times (s, float64),
@@ -431,6 +441,56 @@ def _hex_bytes(arr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     data = (nib[:, 0::2] << 4) | nib[:, 1::2]
     digits = np.char.str_len(arr) if arr.dtype.itemsize else np.zeros(n, np.int64)
     return data, digits // 2, digits % 2 == 0
+
+
+def _hex_tokens(tokens: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Data columns of blank-separated hex tokens (bytes, one a line) -> (n, 8) uint8 of
+    their first 8 bytes, how many bytes they hold, and whether every token is of
+    exactly two digits (else the line is python-can's)."""
+    # runs of hex digits between blanks, packed to the front, blanks dropped
+    arr = np.array(tokens, dtype="S")
+    w = max(arr.dtype.itemsize, 1)
+    u8 = np.zeros((len(tokens), w + 2), np.uint8)
+    if arr.dtype.itemsize:
+        u8[:, 1:w + 1] = arr.view(np.uint8).reshape(len(tokens), w)
+    digit = (u8 != 0) & (u8 != 32) & (u8 != 9)
+    lone = digit[:, 1:-1] & ~digit[:, :-2] & ~digit[:, 2:]
+    three = digit[:, 2:] & digit[:, 1:-1] & digit[:, :-2]
+    ok = ~(lone.any(axis=1) | three.any(axis=1))
+    order = np.argsort(~digit[:, 1:-1], axis=1, kind="stable")
+    packed = np.take_along_axis(u8[:, 1:-1], order, axis=1)
+    packed[~np.take_along_axis(digit[:, 1:-1], order, axis=1)] = 0
+    raw, count, _ = _hex_bytes(packed.view(f"S{w}").reshape(-1))
+    return raw, count, ok
+
+
+#: base64 alphabet -> 6-bit values ('=' and the padding of short strings: 0)
+_B64 = np.zeros(256, np.uint8)
+for _i, _c in enumerate(b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"):
+    _B64[_c] = _i
+
+
+def _b64_bytes(texts: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """base64 strings of at most 12 characters (bytes, '=' padding only at the end) ->
+    (n, 8) uint8 of their first 8 decoded bytes, the decoded length, and whether
+    ``base64.b64decode`` decodes them so (a length that is a multiple of 4, at most 8
+    bytes; the bits past the last byte are ignored, as it does)."""
+    arr = np.array(texts, dtype="S12")
+    n = len(texts)
+    u8 = arr.view(np.uint8).reshape(n, 12)
+    six = _B64[u8].astype(np.uint32).reshape(n, 3, 4)
+    word = (six[:, :, 0] << 18) | (six[:, :, 1] << 12) | (six[:, :, 2] << 6) | six[:, :, 3]
+    out = np.empty((n, 3, 3), np.uint8)
+    out[:, :, 0] = word >> 16
+    out[:, :, 1] = (word >> 8) & 0xFF
+    out[:, :, 2] = word & 0xFF
+    chars = np.char.str_len(arr)
+    pads = (u8 == ord("=")).sum(axis=1)
+    length = chars // 4 * 3 - pads
+    ok = (chars % 4 == 0) & (length <= 8)
+    length = np.where(ok, length, 0)
+    raw = np.where(_BYTE_INDEX[None, :] < length[:, None], out.reshape(n, 9)[:, :8], 0)
+    return raw.astype(np.uint8), length.astype(np.uint8), ok
 
 
 def _channel(channel: object) -> int:
@@ -488,21 +548,7 @@ class AscReader(PythonCanTextReader):
         aid = _hex_ids(np.array(cid, dtype="S")).astype(np.uint32)
         ext = np.array(x, dtype="S") != b""
         dlc_len = _DLC2LEN[_HEX[np.array(dlc, dtype="S1").view(np.uint8)]]
-        # the data tokens: runs of hex digits between blanks, each of exactly two digits
-        # (else the line is python-can's); packed to the front, blanks dropped
-        arr = np.array(data, dtype="S")
-        w = max(arr.dtype.itemsize, 1)
-        u8 = np.zeros((len(data), w + 2), np.uint8)
-        if arr.dtype.itemsize:
-            u8[:, 1:w + 1] = arr.view(np.uint8).reshape(len(data), w)
-        digit = (u8 != 0) & (u8 != 32) & (u8 != 9)
-        lone = digit[:, 1:-1] & ~digit[:, :-2] & ~digit[:, 2:]
-        three = digit[:, 2:] & digit[:, 1:-1] & digit[:, :-2]
-        ok = ~(lone.any(axis=1) | three.any(axis=1))
-        order = np.argsort(~digit[:, 1:-1], axis=1, kind="stable")
-        packed = np.take_along_axis(u8[:, 1:-1], order, axis=1)
-        packed[~np.take_along_axis(digit[:, 1:-1], order, axis=1)] = 0
-        raw, count, _ = _hex_bytes(packed.view(f"S{w}").reshape(-1))
+        raw, count, ok = _hex_tokens(data)
         length = np.minimum(np.minimum(count, 8), dlc_len).astype(np.uint8)
         raw = np.where(_BYTE_INDEX[None, :] < length[:, None], raw, 0).astype(np.uint8)
         return (ts, aid, ext, dlc_len, length, raw, channel.astype(np.int16), ok)
@@ -564,6 +610,25 @@ class CanCsvReader(PythonCanTextReader):
     expected = f"python-can's CAN CSV with the header '{CAN_CSV_HEADER}'"
     can_reader = can.CSVReader
     resolution_ns = 1  # python-can writes the float timestamp in full
+    # a data frame as python-can's CSVWriter writes it: repr(time), hex(ID), extended,
+    # remote 0, error 0, DLC, base64 data of at most 12 characters (padding at the end)
+    fast_line = re.compile(rb"^(\d+\.\d+),(?:0[xX])?([0-9A-Fa-f]{1,8}),([01]),0,0,(\d{1,2}),"
+                           rb"((?=[A-Za-z0-9+/=]{0,12}\n)[A-Za-z0-9+/]*={0,2})\n",
+                           re.MULTILINE)
+    run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
+
+    def _fast_fields(self, rows: list, reader: object) -> tuple | None:
+        # what python-can does with such a line: line.split(","), time float, ID
+        # int(hex) (a 0x prefix allowed), extended / remote / error == "1", DLC int (as
+        # is: not checked against the data), data b64decode (the newline is dropped)
+        t, cid, x, dlc, data = zip(*rows, strict=True)
+        ts = np.array(t, dtype="S").astype(np.float64)
+        aid = _hex_ids(np.array(cid, dtype="S")).astype(np.uint32)
+        ext = np.array(x, dtype="S1") == b"1"
+        dlcv = np.array(dlc, dtype="S2").astype(np.int64).astype(np.uint8)
+        raw, length, ok = _b64_bytes(data)
+        channel = np.full(len(rows), -1, np.int16)
+        return (ts, aid, ext, dlcv, length, raw, channel, ok)
 
     def sniff(self, head: str) -> bool:
         return _first_line(head).replace(" ", "") == CAN_CSV_HEADER
@@ -580,6 +645,78 @@ class TrcReader(PythonCanTextReader):
     # records (TRC 2.x types ST, EC, EV) are not frames
     event_line = re.compile(r"^\s*[^;\s]")
     non_frame_line = re.compile(r"^\s*\d+\)?\s+[\d.]+\s+(ST|EC|EV)\b")
+
+    # a data frame as python-can's TRCWriter writes it, by version (the reader splits
+    # the stripped line on whitespace; blanks here, so that the split is the same):
+    # 2.x with the writer's (and PEAK's) columns N,O,T,B,I,d,R,L,D: number, time offset
+    # (ms), DT, bus, ID, Rx/Tx, reserved, DLC, data bytes (at most 8, two digits each)
+    fast_line = re.compile(rb"^[ \t]*\d+[ \t]+(\d+\.\d+)[ \t]+DT[ \t]+(\d{1,5})[ \t]+"
+                           rb"([0-9A-Fa-f]{1,8})[ \t]+[RT]x[ \t]+[!-~]+[ \t]+([0-8])"
+                           rb"((?:[ \t]+[0-9A-Fa-f]{2}){0,8})[ \t]*\r?\n", re.MULTILINE)
+    run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
+    V2_COLUMNS = {c: i for i, c in enumerate("N,O,T,B,I,d,R,L,D".split(","))}
+    # 1.0 (also a file without a version line): number), time offset (ms), ID, DLC, data
+    fast_line_v1_0 = re.compile(rb"^[ \t]*\d+\)[ \t]+(\d+(?:\.\d+)?)[ \t]+"
+                                rb"([0-9A-Fa-f]{1,8})[ \t]+([0-8])"
+                                rb"((?:[ \t]+[0-9A-Fa-f]{2}){0,8})[ \t]*\r?\n",
+                                re.MULTILINE)
+    run_lines_v1_0 = re.compile(b"(?:" + fast_line_v1_0.pattern[1:] + b")*")
+
+    def _version(self, reader: object) -> str | None:
+        """'2.x', '1.0' or None: which columnar layout python-can reads this file with."""
+        version = getattr(reader, "file_version", None)
+        ncols = getattr(reader, "_num_columns", None)
+        if version in (TRCFileVersion.V2_0, TRCFileVersion.V2_1):
+            if getattr(reader, "columns", None) == self.V2_COLUMNS and ncols == 8:
+                return "2.x"
+        elif version in (TRCFileVersion.UNKNOWN, TRCFileVersion.V1_0) and ncols == -1:
+            return "1.0"
+        return None
+
+    def _patterns(self, reader: object) -> tuple[re.Pattern[bytes], re.Pattern[bytes]] | None:
+        version = self._version(reader)
+        if version == "2.x":
+            return self.fast_line, self.run_lines
+        if version == "1.0":
+            return self.fast_line_v1_0, self.run_lines_v1_0
+        return None
+
+    def _fast_fields(self, rows: list, reader: object) -> tuple | None:
+        version = self._version(reader)
+        if version == "2.x":
+            # python-can: time float(O) / 1000 + the start time, ID int(hex), extended
+            # if the ID has more than 4 digits, channel int(B), DLC int(L), data
+            # fromhex(D) if DLC > 0 (all of its bytes: not cut to the DLC; DLC > 0 and
+            # no data is an IndexError, a line python-can drops: left to it)
+            t, ch, cid, dlc, data = zip(*rows, strict=True)
+            start = getattr(reader, "_start_time", None)
+            if not isinstance(start, float | int):
+                return None
+            ts = np.array(t, dtype="S").astype(np.float64) / 1000 + start
+            channel = np.array(ch, dtype="S").astype(np.int64)
+            channel = np.where(channel < 32768, channel, -1).astype(np.int16)
+            dlcv = np.array(dlc, dtype="S1").astype(np.uint8)
+            raw, count, ok = _hex_tokens(data)
+            ok = ok & ~((dlcv > 0) & (count == 0))
+            length = np.where(dlcv > 0, count, 0).astype(np.uint8)
+        elif version == "1.0":
+            # python-can: time float / 1000 (no start time), ID int(hex) (FFFFFFFF: a bus
+            # information line, not a frame: left to it), channel 1, DLC int, the first
+            # DLC data tokens (fewer: an IndexError, the line dropped: left to it)
+            t, cid, dlc, data = zip(*rows, strict=True)
+            ts = np.array(t, dtype="S").astype(np.float64) / 1000
+            channel = np.ones(len(rows), np.int16)
+            dlcv = np.array(dlc, dtype="S1").astype(np.uint8)
+            raw, count, ok = _hex_tokens(data)
+            ok = ok & (count >= dlcv) & (np.array(cid, dtype="S") != b"FFFFFFFF")
+            length = dlcv.copy()
+        else:
+            return None
+        cida = np.array(cid, dtype="S")
+        aid = _hex_ids(cida).astype(np.uint32)
+        ext = np.char.str_len(cida) > 4
+        raw = np.where(_BYTE_INDEX[None, :] < length[:, None], raw, 0).astype(np.uint8)
+        return (ts, aid, ext, dlcv, length, raw, channel, ok)
 
     def sniff(self, head: str) -> bool:
         return _first_line(head).startswith(";")
