@@ -1,8 +1,10 @@
-"""The columnar path of the text CAN readers (ASC, candump) against their per-line path.
+"""The columnar path of the text CAN readers (ASC, candump, CAN CSV, TRC) against their
+per-line path.
 
 Both paths read the same file: the chunks must be identical field by field (values,
 dtypes, chunk boundaries) and so must the read reports. Files come from the project's
-writer (``write_can``), from python-can's writers, and from a generator of odd lines
+writer (``write_can``), from python-can's writers (TRC: versions 2.1 and 1.0), and from a
+generator of odd lines
 (headers, comments, remote / FD / error frames, extra spaces, odd data, CRLF, bytes
 that are not UTF-8, time going back, damaged lines) mixed with canonical frame lines.
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -56,7 +59,7 @@ def assert_same(path: Path, chunk_frames: int = 500) -> tuple[list, dict]:
     return fast, rep_fast
 
 
-@pytest.mark.parametrize("fmt", ["asc", "log"])
+@pytest.mark.parametrize("fmt", ["asc", "log", "csv", "trc"])
 def test_project_writer_logs_read_identically(tmp_path: Path, fmt: str) -> None:
     ts = synthetic_timeseries(1500, seed=3)
     path = tmp_path / f"can.{fmt}"
@@ -65,11 +68,12 @@ def test_project_writer_logs_read_identically(tmp_path: Path, fmt: str) -> None:
     assert sum(len(c) for c in chunks) == n == rep["frames_read"] and not rep["partial"]
 
 
-@pytest.mark.parametrize("suffix", [".asc", ".log"])
+@pytest.mark.parametrize("suffix", [".asc", ".log", ".csv", ".trc"])
 @pytest.mark.parametrize("fd", [False, True])
 def test_python_can_logs_read_identically(tmp_path: Path, suffix: str, fd: bool) -> None:
-    if fd and suffix == ".log":
-        pytest.skip("python-can's candump writer: FD frames are read per line anyway")
+    if fd and suffix != ".asc":
+        pytest.skip("python-can's candump writer: FD frames are read per line anyway; "
+                    "its CSV and TRC writers do not write FD frames")
     msgs = make_messages(2000, seed=11, fd=fd)
     path = write_python_can(tmp_path / f"m{suffix}", msgs)
     chunks, rep = assert_same(path, chunk_frames=300)
@@ -79,7 +83,7 @@ def test_python_can_logs_read_identically(tmp_path: Path, suffix: str, fd: bool)
 def test_a_long_log_crosses_blocks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # small blocks: runs of canonical lines cut by the block ends, lines cut in two
     monkeypatch.setattr(can_text, "BLOCK_BYTES", 997)
-    for fmt in ("asc", "log"):
+    for fmt in ("asc", "log", "csv", "trc"):
         path = tmp_path / f"b.{fmt}"
         write_can(path, synthetic_timeseries(300, seed=5), fmt)
         chunks, rep = assert_same(path, chunk_frames=64)
@@ -218,5 +222,170 @@ def test_odd_lines_spread_through_a_log(tmp_path: Path, fmt: str,
         if i % 37 == 36 and ("Rx" in ln if fmt == "asc" else "#" in ln):
             out.append(odd if odd else ln.replace(" ", "  ", 1))  # two blanks: per line
     path.write_text("\n".join(out) + "\n")
+    chunks, rep = assert_same(path, chunk_frames=999)
+    assert rep["frames_read"] > 5000 and not rep["partial"]
+
+
+# ------------------------------------------------------- CAN CSV and TRC (1.0, 2.x)
+
+def test_python_can_trc_1_0_reads_identically(tmp_path: Path) -> None:
+    # python-can's TRCWriter writes 2.1 by default and 1.0 when told (no version line)
+    msgs = make_messages(2000, seed=12)
+    path = tmp_path / "v10.trc"
+    writer = can.TRCWriter(str(path))
+    writer.file_version = can.io.trc.TRCFileVersion.V1_0
+    for m in msgs:
+        writer.on_message_received(m)
+    writer.stop()
+    assert not path.read_text().startswith(";$FILEVERSION")
+    chunks, rep = assert_same(path, chunk_frames=333)
+    assert rep["frames_read"] == len(msgs) and not rep["partial"]
+
+
+def _b64(draw: st.DrawFn, n: int) -> str:
+    import base64
+
+    return base64.b64encode(bytes(draw(st.integers(0, 255)) for _ in range(n))).decode()
+
+
+@st.composite
+def csv_line(draw: st.DrawFn, t: float) -> str:
+    kind = draw(st.integers(0, 11))
+    cid = hex(draw(st.integers(0, (1 << 29) - 1)))
+    ext = draw(st.sampled_from("01"))
+    dlc = draw(st.integers(0, 9))
+    data = _b64(draw, draw(st.integers(0, 9)))
+    if kind <= 5:  # canonical (or nearly: a 9-byte payload, DLC 9, 0X, no prefix)
+        cid = draw(st.sampled_from([cid, cid.upper(), cid[2:]]))
+        return f"{t!r},{cid},{ext},0,0,{dlc},{data}"
+    return draw(st.sampled_from([
+        f"{t!r},{cid},{ext},1,0,{dlc},{data}",        # remote
+        f"{t!r},{cid},{ext},0,1,{dlc},{data}",        # error frame
+        f"{t!r},{cid},2,0,0,{dlc},{data}",            # extended neither 0 nor 1
+        f"{t!r},{cid},{ext},0,0,{dlc},{data[:-1]}",   # bad padding
+        f"{t!r},{cid},{ext},0,0,{dlc},{data}==",
+        f"{t!r},{cid},{ext},0,0,{dlc}",               # 6 fields
+        f"{t!r},{cid},{ext},0,0,{dlc},{data},",       # 8 fields
+        "",                                           # blank
+        f" {t!r},{cid},{ext},0,0,{dlc},{data}",       # blank before the time
+        f"{t:.3e},{cid},{ext},0,0,{dlc},{data}",      # exponent
+        f"{t!r},0x1{cid[2:]:0>9},{ext},0,0,{dlc},{data}",  # 10 digits
+        f"{t!r},{cid},{ext},0,0,-1,{data}",
+        f"{t!r},{cid},{ext},0,0,{dlc},{data}\r",      # CRLF
+        f"{t!r},{cid},{ext},0,0,{dlc},{data}\xe9",    # not ASCII
+        f"{t - 5!r},{cid},{ext},0,0,{dlc},{data}",    # time goes back
+        f"{t!r},{cid},{ext},0,0,{dlc},{_b64(draw, 12)}",  # 16 characters
+    ]))
+
+
+@st.composite
+def trc2_line(draw: st.DrawFn, t: float) -> str:
+    kind = draw(st.integers(0, 11))
+    n = draw(st.integers(0, 99999))
+    bus = draw(st.sampled_from(["1", "2", "16", "40000"]))
+    cid = _hexs(draw, draw(st.sampled_from([4, 4, 7, 8, 3, 1])))
+    dirn = draw(st.sampled_from(["Rx", "Tx"]))
+    dlc = draw(st.integers(0, 8))
+    data = " ".join(_hexs(draw, 2) for _ in range(draw(st.integers(0, 9))))
+    ts = f"{t:13.3f}"
+    if kind <= 5:
+        return f"{n:>7} {ts} DT {bus:>2} {cid:>8} {dirn} -  {dlc:<4} {data}"
+    return draw(st.sampled_from([
+        f"{n:>7} {ts} RR {bus:>2} {cid:>8} {dirn} -  {dlc:<4}",       # remote
+        f"{n:>7} {ts} FD {bus:>2} {cid:>8} {dirn} -  {dlc:<4} {data}",  # FD
+        f"{n:>7} {ts} ST {bus:>2} {cid:>8} {dirn} -  {dlc:<4} {data}",  # status
+        f"{n:>7} {ts} ER {bus:>2} {cid:>8} {dirn} -  {dlc:<4} {data}",  # unknown type
+        f"{n:>7} {ts} DT {bus:>2} {cid:>8} {dirn} -  {dlc:<4} 1 {data}",  # one digit
+        f"{n:>7} {ts} DT {bus:>2} {cid:>8} {dirn} -  {dlc:<4} {data.replace(' ', '')}",
+        f"{n:>7} {ts} DT {bus:>2} {cid:>8} {dirn} -  5",                # DLC, no data
+        f"{n:>7}\t{ts}\tDT\t{bus}\t{cid}\t{dirn}\t-\t{dlc}\t{data}",    # tabs
+        "; a comment",
+        "",
+        f"{n:>7} {t - 5000:13.3f} DT {bus:>2} {cid:>8} {dirn} -  {dlc:<4} {data}",  # back
+        f"{n:>7} {-t:13.3f} DT {bus:>2} {cid:>8} {dirn} -  {dlc:<4} {data}",
+        f"{n:>7} {ts} DT {bus:>2} {cid:>8} {dirn} -  {dlc:<4} {data}\r",
+        f"{n:>7} {ts} DT {bus:>2} {cid:>8}",                            # damaged
+        f"{n:>7} {ts} DT {bus:>2} {cid:>8} {dirn} \xe9  {dlc:<4} {data}",
+    ]))
+
+
+@st.composite
+def trc1_line(draw: st.DrawFn, t: float) -> str:
+    kind = draw(st.integers(0, 9))
+    n = draw(st.integers(0, 99999))
+    cid = _hexs(draw, draw(st.sampled_from([4, 4, 7, 8, 3])))
+    dlc = draw(st.integers(0, 8))
+    data = " ".join(_hexs(draw, 2) for _ in range(draw(st.integers(0, 9))))
+    ts = f"{t:7.0f}"
+    if kind <= 5:
+        return f"{n:>6}) {ts} {cid:>8} {dlc:<1} {data}"
+    return draw(st.sampled_from([
+        f"{n:>6}) {ts} FFFFFFFF 4 00 00 00 00",          # bus information
+        f"{n:>6}) {ts} {cid:>8} {dlc:<1} RTR",            # remote
+        f"{n:>6}) {ts} {cid:>8} {dlc:<1} 123 {data}",     # three digits
+        f"{n:>6}) {ts} {cid:>8} {dlc:<1} 1 {data}",
+        f"{n:>6}) {t + 0.5:9.1f} {cid:>8} {dlc:<1} {data}",
+        f"{n:>6}) {t - 5000:7.0f} {cid:>8} {dlc:<1} {data}",  # time goes back
+        ";   a comment",
+        "",
+        f"{n:>6}) {ts} {cid:>8}",                          # damaged
+        f"{n:>6}) {ts} {cid:>8} {dlc:<1} {data}\r",
+    ]))
+
+
+TRC2_HEAD = (";$FILEVERSION=2.1\n;$STARTTIME=45245.4166666667\n;$COLUMNS=N,O,T,B,I,d,R,L,D\n"
+             ";\n;   Generated by hand\n")
+TRC1_HEAD = ";##########\n;   Start time: 15.11.2023 10:00:00.000.0\n;---+-- ---+---\n"
+
+
+@pytest.mark.parametrize("fmt", ["csv", "trc2", "trc1"])
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_odd_csv_trc_lines_read_identically(tmp_path: Path, fmt: str,
+                                            data: st.DataObject) -> None:
+    n = data.draw(st.integers(1, 120))
+    if fmt == "csv":
+        lines = [data.draw(csv_line(1_700_000_000.0 + 0.001 * i)) for i in range(n)]
+        head = can_text.CAN_CSV_HEADER + "\n"
+    else:
+        make = trc2_line if fmt == "trc2" else trc1_line
+        lines = [data.draw(make(1.0 * i)) for i in range(n)]
+        head = TRC2_HEAD if fmt == "trc2" else TRC1_HEAD
+    eol = data.draw(st.sampled_from(["\n", "\r\n"]))
+    text = head + eol.join(lines) + eol
+    path = tmp_path / f"odd.{fmt[:3]}"
+    path.write_bytes(text.encode("utf-8", "surrogateescape"))
+    assert_same(path, chunk_frames=data.draw(st.integers(1, 50)))
+
+
+@pytest.mark.parametrize("fmt", ["csv", "trc"])
+def test_csv_trc_time_going_back_reported_at_the_same_place(tmp_path: Path,
+                                                            fmt: str) -> None:
+    path = tmp_path / f"two.{fmt}"
+    write_can(path, synthetic_timeseries(400, seed=2), fmt)
+    raw = path.read_bytes()
+    body = [ln for ln in raw.splitlines(keepends=True) if not ln.startswith((b";", b"time"))]
+    path.write_bytes(raw + b"".join(body[:300]))  # the first frames again
+    chunks, rep = assert_same(path, chunk_frames=1000)
+    assert rep["partial"] and "time goes back" in rep["broke_at"]
+
+
+@pytest.mark.parametrize("fmt", ["csv", "trc"])
+def test_csv_trc_odd_lines_spread_through_a_log(tmp_path: Path, fmt: str,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    # canonical runs cut every 37 lines by a line python-can reads the same but the
+    # columnar path leaves to it (CSV: no 0x prefix is still canonical, so a blank
+    # before the time; TRC: tabs are canonical, so a form feed after the line)
+    monkeypatch.setattr(can_text, "BLOCK_BYTES", 1 << 14)
+    path = tmp_path / f"spread.{fmt}"
+    write_can(path, synthetic_timeseries(800, seed=9), fmt)
+    lines = path.read_bytes().splitlines(keepends=True)
+    out = []
+    for i, ln in enumerate(lines):
+        out.append(ln)
+        if i % 37 == 36 and not ln.startswith((b";", b"time")):
+            out.append(b" " + ln if fmt == "csv" else ln.rstrip() + b"\x0c\r\n")
+    path.write_bytes(b"".join(out))
     chunks, rep = assert_same(path, chunk_frames=999)
     assert rep["frames_read"] > 5000 and not rep["partial"]
