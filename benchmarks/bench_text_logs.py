@@ -8,7 +8,8 @@ Usage::
 The logs: a ``stand`` run of ``--duration`` s (simulated with ``logs="none"``), its CAN
 bus written by the project's writer (:func:`~scorpio.pipeline.logs.writers.can_writer.
 write_can`, 1,270 frames/s: 762,000 frames for 10 minutes) as Vector ASC (``can.asc``)
-and candump -L (``can.log``); ``--dir`` keeps them for the next run.
+candump -L (``can.log``), python-can's CAN CSV (``can.csv``) and PEAK TRC 2.1
+(``can.trc``); ``--dir`` keeps them for the next run (``--formats`` picks some).
 
 Measured in the same process on the same files (medians of ``--reps``; the per-line path
 and python-can ``--ref-reps`` times, they are the slow ones):
@@ -18,8 +19,8 @@ and python-can ``--ref-reps`` times, they are the slow ones):
 - ``per-line``: the same reader with the columnar path off (every line through
   python-can, the reader before issue 16), whose chunks must be identical (checked,
   field by field);
-- ``python-can``: iterating ``can.ASCReader`` / ``can.CanutilsLogReader`` (one
-  ``can.Message`` per frame, nothing else).
+- ``python-can``: iterating ``can.ASCReader`` / ``can.CanutilsLogReader`` /
+  ``can.CSVReader`` / ``can.TRCReader`` (one ``can.Message`` per frame, nothing else).
 
 Frames/s counts every frame of the log.
 """
@@ -43,11 +44,12 @@ from scorpio.pipeline.logs.readers import can_text, open_log
 
 FIELDS = ("timestamps_ns", "arbitration_id", "is_extended", "dlc", "length", "data",
           "channel", "is_remote")
-FORMATS = {"asc": can.ASCReader, "log": can.CanutilsLogReader}
+FORMATS = {"asc": can.ASCReader, "log": can.CanutilsLogReader, "csv": can.CSVReader,
+           "trc": can.TRCReader}
 
 
-def make_logs(directory: Path, duration: float) -> dict[str, Path]:
-    """Simulate ``stand`` for ``duration`` s; write its CAN bus as ASC and candump."""
+def make_logs(directory: Path, duration: float, formats: list[str]) -> dict[str, Path]:
+    """Simulate ``stand`` for ``duration`` s; write its CAN bus in ``formats``."""
     import pandas as pd
 
     from scorpio.fmu.variables import default_parameters
@@ -55,7 +57,7 @@ def make_logs(directory: Path, duration: float) -> dict[str, Path]:
     from scorpio.pipeline.sim.runner import simulate
 
     run = directory / "run"
-    logs = {fmt: run / f"can.{fmt}" for fmt in FORMATS}
+    logs = {fmt: run / f"can.{fmt}" for fmt in formats}
     if all(p.is_file() for p in logs.values()):
         return logs
     if not (run / "run.json").is_file():
@@ -108,11 +110,17 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--ref-reps", type=int, default=1)
     ap.add_argument("--dir", type=Path, default=None, help="keep the logs here (reused)")
+    ap.add_argument("--formats", default=",".join(FORMATS),
+                    help=f"comma-separated, of {', '.join(FORMATS)}")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         base = args.dir or Path(tmp)
         base.mkdir(parents=True, exist_ok=True)
-        logs = make_logs(base, args.duration)
+        formats = [f.strip() for f in args.formats.split(",") if f.strip()]
+        if unknown := sorted(set(formats) - set(FORMATS)):
+            raise SystemExit(f"--formats: unknown {', '.join(unknown)}; choose of "
+                             f"{', '.join(FORMATS)}")
+        logs = make_logs(base, args.duration, formats)
         rows = []
         for fmt, log in logs.items():
             t_col, (frames, fast) = timed(lambda log=log: read_digest(log, True), args.reps)
