@@ -16,7 +16,7 @@ python-can parses the lines; this module only batches its messages into columnar
   that look like events are counted as they are read, and any that python-can did not
   turn into a frame (and that are not a known non-frame event) make the read partial.
 
-Columnar fast path (ASC and candump): python-can builds a ``can.Message`` per line
+Columnar fast path (ASC, candump, CAN CSV, TRC): python-can builds a ``can.Message`` per line
 (~10-20 µs a frame). The lines are fed to it by :class:`_LineSource`, which, once
 python-can is past the header, takes every run of *canonical* frame lines (one regular
 expression per format, matched over a whole block of lines at C speed) itself and
@@ -26,6 +26,10 @@ handed to python-can as before. A canonical line is one python-can would read ex
 so (the same frame, bit for bit): the chunks are identical to the per-line path's
 (:data:`COLUMNAR` = False switches the fast path off; the tests compare both), and so is
 the damage report except the approximate "near byte" offset of a time going back.
+TRC's canonical line depends on the file's version (python-can's reader state after the
+header, :meth:`PythonCanTextReader._patterns`): 1.0 (or no version line) and 2.0 / 2.1
+with the columns ``N,O,T,B,I,d,R,L,D`` (what python-can's ``TRCWriter`` writes, and
+PEAK's own layout) are read in columns; 1.1, 1.3 and 2.x with other columns per line.
 """
 
 from __future__ import annotations
@@ -106,7 +110,7 @@ class _CountingText(io.TextIOWrapper):
         return line
 
 
-#: Read the canonical frame lines of ASC and candump logs in columns (False: every line
+#: Read the canonical frame lines of text logs in columns (False: every line
 #: through python-can, the path before issue 16; the tests compare both).
 COLUMNAR = True
 #: Bytes of a text log read at once by :class:`_LineSource`.
@@ -649,16 +653,17 @@ class TrcReader(PythonCanTextReader):
     # a data frame as python-can's TRCWriter writes it, by version (the reader splits
     # the stripped line on whitespace; blanks here, so that the split is the same):
     # 2.x with the writer's (and PEAK's) columns N,O,T,B,I,d,R,L,D: number, time offset
-    # (ms), DT, bus, ID, Rx/Tx, reserved, DLC, data bytes (at most 8, two digits each)
+    # (ms), DT, bus, ID, Rx/Tx, reserved, DLC, data bytes (that they are at most 8, of
+    # two digits each, is checked on the columns: a flat class matches ~3 x faster)
     fast_line = re.compile(rb"^[ \t]*\d+[ \t]+(\d+\.\d+)[ \t]+DT[ \t]+(\d{1,5})[ \t]+"
                            rb"([0-9A-Fa-f]{1,8})[ \t]+[RT]x[ \t]+[!-~]+[ \t]+([0-8])"
-                           rb"((?:[ \t]+[0-9A-Fa-f]{2}){0,8})[ \t]*\r?\n", re.MULTILINE)
+                           rb"((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n", re.MULTILINE)
     run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
     V2_COLUMNS = {c: i for i, c in enumerate("N,O,T,B,I,d,R,L,D".split(","))}
     # 1.0 (also a file without a version line): number), time offset (ms), ID, DLC, data
     fast_line_v1_0 = re.compile(rb"^[ \t]*\d+\)[ \t]+(\d+(?:\.\d+)?)[ \t]+"
                                 rb"([0-9A-Fa-f]{1,8})[ \t]+([0-8])"
-                                rb"((?:[ \t]+[0-9A-Fa-f]{2}){0,8})[ \t]*\r?\n",
+                                rb"((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n",
                                 re.MULTILINE)
     run_lines_v1_0 = re.compile(b"(?:" + fast_line_v1_0.pattern[1:] + b")*")
 
@@ -697,7 +702,7 @@ class TrcReader(PythonCanTextReader):
             channel = np.where(channel < 32768, channel, -1).astype(np.int16)
             dlcv = np.array(dlc, dtype="S1").astype(np.uint8)
             raw, count, ok = _hex_tokens(data)
-            ok = ok & ~((dlcv > 0) & (count == 0))
+            ok = ok & (count <= 8) & ~((dlcv > 0) & (count == 0))
             length = np.where(dlcv > 0, count, 0).astype(np.uint8)
         elif version == "1.0":
             # python-can: time float / 1000 (no start time), ID int(hex) (FFFFFFFF: a bus
@@ -708,7 +713,8 @@ class TrcReader(PythonCanTextReader):
             channel = np.ones(len(rows), np.int16)
             dlcv = np.array(dlc, dtype="S1").astype(np.uint8)
             raw, count, ok = _hex_tokens(data)
-            ok = ok & (count >= dlcv) & (np.array(cid, dtype="S") != b"FFFFFFFF")
+            ok = (ok & (count >= dlcv) & (count <= 8)
+                  & (np.array(cid, dtype="S") != b"FFFFFFFF"))
             length = dlcv.copy()
         else:
             return None
