@@ -615,9 +615,10 @@ class CanCsvReader(PythonCanTextReader):
     can_reader = can.CSVReader
     resolution_ns = 1  # python-can writes the float timestamp in full
     # a data frame as python-can's CSVWriter writes it: repr(time), hex(ID), extended,
-    # remote 0, error 0, DLC, base64 data of at most 12 characters (padding at the end)
+    # remote 0, error 0, DLC, base64 data of at most 12 characters (padding at the end);
+    # LF or CRLF (python-can's writer on Windows)
     fast_line = re.compile(rb"^(\d+\.\d+),(?:0[xX])?([0-9A-Fa-f]{1,8}),([01]),0,0,(\d{1,2}),"
-                           rb"((?=[A-Za-z0-9+/=]{0,12}\n)[A-Za-z0-9+/]*={0,2})\n",
+                           rb"((?=[A-Za-z0-9+/=]{0,12}\r?\n)[A-Za-z0-9+/]*={0,2})\r?\n",
                            re.MULTILINE)
     run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
 
