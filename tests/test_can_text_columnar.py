@@ -389,3 +389,28 @@ def test_csv_trc_odd_lines_spread_through_a_log(tmp_path: Path, fmt: str,
     path.write_bytes(b"".join(out))
     chunks, rep = assert_same(path, chunk_frames=999)
     assert rep["frames_read"] > 5000 and not rep["partial"]
+
+
+@pytest.mark.parametrize("fmt", ["csv", "trc", "trc1.0"])
+def test_csv_trc_frames_are_taken_in_columns(tmp_path: Path, fmt: str,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    # every frame but the first (python-can's, past the header) goes through the columns
+    cls = can_text.CanCsvReader if fmt == "csv" else can_text.TrcReader
+    taken = []
+    orig = cls._fast_fields
+
+    def counting(self: can_text.PythonCanTextReader, rows: list, reader: object) -> tuple:
+        taken.append(len(rows))
+        return orig(self, rows, reader)
+
+    monkeypatch.setattr(cls, "_fast_fields", counting)
+    msgs = make_messages(1000, seed=4)
+    path = tmp_path / f"c.{fmt[:3]}"
+    writer = can.CSVWriter(str(path)) if fmt == "csv" else can.TRCWriter(str(path))
+    if fmt == "trc1.0":
+        writer.file_version = can.io.trc.TRCFileVersion.V1_0
+    for m in msgs:
+        writer.on_message_received(m)
+    writer.stop()
+    chunks, rep = read_all(path)
+    assert rep.frames_read == len(msgs) and sum(taken) == len(msgs) - 1
