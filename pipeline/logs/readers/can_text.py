@@ -27,9 +27,9 @@ so (the same frame, bit for bit): the chunks are identical to the per-line path'
 (:data:`COLUMNAR` = False switches the fast path off; the tests compare both), and so is
 the damage report except the approximate "near byte" offset of a time going back.
 TRC's canonical line depends on the file's version (python-can's reader state after the
-header, :meth:`PythonCanTextReader._patterns`): 1.0 (or no version line) and 2.0 / 2.1
-with the columns ``N,O,T,B,I,d,R,L,D`` (what python-can's ``TRCWriter`` writes, and
-PEAK's own layout) are read in columns; 1.1, 1.3 and 2.x with other columns per line.
+header, :meth:`PythonCanTextReader._patterns`): 1.0 (or no version line), 1.1, 1.3 and
+2.0 / 2.1 with the columns ``N,O,T,B,I,d,R,L,D`` (what python-can's ``TRCWriter`` writes,
+and PEAK's own layout) are read in columns; 2.x with other columns per line.
 """
 
 from __future__ import annotations
@@ -661,64 +661,76 @@ class TrcReader(PythonCanTextReader):
                            rb"((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n", re.MULTILINE)
     run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
     V2_COLUMNS = {c: i for i, c in enumerate("N,O,T,B,I,d,R,L,D".split(","))}
-    # 1.0 (also a file without a version line): number), time offset (ms), ID, DLC, data
-    fast_line_v1_0 = re.compile(rb"^[ \t]*\d+\)[ \t]+(\d+(?:\.\d+)?)[ \t]+"
-                                rb"([0-9A-Fa-f]{1,8})[ \t]+([0-8])"
-                                rb"((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n",
-                                re.MULTILINE)
-    run_lines_v1_0 = re.compile(b"(?:" + fast_line_v1_0.pattern[1:] + b")*")
+    # 1.x, python-can's split of the whole line: 1.0 (also a file without a version
+    # line) "N) time ID DLC data", 1.1 "N) time Rx|Tx ID DLC data", 1.3 "N) time bus Rx|Tx
+    # ID reserved DLC data"; the groups: time (ms), bus (empty: channel 1), ID, DLC, data
+    _V1_DATA = rb"([0-9A-Fa-f]{1,8})[ \t]+([0-8])((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n"
+    _V1_TIME = rb"^[ \t]*\d+\)[ \t]+(\d+(?:\.\d+)?)[ \t]+"
+    fast_lines_v1 = {
+        "1.0": re.compile(_V1_TIME + rb"()" + _V1_DATA, re.MULTILINE),
+        "1.1": re.compile(_V1_TIME + rb"()[RT]x[ \t]+" + _V1_DATA, re.MULTILINE),
+        "1.3": re.compile(_V1_TIME + rb"(\d{1,5})[ \t]+[RT]x[ \t]+([0-9A-Fa-f]{1,8})[ \t]+"
+                          rb"[!-~]+[ \t]+([0-8])((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n",
+                          re.MULTILINE),
+    }
+    run_lines_v1 = {v: re.compile(b"(?:" + pat.pattern[1:] + b")*")
+                    for v, pat in fast_lines_v1.items()}
 
     def _version(self, reader: object) -> str | None:
-        """'2.x', '1.0' or None: which columnar layout python-can reads this file with."""
+        """'2.x', '1.0', '1.1', '1.3' or None: the columnar layout of the lines python-can
+        reads this file with (None: every line through python-can)."""
         version = getattr(reader, "file_version", None)
         ncols = getattr(reader, "_num_columns", None)
         if version in (TRCFileVersion.V2_0, TRCFileVersion.V2_1):
             if getattr(reader, "columns", None) == self.V2_COLUMNS and ncols == 8:
                 return "2.x"
-        elif version in (TRCFileVersion.UNKNOWN, TRCFileVersion.V1_0) and ncols == -1:
-            return "1.0"
+        elif ncols == -1:  # no $COLUMNS line: the whole line split
+            return {TRCFileVersion.UNKNOWN: "1.0", TRCFileVersion.V1_0: "1.0",
+                    TRCFileVersion.V1_1: "1.1", TRCFileVersion.V1_3: "1.3"}.get(version)
         return None
 
     def _patterns(self, reader: object) -> tuple[re.Pattern[bytes], re.Pattern[bytes]] | None:
         version = self._version(reader)
         if version == "2.x":
             return self.fast_line, self.run_lines
-        if version == "1.0":
-            return self.fast_line_v1_0, self.run_lines_v1_0
+        if version is not None:
+            return self.fast_lines_v1[version], self.run_lines_v1[version]
         return None
 
     def _fast_fields(self, rows: list, reader: object) -> tuple | None:
         version = self._version(reader)
+        start = getattr(reader, "_start_time", None)
+        if version is None or not isinstance(start, float | int):
+            return None
+        t, ch, cid, dlc, data = zip(*rows, strict=True)
+        dlcv = np.array(dlc, dtype="S1").astype(np.uint8)
+        raw, count, ok = _hex_tokens(data)
+        ok = ok & (count <= 8)
+        ts = np.array(t, dtype="S").astype(np.float64) / 1000
         if version == "2.x":
             # python-can: time float(O) / 1000 + the start time, ID int(hex), extended
             # if the ID has more than 4 digits, channel int(B), DLC int(L), data
             # fromhex(D) if DLC > 0 (all of its bytes: not cut to the DLC; DLC > 0 and
             # no data is an IndexError, a line python-can drops: left to it)
-            t, ch, cid, dlc, data = zip(*rows, strict=True)
-            start = getattr(reader, "_start_time", None)
-            if not isinstance(start, float | int):
-                return None
-            ts = np.array(t, dtype="S").astype(np.float64) / 1000 + start
+            ts = ts + start
+            ok = ok & ~((dlcv > 0) & (count == 0))
+            length = np.where(dlcv > 0, count, 0).astype(np.uint8)
+        else:
+            # python-can: time float / 1000 (1.1, 1.3: + the start time), ID int(hex)
+            # (1.0: FFFFFFFF is a bus information line, not a frame: left to it), channel
+            # 1 (1.3: int(bus)), DLC int, the first DLC data tokens (fewer: an IndexError,
+            # the line dropped: left to it)
+            if version != "1.0":
+                ts = ts + start
+            ok = ok & (count >= dlcv)
+            if version == "1.0":
+                ok = ok & (np.array(cid, dtype="S") != b"FFFFFFFF")
+            length = dlcv.copy()
+        if version in ("2.x", "1.3"):
             channel = np.array(ch, dtype="S").astype(np.int64)
             channel = np.where(channel < 32768, channel, -1).astype(np.int16)
-            dlcv = np.array(dlc, dtype="S1").astype(np.uint8)
-            raw, count, ok = _hex_tokens(data)
-            ok = ok & (count <= 8) & ~((dlcv > 0) & (count == 0))
-            length = np.where(dlcv > 0, count, 0).astype(np.uint8)
-        elif version == "1.0":
-            # python-can: time float / 1000 (no start time), ID int(hex) (FFFFFFFF: a bus
-            # information line, not a frame: left to it), channel 1, DLC int, the first
-            # DLC data tokens (fewer: an IndexError, the line dropped: left to it)
-            t, cid, dlc, data = zip(*rows, strict=True)
-            ts = np.array(t, dtype="S").astype(np.float64) / 1000
-            channel = np.ones(len(rows), np.int16)
-            dlcv = np.array(dlc, dtype="S1").astype(np.uint8)
-            raw, count, ok = _hex_tokens(data)
-            ok = (ok & (count >= dlcv) & (count <= 8)
-                  & (np.array(cid, dtype="S") != b"FFFFFFFF"))
-            length = dlcv.copy()
         else:
-            return None
+            channel = np.ones(len(rows), np.int16)
         cida = np.array(cid, dtype="S")
         aid = _hex_ids(cida).astype(np.uint32)
         ext = np.char.str_len(cida) > 4
