@@ -16,7 +16,7 @@ python-can parses the lines; this module only batches its messages into columnar
   that look like events are counted as they are read, and any that python-can did not
   turn into a frame (and that are not a known non-frame event) make the read partial.
 
-Columnar fast path (ASC and candump): python-can builds a ``can.Message`` per line
+Columnar fast path (ASC, candump, CAN CSV, TRC): python-can builds a ``can.Message`` per line
 (~10-20 µs a frame). The lines are fed to it by :class:`_LineSource`, which, once
 python-can is past the header, takes every run of *canonical* frame lines (one regular
 expression per format, matched over a whole block of lines at C speed) itself and
@@ -26,6 +26,10 @@ handed to python-can as before. A canonical line is one python-can would read ex
 so (the same frame, bit for bit): the chunks are identical to the per-line path's
 (:data:`COLUMNAR` = False switches the fast path off; the tests compare both), and so is
 the damage report except the approximate "near byte" offset of a time going back.
+TRC's canonical line depends on the file's version (python-can's reader state after the
+header, :meth:`PythonCanTextReader._patterns`): 1.0 (or no version line), 1.1, 1.3 and
+2.0 / 2.1 with the columns ``N,O,T,B,I,d,R,L,D`` (what python-can's ``TRCWriter`` writes,
+and PEAK's own layout) are read in columns; 2.x with other columns per line.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from pathlib import Path
 
 import can
 import numpy as np
+from can.io.trc import TRCFileVersion
 
 from scorpio.pipeline.logs.readers.base import (
     DEFAULT_CHUNK_FRAMES,
@@ -105,7 +110,7 @@ class _CountingText(io.TextIOWrapper):
         return line
 
 
-#: Read the canonical frame lines of ASC and candump logs in columns (False: every line
+#: Read the canonical frame lines of text logs in columns (False: every line
 #: through python-can, the path before issue 16; the tests compare both).
 COLUMNAR = True
 #: Bytes of a text log read at once by :class:`_LineSource`.
@@ -334,8 +339,12 @@ class PythonCanTextReader(LogReader):
         """Take the canonical frame lines of ``buf[a:b]`` in columns; return the bytes
         taken (whole lines: up to the first frame python-can must see, one whose time
         goes back or an error frame)."""
+        pats = self._patterns(reader)
+        if pats is None:
+            return 0
+        fast_line, run_lines = pats
         # the next line first (one match): a log of many odd lines costs one match each
-        if self.fast_line.match(buf, a) is None:
+        if fast_line.match(buf, a) is None:
             return 0
         # at most a window of lines at a time: it doubles while whole windows are
         # canonical and shrinks to about the runs' length when odd lines cut them, so
@@ -345,16 +354,16 @@ class PythonCanTextReader(LogReader):
         if b - a > win:
             cut = buf.rfind(b"\n", a, a + win) + 1
             b = cut if cut > a else buf.index(b"\n", a) + 1
-        rows = self.fast_line.findall(buf, a, b)
+        rows = fast_line.findall(buf, a, b)
         # each match starts at a line start and ends with its newline: as many matches as
         # lines only if every line of buf[a:b] is canonical; else only the run of
         # canonical lines from ``a``
         if len(rows) == buf.count(b"\n", a, b):
             st["window"] = min(2 * win, BLOCK_BYTES)
         else:
-            b = self.run_lines.match(buf, a, b).end()
+            b = run_lines.match(buf, a, b).end()
             st["window"] = max(2 * (b - a), 1 << 12)
-            rows = self.fast_line.findall(buf, a, b)
+            rows = fast_line.findall(buf, a, b)
         cols = self._fast_fields(rows, reader)
         if cols is None:
             return 0
@@ -386,6 +395,11 @@ class PythonCanTextReader(LogReader):
         for _ in range(k):
             pos = buf.index(b"\n", pos) + 1
         return pos - a
+
+    def _patterns(self, reader: object) -> tuple[re.Pattern[bytes], re.Pattern[bytes]] | None:
+        """(:attr:`fast_line`, :attr:`run_lines`) for the file being read by ``reader``
+        (past its header), or None: no columnar path for this file."""
+        return self.fast_line, self.run_lines
 
     def _fast_fields(self, rows: list, reader: object) -> tuple | None:
         """Columns of canonical frame lines (``fast_line.findall``): times (s, float64),
@@ -431,6 +445,56 @@ def _hex_bytes(arr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     data = (nib[:, 0::2] << 4) | nib[:, 1::2]
     digits = np.char.str_len(arr) if arr.dtype.itemsize else np.zeros(n, np.int64)
     return data, digits // 2, digits % 2 == 0
+
+
+def _hex_tokens(tokens: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Data columns of blank-separated hex tokens (bytes, one a line) -> (n, 8) uint8 of
+    their first 8 bytes, how many bytes they hold, and whether every token is of
+    exactly two digits (else the line is python-can's)."""
+    # runs of hex digits between blanks, packed to the front, blanks dropped
+    arr = np.array(tokens, dtype="S")
+    w = max(arr.dtype.itemsize, 1)
+    u8 = np.zeros((len(tokens), w + 2), np.uint8)
+    if arr.dtype.itemsize:
+        u8[:, 1:w + 1] = arr.view(np.uint8).reshape(len(tokens), w)
+    digit = (u8 != 0) & (u8 != 32) & (u8 != 9)
+    lone = digit[:, 1:-1] & ~digit[:, :-2] & ~digit[:, 2:]
+    three = digit[:, 2:] & digit[:, 1:-1] & digit[:, :-2]
+    ok = ~(lone.any(axis=1) | three.any(axis=1))
+    order = np.argsort(~digit[:, 1:-1], axis=1, kind="stable")
+    packed = np.take_along_axis(u8[:, 1:-1], order, axis=1)
+    packed[~np.take_along_axis(digit[:, 1:-1], order, axis=1)] = 0
+    raw, count, _ = _hex_bytes(packed.view(f"S{w}").reshape(-1))
+    return raw, count, ok
+
+
+#: base64 alphabet -> 6-bit values ('=' and the padding of short strings: 0)
+_B64 = np.zeros(256, np.uint8)
+for _i, _c in enumerate(b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"):
+    _B64[_c] = _i
+
+
+def _b64_bytes(texts: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """base64 strings of at most 12 characters (bytes, '=' padding only at the end) ->
+    (n, 8) uint8 of their first 8 decoded bytes, the decoded length, and whether
+    ``base64.b64decode`` decodes them so (a length that is a multiple of 4, at most 8
+    bytes; the bits past the last byte are ignored, as it does)."""
+    arr = np.array(texts, dtype="S12")
+    n = len(texts)
+    u8 = arr.view(np.uint8).reshape(n, 12)
+    six = _B64[u8].astype(np.uint32).reshape(n, 3, 4)
+    word = (six[:, :, 0] << 18) | (six[:, :, 1] << 12) | (six[:, :, 2] << 6) | six[:, :, 3]
+    out = np.empty((n, 3, 3), np.uint8)
+    out[:, :, 0] = word >> 16
+    out[:, :, 1] = (word >> 8) & 0xFF
+    out[:, :, 2] = word & 0xFF
+    chars = np.char.str_len(arr)
+    pads = (u8 == ord("=")).sum(axis=1)
+    length = chars // 4 * 3 - pads
+    ok = (chars % 4 == 0) & (length <= 8)
+    length = np.where(ok, length, 0)
+    raw = np.where(_BYTE_INDEX[None, :] < length[:, None], out.reshape(n, 9)[:, :8], 0)
+    return raw.astype(np.uint8), length.astype(np.uint8), ok
 
 
 def _channel(channel: object) -> int:
@@ -488,21 +552,7 @@ class AscReader(PythonCanTextReader):
         aid = _hex_ids(np.array(cid, dtype="S")).astype(np.uint32)
         ext = np.array(x, dtype="S") != b""
         dlc_len = _DLC2LEN[_HEX[np.array(dlc, dtype="S1").view(np.uint8)]]
-        # the data tokens: runs of hex digits between blanks, each of exactly two digits
-        # (else the line is python-can's); packed to the front, blanks dropped
-        arr = np.array(data, dtype="S")
-        w = max(arr.dtype.itemsize, 1)
-        u8 = np.zeros((len(data), w + 2), np.uint8)
-        if arr.dtype.itemsize:
-            u8[:, 1:w + 1] = arr.view(np.uint8).reshape(len(data), w)
-        digit = (u8 != 0) & (u8 != 32) & (u8 != 9)
-        lone = digit[:, 1:-1] & ~digit[:, :-2] & ~digit[:, 2:]
-        three = digit[:, 2:] & digit[:, 1:-1] & digit[:, :-2]
-        ok = ~(lone.any(axis=1) | three.any(axis=1))
-        order = np.argsort(~digit[:, 1:-1], axis=1, kind="stable")
-        packed = np.take_along_axis(u8[:, 1:-1], order, axis=1)
-        packed[~np.take_along_axis(digit[:, 1:-1], order, axis=1)] = 0
-        raw, count, _ = _hex_bytes(packed.view(f"S{w}").reshape(-1))
+        raw, count, ok = _hex_tokens(data)
         length = np.minimum(np.minimum(count, 8), dlc_len).astype(np.uint8)
         raw = np.where(_BYTE_INDEX[None, :] < length[:, None], raw, 0).astype(np.uint8)
         return (ts, aid, ext, dlc_len, length, raw, channel.astype(np.int16), ok)
@@ -564,6 +614,26 @@ class CanCsvReader(PythonCanTextReader):
     expected = f"python-can's CAN CSV with the header '{CAN_CSV_HEADER}'"
     can_reader = can.CSVReader
     resolution_ns = 1  # python-can writes the float timestamp in full
+    # a data frame as python-can's CSVWriter writes it: repr(time), hex(ID), extended,
+    # remote 0, error 0, DLC, base64 data of at most 12 characters (padding at the end);
+    # LF or CRLF (python-can's writer on Windows)
+    fast_line = re.compile(rb"^(\d+\.\d+),(?:0[xX])?([0-9A-Fa-f]{1,8}),([01]),0,0,(\d{1,2}),"
+                           rb"((?=[A-Za-z0-9+/=]{0,12}\r?\n)[A-Za-z0-9+/]*={0,2})\r?\n",
+                           re.MULTILINE)
+    run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
+
+    def _fast_fields(self, rows: list, reader: object) -> tuple | None:
+        # what python-can does with such a line: line.split(","), time float, ID
+        # int(hex) (a 0x prefix allowed), extended / remote / error == "1", DLC int (as
+        # is: not checked against the data), data b64decode (the newline is dropped)
+        t, cid, x, dlc, data = zip(*rows, strict=True)
+        ts = np.array(t, dtype="S").astype(np.float64)
+        aid = _hex_ids(np.array(cid, dtype="S")).astype(np.uint32)
+        ext = np.array(x, dtype="S1") == b"1"
+        dlcv = np.array(dlc, dtype="S2").astype(np.int64).astype(np.uint8)
+        raw, length, ok = _b64_bytes(data)
+        channel = np.full(len(rows), -1, np.int16)
+        return (ts, aid, ext, dlcv, length, raw, channel, ok)
 
     def sniff(self, head: str) -> bool:
         return _first_line(head).replace(" ", "") == CAN_CSV_HEADER
@@ -580,6 +650,92 @@ class TrcReader(PythonCanTextReader):
     # records (TRC 2.x types ST, EC, EV) are not frames
     event_line = re.compile(r"^\s*[^;\s]")
     non_frame_line = re.compile(r"^\s*\d+\)?\s+[\d.]+\s+(ST|EC|EV)\b")
+
+    # a data frame as python-can's TRCWriter writes it, by version (the reader splits
+    # the stripped line on whitespace; blanks here, so that the split is the same):
+    # 2.x with the writer's (and PEAK's) columns N,O,T,B,I,d,R,L,D: number, time offset
+    # (ms), DT, bus, ID, Rx/Tx, reserved, DLC, data bytes (that they are at most 8, of
+    # two digits each, is checked on the columns: a flat class matches ~3 x faster)
+    fast_line = re.compile(rb"^[ \t]*\d+[ \t]+(\d+\.\d+)[ \t]+DT[ \t]+(\d{1,5})[ \t]+"
+                           rb"([0-9A-Fa-f]{1,8})[ \t]+[RT]x[ \t]+[!-~]+[ \t]+([0-8])"
+                           rb"((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n", re.MULTILINE)
+    run_lines = re.compile(b"(?:" + fast_line.pattern[1:] + b")*")
+    V2_COLUMNS = {c: i for i, c in enumerate("N,O,T,B,I,d,R,L,D".split(","))}
+    # 1.x, python-can's split of the whole line: 1.0 (also a file without a version
+    # line) "N) time ID DLC data", 1.1 "N) time Rx|Tx ID DLC data", 1.3 "N) time bus Rx|Tx
+    # ID reserved DLC data"; the groups: time (ms), bus (empty: channel 1), ID, DLC, data
+    _V1_DATA = rb"([0-9A-Fa-f]{1,8})[ \t]+([0-8])((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n"
+    _V1_TIME = rb"^[ \t]*\d+\)[ \t]+(\d+(?:\.\d+)?)[ \t]+"
+    fast_lines_v1 = {
+        "1.0": re.compile(_V1_TIME + rb"()" + _V1_DATA, re.MULTILINE),
+        "1.1": re.compile(_V1_TIME + rb"()[RT]x[ \t]+" + _V1_DATA, re.MULTILINE),
+        "1.3": re.compile(_V1_TIME + rb"(\d{1,5})[ \t]+[RT]x[ \t]+([0-9A-Fa-f]{1,8})[ \t]+"
+                          rb"[!-~]+[ \t]+([0-8])((?:[ \t][ \t0-9A-Fa-f]*)?)\r?\n",
+                          re.MULTILINE),
+    }
+    run_lines_v1 = {v: re.compile(b"(?:" + pat.pattern[1:] + b")*")
+                    for v, pat in fast_lines_v1.items()}
+
+    def _version(self, reader: object) -> str | None:
+        """'2.x', '1.0', '1.1', '1.3' or None: the columnar layout of the lines python-can
+        reads this file with (None: every line through python-can)."""
+        version = getattr(reader, "file_version", None)
+        ncols = getattr(reader, "_num_columns", None)
+        if version in (TRCFileVersion.V2_0, TRCFileVersion.V2_1):
+            if getattr(reader, "columns", None) == self.V2_COLUMNS and ncols == 8:
+                return "2.x"
+        elif ncols == -1:  # no $COLUMNS line: the whole line split
+            return {TRCFileVersion.UNKNOWN: "1.0", TRCFileVersion.V1_0: "1.0",
+                    TRCFileVersion.V1_1: "1.1", TRCFileVersion.V1_3: "1.3"}.get(version)
+        return None
+
+    def _patterns(self, reader: object) -> tuple[re.Pattern[bytes], re.Pattern[bytes]] | None:
+        version = self._version(reader)
+        if version == "2.x":
+            return self.fast_line, self.run_lines
+        if version is not None:
+            return self.fast_lines_v1[version], self.run_lines_v1[version]
+        return None
+
+    def _fast_fields(self, rows: list, reader: object) -> tuple | None:
+        version = self._version(reader)
+        start = getattr(reader, "_start_time", None)
+        if version is None or not isinstance(start, float | int):
+            return None
+        t, ch, cid, dlc, data = zip(*rows, strict=True)
+        dlcv = np.array(dlc, dtype="S1").astype(np.uint8)
+        raw, count, ok = _hex_tokens(data)
+        ok = ok & (count <= 8)
+        ts = np.array(t, dtype="S").astype(np.float64) / 1000
+        if version == "2.x":
+            # python-can: time float(O) / 1000 + the start time, ID int(hex), extended
+            # if the ID has more than 4 digits, channel int(B), DLC int(L), data
+            # fromhex(D) if DLC > 0 (all of its bytes: not cut to the DLC; DLC > 0 and
+            # no data is an IndexError, a line python-can drops: left to it)
+            ts = ts + start
+            ok = ok & ~((dlcv > 0) & (count == 0))
+            length = np.where(dlcv > 0, count, 0).astype(np.uint8)
+        else:
+            # python-can: time float / 1000 (1.1, 1.3: + the start time), ID int(hex)
+            # (1.0: FFFFFFFF is a bus information line, not a frame: left to it), channel
+            # 1 (1.3: int(bus)), DLC int, the first DLC data tokens (fewer: an IndexError,
+            # the line dropped: left to it)
+            if version != "1.0":
+                ts = ts + start
+            ok = ok & (count >= dlcv)
+            if version == "1.0":
+                ok = ok & (np.array(cid, dtype="S") != b"FFFFFFFF")
+            length = dlcv.copy()
+        if version in ("2.x", "1.3"):
+            channel = np.array(ch, dtype="S").astype(np.int64)
+            channel = np.where(channel < 32768, channel, -1).astype(np.int16)
+        else:
+            channel = np.ones(len(rows), np.int16)
+        cida = np.array(cid, dtype="S")
+        aid = _hex_ids(cida).astype(np.uint32)
+        ext = np.char.str_len(cida) > 4
+        raw = np.where(_BYTE_INDEX[None, :] < length[:, None], raw, 0).astype(np.uint8)
+        return (ts, aid, ext, dlcv, length, raw, channel, ok)
 
     def sniff(self, head: str) -> bool:
         return _first_line(head).startswith(";")
