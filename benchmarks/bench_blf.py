@@ -31,11 +31,8 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import statistics
 import sys
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -44,20 +41,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_reanalysis_memory import make_log  # noqa: E402
+from timing import timed  # noqa: E402
 
 from scorpio.pipeline.logs.readers import blf as blf_mod  # noqa: E402
 from scorpio.pipeline.logs.readers import open_log  # noqa: E402
 from scorpio.pipeline.reanalysis.source import build_grid, resolve_source  # noqa: E402
-
-
-def timed(fn: Callable[[], object], reps: int) -> tuple[float, object]:
-    """Median wall time of ``reps`` calls and the last result."""
-    times, out = [], None
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
 
 
 def read_digest(log: Path) -> tuple[int, list]:

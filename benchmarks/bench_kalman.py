@@ -26,12 +26,11 @@ from __future__ import annotations
 
 import argparse
 import platform
-import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from timing import timed
 
 
 def data(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -71,13 +70,6 @@ def filterpy_run(z0: np.ndarray, z1: np.ndarray, dt: float, p: dict) -> np.ndarr
     return out
 
 
-def timed(fn, reps: int) -> tuple[float, object]:
-    ts, res = [], None
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        res = fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts), res
 
 
 def main() -> None:

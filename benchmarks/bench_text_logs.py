@@ -31,14 +31,12 @@ import argparse
 import json
 import os
 import platform
-import statistics
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import can
 import numpy as np
+from timing import timed
 
 from scorpio.pipeline.logs.readers import can_text, open_log
 
@@ -72,14 +70,6 @@ def make_logs(directory: Path, duration: float, formats: list[str]) -> dict[str,
     return logs
 
 
-def timed(fn: Callable[[], object], reps: int) -> tuple[float, object]:
-    """Median wall time of ``reps`` calls and the last result."""
-    times, out = [], None
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
 
 
 def read_digest(log: Path, columnar: bool) -> tuple[int, list]:

@@ -39,6 +39,7 @@ import re
 from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -87,6 +88,18 @@ class NotText(ValueError):
     """A line of a text log holds bytes that are not UTF-8."""
 
 
+def _take_line(src: Any, line: str) -> str:
+    """A line handed to python-can by either path: refused (:class:`NotText`) if it holds
+    bytes that are not UTF-8, counted in ``src.events`` if it matches ``src.event`` but
+    not ``src.non_frame``."""
+    if not line.isascii() and any("\udc80" <= ch <= "\udcff" for ch in line):
+        raise NotText("a line holds bytes that are not UTF-8 text")
+    if src.event is not None and src.event.match(line) and not (
+            src.non_frame is not None and src.non_frame.search(line)):
+        src.events += 1
+    return line
+
+
 class _CountingText(io.TextIOWrapper):
     """The per-line path (:data:`COLUMNAR` off): a text stream that counts the lines
     matching ``event`` but not ``non_frame``.
@@ -101,13 +114,7 @@ class _CountingText(io.TextIOWrapper):
     events = 0
 
     def __next__(self) -> str:
-        line = super().__next__()
-        if not line.isascii() and any("\udc80" <= ch <= "\udcff" for ch in line):
-            raise NotText("a line holds bytes that are not UTF-8 text")
-        if self.event is not None and self.event.match(line) and not (
-                self.non_frame is not None and self.non_frame.search(line)):
-            self.events += 1
-        return line
+        return _take_line(self, super().__next__())
 
 
 #: Read the canonical frame lines of text logs in columns (False: every line
@@ -198,14 +205,8 @@ class _LineSource:
             raw = self.buf[self.pos:m.start()]
             self.pos = m.end()
             self.line_end = self.offset + self.pos
-            line = raw.decode("utf-8", "surrogateescape") + ("\n" if m.end() > m.start()
-                                                           else "")
-            if not line.isascii() and any("\udc80" <= ch <= "\udcff" for ch in line):
-                raise NotText("a line holds bytes that are not UTF-8 text")
-            if self.event is not None and self.event.match(line) and not (
-                    self.non_frame is not None and self.non_frame.search(line)):
-                self.events += 1
-            return line
+            return _take_line(self, raw.decode("utf-8", "surrogateescape")
+                              + ("\n" if m.end() > m.start() else ""))
 
     def readline(self) -> str:
         try:
