@@ -55,23 +55,10 @@ def summary_table(rows: list[tuple[str, object]]):
     return table
 
 
-def headline(result) -> list[tuple[str, str]]:
-    """fell?, peak |pitch - balance| (deg), peak current (A), final position (m)."""
-    ts = result.timeseries
-    if len(ts) == 0:
-        return [("status", result.status), ("fell", "-"), ("peak pitch", "-"),
-                ("peak current", "-"), ("final x", "-")]
-    err = (ts["theta"] - ts["theta_eq"]).abs().max()
-    cur = max(ts["i_left"].abs().max(), ts["i_right"].abs().max())
-    fell = f"yes at {result.t_fall:.2f} s" if result.fell else "no"
-    return [("status", result.status), ("fell", fell),
-            ("peak pitch", f"{math.degrees(err):.2f} deg"), ("peak current", f"{cur:.1f} A"),
-            ("final x", f"{ts['x'].iloc[-1]:+.3f} m")]
-
-
 def headline_json(result) -> dict:
-    """The summary of a run for ``--json``: the figures of :func:`headline` in SI units
-    (rad, A, m, s) and the run's metrics (``metrics.json``)."""
+    """The summary of a run for ``--json``: peak |pitch − balance| (rad), peak current
+    (A), final position (m), fall time (s) and the run's metrics (``metrics.json``);
+    :func:`headline` shows the same figures for a person."""
     ts = result.timeseries
     out: dict = {"status": result.status, "fell": bool(result.fell),
                  "t_fall_s": result.t_fall, "error": result.error,
@@ -82,6 +69,20 @@ def headline_json(result) -> dict:
         out["final_x_m"] = float(ts["x"].iloc[-1])
     out["metrics"] = result.metrics
     return out
+
+
+def headline(result) -> list[tuple[str, str]]:
+    """fell?, peak |pitch - balance| (deg), peak current (A), final position (m): the
+    figures of :func:`headline_json` as a person reads them."""
+    h = headline_json(result)
+    if h["peak_pitch_error_rad"] is None:
+        return [("status", result.status), ("fell", "-"), ("peak pitch", "-"),
+                ("peak current", "-"), ("final x", "-")]
+    fell = f"yes at {result.t_fall:.2f} s" if result.fell else "no"
+    return [("status", result.status), ("fell", fell),
+            ("peak pitch", f"{math.degrees(h['peak_pitch_error_rad']):.2f} deg"),
+            ("peak current", f"{h['peak_current_A']:.1f} A"),
+            ("final x", f"{h['final_x_m']:+.3f} m")]
 
 
 def write_output_csv(ts, variables: list[str], path: Path) -> None:
