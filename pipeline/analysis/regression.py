@@ -82,10 +82,14 @@ class Comparison:
 
     @property
     def change(self) -> str:
+        """``now − baseline`` in the metric's SI unit and in % of the baseline."""
+        return self._change(1.0)
+
+    def _change(self, factor: float) -> str:
         if _num(self.baseline) and _num(self.now):
             d = self.now - self.baseline
             rel = f" ({d / abs(self.baseline):+.1%})" if self.baseline else ""
-            return f"{d:+.4g}{rel}"
+            return f"{d * factor:+.4g}{rel}"
         return "changed" if self.moved else ""
 
     def shown(self) -> tuple[str, str, str, str, str]:
@@ -93,15 +97,11 @@ class Comparison:
         degrees (:func:`scorpio.pipeline.metrics.display`), the relative change as is.
         The comparison itself is made in SI units, as the baseline holds them."""
         unit, factor = M.display_unit(self.metric)
-        if unit == "?":
-            unit = ""
-        if not (_num(self.baseline) and _num(self.now)):
-            return _fmt(self.baseline), _fmt(self.now), self.change, \
-                f"{self.tolerance * factor:.3g}", unit
-        d = self.now - self.baseline
-        rel = f" ({d / abs(self.baseline):+.1%})" if self.baseline else ""
-        return (_fmt(self.baseline * factor), _fmt(self.now * factor),
-                f"{d * factor:+.4g}{rel}", f"{self.tolerance * factor:.3g}", unit)
+        numbers = _num(self.baseline) and _num(self.now)
+        k = factor if numbers else 1.0
+        return (_fmt(self.baseline * k if numbers else self.baseline),
+                _fmt(self.now * k if numbers else self.now), self._change(factor),
+                f"{self.tolerance * factor:.3g}", "" if unit == "?" else unit)
 
 
 def _num(v: Any) -> bool:
@@ -306,9 +306,9 @@ def markdown_summary(comps: list[Comparison], batch: str) -> str:
     if moved:
         rows = [["run", "metric", "unit", "baseline", "now", "change", "tolerance",
                  "verdict"]]
-        rows += [[c.label, c.metric, c.shown()[4], *c.shown()[:4], c.verdict]
-                 for c in sorted(moved, key=lambda c: (c.verdict != "regression", c.label,
-                                                      c.metric))]
+        for c in sorted(moved, key=lambda c: (c.verdict != "regression", c.label, c.metric)):
+            *values, unit = c.shown()
+            rows.append([c.label, c.metric, unit, *values, c.verdict])
         lines += markdown_table(rows, compact_rule=True).split("\n")
     if imp:
         lines += ["", "Improvements beyond tolerance: consider `scorpio check --update-baseline`."]
