@@ -28,6 +28,7 @@ every subpackage of :mod:`scorpio.pipeline` can use it.
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import ctypes
 import errno
@@ -36,6 +37,7 @@ import html
 import json
 import math
 import os
+import re
 import shutil
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -525,7 +527,26 @@ def html_table(rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join(out)
 
 
+def inline_html(text: Any) -> str:
+    """One line of text as HTML: escaped, with Markdown's inline `` `code` `` and
+    ``**bold**`` (the captions and notes of the reports, written once for both pages)."""
+    s = html.escape(str(text))
+    s = re.sub(r"`([^`]+)`", r"<code>\1</code>", s)
+    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", s)
+
+
+def embedded_png(path: Path, alt: str, caption: str | None = None) -> str:
+    """A ``<figure>`` holding the PNG file ``path`` as a base64 ``data:`` URI (a report
+    page that is one self-contained file), with ``alt`` text and an optional caption
+    (plain text, escaped)."""
+    data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
+    cap = "" if caption is None else f"<figcaption>{html.escape(caption)}</figcaption>"
+    return (f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+            f"{cap}</figure>")
+
+
 __all__ = ["MARKER", "OutputError", "atomic_dir", "atomic_path", "claim_output",
-           "html_table", "inside", "mark_output", "markdown_table", "marked_by",
+           "embedded_png", "html_table", "inline_html", "inside", "mark_output",
+           "markdown_table", "marked_by",
            "recover_dir", "replace_dir", "safe_name", "temporary_name", "to_jsonable",
            "write_bytes_atomic", "write_json_atomic", "write_text_atomic"]

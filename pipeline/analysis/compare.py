@@ -27,8 +27,6 @@ temporary name and renamed, so a reader never sees half a file. The best value o
 
 from __future__ import annotations
 
-import base64
-import html
 import json
 import math
 import string
@@ -38,7 +36,14 @@ from pathlib import Path
 from typing import Any
 
 from scorpio.pipeline import metrics as M
-from scorpio.pipeline.output import claim_output, html_table, markdown_table, write_text_atomic
+from scorpio.pipeline.output import (
+    claim_output,
+    embedded_png,
+    html_table,
+    inline_html,
+    markdown_table,
+    write_text_atomic,
+)
 from scorpio.pipeline.sim.rundir import RunData, load_runs
 
 # --------------------------------------------------------------------------------------
@@ -235,12 +240,6 @@ td:first-child,th:first-child{text-align:left;font-family:monospace}
 th{background:#eee}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"""
 
 
-def _md_inline(text: str) -> str:
-    """A caption's Markdown (only `code` spans) as HTML."""
-    parts = html.escape(text).split("`")
-    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
-
-
 @dataclass
 class CompareResult:
     """What :func:`compare_runs` wrote."""
@@ -304,12 +303,8 @@ def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
     md_path = out / "metrics.md"
     write_text_atomic(md_path, "\n".join(md))
 
-    imgs = []
-    for name, path in figures.items():
-        data = base64.b64encode(path.read_bytes()).decode("ascii")
-        imgs.append(f'<figure><img alt="{name}" src="data:image/png;base64,{data}">'
-                    f"<figcaption>{html.escape(FIGURES[name][0])} ({path.name})"
-                    "</figcaption></figure>")
+    imgs = [embedded_png(path, name, f"{FIGURES[name][0]} ({path.name})")
+            for name, path in figures.items()]
     per_event = []
     if len(events) > 1:
         per_event = ["<h2>Per-event metrics</h2>",
@@ -319,9 +314,9 @@ def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
     page = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
             "<title>Scorpio ANC — run comparison</title>", f"<style>{_CSS}</style>",
             "</head><body>", "<h1>Run comparison</h1>", html_table(runs_rows),
-            "<h2>Metrics</h2>", f"<p>{_md_inline(text)}</p>",
+            "<h2>Metrics</h2>", f"<p>{inline_html(text)}</p>",
             html_table(rows), *per_event, "<h2>Figures</h2>",
-            f"<p>{_md_inline(fig_note)}</p>", *imgs, "</body></html>"]
+            f"<p>{inline_html(fig_note)}</p>", *imgs, "</body></html>"]
     html_path = out / "index.html"
     write_text_atomic(html_path, "\n".join(page))
 

@@ -14,7 +14,6 @@ interruption leaves nothing under the final name):
 
 from __future__ import annotations
 
-import base64
 import json
 import math
 import time
@@ -30,7 +29,7 @@ from scorpio.pipeline.identify import fit as fitmod
 from scorpio.pipeline.identify.experiment import Experiment, load_experiment
 from scorpio.pipeline.identify.model import DEFAULT_FREE, FITTABLE
 from scorpio.pipeline.metrics import display_unit_of
-from scorpio.pipeline.output import atomic_dir
+from scorpio.pipeline.output import atomic_dir, embedded_png
 
 UNITS = {n: v.unit for n, v in variables_by_name().items()}
 #: What each fitted parameter is called in the report.
@@ -375,9 +374,7 @@ def report_html(md: str, tmp: Path, figs: Sequence[tuple[str, str]]) -> str:
         flush()
         if line.startswith("!["):
             name = line[line.rindex("(") + 1:-1]
-            data = base64.b64encode((tmp / name).read_bytes()).decode()
-            out.append(f"<figure><img src='data:image/png;base64,{data}' "
-                       f"alt='{html.escape(figmap.get(name, name))}'></figure>")
+            out.append(embedded_png(tmp / name, figmap.get(name, name)))
         elif line.startswith("#"):
             level = len(line) - len(line.lstrip("#"))
             out.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")

@@ -13,15 +13,20 @@ log's name) and, for the project's own logs, a marker at each of the run's event
 
 from __future__ import annotations
 
-import base64
 import html
 import math
-import re
 from pathlib import Path
 from typing import Any
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline.output import EVENT_STYLE, atomic_dir, html_table, markdown_table
+from scorpio.pipeline.output import (
+    EVENT_STYLE,
+    atomic_dir,
+    embedded_png,
+    html_table,
+    inline_html,
+    markdown_table,
+)
 from scorpio.pipeline.reanalysis.analyse import Reanalysis
 from scorpio.pipeline.reanalysis.source import release_memory
 from scorpio.pipeline.sim.scenario import event_label
@@ -260,13 +265,6 @@ def _markdown(blocks: list[tuple]) -> str:
     return "\n".join(lines).rstrip("\n") + "\n"
 
 
-def _inline(text: str) -> str:
-    """Escaped HTML of one text line, with Markdown's `code` and **bold**."""
-    s = html.escape(str(text))
-    s = re.sub(r"`([^`]+)`", r"<code>\1</code>", s)
-    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", s)
-
-
 _STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:auto;padding:0 1em}"
           "table{border-collapse:collapse;margin:0.5em 0}"
           "td,th{border:1px solid #ccc;padding:2px 6px}td{text-align:right}"
@@ -280,21 +278,18 @@ def _html(blocks: list[tuple], tmp: Path, title: str) -> str:
     for b in blocks:
         kind = b[0]
         if kind in ("h1", "h2", "h3"):
-            out.append(f"<{kind}>{_inline(b[1])}</{kind}>")
+            out.append(f"<{kind}>{inline_html(b[1])}</{kind}>")
         elif kind == "p":
-            out.append(f"<p>{_inline(b[1])}</p>")
+            out.append(f"<p>{inline_html(b[1])}</p>")
         elif kind == "warn":
-            out.append(f'<p class="warn">{_inline(b[1])}</p>')
+            out.append(f'<p class="warn">{inline_html(b[1])}</p>')
         elif kind == "ul":
-            out.append("<ul>" + "".join(f"<li>{_inline(x)}</li>" for x in b[1]) + "</ul>")
+            out.append("<ul>" + "".join(f"<li>{inline_html(x)}</li>" for x in b[1]) + "</ul>")
         elif kind == "table":
             out.append(html_table(b[1]))
         elif kind == "fig":
-            data = base64.b64encode((tmp / b[1]).read_bytes()).decode("ascii")
-            out.append(f'<figure><img alt="{html.escape(b[2])}" '
-                       f'src="data:image/png;base64,{data}">'
-                       f"<figcaption>{html.escape(b[1])}"  # the title is the heading above
-                       "</figcaption></figure>")
+            # the caption is the file name: the title is the heading above
+            out.append(embedded_png(tmp / b[1], b[2], b[1]))
     out.append("</body></html>")
     return "\n".join(out) + "\n"
 
