@@ -150,7 +150,8 @@ def letter(i: int) -> str:
 
 
 def table(runs: Sequence[RunData], include_events: bool = True,
-          differences: bool = True, letters: bool = False) -> list[list[str]]:
+          differences: bool = True, letters: bool = False,
+          names: Sequence[str] | None = None) -> list[list[str]]:
     """The metrics table as rows of strings: header, then one row per metric.
 
     Columns: metric, unit (the unit shown: angles in degrees, :func:`scorpio.pipeline.
@@ -159,18 +160,19 @@ def table(runs: Sequence[RunData], include_events: bool = True,
     ``difference`` (B − A) and ``relative`` (B − A in % of |A|); with more, one ``Δ``
     column per further run (that run − the first). A best cell is wrapped in ``**``
     (Markdown bold). ``letters``: the runs' columns headed A, B, … and the differences
-    ``B − A``, ``%`` (the terminal, where the labels do not fit).
+    ``B − A``, ``%`` (the terminal, where the labels do not fit). ``names``: these
+    metrics' rows instead of :func:`metric_rows`.
     """
     diffs = differences and len(runs) > 1
-    names = [letter(i) for i in range(len(runs))] if letters else [r.label for r in runs]
-    head = ["metric", "unit", "better", *names]
+    heads = [letter(i) for i in range(len(runs))] if letters else [r.label for r in runs]
+    head = ["metric", "unit", "better", *heads]
     if diffs and len(runs) == 2:
         head += ["B − A", "%"] if letters else ["difference (B − A)", "relative (%)"]
     elif diffs:
         head += [f"{letter(i)} − A" if letters else f"Δ {r.label}"
                  for i, r in enumerate(runs) if i]
     rows = [head]
-    for name in metric_rows(runs, include_events):
+    for name in metric_rows(runs, include_events) if names is None else names:
         info = M.metric_info(name)
         values = [r.metrics.get(name) for r in runs]
         best = best_columns(name, values)  # on the SI values: the factors are positive
@@ -188,9 +190,9 @@ def table(runs: Sequence[RunData], include_events: bool = True,
 
 def event_table(runs: Sequence[RunData], differences: bool = True) -> list[list[str]]:
     """The per-event (``<kind><n>_``) rows only, with the same columns as :func:`table`."""
-    full = table(runs, include_events=True, differences=differences)
-    base = {r[0] for r in table(runs, include_events=False, differences=False)[1:]}
-    return [full[0]] + [r for r in full[1:] if r[0] not in base]
+    base = set(metric_rows(runs, include_events=False))
+    return table(runs, differences=differences,
+                 names=[n for n in metric_rows(runs) if n not in base])
 
 
 def caption(runs: Sequence[RunData]) -> str:
@@ -275,12 +277,12 @@ def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
     scorpio.errors.ConfigError
         A path is not a run directory, or a file in it cannot be read.
     """
-    from scorpio.pipeline.analysis.figures import FIGURES, figures_for, write_figures
+    from scorpio.pipeline.analysis.figures import FIGURES, write_figures
 
     runs = load_runs(run_dirs, recompute)
     out = Path(out)
     claim_output(out, "compare", force=force, inputs=run_dirs)
-    figures = write_figures(runs, out, figures_for(runs))
+    figures = write_figures(runs, out)  # those the runs' events call for
 
     rows = table(runs, include_events=False)
     events = event_table(runs)

@@ -37,13 +37,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from scorpio.pipeline.metrics import DEG_PER_RAD  # noqa: E402
 from scorpio.pipeline.output import EVENT_STYLE, atomic_path  # noqa: E402
 from scorpio.pipeline.sim.scenario import event_label  # noqa: E402
 
 if TYPE_CHECKING:
     from scorpio.pipeline.sim.rundir import RunData
 
-DEG = 180.0 / np.pi
+DEG = DEG_PER_RAD  # the one constant: scorpio.pipeline.metrics
 
 #: Controller (or batch variant) -> (colour, line style): the one style of every figure
 #: that overlays controllers (``scorpio paper``'s and ``scorpio compare``'s). The paper's
@@ -61,8 +62,6 @@ CONTROLLER_STYLES: dict[str, tuple[str, str]] = {
 OTHER_COLOURS = ("tab:gray", "tab:olive", "tab:cyan", "black")
 #: Line style of keys :data:`CONTROLLER_STYLES` does not name.
 OTHER_LINESTYLE = "--"
-#: Line style per controller (kept for callers that only want the style).
-LINESTYLES = {k: ls for k, (_, ls) in CONTROLLER_STYLES.items()}
 
 #: Scenario event kind (``run.json`` ``events``, :mod:`scorpio.pipeline.sim.scenario`)
 #: -> the figures it calls for. ``payload`` counts only when placed while the robot

@@ -556,12 +556,6 @@ def write_paper_figures(df: pd.DataFrame, batch_dir: Path, out: Path,
 # The claims over the conditions; the story table
 # --------------------------------------------------------------------------------------
 
-def shown_unit(metric: str) -> tuple[str, float]:
-    """The unit a metric is shown in (angles in degrees) and the factor from its own
-    (:func:`scorpio.pipeline.metrics.display_unit`)."""
-    return M.display_unit(metric)
-
-
 def difference_pct(anc: Mapping[str, Any], pid: Mapping[str, Any]) -> float | None:
     """ANC − PID as a percentage of the PID's median (None without two numbers)."""
     a, b = anc.get("median"), pid.get("median")
@@ -582,7 +576,7 @@ def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
         metrics, anc, pid, diff = [], [], [], []
         for k in keys:
             name = k.split("@", 1)[0]
-            metrics.append(f"{k} ({shown_unit(name)[0]})")
+            metrics.append(f"{k} ({_unit(name)})")
             anc.append(C.side_text(c["anc"][k], name, True))
             pid.append(C.side_text(c["pid"][k], name, True))
             d = difference_pct(c["anc"][k], c["pid"][k])

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from scorpio.errors import ConfigError
+from scorpio.pipeline.metrics import DEG_PER_RAD
 from scorpio.pipeline.output import (
     EVENT_STYLE,
     atomic_dir,
@@ -31,7 +32,7 @@ from scorpio.pipeline.reanalysis.analyse import Reanalysis
 from scorpio.pipeline.reanalysis.source import release_memory
 from scorpio.pipeline.sim.scenario import event_label
 
-DEG = 180 / math.pi
+DEG = DEG_PER_RAD  # the one constant: scorpio.pipeline.metrics
 #: the event marker lines (grey, dashed, behind the curves: as in ``scorpio compare``)
 #: Ticks per row group of ``reanalysis.parquet``.
 PARQUET_ROW_GROUP = 65536
