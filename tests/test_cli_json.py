@@ -128,8 +128,8 @@ def test_batch_and_check_json(tmp_path):
     assert c["checks"] > 10 and c["moved"] == [] and c["regressions"] == 0
 
 
-def test_json_safe_has_no_nan():
-    from scorpio.pipeline.cli._common import json_safe
+def test_print_json_has_no_nan(capsys):
+    from scorpio.pipeline.cli._common import print_json
 
-    assert json_safe({"a": math.nan, "b": [math.inf, 1.5], "c": Path("x")}) == \
-        {"a": None, "b": [None, 1.5], "c": "x"}
+    print_json({"a": math.nan, "b": [math.inf, 1.5], "c": Path("x")})
+    assert json.loads(capsys.readouterr().out) == {"a": None, "b": [None, 1.5], "c": "x"}

@@ -43,6 +43,7 @@ def identified(sysid_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
     printed = json.loads(p.stdout)
     written = json.loads((out / "identify.json").read_text())
     assert printed["parameters"] == written["parameters"] and printed["out"] == str(out)
+    assert {k: v for k, v in printed.items() if k != "out"} == written
     assert "validation" in printed
     return out
 

@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import sys
 from collections.abc import Iterator
-from pathlib import PurePath
 from typing import Annotated, Any
 
 import typer
@@ -35,28 +33,14 @@ Json = Annotated[bool, typer.Option(
     "--json", help="print the summary as one JSON document (SI units, NaN as null)")]
 
 
-def json_safe(obj: Any) -> Any:
-    """``obj`` made JSON-able: NaN and infinities as None (JSON has no NaN), numpy scalars
-    and arrays as numbers and lists, paths as strings, tuples and sets as lists."""
-    if isinstance(obj, bool) or obj is None or isinstance(obj, str | int):
-        return obj
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple | set | frozenset):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, PurePath):
-        return str(obj)
-    if hasattr(obj, "tolist"):  # numpy scalar or array
-        return json_safe(obj.tolist())
-    return str(obj)
-
-
 def print_json(obj: Any) -> None:
-    """Print ``obj`` as one JSON document on stdout (:func:`json_safe`; ``allow_nan``
-    off, so a value that slipped through is an error here, not invalid JSON there)."""
-    print(json.dumps(json_safe(obj), indent=2, allow_nan=False))
+    """Print ``obj`` as one JSON document on stdout (numpy values, NaN and paths
+    converted by :func:`scorpio.pipeline.output.to_jsonable`, as in the files the commands
+    write; ``allow_nan`` off, so a value that slipped through is an error here, not
+    invalid JSON there)."""
+    from scorpio.pipeline.output import to_jsonable
+
+    print(json.dumps(to_jsonable(obj), indent=2, allow_nan=False))
 
 
 @contextlib.contextmanager

@@ -61,7 +61,7 @@ def register(app: typer.Typer) -> None:
         result["time"]["validation_s"] = fmu_s
         rep.write_outputs(result, out)
         if json_out:
-            print_json({"out": out, **result})
+            print_json({"out": out, **rep.jsonable(result)})  # identify.json's content
         table = Table("parameter", "value", "95 % interval", "identifiable",
                       header_style="bold")
         for n, p in result["parameters"].items():

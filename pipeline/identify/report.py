@@ -387,11 +387,13 @@ def report_html(md: str, tmp: Path, figs: Sequence[tuple[str, str]]) -> str:
     return "\n".join(out)
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
+    """What ``identify.json`` holds of an :func:`identify` result: plain JSON values
+    (NaN as None), without the experiment and fit objects under ``_``."""
     if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items() if k != "_"}
+        return {k: jsonable(v) for k, v in x.items() if k != "_"}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, (np.floating, float)):
         return None if not math.isfinite(float(x)) else float(x)
     if isinstance(x, (np.integer,)):
@@ -412,7 +414,7 @@ def write_outputs(result: Mapping[str, Any], out: str | Path) -> Path:
         md = report_markdown(result, figs)
         (tmp / "report.md").write_text(md)
         (tmp / "report.html").write_text(report_html(md, tmp, figs))
-        (tmp / "identify.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
+        (tmp / "identify.json").write_text(json.dumps(jsonable(result), indent=2) + "\n")
     return out
 
 
