@@ -103,3 +103,35 @@ def test_an_interrupt_swallowed_while_the_command_runs_still_exits_130() -> None
     assert p.returncode == EXIT_INTERRUPTED, (p.stdout, p.stderr)
     assert p.stderr == "interrupted (the command had finished: its output is complete)\n"
     assert "push_150N" in p.stdout  # the command ran to its end
+
+
+IN_A_CALLBACK = """
+import os, signal
+from scorpio.pipeline.cli import app, entry
+
+command = app.main
+
+class Collected:
+    def __del__(self):  # CPython runs it as a callback: an exception here is unraisable
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(10_000):
+            pass
+
+def interrupted_in_a_callback(argv):
+    x = Collected()
+    del x
+    command(argv)
+
+app.main = interrupted_in_a_callback
+entry.main(["scenarios"])
+"""
+
+
+def test_an_interrupt_in_a_cpython_callback_is_one_line_not_a_traceback() -> None:
+    # CPython prints "Exception ignored in ... Traceback" for an exception raised in its
+    # own callbacks; the entry point's unraisable hook keeps it quiet: the interrupt is
+    # remembered and reported by the one line (a CI failure of test_faults)
+    p = subprocess.run([sys.executable, "-c", IN_A_CALLBACK], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == EXIT_INTERRUPTED, (p.stdout, p.stderr)
+    assert p.stderr == "interrupted (the command had finished: its output is complete)\n"

@@ -31,6 +31,17 @@ def _on_sigint(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _unraisable(unraisable: object) -> None:
+    """``sys.unraisablehook``: silent for a KeyboardInterrupt that :func:`_on_sigint`
+    raised inside one of CPython's own callbacks (an import lock's weakref callback):
+    the interrupt is remembered and ends the command with the one line ``interrupted``,
+    so CPython's "Exception ignored in ... Traceback" would only be noise on stderr (a
+    CI failure of test_faults). Everything else goes to Python's own hook."""
+    if isinstance(getattr(unraisable, "exc_value", None), KeyboardInterrupt) and _interrupted:
+        return
+    sys.__unraisablehook__(unraisable)
+
+
 def main(argv: "list[str] | None" = None) -> None:
     """Run the ``scorpio`` command line with ``argv`` (default ``sys.argv[1:]``)."""
     try:
@@ -38,6 +49,7 @@ def main(argv: "list[str] | None" = None) -> None:
             # _signal, not signal: the C module imports nothing (signal.py imports enum)
             import _signal
 
+            sys.unraisablehook = _unraisable
             _signal.signal(_signal.SIGINT, _on_sigint)
             from scorpio.pipeline.cli.app import _register_all
             from scorpio.pipeline.cli.app import main as run
