@@ -33,12 +33,15 @@ import contextlib
 import ctypes
 import errno
 import functools
+import hashlib
 import html
 import json
 import math
 import os
 import re
+import secrets
 import shutil
+import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -266,24 +269,80 @@ def replace_dir(tmp: Path, out: Path) -> None:
 #: the file that says a directory was written by a scorpio command (it names the command)
 MARKER = ".scorpio-output"
 
+#: the commands a marker may name: a marker naming anything else (empty, garbage, another
+#: tool's) is not scorpio's, and its directory is never replaced, ``--force`` or not
+MARKER_COMMANDS = frozenset({"batch", "check", "compare", "decode", "fmu", "identify",
+                             "paper", "plot", "reanalyze", "simulate", "tune"})
+
+#: a marker is one short line; anything longer is not one scorpio wrote
+_MARKER_MAX_BYTES = 256
+
 
 class OutputError(ConfigError):
     """An output the command may not write to (exit 2): nothing was changed."""
 
 
-def marked_by(directory: Path) -> str | None:
-    """The command named by ``directory``'s marker file, or None (no marker)."""
+def _read_small(path: Path, limit: int = _MARKER_MAX_BYTES) -> bytes | None:
+    """The first ``limit`` + 1 bytes of the regular file ``path``, never following a
+    symbolic link; None when ``path`` is missing, a link, not a regular file or
+    unreadable."""
     try:
-        text = (Path(directory) / MARKER).read_text(encoding="utf-8", errors="replace")
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
     except OSError:
         return None
-    words = text.split()
-    return words[1] if len(words) >= 2 and words[0] == "scorpio" else "?"
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        return os.read(fd, limit + 1)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+def _parse_marker(data: bytes | None) -> list[str] | None:
+    """The lines of a marker (:data:`MARKER` or a file's sidecar) whose first line is
+    ``scorpio COMMAND`` with a command of :data:`MARKER_COMMANDS`; None otherwise."""
+    if data is None or len(data) > _MARKER_MAX_BYTES:
+        return None
+    try:
+        lines = data.decode("ascii").splitlines()
+    except UnicodeDecodeError:
+        return None
+    if not lines:
+        return None
+    words = lines[0].split()
+    if len(words) != 2 or words[0] != "scorpio" or words[1] not in MARKER_COMMANDS:
+        return None
+    return [words[1], *(ln.strip() for ln in lines[1:])]
+
+
+def marked_by(directory: Path) -> str | None:
+    """The command named by ``directory``'s marker file, or None: no marker, or one that
+    scorpio did not write (empty, garbage, a command that does not exist, a link).
+
+    :func:`has_marker` tells the two None apart."""
+    fields = _parse_marker(_read_small(Path(directory) / MARKER))
+    return None if fields is None or len(fields) != 1 else fields[0]
+
+
+def has_marker(directory: Path) -> bool:
+    """True if anything (valid or not) is under ``directory``'s marker name."""
+    return os.path.lexists(Path(directory) / MARKER)
 
 
 def mark_output(directory: Path, command: str) -> None:
-    """Write ``directory``'s marker file naming ``command``."""
-    (Path(directory) / MARKER).write_text(f"scorpio {command}\n", encoding="utf-8")
+    """Write ``directory``'s marker file naming ``command`` (one of
+    :data:`MARKER_COMMANDS`: a new command must be added there, or its marker would be
+    taken for a foreign one)."""
+    if command not in MARKER_COMMANDS:
+        raise ValueError(f"{command!r} is not in MARKER_COMMANDS")
+    write_text_atomic(Path(directory) / MARKER, f"scorpio {command}\n")
+
+
+def _foreign_marker(out: Path) -> OutputError:
+    return OutputError(f"{out}: its {MARKER} was not written by scorpio (it must hold one "
+                       "line `scorpio COMMAND`); choose another --out (nothing was changed)")
 
 
 def _is_within(path: Path, root: Path) -> bool:
@@ -303,16 +362,18 @@ def claim_output(out: Path, command: str, *, force: bool = False,
     * a missing ``out`` is created (with its parents) and marked;
     * an empty directory is marked and used;
     * a directory whose marker names ``command`` was written by this command before and
-      is reused (its files are replaced by the new ones); ``force`` also lets a command
-      replace a directory that *another* scorpio command wrote (its contents are removed);
-    * anything else — a non-empty directory without the marker, a file, a symbolic link —
-      is refused with one line (exit 2), ``force`` or not: a command never renames or
-      deletes what it did not create;
+      is reused (its files are replaced by the new ones); ``force`` replaces a directory
+      that a scorpio command wrote, this one or *another* (its contents are removed);
+    * anything else — a non-empty directory without the marker, a directory whose marker
+      scorpio did not write (empty, garbage, a command that does not exist: see
+      :func:`marked_by`), a file, a symbolic link — is refused with one line (exit 2),
+      ``force`` or not: a command never renames or deletes what it did not create;
     * an input (a log, a run directory, a spec) inside ``out`` is refused: writing the
       output would replace it.
 
-    With ``create=False`` nothing is created (the command writes ``out`` whole, through
-    :func:`atomic_dir`, which marks it).
+    With ``create=False`` nothing is created nor removed (the command writes ``out``
+    whole, through :func:`atomic_dir`, which marks it and replaces the old directory in
+    one step).
     """
     out = Path(out)
     command = str(command)
@@ -339,15 +400,16 @@ def claim_output(out: Path, command: str, *, force: bool = False,
             entries = [p.name for p in out.iterdir()]
         except OSError as exc:
             raise OutputError(f"{out}: cannot list the directory ({exc.strerror})") from None
-        owner = marked_by(out)
-        if owner is None and entries:
-            raise OutputError(f"{out}: not empty and not written by a scorpio command (no "
-                              f"{MARKER}); choose another --out (nothing was changed)")
-        if owner is not None and owner != command:
-            if not force:
-                raise OutputError(f"{out}: holds the output of `scorpio {owner}`, not of "
-                                  f"`scorpio {command}`; choose another --out, or --force "
-                                  "to replace it")
+        owner = _owner_or_refuse(out, entries)
+        if owner is not None and owner != command and not force:
+            raise OutputError(f"{out}: holds the output of `scorpio {owner}`, not of "
+                              f"`scorpio {command}`; choose another --out, or --force "
+                              "to replace it")
+        if owner is not None and force and create:
+            # --force replaces the directory whole (its own earlier output too): nothing
+            # of the previous output is left beside the new one. Without create, the
+            # command writes out whole through atomic_dir, which replaces it atomically:
+            # nothing is removed before the new output is complete.
             for name in entries:
                 if name == MARKER:
                     continue
@@ -372,11 +434,248 @@ def claim_output(out: Path, command: str, *, force: bool = False,
     return out
 
 
+def _owner_or_refuse(out: Path, entries: Sequence[str]) -> str | None:
+    """The command that wrote the directory ``out`` (listing ``entries``), or None for an
+    empty directory; an :class:`OutputError` for a non-empty directory without a marker
+    or with one that scorpio did not write."""
+    owner = marked_by(out)
+    if owner is None and MARKER in entries:
+        raise _foreign_marker(out)
+    if owner is None and entries:
+        raise OutputError(f"{out}: not empty and not written by a scorpio command (no "
+                          f"{MARKER}); choose another --out (nothing was changed)")
+    return owner
+
+
 def _mark_or_fail(out: Path, command: str) -> None:
     try:
         mark_output(out, command)
     except OSError as exc:
         raise OutputError(f"{out}: cannot write ({exc.strerror})") from None
+
+
+# --------------------------------------------------------------------------------------
+# The output policy for one file (plot --out, simulate --output-file, check --junit, ...)
+# --------------------------------------------------------------------------------------
+#
+# A single file cannot hold a marker, so its provenance is a sidecar beside it: the file
+# NAME written by ``scorpio COMMAND`` has ``.NAME.scorpio-output`` in the same folder,
+# holding ``scorpio COMMAND`` and ``sha256 HEX`` (the hash of the bytes written). A file
+# is scorpio's only while its bytes still have that hash: one the user edited, or one
+# that merely sits beside a copied sidecar, is the user's again. Chosen over one record
+# per folder because two commands writing into the same folder at once would then race
+# on the record (a lost update makes a scorpio file look like a user's: refused, never
+# replaced, but a nuisance), while a sidecar is written by one command only.
+
+#: the files whose presence makes a folder a run directory even without a marker (a run
+#: directory written before the marker existed)
+RUN_FILES = ("run.json",)
+
+
+def sidecar(path: Path) -> Path:
+    """Where the provenance of the file ``path`` is recorded: ``.NAME.scorpio-output``
+    beside it."""
+    path = Path(path)
+    return path.with_name(f".{path.name}{MARKER}")
+
+
+def _sha256(path: Path) -> str | None:
+    """The SHA-256 of the regular file ``path`` (hex), never following a link; None if
+    it is not one or cannot be read."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            return hashlib.file_digest(f, "sha256").hexdigest()
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+def file_written_by(path: Path) -> str | None:
+    """The command that wrote the file ``path``: its sidecar (:func:`sidecar`) names it
+    and holds the hash of ``path``'s present bytes; None otherwise (no sidecar, a sidecar
+    scorpio did not write, or bytes changed since)."""
+    fields = _parse_marker(_read_small(sidecar(path)))
+    if fields is None or len(fields) != 2:
+        return None
+    words = fields[1].split()
+    if len(words) != 2 or words[0] != "sha256":
+        return None
+    return fields[0] if _sha256(path) == words[1] else None
+
+
+def _scorpio_dir_above(folder: Path) -> Path | None:
+    """The nearest of ``folder`` and its parents that is a scorpio output directory (a
+    marker, valid or not, or a run's ``run.json``), or None."""
+    for d in (folder, *folder.parents):
+        if has_marker(d) or any(os.path.lexists(d / f) for f in RUN_FILES):
+            return d
+    return None
+
+
+def claim_file(path: Path, command: str, *, force: bool | None = None,
+               inputs: Sequence[Path | str | None] = (),
+               outputs: Sequence[Path | str] = ()) -> Path:
+    """Claim ``path`` as a file that ``scorpio COMMAND`` writes (``plot --out``,
+    ``simulate --output-file``, ``check --junit``, ...); return it.
+
+    The policy for one file (``docs/cli.md``, "Output files"): a missing file may be
+    written; an existing one only if a scorpio command wrote it and its bytes are still
+    the ones written (:func:`file_written_by`) — this command, or another one with
+    ``force``. Refused with one line (an :class:`OutputError`, exit 2), ``force`` or
+    not, and nothing changed:
+
+    * an existing file scorpio did not write (or that changed since), a read-only file,
+      a directory or anything else that is not a regular file;
+    * a symbolic link, to anything or dangling (never followed);
+    * a path inside a scorpio output directory (a marker, or a run's ``run.json``):
+      the file would mix with the directory's files or replace one of them;
+    * a path inside one of ``outputs`` (directories this command writes, which may not
+      exist yet);
+    * a path that is one of ``inputs`` (the same file once resolved, or a hard link to
+      it) or lies inside an input directory;
+    * a name of scorpio's markers (``*.scorpio-output``).
+
+    ``force`` None means the command has no ``--force`` (the message then does not
+    offer it). :func:`output_file` writes a claimed file.
+    """
+    path = Path(path)
+    command = str(command)
+    name = path.name
+    if not name or name in (".", "..") or str(path).endswith(("/", os.sep)):
+        raise OutputError(f"{path}: not a file name; give the path of a file")
+    if name.endswith(MARKER):
+        raise OutputError(f"{path}: a name of scorpio's output markers; choose another name")
+    if os.path.islink(path):
+        raise OutputError(f"{path}: is a symbolic link; give the path of a new file or one "
+                          "scorpio wrote (nothing was changed)")
+    try:
+        folder = path.parent.resolve()
+    except (OSError, RuntimeError) as exc:
+        raise OutputError(f"{path}: cannot resolve the path ({exc})") from None
+    target = folder / name
+    inside_run = _scorpio_dir_above(folder)
+    if inside_run is not None:
+        raise OutputError(f"{path}: inside {inside_run}, an output directory of scorpio; a "
+                          "file there would mix with its files, choose a path outside it")
+    for d in outputs:
+        d_res = Path(d).resolve()
+        if target == d_res or _is_within(target, d_res):
+            raise OutputError(f"{path}: inside this command's output directory {d}; "
+                              "choose a path outside it")
+    exists = os.path.lexists(path)
+    for item in inputs:
+        if item is None or not os.path.lexists(item):
+            continue  # a shipped name (a scenario, a signal map), not a path
+        src = Path(item)
+        try:
+            same = src.resolve() == target or (exists and os.path.samefile(src, path))
+        except (OSError, RuntimeError):
+            continue
+        if same or (src.is_dir() and _is_within(target, src.resolve())):
+            raise OutputError(f"{path}: is the input {item} (or inside it); writing it would "
+                              "replace it, choose another path")
+    if exists:
+        st = os.lstat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise OutputError(f"{path}: exists and is not a regular file; give the path of "
+                              "a file (nothing was changed)")
+        if not st.st_mode & stat.S_IWUSR:
+            raise OutputError(f"{path}: is read-only; nothing was changed")
+        owner = file_written_by(path)
+        if owner is None:
+            raise OutputError(f"{path}: exists and was not written by scorpio (or changed "
+                              f"since: no matching {sidecar(path).name}); choose another "
+                              "path (nothing was changed)")
+        if owner != command and not force:
+            hint = "" if force is None else ", or --force to replace it"
+            raise OutputError(f"{path}: holds the output of `scorpio {owner}`, not of "
+                              f"`scorpio {command}`; choose another path{hint}")
+    else:
+        rec = sidecar(path)
+        if os.path.lexists(rec) and _parse_marker(_read_small(rec)) is None:
+            raise OutputError(f"{rec}: exists and was not written by scorpio; choose "
+                              "another path (nothing was changed)")
+    return path
+
+
+def _new_temp(path: Path) -> Path:
+    """Create a new empty file beside ``path`` under a hidden random name that keeps its
+    suffix (matplotlib and python-can pick a format by it): ``.STEM.partial-XXXX.SUFFIX``.
+
+    ``O_CREAT | O_EXCL`` with ``O_NOFOLLOW``: never a file or link that was already
+    there. The mode is 0666 less the umask, as any new file."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    for _ in range(100):
+        tmp = path.with_name(f".{path.stem}.partial-{secrets.token_hex(4)}{path.suffix}")
+        try:
+            os.close(os.open(tmp, flags, 0o666))
+        except FileExistsError:
+            continue
+        return tmp
+    raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
+
+
+@contextlib.contextmanager
+def output_file(path: Path, command: str, *, force: bool | None = None,
+                inputs: Sequence[Path | str | None] = (),
+                outputs: Sequence[Path | str] = ()) -> Iterator[Path]:
+    """Write the file ``path`` of ``scorpio COMMAND`` under the policy of
+    :func:`claim_file` (same arguments), atomically.
+
+    Yields a new empty temporary file beside ``path`` (:func:`_new_temp`) to write;
+    when the block ends without an exception the claim is checked again (nothing may
+    have taken the name meanwhile), the temporary file is renamed to ``path`` (a rename
+    replaces a name, it never follows a link) and its sidecar records the command and
+    the hash of the bytes written. On an exception the temporary file is removed and
+    ``path`` is left as it was; an ``OSError`` becomes a one-line :class:`OutputError`.
+    Missing parent folders are created.
+    """
+    path = Path(path)
+    kw = {"force": force, "inputs": inputs, "outputs": outputs}
+    claim_file(path, command, **kw)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = _new_temp(path)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    try:
+        yield tmp
+        claim_file(path, command, **kw)
+        digest = _sha256(tmp)
+        if digest is None:
+            raise OutputError(f"{path}: the temporary file {tmp.name} was replaced while "
+                              "it was written; nothing was changed")
+        os.replace(tmp, path)
+        write_text_atomic(sidecar(path), f"scorpio {command}\nsha256 {digest}\n")
+    except OSError as exc:
+        _remove_temp(tmp)
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    except BaseException:
+        _remove_temp(tmp)
+        raise
+
+
+def _remove_temp(tmp: Path) -> None:
+    with contextlib.suppress(FileNotFoundError, IsADirectoryError, NotADirectoryError):
+        tmp.unlink()
+
+
+def write_output_file(path: Path, data: bytes | str, command: str, *,
+                      force: bool | None = None, inputs: Sequence[Path | str | None] = (),
+                      outputs: Sequence[Path | str] = ()) -> Path:
+    """Write ``data`` (``str`` as UTF-8) to the file ``path`` of ``scorpio COMMAND``
+    through :func:`output_file`; return ``path``."""
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    with output_file(path, command, force=force, inputs=inputs, outputs=outputs) as tmp:
+        tmp.write_bytes(raw)
+    return Path(path)
 
 
 #: longest file name made from data (bytes): far below the usual 255-byte limit, so a
@@ -451,9 +750,7 @@ def atomic_dir(out: Path, kind: str = "partial", command: str | None = None
         if os.path.islink(out) or not out.is_dir():
             raise OutputError(f"{out}: exists and is not a directory (or is a symbolic "
                               "link); nothing was changed")
-        if marked_by(out) is None and any(out.iterdir()):
-            raise OutputError(f"{out}: not empty and not written by a scorpio command (no "
-                              f"{MARKER}); choose another --out (nothing was changed)")
+        _owner_or_refuse(out, [p.name for p in out.iterdir()])
     tmp = out.parent / f".{out.name}.{kind}-{os.getpid()}"
     out.parent.mkdir(parents=True, exist_ok=True)
     recover_dir(out)  # a directory left aside by a kill during a previous replacement
@@ -545,8 +842,8 @@ def embedded_png(path: Path, alt: str, caption: str | None = None) -> str:
             f"{cap}</figure>")
 
 
-__all__ = ["MARKER", "OutputError", "atomic_dir", "atomic_path", "claim_output",
-           "embedded_png", "html_table", "inline_html", "inside", "mark_output",
-           "markdown_table", "marked_by",
-           "recover_dir", "replace_dir", "safe_name", "temporary_name", "to_jsonable",
-           "write_bytes_atomic", "write_json_atomic", "write_text_atomic"]
+__all__ = ["MARKER", "MARKER_COMMANDS", "OutputError", "atomic_dir", "atomic_path", "claim_file",
+           "claim_output", "embedded_png", "file_written_by", "has_marker", "html_table",
+           "inline_html", "inside", "mark_output", "markdown_table", "marked_by", "output_file",
+           "recover_dir", "replace_dir", "safe_name", "sidecar", "temporary_name", "to_jsonable",
+           "write_bytes_atomic", "write_json_atomic", "write_output_file", "write_text_atomic"]

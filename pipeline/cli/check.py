@@ -75,6 +75,18 @@ def register(app: typer.Typer) -> None:
                     f"{baseline}: baseline of batch {base.get('batch')!r} "
                     f"(spec {base.get('batch_spec_hash')}), not of {spec.name!r} "
                     f"(spec {spec.spec_hash()}): choose the matching --baseline")
+        # --junit / --markdown under the output policy for one file, claimed before the
+        # batch runs: never a file scorpio did not write, a link, the baseline or a
+        # path inside the results (or any run) directory
+        from scorpio.pipeline.output import claim_file, output_file
+
+        reports = [p for p in (junit, markdown) if p is not None]
+        claim = {"inputs": [baseline, spec.source if spec.source else None],
+                 "outputs": [results] if results is not None else []}
+        for report in reports:
+            claim_file(report, "check", **claim)
+        if len(reports) == 2 and Path(junit).absolute() == Path(markdown).absolute():
+            raise chk.CheckError(f"{junit}: both --junit and --markdown; give two files")
         tmp = None
         if results is None:
             tmp = tempfile.TemporaryDirectory(prefix="scorpio-check-")
@@ -111,11 +123,11 @@ def register(app: typer.Typer) -> None:
         reg = [c for c in comps if c.verdict == "regression"]
         imp = [c for c in comps if c.verdict == "improvement"]
         if junit:
-            chk.write_junit(junit, comps, spec.name)
+            with output_file(junit, "check", **claim) as tmp_junit:
+                chk.write_junit(tmp_junit, comps, spec.name)
         if markdown:
-            from scorpio.pipeline.output import write_text_atomic
-
-            write_text_atomic(markdown, chk.markdown_summary(comps, spec.name), parents=True)
+            with output_file(markdown, "check", **claim) as tmp_md:
+                tmp_md.write_text(chk.markdown_summary(comps, spec.name), encoding="utf-8")
         if json_out:
             print_json({"batch": spec.name, "baseline": baseline, "checks": len(comps),
                         "moved": [{**dataclasses.asdict(c), "change": c.change}

@@ -25,31 +25,33 @@ def build(
 
     if fmi_version not in (2, 3):
         raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
-    if out is not None:
-        _claim_fmu_out(out)
-    path = build_fmu(fmi_version, out)
+    if out is not None and _is_fmu_file(out):
+        from scorpio.pipeline.output import output_file
+
+        # the output policy for one file: never a file scorpio did not write, a link or a
+        # path inside a run directory; the FMU is zipped into a temporary file beside it
+        with output_file(out, "fmu") as tmp:
+            build_fmu(fmi_version, tmp)
+        path = out
+    else:
+        if out is not None:
+            from scorpio.pipeline.output import claim_output
+
+            claim_output(out, "fmu")
+        path = build_fmu(fmi_version, out)
     if json_out:
         print_json({"fmu": path, "fmi_version": fmi_version})
     else:
         print(path)
 
 
-def _claim_fmu_out(out: Path) -> None:
-    """The output policy for ``--out``: a ``.fmu`` file path may replace only an FMU
-    (a zip archive) and never a symbolic link; any other path is a directory claimed
-    like every command's output (:func:`scorpio.pipeline.output.claim_output`)."""
+def _is_fmu_file(out: Path) -> bool:
+    """``--out FILE.fmu`` names the FMU file itself (a file, or a link, under the output
+    policy for one file); any other path is a directory claimed like every command's
+    output (:func:`scorpio.pipeline.output.claim_output`)."""
     import os
-    import zipfile
 
-    from scorpio.pipeline.output import OutputError, claim_output
-
-    if out.suffix.lower() == ".fmu" and not out.is_dir():
-        if os.path.islink(out):
-            raise OutputError(f"{out}: is a symbolic link; nothing was changed")
-        if out.exists() and not zipfile.is_zipfile(out):
-            raise OutputError(f"{out}: exists and is not an FMU; nothing was changed")
-        return
-    claim_output(out, "fmu")
+    return out.suffix.lower() == ".fmu" and (os.path.islink(out) or not out.is_dir())
 
 
 def register(app: typer.Typer) -> None:

@@ -87,10 +87,12 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
         Let ``out`` replace a directory another scorpio command wrote (the output
         policy, :func:`scorpio.pipeline.output.claim_output`).
 
-    Each file is written under a temporary name (``.<name>.partial-PID.<fmt>``,
-    :func:`scorpio.pipeline.output.atomic_path`) and renamed
-    when the log has been read to the end (also when the log was damaged: the file then
-    holds what was salvaged, and the summary says the log was partial).
+    The files are written into a hidden temporary directory beside ``out``
+    (:func:`scorpio.pipeline.output.atomic_dir`) that takes ``out``'s place when the log
+    has been read to the end (also when the log was damaged: the files then hold what was
+    salvaged, and the summary says the log was partial): an earlier output is replaced
+    whole (no file of an earlier decode is left beside the new ones), and a failure
+    leaves it as it was.
 
     Returns
     -------
@@ -106,7 +108,7 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
 
     from scorpio.pipeline.logs.decode import Decoder, diagnose, key_label, load_dbc
     from scorpio.pipeline.logs.readers import open_log
-    from scorpio.pipeline.output import atomic_path, claim_output, inside, safe_name
+    from scorpio.pipeline.output import atomic_dir, claim_output, inside, safe_name
 
     if fmt not in DECODE_FORMATS:
         raise ConfigError(f"--format: expected one of {', '.join(DECODE_FORMATS)}, got {fmt!r}")
@@ -117,17 +119,18 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
     if reader.kind != "can":
         raise ConfigError(f"{log}: a {reader.format} log has no CAN frames to decode")
     selection = _signal_selection(db, signals)
-    claim_output(out, "decode", force=force, inputs=[log, dbc])
+    claim_output(out, "decode", force=force, inputs=[log, dbc], create=False)
+    out = Path(out)
     decoder = Decoder(db, only=None if selection is None else list(selection))
     file_names: dict[int, str] = {}
     taken: set[str] = set()
 
-    def file_of(fid: int) -> Path:
+    def file_of(fid: int, root: Path = out) -> Path:
         # message names come from the DBC (cantools takes them from the attribute
         # SystemMessageLongSymbol when it is there): never a path, unique in `out`
         if fid not in file_names:
             file_names[fid] = safe_name(decoder.label(fid), taken)
-        return inside(out, f"{file_names[fid]}.{fmt}")
+        return inside(root, f"{file_names[fid]}.{fmt}")
 
     writers: dict[int, Any] = {}
     schemas: dict[int, Any] = {}
@@ -138,10 +141,11 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
     bar = Progress(TextColumn("decoding"), BarColumn(), DownloadColumn(),
                    TimeRemainingColumn(), transient=True, disable=not show)
     t0: int | None = None
-    # every file under its temporary name until the log has been read to the end: on
-    # leaving the stack each writer is closed, then its file renamed (or, on an
-    # exception, removed) by output.atomic_path
-    with contextlib.ExitStack() as stack, reader, bar:
+    # every file in the temporary directory until the log has been read to the end: on
+    # leaving the stack each writer is closed, then the directory takes out's place (or,
+    # on an exception, is removed) by output.atomic_dir
+    with atomic_dir(out, command="decode") as tmp_dir, contextlib.ExitStack() as stack, \
+            reader, bar:
         task = bar.add_task("decode", total=size)
         for chunk in reader:
             if t0 is None:
@@ -160,10 +164,9 @@ def decode_log(log: Path, dbc: Path, out: Path, fmt: str = "parquet",
                     names = [s.name for s in msg.signals
                              if selection is None or s.name in selection[msg.name]]
                     schema = schemas[fid] = _parquet_schema(decoder, fid, blk, names)
-                    tmp = stack.enter_context(
-                        atomic_path(file_of(fid)))
-                    writers[fid] = (pq.ParquetWriter(tmp, schema) if fmt == "parquet"
-                                    else pacsv.CSVWriter(tmp, schema))
+                    path = file_of(fid, tmp_dir)
+                    writers[fid] = (pq.ParquetWriter(path, schema) if fmt == "parquet"
+                                    else pacsv.CSVWriter(path, schema))
                     stack.callback(writers[fid].close)
                     rows[fid] = 0
                 schema = schemas[fid]

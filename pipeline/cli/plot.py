@@ -34,11 +34,15 @@ def register(app: typer.Typer) -> None:
         """Plot decoded signals over time with their units, one axis per unit."""
         from scorpio.errors import ConfigError
         from scorpio.pipeline.logs.plot import log_signals, plot_signals
+        from scorpio.pipeline.output import claim_file
 
         if start is not None and stop is not None and stop <= start:
             raise ConfigError(f"--stop {stop} must be after --start {start}")
+        # the output policy before reading the log: never a file scorpio did not write
+        inputs = (log, dbc, signal_map)
+        claim_file(out, "plot", inputs=inputs)
         series = log_signals(log, list(signals), dbc=dbc, signal_map=signal_map)
-        plot_signals(series, out, start, stop, title=log.name)
+        plot_signals(series, out, start, stop, title=log.name, inputs=inputs)
         if json_out:
             print_json({"figure": out, "signals": {n: {"samples": len(s[0])}
                                                    for n, s in series.items()}})

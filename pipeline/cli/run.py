@@ -14,7 +14,7 @@ from scorpio.config import check_seed, parse_assignments
 from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
 from scorpio.pipeline.cli._common import FORCE_HELP, Json, print_json
 from scorpio.pipeline.logs.catalog import CAN_WRITE_FORMATS
-from scorpio.pipeline.output import claim_output, safe_name
+from scorpio.pipeline.output import claim_file, claim_output, safe_name
 
 
 def _progress_callback(console, label: str):
@@ -85,9 +85,15 @@ def headline(result) -> list[tuple[str, str]]:
             ("final x", f"{h['final_x_m']:+.3f} m")]
 
 
-def write_output_csv(ts, variables: list[str], path: Path) -> None:
+def write_output_csv(ts, variables: list[str], path: Path, claim: dict | None = None
+                     ) -> None:
     """``time`` (s) and the chosen timeseries columns as CSV, like fmpy's ``--output-file``
-    (every column when ``variables`` is empty)."""
+    (every column when ``variables`` is empty).
+
+    With ``claim`` (the keyword arguments of :func:`scorpio.pipeline.output.output_file`
+    but the path: a ``--output-file`` of the user's) the file is written under the
+    output policy for one file; without, ``path`` is inside the run directory this
+    command has just written (``RUN_DIR/outputs.csv``) and is written atomically."""
     names = [x.strip() for v in variables for x in v.split(",") if x.strip()]
     missing = [n for n in names if n not in ts.columns]
     if missing:
@@ -95,8 +101,15 @@ def write_output_csv(ts, variables: list[str], path: Path) -> None:
                           f"(expected some of {', '.join(c for c in ts.columns if c != 't')})")
     cols = names or [c for c in ts.columns if c != "t"]
     frame = ts[["t", *cols]].rename(columns={"t": "time"})
+    from scorpio.pipeline.output import atomic_path, output_file
+
+    if claim is not None:
+        with output_file(path, "simulate", **claim) as tmp:
+            frame.to_csv(tmp, index=False)
+        return
     try:
-        frame.to_csv(path, index=False)
+        with atomic_path(path) as tmp:
+            frame.to_csv(tmp, index=False)
     except OSError as exc:
         raise ConfigError(f"{path}: cannot write the output file ({exc.strerror})") from None
 
@@ -152,8 +165,16 @@ def register(app: typer.Typer) -> None:
         by_path = scenario.endswith(".toml") or "/" in scenario or os.sep in scenario
         name = safe_name(Path(scenario).stem if by_path else scenario)
         out = out or Path("runs") / safe_name(f"{name}-{controller}-s{seed}")
-        claim_output(out, "simulate", force=force, create=False,
-                     inputs=[path] if isinstance(path, Path) else ())
+        inputs = [p for p in (path if isinstance(path, Path) else None, plant)
+                  if p is not None]
+        claim_output(out, "simulate", force=force, create=False, inputs=inputs)
+        # --output-file: claimed before the run (a refusal costs nothing and changes
+        # nothing); never the scenario or plant file read, nor inside the run directory
+        # (which the CSV would mix with: RUN_DIR/outputs.csv is the default without it)
+        csv_claim = None
+        if output_file is not None:
+            csv_claim = {"force": force, "inputs": inputs, "outputs": [out]}
+            claim_file(output_file, "simulate", **csv_claim)
         console = Console(stderr=True)
         cb, stop = _progress_callback(console, f"{name} / {controller}")
         try:
@@ -164,7 +185,7 @@ def register(app: typer.Typer) -> None:
         target = None
         if output_variables or output_file is not None:
             target = output_file or Path(result.path) / "outputs.csv"
-            write_output_csv(result.timeseries, output_variables, target)
+            write_output_csv(result.timeseries, output_variables, target, csv_claim)
         if json_out:
             print_json({"scenario": name, "controller": controller, "seed": seed,
                         "run_dir": result.path, "output_file": target,

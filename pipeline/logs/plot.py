@@ -16,7 +16,7 @@ first sample shown.
 
 from __future__ import annotations
 
-import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ import numpy as np
 
 from scorpio.errors import ConfigError
 from scorpio.pipeline.logs.readers.base import CanChunk, open_log
+from scorpio.pipeline.output import output_file
 
 Series = dict[str, tuple[np.ndarray, np.ndarray, str]]  # name -> (t_ns, values, unit)
 
@@ -123,11 +124,14 @@ def _column(name: str, columns: Any) -> str | None:
 
 
 def plot_signals(series: Series, out: str | Path, start: float | None = None,
-                 stop: float | None = None, title: str = "") -> Path:
+                 stop: float | None = None, title: str = "",
+                 inputs: Sequence[Path | str | None] = ()) -> Path:
     """Draw ``series`` over time, one subplot per unit, into ``out`` (PNG, SVG, PDF).
 
     ``start`` / ``stop`` cut the time axis, in s from the first sample of all series.
-    The file is written under a temporary name and renamed.
+    The file is written under the output policy for one file
+    (:func:`scorpio.pipeline.output.output_file`: never a file scorpio did not write, a
+    link, a path inside a run directory or one of ``inputs``), atomically.
     """
     import matplotlib
 
@@ -159,12 +163,10 @@ def plot_signals(series: Series, out: str | Path, start: float | None = None,
         axes[0, 0].set_title(title)
     fig.tight_layout()
     out = Path(out)
-    tmp = out.with_name(f".{out.name}.partial{out.suffix}")
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, out)
-    except (OSError, ValueError) as exc:
-        tmp.unlink(missing_ok=True)
+        with output_file(out, "plot", inputs=inputs) as tmp:
+            fig.savefig(tmp, dpi=110)
+    except ValueError as exc:  # matplotlib: a suffix it has no writer for
         raise ConfigError(f"{out}: cannot write the plot ({exc})") from None
     finally:
         plt.close(fig)
