@@ -354,7 +354,8 @@ def _is_within(path: Path, root: Path) -> bool:
 
 
 def claim_output(out: Path, command: str, *, force: bool = False,
-                 inputs: Sequence[Path | str] = (), create: bool = True) -> Path:
+                 inputs: Sequence[Path | str] = (), create: bool = True,
+                 replace: bool = False) -> Path:
     """Claim ``out`` as the output directory of ``scorpio COMMAND``; return it.
 
     The policy (``docs/cli.md``, "Output directories"):
@@ -370,6 +371,11 @@ def claim_output(out: Path, command: str, *, force: bool = False,
       ``force`` or not: a command never renames or deletes what it did not create;
     * an input (a log, a run directory, a spec) inside ``out`` is refused: writing the
       output would replace it.
+
+    With ``replace`` (a command that writes its whole output each time, such as
+    ``compare``: not ``batch``, whose finished runs ``--resume`` reuses) its own earlier
+    output is emptied too before it is reused, so no file of it is left beside the new
+    ones.
 
     With ``create=False`` nothing is created nor removed (the command writes ``out``
     whole, through :func:`atomic_dir`, which marks it and replaces the old directory in
@@ -405,7 +411,7 @@ def claim_output(out: Path, command: str, *, force: bool = False,
             raise OutputError(f"{out}: holds the output of `scorpio {owner}`, not of "
                               f"`scorpio {command}`; choose another --out, or --force "
                               "to replace it")
-        if owner is not None and force and create:
+        if owner is not None and (force or (replace and owner == command)) and create:
             # --force replaces the directory whole (its own earlier output too): nothing
             # of the previous output is left beside the new one. Without create, the
             # command writes out whole through atomic_dir, which replaces it atomically:

@@ -287,6 +287,16 @@ def test_decode_replaces_its_own_output_whole(tmp_path: Path,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dec", log.name]
 
 
+def test_compare_replaces_its_own_output_whole(tmp_path: Path, run_dir: Path,
+                                               capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "cmp"
+    assert _run(["compare", str(run_dir), "--out", str(out)], capsys)[0] == 0
+    first = sorted(p.name for p in out.iterdir())
+    (out / "figure_of_an_earlier_compare.png").write_bytes(b"x")
+    assert _run(["compare", str(run_dir), "--out", str(out)], capsys)[0] == 0
+    assert sorted(p.name for p in out.iterdir()) == first
+
+
 def test_force_on_its_own_directory_leaves_nothing_stale(tmp_path: Path) -> None:
     out = tmp_path / "o"
     claim_output(out, "compare")

@@ -281,7 +281,7 @@ def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
 
     runs = load_runs(run_dirs, recompute)
     out = Path(out)
-    claim_output(out, "compare", force=force, inputs=run_dirs)
+    claim_output(out, "compare", force=force, inputs=run_dirs, replace=True)
     figures = write_figures(runs, out)  # those the runs' events call for
 
     rows = table(runs, include_events=False)

@@ -324,7 +324,7 @@ def register_reanalyze(app: typer.Typer) -> None:
         entries: list[dict[str, Any]] = []
         if out is not None and len(logs) > 1:
             # several logs: OUT holds one reanalysis per log
-            claim_output(out, "reanalyze", force=force, inputs=logs)
+            claim_output(out, "reanalyze", force=force, inputs=logs, replace=True)
         for log in logs:
             stem = log.resolve().name if log.is_dir() else log.stem
             if stem in ("log", "can", "timeseries") and log.resolve().parent.name:
