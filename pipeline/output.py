@@ -473,9 +473,11 @@ def _mark_or_fail(out: Path, command: str) -> None:
 # on the record (a lost update makes a scorpio file look like a user's: refused, never
 # replaced, but a nuisance), while a sidecar is written by one command only.
 
-#: the files whose presence makes a folder a run directory even without a marker (a run
-#: directory written before the marker existed)
-RUN_FILES = ("run.json",)
+#: the files whose presence (all of them) makes a folder a run directory even without a
+#: marker (one written before the marker existed, or copied without its hidden file).
+#: ``run.json`` alone is not enough: the folders above every output are scanned, and a
+#: user's home or project holding a ``run.json`` of its own would refuse every path.
+RUN_FILES = ("run.json", "timeseries.parquet")
 
 
 def sidecar(path: Path) -> Path:
@@ -518,9 +520,9 @@ def file_written_by(path: Path) -> str | None:
 
 def _scorpio_dir_above(folder: Path) -> Path | None:
     """The nearest of ``folder`` and its parents that is a scorpio output directory (a
-    marker, valid or not, or a run's ``run.json``), or None."""
+    marker, valid or not, or a run's files :data:`RUN_FILES`), or None."""
     for d in (folder, *folder.parents):
-        if has_marker(d) or any(os.path.lexists(d / f) for f in RUN_FILES):
+        if has_marker(d) or all(os.path.lexists(d / f) for f in RUN_FILES):
             return d
     return None
 
@@ -540,8 +542,9 @@ def claim_file(path: Path, command: str, *, force: bool | None = None,
     * an existing file scorpio did not write (or that changed since), a read-only file,
       a directory or anything else that is not a regular file;
     * a symbolic link, to anything or dangling (never followed);
-    * a path inside a scorpio output directory (a marker, or a run's ``run.json``):
-      the file would mix with the directory's files or replace one of them;
+    * a path inside a scorpio output directory (a marker, or a run's ``run.json`` and
+      ``timeseries.parquet``), in it or below: the file would mix with the directory's
+      files or replace one of them;
     * a path inside one of ``outputs`` (directories this command writes, which may not
       exist yet);
     * a path that is one of ``inputs`` (the same file once resolved, or a hard link to

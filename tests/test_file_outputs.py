@@ -144,6 +144,20 @@ def test_plot_refuses_a_path_inside_a_run_directory(run_dir: Path,
     assert {p.name: _state(p) for p in run_dir.iterdir() if p.is_file()} == before
 
 
+def test_a_run_directory_without_its_marker_is_still_one(
+        tmp_path: Path, run_dir: Path, capsys: pytest.CaptureFixture) -> None:
+    copy = tmp_path / "copied_run"
+    copy.mkdir()
+    for name in ("run.json", "timeseries.parquet"):
+        (copy / name).write_bytes((run_dir / name).read_bytes())
+    _refused(_plot(copy / "fig.png"), capsys, "inside")
+    assert sorted(p.name for p in copy.iterdir()) == ["run.json", "timeseries.parquet"]
+    # a user's folder that merely holds a run.json of its own is not a run directory
+    (tmp_path / "project").mkdir()
+    (tmp_path / "project" / "run.json").write_text("{}")
+    assert _run(_plot(tmp_path / "project" / "fig.png"), capsys)[0] == 0
+
+
 def test_plot_refuses_its_input(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     log = tmp_path / "imu.csv"
     before = _user_file(log, PHONE.read_bytes())
@@ -229,6 +243,10 @@ def test_check_reports_refuse_users_files_and_links(tmp_path: Path,
     baseline = BATCH_DIR.parent / "baselines" / "ci.json"
     b = _state(baseline)
     _refused(["check", "--junit", str(baseline)], capsys, "is the input")
+    both = tmp_path / "both.txt"
+    _refused(["check", "--junit", str(both), "--markdown", str(tmp_path / "." / "both.txt")],
+             capsys, "both --junit and --markdown")
+    assert not both.exists()
     assert _state(baseline) == b
     assert {p: _state(p) for p in states} == states and link.is_symlink()
 

@@ -85,7 +85,7 @@ def register(app: typer.Typer) -> None:
                  "outputs": [results] if results is not None else []}
         for report in reports:
             claim_file(report, "check", **claim)
-        if len(reports) == 2 and Path(junit).absolute() == Path(markdown).absolute():
+        if len(reports) == 2 and Path(junit).resolve() == Path(markdown).resolve():
             raise chk.CheckError(f"{junit}: both --junit and --markdown; give two files")
         tmp = None
         if results is None:
