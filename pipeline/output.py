@@ -16,7 +16,13 @@ One module so that every command (``simulate``, ``reanalyze``, ``compare``, ``pa
 * :func:`claim_output` — the output policy every command applies to its ``--out``
   (``docs/cli.md``): it creates the directory, or reuses one that it wrote itself (the
   marker file ``.scorpio-output`` names the command), and refuses any other non-empty
-  directory, a file or a symbolic link; an input is never inside the output.
+  directory (or one whose marker scorpio did not write), a file or a symbolic link; an
+  input is never inside the output.
+* :func:`claim_file`, :func:`output_file` — the same policy for an option that writes one
+  file (``plot --out``, ``simulate --output-file``, ``check --junit``, ...): a file is
+  scorpio's while its sidecar ``.NAME.scorpio-output`` holds the hash of its bytes; a
+  user's file, a read-only file, a link, a path inside a run directory or an input is
+  refused; the write is atomic and never follows a link.
 * :func:`safe_name`, :func:`inside` — names taken from data (DBC messages, batch
   variants, scenarios, logs) become file names that stay inside the output.
 * :func:`markdown_table`, :func:`html_table` — rows of strings as a table.
@@ -662,10 +668,24 @@ def output_file(path: Path, command: str, *, force: bool | None = None,
             raise OutputError(f"{path}: the temporary file {tmp.name} was replaced while "
                               "it was written; nothing was changed")
         os.replace(tmp, path)
-        write_text_atomic(sidecar(path), f"scorpio {command}\nsha256 {digest}\n")
+        _write_new(sidecar(path), f"scorpio {command}\nsha256 {digest}\n".encode("ascii"))
     except OSError as exc:
         _remove_temp(tmp)
         raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    except BaseException:
+        _remove_temp(tmp)
+        raise
+
+
+def _write_new(path: Path, data: bytes) -> None:
+    """Put ``data`` under ``path`` atomically through a new temporary file
+    (:func:`_new_temp`, opened again without following a link), renamed over ``path``."""
+    tmp = _new_temp(path)
+    try:
+        fd = os.open(tmp, os.O_WRONLY | getattr(os, "O_NOFOLLOW", 0))
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
     except BaseException:
         _remove_temp(tmp)
         raise
@@ -683,7 +703,8 @@ def write_output_file(path: Path, data: bytes | str, command: str, *,
     through :func:`output_file`; return ``path``."""
     raw = data.encode("utf-8") if isinstance(data, str) else data
     with output_file(path, command, force=force, inputs=inputs, outputs=outputs) as tmp:
-        tmp.write_bytes(raw)
+        with os.fdopen(os.open(tmp, os.O_WRONLY | getattr(os, "O_NOFOLLOW", 0)), "wb") as f:
+            f.write(raw)
     return Path(path)
 
 
