@@ -6,7 +6,7 @@ A pytest plugin: the reliability test modules load it with ``pytest_plugins``. T
 
     SCORPIO_RELIABILITY_REPORT=docs/reliability.md .venv/bin/python -m pytest \
         tests/test_fuzz_readers.py tests/test_fuzz_loaders.py tests/test_fuzz_fmu.py \
-        tests/test_faults.py tests/test_untrusted.py
+        tests/test_faults.py tests/test_untrusted.py tests/test_fuzz_trust.py
 
 Nothing is written without the variable (a plain ``pytest`` run leaves no file behind).
 """
@@ -41,7 +41,7 @@ SECTIONS = {
 
 COMMAND = ("SCORPIO_RELIABILITY_REPORT=docs/reliability.md .venv/bin/python -m pytest "
            "tests/test_fuzz_readers.py tests/test_fuzz_loaders.py tests/test_fuzz_fmu.py "
-           "tests/test_faults.py tests/test_untrusted.py")
+           "tests/test_faults.py tests/test_untrusted.py tests/test_fuzz_trust.py")
 
 
 #: Bugs these tests found and fixed: (where, what, fix).
@@ -178,6 +178,29 @@ written; the Ctrl-C tests start their clock once the interpreter catches SIGINT.
 """
 
 
+#: issue -> attack class -> which recorded (section, target) rows it counts
+ATTACK_CLASSES = {
+    14: {
+        "names from data (DBC messages, safe_name)": lambda k: k[1].startswith(
+            "names from data"),
+        "output policy (every --out state x --force x command)": lambda k: k[1].startswith(
+            "output policy"),
+        "concatenated and appended logs (every format)": lambda k: k[0] == "readers" and (
+            ": concatenated" in k[1] or ": appended" in k[1]),
+    },
+    21: {
+        "file outputs (every single-file option x target state x --force)":
+            lambda k: k[1].startswith("file output"),
+        "ROS 2 damage (CDR payloads, stamps, concatenation, cuts, counts)":
+            lambda k: k[1].startswith("ros2"),
+        "CSV non-finite values and rows without a time":
+            lambda k: k[1].startswith("csv non-finite"),
+        "identify / tune inputs (physical values, windows, budgets, seeds)":
+            lambda k: k[1].startswith(("identify", "tune")),
+    },
+}
+
+
 def record(section: str, target: str, outcome: str, seconds: float | None = None) -> None:
     """Count one case of ``target`` (in ``section``) that ended with ``outcome``."""
     RESULTS[(section, target)][outcome] += 1
@@ -233,23 +256,18 @@ def render() -> str:
             slow = f"{SLOWEST[key]:.2f} s" if key in SLOWEST else "-"
             lines.append(f"| {key[1]} | {sum(c.values())} | {outcomes} | {slow} |")
         lines.append("")
-    classes = {
-        "names from data (DBC messages, safe_name)": lambda k: k[1].startswith(
-            "names from data"),
-        "output policy (every --out state x --force x command)": lambda k: k[1].startswith(
-            "output policy"),
-        "concatenated and appended logs (every format)": lambda k: k[0] == "readers" and (
-            ": concatenated" in k[1] or ": appended" in k[1]),
-    }
-    counted = {name: sum(sum(c.values()) for k, c in RESULTS.items() if match(k))
-               for name, match in classes.items()}
-    if any(counted.values()):
-        failed = sum(c.get("failed", 0) for c in OUTCOMES.values())
-        lines += ["## Attack classes of issue 14", "",
+    failed = sum(c.get("failed", 0) for c in OUTCOMES.values())
+    for issue, classes in ATTACK_CLASSES.items():
+        counted = {name: sum(sum(c.values()) for k, c in RESULTS.items() if match(k))
+                   for name, match in classes.items()}
+        if not any(counted.values()):
+            continue
+        lines += [f"## Attack classes of issue {issue}", "",
                   "Each case asserts that it ended in time, with at most a one-line project "
                   "error and the documented exit, that nothing the command did not create "
-                  "was renamed or deleted, and that no frame beyond the file's own was "
-                  "returned; a case that did otherwise fails its test before it is counted "
+                  "was changed, renamed or deleted, that no frame beyond the file's own was "
+                  "returned and that nothing damaged was reported complete; a case that did "
+                  "otherwise fails its test before it is counted "
                   f"(failed tests in this run: {failed}).", "",
                   "| class | cases | hangs | tracebacks | wrong exits | data lost | "
                   "silently wrong |", "|---|---:|---:|---:|---:|---:|---:|"]
