@@ -52,11 +52,17 @@ class AttitudeKalman:
     nis : float
         Normalised innovation squared ``yᵀ S⁻¹ y`` of the last update (χ² with 2 degrees
         of freedom when the filter is consistent).
+    gated : bool
+        The gate acted on the last update: its accelerometer pitch was beyond ``gate``
+        standard deviations and was de-weighted (a *rejected* accelerometer update in
+        the reanalysis report; bookkeeping only, the estimates do not read it).
+    n_gated : int
+        Updates the gate acted on since :meth:`reset`.
     """
 
     __slots__ = ("dt", "q0", "q1", "q2", "r0", "r1", "p0_diag", "theta", "omega", "bias",
                  "p00", "p01", "p02", "p11", "p12", "p22", "nis", "initialised",
-                 "innov_theta", "innov_gyro", "gate", "r0_eff")
+                 "innov_theta", "innov_gyro", "gate", "r0_eff", "gated", "n_gated")
 
     def __init__(self, dt: float = 0.005, q_theta: float = 1e-8, q_omega: float = 4e-4,
                  q_bias: float = 2e-10, r_theta: float = 4e-4, r_omega: float = 4e-6,
@@ -77,6 +83,8 @@ class AttitudeKalman:
         self.nis = 0.0
         self.innov_theta = self.innov_gyro = 0.0
         self.r0_eff = self.r0
+        self.gated = False
+        self.n_gated = 0
         self.initialised = False
 
     @staticmethod
@@ -120,12 +128,16 @@ class AttitudeKalman:
         # S = H P Hᵀ + R (2×2, symmetric), S⁻¹ by hand
         r0 = self.r0
         gate = self.gate
+        gated = False
         if gate > 0.0:
             lim2 = gate * gate * (p00 + r0)
             if y0 * y0 > lim2:
                 # inflate R so that y0² = gate² (p00 + r0_eff)
                 r0 = y0 * y0 / (gate * gate) - p00
+                gated = True
+                self.n_gated += 1
         self.r0_eff = r0
+        self.gated = gated
         s00 = p00 + r0
         s01 = c01
         s11 = c11 + c21 + self.r1

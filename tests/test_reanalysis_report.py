@@ -14,8 +14,11 @@ import json
 import math
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from real_data import REAL
@@ -195,3 +198,99 @@ def test_partial_log_warning(tmp_path: Path, cog_run: Path) -> None:
     assert md.splitlines()[2].startswith("**Partial log**: it breaks at ")
     assert '<p class="warn"><b>Partial log</b>: it breaks at ' in page
     assert "no: after the log's end" in md
+
+
+# ------------------------------------------------------- the Kalman gate's rejections
+
+PHONE = Path(__file__).parent / "data" / "phone_imu.csv"
+PHONE_MAP = Path(__file__).parent / "data" / "phone_imu.toml"
+
+
+def test_rejection_stats_counts_the_longest_stretch() -> None:
+    from scorpio.pipeline.reanalysis.offline_kalman import rejection_stats
+
+    r = [False, True, True, False, True, True, True, False, True]
+    st = rejection_stats(np.array(r), 0.005, np.arange(9) * 0.005 + 1.0)
+    assert st == {"ticks": 9, "rejected": 6, "fraction": 6 / 9, "longest_ticks": 3,
+                  "longest_s": 0.015, "longest_start_s": 1.02}
+    none = rejection_stats(np.zeros(4, bool), 0.005)
+    assert none["rejected"] == 0 and none["longest_start_s"] is None
+
+
+def test_rejection_bookkeeping_changes_no_estimate() -> None:
+    """The same real phone IMU, its gyro left un-inverted (the gate acts on half the
+    ticks): the estimates with the bookkeeping are bit for bit those without it, and the
+    vectorised filter's rejected ticks are the step filter's."""
+    from scorpio.pipeline.reanalysis.offline_kalman import run_fast, run_step, theta_acc
+
+    df = pd.read_csv(PHONE)
+    g = 9.80665
+    ta = theta_acc(df["Accelerometer Y (g)"].to_numpy() * g,
+                   df["Accelerometer Z (g)"].to_numpy() * g)
+    gy = np.radians(df["Gyroscope X (deg/s)"].to_numpy())  # the wrong sign
+    p = {"gate": 3.0}
+    flags = np.zeros(len(ta), bool)
+    with_flags = run_step(ta, gy, 0.005, p, rejected=flags)
+    assert np.array_equal(with_flags, run_step(ta, gy, 0.005, p))
+    fast = run_fast(ta, gy, 0.005, p)
+    assert fast.rejected is not None and np.array_equal(fast.rejected, flags)
+    assert fast.gated == int(flags.sum()) > 100
+
+
+def test_phone_csv_rejections_as_measured(tmp_path: Path) -> None:
+    """The real phone IMU with its signal map: the gate never acts (measured: 0 of
+    1,199 ticks), no warning; the report says so in its section."""
+    res = reanalyze(PHONE, signal_map=PHONE_MAP)
+    rej = res.metrics["kalman"]["rejections"]
+    for run in ("replayed", "offline"):
+        assert rej[run]["ticks"] == 1199 and rej[run]["rejected"] == 0
+        assert rej[run]["longest_ticks"] == 0 and rej[run]["longest_start_s"] is None
+    assert rej["warnings"] == []
+    write_outputs(res, tmp_path / "o")
+    md = (tmp_path / "o" / "report.md").read_text()
+    assert "## Rejected accelerometer updates" in md and "Kalman gate" not in md
+    assert "| 0 | 0.0 % | 0.000 | 0 | – |" in md
+
+
+def test_phone_csv_with_a_wrong_gyro_sign_warns(tmp_path: Path) -> None:
+    """The same recording with the mounting error the warning is for (the phone's x
+    rate taken without its sign flip, ``--set map.gyro_y.sign=1``): the gate rejects the
+    accelerometer on 588 of 1,199 ticks (49.0 %), 264 ticks (1.32 s) in a row from
+    t = 2.36 s — a warning on stderr, at the top of both reports, in metrics.json."""
+    out = tmp_path / "o"
+    cp = subprocess.run([sys.executable, "-m", "scorpio.pipeline", "reanalyze", str(PHONE),
+                         "--signal-map", str(PHONE_MAP), "--set", "map.gyro_y.sign=1",
+                         "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert cp.returncode == 0, cp.stderr
+    warn = [ln for ln in cp.stderr.splitlines() if ln.startswith("warning:")]
+    assert len(warn) == 2, cp.stderr  # the replayed filter and the vectorised one
+    assert "replayed Kalman filter" in warn[0] and "offline Kalman filter" in warn[1]
+    for w in warn:
+        assert "49.0 % of the ticks" in w and "1.32 s in a row (264 ticks from t = 2.360 s" in w
+    m = json.loads((out / "metrics.json").read_text())["kalman"]["rejections"]
+    for run in ("replayed", "offline"):
+        st = m[run]
+        assert (st["ticks"], st["rejected"], st["longest_ticks"]) == (1199, 588, 264)
+        assert st["fraction"] == pytest.approx(0.4904, abs=1e-4)
+        assert st["longest_s"] == pytest.approx(1.32)
+        assert st["longest_start_s"] == pytest.approx(2.36, abs=1e-3)
+    assert m["thresholds"] == {"fraction": 0.05, "total_s": 1.0, "longest_s": 1.0}
+    md = (out / "report.md").read_text()
+    # the warning comes before the choices, where a reader starts
+    assert md.index("**Kalman gate**: the replayed") < md.index("## Choices")
+    assert "| 588 | 49.0 % | 1.320 | 264 | 2.360 |" in md
+    page = (out / "report.html").read_text()
+    assert '<p class="warn"><b>Kalman gate</b>: the replayed' in page
+
+
+def test_simulated_push_has_no_rejection_warning(push_run: Path) -> None:
+    """A push rejects the accelerometer for a fraction of a second: in this 3 s run
+    that is 7 % of the ticks, but 0.22 s in all and at most 0.22 s in a row — no
+    warning (the fraction needs more than 1 s of rejected ticks to count)."""
+    res = reanalyze(push_run, controller=False)
+    rej = res.metrics["kalman"]["rejections"]
+    st = rej["replayed"]
+    assert st == {**rej["offline"], "filter": st["filter"]}
+    assert st["fraction"] > 0.05 and st["rejected"] * 0.005 < 1.0
+    assert 1.9 < st["longest_start_s"] < 2.3 and st["longest_s"] < 0.5  # the push at 2 s
+    assert rej["warnings"] == []

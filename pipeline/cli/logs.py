@@ -361,6 +361,8 @@ def register_reanalyze(app: typer.Typer) -> None:
             entry.update(status="complete", metrics=m)
             if not json_out:
                 print(_summary_line(log, target, m))
+            for w in (m.get("kalman") or {}).get("rejections", {}).get("warnings", ()):
+                print(f"warning: {log}: {w}", file=sys.stderr)
             if m.get("partial"):
                 rd = m["read"]
                 print(f"error: {log}: damaged log, read {rd.get('frames_read')} frames up to "

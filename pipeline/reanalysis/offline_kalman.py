@@ -162,6 +162,9 @@ class FastResult:
         Samples where the gate acted.
     n_transient : int
         Samples before the gain converged.
+    rejected : ndarray of bool or None
+        Per sample, whether the gate acted (the accelerometer update was de-weighted);
+        ``rejected.sum() == gated``. None only for an empty input.
     """
 
     theta: np.ndarray
@@ -170,6 +173,7 @@ class FastResult:
     stepped: int = 0
     gated: int = 0
     n_transient: int = 0
+    rejected: np.ndarray | None = None
 
 
 def _transient(z0: np.ndarray, z1: np.ndarray, K: np.ndarray, dt: float,
@@ -236,7 +240,9 @@ def run_fast(theta_meas: np.ndarray, gyro: np.ndarray, dt: float, params: dict,
     z1 = np.ascontiguousarray(gyro, dtype=np.float64)
     n = z0.size
     out = np.empty((n, 3))
-    res = FastResult(out[:, 0], out[:, 1], out[:, 2])
+    # the gate acts only inside the stretches replayed step by step below: elsewhere the
+    # fast path found no innovation beyond it, so False there is exact
+    res = FastResult(out[:, 0], out[:, 1], out[:, 2], rejected=np.zeros(n, dtype=bool))
     if n == 0:
         return res
     g = gain_sequence(dt, params, n, tol)
@@ -271,6 +277,7 @@ def run_fast(theta_meas: np.ndarray, gyro: np.ndarray, dt: float, params: dict,
             k += 1
             if kf.r0_eff != r0:
                 res.gated += 1
+                res.rejected[k - 1] = True
                 quiet = 0
             else:
                 quiet += 1
@@ -333,8 +340,12 @@ def _on_nominal(kf: AttitudeKalman, g: Gains, k: int, tol: float) -> bool:
 
 
 def run_step(theta_meas: np.ndarray, gyro: np.ndarray, dt: float,
-             params: dict) -> np.ndarray:
-    """The online filter step by step (the reference); returns ``(n, 3)`` θ, ω, b."""
+             params: dict, rejected: np.ndarray | None = None) -> np.ndarray:
+    """The online filter step by step (the reference); returns ``(n, 3)`` θ, ω, b.
+
+    ``rejected``: a bool array of ``n`` samples, filled with whether the gate acted on
+    each update (:attr:`AttitudeKalman.gated`); the estimates are the same either way.
+    """
     kf = AttitudeKalman(dt=dt, **{key: params[key] for key in KF_KEYS if key in params})
     z0 = np.asarray(theta_meas, float)
     z1 = np.asarray(gyro, float)
@@ -342,10 +353,61 @@ def run_step(theta_meas: np.ndarray, gyro: np.ndarray, dt: float,
     upd = kf.update
     for s in range(0, z0.size, 65536):   # blocks: no Python list of the whole log
         rows = []
-        for a, b in zip(z0[s:s + 65536].tolist(), z1[s:s + 65536].tolist(), strict=True):
-            upd(a, b)
-            rows.append((kf.theta, kf.omega, kf.bias))
-        out[s:s + len(rows)] = rows
+        if rejected is None:
+            for a, b in zip(z0[s:s + 65536].tolist(), z1[s:s + 65536].tolist(),
+                            strict=True):
+                upd(a, b)
+                rows.append((kf.theta, kf.omega, kf.bias))
+            out[s:s + len(rows)] = rows
+        else:
+            flags = []
+            for a, b in zip(z0[s:s + 65536].tolist(), z1[s:s + 65536].tolist(),
+                            strict=True):
+                upd(a, b)
+                rows.append((kf.theta, kf.omega, kf.bias))
+                flags.append(kf.gated)
+            out[s:s + len(rows)] = rows
+            rejected[s:s + len(flags)] = flags
+    return out
+
+
+def rejection_stats(rejected: np.ndarray, dt: float, t: np.ndarray | None = None
+                    ) -> dict[str, float | int | None]:
+    """How much of a log the gate rejected (de-weighted) the accelerometer on.
+
+    Parameters
+    ----------
+    rejected : ndarray of bool
+        Per filter update, whether the gate acted (:func:`run_step`,
+        :attr:`FastResult.rejected`).
+    dt : float
+        Sampling period, s.
+    t : ndarray, optional
+        Time of each update, s (default ``k dt``): the longest stretch's start.
+
+    Returns
+    -------
+    dict
+        ``ticks`` (updates), ``rejected`` (updates the gate acted on), ``fraction``
+        (``rejected / ticks``), ``longest_ticks`` and ``longest_s`` (the longest run of
+        consecutive rejected updates, ticks and ``ticks · dt`` s), ``longest_start_s``
+        (time of its first update, None without any).
+    """
+    r = np.asarray(rejected, dtype=bool)
+    n = int(r.size)
+    k = int(r.sum())
+    out: dict[str, float | int | None] = {
+        "ticks": n, "rejected": k, "fraction": k / n if n else 0.0,
+        "longest_ticks": 0, "longest_s": 0.0, "longest_start_s": None}
+    if k:
+        # runs of True: starts where r rises, ends where it falls (padded with False)
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], r.view(np.int8), [0]))))
+        starts, ends = edges[0::2], edges[1::2]
+        i = int(np.argmax(ends - starts))  # the first of the longest
+        length = int(ends[i] - starts[i])
+        start = int(starts[i])
+        out.update(longest_ticks=length, longest_s=length * float(dt),
+                   longest_start_s=float(t[start]) if t is not None else start * float(dt))
     return out
 
 

@@ -182,6 +182,32 @@ def comparison_tables(res: Reanalysis) -> dict[str, list[list[Any]]]:
     return tables
 
 
+def rejection_blocks(rej: dict[str, Any]) -> list[tuple]:
+    """The report's section on the Kalman gate (``metrics["kalman"]["rejections"]``,
+    :func:`scorpio.pipeline.reanalysis.replay.rejections`): one row per filter run with
+    the rejected updates, their fraction of the ticks and the longest stretch."""
+    th = rej["thresholds"]
+    if not rej.get("gate"):
+        return [("p", "The filter has no gate (`kalman.gate = 0`): no accelerometer "
+                      "update is rejected.")]
+    rows: list[list[Any]] = [["filter run", "rejected ticks", "of ticks",
+                              "longest stretch, s", "ticks", "from t, s"]]
+    for name in ("replayed", "offline"):
+        st = rej.get(name)
+        if st is None:
+            continue
+        rows.append([st["filter"], st["rejected"], f"{100 * st['fraction']:.1f} %",
+                     f"{st['longest_s']:.3f}", st["longest_ticks"],
+                     "–" if st["longest_start_s"] is None else f"{st['longest_start_s']:.3f}"])
+    return [("p", f"Ticks on which the filter's {rej['gate']:g}-sigma gate de-weighted the "
+                  "accelerometer pitch (its innovation was beyond the gate): there the "
+                  "pitch follows the gyro. A warning is given above "
+                  f"{100 * th['fraction']:g} % of the ticks (and over {th['total_s']:g} s "
+                  f"of them) or for a stretch longer than {th['longest_s']:g} s "
+                  "(docs/reanalysis.md)."),
+            ("table", rows, "lrrrrr")]
+
+
 def report_blocks(res: Reanalysis, figs: list[tuple[str, str]]) -> list[tuple]:
     """The report's content, rendered as ``report.md`` and ``report.html``: a list of
     ``("h1" | "h2" | "h3" | "p" | "warn", text)``, ``("ul", items)``,
@@ -193,6 +219,10 @@ def report_blocks(res: Reanalysis, figs: list[tuple[str, str]]) -> list[tuple]:
     if m.get("partial"):
         blocks.append(("warn", f"**Partial log**: it breaks at {m['read'].get('broke_at')};"
                                " what was read before is reanalysed."))
+    rej = m["kalman"].get("rejections") or {}
+    for w in rej.get("warnings", ()):
+        blocks.append(("warn", f"**Kalman gate**: {w} (section *Rejected accelerometer "
+                               "updates*)."))
     items = [f"kind: {ch['kind']}" + (" (the project's own log)" if ch["project_log"]
                                       else ""),
              f"signal map: {ch['signal_map']}, DBC: {ch['dbc']}",
@@ -215,6 +245,8 @@ def report_blocks(res: Reanalysis, figs: list[tuple[str, str]]) -> list[tuple]:
     else:
         blocks.append(("p", "No comparison: the log has neither online estimates, truth "
                             "nor a reference attitude."))
+    if rej:
+        blocks += [("h2", "Rejected accelerometer updates")] + rejection_blocks(rej)
     b = m["batch_offset"]
     blocks += [("h2", "Balance offset"),
                ("p", f"Batch offset: {_fmt(b['median'], DEG, '°')} "

@@ -19,7 +19,12 @@ import pandas as pd
 
 from scorpio.config import Field, check_value
 from scorpio.errors import ConfigError
-from scorpio.pipeline.reanalysis.offline_kalman import run_fast, run_step, theta_acc
+from scorpio.pipeline.reanalysis.offline_kalman import (
+    rejection_stats,
+    run_fast,
+    run_step,
+    theta_acc,
+)
 from scorpio.pipeline.reanalysis.source import release_memory
 
 #: Ticks converted to Python floats at a time by the step-by-step replays.
@@ -37,6 +42,22 @@ PIPELINE = True
 PIPELINE_MIN = 100_000
 #: Ticks per block sent through the pipeline's pipe.
 PIPELINE_BLOCK = 8192
+#: A Kalman run whose gate rejected (de-weighted) the accelerometer on more than this
+#: fraction of the ticks is warned about (docs/reanalysis.md). With the shipped 3-sigma
+#: gate a consistent filter's Gaussian innovations pass it on all but 0.27 % of the
+#: ticks; a push or a hard start corrupts the accelerometer pitch for a fraction of a
+#: second (0.2-0.3 s of rejected ticks per push in the simulated scenarios, 1 % of the
+#: real CSS MF4 drive). 5 % is well above that over a log of some length ...
+REJECTED_FRACTION_WARN = 0.05
+#: ... when those ticks also add up to more than this, s: in a short log one push alone
+#: is more than 5 % (a 3 s push_150N run: 7 %, 0.22 s), and that is no alarm.
+REJECTED_TOTAL_MIN_S = 1.0
+#: A run whose longest stretch of consecutive rejected ticks is longer than this, s, is
+#: warned about whatever the fraction: its pitch is then the gyro's integral alone for
+#: that long, the filter has parted from the accelerometer (diverged, a wrong axis or
+#: sign in the signal map, a sustained acceleration), and its estimate there is not to
+#: be trusted. The longest stretch of a push is ~0.25 s.
+REJECTED_STRETCH_WARN_S = 1.0
 
 
 def run_controller(meta: Mapping[str, Any]) -> tuple[str | None, dict | None]:
@@ -149,14 +170,20 @@ def replay_kalman(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0
         cols = [frame[c].to_numpy()[src][first:].tolist() for c in
                 ("acc_x", "acc_z", "gyro_y", "enc_left", "enc_right")]
         rows = []
+        flags = []
         for a, b, c, el, er in zip(*cols, strict=True):
             fe.update(Measurement(0.0, a, b, c, 0.0, int(el), int(er), 0.0))
             rows.append((fe.kf.theta, fe.kf.omega, fe.kf.bias))
+            flags.append(fe.kf.gated)
         res = np.asarray(rows).reshape(-1, 3)
+        rejected = np.asarray(flags, dtype=bool)
         info["method"] = "online FrontEnd step by step (acc_comp)"
     else:
-        res = run_step(ta, gy, dt, kp)
+        rejected = np.zeros(len(ta), dtype=bool)
+        res = run_step(ta, gy, dt, kp, rejected=rejected)
         info["method"] = "online AttitudeKalman step by step (math.atan2 like FrontEnd)"
+    t = frame["t"].to_numpy()[first:] if "t" in frame else None
+    runs = {"replayed": rejected}
     out["theta_off"][first:] = res[:, 0]
     out["omega_off"][first:] = res[:, 1]
     out["bias_off"][first:] = res[:, 2]
@@ -166,8 +193,65 @@ def replay_kalman(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0
         info["fast"] = {"max_abs_diff_theta": float(np.max(np.abs(fr.theta - res[:, 0])))
                         if len(res) else 0.0, "stepped": fr.stepped, "gated": fr.gated,
                         "n_transient": fr.n_transient}
+        runs["offline"] = fr.rejected
+    info["rejections"] = rejections(runs, dt, t, float(kp.get("gate", 0.0)))
     release_memory()  # the step-by-step filter's Python floats
     return out, info
+
+
+#: What the filter runs of :func:`rejections` are, for the report.
+FILTER_RUNS = {"replayed": "replayed online filter (AttitudeKalman step by step: theta_off)",
+               "offline": "vectorised offline filter (offline_kalman.run_fast: theta_fast)"}
+
+
+def rejections(runs: Mapping[str, np.ndarray], dt: float, t: np.ndarray | None,
+               gate: float) -> dict[str, Any]:
+    """The gate's rejected accelerometer updates of each Kalman filter run, and warnings.
+
+    Parameters
+    ----------
+    runs : mapping
+        ``{"replayed" | "offline": bool array}``: per tick, whether the gate acted.
+    dt : float
+        Controller period, s.
+    t : ndarray, optional
+        Time of each tick on the frame's ``t`` axis, s.
+    gate : float
+        The filter's gate, standard deviations (0: no gate, nothing is ever rejected).
+
+    Returns
+    -------
+    dict
+        ``gate``, ``thresholds`` (``fraction``: :data:`REJECTED_FRACTION_WARN`,
+        ``total_s``: :data:`REJECTED_TOTAL_MIN_S`, ``longest_s``:
+        :data:`REJECTED_STRETCH_WARN_S`), one :func:`rejection_stats` per run (with its
+        ``filter`` described) and ``warnings``: one sentence per run above a threshold
+        (empty when none is).
+    """
+    out: dict[str, Any] = {"gate": gate,
+                           "thresholds": {"fraction": REJECTED_FRACTION_WARN,
+                                          "total_s": REJECTED_TOTAL_MIN_S,
+                                          "longest_s": REJECTED_STRETCH_WARN_S}}
+    warnings = []
+    for name, flags in runs.items():
+        st = {"filter": FILTER_RUNS[name], **rejection_stats(flags, dt, t)}
+        out[name] = st
+        why = []
+        if (st["fraction"] > REJECTED_FRACTION_WARN
+                and st["rejected"] * dt > REJECTED_TOTAL_MIN_S):
+            why.append(f"on {100 * st['fraction']:.1f} % of the ticks "
+                       f"({st['rejected'] * dt:.2f} s; > {100 * REJECTED_FRACTION_WARN:g} % "
+                       f"and > {REJECTED_TOTAL_MIN_S:g} s)")
+        if st["longest_s"] > REJECTED_STRETCH_WARN_S:
+            why.append(f"for {st['longest_s']:.2f} s in a row ({st['longest_ticks']} ticks "
+                       f"from t = {st['longest_start_s']:.3f} s; > "
+                       f"{REJECTED_STRETCH_WARN_S:g} s)")
+        if why:
+            warnings.append(f"the {name} Kalman filter's gate rejected the accelerometer "
+                            + " and ".join(why) + ": its pitch there is the gyro's "
+                            "integral alone and may have parted from the attitude")
+    out["warnings"] = warnings
+    return out
 
 
 #: Telemetry of the replayed controller kept by :func:`replay_controller` (where it has it).
