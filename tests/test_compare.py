@@ -222,3 +222,34 @@ def test_batch_summary_md_in_degrees_csv_in_radians(push_runs, tmp_path):
     assert [c.strip() for c in anc.strip("|").split("|")][k] == \
         f"{math.degrees(df.loc[0, 'm.peak_pitch_error']):.4g}"
     assert "peak_current_median (A)" in cells
+
+
+@pytest.mark.parametrize("extra", [[], ["--all"]])
+def test_terminal_table_fits_80_columns_with_every_number_whole(push_runs, tmp_path, extra):
+    """``scorpio compare`` in an 80-column terminal or CI log (``COLUMNS=80``): the
+    boxed table (99 columns for two runs) would fold numbers; the stacked layout puts
+    each metric's name on its own line and its values whole on the next."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "COLUMNS": "80"}
+    cp = subprocess.run([sys.executable, "-m", "scorpio.pipeline", "compare",
+                         *map(str, push_runs), "--out", str(tmp_path / "o"), *extra],
+                        capture_output=True, text=True, env=env, timeout=300)
+    assert cp.returncode == 0, cp.stderr
+    lines = cp.stdout.splitlines()
+    assert max(len(x) for x in lines) <= 80, max(lines, key=len)
+    shown = compare_mod.table(rundir.load_runs(push_runs), include_events=bool(extra),
+                              letters=True)
+    assert len(shown) > 30
+    for name, unit, better, *cells in shown[1:]:
+        i = lines.index(f"{name}: {unit}, {better}")
+        # the next line holds every value of the row, whole and in order
+        assert lines[i + 1].split() == " ".join(c.strip("*") for c in cells).split(), name
+    # the wide terminal keeps the boxed table
+    from rich.console import Console
+
+    con = Console(width=160, record=True)
+    compare_mod.print_table(compare_mod.compare_runs(push_runs, tmp_path / "w"), console=con)
+    assert "┃ metric" in con.export_text()

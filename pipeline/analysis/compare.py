@@ -332,6 +332,57 @@ def compare_runs(run_dirs: Sequence[str | Path], out: str | Path,
                          figures=figures)
 
 
+def _plain(cell: str) -> str:
+    """A cell without the ``**`` of a best value."""
+    return cell[2:-2] if cell.startswith("**") and cell.endswith("**") and len(cell) > 4 \
+        else cell
+
+
+def _bold(cell: str, shown: str) -> str:
+    """``shown`` (rich markup) in bold green where ``cell`` is a best value."""
+    return f"[bold green]{shown}[/]" if _plain(cell) != cell else shown
+
+
+def stacked_lines(rows: Sequence[Sequence[str]], width: int, title: str) -> list[str]:
+    """The terminal table for a terminal narrower than the boxed one (an 80-column
+    terminal or CI log): each metric's name, unit and direction on a line of its own,
+    its values right-aligned on the next, in columns as wide as their widest cell —
+    no number cut or folded; value columns that do not fit one line go on the next.
+    Returns lines of rich markup (best values bold), none wider than ``width`` (for
+    names and cells up to ``width`` characters).
+
+    ``rows``: :func:`table`'s rows with ``letters`` (metric, unit, better, values).
+    """
+    from rich.markup import escape
+
+    head, *body = rows
+    vals = list(range(3, len(head)))
+    w = {i: max(len(_plain(r[i])) for r in rows) for i in vals}
+    # value columns two spaces apart, in groups that fit the width
+    groups: list[list[int]] = [[]]
+    used = 0
+    for i in vals:
+        need = w[i] + 2
+        if groups[-1] and used + need > width:
+            groups.append([])
+            used = 0
+        groups[-1].append(i)
+        used += need
+
+    def value_lines(row: Sequence[str]) -> list[str]:
+        return ["".join("  " + _bold(row[i], escape(_plain(row[i]).rjust(w[i])))
+                        for i in g) for g in groups]
+
+    out = [escape(title),
+           escape(f"{head[0]}: {head[1]}, {head[2]} (lower / higher / info)"),
+           *value_lines(head), "─" * min(width, max(sum(w[i] + 2 for i in g)
+                                                      for g in groups))]
+    for row in body:
+        out.append(escape(f"{row[0]}: {row[1]}, {row[2]}"))
+        out += value_lines(row)
+    return out
+
+
 def print_table(result: CompareResult, include_events: bool = False,
                 console: Any = None) -> None:
     """Print the metrics table in the terminal (rich), best values bold.
@@ -347,6 +398,8 @@ def print_table(result: CompareResult, include_events: bool = False,
 
     Values are in the unit shown (angles in degrees); with two runs or more the last
     columns are the differences against the first run (:func:`table`, :func:`caption`).
+    A boxed table when it fits the console's width, else :func:`stacked_lines` (each
+    metric on two lines): never a number cut or folded.
     """
     from rich.console import Console
     from rich.markup import escape
@@ -355,16 +408,21 @@ def print_table(result: CompareResult, include_events: bool = False,
     console = console or Console()
     rows = table(result.runs, include_events, letters=True)
     head, *body = rows
-    tab = Table(title="metrics (primary event and whole run)" if not include_events
-                else "metrics", show_lines=False)
-    for i, h in enumerate(head):
-        # a narrow terminal folds a cell rather than cut its digits
-        tab.add_column(escape(h), justify="left" if i < 3 else "right", no_wrap=i == 0,
-                       overflow="fold")
-    for row in body:
-        tab.add_row(*[f"[bold green]{escape(c[2:-2])}[/]" if c.startswith("**")
-                      and c.endswith("**") and len(c) > 4 else escape(c) for c in row])
-    console.print(tab)
+    title = "metrics (primary event and whole run)" if not include_events else "metrics"
+    # the boxed table's width: every column's widest cell, 3 characters of border and
+    # padding per column and the last border
+    wide = sum(max(len(_plain(r[i])) for r in rows) for i in range(len(head))) \
+        + 3 * len(head) + 1
+    if wide > console.width:
+        for line in stacked_lines(rows, console.width, title):
+            console.print(line, highlight=False, soft_wrap=True)
+    else:
+        tab = Table(title=title, show_lines=False)
+        for i, h in enumerate(head):
+            tab.add_column(escape(h), justify="left" if i < 3 else "right", no_wrap=True)
+        for row in body:
+            tab.add_row(*[_bold(c, escape(_plain(c))) for c in row])
+        console.print(tab)
     # the run labels do not fit as column heads: each letter is named here
     for i, r in enumerate(result.runs):
         console.print(f"  {letter(i)} = {escape(r.label)}: {escape(primary_kind(r))}, "
