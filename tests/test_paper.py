@@ -74,18 +74,21 @@ def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys
     assert [c["holds"] for c in again] == [c["holds"] for c in claims]
     assert [[t["verdict"] for t in c["tests"]] for c in again] == \
         [[t["verdict"] for t in c["tests"]] for c in claims]
-    # the Markdown table: one row per claim with its verdict
+    # the Markdown table: one row per test, each with its claim's verdict
     md = (report_dir / "claims.md").read_text()
-    assert "| id | claim | metric | ANC | PID | compared with | holds |" in md
+    assert "| id | claim | metric | test | A | B | A − B | result | holds |" in md
     assert "docs/controllers.md" in md and "computed" in md
     for c in claims:
-        row = next(line for line in md.splitlines() if line.startswith(f"| {c['id']} |"))
-        assert row.rstrip().endswith("| yes |" if c["holds"] else "not reproduced** |")
+        rows = [line for line in md.splitlines() if line.startswith(f"| {c['id']} |")]
+        assert len(rows) == len(c["tests"])
+        for row in rows:
+            assert row.rstrip().endswith("| yes |" if c["holds"] else "not reproduced** |")
     # angles in degrees in the tables (claims.json keeps radians): C2's peak pitch error
     c2 = next(c for c in claims if c["id"] == "C2")
     rad = c2["anc"]["peak_pitch_error"]["median"]
-    row = next(line for line in md.splitlines() if line.startswith("| C2 |"))
-    assert "peak_pitch_error (deg)" in row and C._fmt(math.degrees(rad)) in row
+    row = next(line for line in md.splitlines() if line.startswith("| C2 |")
+               and "peak_pitch_error (deg)" in line)
+    assert f"anc: {C._fmt(math.degrees(rad))}" in row
     assert C._fmt(rad) not in row
     assert "anc < 0.286 deg" in md and "0.005 rad" not in md  # C3's threshold
     for name in ("metrics.md", "ablation.md", "conditions.md"):
@@ -202,10 +205,92 @@ def test_index_tells_the_story_in_order(report_dir):
     assert heads[2].startswith("Where each claim holds") and heads[3].startswith("Figures")
     assert heads.index("Method") > 3
     story = page.split("<h2>Claims</h2>", 1)[1].split("<h2>", 1)[0]
-    for col in ("nominal verdict", "holds in conditions", "saturated", "ANC − PID"):
+    for col in ("nominal verdict", "holds in conditions", "metric (unit)", "A − B"):
         assert col in story
     assert "(deg/s)" in story and "(rad" not in story  # angles in degrees
-    assert "saturated (" in story  # the mode switch's 40 A peaks are marked, not a tie
+    # the mode switch's 40 A peaks are marked, and the metric that decides is shown
+    assert "initial_rms_current (A), deciding: peak_current saturated on both" in story
     assert "claim_map_C1.png" in page and "conditions.md" in page
     fronts = page.split("<h2>Tuning fronts</h2>", 1)[1].split("<h2>", 1)[0]
     assert ('src="figures/fronts.png"' in fronts) == bool(STUDIES)
+
+
+# -------------------------------------------- the claims table from a small claims result
+
+def small_results() -> pd.DataFrame:
+    """A results table of one seed for every scenario × variant the claims name: the
+    mode switch's peak currents all at the drivers' 40 A limit (saturated), the start-up
+    RMS current deciding; the PID's final displacement after the first weight near zero
+    (0.3 mm against the ANC's 18 mm)."""
+    scen = {s for c in C.load_claims() for t in c.tests for s in
+            [t.scenario, t.a.scenario, *(() if t.b is None else (t.b.scenario,))]
+            if s is not None}
+    values = {
+        ("mode_switch", "anc"): {"peak_current": 40.0, "time_at_limit": 0.035,
+                                 "initial_rms_current": 13.5, "peak_pitch_rate": 0.5},
+        ("mode_switch", "pid"): {"peak_current": 40.0, "time_at_limit": 0.030,
+                                 "initial_rms_current": 13.7, "peak_pitch_rate": 0.9},
+        ("mode_switch", "anc_no_adapt"): {"peak_current": 40.0, "time_at_limit": 0.040,
+                                          "initial_rms_current": 15.1},
+        ("mode_switch_loaded", "anc"): {"peak_current": 40.0, "time_at_limit": 0.045,
+                                        "initial_rms_current": 16.0},
+        ("cog_change", "anc"): {"payload1_final_displacement": 0.018},
+        ("cog_change", "pid"): {"payload1_final_displacement": 0.0003},
+        ("push_150N", "anc"): {"peak_pitch_error": 0.077},
+        ("push_150N", "pid"): {"peak_pitch_error": 0.134},
+    }
+    rows = []
+    for s in sorted(scen):
+        for v in ("anc", "pid", "lqr", "anc_no_adapt", "anc_no_cog", "anc_no_eso",
+                  "anc_linear"):
+            row = {"label": f"{s}/{v}/s0", "scenario": s, "variant": v, "seed": 0,
+                   "status": "complete", "m.fell": False}
+            row.update({f"m.{k}": x for k, x in values.get((s, v), {}).items()})
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def test_claims_table_has_one_row_per_test_with_the_deciding_metric():
+    claims = C.evaluate_claims(small_results())
+    story = {r["id"]: r for r in paper.story_rows(claims)}
+    for c in claims:  # one row per test, in order
+        assert [t["test"] for t in story[c["id"]]["tests"]] == \
+            [C.describe(t, True) for t in c["tests"]]
+    # C7 and C9: both sides at the 40 A limit; the start-up RMS current decides and is
+    # what the row shows, not two equal 40 A values
+    for cid, a, b in (("C7", "anc_no_adapt: 15.1", "anc: 13.5"),
+                      ("C9", "anc: 16", "anc@mode_switch: 13.5")):
+        (row,) = story[cid]["tests"]
+        assert row["metric"].startswith("initial_rms_current (A), deciding: peak_current "
+                                        "saturated on both sides (40 A;")
+        assert row["a"].startswith(a) and row["b"].startswith(b), row
+        assert "40" not in row["a"] + row["b"]
+        assert row["verdict"] == "holds" and row["diff"] in ("+12 %", "+19 %")
+    c1 = story["C1"]["tests"][1]
+    assert "deciding: peak_current saturated" in c1["metric"]
+    assert c1["a"].startswith("anc: 13.5") and c1["b"].startswith("pid: 13.7")
+    # a reference near zero: the difference in the unit, not -5932 %
+    c3 = next(t for t in story["C3"]["tests"] if t["metric"].startswith(
+        "payload1_final_displacement"))
+    assert c3["diff"] == "+0.0177 m" and "%" not in c3["diff"]
+    pe = next(t for t in story["C2"]["tests"] if t["metric"].startswith("peak_pitch_error"))
+    assert pe["diff"] == "-43 %" and pe["a"].startswith("anc: 4.41")  # degrees
+    # the Markdown table: one row per test, id and verdict on every row
+    md = paper.claims_md_rows(claims)
+    assert md[0] == ["id", "claim", "metric", "test", "A", "B", "A − B", "result", "holds"]
+    assert len(md) == 1 + sum(len(c["tests"]) for c in claims)
+    c7 = [r for r in md if r[0] == "C7"]
+    assert len(c7) == 1 and c7[0][4].startswith("anc_no_adapt: 15.1")
+
+
+def test_difference_pct_only_where_a_percentage_means_something():
+    def side(med, lo=None, hi=None):
+        return {"median": med, "min": med if lo is None else lo,
+                "max": med if hi is None else hi}
+
+    assert paper.difference_pct(side(0.9), side(1.0)) == pytest.approx(-10.0)
+    assert paper.difference_pct(side(0.018), side(0.0003)) is None   # near zero
+    assert paper.difference_pct(side(-0.5), side(0.6)) is None       # signs differ
+    assert paper.difference_pct(side(0.0), side(0.6)) == pytest.approx(-100.0)
+    assert paper.difference_text(side(-0.5), side(0.6), "final_speed") == "-1.1 m/s"
+    assert paper.difference_text(side(0.5), None, "final_speed") == "–"

@@ -18,8 +18,8 @@ into ``OUT``:
   ``OUT/conditions/``: :mod:`scorpio.pipeline.analysis.conditions`): the fraction of
   conditions in which it holds with its 95 % interval, the sensitivity of its verdict to
   each condition, a map over the two that move it most;
-* ``index.html`` — the story: the claims table (nominal verdict, fraction of
-  conditions, saturated sides, ANC − PID in %), the tuning fronts
+* ``index.html`` — the story: the claims table (one row per test: nominal verdict,
+  fraction of conditions, the sides compared, A − B), the tuning fronts
   (when the caller draws them: ``fronts``), the claim maps, the paper-layout figures,
   then the method and the files.
 
@@ -385,6 +385,19 @@ def _notes(df: pd.DataFrame, info: dict) -> list[str]:
     ]
 
 
+def claims_md_rows(claims: Sequence[dict]) -> list[list[str]]:
+    """The Markdown claims table: one row per test (:func:`test_row`), the claim's id
+    and verdict on each of its rows, its text on the first: Markdown has no row spans,
+    and a value never sits on another metric's row."""
+    rows = [["id", "claim", "metric", "test", "A", "B", "A − B", "result", "holds"]]
+    for r in story_rows(claims):
+        for i, t in enumerate(r["tests"]):
+            rows.append([r["id"], r["claim"].replace("\n", " ") if i == 0 else "″",
+                         t["metric"], t["test"], t["a"], t["b"], t["diff"], t["result"],
+                         _yes(r["holds"])])
+    return rows
+
+
 def write_claims_md(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict) -> Path:
     """Write ``claims.md`` (the claims table with the notes on how verdicts are computed)."""
     n = sum(c["holds"] for c in claims)
@@ -393,12 +406,7 @@ def write_claims_md(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: d
           f"({', '.join(c['id'] for c in claims if c['holds']) or 'none'}); not reproduced: "
           f"{', '.join(c['id'] for c in claims if not c['holds']) or 'none'}.", "",
           *_notes(df, info), "",
-          markdown_table(
-              [["id", "claim", "metric", "ANC", "PID", "compared with", "holds"]]
-              + [[r["id"], r["claim"],
-                  *("<br>".join(str(x).replace("\n", " ") for x in r[k])
-                    for k in ("metrics", "anc", "pid", "other")),
-                  _yes(r["holds"])] for r in claim_summary(claims)]),
+          markdown_table(claims_md_rows(claims)),
           "", "## The tests behind the verdicts", "", markdown_table(verdict_rows(claims)), "",
           "Ablations: `ablation.md`; all metrics: `metrics.md`; figures: `index.html`.", ""]
     return write_text_atomic(out / "claims.md", "\n".join(md))
@@ -556,31 +564,92 @@ def write_paper_figures(df: pd.DataFrame, batch_dir: Path, out: Path,
 # The claims over the conditions; the story table
 # --------------------------------------------------------------------------------------
 
+#: A percentage of the reference side is shown only when the reference is at least this
+#: fraction of the largest magnitude either side takes over the seeds (the metric's scale
+#: in these runs) and has the other side's sign: a PID value near zero (a final
+#: displacement of 0.3 mm against the ANC's 18 mm) made percentages like −5932 %, which
+#: say nothing. Otherwise the difference is shown in the metric's unit.
+PCT_MIN_REFERENCE = 0.1
+
+
 def difference_pct(anc: Mapping[str, Any], pid: Mapping[str, Any]) -> float | None:
-    """ANC − PID as a percentage of the PID's median (None without two numbers)."""
+    """A − B as a percentage of B's median; None without two numbers, when B is zero
+    or near zero relative to the metric's scale (:data:`PCT_MIN_REFERENCE`) or the
+    signs differ."""
     a, b = anc.get("median"), pid.get("median")
     if a is None or b is None or "true" in anc or not b:
+        return None
+    scale = max(abs(x) for s in (anc, pid) for x in (s.get("min"), s.get("max"), s["median"])
+                if x is not None)
+    if abs(b) < PCT_MIN_REFERENCE * scale or (a != 0.0 and (a > 0) != (b > 0)):
         return None
     return 100.0 * (a - b) / abs(b)
 
 
+def difference_text(a: Mapping[str, Any], b: Mapping[str, Any] | None, metric: str) -> str:
+    """The ``A − B`` cell: ``-12 %`` of B's median where a percentage means something
+    (:func:`difference_pct`), else the difference of the medians in the shown unit
+    (``+0.0123 deg``); ``–`` without two numbers."""
+    if b is None or "true" in a or a.get("median") is None or b.get("median") is None:
+        return "–"
+    d = difference_pct(a, b)
+    if d is not None:
+        return "0 %" if round(d) == 0 else f"{d:+.0f} %"
+    unit, f = M.display_unit(metric)
+    diff = (a["median"] - b["median"]) * f
+    return "0" if diff == 0.0 else f"{diff:+.3g} {unit}"
+
+
+def _side_name(s: Mapping[str, Any], scenario: str) -> str:
+    return C.Side(s["variant"], s["scenario"]).name(scenario)
+
+
+def test_row(t: Mapping[str, Any]) -> dict[str, str]:
+    """One test as the claims tables show it, each value on the row of its metric.
+
+    Returns ``metric`` (``name (unit)``: the metric that decided; when both sides of a
+    ``peak_current`` are saturated at the drivers' limit, the ``when_saturated`` metric
+    with the saturated one named), ``test`` (in words, thresholds in the shown unit),
+    ``a`` and ``b`` (``side: median [min–max]`` of that metric; ``b`` the threshold or
+    ``–`` for a one-sided test), ``diff`` (:func:`difference_text`), ``result``
+    (verdict, the numbers compared, per-seed agreement) and ``verdict``.
+    """
+    shown = t.get("decided_by") or t
+    metric = shown["metric"]
+    label = f"{metric} ({_unit(metric)})"
+    if shown is not t:
+        a, b = t["a"], t["b"]
+        peak = C._fmt(M.display(t["metric"], a["median"])[0])
+        label += (f", deciding: {t['metric']} saturated on both sides ({peak} "
+                  f"{_unit(t['metric'])}; {1000 * a['time_at_limit']:.0f} ms and "
+                  f"{1000 * b['time_at_limit']:.0f} ms at the limit)")
+    scen = t["scenario"]
+    a = shown["a"]
+    b = shown.get("b")
+    a_text = f"{_side_name(a, scen)}: {C.side_text(a, metric, True)}"
+    if b is not None:
+        b_text = f"{_side_name(b, scen)}: {C.side_text(b, metric, True)}"
+    elif t["relation"] in C.THRESHOLD:
+        b_text = f"threshold: {C._threshold(t['value'], metric, True)}"
+    else:
+        b_text = "–"
+    result = f"{t['verdict']}: {C.detail(t, True)}"
+    if t["seeds_agree"]:
+        result += f" (per seed {t['seeds_agree']})"
+    return {"metric": label, "test": C.describe(t, True), "a": a_text, "b": b_text,
+            "diff": difference_text(a, b, metric), "result": result,
+            "verdict": t["verdict"]}
+
+
 def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
     """The report's first table, one entry per claim: ``id``, ``claim``, ``nominal``
-    (verdict of the paper batch), ``conditions`` (``k/n = f % [lo–hi %]`` or ``–``),
-    ``saturated`` (the sides whose peak current is the drivers' limit), ``metrics``,
-    ``anc``, ``pid`` (angles in degrees), ``diff`` (ANC − PID in % of the PID) and
-    ``influential`` (the conditions that move the verdict most)."""
+    (verdict of the paper batch), ``holds``, ``conditions`` (``k/n = f % [lo–hi %]`` or
+    ``–``), ``saturated`` (the sides whose peak current is the drivers' limit),
+    ``influential`` (the conditions that move the verdict most) and ``tests``: one
+    :func:`test_row` per test, so that a table shows one row per test and every value
+    stays on the row of its metric whatever wraps."""
     out = []
     for c in claims:
-        keys = list(c["anc"])
-        metrics, anc, pid, diff = [], [], [], []
-        for k in keys:
-            name = k.split("@", 1)[0]
-            metrics.append(f"{k} ({_unit(name)})")
-            anc.append(C.side_text(c["anc"][k], name, True))
-            pid.append(C.side_text(c["pid"][k], name, True))
-            d = difference_pct(c["anc"][k], c["pid"][k])
-            diff.append("–" if d is None else "0 %" if round(d) == 0 else f"{d:+.0f} %")
         sat = []
         for t in c["tests"]:
             for s in (t["a"], t["b"]):
@@ -596,7 +665,7 @@ def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
         out.append({"id": c["id"], "claim": f"{c['claim']} ({c['source']})",
                     "nominal": "holds" if c["holds"] else "not reproduced",
                     "holds": c["holds"], "conditions": ctext, "saturated": sat or ["–"],
-                    "metrics": metrics, "anc": anc, "pid": pid, "diff": diff,
+                    "tests": [test_row(t) for t in c["tests"]],
                     "influential": c.get("influential") or [],
                     "influential_of": _mapped_test(c)})
     return out
@@ -733,48 +802,48 @@ def write_conditions_md(mapped: Sequence[dict], table: pd.DataFrame, cs: K.Condi
 
 
 def _html_story(claims: Sequence[dict]) -> str:
-    """The claims table the report opens with."""
-    def lines(items: Sequence[str]) -> str:
-        return "<br>".join(html.escape(x) for x in items)
-
-    out = ["<table>", "<tr><th>id</th><th>claim</th><th>nominal verdict</th>"
-           "<th>holds in conditions [95 % CI]</th><th>saturated</th><th>metric</th>"
-           "<th>ANC</th><th>PID</th><th>ANC − PID</th></tr>"]
+    """The claims table the report opens with: one row per test, the claim's id, text,
+    verdict and conditions spanning its rows (``rowspan``), so that however a cell
+    wraps each value stays level with its metric (tests/test_report_browser.py checks
+    it in Chromium)."""
+    out = ['<table class="claims">', "<tr><th>id</th><th>claim</th><th>nominal verdict</th>"
+           "<th>holds in conditions [95 % CI]</th><th>metric (unit)</th><th>test</th>"
+           "<th>A</th><th>B</th><th>A − B</th><th>result</th></tr>"]
     for r in story_rows(claims):
         cls = "ok" if r["holds"] else "no"
         of = (f" (its bottleneck test, {r['influential_of']})" if r["influential_of"]
               else "")
         infl = (f"<br><small>moved most by {html.escape(', '.join(r['influential']) + of)}"
                 "</small>" if r["influential"] else "")
-        out.append(f'<tr><td class="{cls}">{html.escape(r["id"])}</td>'
-                   f'<td class="txt">{html.escape(r["claim"])}</td>'
-                   f'<td class="{cls}">{html.escape(r["nominal"])}</td>'
-                   f"<td>{html.escape(r['conditions'])}{infl}</td>"
-                   f"<td>{lines(r['saturated'])}</td><td>{lines(r['metrics'])}</td>"
-                   f"<td>{lines(r['anc'])}</td><td>{lines(r['pid'])}</td>"
-                   f"<td>{lines(r['diff'])}</td></tr>")
+        span = f' rowspan="{len(r["tests"])}"' if len(r["tests"]) > 1 else ""
+        for i, t in enumerate(r["tests"]):
+            tcls = {"holds": "ok", "fails": "no"}.get(t["verdict"], "")
+            head = (f'<td class="{cls}"{span}>{html.escape(r["id"])}</td>'
+                    f'<td class="txt"{span}>{html.escape(r["claim"])}</td>'
+                    f'<td class="{cls}"{span}>{html.escape(r["nominal"])}</td>'
+                    f"<td{span}>{html.escape(r['conditions'])}{infl}</td>") if i == 0 else ""
+            # long names (payload1_final_displacement) may break; numbers never do
+            out.append(f'<tr>{head}<td class="metric long">{html.escape(t["metric"])}</td>'
+                       f'<td class="long">{html.escape(t["test"])}</td>'
+                       f'<td class="value">{html.escape(t["a"])}</td>'
+                       f'<td class="value">{html.escape(t["b"])}</td>'
+                       f'<td class="value diff">{html.escape(t["diff"])}</td>'
+                       f'<td class="{tcls} long">{html.escape(t["result"])}</td></tr>')
     out.append("</table>")
+    out.append("<p><small>One row per test of <code>data/claims.toml</code>. A, B: the "
+               "sides the test compares, median [min–max] over the seeds, in the unit "
+               "shown; A − B in % of B's median, or in the unit where B is near zero "
+               "against the values (under 10 % of the largest) or of the other sign. A "
+               "side whose peak current is the drivers' limit on both sides shows the "
+               "metric that decides instead.</small></p>")
     return "\n".join(out)
 
 
 def _html_claims(claims: Sequence[dict]) -> str:
-    def lines(items: Sequence[str]) -> str:
-        return "<br>".join(html.escape(x) for x in items)
-
-    out = ["<table>", "<tr><th>id</th><th>claim</th><th>metric</th><th>ANC</th><th>PID</th>"
-           "<th>compared with</th><th>holds</th></tr>"]
-    for r in claim_summary(claims):
-        cls = "ok" if r["holds"] else "no"
-        out.append(f'<tr><td class="{cls}">{html.escape(r["id"])}</td>'
-                   f'<td class="txt">{html.escape(r["claim"])}</td>'
-                   f"<td>{lines(r['metrics'])}</td><td>{lines(r['anc'])}</td>"
-                   f"<td>{lines(r['pid'])}</td><td>{lines(r['other'])}</td>"
-                   f"<td class=\"{cls}\">"
-                   f"{'yes' if r['holds'] else 'no — not reproduced'}</td></tr>")
-    out.append("</table>")
+    """The tests behind the verdicts (the Method section), one row per test."""
     rows = verdict_rows(claims)
-    out += ["<details><summary>The tests behind the verdicts</summary><table>",
-            "<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in rows[0]) + "</tr>"]
+    out = ["<details><summary>The tests behind the verdicts</summary><table>",
+           "<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in rows[0]) + "</tr>"]
     for r in rows[1:]:
         cls = {"holds": "ok", "fails": "no"}.get(r[4].split(":", 1)[0], "")
         out.append("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in r[:4])
@@ -787,7 +856,10 @@ _CSS = """body{font-family:sans-serif;margin:1.5em;max-width:1400px}
 table{border-collapse:collapse;margin:1em 0;font-size:13px}
 td,th{border:1px solid #bbb;padding:3px 6px;vertical-align:top;text-align:left}
 th{background:#eee}td.ok{background:#e6f4e6}td.no{background:#fbe3e3}
-td.txt{max-width:22em}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"""
+td.txt{max-width:22em}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}
+table.claims{width:100%}table.claims td.long{overflow-wrap:anywhere;min-width:7em}
+table.claims td.txt{min-width:10em;width:13em}table.claims td.metric{min-width:11em}
+table.claims td.diff{white-space:nowrap}"""
 
 
 def write_index(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict,
@@ -796,8 +868,8 @@ def write_index(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict,
                 fronts: Path | None = None,
                 sensitivity: list[list[str]] | None = None,
                 n_conditions: int | None = None) -> Path:
-    """Write ``index.html``, in the order of the story: the claims table (nominal
-    verdict, fraction of conditions, saturated sides, degrees, ANC − PID in %), the
+    """Write ``index.html``, in the order of the story: the claims table (one row per
+    test: nominal verdict, fraction of conditions, the sides compared, A − B), the
     tuning fronts, the claim maps with the sensitivity table, the paper-layout figures;
     then the method (how verdicts are computed, the tests) and the files."""
     n = sum(c["holds"] for c in claims)
