@@ -366,7 +366,7 @@ def _notes(df: pd.DataFrame, info: dict) -> list[str]:
         "**How the verdicts are computed.** Every verdict is computed from the metric values "
         "of this batch (`docs/metrics.md`), by the tests of `data/claims.toml` "
         "(`docs/claims.md`); none is written by hand. Each side of a test is reduced to its "
-        "median over the seeds; ANC and PID cells show `median [min–max]` (the spread is the "
+        "median over the seeds; the A and B cells show `median [min–max]` (the spread is the "
         "range over seeds). `less` / `greater` compare medians, and values within 1 % of "
         "each other are a tie, which does not hold; `similar` holds within the stated "
         "relative band; `below` / `above` compare the median with a stated threshold; "
