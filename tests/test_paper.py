@@ -78,15 +78,16 @@ def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys
     md = (report_dir / "claims.md").read_text()
     assert "| id | claim | metric | test | A | B | A − B | result | holds |" in md
     assert "docs/controllers.md" in md and "computed" in md
+    table = md.split("## The tests behind the verdicts", 1)[0]
     for c in claims:
-        rows = [line for line in md.splitlines() if line.startswith(f"| {c['id']} |")]
+        rows = [line for line in table.splitlines() if line.startswith(f"| {c['id']} |")]
         assert len(rows) == len(c["tests"])
         for row in rows:
             assert row.rstrip().endswith("| yes |" if c["holds"] else "not reproduced** |")
     # angles in degrees in the tables (claims.json keeps radians): C2's peak pitch error
     c2 = next(c for c in claims if c["id"] == "C2")
     rad = c2["anc"]["peak_pitch_error"]["median"]
-    row = next(line for line in md.splitlines() if line.startswith("| C2 |")
+    row = next(line for line in table.splitlines() if line.startswith("| C2 |")
                and "peak_pitch_error (deg)" in line)
     assert f"anc: {C._fmt(math.degrees(rad))}" in row
     assert C._fmt(rad) not in row

@@ -361,8 +361,6 @@ def register_reanalyze(app: typer.Typer) -> None:
             entry.update(status="complete", metrics=m)
             if not json_out:
                 print(_summary_line(log, target, m))
-            for w in (m.get("kalman") or {}).get("rejections", {}).get("warnings", ()):
-                print(f"warning: {log}: {w}", file=sys.stderr)
             if m.get("partial"):
                 rd = m["read"]
                 print(f"error: {log}: damaged log, read {rd.get('frames_read')} frames up to "
@@ -370,6 +368,9 @@ def register_reanalyze(app: typer.Typer) -> None:
                       file=sys.stderr)
                 entry.update(status="partial", exit_code=EXIT_PARTIAL)
                 worst = max(worst, EXIT_PARTIAL)
+            # the Kalman gate's warnings (pipeline/reanalysis/replay.py: rejections)
+            for w in (m.get("kalman") or {}).get("rejections", {}).get("warnings", ()):
+                print(f"warning: {log}: {w}", file=sys.stderr)
         if json_out:
             print_json(entries)
         if worst:
