@@ -227,8 +227,9 @@ def test_batch_summary_md_in_degrees_csv_in_radians(push_runs, tmp_path):
 @pytest.mark.parametrize("extra", [[], ["--all"]])
 def test_terminal_table_fits_80_columns_with_every_number_whole(push_runs, tmp_path, extra):
     """``scorpio compare`` in an 80-column terminal or CI log (``COLUMNS=80``): the
-    boxed table (99 columns for two runs) would fold numbers; the stacked layout puts
-    each metric's name on its own line and its values whole on the next."""
+    boxed table (96 columns for these two runs, 102 with ``--all``) would fold numbers;
+    the stacked layout puts each metric's name on its own line, its values whole on the
+    next."""
     import os
     import subprocess
     import sys
