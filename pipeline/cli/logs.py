@@ -371,6 +371,9 @@ def register_reanalyze(app: typer.Typer) -> None:
                       file=sys.stderr)
                 entry.update(status="partial", exit_code=EXIT_PARTIAL)
                 worst = max(worst, EXIT_PARTIAL)
+            # the Kalman gate's warnings (pipeline/reanalysis/replay.py: rejections)
+            for w in (m.get("kalman") or {}).get("rejections", {}).get("warnings", ()):
+                print(f"warning: {log}: {w}", file=sys.stderr)
         if json_out:
             print_json(entries)
         if worst:
