@@ -2,7 +2,9 @@
 
 The bus layout (ids, rates, offsets, signals, scaling) is ``data/scorpio.dbc``; it is
 read with cantools, and frames are written through python-can's log writers (BLF,
-ASC, canutils ``.log``, CSV, TRC, ...). See ``docs/logs.md``.
+ASC, canutils ``.log``, CSV, TRC, MF4, the ``.txt`` printout) and python-can's SQLite
+table. Every file is stamped with the run's ``start_epoch``, never the clock, so the same
+run gives the same bytes in every format. See ``docs/logs.md``.
 
 Encoding is vectorised with numpy over whole message columns (scale, offset, round,
 clamp or wrap to the raw range, pack the bits into an ``(n, 8)`` byte matrix) instead
@@ -13,9 +15,11 @@ cantools is used for the layout only, and the tests decode every frame with it.
 
 from __future__ import annotations
 
+import errno
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
 
@@ -313,6 +317,107 @@ class _BulkBLFWriter(can.BLFWriter):
             self.on_message_received(msg)
 
 
+class _BulkMF4Writer(can.MF4Writer):
+    """python-can's MF4Writer stamped with the run's start and with a bulk path.
+
+    Why: python-can stamps the MDF header with ``datetime.now()`` and stores the frame
+    times relative to it, and asammdf's ``save`` adds a file-history block stamped with
+    ``time.time()``, so two identical runs gave two different files. Here the header's
+    start time and the history block's time are the run's ``start_epoch``
+    (``run.json``), and the frames are
+    appended to python-can's own ``CAN_DataFrame`` group in one ``extend`` (the
+    per-frame path calls asammdf's ``extend`` once per frame, ~60 µs each). The group
+    layout, the source information and the saving stay python-can's and asammdf's.
+    """
+
+    def __init__(self, file: Path, start_epoch: float, compression_level: int = 2) -> None:
+        super().__init__(file, compression_level=compression_level)
+        start = datetime.fromtimestamp(start_epoch, tz=timezone.utc)
+        self._mdf.header.start_time = start
+        # the per-frame path stores times relative to this (python-can 4.x attributes)
+        self._start_time = self.last_timestamp = start.timestamp()
+
+    def stop(self) -> None:
+        """Save the file: MF4Writer.stop, with the history block stamped by the run."""
+        from asammdf import tool
+        from asammdf.blocks.v4_blocks import FileHistory
+
+        fh = FileHistory()
+        fh.time_stamp = self._mdf.header.start_time
+        # the comment asammdf's save writes for a new file
+        fh.comment = (f"<FHcomment>\n    <TX>created</TX>\n    <tool_id>{tool.__tool__}"
+                      f"</tool_id>\n    <tool_vendor>{tool.__vendor__}</tool_vendor>\n"
+                      f"    <tool_version>{tool.__version__}</tool_version>\n</FHcomment>")
+        self._mdf.file_history.append(fh)
+        self._mdf.save(self.file, compression=self._compression_level,
+                       add_history_block=False)
+        self._mdf.close()
+        can.io.generic.BinaryIOMessageWriter.stop(self)  # MF4Writer.stop would save again
+
+    def write_frames(self, times: np.ndarray, ids: np.ndarray, data: np.ndarray) -> None:
+        """Append classic frames (Unix times s, 11-bit ids, (n, <=8) payloads) in bulk."""
+        if len(times) == 0:
+            return
+        from can.io.mf4 import STD_DTYPE
+
+        rec = np.zeros(len(times), dtype=STD_DTYPE)
+        rec["CAN_DataFrame.ID"] = ids
+        rec["CAN_DataFrame.DLC"] = data.shape[1]
+        rec["CAN_DataFrame.DataLength"] = data.shape[1]
+        rec["CAN_DataFrame.DataBytes"][:, : data.shape[1]] = data
+        # Dir stays 0 (received), as python-can writes a can.Message (is_rx=True)
+        rel = np.asarray(times, dtype=np.float64) - self._start_time
+        self._mdf.extend(0, [(rel, None), (rec, None)])
+        self.last_timestamp = max(self.last_timestamp, float(times[-1]))
+
+
+class _StampedASCWriter(can.ASCWriter):
+    """python-can's ASCWriter with the file's ``date`` line at the run's start.
+
+    Why: python-can writes ``date <datetime.now()>`` as the first line, so two identical
+    runs gave two different files; the ``Begin Triggerblock`` line already carries the
+    first frame's time. The ``date`` line is the one header date written while
+    ``ASCWriter.__init__`` runs (python-can 4.x), so only that call is redirected.
+    """
+
+    def __init__(self, file: Path, start_epoch: float) -> None:
+        self._run_start: datetime | None = datetime.fromtimestamp(start_epoch)
+        super().__init__(file)
+        self._run_start = None
+
+    def _format_header_datetime(self, dt: datetime) -> str:
+        return super()._format_header_datetime(self._run_start or dt)
+
+
+def _write_sqlite(path: Path, times: np.ndarray, ids: np.ndarray, data: np.ndarray) -> None:
+    """Write python-can's SQLite log (table ``messages``) in one transaction.
+
+    Why not ``can.SqliteWriter``: its writer thread writes the queue in batches of 501
+    and leaves its loop after the first batch once ``stop()`` has been called, so a log
+    whose frames are all queued before ``stop()`` (a run's log, written after the run)
+    kept the first 501 frames and silently dropped the rest (python-can 4.6). The table
+    is created by python-can's own ``SqliteWriter._create_db`` and filled with the rows
+    its writer makes (timestamp, id, extended, remote, error, dlc, data).
+    """
+    import sqlite3
+
+    conn = None
+    try:
+        conn = can.SqliteWriter._create_db(str(path), "messages")  # noqa: SLF001 - its schema
+        blob = np.ascontiguousarray(data).tobytes()
+        w = data.shape[1]
+        rows = ((t, i, False, False, False, w, blob[k * w : (k + 1) * w])
+                for k, (t, i) in enumerate(zip(times.tolist(), ids.tolist(), strict=True)))
+        with conn:
+            conn.executemany("INSERT INTO messages VALUES (?, ?, ?, ?, ?, ?, ?)", rows)
+    except sqlite3.Error as exc:  # "database or disk is full": the writers' OSError
+        code = errno.ENOSPC if "full" in str(exc) else errno.EIO
+        raise OSError(code, f"SQLite: {exc}", str(path)) from None
+    finally:
+        if conn is not None:
+            conn.close()
+
+
 def _resolve_format(path: Path, fmt: str | None) -> str:
     suffix = path.suffix.lower().lstrip(".")
     if fmt is None:
@@ -365,28 +470,33 @@ def write_can(
     fmt = _resolve_format(path, fmt)
     times, ids, data = encode_frames(ts, dbc, params, start_epoch)
     with atomic_path(path) as tmp:
+        if fmt == "db":
+            _write_sqlite(tmp, times, ids, data)
+            return int(len(times))
         if fmt == "blf":
             writer: can.io.generic.MessageWriter = _BulkBLFWriter(tmp, compression_level=1)
+        elif fmt == "mf4":
+            writer = _BulkMF4Writer(tmp, start_epoch)
+        elif fmt == "asc":
+            writer = _StampedASCWriter(tmp, start_epoch)
         else:
             writer = can.Logger(tmp)
+        if isinstance(writer, can.TRCWriter):
+            # python-can writes the file's absolute path into the header: the temporary
+            # name (with this process's id) in a directory renamed afterwards; the final
+            # name keeps the header true and the same run's bytes the same
+            writer.filepath = path.name
         try:
-            if fmt == "blf":
+            if fmt in ("blf", "mf4"):
                 writer.write_frames(times, ids, data)
             else:
                 # Text writers format a frame as soon as they receive it and keep no
-                # reference, so one Message is reused; SqliteWriter queues messages.
-                reuse = fmt != "db"
+                # reference, so one Message is reused
                 blob = np.ascontiguousarray(data).tobytes()
                 payloads = [blob[i : i + 8] for i in range(0, len(blob), 8)]
-                if fmt == "mf4":
-                    # python-can's MF4Writer copies msg.data into a numpy row, which
-                    # takes a bytearray (what can.Message makes) but not bytes
-                    payloads = [bytearray(p) for p in payloads]
                 msg = can.Message(is_extended_id=False, dlc=8)
                 receive = writer.on_message_received
                 for ts_, id_, d in zip(times.tolist(), ids.tolist(), payloads, strict=True):
-                    if not reuse:
-                        msg = can.Message(is_extended_id=False, dlc=8)
                     msg.timestamp, msg.arbitration_id, msg.data = ts_, id_, d
                     receive(msg)
             if status != "complete" and hasattr(writer, "log_event") and fmt in ("blf", "asc"):
