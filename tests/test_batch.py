@@ -232,3 +232,166 @@ def test_resume_counts_a_run_complete_only_with_its_recorded_file_sizes(
     lines = log.read_bytes().splitlines(keepends=True)
     log.write_bytes(b"".join(lines[:-3] if change == "cut" else lines + lines[-2:]))
     assert completed_row(run, "rid") is None
+
+
+# ------------------------------------------------- spec limits and scheduler addresses
+
+BIG = ('scenarios = ["stand"]\ncontrollers = ["pid"]\n[random]\ncount = {count}\n'
+       '"plant.M" = {{uniform = [160.0, 190.0]}}\n')
+
+
+def _cli_batch(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "scorpio.pipeline", "batch", *args],
+                          capture_output=True, text=True, timeout=300, cwd=cwd)
+
+
+def _one_line_error(p, *words):
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), p.stderr
+    assert "Traceback" not in p.stderr + p.stdout
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+
+
+def test_random_count_above_the_ceiling_is_refused_before_expansion(tmp_path):
+    spec = write_spec(tmp_path, BIG.format(count=1_000_000_000), "huge.toml")
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=r"huge\.toml: key 'random\.count': 1000000000 "
+                                          r"draws .* above the limit of 2000000"):
+        batch_spec.load(spec, allow_large=True)  # above the hard limit even with --yes
+    spec = write_spec(tmp_path, BIG.format(count=200_000), "big.toml")
+    with pytest.raises(ConfigError, match=r"big\.toml: key 'random\.count': 200000 draws "
+                                          r"\(200000 runs\) is above the ceiling of "
+                                          r"100000 runs .*--yes"):
+        batch_spec.load(spec)
+    assert time.monotonic() - t0 < 5.0  # nothing was expanded
+    assert batch_spec.MAX_RUNS == 100_000  # the number `scorpio batch --help` gives
+    # --yes lifts the ceiling (the check alone: expanding 200,000 runs takes ~25 s)
+    batch_spec._check_size(str(spec), 200_000, 1, [], allow_large=True)
+    # the product of the keys counts too: 4 seeds x 2 grid values x 20,000 draws
+    with pytest.raises(ConfigError, match=r"keys 'scenarios' x 'controllers' x 'seeds' x "
+                                          r"'grid' x 'random.count': 160000 runs"):
+        batch_spec._check_size("s.toml", 20_000, 4, [2], allow_large=False)
+
+
+def test_cli_refuses_a_huge_spec_in_one_line_and_writes_nothing(tmp_path):
+    spec = write_spec(tmp_path, BIG.format(count=1_000_000_000), "huge.toml")
+    out = tmp_path / "out"
+    p = _cli_batch(str(spec), "--out", str(out))
+    _one_line_error(p, "huge.toml", "random.count", "1000000000")
+    p = _cli_batch(str(write_spec(tmp_path, BIG.format(count=3_000_000), "big.toml")),
+                   "--out", str(out), "--yes")
+    _one_line_error(p, "big.toml", "random.count", "limit of 2000000")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("random", "match"), [
+    ('count = -3\n"plant.M" = {uniform = [160.0, 190.0]}', r"random\.count.*got -3"),
+    ('count = 2.5\n"plant.M" = {uniform = [160.0, 190.0]}', r"random\.count.*got 2\.5"),
+    ('count = true\n"plant.M" = {uniform = [160.0, 190.0]}', r"random\.count.*got True"),
+    ("count = 5", r"random\.count': 5 draws of nothing"),
+    ('count = 2\n"plant.M" = {uniform = [0.0, 1e300]}',
+     r"random\.plant\.M': the range's end 0\.0 .*must be > 0"),
+    ('count = 2\n"duration" = {uniform = [1.0, 1e12]}',
+     r"key 'duration': expected a number in \[0\.005, 86400\.0\]"),
+    ('count = 2\n"plant.M" = {normal = [175.0, -1.0]}', r"std >= 0"),
+    ('count = 2\n"plant.M" = {uniform = [nan, 1.0]}', r"two finite numbers"),
+])
+def test_absurd_random_values_are_one_line_errors(tmp_path, random, match):
+    text = f'scenarios = ["stand"]\ncontrollers = ["pid"]\n[random]\n{random}\n'
+    with pytest.raises(ConfigError, match=r"bad\.toml: .*" + match) as exc:
+        batch_spec.load(write_spec(tmp_path, text, "bad.toml"))
+    assert "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("address", [
+    "garbage", "tcp://", "host:notaport", "tcp://127.0.0.1:70000", "tcp://127.0.0.1:0",
+    "tcp://127.0.0.1:-1", "tcp:// :8786", "foo://127.0.0.1:8786", "inproc://x", ""])
+def test_malformed_scheduler_addresses_are_config_errors(address):
+    from scorpio.pipeline.batch.engine import check_scheduler
+
+    with pytest.raises(ConfigError, match=r"--scheduler .*expected tcp://HOST:PORT") as exc:
+        check_scheduler(address)
+    assert "\n" not in str(exc.value)
+
+
+def test_scheduler_addresses_are_normalised():
+    from scorpio.pipeline.batch.engine import check_scheduler
+
+    assert check_scheduler("127.0.0.1:8786") == "tcp://127.0.0.1:8786"
+    assert check_scheduler(" tcp://localhost:8786 ") == "tcp://localhost:8786"
+    assert check_scheduler("tcp://[::1]:8786") == "tcp://[::1]:8786"
+
+
+def test_cli_malformed_scheduler_is_one_line_before_anything_starts(tmp_path):
+    out = tmp_path / "out"
+    p = _cli_batch(str(write_spec(tmp_path)), "--scheduler", "host:notaport",
+                   "--out", str(out))
+    _one_line_error(p, "--scheduler 'host:notaport'", "notaport")
+    assert not out.exists()
+
+
+def _closed_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_unreachable_and_silent_schedulers_fail_within_the_timeout():
+    import socket
+
+    from scorpio.pipeline.batch.engine import probe_scheduler
+
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=r"--scheduler tcp://127\.0\.0\.1:\d+: no Dask "
+                                          r"scheduler answered within 1 s"):
+        probe_scheduler(f"tcp://127.0.0.1:{_closed_port()}", timeout_s=1.0)
+    assert time.monotonic() - t0 < 4.0
+    # a port that accepts and never answers: Dask's own Client would wait forever
+    with socket.socket() as srv:
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(4)
+        t0 = time.monotonic()
+        with pytest.raises(ConfigError, match=r"no Dask scheduler answered within 1 s"):
+            probe_scheduler(f"tcp://127.0.0.1:{srv.getsockname()[1]}", timeout_s=1.0)
+        assert time.monotonic() - t0 < 4.0
+    # a port that answers with another protocol (Dask read an HTTP reply as a frame
+    # length of 3 EiB and raised MemoryError)
+    with socket.socket() as srv:
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(4)
+
+        def answer() -> None:
+            conn, _ = srv.accept()
+            with conn:
+                conn.sendall(b"HTTP/1.1 200 OK\r\n\r\nhello" * 100)
+                time.sleep(3)
+
+        import threading
+
+        threading.Thread(target=answer, daemon=True).start()
+        with pytest.raises(ConfigError, match=r"not a Dask scheduler|no Dask scheduler"):
+            probe_scheduler(f"tcp://127.0.0.1:{srv.getsockname()[1]}", timeout_s=1.0)
+
+
+def test_a_real_local_scheduler_answers_the_probe():
+    from distributed import LocalCluster
+
+    from scorpio.pipeline.batch.engine import check_scheduler, probe_scheduler
+
+    with LocalCluster(n_workers=0, processes=False, protocol="tcp://", host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        probe_scheduler(check_scheduler(cluster.scheduler_address), timeout_s=5.0)
+
+
+def test_cli_unreachable_scheduler_is_one_line_after_the_timeout(tmp_path):
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    p = _cli_batch(str(write_spec(tmp_path)), "--scheduler",
+                   f"tcp://127.0.0.1:{_closed_port()}", "--out", str(out))
+    _one_line_error(p, "--scheduler tcp://127.0.0.1:", "no Dask scheduler answered within 10 s")
+    assert time.monotonic() - t0 < 120  # 10 s of trying, plus the start on a busy machine
+    assert not out.exists()

@@ -445,6 +445,72 @@ class _LocalExecutor:
         on_row(_failed(t, err))
 
 
+#: How long reaching a ``--scheduler`` may take (TCP connect with Dask's retries, then
+#: Dask's handshake) before the batch ends with a one-line error, s.
+SCHEDULER_TIMEOUT_S = 10.0
+
+
+def check_scheduler(address: str) -> str:
+    """Validate a Dask scheduler address; return it as ``scheme://host:port``.
+
+    The address is parsed by Dask's own parser (``distributed.comm.addressing``; no
+    scheme means ``tcp://``) and its transport looked up in Dask's registry; the host
+    must be non-empty and the port in 1..65535. Anything else is a one-line
+    :class:`~scorpio.errors.ConfigError` naming the address. Nothing is contacted.
+    """
+    from distributed.comm.addressing import parse_address, parse_host_port, unparse_host_port
+    from distributed.comm.registry import get_backend
+
+    where = f"--scheduler {address!r}"
+    expected = "expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786"
+    try:
+        scheme, loc = parse_address(address.strip())
+        get_backend(scheme)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}; {expected}") from None
+    if scheme == "inproc":
+        raise ConfigError(f"{where}: an in-process address cannot be reached; {expected}")
+    try:
+        host, port = parse_host_port(loc)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}; {expected}") from None
+    if not host or host != host.strip() or any(c.isspace() for c in host):
+        raise ConfigError(f"{where}: no host name; {expected}")
+    if not 1 <= port <= 65535:
+        raise ConfigError(f"{where}: port {port} is not in 1..65535; {expected}")
+    return f"{scheme}://{unparse_host_port(host, port)}"
+
+
+def probe_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> None:
+    """Reach the Dask scheduler at ``address`` (checked by :func:`check_scheduler`) and
+    complete Dask's handshake within ``timeout_s`` seconds, or raise a one-line
+    :class:`~scorpio.errors.ConfigError`.
+
+    Why before ``distributed.Client``: Dask bounds the TCP connect by its timeout but
+    not the handshake read after it, so a port that accepts and stays silent (not a
+    Dask scheduler) made ``Client`` wait forever, and one that answers with other bytes
+    ended in Dask's deserialisation errors (a MemoryError for an HTTP reply).
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def reach() -> None:
+        comm = await connect(address, timeout=timeout_s)
+        await comm.close()
+
+    try:
+        asyncio.run(asyncio.wait_for(reach(), timeout_s))
+    except Exception as exc:  # noqa: BLE001 - refused, silent, not Dask's protocol, ...
+        msg = " ".join(str(exc).split())[:200] or type(exc).__name__
+        if isinstance(exc, TimeoutError) or msg.startswith("Timed out"):
+            # ours (a silent port) or Dask's (refused until the end): the same words
+            raise ConfigError(f"--scheduler {address}: no Dask scheduler answered within "
+                              f"{timeout_s:g} s") from None
+        raise ConfigError(f"--scheduler {address}: not a Dask scheduler, or it broke the "
+                          f"connection ({msg})") from None
+
+
 class _DaskExecutor:
     """Runs on a Dask cluster: an existing scheduler, or a LocalCluster we start."""
 
@@ -459,9 +525,11 @@ class _DaskExecutor:
         cluster = None
         if self.scheduler:
             try:
-                client = Client(self.scheduler, timeout="10s")
-            except OSError as exc:
-                raise ConfigError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from None
+                client = Client(self.scheduler, timeout=SCHEDULER_TIMEOUT_S)
+            except Exception as exc:  # noqa: BLE001 - it answered the probe, then not
+                msg = " ".join(str(exc).split())[:200] or type(exc).__name__
+                raise ConfigError(f"--scheduler {self.scheduler}: cannot connect "
+                                  f"({msg})") from None
         else:
             cluster = _start_local_cluster(self.local_workers, tasks[0].logs)
             client = Client(cluster)
@@ -668,7 +736,10 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     workers : int, optional
         Local worker processes (default: the core count).
     scheduler : str, optional
-        Address of an existing Dask scheduler (``tcp://host:8786``).
+        Address of an existing Dask scheduler (``tcp://host:8786``); a malformed one
+        (:func:`check_scheduler`), or one that does not answer within
+        :data:`SCHEDULER_TIMEOUT_S` (:func:`probe_scheduler`), is a one-line ConfigError
+        before anything is written.
     dask_local : int, optional
         Start a Dask ``LocalCluster`` with this many single-threaded worker processes.
     resume : bool
@@ -688,6 +759,10 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     out = Path(out)
     if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
         raise ConfigError("choose one of --workers, --scheduler, --dask-local")
+    if scheduler is not None:
+        # before anything is written: a wrong address leaves no batch directory behind
+        scheduler = check_scheduler(scheduler)
+        probe_scheduler(scheduler)
     claim_output(out, "batch", force=force, inputs=[spec.source] if spec.source else ())
     with batch_lock(out):
         return _run_locked(spec, out, workers, scheduler, dask_local, resume, logs, fmu,

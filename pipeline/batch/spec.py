@@ -37,6 +37,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,15 @@ from scorpio.data import data_path
 from scorpio.errors import ConfigError
 
 BATCH_DIR = data_path("batches")
+
+#: Runs a batch may expand to, and draws ``[random] count`` may ask for, without
+#: ``scorpio batch --yes``: a typo (``count = 1000000000``) must be a one-line error,
+#: not hours of expansion. 100,000 runs are ~1-2 days on 8 cores (a 10 s run takes
+#: ~0.5-1 s) and a ~50 MB ``batch.json``.
+MAX_RUNS = 100_000
+#: Runs a batch may expand to even with ``--yes``: each run is held in memory (~1 kB)
+#: and listed in ``batch.json`` before the first one starts.
+HARD_MAX_RUNS = 2_000_000
 
 _TOP = {
     "description": Field(str, default=""),
@@ -118,11 +128,14 @@ def find(name_or_path: str | Path) -> Path:
     return shipped[str(name_or_path)]
 
 
-def load(name_or_path: str | Path) -> BatchSpec:
+def load(name_or_path: str | Path, *, allow_large: bool = False) -> BatchSpec:
     """Read, validate and expand a batch file.
 
     Every scenario, controller and override is checked here, before anything runs: a
-    typo in the 200th run's override must not surface an hour into the batch.
+    typo in the 200th run's override must not surface an hour into the batch. The
+    number of runs is computed from the spec before anything is expanded: above
+    :data:`MAX_RUNS` (runs, or ``[random] count`` draws) the spec is refused unless
+    ``allow_large`` (``scorpio batch --yes``), above :data:`HARD_MAX_RUNS` always.
     """
     from scorpio.controllers import CONTROLLERS
     from scorpio.pipeline.sim import scenario as scenario_mod
@@ -180,6 +193,11 @@ def load(name_or_path: str | Path) -> BatchSpec:
     if count is None or not isinstance(count, int) or isinstance(count, bool) or count < 0:
         raise ConfigError(f"{src}: key 'random.count': expected an integer >= 0, got {count!r}")
     draws = {k: check_random(v, f"{src}: key 'random.{k}'") for k, v in sorted(rnd.items())}
+    if count and not draws:
+        raise ConfigError(f"{src}: key 'random.count': {count} draws of nothing (the table "
+                          f"[random] has no value to draw)")
+    _check_size(src, count, len(top["scenarios"]) * len(controllers) * len(seeds),
+                [len(grid_raw[k]) for k in grid_keys], allow_large)
     plant_set: dict = {}
     if top["plant"]:
         from scorpio.pipeline.sim.plant_file import plant_overrides
@@ -227,6 +245,20 @@ def load(name_or_path: str | Path) -> BatchSpec:
             make_controller(r.controller, overrides=ctl_over or None)
         except ConfigError as exc:
             raise ConfigError(f"{src}: run {r.label}: {exc}") from None
+    # a uniform draw's range is checked at both ends (the runs above checked the first
+    # draw only): a range reaching unphysical values (uniform = [0, 1e300] for a mass)
+    # is an error now, not a failure of the 700th run
+    ends = [(k, v) for k, (kind, a, b) in draws.items() if kind == "uniform" for v in (a, b)]
+    firsts = {(r.scenario, r.variant): r for r in reversed(runs)} if ends else {}
+    for r in firsts.values():
+        for k, v in ends:
+            sc_over, ctl_over = split_overrides({**r.overrides, k: v})
+            try:
+                scenario_mod.load(r.scenario, sc_over)
+                make_controller(r.controller, overrides=ctl_over or None)
+            except ConfigError as exc:
+                raise ConfigError(f"{src}: key 'random.{k}': the range's end {v!r} "
+                                  f"({r.scenario}, {r.variant}): {exc}") from None
     if not top["plant"]:
         del top["plant"]  # a spec without it keeps its hash (and its baseline)
     else:
@@ -234,6 +266,27 @@ def load(name_or_path: str | Path) -> BatchSpec:
     data = {**top, "seeds": seeds, "variants": {k: [c, s] for k, (c, s) in variants.items()},
             "grid": dict(grid_raw), "random": {"count": count, **rnd}}
     return BatchSpec(name=path.stem, source=src, data=data, runs=tuple(runs))
+
+
+def _check_size(src: str, count: int, members: int, grid_sizes: list[int],
+                allow_large: bool) -> None:
+    """Refuse a spec that expands to more runs than the ceilings, before expanding it.
+
+    ``members`` is scenarios x controllers x seeds, ``grid_sizes`` the grid's value
+    counts; the runs are their product times ``max(count, 1)``.
+    """
+    total = members * math.prod(grid_sizes) * max(count, 1)
+    if total <= MAX_RUNS:
+        return
+    what = (f"{src}: key 'random.count': {count} draws ({total} runs)" if count > MAX_RUNS
+            else f"{src}: keys 'scenarios' x 'controllers' x 'seeds' x 'grid' x "
+            f"'random.count': {total} runs")
+    if total > HARD_MAX_RUNS:
+        raise ConfigError(f"{what} is above the limit of {HARD_MAX_RUNS} runs of one "
+                          f"batch (docs/batch.md); split it into batches")
+    if not allow_large:
+        raise ConfigError(f"{what} is above the ceiling of {MAX_RUNS} runs "
+                          f"(docs/batch.md); pass --yes to run it")
 
 
 def code_version(fmu_sha256: str) -> str:

@@ -28,6 +28,8 @@ def register(app: typer.Typer) -> None:
         dask_local: opts.DaskLocal = None,
         resume: bool = typer.Option(False, "--resume", help="skip runs already complete"),
         logs: str = typer.Option(None, "--logs", help="all, mcap or none (default: the spec's)"),
+        yes: bool = typer.Option(False, "--yes", help="run a spec above the ceiling of "
+                                 "100,000 runs (docs/batch.md)"),
         json_out: Json = False,
     ) -> None:
         """Run a batch (scenarios x controllers x seeds x grid x random draws), or
@@ -47,7 +49,11 @@ def register(app: typer.Typer) -> None:
         if logs not in (None, "all", "mcap", "none"):
             raise ConfigError(f"--logs: expected all, mcap or none, got {logs!r}")
         opts.check_positive(workers=workers, dask_local=dask_local)
-        s = batch_spec.load(spec)
+        if scheduler is not None:  # a wrong address: before the spec is expanded
+            from scorpio.pipeline.batch.engine import check_scheduler, probe_scheduler
+
+            probe_scheduler(check_scheduler(scheduler))
+        s = batch_spec.load(spec, allow_large=yes)
         out = out or Path("batches") / safe_name(s.name)
         failed = [0]
         bar = opts.progress_bar(f"batch {s.name}", TextColumn("failed {task.fields[failed]}"))
