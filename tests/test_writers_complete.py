@@ -20,6 +20,7 @@ from pathlib import Path
 
 import can
 import numpy as np
+import pandas as pd
 import pytest
 from synthetic import synthetic_timeseries
 
@@ -159,3 +160,15 @@ def test_identical_runs_give_identical_files(tmp_path: Path, logs: str, fmt: str
     assert ma == mb
     assert sorted(ma["logs"]) == sorted(want - {"run.json", "metrics.json",
                                                 "timeseries.parquet", ".scorpio-output"})
+    # each log holds what run.json counts, read with its own library
+    run = tmp_path / "a"
+    for name, count in ma["logs"].items():
+        if name == "log.mcap":
+            from mcap.reader import make_reader
+
+            with open(run / name, "rb") as f:
+                got = sum(1 for _ in make_reader(f).iter_messages())
+        else:
+            got = len(_python_can(run / name, name.rsplit(".", 1)[1])[0])
+        assert got == count > 0, name
+    assert len(pd.read_parquet(run / "timeseries.parquet")) == ma["steps"] > 0
