@@ -52,11 +52,10 @@ BATCH_DIR = data_path("batches")
 
 #: Runs a batch may expand to, and draws ``[random] count`` may ask for, without
 #: ``scorpio batch --yes``: a typo (``count = 1000000000``) must be a one-line error,
-#: not hours of expansion. 100,000 runs are ~1-2 days on 8 cores (a 10 s run takes
-#: ~0.5-1 s) and a ~50 MB ``batch.json``.
+#: not a hang while the draws are expanded (reading a spec of 100,000 runs takes ~10 s).
 MAX_RUNS = 100_000
-#: Runs a batch may expand to even with ``--yes``: each run is held in memory (~1 kB)
-#: and listed in ``batch.json`` before the first one starts.
+#: Runs a batch may expand to even with ``--yes``: every run is planned in memory (its
+#: spec and run id) and listed in ``batch.json`` before the first one starts.
 HARD_MAX_RUNS = 2_000_000
 
 _TOP = {

@@ -324,10 +324,10 @@ class _BulkMF4Writer(can.MF4Writer):
     times relative to it, and asammdf's ``save`` adds a file-history block stamped with
     ``time.time()``, so two identical runs gave two different files. Here the header's
     start time and the history block's time are the run's ``start_epoch``
-    (``run.json``), and the frames are
-    appended to python-can's own ``CAN_DataFrame`` group in one ``extend`` (the
-    per-frame path calls asammdf's ``extend`` once per frame, ~60 µs each). The group
-    layout, the source information and the saving stay python-can's and asammdf's.
+    (``run.json``), and the frames are appended to python-can's own ``CAN_DataFrame``
+    group in one ``extend`` (the per-frame path calls asammdf's ``extend`` once per
+    frame: 7.1 s for 15,240 frames against 0.19 s). The group layout, the source
+    information and the saving stay python-can's and asammdf's.
     """
 
     def __init__(self, file: Path, start_epoch: float, compression_level: int = 2) -> None:
