@@ -13,7 +13,7 @@ import pytest
 from scorpio.errors import ConfigError, LogFormatError
 from scorpio.pipeline.logs.readers import open_log, read_all
 from scorpio.pipeline.logs.readers.mcap_reader import McapReader
-from scorpio.pipeline.logs.readers.ros2 import Ros2Reader, is_ros2_mcap
+from scorpio.pipeline.logs.readers.ros2 import Ros2McapReader, Ros2Reader, is_ros2_mcap
 from scorpio.pipeline.logs.signal_map import load_channels, load_signal_map
 
 rosbags = pytest.importorskip("rosbags")
@@ -86,7 +86,7 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 @pytest.mark.parametrize("kind", ["dir", "mcap", "db3", "db3dir"])
 def test_reader_reads_every_storage(bags: dict[str, Path], kind: str) -> None:
     reader = open_log(bags[kind])
-    assert isinstance(reader, Ros2Reader)
+    assert isinstance(reader, Ros2McapReader if kind == "mcap" else Ros2Reader)
     assert reader.topics["/imu/data"] == {"type": "sensor_msgs/msg/Imu", "count": N}
     with reader:
         chunks = list(reader)

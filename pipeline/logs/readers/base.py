@@ -221,6 +221,9 @@ class LogReader(ABC):
     #: Rows of a topic come in time order (a CSV table): time going back by more than
     #: :data:`BACKWARD_LIMIT_NS` ends the read, reported (another table appended).
     time_ordered: bool = False
+    #: With ``time_ordered``: time going back ends only that topic's rows (the rest of the
+    #: topic dropped and counted), not the read (a ROS 2 bag's topics are independent).
+    time_back_ends_topic: bool = False
 
     def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
         self.path = Path(path)
@@ -253,21 +256,41 @@ class LogReader(ABC):
             raise RuntimeError(f"{self.path}: a reader can be iterated once; open it again")
         self._iterated = True
         latest: dict[str, int] = {}
+        ended: set[str] = set()
+        topic_rows: dict[str, int] = {}  # rows of each topic handed out
         for chunk in self._chunks():
             if self.time_ordered and isinstance(chunk, TableChunk) and len(chunk):
+                if chunk.topic in ended:
+                    self.report.drop(f"rows after time goes back on {chunk.topic}", len(chunk))
+                    continue
+                n = len(chunk)
                 chunk, back = _until_time_goes_back(chunk, latest)
                 if back is not None:
                     # rows whose time goes back: another table appended (a concatenation);
-                    # what came before is kept, the read ends there
-                    self.report.mark_partial(
-                        f"row {self.report.frames_read + len(chunk)}: time goes back by "
-                        f"{back / 1e9:.6g} s (another table appended?); the read stops there")
+                    # what came before is kept, the read (or the topic) ends there
+                    if self.time_back_ends_topic:
+                        ended.add(chunk.topic)
+                        self.report.drop(f"rows after time goes back on {chunk.topic}",
+                                         n - len(chunk))
+                        row = topic_rows.get(chunk.topic, 0) + len(chunk)
+                        self.report.mark_partial(
+                            f"topic {chunk.topic}, row {row}: time goes back by "
+                            f"{back / 1e9:.6g} s; the topic's later rows are not read")
+                    else:
+                        self.report.mark_partial(
+                            f"row {self.report.frames_read + len(chunk)}: time goes back by "
+                            f"{back / 1e9:.6g} s (another table appended?); the read stops "
+                            "there")
                     if len(chunk):
                         self.report.frames_read += len(chunk)
                         yield chunk
+                    if self.time_back_ends_topic:
+                        continue
                     return
             if len(chunk):
                 self.report.frames_read += len(chunk)
+                if isinstance(chunk, TableChunk):
+                    topic_rows[chunk.topic] = topic_rows.get(chunk.topic, 0) + len(chunk)
                 yield chunk
 
     @abstractmethod
