@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -32,11 +33,15 @@ def imu_values(k: np.ndarray) -> dict[str, np.ndarray]:
     return {"ax": -9.80665 * np.sin(theta), "az": 9.80665 * np.cos(theta), "gy": omega}
 
 
-def write_bag(path: Path, storage: str = "mcap", joints: bool = True) -> Path:
+def write_bag(path: Path, storage: str = "mcap", joints: bool = True,
+              stamp: Callable[[int, int], int] | None = None,
+              payload: Callable[[int, bytes], bytes] | None = None) -> Path:
     """A rosbag2 bag like a robot records: IMU at 200 Hz, joint states at 50 Hz.
 
     The header stamps are the measurement times; the bag's receive times lag them by
-    1.5 ms (transport), so a reader that uses the receive time is caught.
+    1.5 ms (transport), so a reader that uses the receive time is caught. ``stamp(i,
+    t)`` gives the header stamp of IMU message ``i`` (true time ``t`` ns) and
+    ``payload(i, cdr)`` its CDR bytes as stored, to write damaged bags.
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
@@ -57,11 +62,13 @@ def write_bag(path: Path, storage: str = "mcap", joints: bool = True) -> Path:
             if joints else None
         for i in range(N):
             t = T0 + i * IMU_PERIOD
-            hdr = Header(Time(t // 10**9, t % 10**9), "imu_link")
+            st = t if stamp is None else stamp(i, t)
+            hdr = Header(Time(st // 10**9, st % 10**9), "imu_link")
             msg = Imu(hdr, Quat(0.0, 0.0, 0.0, 1.0), np.zeros(9),
                       Vec(0.001, float(v["gy"][i]), -0.002), np.zeros(9),
                       Vec(float(v["ax"][i]), 0.0, float(v["az"][i])), np.zeros(9))
-            w.write(imu, t + 1_500_000, ts.serialize_cdr(msg, Imu.__msgtype__))
+            cdr = bytes(ts.serialize_cdr(msg, Imu.__msgtype__))
+            w.write(imu, t + 1_500_000, cdr if payload is None else payload(i, cdr))
             if js is not None and i % 4 == 0:
                 angle = 0.5 * i * IMU_PERIOD / 1e9  # rad, the wheels roll slowly
                 # the joints in a different order than the map's names suggest

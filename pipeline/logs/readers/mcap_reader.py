@@ -183,6 +183,7 @@ class McapReader(LogReader):
                         self.topic_types.setdefault(rec.topic,
                                                     sch.name if sch is not None else "")
 
+            last_end = len(MCAP_MAGIC)  # where the record being read starts
             try:
                 for rec in reader.records:
                     if isinstance(rec, Chunk):
@@ -220,10 +221,21 @@ class McapReader(LogReader):
                         footer, footer_end = rec, fh.tell()
                     else:
                         yield from take(rec)
+                    last_end = fh.tell()
             except (McapError, ValueError, EOFError, OSError, KeyError, IndexError) as exc:
                 # ValueError covers damaged records, McapError EndOfFile
-                damage("file ends before the footer" if type(exc).__name__ == "EndOfFile"
-                       else f"{type(exc).__name__}: {str(exc)[:100]}")
+                if type(exc).__name__ == "EndOfFile":
+                    # cut inside a chunk: its complete records before the cut are kept
+                    before = n_messages
+                    for _, r in cut_chunk_records(self.path, last_end):
+                        yield from take(r)
+                    salvaged = (f"; {n_messages - before} messages of the cut chunk at byte "
+                                f"{last_end} kept (unchecked: its CRC covers the whole "
+                                "chunk)") if n_messages > before else ""
+                    rep.mark_partial(f"byte {rep.file_size}, after {n_messages} messages: "
+                                     f"file ends before the footer{salvaged}")
+                else:
+                    damage(f"{type(exc).__name__}: {str(exc)[:100]}")
             except Exception as exc:  # noqa: BLE001  other decompression errors
                 damage(f"{type(exc).__name__}: {str(exc)[:100]}")
             rep.bytes_read = min(fh.tell(), rep.file_size)
@@ -296,20 +308,29 @@ def chunk_records(chunk: Any) -> list[tuple[int, Any]]:
     chunk's message index records are checked against. Raises on a CRC mismatch, a
     decompression error or a damaged record.
     """
-    from mcap.opcode import Opcode
-    from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import get_chunk_data_stream
 
     stream, size = get_chunk_data_stream(chunk, validate_crc=True)
     if size != chunk.uncompressed_size:
         raise ValueError(f"uncompressed size {size} != the declared "
                          f"{chunk.uncompressed_size}")
+    return _records(stream, size)
+
+
+def _records(stream: Any, size: int, cut: bool = False) -> list[tuple[int, Any]]:
+    """The records of a chunk's uncompressed data (``size`` bytes in ``stream``) with
+    their offsets; ``cut``: the data ends mid-record, the complete records are kept."""
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Message, Schema
+
     out: list[tuple[int, Any]] = []
-    while stream.count < size:
+    while stream.count + 9 <= size:
         offset = stream.count
         opcode = stream.read1()
         length = stream.read8()
         if stream.count + length > size:
+            if cut:
+                break
             raise ValueError(f"record at chunk offset {offset} runs past the chunk")
         if opcode == Opcode.MESSAGE:
             out.append((offset, Message.read(stream, length)))
@@ -320,6 +341,47 @@ def chunk_records(chunk: Any) -> list[tuple[int, Any]]:
         else:
             stream.read(length)
     return out
+
+
+def cut_chunk_records(path: Path, start: int) -> list[tuple[int, Any]]:
+    """The complete records of the chunk record at byte ``start`` of a file cut inside
+    that chunk (the MCAP library reads whole records only).
+
+    The chunk's records are decompressed as far as the file goes (zstd and lz4 stream
+    decompressors give what the bytes present hold) and the complete ones kept. They
+    cannot be checked: the chunk's CRC covers its whole data. Returns [] when the
+    record at ``start`` is not a chunk or its header is cut.
+    """
+    import io
+    import struct
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+
+    with open(path, "rb") as fh:
+        fh.seek(start)
+        raw = fh.read(RECORD_SIZE_LIMIT)
+    if len(raw) < 9 + 28 + 4 or raw[0] != Opcode.CHUNK:
+        return []
+    pos = 9 + 28  # opcode, length; start, end times, uncompressed size and CRC
+    (n,) = struct.unpack_from("<I", raw, pos)
+    compression = raw[pos + 4:pos + 4 + n].decode("ascii", "replace")
+    pos += 4 + n + 8  # the compression string, the records' length
+    data = raw[pos:]
+    try:
+        if compression == "zstd":
+            import zstandard
+
+            data = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+        elif compression == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.LZ4FrameDecompressor().decompress(data)
+        elif compression:
+            return []
+    except Exception:  # noqa: BLE001 - the compressed stream is damaged, not only cut
+        return []
+    return _records(ReadDataStream(io.BytesIO(data)), len(data), cut=True)
 
 
 def _summary_crc_ok(path: Path, footer: Any, footer_end: int) -> bool:

@@ -246,6 +246,7 @@ class Ros2Reader(LogReader):
         self._bag: Any = None
         self._mcap_files: list[Path] = []
         self._salvage = False
+        self._copy: Path | None = None  # the patched copy of a cut .db3
         self._declared: dict[str, int] = {}
         if self.path.is_dir():
             self._declared = self._metadata()
@@ -296,25 +297,56 @@ class Ros2Reader(LogReader):
         return bag
 
     def _can_salvage(self) -> bool:
-        """A ``.db3`` file that SQLite opens and whose ``messages`` and ``topics``
-        tables it can name: rows may be read up to the damage."""
+        """Prepare to read a ``.db3`` that SQLite refuses whole, row by row.
+
+        A cut file is shorter than the page count in its header, and SQLite then refuses
+        every query ("database disk image is malformed"). A temporary copy with the
+        header's page count set to the pages present (SQLite's own rule for a file
+        whose header count is not trusted) lets SQLite read every table row up to the
+        first missing page. The user's file is never written; the copy is removed on
+        :meth:`close`.
+        """
+        import shutil
+        import tempfile
+
         if self.path.is_dir() or not _is_sqlite(self.path):
             return False
+        tmp = tempfile.mkdtemp(prefix="scorpio-db3-")
+        copy = Path(tmp) / self.path.name
         try:
-            con = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True)
+            with open(self.path, "rb") as src, open(copy, "wb") as dst:
+                head = bytearray(src.read(100))
+                (page,) = struct.unpack_from(">H", head, 16)
+                page = 65536 if page == 1 else page
+                pages = self.report.file_size // page
+                struct.pack_into(">I", head, 28, pages)
+                dst.write(head)
+                shutil.copyfileobj(src, dst)
+                dst.truncate(pages * page)
+            con = sqlite3.connect(f"file:{copy}?mode=ro", uri=True)
             try:
                 tables = {r[0] for r in con.execute(
                     "SELECT name FROM sqlite_master WHERE type='table'")}
             finally:
                 con.close()
-        except sqlite3.DatabaseError:
+        except (sqlite3.DatabaseError, OSError, struct.error):
+            shutil.rmtree(tmp, ignore_errors=True)
             return False
-        return {"messages", "topics"} <= tables
+        if not {"messages", "topics"} <= tables:
+            shutil.rmtree(tmp, ignore_errors=True)
+            return False
+        self._copy = copy
+        return True
 
     def close(self) -> None:
         if self._bag is not None:
             bag, self._bag = self._bag, None
             bag.close()
+        if self._copy is not None:
+            import shutil
+
+            copy, self._copy = self._copy, None
+            shutil.rmtree(copy.parent, ignore_errors=True)
 
     def _chunks(self) -> Iterator[TableChunk]:
         if self._mcap_files:
@@ -360,9 +392,7 @@ class Ros2Reader(LogReader):
         Humble's (rosbags' store)."""
         from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-        self.report.mark_partial("SQLite cannot open the database whole (damaged or cut); "
-                                 "rows read up to the damage")
-        con = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True)
+        con = sqlite3.connect(f"file:{self._copy}?mode=ro", uri=True)
         try:
             store = get_typestore(Stores.ROS2_HUMBLE)
             try:
@@ -393,6 +423,8 @@ class Ros2Reader(LogReader):
                     yield name, typ, int(t), raw
 
             yield from self._rows(messages(), store.deserialize_cdr)
+            self.report.mark_partial("SQLite refuses the file whole (cut or damaged); "
+                                     "every row it still holds read")
         finally:
             con.close()
 
