@@ -18,6 +18,13 @@ definition; ``rosbags.highlevel.AnyReader`` registers them), so custom messages 
 too. An MCAP written by rosbags or ``ros2 bag record`` is told apart from the project's
 own MCAP (JSON messages, empty profile) by its header's profile ``ros2`` or its channels'
 ``cdr`` encoding (:func:`is_ros2_mcap`).
+
+Damage (``docs/logs_reading.md``, "What partial means"): MCAP storage is read by the
+project's MCAP reader (:class:`Ros2McapReader`: CRCs, indexes, summary, a cut or appended
+file), rosbags only deserialising the CDR; undecodable messages are counted per topic,
+absurd header stamps (:func:`absurd_stamps`) dropped and counted, time going back ends
+its topic (``LogReader.time_back_ends_topic``), ``metadata.yaml``'s counts are compared
+with the messages found, and a cut ``.db3`` is read up to the cut.
 """
 
 from __future__ import annotations
