@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ import pytest
 from scorpio.errors import ConfigError, LogFormatError
 from scorpio.pipeline.logs.readers import open_log, read_all
 from scorpio.pipeline.logs.readers.mcap_reader import McapReader
-from scorpio.pipeline.logs.readers.ros2 import Ros2Reader, is_ros2_mcap
+from scorpio.pipeline.logs.readers.ros2 import Ros2McapReader, Ros2Reader, is_ros2_mcap
 from scorpio.pipeline.logs.signal_map import load_channels, load_signal_map
 
 rosbags = pytest.importorskip("rosbags")
@@ -32,11 +33,15 @@ def imu_values(k: np.ndarray) -> dict[str, np.ndarray]:
     return {"ax": -9.80665 * np.sin(theta), "az": 9.80665 * np.cos(theta), "gy": omega}
 
 
-def write_bag(path: Path, storage: str = "mcap", joints: bool = True) -> Path:
+def write_bag(path: Path, storage: str = "mcap", joints: bool = True,
+              stamp: Callable[[int, int], int] | None = None,
+              payload: Callable[[int, bytes], bytes] | None = None) -> Path:
     """A rosbag2 bag like a robot records: IMU at 200 Hz, joint states at 50 Hz.
 
     The header stamps are the measurement times; the bag's receive times lag them by
-    1.5 ms (transport), so a reader that uses the receive time is caught.
+    1.5 ms (transport), so a reader that uses the receive time is caught. ``stamp(i,
+    t)`` gives the header stamp of IMU message ``i`` (true time ``t`` ns) and
+    ``payload(i, cdr)`` its CDR bytes as stored, to write damaged bags.
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
@@ -57,11 +62,13 @@ def write_bag(path: Path, storage: str = "mcap", joints: bool = True) -> Path:
             if joints else None
         for i in range(N):
             t = T0 + i * IMU_PERIOD
-            hdr = Header(Time(t // 10**9, t % 10**9), "imu_link")
+            st = t if stamp is None else stamp(i, t)
+            hdr = Header(Time(st // 10**9, st % 10**9), "imu_link")
             msg = Imu(hdr, Quat(0.0, 0.0, 0.0, 1.0), np.zeros(9),
                       Vec(0.001, float(v["gy"][i]), -0.002), np.zeros(9),
                       Vec(float(v["ax"][i]), 0.0, float(v["az"][i])), np.zeros(9))
-            w.write(imu, t + 1_500_000, ts.serialize_cdr(msg, Imu.__msgtype__))
+            cdr = bytes(ts.serialize_cdr(msg, Imu.__msgtype__))
+            w.write(imu, t + 1_500_000, cdr if payload is None else payload(i, cdr))
             if js is not None and i % 4 == 0:
                 angle = 0.5 * i * IMU_PERIOD / 1e9  # rad, the wheels roll slowly
                 # the joints in a different order than the map's names suggest
@@ -86,7 +93,7 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 @pytest.mark.parametrize("kind", ["dir", "mcap", "db3", "db3dir"])
 def test_reader_reads_every_storage(bags: dict[str, Path], kind: str) -> None:
     reader = open_log(bags[kind])
-    assert isinstance(reader, Ros2Reader)
+    assert isinstance(reader, Ros2McapReader if kind == "mcap" else Ros2Reader)
     assert reader.topics["/imu/data"] == {"type": "sensor_msgs/msg/Imu", "count": N}
     with reader:
         chunks = list(reader)
