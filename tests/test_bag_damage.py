@@ -118,6 +118,17 @@ def test_time_going_back_ends_the_topic(root: Path) -> None:
     assert_intact(t, gy)
 
 
+def test_interleaved_publishers_are_not_damage(root: Path) -> None:
+    """Two publishers on one topic: every other header stamp lags by 50 ms (the stamps
+    step back 50 ms each time the other node's message arrives). That is a normal
+    recording, not time going back: complete, every message read."""
+    bag = write_bag(root / "two_publishers",
+                    stamp=lambda i, t: t - 50_000_000 if i % 2 else t)
+    code, j = info(bag)
+    assert code == 0 and not j["read"]["partial"], j["read"]
+    assert {r["topic"]: r["count"] for r in j["topics"]}["/imu/data"] == N
+
+
 def test_absurd_stamp_dropped_no_12_year_duration(root: Path, tmp_path: Path) -> None:
     """One header stamp in 2038: dropped and counted; ``info``'s duration and the
     reanalysis grid stay the bag's 2 s (no 12-year span, no out-of-memory)."""

@@ -224,6 +224,9 @@ class LogReader(ABC):
     #: With ``time_ordered``: time going back ends only that topic's rows (the rest of the
     #: topic dropped and counted), not the read (a ROS 2 bag's topics are independent).
     time_back_ends_topic: bool = False
+    #: With ``time_ordered``: how far (ns) time may step back before it counts as going
+    #: back (:data:`BACKWARD_LIMIT_NS`; a ROS 2 bag's header stamps allow more).
+    backward_limit_ns: int = 1_000_000
 
     def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
         self.path = Path(path)
@@ -264,7 +267,7 @@ class LogReader(ABC):
                     self.report.drop(f"rows after time goes back on {chunk.topic}", len(chunk))
                     continue
                 n = len(chunk)
-                chunk, back = _until_time_goes_back(chunk, latest)
+                chunk, back = _until_time_goes_back(chunk, latest, self.backward_limit_ns)
                 if back is not None:
                     # rows whose time goes back: another table appended (a concatenation);
                     # what came before is kept, the read (or the topic) ends there
@@ -323,17 +326,18 @@ class LogReader(ABC):
 BACKWARD_LIMIT_NS = 1_000_000
 
 
-def _until_time_goes_back(chunk: TableChunk, latest: dict[str, int]
+def _until_time_goes_back(chunk: TableChunk, latest: dict[str, int],
+                          limit_ns: int = BACKWARD_LIMIT_NS
                           ) -> tuple[TableChunk, int | None]:
-    """The rows of ``chunk`` before its time first goes back by more than
-    :data:`BACKWARD_LIMIT_NS` (per topic, ``latest`` carried between chunks), and by how
-    much it went back (None if it never did)."""
+    """The rows of ``chunk`` before its time first goes back by more than ``limit_ns``
+    (per topic, ``latest`` carried between chunks), and by how much it went back (None if
+    it never did)."""
     ts = chunk.timestamp_ns
     run = np.maximum.accumulate(ts)
     if chunk.topic in latest:
         run = np.maximum(run, latest[chunk.topic])
     prev = np.concatenate([[latest.get(chunk.topic, ts[0])], run[:-1]])
-    back = np.flatnonzero(ts < prev - BACKWARD_LIMIT_NS)
+    back = np.flatnonzero(ts < prev - limit_ns)
     if back.size == 0:
         latest[chunk.topic] = int(run[-1])
         return chunk, None

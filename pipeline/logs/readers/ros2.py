@@ -86,6 +86,9 @@ def is_ros2_mcap(path: Path) -> bool:
 #: reanalysis grid). One hour: far beyond transport latency and clock jitter, far below
 #: any clock error worth keeping.
 ABSURD_STAMP_NS = 3600 * 1_000_000_000
+#: how far a topic's header stamps may step back before the topic counts as damaged: the
+#: interleaving of several publishers on one topic is not damage (``LogReader.backward_limit_ns``)
+HEADER_BACKWARD_LIMIT_NS = 1_000_000_000
 
 
 def stamp_of(row: dict[str, Any], received: int) -> int:
@@ -163,6 +166,11 @@ class Ros2McapReader(McapReader):
     expected = "a ROS 2 bag's MCAP file with CDR messages"
     time_ordered = True
     time_back_ends_topic = True
+    #: header stamps of one topic may interleave by the publishers' latencies (several
+    #: nodes publishing one topic, /diagnostics, /tf): a step back of up to 1 s is such
+    #: interleaving, not damage; beyond it the topic holds another recording or a clock
+    #: reset (a 4.5 s jump back, a concatenation)
+    backward_limit_ns = HEADER_BACKWARD_LIMIT_NS
 
     def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
         super().__init__(path, chunk_frames)
@@ -227,6 +235,11 @@ class Ros2Reader(LogReader):
                 "storage file) with CDR messages")
     time_ordered = True
     time_back_ends_topic = True
+    #: header stamps of one topic may interleave by the publishers' latencies (several
+    #: nodes publishing one topic, /diagnostics, /tf): a step back of up to 1 s is such
+    #: interleaving, not damage; beyond it the topic holds another recording or a clock
+    #: reset (a 4.5 s jump back, a concatenation)
+    backward_limit_ns = HEADER_BACKWARD_LIMIT_NS
 
     def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
         # not LogReader.__init__: a rosbag2 bag may be a directory
