@@ -114,7 +114,12 @@ def load_toml(path: str | Path) -> dict:
         if _too_deep(data):
             raise ConfigError(f"{p}: nested deeper than {MAX_TOML_DEPTH} levels (arrays "
                               "or inline tables), not a configuration file")
-        return copy.deepcopy(_parse_toml(data))
+        tree = _parse_toml(data)
+        deep = _deep_key(data)
+        if deep is not None:  # dotted keys ([a.b.c...]): deepcopy recursed past the limit
+            raise ConfigError(f"{p}: key '{deep}': nested deeper than {MAX_TOML_DEPTH} "
+                              "levels, not a configuration file")
+        return copy.deepcopy(tree)
     except FileNotFoundError:
         raise ConfigError(f"{p}: file not found") from None
     except IsADirectoryError:
@@ -125,6 +130,22 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"{p}: not a text file, expected TOML") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+
+
+@lru_cache(maxsize=256)
+def _deep_key(data: bytes) -> str | None:
+    """The first dotted key (shortened) of TOML ``data`` (parsed) nested deeper than
+    :data:`MAX_TOML_DEPTH` tables, or None; walked without recursion."""
+    stack: list[tuple[Any, tuple[str, ...]]] = [(_parse_toml(data), ())]
+    while stack:
+        node, keys = stack.pop()
+        if len(keys) > MAX_TOML_DEPTH:
+            return ".".join(keys[:3]) + "..."
+        if isinstance(node, dict):
+            stack.extend((v, (*keys, str(k))) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, keys) for v in node)
+    return None
 
 
 @lru_cache(maxsize=256)

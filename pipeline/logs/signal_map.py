@@ -41,7 +41,13 @@ import numpy as np
 from scorpio.config import Field, load_toml, validate
 from scorpio.errors import ConfigError
 from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, ReadReport, open_log
-from scorpio.pipeline.logs.readers.csv_table import TIME_UNITS, split_unit
+from scorpio.pipeline.logs.readers.csv_table import MAX_HEADER_ROW, TIME_UNITS, split_unit
+
+#: Bounds of a signal map (``docs/logs_reading.md``): its file size, its channels and
+#: alive counters. The shipped maps are a few KiB with at most ~30 channels; a map past
+#: these is not a signal map (100,000 ``ctl_*`` channels made a grid of 100,000 columns).
+MAX_MAP_BYTES = 1 << 20
+MAX_CHANNELS = 1000
 
 #: Canonical channels and their units (``docs/interfaces.md``); ``ctl_*`` channels
 #: (online estimates) keep their unit (``unit = "1"`` or the canonical one of the
@@ -95,8 +101,9 @@ _MAP_SCHEMA = {
     "time_column": Field(str, default="", doc="CSV: the time column (default: by name)"),
     "time_unit": Field(str, default="", choices=("", *TIME_UNITS),
                        doc="CSV: unit of the time column (default: from its name)"),
-    "separator": Field(str, default=",", doc="CSV: field separator"),
-    "header_row": Field(int, default=1, min=1, doc="CSV: line number of the header"),
+    "separator": Field(str, default=",", doc="CSV: field separator (one character)"),
+    "header_row": Field(int, default=1, min=1, max=MAX_HEADER_ROW,
+                        doc="CSV: line number of the header"),
 }
 _CHANNEL_SCHEMA = {
     "message": Field(str, default="", doc="CAN: DBC message name or frame ID ('0x9')"),
@@ -279,8 +286,15 @@ def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -
         the channel (one line naming the file and the key).
     """
     p = resolve_map_path(path)
-    raw = load_toml(p)
     src = str(p)
+    try:
+        size = p.stat().st_size
+    except OSError:
+        size = 0  # missing or unreadable: load_toml says so in one line
+    if size > MAX_MAP_BYTES:
+        raise ConfigError(f"{src}: {size} bytes, larger than {MAX_MAP_BYTES // 2**20} MiB: "
+                          "not a signal map")
+    raw = load_toml(p)
     if overrides:
         apply_overrides(raw, dict(overrides), src)
     for key in raw:
@@ -291,6 +305,15 @@ def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -
     chans_raw = raw.get("channels", {})
     if not isinstance(chans_raw, dict) or not chans_raw:
         raise ConfigError(f"{src}: key 'channels': missing, expected a table of channels")
+    for key, table in (("channels", chans_raw), ("alive", raw.get("alive", {}))):
+        if isinstance(table, dict) and len(table) > MAX_CHANNELS:
+            raise ConfigError(f"{src}: key '{key}': {len(table)} entries, more than "
+                              f"{MAX_CHANNELS}")
+    sep = head["separator"]
+    if len(sep) != 1 or sep in "\"'\r\n\x00.+-" or sep.isalnum() or not (
+            sep.isprintable() or sep == "\t"):
+        raise ConfigError(f"{src}: key 'map.separator': expected one character that is "
+                          f"not a quote, a newline, a letter, a digit or '.+-', got {sep!r}")
     channels: dict[str, ChannelSpec] = {}
     for name, body in chans_raw.items():
         prefix = f"channels.{name}."
@@ -443,8 +466,11 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
                 cols = chunk.columns
                 if kind == "csv":
                     cols = _csv_columns(smap, cols, chunk.units)
-                _collect(smap, ref, chunk.timestamp_ns, cols, parts, alive_parts)
+                _collect(smap, ref, chunk.timestamp_ns, cols, parts, alive_parts,
+                         finite=kind == "csv")
             smap.check_tables(seen)
+            if kind == "csv":
+                _report_nonfinite(smap, reader)
     # the channels of one message share its chunks' timestamp arrays: concatenated once
     # and shared (an hour of the project's bus: 31 MB of timestamps instead of 63 MB,
     # and the alignment checks each message's times once); the pieces are released as
@@ -511,15 +537,41 @@ def _csv_columns(smap: SignalMap, cols: dict[str, np.ndarray],
     return out
 
 
+def _report_nonfinite(smap: SignalMap, reader: Any) -> None:
+    """Report the non-finite values (``nan``, ``inf``, empty cells) of the CSV columns the
+    map reads as damage: partial, first row and count per column (the samples themselves
+    are dropped by :func:`_collect`). Columns the map does not read are not reported."""
+    wanted = [(name, spec.field) for name, spec in smap.channels.items()]
+    wanted += [(f"alive.{k}", a.field) for k, a in smap.alive.items()]
+    for what, fld in wanted:
+        col = find_column(fld, reader.nonfinite)
+        if col is None:
+            continue
+        count, first = reader.nonfinite[col]
+        reader.report.mark_partial(
+            f"row {first}, column {col!r} (channel {what}): not a finite value; "
+            f"{count} such samples of the column dropped, the rest read")
+        reader.report.dropped_reasons[
+            f"column {col!r}: non-finite samples dropped (first at row {first})"] = count
+
+
 def _collect(smap: SignalMap, ref: str, ts: np.ndarray, cols: dict[str, np.ndarray],
-             parts: dict, alive_parts: dict) -> None:
+             parts: dict, alive_parts: dict, finite: bool = False) -> None:
+    """Append each channel's (times, values) of one chunk; ``finite``: drop the samples
+    whose value is not finite (a CSV's empty, ``nan`` or ``inf`` cells: no sample, so
+    the estimators never see them; the zero-order hold keeps the previous one)."""
     for name, spec in smap.channels.items():
         if spec.source == ref and spec.field in cols:
-            parts.setdefault(name, []).append((ts, spec.convert(cols[spec.field])))
+            t, v = ts, spec.convert(cols[spec.field])
+            if finite and not (ok := np.isfinite(v)).all():
+                t, v = t[ok], v[ok]
+            parts.setdefault(name, []).append((t, v))
     for source, a in smap.alive.items():
         if a.source == ref and a.field in cols:
-            alive_parts.setdefault(source, []).append(
-                (ts, np.asarray(cols[a.field]).astype(np.int64)))
+            t, v = ts, np.asarray(cols[a.field])
+            if finite and v.dtype.kind == "f" and not (ok := np.isfinite(v)).all():
+                t, v = t[ok], v[ok]
+            alive_parts.setdefault(source, []).append((t, v.astype(np.int64)))
 
 
 def unwrap(values: np.ndarray, modulus: int) -> np.ndarray:

@@ -127,6 +127,7 @@ def resolve_source(log: str | Path, dbc: str | Path | None = None,
     ConfigError
         A foreign CAN log without ``--dbc`` / ``--signal-map``, or a missing file.
     """
+    from scorpio.pipeline.logs.readers.can_text import is_can_csv
     from scorpio.pipeline.logs.readers.ros2 import is_ros2_mcap, is_rosbag_dir
     from scorpio.pipeline.logs.signal_map import resolve_map_path
 
@@ -164,7 +165,10 @@ def resolve_source(log: str | Path, dbc: str | Path | None = None,
         else:
             src = Source(p, "mcap", project, sm, meta=meta)
         return src
-    if suffix in CAN_SUFFIXES:
+    # the format of a .csv is its header's (python-can's CAN CSV or a table), as the
+    # reader registry decides it: a CAN CSV read as a table lost its frames and its
+    # damage report (cut mid-line: "needs --signal-map", nothing analysed)
+    if suffix in CAN_SUFFIXES or (suffix == ".csv" and p.is_file() and is_can_csv(p)):
         project = bool(meta) or (dbc is None and sm is None)
         d = Path(dbc) if dbc else None
         if d is None:

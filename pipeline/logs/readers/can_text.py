@@ -84,6 +84,14 @@ def _first_line(text: str) -> str:
 BACKWARD_LIMIT_NS = 1_000_000
 
 
+def is_can_csv(path: Path) -> bool:
+    """True if the ``.csv`` file ``path`` is python-can's CAN CSV (its header line is
+    :data:`CAN_CSV_HEADER`), False for anything else (a table): the one test of both the
+    reader registry and the reanalysis's choice of a CAN or a table source."""
+    head = _head_text(path)
+    return head is not None and _first_line(head).replace(" ", "") == CAN_CSV_HEADER
+
+
 class NotText(ValueError):
     """A line of a text log holds bytes that are not UTF-8."""
 

@@ -37,12 +37,7 @@ from scorpio.pipeline.logs.readers.base import (
     LogReader,
     TableChunk,
 )
-from scorpio.pipeline.logs.readers.can_text import (
-    CAN_CSV_HEADER,
-    CanCsvReader,
-    _first_line,
-    _head_text,
-)
+from scorpio.pipeline.logs.readers.can_text import CAN_CSV_HEADER, CanCsvReader, is_can_csv
 
 #: Accepted time-column names, in order of preference, with their factor to ns.
 TIME_COLUMNS: dict[str, int] = {
@@ -57,6 +52,13 @@ TIME_COLUMNS: dict[str, int] = {
 #: Units of a time column -> factor to ns (``iso``: ISO 8601 date-time strings).
 TIME_UNITS: dict[str, int | None] = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1000,
                                      "µs": 1000, "ns": 1, "iso": None}
+
+#: Bounds of a table's layout (``docs/logs_reading.md``): the header line's number
+#: (``header_row`` of a signal map), the columns of the header, the bytes of one line
+#: before the header is found.
+MAX_HEADER_ROW = 10_000
+MAX_COLUMNS = 10_000
+MAX_LINE_BYTES = 1 << 20
 
 _UNIT_RE = re.compile(r"^(.*?)\s*[\(\[]\s*([^()\[\]]+?)\s*[\)\]]$")
 
@@ -86,16 +88,15 @@ class CsvTableReader(LogReader):
                  time_unit: str = "", separator: str = ",", header_row: int = 1) -> None:
         super().__init__(path, chunk_frames)
         self.separator = separator
-        self.skip = max(0, int(header_row) - 1)  # lines before the header
+        if not 1 <= int(header_row) <= MAX_HEADER_ROW:
+            raise self.not_a_log(f"header_row {header_row}: expected 1 to {MAX_HEADER_ROW}")
+        self.skip = int(header_row) - 1  # lines before the header
         if header is None:
-            head = _head_text(self.path, 4096 + 4096 * self.skip)
-            if head is None:
-                raise self.not_a_log("binary content")
-            lines = head.splitlines()
-            line = lines[self.skip] if self.skip < len(lines) else ""
-            if not self.skip:
-                line = _first_line(head)
+            line = self._header_line()
             header = [h.strip() for h in next(csv.reader([line], delimiter=separator), [])]
+        if len(header) > MAX_COLUMNS:
+            raise self.not_a_log(f"header of {len(header)} columns, more than "
+                                 f"{MAX_COLUMNS}")
         self.header = header
         self.units = {h: u for h in header if (u := split_unit(h)[1]) is not None}
         if time_column:
@@ -123,6 +124,40 @@ class CsvTableReader(LogReader):
                                      f"not one of {', '.join(TIME_UNITS)}")
             factor = TIME_UNITS[unit]
         self.time_factor = factor
+        #: a damaged line or value ended the read (rows without a time do not)
+        self._stop = False
+        #: per numeric column: [non-finite values (nan, inf, empty cells), first row]
+        #: (1-based, rows after the header); which of them matter is the signal map's
+        #: business (:func:`~scorpio.pipeline.logs.signal_map.load_channels`)
+        self.nonfinite: dict[str, list[int]] = {}
+
+    def _header_line(self) -> str:
+        """The header line (line ``skip + 1``; without lines to skip, the first line that
+        is not blank), decoded as UTF-8 without a byte order mark (``utf-8-sig``: Excel
+        and Windows exports start with one).
+
+        The lines are read one by one, each at most :data:`MAX_LINE_BYTES`, so a huge
+        ``header_row`` or a file of one endless line costs that much memory at most.
+        """
+        with open(self.path, "rb") as fh:
+            n = 0
+            while True:
+                raw = fh.readline(MAX_LINE_BYTES + 1)
+                if not raw:
+                    if self.skip:
+                        raise self.not_a_log(f"header_row {self.skip + 1}: the file has "
+                                             f"only {n} lines")
+                    raise self.not_a_log("no header line")
+                if len(raw) > MAX_LINE_BYTES:
+                    raise self.not_a_log(f"line {n + 1} is longer than {MAX_LINE_BYTES} "
+                                         "bytes: not a table")
+                if b"\x00" in raw:
+                    raise self.not_a_log("binary content")
+                n += 1
+                if n == 1:
+                    raw = raw.removeprefix(b"\xef\xbb\xbf")
+                if n > self.skip and (self.skip or raw.strip()):
+                    return raw.decode("utf-8", "replace").strip()
 
     def _chunks(self) -> Iterator[TableChunk]:
         view = CompleteLines(self.path)
@@ -134,13 +169,13 @@ class CsvTableReader(LogReader):
             reader = pd.read_csv(stream, chunksize=self.chunk_frames, skipinitialspace=True,
                                  sep=self.separator, skiprows=self.skip,
                                  on_bad_lines="error", low_memory=False,
-                                 encoding_errors="replace")
+                                 encoding="utf-8-sig", encoding_errors="replace")
             for frame in reader:
                 chunk = self._convert(frame, topic, row)
                 row += len(frame)
                 if chunk is not None and len(chunk):
                     yield chunk
-                if self.report.partial:
+                if self._stop:
                     return
         except pd.errors.ParserError as exc:
             # pandas refuses the whole block that holds a damaged line: read again the
@@ -174,7 +209,8 @@ class CsvTableReader(LogReader):
                                 skiprows=lead + list(range(self.skip + 1,
                                                            self.skip + skip + 1)),
                                 nrows=nrows, skipinitialspace=True, low_memory=False,
-                                encoding_errors="replace", on_bad_lines="skip")
+                                encoding="utf-8-sig", encoding_errors="replace",
+                                on_bad_lines="skip")
         except (pd.errors.ParserError, ValueError):
             return None
         finally:
@@ -195,21 +231,28 @@ class CsvTableReader(LogReader):
                     continue
                 num = pd.to_numeric(s, errors="coerce")
                 bad = num.isna() & s.notna()
-                if num.notna().any() and bad.any():
+                # a time that is not a number is a row without a time (dropped, counted
+                # in _make); text in another column is damage: the read ends there
+                if name != self.time_column and num.notna().any() and bad.any():
                     first = int(np.flatnonzero(bad.to_numpy())[0])
                     self.report.mark_partial(
                         f"row {row0 + first + 1}, column {name!r}: not a number "
                         f"({str(s.iloc[first])[:20]!r})")
                     self.report.drop("rows from a damaged value on", len(frame) - first)
+                    self._stop = True
                     return self._convert(frame.iloc[:first], topic, row0) if first else None
                 if num.isna().all():
                     continue
                 s = num
             cols[name] = s.to_numpy()
-        return self._make(frame, cols, topic)
+        return self._make(frame, cols, topic, row0)
 
     def _make(self, frame: pd.DataFrame, cols: dict[str, np.ndarray],
-              topic: str) -> TableChunk:
+              topic: str, row0: int) -> TableChunk:
+        """The chunk of ``frame`` (rows ``row0 + 1 ...``): rows without a time (empty,
+        ``nan``, not a number, not a date-time) are dropped and reported as damage (the
+        rest is read); non-finite values of the other columns are counted in
+        :attr:`nonfinite` and handed on as they are."""
         raw = frame[self.time_column]
         if self.time_factor is None:  # ISO 8601 date-times, to ns since the epoch (UTC)
             when = pd.to_datetime(raw, utc=True, errors="coerce", format="ISO8601")
@@ -224,7 +267,20 @@ class CsvTableReader(LogReader):
             else:
                 ts = np.round(np.where(ok, t, 0.0) * self.time_factor).astype(np.int64)
         if not ok.all():
-            self.report.drop("rows without a time", int((~ok).sum()))
+            first = int(np.argmin(ok))
+            n = int((~ok).sum())
+            self.report.mark_partial(
+                f"row {row0 + first + 1}: no time in column {self.time_column!r} "
+                f"({str(raw.iloc[first])[:20]!r}); rows without a time are dropped, the "
+                "rest is read")
+            self.report.drop(f"rows without a time in column {self.time_column!r}", n)
+        for name, v in cols.items():
+            if v.dtype.kind == "f" and name != self.time_column:
+                bad = ~np.isfinite(v[ok])
+                if bad.any():
+                    rows = np.flatnonzero(ok)[bad]
+                    entry = self.nonfinite.setdefault(name, [0, row0 + int(rows[0]) + 1])
+                    entry[0] += int(bad.sum())
         cols = {k: v[ok] for k, v in cols.items()}
         units = {k: u for k, u in self.units.items() if k in cols}
         return TableChunk(topic, ts[ok], cols, units)
@@ -237,7 +293,6 @@ def open_csv(path: Path, chunk_frames: int, **options: object) -> LogReader:
 
     if _file_size(path) == 0:
         return CanCsvReader(path, chunk_frames)  # raises the empty-file error
-    head = _head_text(path)
-    if head is not None and _first_line(head).replace(" ", "") == CAN_CSV_HEADER:
+    if is_can_csv(path):
         return CanCsvReader(path, chunk_frames)
     return CsvTableReader(path, chunk_frames, **options)  # type: ignore[arg-type]
