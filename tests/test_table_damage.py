@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -218,25 +216,26 @@ def test_header_row_past_the_file(tmp_path: Path, capsys: pytest.CaptureFixture)
     assert len(lines) == 1 and "header_row 9000: the file has only 51 lines" in lines[0]
 
 
-def test_huge_map_fails_fast_in_little_memory(tmp_path: Path) -> None:
-    # 100,000 channels, 3 MB: grew to 24 GB before; now refused by its size before it
-    # is parsed, in a process limited to 2 GiB of address space
+def test_huge_map_fails_fast_in_little_memory(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture) -> None:
+    # 100,000 channels, 3 MB: grew to 24 GB before; now refused by its size before it is
+    # parsed (measured in this process: the memory Python allocates meanwhile)
+    import tracemalloc
+
     smap = tmp_path / "huge.toml"
     smap.write_text(_HEAD + "".join(f'[channels.ctl_c{i:06d}]\ncolumn = "Gyroscope X"\n'
                                     for i in range(100_000)))
     assert smap.stat().st_size > 3_000_000
     csv = _phone(tmp_path, "imu.csv", rows=50)
-    code = ("import resource, sys\n"
-            "resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))\n"
-            "from scorpio.pipeline.cli.app import main\n"
-            "main(sys.argv[1:])\n")
+    tracemalloc.start()
     t0 = time.monotonic()
-    p = subprocess.run([sys.executable, "-c", code, "reanalyze", str(csv), "--signal-map",
-                        str(smap), "--out", str(tmp_path / "re")], capture_output=True,
-                       text=True, timeout=120,
-                       env={"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-                            "PATH": "/usr/bin:/bin"})
-    assert p.returncode == 2, p.stderr
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and f"{smap}: " in lines[0] and "larger than 1 MiB" in lines[0]
-    assert time.monotonic() - t0 < 60
+    try:
+        code, _, err = _cli(capsys, "reanalyze", csv, "--signal-map", smap,
+                            "--out", tmp_path / "re")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and f"{smap}: " in lines[0] and "larger than 256 KiB" in lines[0]
+    assert time.monotonic() - t0 < 10 and peak < 20 * 2**20

@@ -44,9 +44,11 @@ from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, ReadReport,
 from scorpio.pipeline.logs.readers.csv_table import MAX_HEADER_ROW, TIME_UNITS, split_unit
 
 #: Bounds of a signal map (``docs/logs_reading.md``): its file size, its channels and
-#: alive counters. The shipped maps are a few KiB with at most ~30 channels; a map past
-#: these is not a signal map (100,000 ``ctl_*`` channels made a grid of 100,000 columns).
-MAX_MAP_BYTES = 1 << 20
+#: alive counters. The shipped maps are 2-3 KiB with at most ~30 channels, 1,000
+#: channels with notes fit in ~150 KiB; past these it is not a signal map (100,000
+#: ``ctl_*`` channels made a grid of 100,000 columns: 24 GB). The size bounds the time
+#: tomllib takes before the channels can be counted (~8,000 tables in 256 KiB: ~1 s).
+MAX_MAP_BYTES = 1 << 18
 MAX_CHANNELS = 1000
 
 #: Canonical channels and their units (``docs/interfaces.md``); ``ctl_*`` channels
@@ -292,7 +294,7 @@ def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -
     except OSError:
         size = 0  # missing or unreadable: load_toml says so in one line
     if size > MAX_MAP_BYTES:
-        raise ConfigError(f"{src}: {size} bytes, larger than {MAX_MAP_BYTES // 2**20} MiB: "
+        raise ConfigError(f"{src}: {size} bytes, larger than {MAX_MAP_BYTES // 1024} KiB: "
                           "not a signal map")
     raw = load_toml(p)
     if overrides:

@@ -37,7 +37,12 @@ from scorpio.pipeline.logs.readers.base import (
     LogReader,
     TableChunk,
 )
-from scorpio.pipeline.logs.readers.can_text import CAN_CSV_HEADER, CanCsvReader, is_can_csv
+from scorpio.pipeline.logs.readers.can_text import (
+    CAN_CSV_HEADER,
+    CanCsvReader,
+    _head_text,
+    is_can_csv,
+)
 
 #: Accepted time-column names, in order of preference, with their factor to ns.
 TIME_COLUMNS: dict[str, int] = {
@@ -139,6 +144,8 @@ class CsvTableReader(LogReader):
         The lines are read one by one, each at most :data:`MAX_LINE_BYTES`, so a huge
         ``header_row`` or a file of one endless line costs that much memory at most.
         """
+        if _head_text(self.path) is None:  # NUL bytes or no UTF-8 in the first 4 KiB
+            raise self.not_a_log("binary content")
         with open(self.path, "rb") as fh:
             n = 0
             while True:
@@ -152,7 +159,7 @@ class CsvTableReader(LogReader):
                     raise self.not_a_log(f"line {n + 1} is longer than {MAX_LINE_BYTES} "
                                          "bytes: not a table")
                 if b"\x00" in raw:
-                    raise self.not_a_log("binary content")
+                    raise self.not_a_log(f"binary content in line {n + 1}")
                 n += 1
                 if n == 1:
                     raw = raw.removeprefix(b"\xef\xbb\xbf")
