@@ -4,7 +4,14 @@ A numeric table with a time column, read with pandas in chunks of ``chunk_frames
 (``pandas.read_csv(chunksize=...)``), so memory stays bounded. The time column is the
 first header name among :data:`TIME_COLUMNS`; its unit follows its suffix (``_ns``,
 ``_us``, ``_ms``, otherwise seconds). ``true``/``false`` columns become booleans;
-columns with no number at all are ignored.
+columns with no number at all are ignored. A UTF-8 byte order mark before the header is
+accepted (``utf-8-sig``).
+
+Damage (``docs/logs_reading.md``): text that is not a number, or a line with too many
+fields, ends the read before its row; a row without a time (empty, ``nan``, not a
+number) is dropped and reported (partial) while the read goes on; non-finite values of
+the other columns are counted per column (:attr:`CsvTableReader.nonfinite`) for the
+signal map to report and drop those of the columns it reads.
 
 Real exports (phone IMU apps, data loggers) name their columns ``Name (unit)``
 (``Time (s)``, ``Gyroscope X (deg/s)``): :func:`split_unit` takes the unit off a header,
