@@ -24,7 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, CanChunk, LogReader
+from scorpio.pipeline.logs.readers.base import (
+    BACKWARD_LIMIT_NS,
+    DEFAULT_CHUNK_FRAMES,
+    CanChunk,
+    LogReader,
+)
 
 _EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)
 #: |time stamp| (s, relative to the header's start time) above which a frame's time is
@@ -41,6 +46,7 @@ class Mf4Reader(LogReader):
     def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
         super().__init__(path, chunk_frames)
         self._check_magic((b"MDF     ", b"UnFinMF "), "'MDF' identification block")
+        self._stopped = False
 
     def _chunks(self) -> Iterator[CanChunk]:
         from asammdf import MDF
@@ -76,6 +82,9 @@ class Mf4Reader(LogReader):
         if start.tzinfo is None:
             start = start.replace(tzinfo=_dt.timezone.utc)
         start_ns = (start - _EPOCH) // _dt.timedelta(microseconds=1) * 1000
+        damage = _block_damage(self.path, self.report.file_size)
+        if damage is not None:
+            self.report.mark_partial(damage)
         groups = []
         for gi, group in enumerate(mdf.groups):
             names = {str(c.name) for c in group.channels}
@@ -111,49 +120,93 @@ class Mf4Reader(LogReader):
             if not any("CAN_" in str(c.name) for g in mdf.groups for c in g.channels):
                 raise self.not_a_log("no CAN bus logging channel group")
             return  # a bus log with no data frames (error / remote frames only)
-        step = self.chunk_frames
+        groups = [(gi, cycles) for gi, cycles in groups if cycles > 0]
         total = max(1, sum(c for _, c in groups))
         done = [0]
         self._position = lambda: self.report.file_size * done[0] // total
-        for gi, cycles in groups:
-            for offset in range(0, cycles, step):
-                done[0] += min(step, cycles - offset)
-                try:
-                    sig = mdf.get("CAN_DataFrame", gi, record_offset=offset,
-                                  record_count=min(step, cycles - offset), raw=False)
-                except Exception as exc:
-                    self.report.mark_partial(
-                        f"group {gi}, record {offset}: asammdf cannot read "
-                        f"({type(exc).__name__}: {str(exc)[:100]})")
-                    self.report.drop("unreadable records", cycles - offset)
-                    return
-                got = len(sig.timestamps)
-                samples, t = sig.samples, np.asarray(sig.timestamps, np.float64)
-                bad = ~(np.abs(t) < _MAX_RELATIVE_S)  # NaN too
-                if bad.any():
-                    # a damaged time channel or data block: such a frame has no place in
-                    # time (and its ns would overflow), so it is dropped and said
-                    first = int(np.argmax(bad))
-                    self.report.mark_partial(
-                        f"group {gi}, record {offset + first}: {int(bad.sum())} time "
-                        f"stamp(s) not finite or beyond {_MAX_RELATIVE_S:.0e} s "
-                        "(damaged data)")
-                    self.report.drop("frames without a valid time stamp", int(bad.sum()))
-                    samples, t = samples[~bad], t[~bad]
-                yield self._to_chunk(samples, t, start_ns)
-                if got < min(step, cycles - offset):
-                    self.report.mark_partial(
-                        f"group {gi}, record {offset + got}: the data block ends early "
-                        f"({cycles} records declared)")
-                    self.report.drop("records missing from the data block",
-                                     cycles - offset - got)
-                    return
+        # python-can's MF4Reader orders the frames of all groups (one per bus and
+        # direction in the CANedge multi-bus layout) by heapq.merge on the float time
+        # stamp `relative + header start`; the same key keeps the same order, ties
+        # included (the lower group first)
+        key0 = float(mdf.header.start_time.timestamp())
+        streams = [self._group_chunks(mdf, gi, cycles, start_ns, key0, done)
+                   for gi, cycles in groups]
+        if len(streams) == 1:
+            for chunk, _ in streams[0]:
+                yield chunk
+        else:
+            yield from _merge(streams, self.chunk_frames)
+        if self._stopped:
+            return  # a group's data ended early: the file's end was not reached
         self.report.bytes_read = self.report.file_size
         second = _second_file_at(self.path)
         if second is not None:
             self.report.mark_partial(
                 f"byte {second}: a second MDF file starts there (files concatenated); "
                 "it is not read")
+
+    def _group_chunks(self, mdf: object, gi: int, cycles: int, start_ns: int, key0: float,
+                      done: list[int]) -> Iterator[tuple[CanChunk, np.ndarray]]:
+        """The frames of group ``gi`` in chunks, each with its merge key (float s)."""
+        step = self.chunk_frames
+        latest = -np.inf
+        for offset in range(0, cycles, step):
+            want = min(step, cycles - offset)
+            done[0] += want
+            try:
+                sig = mdf.get("CAN_DataFrame", gi, record_offset=offset,
+                              record_count=want, raw=False)
+            except Exception as exc:
+                self._stopped = True
+                self.report.mark_partial(
+                    f"group {gi}, record {offset}: asammdf cannot read "
+                    f"({type(exc).__name__}: {str(exc)[:100]})")
+                self.report.drop("unreadable records", cycles - offset)
+                return
+            got = len(sig.timestamps)
+            samples, t = sig.samples, np.asarray(sig.timestamps, np.float64)
+            bad = ~(np.abs(t) < _MAX_RELATIVE_S)  # NaN too
+            if bad.any():
+                # a damaged time channel or data block: such a frame has no place in
+                # time (and its ns would overflow), so it is dropped and said
+                first = int(np.argmax(bad))
+                self.report.mark_partial(
+                    f"group {gi}, record {offset + first}: {int(bad.sum())} time "
+                    f"stamp(s) not finite or beyond {_MAX_RELATIVE_S:.0e} s "
+                    "(damaged data)")
+                self.report.drop("frames without a valid time stamp", int(bad.sum()))
+            wrong = _bad_records(samples) & ~bad
+            if wrong.any():
+                # fields no CAN frame has: a damaged record, dropped and said
+                first = int(np.argmax(wrong))
+                self.report.mark_partial(
+                    f"group {gi}, record {offset + first}: {int(wrong.sum())} record(s) "
+                    "with a DLC above 15, a data length beyond the payload field or an "
+                    "ID beyond its 11 / 29 bits (damaged data)")
+                self.report.drop("frames with impossible fields", int(wrong.sum()))
+            bad |= wrong
+            if bad.any():
+                samples, t = samples[~bad], t[~bad]
+            if len(t):
+                # a logger writes each group in time order; a time stamp going back by
+                # more than the text readers' tolerance is a damaged time channel
+                run = np.maximum.accumulate(np.concatenate([[latest], t]))
+                back = np.flatnonzero(t < run[:-1] - _BACKWARD_LIMIT_S)
+                if back.size:
+                    self.report.mark_partial(
+                        f"group {gi}, record {offset + int(back[0])}: time goes back by "
+                        f"{run[back[0]] - t[back[0]]:.6g} s within the channel group "
+                        "(damaged time stamp)")
+                latest = run[-1]
+                yield self._to_chunk(samples, t, start_ns), t + key0
+            if got < want:
+                self._stopped = True
+                self.report.mark_partial(
+                    f"group {gi}, record {offset + got}: the data block ends "
+                    f"early ({cycles} records declared)")
+                self.report.drop("records missing from the data block",
+                                 cycles - offset - got)
+                return
 
     @staticmethod
     def _to_chunk(s: np.ndarray, t: np.ndarray, start_ns: int) -> CanChunk:
@@ -189,6 +242,89 @@ class Mf4Reader(LogReader):
         ts = start_ns + np.round(t * 1e9).astype(np.int64)
         return CanChunk(ts, (ids & 0x1FFFFFFF).astype(np.uint32), ext, dlc, length, data,
                         channel, np.zeros(n, bool))
+
+
+#: a step back in time (s) within one channel group beyond which its time channel is
+#: damaged: the text readers' tolerance (``BACKWARD_LIMIT_NS``)
+_BACKWARD_LIMIT_S = BACKWARD_LIMIT_NS / 1e9
+
+
+def _bad_records(s: np.ndarray) -> np.ndarray:
+    """Records of a ``CAN_DataFrame`` group whose fields no CAN frame can have.
+
+    MDF 4 has no checksum on records, so these are the only record-level checks: a DLC
+    above 15, a data length beyond the record's payload field or above 64 bytes, an
+    identifier with bit 29 or 30 set, or a standard frame (IDE 0) with an ID above
+    0x7FF. python-can's own writer and the CANedge loggers never write such a record.
+    """
+    names = s.dtype.names
+    bad = np.zeros(len(s), bool)
+    if "CAN_DataFrame.DLC" in names:
+        bad |= np.asarray(s["CAN_DataFrame.DLC"], np.float64) > 15
+    if "CAN_DataFrame.DataLength" in names:
+        raw = s["CAN_DataFrame.DataBytes"]
+        width = raw.shape[1] if raw.ndim == 2 else raw.dtype.itemsize
+        bad |= np.asarray(s["CAN_DataFrame.DataLength"], np.float64) > min(width, 64)
+    ids = np.asarray(s["CAN_DataFrame.ID"], np.uint64)
+    bad |= (ids & 0x60000000) != 0
+    if "CAN_DataFrame.IDE" in names:
+        standard = np.asarray(s["CAN_DataFrame.IDE"], np.float64) == 0
+        bad |= standard & ((ids & 0x1FFFFFFF) > 0x7FF)
+    return bad
+
+
+def _merge(streams: list[Iterator[tuple[CanChunk, np.ndarray]]], chunk_frames: int
+           ) -> Iterator[CanChunk]:
+    """The frames of several groups' chunk streams in the order of ``heapq.merge``.
+
+    Each stream yields ``(chunk, key)`` in time order (its keys non-decreasing). A frame
+    is emitted once no stream can still bring an earlier one: every key below the
+    smallest last key of the open streams' buffers; ties go to the lower stream, as in
+    ``heapq.merge`` (a stable sort of the buffers concatenated in stream order). Memory
+    stays about one chunk per stream. (python-can builds one Message per frame for this;
+    here it is done on columns.)
+    """
+    n = len(streams)
+    its = [iter(st) for st in streams]
+    bufs: list[CanChunk | None] = [None] * n
+    keys: list[np.ndarray] = [np.zeros(0)] * n
+    open_ = [True] * n
+
+    def pull(i: int) -> None:
+        item = next(its[i], None)
+        if item is None:
+            open_[i] = False
+            return
+        chunk, key = item
+        bufs[i] = chunk if bufs[i] is None else CanChunk.concat([bufs[i], chunk])
+        keys[i] = np.concatenate([keys[i], key])
+
+    while True:
+        for i in range(n):
+            while open_[i] and not len(keys[i]):
+                pull(i)
+        live = [i for i in range(n) if open_[i]]
+        if not live and not any(len(k) for k in keys):
+            return
+        # the running maximum makes the cut a prefix even for a stream out of order
+        # (then reported as damaged by its reader)
+        run = [np.maximum.accumulate(k) if len(k) else k for k in keys]
+        limit = min(float(run[i][-1]) for i in live) if live else np.inf
+        take = [int(np.searchsorted(r, limit, "left")) if live else len(r) for r in run]
+        if not any(take):
+            for i in live:  # every pending frame is at the limit: more data decides ties
+                if float(run[i][-1]) == limit:
+                    pull(i)
+            continue
+        parts = [bufs[i].take(slice(0, take[i])) for i in range(n) if take[i]]
+        part_keys = np.concatenate([keys[i][:take[i]] for i in range(n) if take[i]])
+        merged = CanChunk.concat(parts).take(np.argsort(part_keys, kind="stable"))
+        for i in range(n):
+            if take[i]:
+                bufs[i] = bufs[i].take(slice(take[i], None))
+                keys[i] = keys[i][take[i]:]
+        for lo in range(0, len(merged), chunk_frames):
+            yield merged.take(slice(lo, lo + chunk_frames))
 
 
 #: ``id_unfin_flags`` bit: the length of the last DT block is not valid (the logger
@@ -239,13 +375,24 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
                 continue
             fixed: dict[int, tuple[int, int]] = {}
             vlsd: dict[int, int] = {}
+            vlsd_at: dict[int, int] = {}  # VLSD channel group address -> group index
             for gi in members:
                 cg = mdf.groups[gi].channel_group
                 if int(cg.flags) & 1:  # a VLSD channel group: length + bytes
                     vlsd[int(cg.record_id)] = gi
+                    vlsd_at[int(cg.address)] = gi
                 else:
                     fixed[int(cg.record_id)] = (
                         gi, int(cg.samples_byte_nr) + int(cg.invalidation_bytes_nr))
+            # the VLSD group holding each fixed group's payloads (a VLSD channel's data
+            # link is that group's CG block); a CANedge file has one per data-frame
+            # group that may carry long frames, most of them empty
+            payload_of = {}
+            for gi, _ in fixed.values():
+                for c in mdf.groups[gi].channels:
+                    link = int(getattr(c, "data_block_addr", 0) or 0)
+                    if int(c.channel_type) == 1 and link in vlsd_at:
+                        payload_of[gi] = vlsd_at[link]
             counts: dict[int, int] = {}
             pos, end, damage = addr + 24, size, None
             while pos < end:
@@ -273,22 +420,140 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
                 pos += n
             for gi, _ in fixed.values():
                 valid[gi] = counts.get(gi, 0)
-            if vlsd and damage is None:
-                # the CANedge layout: each frame's payload is a VLSD record right after
-                # its frame record; a frame left without it was cut
-                frames = sum(counts.get(gi, 0) for gi, _ in fixed.values())
-                payloads = sum(counts.get(gi, 0) for gi in vlsd.values())
-                if payloads < frames and frames - payloads <= len(fixed):
-                    damage = f"byte {pos}: the last frame has no payload record (cut short)"
-            if vlsd:
-                payloads = sum(counts.get(gi, 0) for gi in vlsd.values())
-                for gi, _ in fixed.values():
+                if gi in payload_of:
+                    # each frame's payload is a VLSD record right after its frame
+                    # record: a frame left without it was cut
+                    payloads = counts.get(payload_of[gi], 0)
+                    if payloads < valid[gi] and damage is None:
+                        damage = (f"byte {pos}: {valid[gi] - payloads} frame(s) of group "
+                                  f"{gi} without their payload record (cut short)")
                     valid[gi] = min(valid[gi], payloads)
             if damage is not None:
                 report.mark_partial(f"unfinalised MF4: {damage}")
     finally:
         raw.close()
     return valid
+
+
+_TXMD = frozenset({b"TX", b"MD"})
+#: MDF 4 block types (the 2 letters after ``##``)
+_BLOCK_IDS = frozenset(b.encode() for b in (
+    "HD MD TX FH CH AT EV DG CG SI CN CC CA DT SR RD SD DL DZ HL LD DV DI RV RI GD".split()))
+#: the block type each of a block's first links must point to (None: any block), from
+#: the MDF 4.1 / 4.2 link sections; links beyond the list may point to any block
+_LINK_TYPES: dict[bytes, tuple[frozenset[bytes] | None, ...]] = {
+    b"HD": (frozenset({b"DG"}), frozenset({b"FH"}), frozenset({b"CH"}),
+            frozenset({b"AT"}), frozenset({b"EV"}), _TXMD),
+    b"DG": (frozenset({b"DG"}), frozenset({b"CG"}), None, _TXMD),
+    b"CG": (frozenset({b"CG"}), frozenset({b"CN"}), frozenset({b"TX"}),
+            frozenset({b"SI"}), frozenset({b"SR"}), _TXMD),
+    b"CN": (frozenset({b"CN"}), frozenset({b"CA", b"CN"}), frozenset({b"TX"}),
+            frozenset({b"SI"}), frozenset({b"CC"}), None, _TXMD, _TXMD),
+    b"CC": (_TXMD, _TXMD, _TXMD, frozenset({b"CC"})),
+    b"SI": (frozenset({b"TX"}), frozenset({b"TX"}), _TXMD),
+    b"FH": (frozenset({b"FH"}), frozenset({b"MD"})),
+    b"DL": (frozenset({b"DL"}),),
+    b"HL": (frozenset({b"DL"}),),
+    b"AT": (frozenset({b"AT"}), frozenset({b"TX"}), frozenset({b"TX"}), _TXMD),
+}
+#: more links than any MDF 4 block has (a CA block of a large array has many; a
+#: damaged link count must not make the walk read gigabytes)
+_MAX_LINKS = 1 << 20
+
+
+def _block_damage(path: Path, size: int) -> str | None:
+    """Check the MDF 4 block structure of ``path``; say where it is damaged, or None.
+
+    asammdf reads the blocks it needs without checking what a damaged byte makes of
+    them. Here every block reachable from the header block (byte 64) is visited once:
+    its ``##XX`` identifier must be a known one, it must start on an 8-byte boundary
+    (the standard aligns every block), its length must hold its links and end inside
+    the file, and each link must be 0 or point to a block of the type the standard
+    allows there. A finalised file ends with its last block: more bytes after it
+    (appended garbage, a copy gone wrong) are damage unless they are whole blocks of
+    their own (a tool's unreferenced blocks). A DZ block's header is checked (its zlib
+    stream is asammdf's to inflate, Adler-32 checked). In an unfinalised
+    file the last DT block's length is not valid, and its records run to the end of the
+    file (checked by :func:`_unfinalised_records`). Hand-written because asammdf has no
+    such check (``MDF(...)`` reads only what it needs); the layout is MDF 4.1's.
+    """
+    with open(path, "rb") as fh:
+        try:
+            raw = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except (ValueError, OSError):
+            return None
+    try:
+        unfinalised = raw[:7] == b"UnFinMF" and bool(
+            struct.unpack_from("<H", raw, 60)[0] & _UNFIN_LAST_DT_LENGTH)
+        seen: set[int] = set()
+        todo: list[tuple[int, bytes, int, frozenset[bytes] | None]] = [
+            (64, b"ID", 0, frozenset({b"HD"}))]
+        last_end = 64
+        while todo:
+            addr, parent_id, link_no, allowed = todo.pop()
+            where = f"byte {addr} (link {link_no} of a ##{parent_id.decode()} block)"
+            if addr in seen:
+                continue
+            if addr % 8 or addr < 64 or addr + 24 > size:
+                return f"{where}: a link points outside the file or between blocks"
+            bid = bytes(raw[addr + 2:addr + 4])
+            if raw[addr:addr + 2] != b"##" or bid not in _BLOCK_IDS:
+                return f"{where}: no MDF block identifier there ({bytes(raw[addr:addr + 4])!r})"
+            if allowed is not None and bid not in allowed:
+                return (f"{where}: a ##{bid.decode()} block where the link must point to "
+                        + " or ".join(f"##{a.decode()}" for a in sorted(allowed)))
+            seen.add(addr)
+            length, nlinks = struct.unpack_from("<QQ", raw, addr + 8)
+            open_dt = unfinalised and bid == b"DT"
+            if nlinks > _MAX_LINKS or length < 24 + 8 * nlinks or (
+                    not open_dt and addr + length > size):
+                return (f"byte {addr}: ##{bid.decode()} block of length {length} with "
+                        f"{nlinks} links does not fit the file ({size} bytes)")
+            last_end = max(last_end, size if open_dt else addr + length)
+            links = struct.unpack_from(f"<{nlinks}Q", raw, addr + 24)
+            types = _LINK_TYPES.get(bid, ())
+            for k in range(nlinks - 1, -1, -1):
+                if links[k]:
+                    todo.append((links[k], bid, k, types[k] if k < len(types) else None))
+            if bid == b"DZ":
+                damage = _dz_damage(raw, addr, length)
+                if damage:
+                    return f"byte {addr}: ##DZ block {damage}"
+        if last_end < size:
+            pos = last_end + (-last_end) % 8
+            while pos + 24 <= size and raw[pos:pos + 2] == b"##" and (
+                    bytes(raw[pos + 2:pos + 4]) in _BLOCK_IDS):
+                length = struct.unpack_from("<Q", raw, pos + 8)[0]
+                if length < 24 or pos + length > size:
+                    break
+                pos += length + (-length) % 8
+            if pos < size:
+                return (f"byte {last_end}: {size - last_end} bytes after the last block of "
+                        "the file (data appended, or the file damaged)")
+        return None
+    except struct.error:
+        return "the block structure runs past the end of the file"
+    finally:
+        raw.close()
+
+
+def _dz_damage(raw: mmap.mmap, addr: int, length: int) -> str | None:
+    """What is wrong with the header of the DZ block at ``addr``, or None: its original
+    block type (DT, SD, RD, ...), zip type (0 deflate, 1 transposition + deflate) and
+    compressed length must fit the block. The zlib stream itself is not inflated here:
+    asammdf inflates it when it reads the data and raises on a damaged stream (zlib's
+    Adler-32), which the reader reports (inflating twice cost a third of the read)."""
+    if length < 48:
+        return f"of length {length}, shorter than its header"
+    org_type = bytes(raw[addr + 24:addr + 26])
+    zip_type = raw[addr + 26]
+    data_len = struct.unpack_from("<Q", raw, addr + 40)[0]
+    if zip_type not in (0, 1) or org_type not in (b"DT", b"SD", b"RD", b"DV", b"DI",
+                                                  b"RV", b"RI"):
+        return f"with an unknown original type or zip type ({org_type!r}, {zip_type})"
+    if 48 + data_len > length:
+        return f"declares {data_len} compressed bytes, more than the block holds"
+    return None
 
 
 def _second_file_at(path: Path) -> int | None:
