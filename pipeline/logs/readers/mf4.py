@@ -181,8 +181,8 @@ class Mf4Reader(LogReader):
                 first = int(np.argmax(wrong))
                 self.report.mark_partial(
                     f"group {gi}, record {offset + first}: {int(wrong.sum())} record(s) "
-                    "with a DLC above 15, a data length beyond the payload field or an "
-                    "ID beyond its 11 / 29 bits (damaged data)")
+                    "with fields no CAN frame has (DLC, data length, FD flags or ID "
+                    "out of range; damaged data)")
                 self.report.drop("frames with impossible fields", int(wrong.sum()))
             bad |= wrong
             if bad.any():
@@ -249,13 +249,19 @@ class Mf4Reader(LogReader):
 _BACKWARD_LIMIT_S = BACKWARD_LIMIT_NS / 1e9
 
 
+#: payload bytes of a CAN FD frame by DLC code (ISO 11898-1)
+_FD_LENGTH = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.float64)
+
+
 def _bad_records(s: np.ndarray) -> np.ndarray:
     """Records of a ``CAN_DataFrame`` group whose fields no CAN frame can have.
 
     MDF 4 has no checksum on records, so these are the only record-level checks: a DLC
-    above 15, a data length beyond the record's payload field or above 64 bytes, an
-    identifier with bit 29 or 30 set, or a standard frame (IDE 0) with an ID above
-    0x7FF. python-can's own writer and the CANedge loggers never write such a record.
+    above 15, a data length beyond the record's payload field or above 64 bytes, a
+    CAN FD frame longer than its DLC code allows, a bit rate switch or error state flag
+    on a classic frame, an identifier with bit 29 or 30 set, or a standard frame (IDE 0)
+    with an ID above 0x7FF. python-can's own writer and the CANedge loggers never write
+    such a record.
     """
     names = s.dtype.names
     bad = np.zeros(len(s), bool)
@@ -265,6 +271,16 @@ def _bad_records(s: np.ndarray) -> np.ndarray:
         raw = s["CAN_DataFrame.DataBytes"]
         width = raw.shape[1] if raw.ndim == 2 else raw.dtype.itemsize
         bad |= np.asarray(s["CAN_DataFrame.DataLength"], np.float64) > min(width, 64)
+    if "CAN_DataFrame.EDL" in names:
+        fd = np.asarray(s["CAN_DataFrame.EDL"], np.float64) != 0
+        for flag in ("CAN_DataFrame.BRS", "CAN_DataFrame.ESI"):
+            if flag in names:  # bit rate switch, error state: CAN FD frames only
+                bad |= ~fd & (np.asarray(s[flag], np.float64) != 0)
+        if "CAN_DataFrame.DLC" in names and "CAN_DataFrame.DataLength" in names:
+            # a CAN FD frame holds at most the bytes its DLC code says
+            dlc = np.clip(np.asarray(s["CAN_DataFrame.DLC"], np.int64), 0, 15)
+            length = np.asarray(s["CAN_DataFrame.DataLength"], np.float64)
+            bad |= fd & (length > _FD_LENGTH[dlc])
     ids = np.asarray(s["CAN_DataFrame.ID"], np.uint64)
     bad |= (ids & 0x60000000) != 0
     if "CAN_DataFrame.IDE" in names:
@@ -456,6 +472,9 @@ _LINK_TYPES: dict[bytes, tuple[frozenset[bytes] | None, ...]] = {
     b"HL": (frozenset({b"DL"}),),
     b"AT": (frozenset({b"AT"}), frozenset({b"TX"}), frozenset({b"TX"}), _TXMD),
 }
+#: the bytes of a block's data section that every version (4.0 to 4.2) has, by type
+_MIN_DATA = {b"HD": 32, b"DG": 8, b"CG": 32, b"CN": 72, b"CC": 24, b"SI": 8, b"FH": 16,
+             b"DZ": 24, b"DL": 8, b"HL": 8, b"CA": 16, b"SR": 24, b"EV": 32, b"AT": 24}
 #: more links than any MDF 4 block has (a CA block of a large array has many; a
 #: damaged link count must not make the walk read gigabytes)
 _MAX_LINKS = 1 << 20
@@ -469,7 +488,8 @@ def _block_damage(path: Path, size: int) -> str | None:
     its ``##XX`` identifier must be a known one, it must start on an 8-byte boundary
     (the standard aligns every block), its length must hold its links and end inside
     the file, and each link must be 0 or point to a block of the type the standard
-    allows there. A finalised file ends with its last block: more bytes after it
+    allows there. Blocks do not overlap, and each holds at least the data section of its
+    type. A finalised file ends with its last block: more bytes after it
     (appended garbage, a copy gone wrong) are damage unless they are whole blocks of
     their own (a tool's unreferenced blocks). A DZ block's header is checked (its zlib
     stream is asammdf's to inflate, Adler-32 checked). In an unfinalised
@@ -489,6 +509,7 @@ def _block_damage(path: Path, size: int) -> str | None:
         todo: list[tuple[int, bytes, int, frozenset[bytes] | None]] = [
             (64, b"ID", 0, frozenset({b"HD"}))]
         last_end = 64
+        spans: list[tuple[int, int, bytes]] = []
         while todo:
             addr, parent_id, link_no, allowed = todo.pop()
             where = f"byte {addr} (link {link_no} of a ##{parent_id.decode()} block)"
@@ -505,11 +526,12 @@ def _block_damage(path: Path, size: int) -> str | None:
             seen.add(addr)
             length, nlinks = struct.unpack_from("<QQ", raw, addr + 8)
             open_dt = unfinalised and bid == b"DT"
-            if nlinks > _MAX_LINKS or length < 24 + 8 * nlinks or (
+            if nlinks > _MAX_LINKS or length < 24 + 8 * nlinks + _MIN_DATA.get(bid, 0) or (
                     not open_dt and addr + length > size):
                 return (f"byte {addr}: ##{bid.decode()} block of length {length} with "
                         f"{nlinks} links does not fit the file ({size} bytes)")
             last_end = max(last_end, size if open_dt else addr + length)
+            spans.append((addr, size if open_dt else addr + length, bid))
             links = struct.unpack_from(f"<{nlinks}Q", raw, addr + 24)
             types = _LINK_TYPES.get(bid, ())
             for k in range(nlinks - 1, -1, -1):
@@ -519,6 +541,11 @@ def _block_damage(path: Path, size: int) -> str | None:
                 damage = _dz_damage(raw, addr, length)
                 if damage:
                     return f"byte {addr}: ##DZ block {damage}"
+        spans.sort()
+        for (a, end, bid), (b, _, bid2) in zip(spans, spans[1:], strict=False):
+            if end > b:  # blocks never overlap: a length grown by a damaged byte
+                return (f"byte {a}: the ##{bid.decode()} block's length reaches into the "
+                        f"##{bid2.decode()} block at byte {b}")
         if last_end < size:
             pos = last_end + (-last_end) % 8
             while pos + 24 <= size and raw[pos:pos + 2] == b"##" and (
