@@ -127,13 +127,38 @@ def test_flipped_record_id_and_impossible_fields_are_partial(tmp_path: Path,
         assert len(chunk) == 5587
 
 
+def _isolated(raw: bytes, pos: int, q: Path, intact: CanChunk) -> str:
+    """:func:`classify` in a forked child: ``crash`` if the child dies (asammdf's C
+    code on a damaged file), ``hang`` after 60 s."""
+    import os
+    import select
+
+    rfd, wfd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: classify, answer, leave without cleanup
+        os.close(rfd)
+        try:
+            os.write(wfd, classify(raw, pos, q, intact).encode())
+        finally:
+            os._exit(0)
+    os.close(wfd)
+    ready, _, _ = select.select([rfd], [], [], 60)
+    answer = os.read(rfd, 64).decode() if ready else ""
+    if not ready:
+        os.kill(pid, 9)
+    os.waitpid(pid, 0)
+    os.close(rfd)
+    return answer or ("crash" if ready else "hang")
+
+
 def measure(step: int, tmp: Path) -> dict[str, list[int]]:
     """Classify the flip of every ``step``-th byte of the real file."""
     raw = MF4.read_bytes()
     intact, _ = _frames(MF4)
-    out: dict[str, list[int]] = {"detected": [], "harmless": [], "silent": []}
+    out: dict[str, list[int]] = {k: [] for k in ("detected", "harmless", "silent",
+                                                 "crash", "hang")}
     for pos in range(0, len(raw), step):
-        out[classify(raw, pos, tmp / "flip.MF4", intact)].append(pos)
+        out[_isolated(raw, pos, tmp / "flip.MF4", intact)].append(pos)
     return out
 
 
@@ -154,3 +179,5 @@ if __name__ == "__main__":
         meta = sum(p < data for p in pos)
         print(f"  {kind:9s} {len(pos):4d} ({100 * len(pos) / total:5.1f} %): "
               f"{meta} in the metadata, {len(pos) - meta} in the data")
+        if kind in ("silent", "crash", "hang") and pos:
+            print(f"    at bytes {pos[:20]}")

@@ -346,6 +346,8 @@ def _merge(streams: list[Iterator[tuple[CanChunk, np.ndarray]]], chunk_frames: i
 #: ``id_unfin_flags`` bit: the length of the last DT block is not valid (the logger
 #: was still writing; its data run to the end of the file)
 _UNFIN_LAST_DT_LENGTH = 1 << 2
+#: ``id_unfin_flags`` bit: the VLSD offsets in the fixed records are not valid
+_UNFIN_VLSD_OFFSETS = 1 << 6
 _RECORD_ID = {1: "<B", 2: "<H", 4: "<I", 8: "<Q"}
 
 
@@ -403,12 +405,21 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
             # the VLSD group holding each fixed group's payloads (a VLSD channel's data
             # link is that group's CG block); a CANedge file has one per data-frame
             # group that may carry long frames, most of them empty
-            payload_of = {}
+            payload_of: dict[int, int] = {}
+            offset_at: dict[int, int] = {}  # fixed group -> byte of its VLSD offset
             for gi, _ in fixed.values():
                 for c in mdf.groups[gi].channels:
                     link = int(getattr(c, "data_block_addr", 0) or 0)
                     if int(c.channel_type) == 1 and link in vlsd_at:
                         payload_of[gi] = vlsd_at[link]
+                        if int(c.bit_count) == 64 and int(c.bit_offset) == 0:
+                            offset_at[gi] = int(c.byte_offset)
+            # the payload streams of bus frames (CAN FD: at most 64 bytes, LIN: 8)
+            can_payload = {v for gi, v in payload_of.items() if any(
+                str(c.name).startswith(("CAN_", "LIN_")) for c in mdf.groups[gi].channels)}
+            if flags & _UNFIN_VLSD_OFFSETS:
+                offset_at = {}
+            stream = dict.fromkeys(vlsd.values(), 0)  # VLSD group -> bytes so far
             counts: dict[int, int] = {}
             pos, end, damage = addr + 24, size, None
             while pos < end:
@@ -419,9 +430,25 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
                 if rid in fixed:
                     n = rid_len + fixed[rid][1]
                     gi = fixed[rid][0]
+                    if gi in offset_at and pos + n <= end:
+                        # the frame's payload offset in its VLSD stream must be where
+                        # that stream is: asammdf reads the payload there (in C, out of
+                        # bounds on a damaged offset: a crash)
+                        (off,) = struct.unpack_from("<Q", raw, pos + rid_len + offset_at[gi])
+                        if off != stream[payload_of[gi]]:
+                            damage = (f"byte {pos}: a frame's payload offset {off} is not "
+                                      f"where its payload stream is "
+                                      f"({stream[payload_of[gi]]}; damaged record)")
+                            break
                 elif rid in vlsd and pos + rid_len + 4 <= end:
-                    n = rid_len + 4 + struct.unpack_from("<I", raw, pos + rid_len)[0]
+                    length = struct.unpack_from("<I", raw, pos + rid_len)[0]
+                    n = rid_len + 4 + length
                     gi = vlsd[rid]
+                    if gi in can_payload and length > 64:
+                        damage = (f"byte {pos}: a CAN payload record of {length} bytes "
+                                  "(at most 64; damaged record)")
+                        break
+                    stream[gi] += 4 + length
                 elif rid in vlsd:
                     damage = f"byte {pos}: the file ends inside a record (cut short)"
                     break
