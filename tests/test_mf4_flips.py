@@ -127,6 +127,15 @@ def test_flipped_record_id_and_impossible_fields_are_partial(tmp_path: Path,
         assert len(chunk) == 5587
 
 
+def test_flipped_payload_length_is_partial_not_a_crash(tmp_path: Path,
+                                                      intact: tuple) -> None:
+    """Byte 15,952 is the length of a payload (VLSD) record: inverted (8 -> 247) the
+    walk resynchronised and asammdf read out of bounds in C (a segmentation fault)."""
+    raw, frames = intact
+    assert raw[15952] == 8 and raw[15951] == 2  # payload record id 2, its length
+    assert _isolated(raw, 15952, tmp_path / "flip.MF4", frames) == "detected"
+
+
 def _isolated(raw: bytes, pos: int, q: Path, intact: CanChunk) -> str:
     """:func:`classify` in a forked child: ``crash`` if the child dies (asammdf's C
     code on a damaged file), ``hang`` after 60 s."""

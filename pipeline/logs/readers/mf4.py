@@ -47,6 +47,7 @@ class Mf4Reader(LogReader):
         super().__init__(path, chunk_frames)
         self._check_magic((b"MDF     ", b"UnFinMF "), "'MDF' identification block")
         self._stopped = False
+        self._extra_mdf: object | None = None  # asammdf on the part before a damage
 
     def _chunks(self) -> Iterator[CanChunk]:
         from asammdf import MDF
@@ -74,6 +75,8 @@ class Mf4Reader(LogReader):
                 yield from self._read(mdf)
             finally:
                 mdf.close()
+                if self._extra_mdf is not None:
+                    self._extra_mdf.close()
         finally:
             log.setLevel(level)
 
@@ -107,7 +110,11 @@ class Mf4Reader(LogReader):
                 if cycles:
                     self.report.dropped_reasons[kind] = (
                         self.report.dropped_reasons.get(kind, 0) + cycles)
-        valid = _unfinalised_records(self.path, mdf, self.report)
+        valid, cut_at = _unfinalised_records(self.path, mdf, self.report)
+        if cut_at is not None:
+            mdf = self._reopen_before(cut_at, mdf)
+            if mdf is None:
+                return
         if valid is not None:
             # no frame past the last valid record (asammdf counted to the end of file)
             extra = sum(max(0, c - valid.get(gi, c)) for gi, c in groups)
@@ -144,6 +151,23 @@ class Mf4Reader(LogReader):
             self.report.mark_partial(
                 f"byte {second}: a second MDF file starts there (files concatenated); "
                 "it is not read")
+
+    def _reopen_before(self, cut_at: int, mdf: object) -> object | None:
+        """asammdf on the file's first ``cut_at`` bytes (in memory: a damaged file
+        only), closed with the reader; None (said) if it cannot open them."""
+        from asammdf import MDF
+
+        with open(self.path, "rb") as fh:
+            head = fh.read(cut_at)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                cut = MDF(io.BytesIO(head), process_bus_logging=False)
+        except Exception as exc:  # asammdf raises many kinds on a damaged file
+            self.report.mark_partial(f"byte 0: asammdf cannot open the file's first "
+                                     f"{cut_at} bytes ({type(exc).__name__})")
+            return None
+        self._extra_mdf = cut
+        return cut
 
     def _group_chunks(self, mdf: object, gi: int, cycles: int, start_ns: int, key0: float,
                       done: list[int]) -> Iterator[tuple[CanChunk, np.ndarray]]:
@@ -351,7 +375,8 @@ _UNFIN_VLSD_OFFSETS = 1 << 6
 _RECORD_ID = {1: "<B", 2: "<H", 4: "<I", 8: "<Q"}
 
 
-def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, int] | None:
+def _unfinalised_records(path: Path, mdf: object, report: object
+                         ) -> tuple[dict[int, int] | None, int | None]:
     """Valid records per CAN_DataFrame group of an unfinalised file, by a walk of its data.
 
     An unfinalised MDF 4 (``UnFinMF``, as a CANedge logger leaves every file) has no valid
@@ -363,21 +388,23 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
     record, an unknown record id (appended garbage) or a frame without its VLSD payload
     makes the read partial, and no frame beyond the last valid record is read. Returns
     ``{group index: valid records}``, or None when the file is finalised (asammdf's counts
-    then come from the file and are checked against the data by the reader).
+    then come from the file and are checked against the data by the reader), and the
+    byte asammdf must not read from (a damaged payload stream), or None.
     """
     with open(path, "rb") as fh:
         head = fh.read(64)
         if len(head) < 64 or not head.startswith(b"UnFinMF"):
-            return None
+            return None, None
         (flags,) = struct.unpack_from("<H", head, 60)
         if not flags & _UNFIN_LAST_DT_LENGTH:
-            return None
+            return None, None
         size = report.file_size
         try:
             raw = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
         except (ValueError, OSError):
-            return None
+            return None, None
     valid: dict[int, int] = {}
+    cut_at = None
     try:
         by_block: dict[int, list[int]] = {}
         for gi, group in enumerate(mdf.groups):
@@ -421,7 +448,7 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
                 offset_at = {}
             stream = dict.fromkeys(vlsd.values(), 0)  # VLSD group -> bytes so far
             counts: dict[int, int] = {}
-            pos, end, damage = addr + 24, size, None
+            pos, end, damage, stream_damage = addr + 24, size, None, False
             while pos < end:
                 if pos + rid_len > end:
                     damage = f"byte {pos}: the file ends inside a record id (cut short)"
@@ -439,6 +466,7 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
                             damage = (f"byte {pos}: a frame's payload offset {off} is not "
                                       f"where its payload stream is "
                                       f"({stream[payload_of[gi]]}; damaged record)")
+                            stream_damage = True
                             break
                 elif rid in vlsd and pos + rid_len + 4 <= end:
                     length = struct.unpack_from("<I", raw, pos + rid_len)[0]
@@ -447,6 +475,7 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
                     if gi in can_payload and length > 64:
                         damage = (f"byte {pos}: a CAN payload record of {length} bytes "
                                   "(at most 64; damaged record)")
+                        stream_damage = True
                         break
                     stream[gi] += 4 + length
                 elif rid in vlsd:
@@ -471,11 +500,18 @@ def _unfinalised_records(path: Path, mdf: object, report: object) -> dict[int, i
                         damage = (f"byte {pos}: {valid[gi] - payloads} frame(s) of group "
                                   f"{gi} without their payload record (cut short)")
                     valid[gi] = min(valid[gi], payloads)
+            if stream_damage:
+                # asammdf parses the whole payload stream on its own and reads a damaged
+                # one out of bounds (a segmentation fault or a 143 GiB allocation,
+                # measured on single flipped bytes of the real gnss_imu.MF4), even for
+                # the frames before the damage: it is given the file up to the damaged
+                # record only (see Mf4Reader._read)
+                cut_at = pos
             if damage is not None:
                 report.mark_partial(f"unfinalised MF4: {damage}")
     finally:
         raw.close()
-    return valid
+    return valid, cut_at
 
 
 _TXMD = frozenset({b"TX", b"MD"})
@@ -528,7 +564,7 @@ def _block_damage(path: Path, size: int) -> str | None:
         try:
             raw = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
         except (ValueError, OSError):
-            return None
+            return None, None
     try:
         unfinalised = raw[:7] == b"UnFinMF" and bool(
             struct.unpack_from("<H", raw, 60)[0] & _UNFIN_LAST_DT_LENGTH)
