@@ -287,29 +287,32 @@ def _bad_records(s: np.ndarray) -> np.ndarray:
     with an ID above 0x7FF. python-can's own writer and the CANedge loggers never write
     such a record.
     """
+    # the fields compared as asammdf gives them (no conversion: it cost a tenth of a read)
     names = s.dtype.names
     bad = np.zeros(len(s), bool)
     if "CAN_DataFrame.DLC" in names:
-        bad |= np.asarray(s["CAN_DataFrame.DLC"], np.float64) > 15
+        bad |= s["CAN_DataFrame.DLC"] > 15
     if "CAN_DataFrame.DataLength" in names:
         raw = s["CAN_DataFrame.DataBytes"]
         width = raw.shape[1] if raw.ndim == 2 else raw.dtype.itemsize
-        bad |= np.asarray(s["CAN_DataFrame.DataLength"], np.float64) > min(width, 64)
+        bad |= s["CAN_DataFrame.DataLength"] > min(width, 64)
     if "CAN_DataFrame.EDL" in names:
-        fd = np.asarray(s["CAN_DataFrame.EDL"], np.float64) != 0
+        fd = s["CAN_DataFrame.EDL"] != 0
         for flag in ("CAN_DataFrame.BRS", "CAN_DataFrame.ESI"):
             if flag in names:  # bit rate switch, error state: CAN FD frames only
-                bad |= ~fd & (np.asarray(s[flag], np.float64) != 0)
-        if "CAN_DataFrame.DLC" in names and "CAN_DataFrame.DataLength" in names:
+                bad |= ~fd & (s[flag] != 0)
+        if fd.any() and "CAN_DataFrame.DLC" in names and "CAN_DataFrame.DataLength" in names:
             # a CAN FD frame holds at most the bytes its DLC code says
             dlc = np.clip(np.asarray(s["CAN_DataFrame.DLC"], np.int64), 0, 15)
-            length = np.asarray(s["CAN_DataFrame.DataLength"], np.float64)
-            bad |= fd & (length > _FD_LENGTH[dlc])
-    ids = np.asarray(s["CAN_DataFrame.ID"], np.uint64)
-    bad |= (ids & 0x60000000) != 0
+            bad |= fd & (s["CAN_DataFrame.DataLength"] > _FD_LENGTH[dlc])
+    ids = s["CAN_DataFrame.ID"]
+    if ids.dtype.kind != "u":
+        ids = np.asarray(ids, np.uint64)
+    if ids.dtype.itemsize >= 4:  # narrower IDs (11 bits stored) cannot reach bit 29
+        bad |= (ids & 0x60000000) != 0
+        ids = ids & 0x1FFFFFFF
     if "CAN_DataFrame.IDE" in names:
-        standard = np.asarray(s["CAN_DataFrame.IDE"], np.float64) == 0
-        bad |= standard & ((ids & 0x1FFFFFFF) > 0x7FF)
+        bad |= (s["CAN_DataFrame.IDE"] == 0) & (ids > 0x7FF)
     return bad
 
 
