@@ -6,7 +6,10 @@ asammdf for the same blocks (``MDF.get(..., record_offset, record_count)``) and 
 them as numpy arrays, so memory is bounded by ``chunk_frames`` and no per-frame Python
 object is made. Timestamps are computed in integer ns (start time in µs from the MDF
 header + the relative time rounded to ns), which keeps the resolution a float epoch
-timestamp would lose.
+timestamp would lose. Several data-frame groups (a CANedge logger's newer layout: one
+per bus and direction) are merged in python-can's order. MDF 4 has no checksums: damage
+is seen only in the block structure, the record walk of an unfinalised file and fields
+no CAN frame has (docs/logs_reading.md, "MF4 damage").
 """
 
 from __future__ import annotations
