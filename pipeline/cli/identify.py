@@ -24,8 +24,8 @@ def register(app: typer.Typer) -> None:
                                         "NAME=VALUE[,NAME=VALUE...] (default: "
                                         "fmu/variables.toml; M is known unless freed)"),
         free: list[str] = typer.Option([], "--free", help="also fit this parameter (M)"),
-        window: float = typer.Option(1.0, "--window", min=0.2, max=5.0,
-                                     help="output-error window, s"),
+        window: float = typer.Option(1.0, "--window", help="output-error window, s "
+                                     "(0.2 to 1.5; at most half the usable log)"),
         do_validate: bool = typer.Option(False, "--validate", help="re-run the experiment "
                                          "closed loop with the identified and the nominal "
                                          "plant"),
@@ -37,10 +37,15 @@ def register(app: typer.Typer) -> None:
         """Identify L, J_p, K_m, frictions, balance offset and gyro bias from a log.
 
         Writes identified.toml (an FMU parameter file for `scorpio simulate --plant`),
-        identify.json, report.md and report.html into --out. Exit status 2 on bad input
-        (a needed channel missing is named), 3 if the log was damaged (the part read
-        before the damage is identified and written).
+        identify.json, report.md and report.html into --out; one line per stage on
+        stderr. Exit status 2 on bad input (a needed channel missing is named, a --known
+        value outside its physical range, a --window or time unit out of range), 3 if
+        the log was damaged (the part read before the damage is identified and written),
+        4 if a validation run failed.
         """
+        import sys
+        import time
+
         from rich.console import Console
         from rich.table import Table
 
@@ -52,14 +57,24 @@ def register(app: typer.Typer) -> None:
         # the output policy before any work: never replace what scorpio did not write
         claim_output(out, "identify", force=force, create=False,
                      inputs=[p for p in (log, dbc, signal_map) if p is not None])
+        t0 = time.perf_counter()
+
+        def stage(text: str) -> None:
+            # one line per stage on stderr (stdout holds the table or the --json document)
+            print(f"identify [{time.perf_counter() - t0:5.1f} s]: {text}", file=sys.stderr,
+                  flush=True)
+
         known_values = rep.parse_known(known)
         names = [p for item in free for p in item.split(",") if p]
-        result = rep.identify(log, dbc, signal_map, known_values, names, window_s=window)
+        result = rep.identify(log, dbc, signal_map, known_values, names, window_s=window,
+                              progress=stage)
         if do_validate:
-            result["validation"] = rep.validate(result, controller)
+            result["validation"] = rep.validate(result, controller, progress=stage)
         fmu_s = result.get("validation", {}).get("time_s", 0.0)
         result["time"]["validation_s"] = fmu_s
+        stage(f"writing {out}")
         rep.write_outputs(result, out)
+        stage("done")
         if json_out:
             print_json({"out": out, **rep.jsonable(result)})  # identify.json's content
         table = Table("parameter", "value", "95 % interval", "identifiable",
@@ -74,12 +89,11 @@ def register(app: typer.Typer) -> None:
         if "validation" in result and not json_out:
             v = result["validation"]
             print(f"validation pitch NRMSE: identified {v['identified']['pitch_nrmse']:.4f}, "
-                  f"nominal {v['nominal']['pitch_nrmse']:.4f}")
+                  f"nominal {v['nominal']['pitch_nrmse']:.4f}"
+                  + (f" (ratio {v['pitch_ratio_note']})" if v["pitch_ratio"] is None else ""))
         if not json_out:
             print(f"output: {out}")
         if result["partial"]:
-            import sys
-
             print(f"error: damaged log {result['log']}: {result['partial']}; identified "
                   f"from the {result['method']['samples_usable'] * 0.005:.1f} s read "
                   "before the damage", file=sys.stderr)

@@ -101,6 +101,63 @@ WANTED = frozenset(REQUIRED + CURRENTS[0] + CURRENTS[1] + (
     "F_push", "support", "fallen", "theta", "omega", "x", "v"))
 
 
+#: The range of a log's sample interval the fit can use, s: the 5 ms grid needs a
+#: sample at least every 0.1 s (10 Hz), and no logger samples an IMU faster than every
+#: 10 µs (100 kHz). Outside it the time column's unit is wrong (a column in ms read as
+#: s makes a 60 s log 17 hours long, and its grid 12 million ticks).
+SAMPLE_INTERVAL_S = (1e-5, 0.1)
+
+
+def _csv_interval(src) -> tuple[float, str, str]:
+    """A CSV table's median sample interval over its first rows (s, as read), its time
+    column and the unit it was read in (``"s"``, ``"ms"``...): read before the grid is
+    built, whose size a wrong unit multiplies."""
+    from scorpio.pipeline.logs.readers import open_log
+    from scorpio.pipeline.logs.readers.csv_table import TIME_UNITS
+    from scorpio.pipeline.logs.signal_map import load_signal_map
+
+    opts = load_signal_map(src.signal_map).csv if src.signal_map is not None else {}
+    with open_log(src.path, chunk_frames=1000, **opts) as reader:
+        chunk = next(iter(reader), None)
+        col, factor = reader.time_column, reader.time_factor
+    ts = np.unique(chunk.timestamp_ns) if chunk is not None else np.zeros(0)
+    dt = float(np.median(np.diff(ts))) * 1e-9 if len(ts) > 1 else math.nan
+    return dt, col, next((u for u, f in TIME_UNITS.items() if f == factor), "s")
+
+
+def check_sample_interval(src, align: dict | None = None) -> None:
+    """Refuse a log sampled at an absurd interval for the declared unit of its time
+    (:data:`SAMPLE_INTERVAL_S`). A CSV table (``align`` None): its time column over its
+    first rows, the error naming the column and the unit that makes the interval
+    plausible; any other log: its needed channels' interval from the alignment report.
+
+    Raises
+    ------
+    ConfigError
+        ``LOG: time column 't (s)' read in s: a sample every 5 s ...; is it in ms? ...``.
+    """
+    from scorpio.pipeline.logs.readers.csv_table import TIME_UNITS
+
+    lo, hi = SAMPLE_INTERVAL_S
+    if align is None:
+        dt, col, unit = _csv_interval(src)
+        if not math.isfinite(dt) or lo <= dt <= hi:
+            return
+        # the unit that puts the interval nearest the grid's 5 ms
+        read_as = TIME_UNITS[unit] or 1
+        fits = {u: dt * f / read_as for u, f in TIME_UNITS.items() if f}
+        best = min(fits, key=lambda u: abs(math.log(fits[u] / 0.005)))
+        raise ConfigError(f"{src.path}: time column {col!r} read in {unit}: a sample every "
+                          f"{dt:.3g} s, outside the {lo:g} to {hi:g} s of an IMU log; is it "
+                          f"in {best}? (a header 't ({best})', or time_unit = \"{best}\" in "
+                          "the signal map)")
+    periods = [c["nominal_period_ns"] * 1e-9 for name, c in align.get("channels", {}).items()
+               if name in REQUIRED and c.get("nominal_period_ns")]
+    if periods and not lo <= max(periods) <= hi:
+        raise ConfigError(f"{src.path}: a sample every {max(periods):.3g} s in the log's "
+                          f"timestamps, outside the {lo:g} to {hi:g} s of an IMU log")
+
+
 def load_experiment(log: str | Path, dbc: str | Path | None = None,
                     signal_map: str | Path | None = None,
                     plant: dict | None = None) -> Experiment:
@@ -116,10 +173,14 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
     from scorpio.pipeline.reanalysis import build_grid, replay_kalman, resolve_source
 
     src = resolve_source(log, dbc, signal_map)
+    if src.kind == "csv":
+        check_sample_interval(src)  # before the grid, which a wrong unit blows up
     grid = build_grid(src) if src.kind == "parquet" else build_grid(src, channels=WANTED)
     f = grid.frame
     if len(f) == 0:
         raise LogFormatError(f"{src.path}: no samples")
+    if src.kind not in ("csv", "parquet"):
+        check_sample_interval(src, grid.align or {})
     for need in REQUIRED:
         if need not in f:
             raise ConfigError(f"{src.path}: the log has no channel {need!r}, which the "

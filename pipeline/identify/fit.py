@@ -160,6 +160,44 @@ class Windows:
     F_sample: np.ndarray
 
 
+#: The output-error window's range, s. At least 40 controller periods (0.2 s): a shorter
+#: window holds too little of the slow dynamics (the mechanical time constants are
+#: >= 0.27 s) to tell the parameters from its own initial state. At most 1.5 s: the
+#: open-loop plant is unstable (pole +3.7 rad/s), a window's prediction error grows as
+#: e^(3.7 t) — x250 over 1.5 s, x1600 over 2 s, x1e8 over 5 s — and the fit crawls to
+#: its iteration limit (a 12 s log: 2 s windows took 466 s on a loaded machine, a 5 s
+#: window ran past 120 s), while the time per iteration grows with the window's steps.
+WINDOW_MIN_S, WINDOW_MAX_S = 0.2, 1.5
+
+
+def check_window(window_s: float, exp: Experiment | None = None) -> None:
+    """Refuse an output-error window outside [:data:`WINDOW_MIN_S`, :data:`WINDOW_MAX_S`]
+    or, given the experiment, one too long for two windows in its usable stretches.
+
+    Raises
+    ------
+    ConfigError
+        ``--window ...`` with the range or the longest window the log allows.
+    """
+    import math
+
+    if not (math.isfinite(window_s) and WINDOW_MIN_S <= window_s <= WINDOW_MAX_S):
+        why = ("a shorter window holds too little of the dynamics" if window_s < WINDOW_MIN_S
+               else "the open-loop plant is unstable: a longer window's prediction diverges")
+        raise ConfigError(f"--window {window_s:g}: expected {WINDOW_MIN_S:g} to "
+                          f"{WINDOW_MAX_S:g} s ({why})")
+    if exp is None:
+        return
+    n = int(round(window_s / exp.dt))
+    segs = [b - a for a, b in _segments(exp.usable)]
+    if sum(s // n for s in segs) < 2:
+        longest = max(segs, default=0) * exp.dt
+        total = sum(segs) * exp.dt
+        raise ConfigError(f"--window {window_s:g}: {exp.path} has {total:.2f} s of usable "
+                          f"samples (longest stretch {longest:.2f} s), fewer than two "
+                          f"{window_s:g} s windows; choose a shorter --window or a longer log")
+
+
 def make_windows(exp: Experiment, window_s: float, p: Mapping[str, float]) -> Windows:
     """Non-overlapping windows of ``window_s`` inside the usable stretches."""
     n = int(round(window_s / exp.dt))

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,8 +37,22 @@ LABELS = {"imu_pitch_offset": "balance offset β − α (IMU frame)"}
 
 
 def parse_known(items: Sequence[str]) -> dict[str, float]:
-    """``["M=175,h_imu=0.5", "r=0.19"]`` -> ``{"M": 175.0, ...}``, FMU parameter names."""
-    table = variables_by_name()
+    """``["M=175,h_imu=0.5", "r=0.19"]`` -> ``{"M": 175.0, ...}``, FMU parameter names.
+
+    Each value is checked like a plant file's (:func:`scorpio.pipeline.sim.scenario`'s
+    plant check: a parameter of ``fmu/variables.toml``, its type, finite, inside its
+    physical ``min``/``max``), so ``--known M=0`` is refused as ``plant.M = 0`` is. The
+    same name given twice with two different values is an error (which one did the user
+    mean?); given twice with one value it is accepted.
+
+    Raises
+    ------
+    ConfigError
+        Naming the item as typed (``--known M=1e400: ...``).
+    """
+    from scorpio.config import parse_assignment
+    from scorpio.pipeline.sim.scenario import _validate_plant
+
     out: dict[str, float] = {}
     for item in items:
         for part in str(item).split(","):
@@ -47,23 +61,27 @@ def parse_known(items: Sequence[str]) -> dict[str, float]:
                 continue
             if "=" not in part:
                 raise ConfigError(f"--known {part!r}: expected NAME=VALUE (e.g. M=175)")
-            k, v = (s.strip() for s in part.split("=", 1))
-            var = table.get(k)
-            if var is None or var.causality != "parameter":
-                raise ConfigError(f"--known {k}: not an FMU parameter (fmu/variables.toml)")
-            try:
-                out[k] = float(v)
-            except ValueError:
-                raise ConfigError(f"--known {k}={v!r}: not a number") from None
+            k, v = parse_assignment(part, source="--known")
+            # the one check of plant values (names, types, finite, physical range)
+            value = float(_validate_plant({k: v}, f"--known {part}")[k])
+            if k in out and out[k] != value:
+                raise ConfigError(f"--known {k}: given twice with different values "
+                                  f"({out[k]:g} and {value:g})")
+            out[k] = value
     return out
 
 
 def choose_free(free: Sequence[str], known: Mapping[str, float]) -> list[str]:
-    """The fitted parameters: the defaults, plus ``--free`` names, minus ``--known``."""
+    """The fitted parameters: the defaults, plus ``--free`` names, minus ``--known``.
+
+    A name both in ``--free`` and ``--known`` is an error (fitted or known, not both)."""
     for n in free:
         if n not in FITTABLE:
             raise ConfigError(f"--free {n}: not a parameter the identification fits "
                               f"(one of {', '.join(FITTABLE)})")
+        if n in known:
+            raise ConfigError(f"--free {n} and --known {n}={known[n]:g}: a parameter is "
+                              "either fitted or known, not both")
     out = [n for n in FITTABLE if (n in DEFAULT_FREE or n in free) and n not in known]
     if not out:
         raise ConfigError("--known: every fittable parameter is known: nothing to fit")
@@ -95,7 +113,7 @@ def channel_fit(exp: Experiment, fit: fitmod.OutputErrorFit, beta: float) -> dic
 def identify(log: str | Path, dbc: str | Path | None = None,
              signal_map: str | Path | None = None, known: Mapping[str, float] | None = None,
              free: Sequence[str] = (), window_s: float = 1.0, n_boot: int = 200,
-             solver: str = "block") -> dict:
+             solver: str = "block", progress: Callable[[str], None] | None = None) -> dict:
     """Identify the plant from ``log`` (see :mod:`scorpio.pipeline.identify.fit`).
 
     Parameters
@@ -107,23 +125,34 @@ def identify(log: str | Path, dbc: str | Path | None = None,
     free : sequence of str
         Parameters to fit besides the defaults (``M``).
     window_s : float
-        Output-error window, s.
+        Output-error window, s (:func:`~.fit.check_window`: in [0.2, 1.5] s and at most
+        half the usable log).
+    progress : callable, optional
+        ``progress(stage)`` as each stage starts (the CLI prints one line per stage).
 
     Returns
     -------
     dict
         What ``identify.json`` holds, plus the experiment and fit objects under ``_``.
     """
+    say = progress or (lambda stage: None)
     t0 = time.perf_counter()
     known = dict(known or {})
     base = {k: v for k, v in default_parameters().items()}
     base.update(known)
     names = choose_free(free, known)
+    fitmod.check_window(window_s)
+    say(f"reading {log}")
     exp = load_experiment(log, dbc, signal_map, plant=base)
+    fitmod.check_window(window_s, exp)
     t_read = time.perf_counter() - t0
+    say(f"equation error ({int(exp.usable.sum()) * exp.dt:.1f} s usable)")
     ee = fitmod.equation_error(exp, base, names)
+    n_win = int(exp.usable.sum() * exp.dt // window_s)
+    say(f"output error (about {n_win} windows of {window_s:g} s, at most 30 iterations)")
     fit = fitmod.output_error(exp, ee["params"], base, names, window_s=window_s,
                               solver=solver)
+    say(f"uncertainty (bootstrap, {n_boot} resamples) and identifiability")
     unc = fitmod.uncertainty(fit, n_boot=n_boot)
     idn = fitmod.identifiability(fit, base, exp.dt, unc["sigma2"])
     params = {}
@@ -283,8 +312,7 @@ def report_markdown(result: Mapping[str, Any], figs: Sequence[tuple[str, str]]) 
               f"- {m['windows']} windows of {m['window_s']:g} s ({m['samples_used']} of "
               f"{m['samples_usable']} usable samples), {m['solver']} solver, "
               f"{m['iterations']} iterations: {m['status']}",
-              f"- residual variance {m['residual_variance']:.3g} (1 = the channels' noise)",
-              f"- time {result['time']['total_s']:.1f} s"]
+              f"- residual variance {m['residual_variance']:.3g} (1 = the channels' noise)"]
     lines += [f"- {n}" for n in result["notes"]]
     lines += ["", "## Parameters", "",
               "| parameter | value | SE | 95 % interval | nominal | identifiable |",
@@ -340,7 +368,10 @@ def report_markdown(result: Mapping[str, Any], figs: Sequence[tuple[str, str]]) 
             lines.append(f"| {k} | {r['pitch_nrmse']:.4f} | {r['x_nrmse']:.4f} | "
                          f"{'yes' if r['fell'] else 'no'} |")
         lines.append("")
-        lines.append(f"Pitch NRMSE ratio identified/nominal: {v['pitch_ratio']:.3f}.")
+        if v["pitch_ratio"] is None:
+            lines.append(f"Pitch NRMSE ratio identified/nominal: {v['pitch_ratio_note']}.")
+        else:
+            lines.append(f"Pitch NRMSE ratio identified/nominal: {v['pitch_ratio']:.3f}.")
     lines.append("")
     for f, title in figs:
         lines += [f"### {title}", "", f"![{title}]({f})", ""]
@@ -387,11 +418,18 @@ def report_html(md: str, tmp: Path, figs: Sequence[tuple[str, str]]) -> str:
     return "\n".join(out)
 
 
+#: Keys of a result holding wall-clock times (``time``: read, output error, total;
+#: ``validation.time_s``): kept in memory for the CLI's last line and the benchmark,
+#: never written, so that ``identify.json`` is byte-identical between identical runs.
+WALL_CLOCK = frozenset({"time", "time_s"})
+
+
 def jsonable(x: Any) -> Any:
     """What ``identify.json`` holds of an :func:`identify` result: plain JSON values
-    (NaN as None), without the experiment and fit objects under ``_``."""
+    (NaN as None), without the experiment and fit objects under ``_`` and without the
+    wall-clock times (:data:`WALL_CLOCK`)."""
     if isinstance(x, dict):
-        return {k: jsonable(v) for k, v in x.items() if k != "_"}
+        return {k: jsonable(v) for k, v in x.items() if k != "_" and k not in WALL_CLOCK}
     if isinstance(x, (list, tuple)):
         return [jsonable(v) for v in x]
     if isinstance(x, (np.floating, float)):
@@ -444,7 +482,8 @@ def _controller(meta: Mapping[str, Any], name: str | None):
     return cls(dict(ctl["params"])), cname, "the run's parameters (run.json)"
 
 
-def validate(result: dict, controller: str | None = None) -> dict:
+def validate(result: dict, controller: str | None = None,
+             progress: Callable[[str], None] | None = None) -> dict:
     """Re-run the logged experiment closed loop with the identified and the nominal plant.
 
     The scenario (and seed: the same sensor-noise sequence) are the run's (``run.json``);
@@ -473,6 +512,8 @@ def validate(result: dict, controller: str | None = None) -> dict:
     out: dict[str, Any] = {"scenario": meta.get("scenario_name", "?"), "seed": seed,
                            "pitch_from": pitch_from, "x_from": x_from}
     for label, table in (("identified", plant), ("nominal", {})):
+        if progress:
+            progress(f"validation: closed-loop run with the {label} plant")
         ctl, cname, ctl_from = _controller(meta, controller)
         sc = {**dict(scen), "plant": dict(table)}
         res = simulate(sc, ctl, seed, compute=False)
@@ -487,6 +528,15 @@ def validate(result: dict, controller: str | None = None) -> dict:
                       "x_nrmse": _nrmse(x[ok], log_x[:k][ok]),
                       "fell": bool(res.fell), "steps": int(len(ts))}
         out["controller"] = f"{cname} ({ctl_from})"
-    out["pitch_ratio"] = out["identified"]["pitch_nrmse"] / out["nominal"]["pitch_nrmse"]
+    # a log of the nominal plant itself is replayed exactly by the nominal plant (NRMSE
+    # 0): the ratio is then undefined, said with its reason rather than divided by zero
+    ni, nn = out["identified"]["pitch_nrmse"], out["nominal"]["pitch_nrmse"]
+    if math.isfinite(ni) and math.isfinite(nn) and nn > 0:
+        out["pitch_ratio"] = ni / nn
+    else:
+        out["pitch_ratio"] = None
+        out["pitch_ratio_note"] = (
+            "undefined: the nominal plant replays the log exactly (pitch NRMSE 0)"
+            if nn == 0 else "undefined: a pitch NRMSE is not a number (constant pitch)")
     out["time_s"] = time.perf_counter() - t0
     return out
