@@ -12,6 +12,31 @@ from scorpio.pipeline.cli import options as opts
 from scorpio.pipeline.cli._common import Json, print_json
 
 
+def check_scheduler(address: str | None) -> None:
+    """Refuse a malformed Dask scheduler address (``[SCHEME://]HOST:PORT``, port 1-65535,
+    a scheme distributed knows) with one line, before the study starts: distributed's own
+    parser, whose ValueError (or a connection attempt to garbage) was a traceback.
+
+    The one check of ``--scheduler`` for ``scorpio tune``; the batch engine's, if it gets
+    one, can replace it."""
+    if address is None:
+        return
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, loc = parse_address(address)
+        if scheme not in backends:
+            raise ValueError(f"unknown scheme {scheme!r} (one of {', '.join(backends)})")
+        if scheme != "inproc":
+            host, port = parse_host_port(loc)
+            if not host or not 1 <= int(port) <= 65535:
+                raise ValueError("expected HOST:PORT with a port in 1-65535")
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"--scheduler {address!r}: not a Dask scheduler address "
+                          f"(tcp://HOST:PORT): {exc}") from None
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``tune`` command."""
 
@@ -20,8 +45,9 @@ def register(app: typer.Typer) -> None:
         controller: str = typer.Argument(..., help="anc, pid, lqr or an ANC ablation "
                                          "(the tables of data/tuning/spaces.toml)"),
         budget: int = typer.Option(..., "--budget", help="closed-loop evaluations (the same "
-                                   "for every controller)"),
-        seed: int = typer.Option(0, "--seed", help="sampler seed (same seed, same study)"),
+                                   "for every controller; above 20000 only with --yes)"),
+        seed: int = typer.Option(0, "--seed", help="sampler seed in [0, 2**32 - 1] (same "
+                                 "seed, same study)"),
         out: Path = typer.Option(..., "--out", help="study directory (new or empty)"),
         workers: opts.Workers = None,
         scheduler: opts.Scheduler = None,
@@ -29,22 +55,42 @@ def register(app: typer.Typer) -> None:
         resume: bool = typer.Option(False, "--resume", help="continue the study in --out"),
         keep_runs: bool = typer.Option(False, "--keep-runs", help="keep every run directory "
                                        "under OUT/batches (default: removed once read)"),
+        yes: bool = typer.Option(False, "--yes", help="run a budget above 20000 "
+                                 "evaluations (hours of CPU)"),
         json_out: Json = False,
     ) -> None:
         """Tune a controller: multi-objective search (optuna TPE) of start-up effort vs
         disturbance rejection over its box in data/tuning/spaces.toml; writes
-        OUT/trials.parquet, front.parquet, study.json, selected.toml and front.png."""
-        from scorpio.pipeline.tuning.study import run_study, tunable
+        OUT/trials.parquet, front.parquet, study.json, selected.toml and front.png.
+        The estimated time is said on stderr before a study of more than a minute."""
+        import os
+        import sys
+
+        from scorpio.pipeline.tuning.study import (
+            check_budget,
+            check_seed,
+            estimate_seconds,
+            format_duration,
+            run_study,
+            tunable,
+        )
 
         names = tunable()
         if controller not in names:
             raise ConfigError(f"tune: unknown controller {controller!r} "
                               f"(tunable: {', '.join(names)})")
         opts.check_positive(workers=workers, dask_local=dask_local, budget=budget)
-        if seed < 0:
-            raise ConfigError(f"--seed: expected an integer >= 0, got {seed}")
+        check_budget(budget, yes=yes)
+        check_seed(seed)
         if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
             raise ConfigError("choose one of --workers, --scheduler, --dask-local")
+        check_scheduler(scheduler)
+        n_workers = workers or dask_local or (None if scheduler else os.cpu_count() or 1)
+        seconds = estimate_seconds(budget, n_workers or 1)
+        if seconds > 60:
+            on = f"{n_workers} workers" if n_workers else "one worker of the scheduler"
+            print(f"tune {controller}: {budget} evaluations, about {format_duration(seconds)} "
+                  f"on {on} (estimated; the progress bar's ETA follows)", file=sys.stderr)
         executor = {k: v for k, v in (("workers", workers), ("scheduler", scheduler),
                                       ("dask_local", dask_local)) if v is not None}
         command = (f"scorpio tune {shlex.quote(controller)} --budget {budget} --seed {seed}")
@@ -62,7 +108,7 @@ def register(app: typer.Typer) -> None:
                                    resume=resume, keep_runs=keep_runs, command=command,
                                    progress=progress),
             f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
-            f"--resume` continues the study", stderr=json_out)
+            f"--resume` continues the study", stderr=True)  # stderr: docs/cli.md
         if json_out:
             print_json({"out": out, "study": out / "study.json",
                         "parameters": out / "selected.toml", **info})

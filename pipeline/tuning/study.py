@@ -58,8 +58,56 @@ BATCH_SIZE = 10
 N_STARTUP = 20
 REJECTION_SLACK = 0.10
 SEED_RUNS = 0
+#: Budgets above this many evaluations are refused unless confirmed (``--yes``): at the
+#: measured cost below, 20,000 evaluations are about 5.6 h on 2 workers.
+BUDGET_CEILING = 20_000
+#: Refused even when confirmed: optuna's TPE refits on every trial so far (its time per
+#: trial grows with the study), and a million evaluations are weeks of CPU.
+BUDGET_MAX = 1_000_000
+#: Worker-seconds per evaluation (four runs, 66 s simulated), measured: 200 evaluations
+#: with 2 workers took 125-272 s on the project's loaded 2-core machine
+#: (docs/controllers.md, "Budget"); the upper end, per worker.
+SECONDS_PER_EVALUATION = 2.7
+#: The sampler's seed range (numpy's legacy RandomState, which optuna's TPE seeds).
+SEED_MAX = 2**32 - 1
 PICK_RULE = ("least effort among the Pareto-front points whose rejection is within "
              f"{REJECTION_SLACK:.0%} of the front's best rejection (ties: lowest trial number)")
+
+
+def check_budget(budget: int, yes: bool = False) -> None:
+    """Refuse a budget below 1, above :data:`BUDGET_MAX`, or above :data:`BUDGET_CEILING`
+    unless ``yes`` (the user confirmed a study of hours): a one-line ConfigError."""
+    if budget < 1:
+        raise ConfigError(f"--budget: expected a positive number of evaluations, got {budget}")
+    if budget > BUDGET_MAX:
+        raise ConfigError(f"--budget {budget}: at most {BUDGET_MAX} evaluations")
+    if budget > BUDGET_CEILING and not yes:
+        raise ConfigError(f"--budget {budget}: more than {BUDGET_CEILING} evaluations "
+                          f"(about {format_duration(estimate_seconds(budget, 2))} on 2 "
+                          "workers); add --yes to run it")
+
+
+def check_seed(seed: int) -> None:
+    """Refuse a sampler seed outside ``[0, 2**32 - 1]`` (:data:`SEED_MAX`)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+        raise ConfigError(f"--seed: expected an integer in [0, 2**32 - 1], got {seed!r}")
+
+
+def estimate_seconds(budget: int, workers: int) -> float:
+    """Expected wall time of a study, s: :data:`SECONDS_PER_EVALUATION` per evaluation
+    and worker (an upper estimate; the progress bar's ETA refines it)."""
+    return budget * SECONDS_PER_EVALUATION / max(1, workers)
+
+
+def format_duration(seconds: float) -> str:
+    """``42 s``, ``12 min``, ``5.6 h``, ``3.2 days``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"
 
 
 def round_sig(x: float, digits: int = 4) -> float:
@@ -169,7 +217,7 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
     spec = BatchSpec(name=spec_name, source="scorpio tune", data=data, runs=tuple(runs))
     done_file = out / "objectives.json"
     if resume and done_file.exists():
-        saved = json.loads(done_file.read_text())
+        saved = _read_objectives(done_file, len(trials))
         if saved.get("spec_hash") == spec.spec_hash():
             if progress:
                 progress(len(trials))
@@ -221,6 +269,27 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
     return result
 
 
+def _read_objectives(path: Path, n: int) -> dict:
+    """A finished batch's ``objectives.json`` as written (``spec_hash``, ``objectives``: one
+    table per trial), or a one-line ConfigError naming the file. It is written atomically,
+    so a cut, empty or foreign file is damage from outside: refused, never guessed at
+    (docs/controllers.md: remove it and --resume evaluates that batch again)."""
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{path}: damaged ({type(exc).__name__}), not the objectives "
+                          "scorpio tune wrote; remove it to evaluate this batch again") from None
+    objs = saved.get("objectives") if isinstance(saved, dict) else None
+    if (not isinstance(saved.get("spec_hash") if isinstance(saved, dict) else None, str)
+            or not isinstance(objs, list) or len(objs) != n
+            or not all(isinstance(o, dict) and {"effort", "rejection", "falls", "unsettled"}
+                       <= set(o) for o in objs)):
+        raise ConfigError(f"{path}: not the objectives of this batch that scorpio tune "
+                          f"wrote (expected spec_hash and {n} objectives); remove it to "
+                          "evaluate this batch again")
+    return saved
+
+
 def run_study(name: str, budget: int, seed: int, out: str | Path, *,
               executor: Mapping[str, Any] | None = None, resume: bool = False,
               keep_runs: bool = False, command: str | None = None,
@@ -254,8 +323,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
 
     from scorpio.controllers import make_controller
 
-    if budget < 1:
-        raise ConfigError(f"--budget: expected a positive number of evaluations, got {budget}")
+    check_budget(budget, yes=True)  # the CLI asked for the confirmation
+    check_seed(seed)
     study_def = load_space(name)
     out = Path(out)
     if not resume and out.is_dir() and not out.is_symlink() and any(out.iterdir()):
