@@ -285,6 +285,33 @@ def _longest_first(tasks: list[Task]) -> list[tuple[Task, float]]:
     return sorted(pairs, key=lambda tc: tc[1], reverse=True)
 
 
+@contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold a Ctrl-C until the block has ended, then raise it as the handler would.
+
+    ``pool.submit`` may start a worker: the forkserver forks it on request and the pid
+    comes back after. A KeyboardInterrupt between the two (a SIGINT to the batch or
+    tune process alone, `scorpio tune` starting a pool per ask-batch) left a worker the
+    pool did not know: the parent ended, the pool's semaphores were unlinked, and the
+    orphan printed a FileNotFoundError traceback as it unpickled them."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    prev = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, prev)
+        if got and prev is not signal.SIG_IGN:
+            if callable(prev):
+                prev(signal.SIGINT, None)  # the entry point's handler: remember, raise
+            raise KeyboardInterrupt
+
+
 def _end_with_parent(parent: int) -> None:
     """Worker initializer: end this worker soon after the batch process is gone.
 
@@ -404,7 +431,8 @@ class _LocalExecutor:
                     # two runs per worker in flight: a worker never waits for the parent
                     while pending and len(inflight) < 2 * self.workers:
                         t = pending.pop()
-                        inflight[pool.submit(execute_run, t)] = t
+                        with _sigint_deferred():
+                            inflight[pool.submit(execute_run, t)] = t
                     done, _ = wait(inflight, return_when=FIRST_COMPLETED)
                     for fut in done:
                         t = inflight.pop(fut)
