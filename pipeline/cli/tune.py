@@ -106,7 +106,7 @@ def register(app: typer.Typer) -> None:
         info = opts.run_with_bar(
             bar, lambda: run_study(controller, budget, seed, out, executor=executor,
                                    resume=resume, keep_runs=keep_runs, command=command,
-                                   progress=progress),
+                                   progress=progress, temp_inside=True),
             f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
             f"--resume` continues the study", stderr=True)  # stderr: docs/cli.md
         if json_out:

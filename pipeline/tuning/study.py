@@ -269,6 +269,25 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
     return result
 
 
+#: Longest ``OUT/.tmp`` path used for the temporary files: the forkserver's socket
+#: (``.tmp/pymp-XXXXXXXX/listener-XXXXXXXX``) must fit an AF_UNIX address (108 bytes);
+#: a longer ``OUT`` keeps the system's temporary directory.
+TEMP_PATH_MAX = 80
+
+
+def _temp_inside(out: Path) -> None:
+    """``OUT/.tmp`` as this process's temporary directory, emptied first: what a killed
+    run left there (it was inside the output, which this command owns) is removed."""
+    import tempfile
+
+    d = out.resolve() / ".tmp"
+    if len(os.fsencode(str(d))) > TEMP_PATH_MAX:
+        return
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir()
+    tempfile.tempdir = str(d)
+
+
 def _read_objectives(path: Path, n: int) -> dict:
     """A finished batch's ``objectives.json`` as written (``spec_hash``, ``objectives``: one
     table per trial), or a one-line ConfigError naming the file. It is written atomically,
@@ -293,7 +312,8 @@ def _read_objectives(path: Path, n: int) -> dict:
 def run_study(name: str, budget: int, seed: int, out: str | Path, *,
               executor: Mapping[str, Any] | None = None, resume: bool = False,
               keep_runs: bool = False, command: str | None = None,
-              progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+              progress: Callable[[int], None] | None = None,
+              temp_inside: bool = False) -> dict[str, Any]:
     """Run the tuning study of ``name`` and write ``out`` (see the module docstring).
 
     Parameters
@@ -313,6 +333,11 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
         resumed by the batch engine (the result equals an uninterrupted study).
     progress : callable, optional
         ``progress(n)`` after ``n`` more evaluations finished.
+    temp_inside : bool
+        Put this process's temporary files (multiprocessing's ``pymp-*`` directory of
+        the workers' forkserver) in ``OUT/.tmp``, emptied at the start of each run, so
+        that a killed study leaves nothing in the system's temporary directory. For a
+        process that ends with the study (the CLI): it sets :data:`tempfile.tempdir`.
 
     Returns
     -------
@@ -333,6 +358,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
     # the output policy (pipeline/output.py): a file, a symbolic link or a directory that
     # scorpio tune did not write is refused with one line, never replaced
     claim_output(out, "tune")
+    if temp_inside:
+        _temp_inside(out)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(directions=["minimize", "minimize"], sampler=_sampler(seed))
     space = study_def["space"]
