@@ -147,14 +147,24 @@ def identify(log: str | Path, dbc: str | Path | None = None,
     fitmod.check_window(window_s, exp)
     t_read = time.perf_counter() - t0
     say(f"equation error ({int(exp.usable.sum()) * exp.dt:.1f} s usable)")
-    ee = fitmod.equation_error(exp, base, names)
-    n_win = int(exp.usable.sum() * exp.dt // window_s)
-    say(f"output error (about {n_win} windows of {window_s:g} s, at most 30 iterations)")
-    fit = fitmod.output_error(exp, ee["params"], base, names, window_s=window_s,
-                              solver=solver)
-    say(f"uncertainty (bootstrap, {n_boot} resamples) and identifiability")
-    unc = fitmod.uncertainty(fit, n_boot=n_boot)
-    idn = fitmod.identifiability(fit, base, exp.dt, unc["sigma2"])
+    try:
+        ee = fitmod.equation_error(exp, base, names)
+        n_win = int(exp.usable.sum() * exp.dt // window_s)
+        say(f"output error (about {n_win} windows of {window_s:g} s, at most 30 iterations)")
+        fit = fitmod.output_error(exp, ee["params"], base, names, window_s=window_s,
+                                  solver=solver)
+        say(f"uncertainty (bootstrap, {n_boot} resamples) and identifiability")
+        unc = fitmod.uncertainty(fit, n_boot=n_boot)
+        idn = fitmod.identifiability(fit, base, exp.dt, unc["sigma2"])
+    except ConfigError:
+        raise
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        # physical but extreme --known values (inside the table's wide ranges) can make
+        # the model's matrices singular or its prediction overflow: the user's input,
+        # said on one line, not a traceback
+        given = ", ".join(f"{k}={v:g}" for k, v in known.items()) or "none"
+        raise ConfigError(f"{exp.path}: the fit failed ({type(exc).__name__}: {exc}); "
+                          f"--known values: {given}") from None
     params = {}
     for n in names:
         if n == "imu_pitch_offset":
