@@ -26,6 +26,11 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
+def _messages(stderr: str) -> list[str]:
+    """stderr without the progress lines (``identify [  1.2 s]: stage``)."""
+    return [x for x in stderr.strip().splitlines() if not x.startswith("identify [")]
+
+
 @pytest.fixture(scope="module")
 def sysid_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("identify") / "sysid"
@@ -118,7 +123,8 @@ def test_no_excitation_is_not_identifiable(tmp_path: Path) -> None:
              overrides={"duration": 6.0, "initial.release_time": 100.0})
     p = _cli(str(run), "--out", str(tmp_path / "o"))
     assert p.returncode == 2, (p.stdout, p.stderr)
-    assert p.stderr.startswith("error: ") and "usable" in p.stderr
+    msg = _messages(p.stderr)
+    assert len(msg) == 1 and msg[0].startswith("error: ") and "usable" in msg[0]
 
 
 def test_damaged_log_exit_3(sysid_run: Path, tmp_path: Path) -> None:
@@ -127,7 +133,8 @@ def test_damaged_log_exit_3(sysid_run: Path, tmp_path: Path) -> None:
     f.write_bytes(data[: len(data) * 2 // 3])
     p = _cli(str(f), "--out", str(tmp_path / "o"))
     assert p.returncode == 3, (p.stdout, p.stderr)
-    assert p.stderr.strip().startswith("error: ") and "damaged" in p.stderr
+    msg = _messages(p.stderr)
+    assert len(msg) == 1 and msg[0].startswith("error: ") and "damaged" in msg[0]
     res = json.loads((tmp_path / "o" / "identify.json").read_text())
     assert res["partial"]
     assert 0 < res["method"]["samples_usable"] < 15.0 / 0.005
@@ -140,7 +147,7 @@ def test_missing_signal_exit_2(sysid_run: Path, tmp_path: Path) -> None:
     ts.drop(columns=["enc_left"]).to_csv(f, index=False)
     p = _cli(str(f), "--out", str(tmp_path / "o"))
     assert p.returncode == 2, (p.stdout, p.stderr)
-    lines = p.stderr.strip().splitlines()
+    lines = _messages(p.stderr)
     assert len(lines) == 1 and lines[0].startswith("error: ") and "'enc_left'" in lines[0]
     assert not (tmp_path / "o").exists()
 
