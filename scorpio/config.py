@@ -11,9 +11,10 @@ schema ``dict`` (a TOML table). Unknown keys are errors: a typo must never be ig
 from __future__ import annotations
 
 import copy
+import difflib
 import math
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -292,3 +293,72 @@ def check_random(spec: Any, where: str, number_allowed: bool = False) -> tuple[s
 def draw_random(kind: str, a: float, b: float, rng: Any) -> float:
     """One draw of a value checked by :func:`check_random`, from a numpy Generator."""
     return float(rng.uniform(a, b) if kind == "uniform" else rng.normal(a, b))
+
+
+def did_you_mean(name: str, choices: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the closest of ``choices`` to a mistyped ``name``
+    (``difflib.get_close_matches``, its default cutoff 0.6), or ``""``."""
+    close = difflib.get_close_matches(name, list(choices), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def check_choice(name: str, choices: Sequence[str], what: str, source: str) -> str:
+    """``name`` if it is one of ``choices``, else a one-line :class:`ConfigError`
+    naming it, the closest choice and every valid one:
+    ``--set anx:...: unknown variant 'anx' (did you mean 'anc'?); valid: anc, pid``."""
+    if name in choices:
+        return name
+    raise ConfigError(f"{source}: unknown {what} {name!r}{did_you_mean(name, choices)}; "
+                      f"valid: {', '.join(choices)}")
+
+
+@dataclass(frozen=True)
+class SetPrefix:
+    """One family of ``--set`` keys: its prefix (``"ctl."``, ``"plant."``, ``""`` for the
+    unprefixed keys), what it sets (``"controller parameter"``), an example, and its valid
+    keys after the prefix. ``keys=None`` accepts any key (checked later by the command);
+    for the unprefixed family only a key's first part is checked against ``keys`` (the
+    scenario's loader checks the rest: ``push.0.peak``)."""
+
+    prefix: str
+    what: str
+    example: str
+    keys: tuple[str, ...] | None = None
+
+
+def check_set_keys(overrides: Mapping[str, Any], prefixes: Sequence[SetPrefix],
+                   source: str = "--set", target: str = "") -> None:
+    """Refuse every ``--set`` key that names nothing: the one rule of every command.
+
+    A key is matched to the first of ``prefixes`` it starts with; a key after that prefix
+    that is not one of its ``keys``, or a key of no prefix, is a one-line
+    :class:`ConfigError` (exit 2) naming the key, the closest valid key ("did you mean",
+    ``difflib``) and the valid prefixes. A key that is valid with a prefix it lacks
+    (``attitude.k1`` for ``ctl.attitude.k1``) is told so with an example. A typo must
+    never be ignored: a mistyped key would otherwise set nothing, silently. ``target``
+    is the ``TARGET:`` a command put before the key (``scorpio check``), shown with it.
+    """
+    t = f"{target}:" if target else ""
+    families = ", ".join(f"{p.prefix}KEY (e.g. {p.example})" if p.prefix
+                         else f"{p.what} (e.g. {p.example})" for p in prefixes)
+    full = [p.prefix + k for p in prefixes for k in (p.keys or ())]
+    for key in overrides:
+        fam = next((p for p in prefixes if p.prefix and key.startswith(p.prefix)), None)
+        if fam is None:
+            fam = next((p for p in prefixes if not p.prefix), None)
+            head = key.split(".", 1)[0]
+            if fam is not None and (fam.keys is None or head in fam.keys):
+                continue
+            lacking = [p for p in prefixes if p.prefix and p.keys and key in p.keys]
+            if lacking:
+                p = lacking[0]
+                raise ConfigError(f"{source} {t}{key}: a {p.what} needs the prefix "
+                                  f"{p.prefix!r}: {source} {t}{p.prefix}{key}=VALUE; keys are "
+                                  f"{families}")
+            raise ConfigError(f"{source} {t}{key}: unknown key{did_you_mean(key, full)}; keys "
+                              f"are {families}")
+        rest = key[len(fam.prefix):]
+        if fam.keys is None or rest in fam.keys:
+            continue
+        raise ConfigError(f"{source} {t}{key}: unknown key {rest!r}, not a {fam.what}"
+                          f"{did_you_mean(key, full)}; keys are {families}")

@@ -71,3 +71,74 @@ def test_reanalyze_checks_set_values_against_the_anc_schema():
     for bad in ("cog.enabled=True", "cog.enabled=1", "kf.gate=nan", "kf.gate=abc"):
         with pytest.raises(ConfigError, match=f"--set {bad.split('=')[0]}"):
             resolve_params({}, parse_assignments([bad]))
+
+
+# ------------------------------------------------------------ --set keys that name nothing
+
+def _set_error(capsys, *args: str) -> str:
+    """The one-line error of a command refusing a ``--set`` (exit 2), before any run (the
+    CLI's own ``main`` in this process: the refusal comes before anything is run)."""
+    from scorpio.pipeline.cli.app import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(list(args))
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize(("sets", "needles"), [
+    # a mistyped variant must not leave every run unchanged and pass the check
+    (["anx:ctl.attitude.k1=5"], ["'anx'", "did you mean 'anc'?", "valid: anc, pid, lqr"]),
+    (["anc:ctl.attitude.kk=5"], ["anc:ctl.attitude.kk", "unknown key 'attitude.kk'",
+                                 "did you mean 'ctl.attitude.k"]),
+    (["anc:attitude.k1=5"], ["needs the prefix 'ctl.'", "--set anc:ctl.attitude.k1=VALUE"]),
+    # a key of one controller given to every run: the message says which prefix limits it
+    (["ctl.attitude.k1=5"], ["a parameter of anc only, not of pid, lqr",
+                             "e.g. --set anc:ctl.attitude.k1=VALUE", "prefixes: anc, pid"]),
+    (["pid:ctl.attitude.kp=5", "--set", "lqr:duraton=3"], ["lqr:duraton",
+                                                          "did you mean 'duration'?"]),
+])
+def test_check_refuses_a_set_that_names_no_variant_or_key(capsys, sets, needles):
+    line = _set_error(capsys, "check", "--set", *sets)
+    for n in needles:
+        assert n in line, line
+
+
+@pytest.mark.parametrize(("sets", "needles"), [
+    ("ctl.attitude.kk=5", ["unknown key 'attitude.kk'", "did you mean 'ctl.attitude.k"]),
+    ("attitude.k1=5", ["needs the prefix 'ctl.'", "--set ctl.attitude.k1=VALUE"]),
+    ("M=180", ["needs the prefix 'plant.'", "--set plant.M=VALUE"]),
+    ("plant.Mass=1", ["plant.Mass", "not a plant parameter"]),
+    ("duraton=3", ["unknown key", "did you mean 'duration'?", "ctl.KEY", "plant.KEY"]),
+])
+def test_simulate_refuses_a_set_that_names_no_key(capsys, tmp_path, sets, needles):
+    line = _set_error(capsys, "simulate", "stand", "--set", sets, "--out", str(tmp_path / "r"))
+    for n in needles:
+        assert n in line, line
+    assert not (tmp_path / "r").exists()
+
+
+def test_reanalyze_set_keys_say_the_closest_key():
+    from scorpio.config import parse_assignments
+    from scorpio.pipeline.reanalysis import resolve_params
+
+    for bad, needle in (("kf.gat=1", "did you mean 'kf.gate'?"),
+                        ("gate=1", "needs the prefix 'kf.'"),
+                        ("kalman.gate=1", "keys are kf.KEY")):
+        with pytest.raises(ConfigError, match=needle) as err:
+            resolve_params({}, parse_assignments([bad]))
+        assert "\n" not in str(err.value)
+
+
+def test_check_set_keys_rules():
+    from scorpio.config import SetPrefix, check_set_keys
+
+    fams = [SetPrefix("a.", "thing", "a.x=1", ("x", "y.z")), SetPrefix("any.", "free", "any.q=1"),
+            SetPrefix("", "top key", "t=1", ("t", "push"))]
+    check_set_keys({"a.x": 1, "a.y.z": 2, "any.whatever": 3, "t": 4, "push.0.peak": 5}, fams)
+    for bad in ("a.w", "b", "x", "push0"):
+        with pytest.raises(ConfigError, match=f"--set {bad}: "):
+            check_set_keys({bad: 1}, fams)

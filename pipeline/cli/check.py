@@ -13,22 +13,51 @@ from pathlib import Path
 
 import typer
 
-from scorpio.config import parse_assignment
-from scorpio.errors import EXIT_REGRESSION
+from scorpio.config import check_choice, check_set_keys, parse_assignment
+from scorpio.errors import EXIT_REGRESSION, ConfigError
 from scorpio.pipeline.cli._common import Json, print_json
 
 
 def _with_overrides(spec, sets: list[str]):
-    """Apply ``--set [CONTROLLER:]KEY=VALUE`` to the runs of a batch spec (labels kept)."""
-    from scorpio.pipeline.batch.spec import RunSpec
+    """Apply ``--set [TARGET:]KEY=VALUE`` to the runs of a batch spec (labels kept).
 
+    TARGET is a controller or a variant of the batch; without it an assignment applies to
+    every run. A target that names no run of the batch, or a key that names no parameter
+    of a run it applies to, is a one-line error (exit 2, :func:`check_set_keys`): a
+    mistyped ``anx:`` must never leave every run unchanged and pass the check.
+    """
+    from scorpio.pipeline.batch.spec import RunSpec
+    from scorpio.pipeline.sim.runner import set_prefixes
+
+    targets = tuple(dict.fromkeys([*(r.controller for r in spec.runs),
+                                   *(r.variant for r in spec.runs)]))
     parsed = []
     for s in sets:
         target = None
         if ":" in s.split("=", 1)[0]:
             target, s = s.split(":", 1)
+            check_choice(target.strip(), targets, "controller or variant",
+                         f"--set {target}:{s.split('=', 1)[0].strip()}")
+            target = target.strip()
         key, value = parse_assignment(s)
         parsed.append((target, key, value))
+    for target, key, value in parsed:
+        ctls = tuple(dict.fromkeys(r.controller for r in spec.runs
+                                   if target is None or target in (r.controller, r.variant)))
+        bad = []
+        for c in ctls:
+            try:
+                check_set_keys({key: value}, set_prefixes(c), target=target or "")
+            except ConfigError as exc:
+                bad.append((c, exc))
+        if bad and target is None and len(bad) < len(ctls):
+            good = [c for c in ctls if c not in {b for b, _ in bad}]
+            raise ConfigError(
+                f"--set {key}: a parameter of {', '.join(good)} only, not of "
+                f"{', '.join(b for b, _ in bad)}: limit it with a prefix, e.g. --set "
+                f"{good[0]}:{key}=VALUE (prefixes: {', '.join(targets)})")
+        if bad:
+            raise bad[0][1]
     runs = []
     for r in spec.runs:
         extra = {k: v for t, k, v in parsed if t is None or t in (r.controller, r.variant)}

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import typer
 
-from scorpio.config import check_seed, parse_assignments
+from scorpio.config import check_seed, check_set_keys, parse_assignments
 from scorpio.errors import EXIT_INTERRUPTED, EXIT_RUN_FAILED, ConfigError
 from scorpio.pipeline.cli._common import FORCE_HELP, Json, print_json
 from scorpio.pipeline.logs.catalog import CAN_WRITE_FORMATS
@@ -133,6 +133,7 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
 
         from scorpio.pipeline.sim import scenario as scenario_mod
+        from scorpio.pipeline.sim.runner import set_prefixes
         from scorpio.pipeline.sim.runner import simulate as run
 
         if can_format not in CAN_WRITE_FORMATS:
@@ -142,6 +143,7 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"--fmi-version: expected 2 or 3, got {fmi_version}")
         check_seed(seed)
         overrides = parse_assignments(set_)
+        check_set_keys(overrides, set_prefixes(controller))
         if plant is not None:
             from scorpio.pipeline.sim.plant_file import plant_overrides
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from scorpio.config import Field, check_value
+from scorpio.config import Field, SetPrefix, check_set_keys, check_value
 from scorpio.errors import ConfigError
 from scorpio.pipeline.reanalysis.offline_kalman import run_fast, run_step, theta_acc
 from scorpio.pipeline.reanalysis.source import release_memory
@@ -82,15 +82,17 @@ def resolve_params(meta: Mapping[str, Any], overrides: Mapping[str, Any]
     else:
         params = anc
         where = "data/controllers/anc.toml (the log has no run metadata)"
+    # map.* was taken by the signal map (listed here for the message)
+    check_set_keys(overrides, [
+        SetPrefix("kf.", "Kalman filter parameter", "kf.gate=2.5",
+                  tuple(params.get("kalman", {}))),
+        SetPrefix("cog.", "CoG identification parameter", "cog.enabled=false",
+                  tuple(params.get("cog", {}))),
+        SetPrefix("map.", "signal map override", "map.topic.OLD=NEW")])
     for key, value in overrides.items():
         group, _, name = key.partition(".")
-        table = {"kf": "kalman", "cog": "cog"}.get(group)
-        if table is None or not name:
-            raise ConfigError(f"--set {key}: expected kf.KEY or cog.KEY")
+        table = {"kf": "kalman", "cog": "cog"}[group]
         allowed = params.get(table, {})
-        if name not in allowed:
-            raise ConfigError(f"--set {key}: unknown key {name!r} (allowed: "
-                              f"{', '.join(sorted(allowed))})")
         # the value must fit the key as in a controller file: the ANC's schema (type,
         # range), else the type of the logged value
         spec = ANC_SCHEMA.get(table, {}).get(name)

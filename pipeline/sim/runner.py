@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from scorpio.config import check_seed
+from scorpio.config import SetPrefix, check_choice, check_seed
 from scorpio.controllers import make_controller
 from scorpio.controllers.base import Command, Controller, Measurement
 from scorpio.errors import ConfigError, FMUError, one_line
@@ -86,6 +86,29 @@ def split_overrides(overrides: Mapping[str, Any] | None) -> tuple[dict, dict]:
         else:
             sc[key] = value
     return sc, ctl
+
+
+def set_prefixes(controller: str) -> list[SetPrefix]:
+    """The ``--set`` key families of a run of ``controller``, as
+    :func:`split_overrides` reads them: ``ctl.`` (the controller's parameters, its
+    schema), ``plant.`` (the FMU's parameters a scenario may set) and the scenario's own
+    keys. For :func:`scorpio.config.check_set_keys`."""
+    from scorpio.controllers.params import SCHEMAS, documented_keys
+    from scorpio.fmu.variables import variables_by_name
+
+    check_choice(controller, tuple(SCHEMAS), "controller", "--controller")
+    # seed, noise and theta0 stay listed: the scenario's loader says what sets them
+    plant = tuple(v.name for v in variables_by_name().values() if v.causality == "parameter")
+    ctl = tuple(documented_keys(SCHEMAS[controller]))
+    # the example: the controller's first own gain (not a section all controllers share)
+    own = next((k for k in ctl if k.split(".")[0] not in ("robot", "kalman", "velocity", "yaw")),
+               ctl[0])
+    return [SetPrefix("ctl.", f"parameter of controller {controller}",
+                      "ctl.attitude.k1=40" if controller == "anc" else f"ctl.{own}=VALUE",
+                      ctl),
+            SetPrefix("plant.", "plant parameter", "plant.M=180", plant),
+            SetPrefix("", "a scenario key", "duration=5",
+                      scenario_mod.TOP_KEYS)]
 
 
 def plant_parameters(sc: scenario_mod.Scenario, seed: int) -> dict:

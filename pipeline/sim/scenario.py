@@ -77,6 +77,8 @@ _RANGES = {  # bounds on resolved event values
                 "z": (-0.5, 2.0)},
 }
 EVENT_SCHEMAS = {"push": _PUSH, "payload": _PAYLOAD, "remote": _REMOTE}
+#: the top-level keys of a scenario file (and of an unprefixed ``--set``)
+TOP_KEYS: tuple[str, ...] = (*_TOP, *EVENT_SCHEMAS)
 
 
 @dataclass(frozen=True)
