@@ -53,6 +53,7 @@ def test_unchanged_tree_passes_and_is_deterministic(setup):
                 "--results", str(d / "fresh"), "--junit", str(d / "ok.xml"))
     assert p.returncode == 0, p.stdout + p.stderr
     assert "0 regressions" in p.stdout and "0 moved" in p.stdout
+    assert "0 missing from the baseline, 0 stale" in p.stdout
     a = pd.read_parquet(d / "res" / "results.parquet").filter(like="m.")
     b = pd.read_parquet(d / "fresh" / "results.parquet").filter(like="m.")
     pd.testing.assert_frame_equal(a, b, check_exact=True)
@@ -68,7 +69,10 @@ def test_worsened_controller_fails_naming_metric_and_scenario(setup):
     assert p.returncode == 1, p.stdout + p.stderr
     from scorpio.pipeline.metrics import METRICS
 
-    reg = [ln.split() for ln in p.stdout.splitlines() if ln.startswith("REGRESSION")]
+    out = p.stdout.splitlines()
+    # "REGRESSION LABEL METRIC:" and, on the next line, "B UNIT -> N UNIT (...)"
+    reg = [ln.split() + out[i + 1].split() for i, ln in enumerate(out)
+           if ln.startswith("REGRESSION")]
     assert reg and all(r[1] == "push_150N/anc/s0/duration=4.0" for r in reg)  # scenario named
     assert all(r[2].rstrip(":") in METRICS for r in reg)  # metric named
     assert "run_max_displacement" in {r[2].rstrip(":") for r in reg}
@@ -89,6 +93,7 @@ def test_worsened_controller_fails_naming_metric_and_scenario(setup):
 
     for r in reg:  # each regression line in the metric's shown unit
         assert (r[4] == "deg") == (display_unit(r[2].rstrip(":"))[0] == "deg"), r
+    assert all(len(ln) <= 80 for ln in out), [ln for ln in out if len(ln) > 80]
 
 
 def test_baseline_of_another_batch_exits_2(setup):

@@ -72,13 +72,29 @@ class Comparison:
     now: Any
     direction: str
     tolerance: float
-    verdict: str  # "ok", "regression", "improvement"
+    verdict: str  # "ok", "regression", "improvement"; "missing", "stale" (coverage)
 
     @property
     def moved(self) -> bool:
-        if isinstance(self.baseline, float) and isinstance(self.now, float):
-            return self.baseline != self.now
-        return self.baseline != self.now
+        """A compared value that is not the baseline's (missing / stale are not moves)."""
+        return self.verdict not in ("missing", "stale") and self.baseline != self.now
+
+    def text(self) -> str:
+        """The comparison in words with units as a person reads them (angles in degrees,
+        :func:`scorpio.pipeline.metrics.display_unit`): for JUnit and Markdown."""
+        b, n, ch, tol, unit = self.shown()
+        u = f" {unit}" if unit and unit != "-" else ""
+        if self.verdict == "missing":
+            return (f"{self.metric} = {n}{u} is computed but not in the baseline "
+                    "(regenerate it: scorpio check --update-baseline)")
+        if self.verdict == "stale":
+            return f"{self.metric} is in the baseline ({b}{u}) but no longer computed"
+        number, _, rel = ch.partition(" ")
+        return (f"baseline {b}{u}, now {n}{u}, change {number}{u if number else ''}"
+                f"{' ' + rel if rel else ''}, tolerance {tol}{u}, "
+                f"{'lower' if self.direction == 'lower' else self.direction} is better"
+                if self.direction != "equal" else
+                f"baseline {b}, now {n} (must be equal)")
 
     @property
     def change(self) -> str:
@@ -146,8 +162,8 @@ def load_baseline(path: Path) -> dict:
     return data
 
 
-_BASELINE_KEYS = ("format", "version", "batch", "batch_spec_hash", "code_version", "created",
-                  "runs")
+_BASELINE_KEYS = ("format", "version", "batch", "batch_spec_hash", "code_version", "stack",
+                  "created", "runs")
 _METRIC_KEYS = ("value", "direction", "abs_tol", "rel_tol")
 
 
@@ -160,6 +176,10 @@ def _check_baseline_keys(p: Path, data: dict) -> None:
     for key in data:
         if key not in _BASELINE_KEYS:
             raise unknown("", key, _BASELINE_KEYS)
+    stack = data.get("stack", {})
+    if not isinstance(stack, dict) or not all(isinstance(v, str) for v in stack.values()):
+        raise CheckError(f"{p}: key 'stack': expected a table of version strings, "
+                         f"got {stack!r}")
     for label, entry in data["runs"].items():
         where = f"runs.{label}"
         if not isinstance(entry, dict):
@@ -195,39 +215,159 @@ def _check_baseline_keys(p: Path, data: dict) -> None:
                     raise CheckError(f"{p}: key '{w}.{key}': expected a number >= 0, got {t!r}")
 
 
-def _metric_columns(df: pd.DataFrame) -> list[str]:
-    """The primary-event and whole-run metrics of a results table (not the per-event
-    copies such as ``push1_*``: the primary event's are the same values or the main one)."""
-    from scorpio.pipeline.metrics import METRICS
+def claim_metrics(path: Path | None = None) -> set[str]:
+    """Every metric the paper's claims read (``data/claims.toml``): each test's metric,
+    its ``when_saturated`` metric, the nested ``any`` tests' and ``time_at_limit`` (the
+    saturation rule): the check must cover what the claims decide on."""
+    from scorpio.pipeline.analysis.claims import load_claims
 
-    return sorted(c[2:] for c in df.columns
-                  if c.startswith("m.") and c[2:] in METRICS
-                  and METRICS[c[2:]].direction in ("lower", "higher") and c[2:] != "fell")
+    names = {"time_at_limit"}
+    todo = [t for c in load_claims(path) for t in c.tests]
+    while todo:
+        t = todo.pop()
+        names.add(t.metric)
+        if t.when_saturated:
+            names.add(t.when_saturated)
+        todo += list(t.any)
+    return names
 
 
-def make_baseline(df: pd.DataFrame, batch: str, spec_hash: str, code_version: str,
+def _tolerance_of(metric: str, tolerances: dict[str, dict]) -> dict:
+    """A metric's tolerance entry; a per-event copy (``payload1_settling_time``) has its
+    base metric's."""
+    if metric in tolerances:
+        return tolerances[metric]
+    base = metric.split("_", 1)[1] if M.metric_info(metric) and metric not in M.METRICS \
+        else metric
+    return tolerances.get(base, tolerances["default"])
+
+
+def checked_metrics(df: pd.DataFrame, tolerances: dict[str, dict] | None = None
+                    ) -> list[str]:
+    """The metrics ``scorpio check`` compares, of a results table: the primary-event and
+    whole-run metrics with a direction (lower or higher is better), and the per-event
+    copies the claims read (``payload2_speed_trend``, :func:`claim_metrics`); other
+    per-event copies (``push1_*``) are the primary event's values or a window the claims
+    do not use. ``fell`` is compared on its own (``direction = "equal"``); metrics whose
+    tolerance says ``direction = "ignore"`` are left out."""
+    tolerances = load_tolerances() if tolerances is None else tolerances
+    claimed = claim_metrics()
+    out = []
+    for c in df.columns:
+        name = c[2:]
+        info = M.metric_info(name) if c.startswith("m.") else None
+        if info is None or info.direction not in ("lower", "higher") or name == "fell":
+            continue
+        if name not in M.METRICS and name not in claimed:
+            continue
+        if _tolerance_of(name, tolerances)["direction"] == "ignore":
+            continue
+        out.append(name)
+    return sorted(out)
+
+
+def code_stack(info: dict) -> dict[str, str]:
+    """What the values of a baseline depend on: the package version, the code hash the
+    batch engine computes for ``--resume`` (:func:`scorpio.pipeline.batch.spec.code_version`,
+    of the FMU and every source), the FMU's hash, and the numeric stack's versions
+    (Python, numpy, scipy, pandas, fmpy, the C compiler that built the FMU)."""
+    import platform
+    import subprocess
+    from importlib.metadata import PackageNotFoundError, version
+
+    import scorpio
+    from scorpio.fmu.build import find_compiler
+
+    out = {"scorpio": scorpio.__version__, "code_version": str(info.get("code_version")),
+           "fmu_sha256": str(info.get("fmu_sha256", ""))[:16],
+           "python": platform.python_version()}
+    for dist in ("numpy", "scipy", "pandas", "fmpy"):
+        try:
+            out[dist] = version(dist)
+        except PackageNotFoundError:  # pragma: no cover - all are dependencies
+            out[dist] = "absent"
+    try:
+        cc = find_compiler()
+        text = subprocess.run([cc, "--version"], capture_output=True, text=True,
+                              timeout=30).stdout
+        out["compiler"] = (text.splitlines() or ["?"])[0].strip()
+    except Exception as exc:  # noqa: BLE001 - a record, not a build: say what it was
+        out["compiler"] = f"unknown ({type(exc).__name__})"
+    return out
+
+
+def stack_differences(baseline: dict, now: dict[str, str]) -> list[str]:
+    """``["numpy 2.3.0 -> 2.4.6", ...]``: what differs between the code that wrote a
+    baseline (its ``stack``, :func:`code_stack`) and the running code; a baseline written
+    before the record was kept is compared by its ``code_version`` alone, and says so."""
+    then = baseline.get("stack")
+    if not isinstance(then, dict):
+        old = str(baseline.get("code_version"))
+        diff = [f"code_version {old} -> {now['code_version']}"] \
+            if old != now["code_version"] else []
+        return [*diff, "the baseline records no package or numeric-stack versions"]
+    return [f"{k} {then.get(k, '?')} -> {v}" for k, v in now.items() if then.get(k) != v]
+
+
+def make_baseline(df: pd.DataFrame, batch: str, spec_hash: str, stack: dict[str, str],
                   tolerances: dict[str, dict]) -> dict:
-    """A baseline from a results table (``--update-baseline``)."""
+    """A baseline from a results table (``--update-baseline``), with the record of the
+    code that wrote it (``stack``: :func:`code_stack`)."""
     runs = {}
+    names = checked_metrics(df, tolerances)
     for _, row in df.sort_values("label").iterrows():
         metrics = {"fell": {"value": bool(row["fell"]) if row["fell"] is not None else None,
                             "direction": "equal"}}
-        from scorpio.pipeline.metrics import METRICS
-
-        for m in _metric_columns(df):
-            tol = tolerances.get(m, tolerances["default"])
-            if tol["direction"] == "ignore":
-                continue
+        for m in names:
+            tol = _tolerance_of(m, tolerances)
             v = row[f"m.{m}"]
             v = None if v is None or (isinstance(v, float) and math.isnan(v)) else v
-            metrics[m] = {"value": v, "direction": METRICS[m].direction,
+            metrics[m] = {"value": v, "direction": M.metric_info(m).direction,
                           "abs_tol": tol["abs_tol"], "rel_tol": tol["rel_tol"]}
         runs[row["label"]] = {"status": row["status"], "metrics": metrics}
     return to_jsonable({
         "format": FORMAT, "version": VERSION, "batch": batch, "batch_spec_hash": spec_hash,
-        "code_version": code_version,
+        "code_version": stack["code_version"], "stack": stack,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "runs": runs})
+
+
+@dataclass
+class Coverage:
+    """What the baseline and the code disagree on, besides values: ``missing`` (label,
+    metric) the code computes and the baseline lacks (runs of the results the baseline
+    has not: metric ``*``), ``stale`` (label, metric) the baseline holds and the code no
+    longer produces."""
+
+    missing: list[tuple[str, str]]
+    stale: list[tuple[str, str]]
+
+    def lines(self) -> list[str]:
+        """One line each, at most 10 names: for the terminal, JUnit and Markdown."""
+        out = []
+        for what, items in (("in the code, not in the baseline", self.missing),
+                            ("in the baseline, no longer computed", self.stale)):
+            if items:
+                metrics = sorted({m for _, m in items})
+                out.append(f"{len(items)} metric(s) {what}: {', '.join(metrics[:10])}"
+                           f"{' ...' if len(metrics) > 10 else ''}")
+        return out
+
+
+def coverage(df: pd.DataFrame, baseline: dict, tolerances: dict[str, dict] | None = None
+             ) -> Coverage:
+    """Compare the metrics a results table holds with the ones a baseline checks."""
+    names = set(checked_metrics(df, tolerances))
+    missing, stale = [], []
+    for label in sorted(df["label"]):
+        entry = baseline["runs"].get(label)
+        if entry is None:
+            missing.append((label, "*"))
+            continue
+        have = set(entry["metrics"])
+        missing += [(label, m) for m in sorted(names - have)]
+        stale += [(label, m) for m in sorted(have - names - {"fell"})]
+    return Coverage(missing, stale)
 
 
 def check_against_baseline(df: pd.DataFrame, baseline: dict, source: str = "baseline"
@@ -246,7 +386,9 @@ def check_against_baseline(df: pd.DataFrame, baseline: dict, source: str = "base
                                   0.0, "regression"))
         for m, spec in sorted(entry["metrics"].items()):
             col = "fell" if m == "fell" else f"m.{m}"
-            now = row[col] if col in row else None
+            if col not in row:
+                continue  # no longer computed: reported by coverage(), not as a value
+            now = row[col]
             if isinstance(now, float) and math.isnan(now):
                 now = None
             if hasattr(now, "item"):
@@ -273,36 +415,67 @@ def _judge(label: str, metric: str, spec: dict, now: Any) -> Comparison:
     return Comparison(label, metric, base, now, direction, tol, verdict)
 
 
+def coverage_comparisons(cov: Coverage, df: pd.DataFrame, baseline: dict
+                         ) -> list[Comparison]:
+    """The coverage findings as :class:`Comparison` rows (verdict ``missing`` or
+    ``stale``), so the JUnit report and the Markdown summary list them with the values."""
+    rows = {r["label"]: r for _, r in df.iterrows()}
+    out = []
+    for label, m in cov.missing:
+        now = rows[label].get(f"m.{m}") if m != "*" else None
+        now = None if isinstance(now, float) and math.isnan(now) else now
+        info = M.metric_info(m)
+        out.append(Comparison(label, m, None, now.item() if hasattr(now, "item") else now,
+                              info.direction if info else "lower", 0.0, "missing"))
+    for label, m in cov.stale:
+        spec = baseline["runs"][label]["metrics"][m]
+        out.append(Comparison(label, m, spec.get("value"), None,
+                              spec.get("direction", "lower"), 0.0, "stale"))
+    return out
+
+
 def write_junit(path: Path, comps: list[Comparison], suite: str) -> None:
-    """JUnit XML: one test case per run × metric, failures for regressions."""
+    """JUnit XML: one test case per run × metric, failures for regressions (the values
+    with their units); metrics missing from the baseline or no longer computed are
+    skipped test cases saying so (``--strict`` makes them fail the command)."""
     failures = sum(c.verdict == "regression" for c in comps)
+    skipped = sum(c.verdict in ("missing", "stale") for c in comps)
     root = ET.Element("testsuites", name="scorpio check", tests=str(len(comps)),
                       failures=str(failures))
     ts = ET.SubElement(root, "testsuite", name=suite, tests=str(len(comps)),
-                       failures=str(failures), errors="0", skipped="0")
+                       failures=str(failures), errors="0", skipped=str(skipped))
     for c in comps:
         tc = ET.SubElement(ts, "testcase", classname=c.label, name=c.metric)
         if c.verdict == "regression":
-            f = ET.SubElement(tc, "failure", message=f"{c.metric} regressed in {c.label}",
-                              type="regression")
-            f.text = (f"baseline {c.baseline!r}, now {c.now!r}, change {c.change}, "
-                      f"tolerance {c.tolerance:.4g}, direction {c.direction}")
+            f = ET.SubElement(tc, "failure", message=f"{c.metric} regressed in {c.label}: "
+                              f"{c.text()}", type="regression")
+            f.text = c.text()
+        elif c.verdict in ("missing", "stale"):
+            ET.SubElement(tc, "skipped", message=c.text())
         elif c.verdict == "improvement":
             so = ET.SubElement(tc, "system-out")
-            so.text = f"improved beyond tolerance: {c.baseline!r} -> {c.now!r} ({c.change})"
+            so.text = f"improved beyond tolerance: {c.text()}"
     write_text_atomic(Path(path), ET.tostring(root, encoding="unicode", xml_declaration=True),
                       parents=True)
 
 
-def markdown_summary(comps: list[Comparison], batch: str) -> str:
-    """A Markdown summary fit for a pull-request comment."""
+def markdown_summary(comps: list[Comparison], batch: str, notes: list[str] = ()) -> str:
+    """A Markdown summary fit for a pull-request comment: the counts, the moved metrics
+    in their shown units, the coverage findings, ``notes`` (the code that wrote the
+    baseline, when it differs). ``--update-baseline`` is suggested only when nothing
+    regressed: a regression is fixed in the code, not accepted into the baseline."""
     reg = [c for c in comps if c.verdict == "regression"]
     imp = [c for c in comps if c.verdict == "improvement"]
+    gaps = [c for c in comps if c.verdict in ("missing", "stale")]
+    checked = [c for c in comps if c.verdict not in ("missing", "stale")]
     moved = [c for c in comps if c.moved]
     head = "REGRESSION" if reg else "no regression"
     lines = [f"## scorpio check: {head}", "",
-             f"Batch `{batch}`: {len(comps)} metric checks, {len(reg)} regressions, "
-             f"{len(imp)} improvements beyond tolerance, {len(moved)} moved.", ""]
+             f"Batch `{batch}`: {len(checked)} metric checks, {len(reg)} regressions, "
+             f"{len(imp)} improvements beyond tolerance, {len(moved)} moved, "
+             f"{sum(c.verdict == 'missing' for c in gaps)} missing from the baseline, "
+             f"{sum(c.verdict == 'stale' for c in gaps)} no longer computed.", ""]
+    lines += [f"- {n}" for n in notes] + ([""] if notes else [])
     if moved:
         rows = [["run", "metric", "unit", "baseline", "now", "change", "tolerance",
                  "verdict"]]
@@ -310,9 +483,48 @@ def markdown_summary(comps: list[Comparison], batch: str) -> str:
             *values, unit = c.shown()
             rows.append([c.label, c.metric, unit, *values, c.verdict])
         lines += markdown_table(rows, compact_rule=True).split("\n")
-    if imp:
-        lines += ["", "Improvements beyond tolerance: consider `scorpio check --update-baseline`."]
+    if reg:
+        lines += ["", "Regressions: " + "; ".join(f"`{c.label}` {c.metric}: {c.text()}"
+                                                   for c in reg[:20])
+                  + (" ..." if len(reg) > 20 else "")]
+    if gaps:
+        lines += ["", "Baseline coverage: " + "; ".join(
+            f"`{c.label}` {c.text()}" for c in gaps[:10]) + (" ..." if len(gaps) > 10 else "")]
+    if (imp or gaps) and not reg:
+        lines += ["", "The baseline is out of date and nothing regressed: regenerate it with "
+                  "`scorpio check --update-baseline`."]
     return "\n".join(lines) + "\n"
+
+
+#: the terminal table's columns under each metric line: (header, width), right-aligned;
+#: 4 + 12 + 12 + 22 + 10 + 12 + 5 gaps = 77 columns, so a CI log or an 80-column terminal
+#: shows every number whole (a wider cell makes its line longer, never cuts it)
+_TERM_COLUMNS = (("baseline", 12), ("now", 12), ("change", 22), ("tolerance", 10),
+                 ("verdict", 12))
+
+
+def terminal_lines(comps: list[Comparison]) -> list[str]:
+    """The moved metrics as an 80-column text table: each run's label on its own line,
+    then per metric its name and shown unit on one line and its numbers on the next
+    (baseline, now, change, tolerance in that unit; angles in degrees), regressions
+    first. Returns ``[]`` when nothing moved."""
+    moved = sorted((c for c in comps if c.moved),
+                   key=lambda c: (c.verdict != "regression", c.label, c.metric))
+    if not moved:
+        return []
+    head = "    " + " ".join(f"{h:>{w}}" for h, w in _TERM_COLUMNS)
+    out = ["run", "  metric [unit]", head]
+    label = None
+    for c in moved:
+        if c.label != label:
+            label = c.label
+            out.append(label)
+        b, n, ch, tol, unit = c.shown()
+        out.append(f"  {c.metric}" + (f" [{unit}]" if unit else ""))
+        cells = (b, n, ch, tol, c.verdict.upper() if c.verdict == "regression" else c.verdict)
+        out.append("    " + " ".join(f"{v:>{w}}" for v, (_, w)
+                                     in zip(cells, _TERM_COLUMNS, strict=True)))
+    return out
 
 
 def _fmt(v: Any) -> str:

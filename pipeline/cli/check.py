@@ -1,7 +1,10 @@
 """``scorpio check``: metric regression gate against a committed baseline.
 
-Exit status: 0 nothing regressed, 1 a metric regressed, 2 the check could not be made
-(missing runs, a baseline of another batch, an unreadable file — each named).
+Exit status: 0 nothing regressed, 1 a metric regressed — or, with ``--strict``, the
+baseline is out of date (metrics the code computes that it lacks, entries the code no
+longer produces, improvements beyond tolerance): the gate failed, the check itself was
+made —, 2 the check could not be made (missing runs, a baseline of another batch, an
+unreadable file — each named).
 """
 
 from __future__ import annotations
@@ -66,6 +69,15 @@ def _with_overrides(spec, sets: list[str]):
     return dataclasses.replace(spec, runs=tuple(runs))
 
 
+def _say(text: str) -> None:
+    """Print a sentence in lines of at most 80 columns (a CI log, a terminal), broken
+    between words only: a number or a name is never cut."""
+    import textwrap
+
+    print(textwrap.fill(text, 80, subsequent_indent="  ", break_long_words=False,
+                        break_on_hyphens=False))
+
+
 def register(app: typer.Typer) -> None:
     """Add ``check`` to the app."""
 
@@ -83,12 +95,12 @@ def register(app: typer.Typer) -> None:
         set_: list[str] = typer.Option([], "--set", help="[CONTROLLER:]KEY=VALUE override "
                                        "for the runs, e.g. anc:ctl.attitude.k1=5"),
         workers: int = typer.Option(None, "--workers", help="local worker processes"),
+        strict: bool = typer.Option(False, "--strict", help="also fail (exit 1) when the "
+                                    "baseline is out of date: metrics it lacks or no longer "
+                                    "computed, improvements beyond tolerance"),
         json_out: Json = False,
     ) -> None:
         """Run the batch (or read its results) and compare its metrics with the baseline."""
-        from rich.console import Console
-        from rich.table import Table
-
         from scorpio.pipeline.analysis import regression as chk
         from scorpio.pipeline.batch import spec as batch_spec
         from scorpio.pipeline.batch.engine import run_batch
@@ -116,7 +128,7 @@ def register(app: typer.Typer) -> None:
                 tmp.cleanup()
         if update_baseline:
             tol = chk.load_tolerances()
-            new = chk.make_baseline(df, spec.name, spec.spec_hash(), info["code_version"], tol)
+            new = chk.make_baseline(df, spec.name, spec.spec_hash(), chk.code_stack(info), tol)
             chk.write_baseline(baseline, new)
             if json_out:
                 print_json({"batch": spec.name, "baseline_written": baseline,
@@ -125,43 +137,61 @@ def register(app: typer.Typer) -> None:
                 print(f"baseline written: {baseline} ({len(new['runs'])} runs)")
             return
         comps = chk.check_against_baseline(df, base, str(baseline))
+        cov = chk.coverage(df, base)
+        comps += chk.coverage_comparisons(cov, df, base)
+        stack = chk.stack_differences(base, chk.code_stack(info))
+        notes = ([f"baseline written by other code ({base.get('created', '?')}): "
+                  + ", ".join(stack)] if stack else [])
+        checked = [c for c in comps if c.verdict not in ("missing", "stale")]
         moved = [c for c in comps if c.moved]
-        # values as a person reads them (angles in degrees); the check is made in SI units
-        table = Table("run", "metric", "unit", "baseline", "now", "change", "tolerance",
-                      "verdict", title=f"scorpio check: {spec.name}", header_style="bold")
-        for c in sorted(moved, key=lambda c: (c.verdict != "regression", c.label, c.metric)):
-            style = {"regression": "red", "improvement": "green"}.get(c.verdict, "")
-            b, n, ch, tol, unit = c.shown()
-            table.add_row(c.label, c.metric, unit, b, n, ch, tol,
-                          f"[{style}]{c.verdict}[/]" if style else c.verdict)
-        console = Console()
-        if moved and not json_out:
-            console.print(table)
         reg = [c for c in comps if c.verdict == "regression"]
         imp = [c for c in comps if c.verdict == "improvement"]
+        # --strict: the baseline must match the code, not only hold no regression
+        stale_baseline = bool(imp or cov.missing or cov.stale)
         if junit:
             chk.write_junit(junit, comps, spec.name)
         if markdown:
             from scorpio.pipeline.output import write_text_atomic
 
-            write_text_atomic(markdown, chk.markdown_summary(comps, spec.name), parents=True)
+            write_text_atomic(markdown, chk.markdown_summary(comps, spec.name, notes),
+                              parents=True)
         if json_out:
-            print_json({"batch": spec.name, "baseline": baseline, "checks": len(comps),
+            print_json({"batch": spec.name, "baseline": baseline, "checks": len(checked),
                         "moved": [{**dataclasses.asdict(c), "change": c.change}
                                   for c in moved],
-                        "regressions": len(reg), "improvements": len(imp)})
-            if reg:
+                        "regressions": len(reg), "improvements": len(imp),
+                        "missing": [list(x) for x in cov.missing],
+                        "stale": [list(x) for x in cov.stale], "stack_differences": stack,
+                        "strict": strict})
+            if reg or (strict and stale_baseline):
                 raise typer.Exit(EXIT_REGRESSION)
             return
-        print(f"scorpio check {spec.name}: {len(comps)} checks, {len(moved)} moved, "
-              f"{len(reg)} regressions, {len(imp)} improvements beyond tolerance")
-        if imp and not reg:
-            print("improvements beyond tolerance: consider `scorpio check --update-baseline`")
-        if reg:
-            for c in reg:
-                b, n, ch, tol, unit = c.shown()
-                u = f" {unit}" if unit else ""
-                print(f"REGRESSION {c.label} {c.metric}: {b}{u} -> {n}{u} ({ch}, "
-                      f"tolerance {tol}{u})")
-            raise typer.Exit(EXIT_REGRESSION)
+        from rich.console import Console
+        from rich.text import Text
 
+        # plain lines of at most 80 columns (terminal_lines), never wrapped by rich
+        console = Console(highlight=False)
+        lines = chk.terminal_lines(comps)
+        if lines:
+            console.print(Text(f"scorpio check: {spec.name}", style="bold"), soft_wrap=True)
+        for ln in lines:
+            style = ("red" if ln.rstrip().endswith("REGRESSION") else
+                     "green" if ln.rstrip().endswith("improvement") else "")
+            console.print(Text(ln, style=style), soft_wrap=True)
+        for n in [*notes, *cov.lines()]:
+            _say(n)
+        print(f"scorpio check {spec.name}: {len(checked)} checks, {len(moved)} moved, "
+              f"{len(reg)} regressions")
+        print(f"  {len(imp)} improvements beyond tolerance, {len(cov.missing)} missing from "
+              f"the baseline, {len(cov.stale)} stale")
+        if stale_baseline and not reg:
+            _say("the baseline is out of date and nothing regressed: regenerate it with "
+                 "`scorpio check --update-baseline`" + (" (--strict fails until then)"
+                                                         if strict else ""))
+        for c in reg:
+            b, n, ch, tol, unit = c.shown()
+            u = f" {unit}" if unit else ""
+            print(f"REGRESSION {c.label} {c.metric}:")
+            print(f"    {b}{u} -> {n}{u} ({ch}, tolerance {tol}{u})")
+        if reg or (strict and stale_baseline):
+            raise typer.Exit(EXIT_REGRESSION)
