@@ -129,3 +129,90 @@ def test_judgement_rules():
         == "regression"
     assert chk._judge("r", "m", {"value": 2.0, "direction": "lower"}, None).verdict \
         == "regression"
+
+
+def test_baseline_records_the_code_that_wrote_it_and_check_says_what_differs(setup):
+    import numpy
+    import scipy
+
+    d, spec, base = setup
+    data = json.loads(base.read_text())
+    stack = data["stack"]
+    assert stack["numpy"] == numpy.__version__ and stack["scipy"] == scipy.__version__
+    assert {"scorpio", "code_version", "fmu_sha256", "fmpy", "pandas", "compiler"} <= set(stack)
+    info = json.loads((d / "res" / "batch.json").read_text())
+    assert stack["code_version"] == data["code_version"] == info["code_version"]
+    older = d / "older.json"
+    data["stack"] = {**stack, "numpy": "1.26.0"}
+    older.write_text(json.dumps(data))
+    p = scorpio("check", "--batch", str(spec), "--baseline", str(older),
+                "--results", str(d / "res"))
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert f"numpy 1.26.0 -> {numpy.__version__}" in p.stdout
+    p = scorpio("check", "--batch", str(spec), "--baseline", str(base),
+                "--results", str(d / "res"))
+    assert "baseline written by other code" not in p.stdout
+
+
+def test_a_baseline_that_does_not_cover_the_code_fails_strict(setup):
+    d, spec, base = setup
+    data = json.loads(base.read_text())
+    label = "push_150N/anc/s0/duration=4.0"
+    assert "rebound_travel" in data["runs"][label]["metrics"]  # the claims' metrics
+    assert "payload2_speed_trend" not in data["runs"][label]["metrics"]  # no payload here
+    del data["runs"][label]["metrics"]["rebound_travel"]
+    data["runs"][label]["metrics"]["no_such_metric"] = {"value": 1.0, "direction": "lower"}
+    old = d / "old.json"
+    old.write_text(json.dumps(data))
+    args = ["check", "--batch", str(spec), "--baseline", str(old), "--results", str(d / "res")]
+    p = scorpio(*args, "--markdown", str(d / "old.md"), "--junit", str(d / "old.xml"))
+    assert p.returncode == 0, p.stdout + p.stderr  # not strict: said, not failed
+    assert "1 metric(s) in the code, not in the baseline: rebound_travel" in p.stdout
+    assert "1 metric(s) in the baseline, no longer computed: no_such_metric" in p.stdout
+    assert "--update-baseline" in p.stdout and "--update-baseline" in (d / "old.md").read_text()
+    suite = ET.parse(d / "old.xml").getroot().find("testsuite")
+    assert int(suite.get("skipped")) == 2 and int(suite.get("failures")) == 0
+    p = scorpio(*args, "--strict")
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "--strict fails until then" in p.stdout
+    p = scorpio("check", "--batch", str(spec), "--baseline", str(base), "--results",
+                str(d / "res"), "--strict")
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+def _comp(metric, base, now, verdict, label="push_150N/anc/s0/duration=4.0"):
+    return chk.Comparison(label, metric, base, now, "lower", 0.0005, verdict)
+
+
+def test_terminal_table_fits_80_columns_with_every_number_whole():
+    comps = [_comp("zero_offset_convergence_time", 123456.789, 9876543.21, "regression"),
+             _comp("peak_pitch_error", 0.0123456, 1.23456e-7, "improvement"),
+             _comp("ise_pitch", 1.5e-9, 2.5e-3, "regression",
+                   label="cog_change/anc_no_adapt/s0"),
+             _comp("energy", 34.8, 34.8, "ok")]  # not moved: not shown
+    lines = chk.terminal_lines(comps)
+    assert all(len(ln) <= 80 for ln in lines), [ln for ln in lines if len(ln) > 80]
+    text = "\n".join(lines)
+    assert "energy" not in text
+    for c in comps[:3]:
+        for value in c.shown()[:4]:  # baseline, now, change, tolerance as shown
+            assert value in text, value
+    assert "  peak_pitch_error [deg]" in lines and "  ise_pitch [deg²·s]" in lines
+    assert lines.index("cog_change/anc_no_adapt/s0") < lines.index("  ise_pitch [deg²·s]")
+
+
+def test_failure_messages_carry_units_and_update_is_suggested_only_without_regression(
+        tmp_path):
+    reg = _comp("peak_pitch_error", 0.05, 0.06, "regression")
+    imp = _comp("peak_current", 6.0, 5.0, "improvement")
+    assert "deg" in reg.text() and "2.8648 deg" in reg.text() and " A" in imp.text()
+    chk.write_junit(tmp_path / "j.xml", [reg, imp], "t")
+    failure = ET.parse(tmp_path / "j.xml").getroot().find("testsuite/testcase/failure")
+    assert "baseline 2.8648 deg, now 3.4377 deg" in failure.get("message")
+    assert "tolerance 0.0286 deg" in failure.text
+    with_reg = chk.markdown_summary([reg, imp], "t")
+    assert "REGRESSION" in with_reg and "--update-baseline" not in with_reg
+    assert "3.4377 deg" in with_reg
+    assert "--update-baseline" in chk.markdown_summary([imp], "t")
+    assert "--update-baseline" not in chk.markdown_summary([_comp("energy", 1.0, 1.0, "ok")],
+                                                           "t")

@@ -178,7 +178,11 @@ def register(app: typer.Typer) -> None:
             style = ("red" if ln.rstrip().endswith("REGRESSION") else
                      "green" if ln.rstrip().endswith("improvement") else "")
             console.print(Text(ln, style=style), soft_wrap=True)
-        for n in [*notes, *cov.lines()]:
+        if stack:  # one difference a line: "numpy 2.3.0 -> 2.4.6" is never broken
+            print(f"baseline written by other code ({base.get('created', '?')}):")
+            for d in stack:
+                _say(f"  {d}")
+        for n in cov.lines():
             _say(n)
         print(f"scorpio check {spec.name}: {len(checked)} checks, {len(moved)} moved, "
               f"{len(reg)} regressions")
