@@ -6,6 +6,9 @@ Baseline files (``data/baselines/*.json``) have this versioned format::
       "format": "scorpio-baseline", "version": 1,
       "batch": "ci", "batch_spec_hash": "<hash of the batch spec>",
       "code_version": "<code/FMU version the values were computed with>",
+      "stack": {"scorpio": "0.1.0", "code_version": "...", "fmu_sha256": "...",
+                "python": "3.11.7", "numpy": "...", "scipy": "...", "pandas": "...",
+                "fmpy": "...", "compiler": "cc (Debian 12.2.0-14) 12.2.0"},
       "created": "<UTC time>",
       "runs": {
         "<run label>": {
@@ -26,7 +29,11 @@ regression check compares one configuration across code versions.
 A metric regresses when it moves in its bad direction by more than its tolerance,
 ``max(abs_tol, rel_tol * |baseline|)``; a ``direction = "equal"`` metric regresses on
 any change. Moves in the good direction beyond tolerance are reported as improvements,
-a hint to update the baseline with ``--update-baseline``. Tolerances come from
+a hint to update the baseline with ``--update-baseline`` (given only when nothing
+regressed). :func:`coverage` reports the metrics the code computes that the baseline
+lacks and the entries it no longer computes; ``stack`` (optional, :func:`code_stack`)
+records the code that wrote the baseline. What the tolerances cover:
+``docs/regression.md``. Tolerances come from
 ``data/baselines/tolerances.toml``, directions from ``docs/metrics.md``'s table
 (:data:`scorpio.pipeline.metrics.METRICS`).
 """
