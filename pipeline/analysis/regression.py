@@ -316,10 +316,11 @@ def stack_differences(baseline: dict, now: dict[str, str]) -> list[str]:
     return [f"{k} {then.get(k, '?')} -> {v}" for k, v in now.items() if then.get(k) != v]
 
 
-def make_baseline(df: pd.DataFrame, batch: str, spec_hash: str, stack: dict[str, str],
-                  tolerances: dict[str, dict]) -> dict:
+def make_baseline(df: pd.DataFrame, batch: str, spec_hash: str,
+                  stack: dict[str, str] | str, tolerances: dict[str, dict]) -> dict:
     """A baseline from a results table (``--update-baseline``), with the record of the
-    code that wrote it (``stack``: :func:`code_stack`)."""
+    code that wrote it (``stack``: :func:`code_stack`; a plain code version string
+    writes no record, as baselines before it)."""
     runs = {}
     names = checked_metrics(df, tolerances)
     for _, row in df.sort_values("label").iterrows():
@@ -334,7 +335,8 @@ def make_baseline(df: pd.DataFrame, batch: str, spec_hash: str, stack: dict[str,
         runs[row["label"]] = {"status": row["status"], "metrics": metrics}
     return to_jsonable({
         "format": FORMAT, "version": VERSION, "batch": batch, "batch_spec_hash": spec_hash,
-        "code_version": stack["code_version"], "stack": stack,
+        "code_version": stack["code_version"] if isinstance(stack, dict) else stack,
+        **({"stack": stack} if isinstance(stack, dict) else {}),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "runs": runs})
 
