@@ -96,12 +96,26 @@ class Comparison:
                     "(regenerate it: scorpio check --update-baseline)")
         if self.verdict == "stale":
             return f"{self.metric} is in the baseline ({b}{u}) but no longer computed"
+        if self.direction == "equal":
+            return f"baseline {b}, now {n} (must be equal)"
+        if not (_num(self.baseline) and _num(self.now)):  # became undefined, or defined
+            return (f"baseline {b}{u if _num(self.baseline) else ''}, now "
+                    f"{n}{u if _num(self.now) else ''} (no longer defined: the run did not "
+                    f"settle, or fell)" if self.now is None else
+                    f"baseline {b}, now {n}{u} (defined now)")
         number, _, rel = ch.partition(" ")
-        return (f"baseline {b}{u}, now {n}{u}, change {number}{u if number else ''}"
-                f"{' ' + rel if rel else ''}, tolerance {tol}{u}, "
-                f"{'lower' if self.direction == 'lower' else self.direction} is better"
-                if self.direction != "equal" else
-                f"baseline {b}, now {n} (must be equal)")
+        return (f"baseline {b}{u}, now {n}{u}, change {number}{u}{' ' + rel if rel else ''}, "
+                f"tolerance {tol}{u}, {self.direction} is better")
+
+    def values_line(self) -> str:
+        """``B UNIT -> N UNIT (CHANGE, tolerance T UNIT)`` for the terminal (the unit only
+        beside numbers)."""
+        b, n, ch, tol, unit = self.shown()
+        u = f" {unit}" if unit else ""
+        if not (_num(self.baseline) and _num(self.now)):
+            return (f"{b}{u if _num(self.baseline) else ''} -> "
+                    f"{n}{u if _num(self.now) else ''}")
+        return f"{b}{u} -> {n}{u} ({ch}, tolerance {tol}{u})"
 
     @property
     def change(self) -> str:

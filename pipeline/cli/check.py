@@ -193,9 +193,7 @@ def register(app: typer.Typer) -> None:
                  "`scorpio check --update-baseline`" + (" (--strict fails until then)"
                                                          if strict else ""))
         for c in reg:
-            b, n, ch, tol, unit = c.shown()
-            u = f" {unit}" if unit else ""
             print(f"REGRESSION {c.label} {c.metric}:")
-            print(f"    {b}{u} -> {n}{u} ({ch}, tolerance {tol}{u})")
+            print(f"    {c.values_line()}")
         if reg or (strict and stale_baseline):
             raise typer.Exit(EXIT_REGRESSION)
