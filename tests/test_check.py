@@ -59,7 +59,8 @@ def test_unchanged_tree_passes_and_is_deterministic(setup):
     pd.testing.assert_frame_equal(a, b, check_exact=True)
 
 
-def test_worsened_controller_fails_naming_metric_and_scenario(setup):
+def test_worsened_controller_fails_naming_metric_and_scenario(setup, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")  # an 80-column terminal or CI log
     d, spec, base = setup
     junit = d / "bad.xml"
     md = d / "bad.md"
