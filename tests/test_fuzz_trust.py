@@ -135,3 +135,78 @@ def test_file_outputs_never_touch_what_scorpio_did_not_write(tmp_path: Path) -> 
                                                       else ""), outcome, None)
 
     case()
+
+
+# ------------------------------------------------------------------ ROS 2 damage
+
+ROS2_DAMAGE = ("none", "cdr cut", "cdr overwritten", "stamps jump back", "absurd stamp",
+               "storage cut", "metadata count")
+
+
+def test_ros2_damage_is_never_complete(tmp_path: Path) -> None:
+    """rosbag2 bags (MCAP and SQLite storage) damaged one way each: CDR payloads of every
+    k-th IMU message cut or overwritten, header stamps jumping back by 1.5-10 s from a
+    message on, one stamp years away (at most 12: a ROS 2 ``Time.sec`` is int32, 2038),
+    the storage file cut, ``metadata.yaml`` declaring more messages. The undamaged bag
+    reads complete; every damaged one partial, every IMU row it returns the one written."""
+    import yaml
+    from test_bag_damage import assert_intact, imu_rows
+    from test_ros2 import N, write_bag
+
+    k = [0]
+
+    @settings(SETTINGS, max_examples=16)
+    @given(storage=st.sampled_from(["mcap", "sqlite3"]), damage=st.sampled_from(ROS2_DAMAGE),
+           every=st.integers(3, 40), at=st.integers(0, N - 1),
+           back_s=st.floats(1.5, 10.0), years=st.integers(2, 12),
+           fraction=st.floats(0.2, 0.95), extra=st.integers(1, 50))
+    def case(storage: str, damage: str, every: int, at: int, back_s: float, years: int,
+             fraction: float, extra: int) -> None:
+        k[0] += 1
+        stamp = payload = None
+        if damage == "cdr cut":
+            def payload(i: int, cdr: bytes) -> bytes:
+                return cdr[: len(cdr) // 3] if i % every == 0 else cdr
+        elif damage == "cdr overwritten":
+            def payload(i: int, cdr: bytes) -> bytes:
+                return cdr[:4] + b"\xff" * (len(cdr) - 4) if i % every == 0 else cdr
+        elif damage == "stamps jump back":
+            at = max(at, 1)
+
+            def stamp(i: int, t: int) -> int:
+                return t - int(back_s * 1e9) if i >= at else t
+        elif damage == "absurd stamp":
+            def stamp(i: int, t: int) -> int:
+                return t + years * 365 * 86400 * 10**9 if i == at else t
+        bag = write_bag(tmp_path / f"b{k[0]}", storage, stamp=stamp, payload=payload)
+        if damage == "storage cut":
+            (f,) = [p for p in bag.iterdir() if p.suffix in (".mcap", ".db3")]
+            raw = f.read_bytes()
+            f.write_bytes(raw[: int(len(raw) * fraction)])
+        elif damage == "metadata count":
+            meta = bag / "metadata.yaml"
+            doc = yaml.safe_load(meta.read_text())
+            info = doc["rosbag2_bagfile_information"]
+            for topic in info["topics_with_message_count"]:
+                if topic["topic_metadata"]["name"] == "/imu/data":
+                    topic["message_count"] += extra
+            meta.write_text(yaml.safe_dump(doc))
+        from scorpio.errors import ScorpioError
+
+        try:
+            t, gy, rep = imu_rows(bag)
+        except ScorpioError as exc:
+            assert damage == "storage cut" and "\n" not in str(exc), (damage, exc)
+            outcome = "refused, one line"
+        else:
+            assert len(t) <= N
+            assert_intact(t, gy)
+            if damage == "none":
+                assert not rep["partial"] and len(t) == N, rep
+                outcome = "complete"
+            else:
+                assert rep["partial"], (storage, damage, rep)
+                outcome = "partial"
+        record("readers", f"ros2 ({storage}): {damage}", outcome, None)
+
+    case()
