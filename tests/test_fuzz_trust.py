@@ -21,6 +21,8 @@ import os
 import stat
 from pathlib import Path
 
+import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -208,5 +210,135 @@ def test_ros2_damage_is_never_complete(tmp_path: Path) -> None:
                 assert rep["partial"], (storage, damage, rep)
                 outcome = "partial"
         record("readers", f"ros2 ({storage}): {damage}", outcome, None)
+
+    case()
+
+
+# ------------------------------------------------------------------ CSV non-finite values
+
+DATA = Path(__file__).parent / "data"
+BAD_CELLS = ("", "nan", "NaN", "inf", "-inf", "Infinity")
+
+
+@pytest.fixture(scope="module")
+def phone_rows() -> list[str]:
+    """The header and the first 2 s of the real phone IMU export."""
+    lines = (DATA / "phone_imu.csv").read_text().splitlines()
+    return lines[:401]
+
+
+def test_csv_non_finite_values_are_counted_and_dropped(tmp_path: Path,
+                                                       phone_rows: list[str]) -> None:
+    """Cells of the real phone IMU CSV replaced by an empty cell, ``nan`` or ``inf`` —
+    in the time column or in a mapped channel, one to twenty of them: the read is
+    partial, every damaged row or sample is counted, and every sample the channels hand
+    to the estimators is finite; the untouched CSV reads complete."""
+    from scorpio.config import load_toml
+    from scorpio.pipeline.logs.signal_map import load_channels
+
+    k = [0]
+    header = phone_rows[0].split(",")
+    n_rows, n_cols = len(phone_rows) - 1, len(header)
+    spec = load_toml(DATA / "phone_imu.toml")
+    names = [spec["map"]["time_column"]] + [c["column"] for c in spec["channels"].values()]
+    mapped = {j for j, h in enumerate(header) if any(h.startswith(n) for n in names)}
+
+    @settings(SETTINGS, max_examples=60)
+    @given(cells=st.lists(st.tuples(st.integers(0, n_rows - 1), st.integers(0, n_cols - 1),
+                                    st.sampled_from(BAD_CELLS)), min_size=0, max_size=20))
+    def case(cells: list[tuple[int, int, str]]) -> None:
+        k[0] += 1
+        rows = [r.split(",") for r in phone_rows[1:]]
+        for i, j, v in cells:
+            rows[i][j] = v
+        path = tmp_path / f"c{k[0]}.csv"
+        path.write_text("\n".join([phone_rows[0]] + [",".join(r) for r in rows]) + "\n")
+        data = load_channels(path, DATA / "phone_imu.toml")
+        rep = data.read_report
+        for name, (t, v) in data.channels.items():
+            assert np.isfinite(v).all() and len(t) == len(v), name
+        if any(j in mapped for _, j, _ in cells):
+            assert rep.partial, cells
+            outcome = "partial, non-finite dropped"
+        else:  # untouched, or only a column the map does not read: nothing lost
+            assert not rep.partial, cells
+            assert all(len(v) == n_rows for _, v in data.channels.values())
+            outcome = "complete" if not cells else "complete (unmapped column)"
+        record("readers", "csv non-finite: phone IMU export", outcome, None)
+
+    case()
+
+
+# ------------------------------------------------------------------ identify / tune inputs
+
+#: a value as a user may type it: numbers of every size and sign, non-finite, text
+TYPED = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                  st.sampled_from(["0", "-0", "1e400", "-1e400", "1e308", "nan", "inf", "",
+                                   "abc", "1,5", "0x10", "175", "0.19"]),
+                  st.integers(-10**20, 10**20).map(str))
+
+
+def test_identify_known_values_are_valid_or_one_line(tmp_path: Path) -> None:
+    """``--known NAME=VALUE`` lists (names fitted, known, unknown; values of every size,
+    sign and kind; names repeated) with ``--free`` lists: accepted only when every value
+    is finite and inside its physical range, else one ConfigError line naming it."""
+    import math
+
+    from scorpio.errors import ConfigError
+    from scorpio.pipeline.identify.report import FITTABLE, choose_free, parse_known
+    from scorpio.pipeline.sim.scenario import _validate_plant
+
+    names = st.sampled_from([*FITTABLE, "Q", "plant.M", "m", " M"])
+
+    @settings(SETTINGS, max_examples=150)
+    @given(known=st.lists(st.tuples(names, TYPED), max_size=4),
+           free=st.lists(st.sampled_from(list(FITTABLE)), max_size=2))
+    def case(known: list[tuple[str, str]], free: list[str]) -> None:
+        items = [f"{n}={v}" for n, v in known]
+        try:
+            parsed = parse_known(items)
+            chosen = choose_free(free, parsed)
+        except ConfigError as exc:
+            assert "\n" not in str(exc)
+            record("loaders", "identify --known / --free", "ConfigError, one line", None)
+            return
+        for n, v in parsed.items():  # what was accepted is a finite, physical value
+            assert math.isfinite(v)
+            _validate_plant({n: v}, "check")
+        assert not set(chosen) & set(parsed)
+        record("loaders", "identify --known / --free", "valid", None)
+
+    case()
+
+
+def test_tune_budget_seed_scheduler_are_valid_or_one_line() -> None:
+    """``scorpio tune``'s ``--budget`` (with and without ``--yes``), ``--seed`` and
+    ``--scheduler`` drawn from every size and form: accepted only inside the documented
+    ranges, else one ConfigError line; nothing is contacted for a malformed address."""
+    from scorpio.errors import ConfigError
+    from scorpio.pipeline.batch.engine import check_scheduler
+    from scorpio.pipeline.tuning.study import BUDGET_CEILING, BUDGET_MAX, check_budget, check_seed
+
+    @settings(SETTINGS, max_examples=150)
+    @given(budget=st.integers(-10, 2**70), yes=st.booleans(), seed=st.integers(-2**40, 2**70),
+           address=st.one_of(st.text(max_size=30),
+                             st.sampled_from(["tcp://", "host:notaport", "tcp://h:0",
+                                              "tcp://h:65536", "inproc://x", "garbage",
+                                              "tcp://127.0.0.1:8786", "127.0.0.1:1"])))
+    def case(budget: int, yes: bool, seed: int, address: str) -> None:
+        for what, call in (("budget", lambda: check_budget(budget, yes=yes)),
+                           ("seed", lambda: check_seed(seed)),
+                           ("scheduler", lambda: check_scheduler(address))):
+            try:
+                call()
+                outcome = "valid"
+            except ConfigError as exc:
+                assert "\n" not in str(exc)
+                outcome = "ConfigError, one line"
+            if what == "seed":
+                assert (outcome == "valid") == (0 <= seed < 2**32), seed
+            if what == "budget" and outcome == "valid":
+                assert 1 <= budget <= BUDGET_MAX and (yes or budget <= BUDGET_CEILING), budget
+            record("loaders", f"tune --{what}", outcome, None)
 
     case()

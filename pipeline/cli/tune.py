@@ -12,31 +12,6 @@ from scorpio.pipeline.cli import options as opts
 from scorpio.pipeline.cli._common import Json, print_json
 
 
-def check_scheduler(address: str | None) -> None:
-    """Refuse a malformed Dask scheduler address (``[SCHEME://]HOST:PORT``, port 1-65535,
-    a scheme distributed knows) with one line, before the study starts: distributed's own
-    parser, whose ValueError (or a connection attempt to garbage) was a traceback.
-
-    The one check of ``--scheduler`` for ``scorpio tune``; the batch engine's, if it gets
-    one, can replace it."""
-    if address is None:
-        return
-    from distributed.comm.addressing import parse_address, parse_host_port
-    from distributed.comm.registry import backends
-
-    try:
-        scheme, loc = parse_address(address)
-        if scheme not in backends:
-            raise ValueError(f"unknown scheme {scheme!r} (one of {', '.join(backends)})")
-        if scheme != "inproc":
-            host, port = parse_host_port(loc)
-            if not host or not 1 <= int(port) <= 65535:
-                raise ValueError("expected HOST:PORT with a port in 1-65535")
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(f"--scheduler {address!r}: not a Dask scheduler address "
-                          f"(tcp://HOST:PORT): {exc}") from None
-
-
 def register(app: typer.Typer) -> None:
     """Add the ``tune`` command."""
 
@@ -84,7 +59,10 @@ def register(app: typer.Typer) -> None:
         check_seed(seed)
         if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
             raise ConfigError("choose one of --workers, --scheduler, --dask-local")
-        check_scheduler(scheduler)
+        if scheduler is not None:  # the batch engine's one check, before the study starts
+            from scorpio.pipeline.batch.engine import check_scheduler, probe_scheduler
+
+            probe_scheduler(check_scheduler(scheduler))
         n_workers = workers or dask_local or (None if scheduler else os.cpu_count() or 1)
         seconds = estimate_seconds(budget, n_workers or 1)
         if seconds > 60:
