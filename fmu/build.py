@@ -40,7 +40,12 @@ from scorpio.fmu.variables import TABLE, Variable, load_variables
 
 MODEL_NAME = "ScorpioPlant"
 SRC_DIR = Path(__file__).with_name("src")
-CORE_SOURCES = ("model.c", "model.h")
+#: The C files compiled into every FMU beside the FMI glue: the model core and the batch
+#: step (an extra entry point, docs/model.md "Batch step").
+C_SOURCES = ("model.c", "batch.c")
+CORE_SOURCES = (*C_SOURCES, "model.h", "batch.h")
+#: What the shared library exports beside the FMI functions (batch.h).
+EXTRA_EXPORTS = ("scorpio_batch_step",)
 CFLAGS = ("-Wall", "-Wextra", "-Werror", "-fvisibility=hidden", "-O2", "-fPIC", "-shared")
 
 #: Settings of the reference run shipped in the FMU (noise off, so it is exact).
@@ -174,7 +179,7 @@ def model_description_fmi2(variables: Sequence[Variable], tok: str) -> str:
         '    canGetAndSetFMUstate="true" canSerializeFMUstate="true"',
         '    providesDirectionalDerivative="false">',
         "    <SourceFiles>",
-        '      <File name="model.c"/>',
+        *[f'      <File name="{f}"/>' for f in C_SOURCES],
         '      <File name="fmi2.c"/>',
         "    </SourceFiles>",
         "  </CoSimulation>",
@@ -258,7 +263,7 @@ def model_description_fmi3(variables: Sequence[Variable], tok: str) -> str:
 
 def build_description_fmi3() -> str:
     """``sources/buildDescription.xml`` (FMI 3.0): how to compile ``sources/``."""
-    files = ("model.c", "fmi3.c")
+    files = (*C_SOURCES, "fmi3.c")
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         '<fmiBuildDescription fmiVersion="3.0">',
@@ -324,7 +329,8 @@ def _compile(stage: Path, fmi_version: int) -> Path:
     lib = bindir / (MODEL_NAME + _shared_suffix())
     src = stage / "sources"
     cmd = [*cc.split(), *CFLAGS, "-std=c99", f"-I{src}", f"-I{fmi_headers_dir()}",
-           str(src / "model.c"), str(src / glue_source(fmi_version)), "-o", str(lib), "-lm"]
+           *(str(src / f) for f in (*C_SOURCES, glue_source(fmi_version))), "-o", str(lib),
+           "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     except OSError as exc:

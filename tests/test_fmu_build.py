@@ -91,7 +91,7 @@ def test_content_hash_changes_with_the_sources(monkeypatch, tmp_path: Path) -> N
     before = build.content_hash(2)
     src = tmp_path / "src"
     src.mkdir()
-    for f in ("model.c", "model.h", "fmi2.c"):
+    for f in (*build.CORE_SOURCES, "fmi2.c"):
         (src / f).write_bytes((build.SRC_DIR / f).read_bytes())
     (src / "model.c").write_text((src / "model.c").read_text() + "\n/* edited */\n")
     monkeypatch.setattr(build, "SRC_DIR", src)

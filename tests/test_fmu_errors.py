@@ -177,7 +177,8 @@ def test_corrupt_serialized_state_is_rejected(fmu_any: Path) -> None:
 @pytest.mark.parametrize("version", [2, 3])
 def test_every_declared_function_is_exported(version: int, fmu2: Path, fmu3: Path,
                                              tmp_path: Path) -> None:
-    """Each function fmi<v>Functions.h declares is in the binary, and nothing else is."""
+    """Each function fmi<v>Functions.h declares is in the binary, and nothing else is
+    (but the documented batch entry point, ``build.EXTRA_EXPORTS``)."""
     import re
     import shutil
     import subprocess
@@ -186,7 +187,7 @@ def test_every_declared_function_is_exported(version: int, fmu2: Path, fmu3: Pat
     if shutil.which("nm") is None:
         pytest.skip("nm (binutils) not available")
 
-    from scorpio.fmu.build import fmi_headers_dir
+    from scorpio.fmu.build import EXTRA_EXPORTS, fmi_headers_dir
 
     header = (fmi_headers_dir() / f"fmi{version}Functions.h").read_text()
     declared = set(re.findall(rf"FMI{version}_Export\s+fmi{version}\w+TYPE\s+(fmi{version}\w+);",
@@ -202,4 +203,4 @@ def test_every_declared_function_is_exported(version: int, fmu2: Path, fmu3: Pat
                         text=True, check=True).stdout
     exported = {line.split()[-1] for line in nm.splitlines() if line.strip()}
     exported = {s for s in exported if not s.startswith("_")}
-    assert exported == declared
+    assert exported == declared | set(EXTRA_EXPORTS)

@@ -13,6 +13,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "batch.h"
 #include "model.h"
 
 typedef enum { ST_INSTANTIATED, ST_INIT, ST_STEP, ST_TERMINATED, ST_ERROR } State;
@@ -59,6 +60,24 @@ static void logmsg(Instance *c, fmi2Status status, const char *category, const c
 static fmi2Status fail(Instance *inst, const char *fn, const char *msg) {
     logmsg(inst, fmi2Error, "logStatusError", "%s: %s", fn, msg);
     return fmi2Error;
+}
+
+/* ------------------------------------------------------------------ batch.h accessors */
+/* The batch step (batch.c) reaches this version's instances only through these two. */
+
+SmModel *sm_glue_stepping(void *instance, const char **why) {
+    Instance *inst = (Instance *)instance;
+    if (inst->state == ST_STEP) return &inst->model;
+    *why = inst->state == ST_ERROR
+        ? "in the error state after a failed step (restore a state with fmi2SetFMUstate or reset)"
+        : "not in step mode (only allowed after fmi2ExitInitializationMode)";
+    return NULL;
+}
+
+void sm_glue_error(void *instance, const char *msg, int enter_error) {
+    Instance *inst = (Instance *)instance;
+    fail(inst, "scorpio_batch_step", msg);
+    if (enter_error) inst->state = ST_ERROR;
 }
 
 static fmi2Status unsupported(fmi2Component c, const char *fn) {
@@ -310,6 +329,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     inst->model = *s;
     if (inst->model.initialized && (inst->state == ST_INSTANTIATED || inst->state == ST_INIT))
         inst->state = ST_STEP;
+    /* the way out of the error state a failed batch step leaves (FMI: restore a state) */
+    if (inst->state == ST_ERROR) inst->state = inst->model.initialized ? ST_STEP : ST_INSTANTIATED;
     return fmi2OK;
 }
 

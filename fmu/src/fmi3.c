@@ -14,9 +14,10 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
+#include "batch.h"
 #include "model.h"
 
-typedef enum { ST_INSTANTIATED, ST_INIT, ST_STEP, ST_TERMINATED } State;
+typedef enum { ST_INSTANTIATED, ST_INIT, ST_STEP, ST_TERMINATED, ST_ERROR } State;
 
 typedef struct {
     SmModel model;
@@ -51,6 +52,24 @@ static void logmsg(Instance *c, fmi3Status status, const char *category, const c
 static fmi3Status fail(Instance *inst, const char *fn, const char *msg) {
     logmsg(inst, fmi3Error, "logStatusError", "%s: %s", fn, msg);
     return fmi3Error;
+}
+
+/* ------------------------------------------------------------------ batch.h accessors */
+/* The batch step (batch.c) reaches this version's instances only through these two. */
+
+SmModel *sm_glue_stepping(void *instance, const char **why) {
+    Instance *inst = (Instance *)instance;
+    if (inst->state == ST_STEP) return &inst->model;
+    *why = inst->state == ST_ERROR
+        ? "in the error state after a failed step (restore a state with fmi3SetFMUState or reset)"
+        : "not in step mode (only allowed after fmi3ExitInitializationMode)";
+    return NULL;
+}
+
+void sm_glue_error(void *instance, const char *msg, int enter_error) {
+    Instance *inst = (Instance *)instance;
+    fail(inst, "scorpio_batch_step", msg);
+    if (enter_error) inst->state = ST_ERROR;
 }
 
 static fmi3Status unsupported(fmi3Instance c, const char *fn) {
@@ -242,7 +261,8 @@ static fmi3Status set_values(Instance *inst, const char *fn, char type,
                  "(all variables are scalars)", nValues, nvr);
         return fail(inst, fn, msg);
     }
-    if (inst->state == ST_TERMINATED) return fail(inst, fn, "not allowed after termination");
+    if (inst->state == ST_TERMINATED || inst->state == ST_ERROR)
+        return fail(inst, fn, "not allowed after termination or an error");
     int running = inst->state == ST_STEP;
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] == 0) return fail(inst, fn, "time (value reference 0) cannot be set");
@@ -396,6 +416,8 @@ fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
     inst->model = *s;
     if (inst->model.initialized && (inst->state == ST_INSTANTIATED || inst->state == ST_INIT))
         inst->state = ST_STEP;
+    /* the way out of the error state a failed batch step leaves (FMI: restore a state) */
+    if (inst->state == ST_ERROR) inst->state = inst->model.initialized ? ST_STEP : ST_INSTANTIATED;
     return fmi3OK;
 }
 
