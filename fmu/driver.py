@@ -455,3 +455,188 @@ class Plant:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+# ---------------------------------------------------------------------- batch step
+
+#: Status of one instance after :meth:`PlantBatch.step` (``fmu/src/batch.h``): stepped,
+#: failed (the instance is in the FMI error state), or skipped (inactive).
+BATCH_OK, BATCH_ERROR, BATCH_SKIPPED = 0, 3, -1
+#: Variables :class:`PlantBatch` reads after every step by default, in its column order:
+#: the Real outputs, the encoder counts and ``fallen`` (all as float64).
+BATCH_OUTPUTS = (*REAL_OUTPUTS, *INT_OUTPUTS, "fallen")
+
+_c_p = ctypes.c_void_p
+
+
+class PlantBatch:
+    """N instances of the plant FMU stepped by one C call, ``scorpio_batch_step``.
+
+    The instances are the :class:`Plant` objects' own FMI instances (fmpy instantiated
+    and initialized them, so each keeps its parameters, seed and noise generator); one
+    :meth:`step` sets every active instance's inputs from a row of :attr:`inputs`,
+    advances it one communication step and reads its outputs into a row of
+    :attr:`outputs`, all in C (docs/model.md, "Batch step"). Its results are bit for
+    bit those of each :class:`Plant`'s own :meth:`Plant.step`.
+
+    While the batch steps them, do not step the plants one by one; :meth:`sync` hands
+    them back (time, inputs, outputs).
+
+    Parameters
+    ----------
+    plants : sequence of Plant
+        Distinct instances of one FMU file (same content, same FMI version), in step
+        mode, all at the same time.
+    inputs : sequence of str
+        Input variables set every step, the columns of :attr:`inputs` (Real or Boolean:
+        nonzero is true). Default :data:`REAL_INPUTS`.
+    outputs : sequence of str
+        Variables read after every step, the columns of :attr:`outputs` (as float64).
+        Default :data:`BATCH_OUTPUTS`.
+    step : float, optional
+        Communication step size of :meth:`step`, s; default: the first plant's.
+
+    Attributes
+    ----------
+    inputs : ndarray, shape (n, len(inputs))
+        The inputs, written in place by the caller (the C call reads this buffer).
+    outputs : ndarray, shape (n, len(outputs))
+        The outputs at each instance's last successful step (first the values at
+        construction); a skipped or failed instance's row is left as it was.
+    active : ndarray of int8, shape (n,)
+        Nonzero: step the instance. A run that fell can be set inactive while the others
+        go on; it then stays at its own time (:attr:`times`) and cannot rejoin.
+    status : ndarray of int, shape (n,)
+        Each instance's :data:`BATCH_OK`, :data:`BATCH_ERROR` or :data:`BATCH_SKIPPED`
+        from the last :meth:`step`.
+    t : float
+        The batch's communication point, s. times : ndarray, each instance's own time.
+    """
+
+    def __init__(self, plants: Iterable[Plant], *, inputs: Iterable[str] = REAL_INPUTS,
+                 outputs: Iterable[str] = BATCH_OUTPUTS, step: float | None = None) -> None:
+        self.plants = list(plants)
+        if not self.plants:
+            raise FMUError("PlantBatch: no plants")
+        first = self.plants[0]
+        if len({id(p) for p in self.plants}) != len(self.plants):
+            raise FMUError("PlantBatch: a plant is given twice")
+        for p in self.plants:
+            # the instances must come from one loaded library: one struct layout
+            if (p.sha256, p.fmi_version) != (first.sha256, first.fmi_version):
+                raise FMUError(f"PlantBatch: {p.path} is not the FMU {first.path} "
+                               f"(sha256 {p.sha256[:12]} vs {first.sha256[:12]})")
+            if p.t != first.t:
+                raise FMUError(f"PlantBatch: the plants are at different times "
+                               f"({p.t!r} s and {first.t!r} s)")
+        self.input_names, self.output_names = tuple(inputs), tuple(outputs)
+        for name in (*self.input_names, *self.output_names):
+            if name not in first.vr:
+                raise FMUError(f"PlantBatch: {name!r} is not a variable of {first.path}")
+        self.n = len(self.plants)
+        self.h = first.h if step is None else float(step)
+        self.t = first.t
+        self.times = np.full(self.n, first.t)
+        self._inputs = np.array([[float(x) for x in p.get(*self.input_names)]
+                                 for p in self.plants], dtype=np.float64).reshape(self.n, -1)
+        self._outputs = np.array([[float(x) for x in p.get(*self.output_names)]
+                                  for p in self.plants], dtype=np.float64).reshape(self.n, -1)
+        self._active = np.ones(self.n, dtype=np.int8)
+        self._status = np.zeros(self.n, dtype=np.intc)
+        self._in_vr = np.array([first.vr[n] for n in self.input_names], dtype=np.uint32)
+        self._out_vr = np.array([first.vr[n] for n in self.output_names], dtype=np.uint32)
+        self._instances = (_c_p * self.n)(*[p.fmu.component for p in self.plants])
+        # the library fmpy loaded (dlopen of the same path returns the same handle, so
+        # the instance pointers are this library's)
+        fn = ctypes.CDLL(first.fmu.dll._name).scorpio_batch_step
+        fn.argtypes = [_c_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_double,
+                       _c_p, ctypes.c_size_t, _c_p, _c_p, ctypes.c_size_t, _c_p, _c_p, _c_p]
+        fn.restype = ctypes.c_int
+        # raw pointers into the arrays, computed once: the arrays are never reallocated
+        # (the attributes are read-only views) and an ndpointer check per call would
+        # cost more than a small batch's step
+        ptr = lambda a: _c_p(a.ctypes.data)  # noqa: E731
+        args = (self._instances, self.n, None, None, ptr(self._in_vr), len(self._in_vr),
+                ptr(self._inputs), ptr(self._out_vr), len(self._out_vr), ptr(self._outputs),
+                ptr(self._active), ptr(self._status))
+        head, tail = args[:2], args[4:]
+        self._call = lambda t, h: fn(*head, t, h, *tail)
+
+    @classmethod
+    def open(cls, fmu: str | Path, parameter_sets: Iterable[Mapping[str, Any]], step: float,
+             **kwargs: Any) -> PlantBatch:
+        """One :func:`open_plant` per parameter set (each with its own seed, say), batched.
+
+        Raises
+        ------
+        FMUError
+            The FMU refused a parameter set (the plants opened so far are closed).
+        """
+        plants: list[Plant] = []
+        try:
+            for params in parameter_sets:
+                plants.append(open_plant(fmu, params, step))
+            return cls(plants, step=step, **kwargs)
+        except BaseException:
+            for p in plants:
+                p.close()
+            raise
+
+    @property
+    def inputs(self) -> np.ndarray:
+        return self._inputs
+
+    @property
+    def outputs(self) -> np.ndarray:
+        return self._outputs
+
+    @property
+    def active(self) -> np.ndarray:
+        return self._active
+
+    @property
+    def status(self) -> np.ndarray:
+        return self._status
+
+    def column(self, name: str) -> np.ndarray:
+        """The column of :attr:`outputs` of the variable ``name`` (a view)."""
+        return self._outputs[:, self.output_names.index(name)]
+
+    def step(self, h: float | None = None) -> np.ndarray:
+        """Step every active instance once from :attr:`t` over ``h`` s (default: the
+        batch's step) in one C call; return :attr:`status`.
+
+        An instance that fails (a rejected input, a failed step) logs the reason to its
+        plant's :attr:`Plant.messages` and enters the FMI error state; the others go on.
+        Nothing is raised: check ``status`` (or the return value, max 0 when all went).
+        """
+        h = self.h if h is None else float(h)
+        self._call(self.t, h)
+        self.times[self._status == BATCH_OK] += h
+        self.t += h
+        return self._status
+
+    def failed(self) -> dict[int, str]:
+        """``{index: last message}`` of the instances whose last step failed."""
+        return {int(k): "; ".join(self.plants[k].message_texts(1)) or "no message"
+                for k in np.flatnonzero(self._status == BATCH_ERROR)}
+
+    def sync(self) -> None:
+        """Hand the plants back: each :class:`Plant` gets its instance's time, inputs and
+        outputs, so that :meth:`Plant.step`, :meth:`Plant.get_state` etc. go on from
+        there (one Python call per plant: not for the step loop)."""
+        for p, t in zip(self.plants, self.times, strict=True):
+            p.t = float(t)
+            p._read_inputs()
+            p.read()
+
+    def close(self) -> None:
+        """Close every plant (:meth:`Plant.close`)."""
+        for p in self.plants:
+            p.close()
+
+    def __enter__(self) -> PlantBatch:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -330,7 +330,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     if (inst->model.initialized && (inst->state == ST_INSTANTIATED || inst->state == ST_INIT))
         inst->state = ST_STEP;
     /* the way out of the error state a failed batch step leaves (FMI: restore a state) */
-    if (inst->state == ST_ERROR) inst->state = inst->model.initialized ? ST_STEP : ST_INSTANTIATED;
+    if (inst->state == ST_ERROR)
+        inst->state = inst->model.initialized ? ST_STEP : ST_INSTANTIATED;
     return fmi2OK;
 }
 

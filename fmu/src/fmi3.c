@@ -417,7 +417,8 @@ fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
     if (inst->model.initialized && (inst->state == ST_INSTANTIATED || inst->state == ST_INIT))
         inst->state = ST_STEP;
     /* the way out of the error state a failed batch step leaves (FMI: restore a state) */
-    if (inst->state == ST_ERROR) inst->state = inst->model.initialized ? ST_STEP : ST_INSTANTIATED;
+    if (inst->state == ST_ERROR)
+        inst->state = inst->model.initialized ? ST_STEP : ST_INSTANTIATED;
     return fmi3OK;
 }
 
