@@ -10,7 +10,10 @@ Plain functions in front of one thin class, as fmpy itself is laid out:
   reads :attr:`Plant.out_c` / :attr:`Plant.enc_c` and calls :meth:`Plant.step`; the
   FMU's tests set and read variables by name (:meth:`Plant.set`, :meth:`Plant.get`),
   save, restore and serialize FMU states, and read the FMU's log messages — on the
-  same instance, through the same :meth:`Plant.step`.
+  same instance, through the same :meth:`Plant.step`;
+- :class:`PlantBatch` steps N such instances by one call of the FMU's extra C entry
+  point ``scorpio_batch_step`` (docs/model.md, "Batch step"), inputs and outputs in
+  numpy arrays, for lockstep co-simulation.
 
 fmpy's ``FMU2Slave`` / ``FMU3Slave`` do the loading and the set-up calls. In the step
 loop the FMU's C functions are called directly through ctypes function objects bound
