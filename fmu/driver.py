@@ -330,6 +330,16 @@ class Plant:
         if (status := self._get_in()) > 1:
             self._fail("get inputs", status)
 
+    def fmu_time(self) -> float:
+        """The FMU's own time, s (the end of its last successful step): FMI 2
+        ``fmi2GetRealStatus(fmi2LastSuccessfulTime)``, FMI 3 ``time`` (value reference 0)."""
+        if self.fmi_version == 2:
+            from fmpy.fmi2 import fmi2LastSuccessfulTime
+
+            return float(self._checked("getRealStatus", self.fmu.getRealStatus,
+                                       fmi2LastSuccessfulTime))
+        return float(self._checked("get time", self.fmu.getFloat64, [0])[0])
+
     @property
     def enc(self) -> tuple[int, int]:
         """The encoder counts read by the last :meth:`step` (left, right)."""
@@ -513,7 +523,7 @@ class PlantBatch:
         Each instance's :data:`BATCH_OK`, :data:`BATCH_ERROR` or :data:`BATCH_SKIPPED`
         from the last :meth:`step`.
     t : float
-        The batch's communication point, s. times : ndarray, each instance's own time.
+        The batch's communication point, s (each instance's own: :attr:`times`).
     """
 
     def __init__(self, plants: Iterable[Plant], *, inputs: Iterable[str] = REAL_INPUTS,
@@ -539,7 +549,6 @@ class PlantBatch:
         self.n = len(self.plants)
         self.h = first.h if step is None else float(step)
         self.t = first.t
-        self.times = np.full(self.n, first.t)
         self._inputs = np.array([[float(x) for x in p.get(*self.input_names)]
                                  for p in self.plants], dtype=np.float64).reshape(self.n, -1)
         self._outputs = np.array([[float(x) for x in p.get(*self.output_names)]
@@ -552,18 +561,19 @@ class PlantBatch:
         # the library fmpy loaded (dlopen of the same path returns the same handle, so
         # the instance pointers are this library's)
         fn = ctypes.CDLL(first.fmu.dll._name).scorpio_batch_step
-        fn.argtypes = [_c_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_double,
-                       _c_p, ctypes.c_size_t, _c_p, _c_p, ctypes.c_size_t, _c_p, _c_p, _c_p]
         fn.restype = ctypes.c_int
-        # raw pointers into the arrays, computed once: the arrays are never reallocated
-        # (the attributes are read-only views) and an ndpointer check per call would
-        # cost more than a small batch's step
+        # Every argument is a ctypes object built once (no argtypes: converting twelve
+        # Python arguments per call cost about as much as a small batch's model time):
+        # raw pointers into the arrays, which are never reallocated (the attributes are
+        # read-only), and t, h in c_double objects that step() updates.
         ptr = lambda a: _c_p(a.ctypes.data)  # noqa: E731
-        args = (self._instances, self.n, None, None, ptr(self._in_vr), len(self._in_vr),
-                ptr(self._inputs), ptr(self._out_vr), len(self._out_vr), ptr(self._outputs),
-                ptr(self._active), ptr(self._status))
-        head, tail = args[:2], args[4:]
-        self._call = lambda t, h: fn(*head, t, h, *tail)
+        size = ctypes.c_size_t
+        self._t_c, self._h_c = ctypes.c_double(), ctypes.c_double()
+        self._args = (self._instances, size(self.n), self._t_c, self._h_c,
+                      ptr(self._in_vr), size(len(self._in_vr)), ptr(self._inputs),
+                      ptr(self._out_vr), size(len(self._out_vr)), ptr(self._outputs),
+                      ptr(self._active), ptr(self._status))
+        self._fn = fn
 
     @classmethod
     def open(cls, fmu: str | Path, parameter_sets: Iterable[Mapping[str, Any]], step: float,
@@ -614,10 +624,17 @@ class PlantBatch:
         Nothing is raised: check ``status`` (or the return value, max 0 when all went).
         """
         h = self.h if h is None else float(h)
-        self._call(self.t, h)
-        self.times[self._status == BATCH_OK] += h
+        self._t_c.value, self._h_c.value = self.t, h
+        self._fn(*self._args)
         self.t += h
         return self._status
+
+    @property
+    def times(self) -> np.ndarray:
+        """Each instance's own time, s, read from the FMUs now (one FMI call per plant;
+        an instance that was skipped or failed is behind :attr:`t`). Not tracked per
+        step: a numpy mask update cost more than the C call for small batches."""
+        return np.array([p.fmu_time() for p in self.plants])
 
     def failed(self) -> dict[int, str]:
         """``{index: last message}`` of the instances whose last step failed."""
@@ -628,8 +645,8 @@ class PlantBatch:
         """Hand the plants back: each :class:`Plant` gets its instance's time, inputs and
         outputs, so that :meth:`Plant.step`, :meth:`Plant.get_state` etc. go on from
         there (one Python call per plant: not for the step loop)."""
-        for p, t in zip(self.plants, self.times, strict=True):
-            p.t = float(t)
+        for p in self.plants:
+            p.t = p.fmu_time()
             p._read_inputs()
             p.read()
 
