@@ -10,8 +10,12 @@ The archive holds::
 
     modelDescription.xml
     binaries/<platform>/ScorpioPlant.so
-    sources/            model.c model.h fmi<v>.c scorpio_vars.h (+ buildDescription.xml, FMI 3)
+    sources/            model.c model.h batch.c batch.h fmi<v>.c scorpio_vars.h
+                        (+ buildDescription.xml, FMI 3)
     documentation/      index.html, ScorpioPlant_ref.csv (the reference result)
+
+Beside the FMI functions the shared library exports one more symbol, the batch step
+``scorpio_batch_step`` (:data:`EXTRA_EXPORTS`; docs/model.md, "Batch step").
 
 The reference result follows the FMI cross-check convention ``<model>_ref.csv`` (first
 column ``time``, then the outputs) and is placed in ``documentation/``, where FMI tools
