@@ -10,7 +10,10 @@ Plain functions in front of one thin class, as fmpy itself is laid out:
   reads :attr:`Plant.out_c` / :attr:`Plant.enc_c` and calls :meth:`Plant.step`; the
   FMU's tests set and read variables by name (:meth:`Plant.set`, :meth:`Plant.get`),
   save, restore and serialize FMU states, and read the FMU's log messages — on the
-  same instance, through the same :meth:`Plant.step`.
+  same instance, through the same :meth:`Plant.step`;
+- :class:`PlantBatch` steps N such instances by one call of the FMU's extra C entry
+  point ``scorpio_batch_step`` (docs/model.md, "Batch step"), inputs and outputs in
+  numpy arrays, for lockstep co-simulation.
 
 fmpy's ``FMU2Slave`` / ``FMU3Slave`` do the loading and the set-up calls. In the step
 loop the FMU's C functions are called directly through ctypes function objects bound
@@ -327,6 +330,16 @@ class Plant:
         if (status := self._get_in()) > 1:
             self._fail("get inputs", status)
 
+    def fmu_time(self) -> float:
+        """The FMU's own time, s (the end of its last successful step): FMI 2
+        ``fmi2GetRealStatus(fmi2LastSuccessfulTime)``, FMI 3 ``time`` (value reference 0)."""
+        if self.fmi_version == 2:
+            from fmpy.fmi2 import fmi2LastSuccessfulTime
+
+            return float(self._checked("getRealStatus", self.fmu.getRealStatus,
+                                       fmi2LastSuccessfulTime))
+        return float(self._checked("get time", self.fmu.getFloat64, [0])[0])
+
     @property
     def enc(self) -> tuple[int, int]:
         """The encoder counts read by the last :meth:`step` (left, right)."""
@@ -451,6 +464,198 @@ class Plant:
             pass
 
     def __enter__(self) -> Plant:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------- batch step
+
+#: Status of one instance after :meth:`PlantBatch.step` (``fmu/src/batch.h``): stepped,
+#: failed (the instance is in the FMI error state), or skipped (inactive).
+BATCH_OK, BATCH_ERROR, BATCH_SKIPPED = 0, 3, -1
+#: Variables :class:`PlantBatch` reads after every step by default, in its column order:
+#: the Real outputs, the encoder counts and ``fallen`` (all as float64).
+BATCH_OUTPUTS = (*REAL_OUTPUTS, *INT_OUTPUTS, "fallen")
+
+_c_p = ctypes.c_void_p
+
+
+class PlantBatch:
+    """N instances of the plant FMU stepped by one C call, ``scorpio_batch_step``.
+
+    The instances are the :class:`Plant` objects' own FMI instances (fmpy instantiated
+    and initialized them, so each keeps its parameters, seed and noise generator); one
+    :meth:`step` sets every active instance's inputs from a row of :attr:`inputs`,
+    advances it one communication step and reads its outputs into a row of
+    :attr:`outputs`, all in C (docs/model.md, "Batch step"). Its results are bit for
+    bit those of each :class:`Plant`'s own :meth:`Plant.step`.
+
+    While the batch steps them, do not step the plants one by one; :meth:`sync` hands
+    them back (time, inputs, outputs).
+
+    Parameters
+    ----------
+    plants : sequence of Plant
+        Distinct instances of one FMU file (same content, same FMI version), in step
+        mode, all at the same time.
+    inputs : sequence of str
+        Input variables set every step, the columns of :attr:`inputs` (Real or Boolean:
+        nonzero is true). Default :data:`REAL_INPUTS`.
+    outputs : sequence of str
+        Variables read after every step, the columns of :attr:`outputs` (as float64).
+        Default :data:`BATCH_OUTPUTS`.
+    step : float, optional
+        Communication step size of :meth:`step`, s; default: the first plant's.
+
+    Attributes
+    ----------
+    inputs : ndarray, shape (n, len(inputs))
+        The inputs, written in place by the caller (the C call reads this buffer).
+    outputs : ndarray, shape (n, len(outputs))
+        The outputs at each instance's last successful step (first the values at
+        construction); a skipped or failed instance's row is left as it was.
+    active : ndarray of int8, shape (n,)
+        Nonzero: step the instance. A run that fell can be set inactive while the others
+        go on; it then stays at its own time (:attr:`times`) and cannot rejoin.
+    status : ndarray of int, shape (n,)
+        Each instance's :data:`BATCH_OK`, :data:`BATCH_ERROR` or :data:`BATCH_SKIPPED`
+        from the last :meth:`step`.
+    t : float
+        The batch's communication point, s (each instance's own: :attr:`times`).
+    """
+
+    def __init__(self, plants: Iterable[Plant], *, inputs: Iterable[str] = REAL_INPUTS,
+                 outputs: Iterable[str] = BATCH_OUTPUTS, step: float | None = None) -> None:
+        self.plants = list(plants)
+        if not self.plants:
+            raise FMUError("PlantBatch: no plants")
+        first = self.plants[0]
+        if len({id(p) for p in self.plants}) != len(self.plants):
+            raise FMUError("PlantBatch: a plant is given twice")
+        for p in self.plants:
+            # the instances must come from one loaded library: one struct layout
+            if (p.sha256, p.fmi_version) != (first.sha256, first.fmi_version):
+                raise FMUError(f"PlantBatch: {p.path} is not the FMU {first.path} "
+                               f"(sha256 {p.sha256[:12]} vs {first.sha256[:12]})")
+            if p.t != first.t:
+                raise FMUError(f"PlantBatch: the plants are at different times "
+                               f"({p.t!r} s and {first.t!r} s)")
+        self.input_names, self.output_names = tuple(inputs), tuple(outputs)
+        for name in (*self.input_names, *self.output_names):
+            if name not in first.vr:
+                raise FMUError(f"PlantBatch: {name!r} is not a variable of {first.path}")
+        self.n = len(self.plants)
+        self.h = first.h if step is None else float(step)
+        self.t = first.t
+        self._inputs = np.array([[float(x) for x in p.get(*self.input_names)]
+                                 for p in self.plants], dtype=np.float64).reshape(self.n, -1)
+        self._outputs = np.array([[float(x) for x in p.get(*self.output_names)]
+                                  for p in self.plants], dtype=np.float64).reshape(self.n, -1)
+        self._active = np.ones(self.n, dtype=np.int8)
+        self._status = np.zeros(self.n, dtype=np.intc)
+        self._in_vr = np.array([first.vr[n] for n in self.input_names], dtype=np.uint32)
+        self._out_vr = np.array([first.vr[n] for n in self.output_names], dtype=np.uint32)
+        self._instances = (_c_p * self.n)(*[p.fmu.component for p in self.plants])
+        # the library fmpy loaded (dlopen of the same path returns the same handle, so
+        # the instance pointers are this library's)
+        fn = ctypes.CDLL(first.fmu.dll._name).scorpio_batch_step
+        fn.restype = ctypes.c_int
+        # Every argument is a ctypes object built once (no argtypes: converting twelve
+        # Python arguments per call cost about as much as a small batch's model time):
+        # raw pointers into the arrays, which are never reallocated (the attributes are
+        # read-only), and t, h in c_double objects that step() updates.
+        ptr = lambda a: _c_p(a.ctypes.data)  # noqa: E731
+        size = ctypes.c_size_t
+        self._t_c, self._h_c = ctypes.c_double(), ctypes.c_double()
+        self._args = (self._instances, size(self.n), self._t_c, self._h_c,
+                      ptr(self._in_vr), size(len(self._in_vr)), ptr(self._inputs),
+                      ptr(self._out_vr), size(len(self._out_vr)), ptr(self._outputs),
+                      ptr(self._active), ptr(self._status))
+        self._fn = fn
+
+    @classmethod
+    def open(cls, fmu: str | Path, parameter_sets: Iterable[Mapping[str, Any]], step: float,
+             **kwargs: Any) -> PlantBatch:
+        """One :func:`open_plant` per parameter set (each with its own seed, say), batched.
+
+        Raises
+        ------
+        FMUError
+            The FMU refused a parameter set (the plants opened so far are closed).
+        """
+        plants: list[Plant] = []
+        try:
+            for params in parameter_sets:
+                plants.append(open_plant(fmu, params, step))
+            return cls(plants, step=step, **kwargs)
+        except BaseException:
+            for p in plants:
+                p.close()
+            raise
+
+    @property
+    def inputs(self) -> np.ndarray:
+        return self._inputs
+
+    @property
+    def outputs(self) -> np.ndarray:
+        return self._outputs
+
+    @property
+    def active(self) -> np.ndarray:
+        return self._active
+
+    @property
+    def status(self) -> np.ndarray:
+        return self._status
+
+    def column(self, name: str) -> np.ndarray:
+        """The column of :attr:`outputs` of the variable ``name`` (a view)."""
+        return self._outputs[:, self.output_names.index(name)]
+
+    def step(self, h: float | None = None) -> np.ndarray:
+        """Step every active instance once from :attr:`t` over ``h`` s (default: the
+        batch's step) in one C call; return :attr:`status`.
+
+        An instance that fails (a rejected input, a failed step) logs the reason to its
+        plant's :attr:`Plant.messages` and enters the FMI error state; the others go on.
+        Nothing is raised: check ``status`` (or the return value, max 0 when all went).
+        """
+        h = self.h if h is None else float(h)
+        self._t_c.value, self._h_c.value = self.t, h
+        self._fn(*self._args)
+        self.t += h
+        return self._status
+
+    @property
+    def times(self) -> np.ndarray:
+        """Each instance's own time, s, read from the FMUs now (one FMI call per plant;
+        an instance that was skipped or failed is behind :attr:`t`). Not tracked per
+        step: a numpy mask update cost more than the C call for small batches."""
+        return np.array([p.fmu_time() for p in self.plants])
+
+    def failed(self) -> dict[int, str]:
+        """``{index: last message}`` of the instances whose last step failed."""
+        return {int(k): "; ".join(self.plants[k].message_texts(1)) or "no message"
+                for k in np.flatnonzero(self._status == BATCH_ERROR)}
+
+    def sync(self) -> None:
+        """Hand the plants back: each :class:`Plant` gets its instance's time, inputs and
+        outputs, so that :meth:`Plant.step`, :meth:`Plant.get_state` etc. go on from
+        there (one Python call per plant: not for the step loop)."""
+        for p in self.plants:
+            p.t = p.fmu_time()
+            p._read_inputs()
+            p.read()
+
+    def close(self) -> None:
+        """Close every plant (:meth:`Plant.close`)."""
+        for p in self.plants:
+            p.close()
+
+    def __enter__(self) -> PlantBatch:
         return self
 
     def __exit__(self, *exc: object) -> None:
