@@ -233,20 +233,9 @@ def load(name_or_path: str | Path, *, allow_large: bool = False) -> BatchSpec:
     from scorpio.controllers import make_controller
     from scorpio.pipeline.sim.runner import split_overrides
 
-    for r in runs:
-        sc_over, ctl_over = split_overrides(r.overrides)
-        key = (r.scenario, tuple(sorted(sc_over)), r.controller, tuple(sorted(ctl_over)))
-        if key in checked:
-            continue
-        checked.add(key)
-        try:
-            scenario_mod.load(r.scenario, sc_over)
-            make_controller(r.controller, overrides=ctl_over or None)
-        except ConfigError as exc:
-            raise ConfigError(f"{src}: run {r.label}: {exc}") from None
-    # a uniform draw's range is checked at both ends (the runs above checked the first
-    # draw only): a range reaching unphysical values (uniform = [0, 1e300] for a mass)
-    # is an error now, not a failure of the 700th run
+    # a uniform draw's range is checked at both ends first (the runs below check their
+    # own draws): a range reaching unphysical values (uniform = [0, 1e300] for a mass) is
+    # an error naming the range, not a failure of its first draw or of the 700th run
     ends = [(k, v) for k, (kind, a, b) in draws.items() if kind == "uniform" for v in (a, b)]
     firsts = {(r.scenario, r.variant): r for r in reversed(runs)} if ends else {}
     for r in firsts.values():
@@ -258,6 +247,17 @@ def load(name_or_path: str | Path, *, allow_large: bool = False) -> BatchSpec:
             except ConfigError as exc:
                 raise ConfigError(f"{src}: key 'random.{k}': the range's end {v!r} "
                                   f"({r.scenario}, {r.variant}): {exc}") from None
+    for r in runs:
+        sc_over, ctl_over = split_overrides(r.overrides)
+        key = (r.scenario, tuple(sorted(sc_over)), r.controller, tuple(sorted(ctl_over)))
+        if key in checked:
+            continue
+        checked.add(key)
+        try:
+            scenario_mod.load(r.scenario, sc_over)
+            make_controller(r.controller, overrides=ctl_over or None)
+        except ConfigError as exc:
+            raise ConfigError(f"{src}: run {r.label}: {exc}") from None
     if not top["plant"]:
         del top["plant"]  # a spec without it keeps its hash (and its baseline)
     else:
