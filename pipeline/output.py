@@ -48,7 +48,7 @@ import re
 import secrets
 import shutil
 import stat
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -288,10 +288,10 @@ class OutputError(ConfigError):
     """An output the command may not write to (exit 2): nothing was changed."""
 
 
-def _read_small(path: Path, limit: int = _MARKER_MAX_BYTES) -> bytes | None:
-    """The first ``limit`` + 1 bytes of the regular file ``path``, never following a
+def _on_regular_file(path: Path, use: Callable[[int], Any]) -> Any:
+    """``use(fd)`` on the regular file ``path`` opened read-only, never following a
     symbolic link; None when ``path`` is missing, a link, not a regular file or
-    unreadable."""
+    unreadable (the one way the markers and the sidecars' files are read)."""
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
     except OSError:
@@ -299,11 +299,16 @@ def _read_small(path: Path, limit: int = _MARKER_MAX_BYTES) -> bytes | None:
     try:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             return None
-        return os.read(fd, limit + 1)
+        return use(fd)
     except OSError:
         return None
     finally:
         os.close(fd)
+
+
+def _read_small(path: Path, limit: int = _MARKER_MAX_BYTES) -> bytes | None:
+    """The first ``limit`` + 1 bytes of the regular file ``path`` (:func:`_on_regular_file`)."""
+    return _on_regular_file(path, lambda fd: os.read(fd, limit + 1))
 
 
 def _parse_marker(data: bytes | None) -> list[str] | None:
@@ -496,19 +501,13 @@ def sidecar(path: Path) -> Path:
 def _sha256(path: Path) -> str | None:
     """The SHA-256 of the regular file ``path`` (hex), never following a link; None if
     it is not one or cannot be read."""
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
-    except OSError:
-        return None
-    try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return None
-        with os.fdopen(fd, "rb", closefd=False) as f:
-            return hashlib.file_digest(f, "sha256").hexdigest()
-    except OSError:
-        return None
-    finally:
-        os.close(fd)
+    def digest(fd: int) -> str:
+        h = hashlib.sha256()  # hashlib.file_digest is Python >= 3.11; 3.10 is supported
+        while block := os.read(fd, 1 << 20):
+            h.update(block)
+        return h.hexdigest()
+
+    return _on_regular_file(path, digest)
 
 
 def file_written_by(path: Path) -> str | None:

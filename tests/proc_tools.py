@@ -64,3 +64,24 @@ def scorpio_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess
 
     return subprocess.run([sys.executable, "-m", "scorpio.pipeline", *args],
                           capture_output=True, text=True, timeout=timeout)
+
+
+def command_in_process(capsys, command: str, *args: str) -> tuple[int, str]:
+    """``scorpio COMMAND ARGS`` in this process (the CLI's ``main``): (exit code, stderr).
+    ``capsys`` is pytest's fixture; the command must end with ``SystemExit``."""
+    import pytest
+
+    from scorpio.pipeline.cli.app import main
+
+    with pytest.raises(SystemExit) as exc:
+        main([command, *args])
+    return int(exc.value.code or 0), capsys.readouterr().err
+
+
+def assert_one_line_exit_2(code: int, err: str, *names: str) -> None:
+    """Exit 2 with exactly one ``error:`` line naming each of ``names``, no traceback."""
+    lines = [x for x in err.splitlines() if x.startswith("error: ")]
+    assert code == 2, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for n in names:
+        assert n in lines[0], (n, err)

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from proc_tools import assert_one_line_exit_2, command_in_process
 
-from scorpio.pipeline.cli.app import main
 from scorpio.pipeline.sim.runner import simulate
 
 
@@ -31,17 +31,10 @@ def nominal(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _cli(capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str]:
     """``scorpio identify ARGS`` in-process: (exit code, stderr)."""
-    with pytest.raises(SystemExit) as exc:
-        main(["identify", *args])
-    return int(exc.value.code or 0), capsys.readouterr().err
+    return command_in_process(capsys, "identify", *args)
 
 
-def _one_line_exit_2(code: int, err: str, *names: str) -> None:
-    lines = [x for x in err.splitlines() if x.startswith("error: ")]
-    assert code == 2, err
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for n in names:
-        assert n in lines[0], (n, err)
+_one_line_exit_2 = assert_one_line_exit_2
 
 
 @pytest.mark.parametrize(("known", "names"), [

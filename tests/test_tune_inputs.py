@@ -16,24 +16,21 @@ import time
 from pathlib import Path
 
 import pytest
-from proc_tools import batch_workers, scorpio_cli, wait_until_python_catches_sigint
-
-from scorpio.pipeline.cli.app import main
+from proc_tools import (
+    assert_one_line_exit_2,
+    batch_workers,
+    command_in_process,
+    scorpio_cli,
+    wait_until_python_catches_sigint,
+)
 
 
 def _cli(capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str]:
     """``scorpio tune ARGS`` in-process: (exit code, stderr)."""
-    with pytest.raises(SystemExit) as exc:
-        main(["tune", *args])
-    return int(exc.value.code or 0), capsys.readouterr().err
+    return command_in_process(capsys, "tune", *args)
 
 
-def _one_line_exit_2(code: int, err: str, *names: str) -> None:
-    lines = [x for x in err.splitlines() if x.startswith("error: ")]
-    assert code == 2, err
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for n in names:
-        assert n in lines[0], (n, err)
+_one_line_exit_2 = assert_one_line_exit_2
 
 
 @pytest.mark.parametrize(("args", "names"), [
