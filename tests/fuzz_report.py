@@ -195,7 +195,7 @@ ATTACK_CLASSES = {
             lambda k: k[1].startswith("ros2"),
         "CSV non-finite values and rows without a time":
             lambda k: k[1].startswith("csv non-finite"),
-        "identify / tune inputs (physical values, windows, budgets, seeds)":
+        "identify / tune inputs (physical values, --free, budgets, seeds, schedulers)":
             lambda k: k[1].startswith(("identify", "tune")),
     },
 }

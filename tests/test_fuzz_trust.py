@@ -145,7 +145,9 @@ ROS2_DAMAGE = ("none", "cdr cut", "cdr overwritten", "stamps jump back", "absurd
                "storage cut", "metadata count")
 
 
-def test_ros2_damage_is_never_complete(tmp_path: Path) -> None:
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+@pytest.mark.parametrize("damage", ROS2_DAMAGE)
+def test_ros2_damage_is_never_complete(tmp_path: Path, storage: str, damage: str) -> None:
     """rosbag2 bags (MCAP and SQLite storage) damaged one way each: CDR payloads of every
     k-th IMU message cut or overwritten, header stamps jumping back by 1.5-10 s from a
     message on, one stamp years away (at most 12: a ROS 2 ``Time.sec`` is int32, 2038),
@@ -157,13 +159,13 @@ def test_ros2_damage_is_never_complete(tmp_path: Path) -> None:
 
     k = [0]
 
-    @settings(SETTINGS, max_examples=16)
-    @given(storage=st.sampled_from(["mcap", "sqlite3"]), damage=st.sampled_from(ROS2_DAMAGE),
-           every=st.integers(3, 40), at=st.integers(0, N - 1),
+    # every storage x damage (parametrized: each is covered), the damage's size drawn
+    @settings(SETTINGS, max_examples=1 if damage == "none" else 2)
+    @given(every=st.integers(3, 40), at=st.integers(0, N - 1),
            back_s=st.floats(1.5, 10.0), years=st.integers(2, 12),
            fraction=st.floats(0.2, 0.95), extra=st.integers(1, 50))
-    def case(storage: str, damage: str, every: int, at: int, back_s: float, years: int,
-             fraction: float, extra: int) -> None:
+    def case(every: int, at: int, back_s: float, years: int, fraction: float,
+             extra: int) -> None:
         k[0] += 1
         stamp = payload = None
         if damage == "cdr cut":
