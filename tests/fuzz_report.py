@@ -164,10 +164,9 @@ Found and fixed after the first report (each has its regression test):
   did not name the parameter file; errors a controller raises on construction now do
   (`test_fuzz_loaders.py::test_eso_error_names_the_file`).
 
-Seen, not bugs: python-can's ASC, TRC and MF4 writers put the wall-clock time (and TRC
-the temporary file name) in the header, so those logs are not byte-identical between
-runs (the frames and timestamps are; `log.mcap`, `can.blf` and `timeseries.parquet` of a
-run are, since the MCAP metadata no longer holds the run's wall time); a text log or an
+Seen, not bugs: every file of a run is byte-identical between identical runs (since
+issue 21 the ASC, TRC and MF4 headers hold the run's start, not the wall clock or a
+temporary path; `run.json`'s `sim_wall_time_s` is the one wall-clock value); a text log or an
 unfinalised MF4 cut exactly at a line or record end is indistinguishable from a shorter
 log; an empty candump or TRC log (a run that failed at
 step 0) is refused as "empty file"; a Ctrl-C in the first few tens of milliseconds,
@@ -176,6 +175,57 @@ the site packages), ends the process as Python does (status -2, or 1 with Python
 "init_import_site" traceback) before any line of the project runs and before anything is
 written; the Ctrl-C tests start their clock once the interpreter catches SIGINT.
 """
+
+
+#: Found by the review behind issue 21 ("trust") and fixed: (where, what, fix and test).
+FIXED_21 = [
+    ('`pipeline/logs/readers/mf4.py`',
+     'CANedge MF4 files of the multi-bus layout (73 groups, most empty) read as 0 frames, '
+     'partial, exit 3 (the record walk capped every group at 0); 1 KiB appended after a '
+     'finalised MF4 read complete; a flipped payload length crashed asammdf',
+     'each group capped by its own payload group, merged in python-can\'s order; block, '
+     'link and record checks; bytes after the last block partial (`test_mf4_real.py`, '
+     '`test_mf4_flips.py`)'),
+    ('`pipeline/output.py` and every single-file option',
+     '`plot --out`, `simulate --output-file`, `check --junit` / `--markdown`, `fmu build '
+     '--out` overwrote user files, read-only files, symlink targets and inputs; `--force` '
+     'on a directory with an empty or garbage marker deleted the user\'s files; `decode` '
+     'left stale files of its earlier output',
+     '`claim_file` / `output_file` (sidecar with the hash of the bytes written), the '
+     'marker\'s content checked, own output replaced whole (`test_file_outputs.py`)'),
+    ('`pipeline/logs/writers/can_writer.py`',
+     '`--can-format db` wrote 501 of 12,700 frames while `run.json` said complete '
+     '(python-can\'s SqliteWriter stops after its first batch once stopped); `can.mf4`, '
+     '`can.asc`, `can.trc` held the wall clock or a temporary path',
+     'one transaction of every frame; the run\'s start in every header '
+     '(`test_writers_complete.py`)'),
+    ('`pipeline/logs/readers/ros2.py`, `mcap_reader.py`',
+     'undecodable CDR messages dropped silently; a header stamp in 2038 gave a 12-year '
+     'duration and out of memory; a ROS 2 MCAP concatenated with itself and a flipped '
+     'byte in a message index read complete; cut `.mcap` / `.db3` refused whole; '
+     '`metadata.yaml` counts unchecked',
+     'counted per topic, absurd stamps dropped, indexes and CRCs checked, cut bags '
+     'salvaged, counts compared (`test_bag_damage.py`)'),
+    ('`pipeline/logs/readers/csv_table.py`, `signal_map.py`, `scorpio/config.py`',
+     'empty, `nan`, `inf` cells gave exit 0 and NaN metrics; a BOM was refused; '
+     '`separator = ""`, `header_row = 2**63-1`, a map nested 2,000 deep gave tracebacks; '
+     'a 100,000-channel map grew to 24 GB',
+     'counted, reported partial and dropped before the estimators; maps bounded in size, '
+     'channels, separator, header row, nesting (`test_table_damage.py`)'),
+    ('`pipeline/identify/`, `pipeline/tuning/`, `pipeline/batch/`',
+     '`identify --validate` on a perfect fit: ZeroDivisionError; `--known M=nan`/`inf`/`0` '
+     'tracebacks, `M=-5` fitted; `tune --budget 2**63` hung, `--seed 2**32` traceback; '
+     'a batch `count = 1e9` hung; `--scheduler garbage` traceback, a silent port hung Dask',
+     'plant ranges from `variables.toml`, budget and count ceilings with `--yes`, seed and '
+     'address checks, a bounded handshake (`test_identify_inputs.py`, '
+     '`test_tune_inputs.py`, `test_batch.py`)'),
+    ('`scorpio/config.py`, `pipeline/analysis/regression.py`',
+     '`check --set anx:ctl.attitude.k1=5` (a typo) was ignored, exit 0; the baseline '
+     'lacked the claims\' metrics and recorded no code version',
+     'a `--set` that matches nothing is exit 2; the baseline records its code and stack, '
+     '`check --strict` fails on missing or stale metrics (`test_config.py`, '
+     '`test_check.py`)'),
+]
 
 
 #: issue -> attack class -> which recorded (section, target) rows it counts
@@ -308,6 +358,9 @@ def render() -> str:
               "Fixed (small, local fixes; each has a regression test in the files above):", "",
               "| where | what | fix |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in FIXED]
+    lines += ["", "Found by the review behind issue 21 and fixed (each with its regression "
+              "test):", "", "| where | what | fix |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in FIXED_21]
     lines += ["", FINDINGS.strip(), ""]
     return "\n".join(lines)
 
