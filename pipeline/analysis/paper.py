@@ -200,7 +200,7 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
               scheduler: str | None = None, dask_local: int | None = None,
               fronts: Callable[[Path], Path | None] | None = None,
               progress: Callable[[int, int, dict | None], None] | None = None,
-              force: bool = False) -> PaperReport:
+              force: bool = False, lockstep: bool = True) -> PaperReport:
     """Run the paper batch and the conditions batch, and write the report.
 
     ``out`` is claimed by the output policy (:func:`scorpio.pipeline.output.claim_output`;
@@ -231,6 +231,8 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
         (the CLI passes the tuning package's drawing; None: no fronts figure).
     progress : callable, optional
         ``progress(done, total, row)`` after each run of either batch (``total``: both).
+    lockstep : bool
+        Run both batches lockstep (the default; :func:`run_batch`), or one run at a time.
 
     Returns
     -------
@@ -252,7 +254,8 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
     total = len(spec.runs) + (len(cond[0].runs) if cond else 0)
     batch_dir = out / "batch"
     _prepare_batch_dir(batch_dir, resume)
-    executor = {"workers": workers, "scheduler": scheduler, "dask_local": dask_local}
+    executor = {"workers": workers, "scheduler": scheduler, "dask_local": dask_local,
+                "lockstep": lockstep}
 
     def shifted(offset: int) -> Callable[[int, int, dict | None], None] | None:
         if progress is None:

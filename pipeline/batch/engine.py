@@ -56,6 +56,7 @@ WORKER_IMPORTS = (
     "scorpio.pipeline.batch.engine", "scorpio.pipeline.sim.runner", "scorpio.fmu.driver",
     "scorpio.pipeline.metrics", "scorpio.pipeline.logs.writers.parquet_writer",
     "scorpio.controllers.anc", "scorpio.controllers.pid", "scorpio.controllers.lqr",
+    "scorpio.pipeline.sim.lockstep", "scorpio.controllers.array", "scorpio.controllers.vmath",
     "fmpy.fmi2", "fmpy.fmi3", "pyarrow.parquet", "scipy.linalg", "threadpoolctl",
 )
 _LOG_WRITERS = {"none": (), "mcap": ("scorpio.pipeline.logs.writers.mcap_writer",),
@@ -148,6 +149,49 @@ def execute_run(task: Task) -> dict:
     row["wall_time_s"] = time.perf_counter() - t0
     row["cpu_time_s"] = time.process_time() - c0
     return to_jsonable(row)
+
+
+def execute_block(tasks: list[Task]) -> list[dict]:
+    """Run batch members together in this process, lockstep
+    (:func:`scorpio.pipeline.sim.lockstep.simulate_many`); return their results rows,
+    in order (never raises). Each run's directory and row are those
+    :func:`execute_run` gives it; a run's wall and CPU times are its share of the
+    block's."""
+    from scorpio.pipeline.sim.lockstep import RunRequest, simulate_many
+
+    _one_thread_per_worker()
+    start, t0, c0 = time.time(), time.perf_counter(), time.process_time()
+    worker = f"{os.uname().nodename}:{os.getpid()}"
+    rows = [_row(t.run, t.run_id, "failed", worker=worker, start_time=start) for t in tasks]
+    try:
+        fmu = _fmu_file(tasks[0].fmu, tasks[0].fmu_sha256)
+        requests = [RunRequest(t.run.scenario, t.run.controller, t.run.seed, t.run.overrides,
+                               out=t.run_dir, extra_meta={"batch": _batch_stamp(t)})
+                    for t in tasks]
+        results = simulate_many(requests, fmu=fmu, logs=tasks[0].logs)
+    except Exception as exc:  # noqa: BLE001 - the block could not start (its FMU)
+        results = [exc] * len(tasks)
+    for task, row, result in zip(tasks, rows, results, strict=True):
+        if isinstance(result, Exception):
+            row["error"] = f"{type(result).__name__}: {result}"
+            _write_failed(Path(task.run_dir), task, row["error"])
+            continue
+        row.update(status=result.status, error=result.error, fell=result.fell,
+                   t_fall=result.t_fall)
+        row.update({f"m.{k}": v for k, v in result.metrics.items()})
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    for row in rows:
+        row["wall_time_s"] = wall / len(tasks)
+        row["cpu_time_s"] = cpu / len(tasks)
+    return [to_jsonable(r) for r in rows]
+
+
+def execute_unit(tasks: list[Task], lockstep: bool) -> list[dict]:
+    """A unit of work of a worker: its runs lockstep (:func:`execute_block`), or one
+    after the other (:func:`execute_run`, ``--no-lockstep``)."""
+    if lockstep:
+        return execute_block(tasks)
+    return [execute_run(t) for t in tasks]
 
 
 def _batch_stamp(task: Task) -> dict:
@@ -285,6 +329,52 @@ def _longest_first(tasks: list[Task]) -> list[tuple[Task, float]]:
     return sorted(pairs, key=lambda tc: tc[1], reverse=True)
 
 
+def _group_key(task: Task) -> tuple:
+    """What runs that may share a lockstep block have in common, read from the spec
+    alone (cheap: nothing is loaded). The worker groups a unit again by the exact key
+    (:func:`scorpio.controllers.array.block_key`, the scenario's timeline), so this
+    decides only how full the blocks are, never a result."""
+    r = task.run
+    over = r.overrides or {}
+    timeline = tuple(sorted((k, repr(v)) for k, v in over.items()
+                            if k in ("duration", "dt", "fmi_version", "delay_steps")))
+    structure = tuple(sorted((k, repr(v)) for k, v in over.items()
+                             if k.startswith("ctl.") and not isinstance(v, float)))
+    return (r.controller, r.scenario, task.fmu_sha256, timeline, structure)
+
+
+def plan_units(tasks: list[Task], workers: int, lockstep: bool = True,
+               max_block: int | None = None) -> list[list[Task]]:
+    """The units of work of a batch, longest first.
+
+    Without lockstep, one run per unit. With lockstep, the runs are grouped by
+    :func:`_group_key` and each group cut into blocks of at most
+    ``ceil(runs / (2 * workers))`` runs (and :data:`~scorpio.pipeline.sim.lockstep.MAX_BLOCK`):
+    large blocks step many runs per call, and at least two per worker keep every worker
+    busy to the end.
+    """
+    if not lockstep:
+        return [[t] for t, _ in _longest_first(tasks)]
+    from scorpio.pipeline.sim.lockstep import MAX_BLOCK
+
+    cap = max_block or MAX_BLOCK
+    size = max(1, min(cap, -(-len(tasks) // (2 * max(1, workers)))))
+    groups: dict[tuple, list[tuple[Task, float]]] = {}
+    for t, c in _longest_first(tasks):
+        groups.setdefault(_group_key(t), []).append((t, c))
+    units: list[tuple[float, list[Task]]] = []
+    for members in groups.values():
+        n_blocks = -(-len(members) // size)
+        per = -(-len(members) // n_blocks)  # equal blocks: 11 in 6 + 5, not 8 + 3
+        for b in range(0, len(members), per):
+            part = members[b:b + per]
+            # a block's cost: its duration times its runs plus the per-step cost all
+            # runs share (numpy's per-call overhead, ~64 runs' worth: bench_lockstep.py)
+            units.append((max(c for _, c in part) * (64 + len(part)), [t for t, _ in part]))
+    units.sort(key=lambda u: u[0], reverse=True)
+    return [u for _, u in units]
+
+
 @contextmanager
 def _sigint_deferred() -> Iterator[None]:
     """Hold a Ctrl-C until the block has ended, then raise it as the handler would.
@@ -403,16 +493,18 @@ def batch_lock(out: Path) -> Iterator[None]:
 class _LocalExecutor:
     """Local worker processes with bounded in-flight work and pool restarts."""
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, lockstep: bool = True) -> None:
         self.workers = max(1, int(workers))
+        self.lockstep = lockstep
 
     def run(self, tasks: list[Task], on_row: Callable[[dict], None],
             on_start: Callable[[], None]) -> None:
         import multiprocessing as mp
 
-        # longest runs first (by simulated duration), so the batch does not end with one
-        # worker busy on a long run while the others idle; `pending` pops from its end
-        pending = [t for t, _ in reversed(_longest_first(tasks))]
+        # units of work (lockstep blocks, or single runs), longest first, so the batch
+        # does not end with one worker busy on a long unit while the others idle;
+        # `pending` pops from its end
+        pending = list(reversed(plan_units(tasks, self.workers, self.lockstep)))
         tries: dict[str, int] = {}
         # forkserver: workers fork from a clean server process (no threads, unlike this
         # one with its progress bar) that has imported the runner once, so a worker
@@ -428,49 +520,57 @@ class _LocalExecutor:
             interrupted = True
             try:
                 while pending or inflight:
-                    # two runs per worker in flight: a worker never waits for the parent
+                    # two units per worker in flight: a worker never waits for the parent
                     while pending and len(inflight) < 2 * self.workers:
-                        t = pending.pop()
+                        u = pending.pop()
                         with _sigint_deferred():
-                            inflight[pool.submit(execute_run, t)] = t
+                            inflight[pool.submit(execute_unit, u, self.lockstep)] = u
                     done, _ = wait(inflight, return_when=FIRST_COMPLETED)
                     for fut in done:
-                        t = inflight.pop(fut)
+                        u = inflight.pop(fut)
                         try:
-                            on_row(fut.result())
+                            rows = fut.result()
                         except BrokenProcessPool:
                             broken = True
-                            self._retry_or_fail(t, tries, pending, on_row)
+                            self._retry_or_fail(u, tries, pending, on_row)
+                            continue
+                        for row in rows:
+                            on_row(row)
                     if broken:
-                        for fut, t in list(inflight.items()):
-                            # a run that finished before the pool broke keeps its result
+                        for fut, u in list(inflight.items()):
+                            # a unit that finished before the pool broke keeps its result
                             if fut.done() and not fut.cancelled() and fut.exception() is None:
-                                on_row(fut.result())
+                                for row in fut.result():
+                                    on_row(row)
                             else:
-                                self._retry_or_fail(t, tries, pending, on_row)
+                                self._retry_or_fail(u, tries, pending, on_row)
                         inflight.clear()
                         break
                 interrupted = False
             finally:
                 pool.shutdown(wait=not broken, cancel_futures=True)
                 if interrupted:
-                    # Ctrl-C (or an error) while runs were in flight: the workers finish
+                    # Ctrl-C (or an error) while units were in flight: the workers finish
                     # them and write their run directories; their rows go into the table
                     # too, so that results.parquet lists every run complete on disk (the
                     # killed-worker test saw 8 run directories and 7 rows)
                     for fut in inflight:
                         if fut.done() and not fut.cancelled() and fut.exception() is None:
-                            on_row(fut.result())
+                            for row in fut.result():
+                                on_row(row)
 
     @staticmethod
-    def _retry_or_fail(t: Task, tries: dict, pending: list, on_row) -> None:
-        n = tries.get(t.run_id, 0) + 1
-        tries[t.run_id] = n
-        if n <= 1:
-            pending.append(t)
-            return
-        err = "worker process died (twice) while running this run"
-        on_row(_failed(t, err))
+    def _retry_or_fail(unit: list[Task], tries: dict, pending: list, on_row) -> None:
+        """A unit whose worker died: each of its runs once more, alone in its own unit
+        (one run that kills its worker then takes no other run with it), then failed."""
+        for t in unit:
+            n = tries.get(t.run_id, 0) + 1
+            tries[t.run_id] = n
+            if n <= 1:
+                pending.append([t])
+                continue
+            err = "worker process died (twice) while running this run"
+            on_row(_failed(t, err))
 
 
 #: How long reaching a ``--scheduler`` may take (TCP connect with Dask's retries, then
@@ -542,9 +642,11 @@ def probe_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> Non
 class _DaskExecutor:
     """Runs on a Dask cluster: an existing scheduler, or a LocalCluster we start."""
 
-    def __init__(self, scheduler: str | None = None, local_workers: int | None = None) -> None:
+    def __init__(self, scheduler: str | None = None, local_workers: int | None = None,
+                 lockstep: bool = True) -> None:
         self.scheduler = scheduler
         self.local_workers = local_workers
+        self.lockstep = lockstep
 
     def run(self, tasks: list[Task], on_row: Callable[[dict], None],
             on_start: Callable[[], None]) -> None:
@@ -569,18 +671,22 @@ class _DaskExecutor:
                 if t.fmu_sha256 not in fmu_bytes:
                     data = Path(t.fmu).read_bytes() if isinstance(t.fmu, str) else t.fmu
                     fmu_bytes[t.fmu_sha256] = client.scatter(data, broadcast=True)
-            # Runs are grouped into chunks, a Dask task each: a run takes ~0.05-1 s and
-            # Dask's per-task cost (scheduling, transfers) would otherwise be a visible
-            # share of it. Chunks shrink towards the end of the batch (_chunks); a
-            # chunk is retried (retries=1) or reported failed as a whole by Dask.
+            # Runs are grouped into chunks, a Dask task each: lockstep blocks
+            # (plan_units, as for local workers), or without lockstep runs in chunks
+            # that shrink towards the end of the batch (_chunks): a run takes ~0.05-1 s
+            # and Dask's per-task cost (scheduling, transfers) would otherwise be a
+            # visible share of it. A chunk is retried (retries=1) or reported failed as
+            # a whole by Dask.
             n_workers = max(1, len(client.scheduler_info().get("workers", {})) or 1)
-            chunks = _chunks(tasks, n_workers)
+            chunks = (plan_units(tasks, n_workers, True) if self.lockstep
+                      else _chunks(tasks, n_workers))
             futures = {}
             for i, chunk in enumerate(chunks):
                 remote = [Task(t.run, t.run_id, t.run_dir, t.logs, b"", t.fmu_sha256)
                           for t in chunk]
                 fut = client.submit(_execute_chunk, remote, fmu_bytes[chunk[0].fmu_sha256],
-                                    key=f"runs-{i}-{chunk[0].run_id}", retries=1, pure=False)
+                                    self.lockstep, key=f"runs-{i}-{chunk[0].run_id}",
+                                    retries=1, pure=False)
                 futures[fut] = chunk
             for fut in as_completed(list(futures)):
                 chunk = futures[fut]
@@ -670,13 +776,12 @@ def _chunks(tasks: list[Task], workers: int, per_worker: int = 2) -> list[list[T
     return chunks
 
 
-def _execute_chunk(tasks: list[Task], fmu: bytes) -> list[dict]:
-    """Run a chunk of batch members in a Dask worker (the FMU arrives as bytes)."""
-    rows = []
+def _execute_chunk(tasks: list[Task], fmu: bytes, lockstep: bool = False) -> list[dict]:
+    """Run a chunk of batch members in a Dask worker (the FMU arrives as bytes): a
+    lockstep block, or one run after the other."""
     for task in tasks:
         task.fmu = fmu
-        rows.append(execute_run(task))
-    return rows
+    return execute_unit(tasks, lockstep)
 
 
 def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
@@ -753,7 +858,8 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
               scheduler: str | None = None, dask_local: int | None = None,
               resume: bool = False, logs: str | None = None, fmu: Path | None = None,
               progress: Callable[[int, int, dict | None], None] | None = None,
-              summary: bool = True, force: bool = False) -> pd.DataFrame:
+              summary: bool = True, force: bool = False,
+              lockstep: bool = True) -> pd.DataFrame:
     """Run (or finish) a batch and write its directory; return the results table.
 
     Parameters
@@ -783,6 +889,10 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     force : bool
         Let the batch replace a directory another scorpio command wrote (the output
         policy, :func:`scorpio.pipeline.output.claim_output`).
+    lockstep : bool
+        Step the runs that share a timeline together in blocks (the default,
+        :mod:`scorpio.pipeline.sim.lockstep`); False runs them one at a time
+        (``--no-lockstep``). The results are the same.
     """
     out = Path(out)
     if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
@@ -794,13 +904,13 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     claim_output(out, "batch", force=force, inputs=[spec.source] if spec.source else ())
     with batch_lock(out):
         return _run_locked(spec, out, workers, scheduler, dask_local, resume, logs, fmu,
-                           progress, summary)
+                           progress, summary, lockstep)
 
 
 def _run_locked(spec: BatchSpec, out: Path, workers: int | None, scheduler: str | None,
                 dask_local: int | None, resume: bool, logs: str | None, fmu: Path | None,
                 progress: Callable[[int, int, dict | None], None] | None,
-                summary: bool = True) -> pd.DataFrame:
+                summary: bool = True, lockstep: bool = True) -> pd.DataFrame:
     """:func:`run_batch` once the batch directory's lock is held."""
     t_start = time.perf_counter()
     tasks, rows, info = prepare(spec, out, resume, logs, fmu)
@@ -831,9 +941,9 @@ def _run_locked(spec: BatchSpec, out: Path, workers: int | None, scheduler: str 
 
     if tasks:
         if scheduler or dask_local:
-            ex = _DaskExecutor(scheduler, dask_local)
+            ex = _DaskExecutor(scheduler, dask_local, lockstep)
         else:
-            ex = _LocalExecutor(workers or os.cpu_count() or 1)
+            ex = _LocalExecutor(workers or os.cpu_count() or 1, lockstep)
         try:
             ex.run(tasks, on_row, on_start)
         finally:

@@ -58,6 +58,10 @@ def paper_command(
     dask_local: int = typer.Option(None, "--dask-local",
                                    help="Start a Dask LocalCluster of N workers."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    lockstep: bool = typer.Option(True, "--lockstep/--no-lockstep",
+                                  help="Step the runs that share a timeline together "
+                                       "(default; the same results); --no-lockstep: one "
+                                       "at a time."),
     json_out: Json = False,
 ) -> None:
     """Run the paper's five experiments (ANC, PID, LQR, ANC ablations) and the claims over
@@ -102,7 +106,7 @@ def paper_command(
             report = run_paper(out, workers=workers, seeds=seeds, resume=resume,
                                conditions=conditions, scheduler=scheduler,
                                dask_local=dask_local, fronts=draw_fronts, progress=progress,
-                               force=force)
+                               force=force, lockstep=lockstep)
     df = report.results
     ok = int((df["status"] == "complete").sum()) if len(df) else 0
     held = sum(c["holds"] for c in report.claims)

@@ -30,6 +30,7 @@ def register(app: typer.Typer) -> None:
         logs: str = typer.Option(None, "--logs", help="all, mcap or none (default: the spec's)"),
         yes: bool = typer.Option(False, "--yes", help="run a spec above the ceiling of "
                                  "100,000 runs (docs/batch.md)"),
+        lockstep: opts.Lockstep = True,
         json_out: Json = False,
     ) -> None:
         """Run a batch (scenarios x controllers x seeds x grid x random draws), or
@@ -71,7 +72,7 @@ def register(app: typer.Typer) -> None:
         df = opts.run_with_bar(
             bar, lambda: run_batch(s, out, workers=workers, scheduler=scheduler,
                                    dask_local=dask_local, resume=resume, logs=logs,
-                                   progress=progress, force=force),
+                                   progress=progress, force=force, lockstep=lockstep),
             f"interrupted: finished runs are kept in {out}; "
             f"`scorpio batch {spec} --out {out} --resume` finishes the batch", stderr=json_out)
         ok = int((df["status"] == "complete").sum()) if len(df) else 0

@@ -15,6 +15,10 @@ Scheduler = Annotated[str | None, typer.Option(
     "--scheduler", help="address of a Dask scheduler")]
 DaskLocal = Annotated[int | None, typer.Option(
     "--dask-local", help="start a Dask LocalCluster with N workers")]
+Lockstep = Annotated[bool, typer.Option(
+    "--lockstep/--no-lockstep",
+    help="step the runs that share a timeline together in blocks (default; the results "
+         "are the same); --no-lockstep runs them one at a time")]
 
 
 def check_positive(**options: int | None) -> None:

@@ -24,6 +24,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="sampler seed in [0, 2**32 - 1] (same "
                                  "seed, same study)"),
         out: Path = typer.Option(..., "--out", help="study directory (new or empty)"),
+        lockstep: opts.Lockstep = True,
         workers: opts.Workers = None,
         scheduler: opts.Scheduler = None,
         dask_local: opts.DaskLocal = None,
@@ -71,6 +72,7 @@ def register(app: typer.Typer) -> None:
                   f"on {on} (estimated; the progress bar's ETA follows)", file=sys.stderr)
         executor = {k: v for k, v in (("workers", workers), ("scheduler", scheduler),
                                       ("dask_local", dask_local)) if v is not None}
+        executor["lockstep"] = lockstep
         command = (f"scorpio tune {shlex.quote(controller)} --budget {budget} --seed {seed}")
         bar = opts.progress_bar(f"tune {controller}")
         task = bar.add_task("evaluations", total=budget)

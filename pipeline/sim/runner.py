@@ -124,35 +124,45 @@ def plant_parameters(sc: scenario_mod.Scenario, seed: int) -> dict:
     return params
 
 
-class _Recorder:
+class Recorder:
     """What the loop records: preallocated arrays filled row by row from the plant's
     ctypes buffers, and lists of tuples for the controller's outputs (an append is the
-    cheapest record of a tuple).
+    cheapest record of a tuple). A lockstep block hands each of its runs a recorder of
+    views into the block's arrays (``out``, ``enc``, ``fallen``, ``act_rows``,
+    ``tel_rows``).
     """
 
-    def __init__(self, n: int, n_tel: int) -> None:
-        self.out = np.zeros((n, len(REAL_OUTPUTS)))
-        self.enc = np.zeros((n, 2), dtype=np.int32)
-        self.fallen = np.zeros(n, dtype=bool)
+    def __init__(self, n: int, n_tel: int, *, allocate: bool = True) -> None:
+        if allocate:
+            self.out = np.zeros((n, len(REAL_OUTPUTS)))
+            self.enc = np.zeros((n, 2), dtype=np.int32)
+            self.fallen = np.zeros(n, dtype=bool)
         self.act: list[tuple[float, float]] = []
         self.tel: list[tuple] = []
         self.n_tel = n_tel
         self.rows = 0
+        # set by a lockstep block instead of the lists: (rows, 2) and (rows, n_tel)
+        self.act_rows: np.ndarray | None = None
+        self.tel_rows: np.ndarray | None = None
 
     def act_array(self) -> np.ndarray:
+        if self.act_rows is not None:
+            return self.act_rows
         a = np.zeros((self.rows, 2))
         if self.act:
             a[: len(self.act)] = np.asarray(self.act[: self.rows], dtype=float)
         return a
 
     def tel_array(self) -> np.ndarray:
+        if self.tel_rows is not None:
+            return self.tel_rows
         a = np.full((self.rows, self.n_tel), np.nan)
         if self.tel and self.n_tel:
             a[: len(self.tel)] = np.asarray(self.tel[: self.rows], dtype=float)
         return a
 
 
-def _frame(rec: _Recorder, prof: scenario_mod.InputProfiles, dt: float,
+def _frame(rec: Recorder, prof: scenario_mod.InputProfiles, dt: float,
            tel_names: tuple[str, ...]) -> pd.DataFrame:
     n = rec.rows
     cols: dict[str, np.ndarray] = {"t": np.arange(n) * dt}
@@ -250,36 +260,58 @@ def simulate(
     t_wall = time.perf_counter()
     seed = check_seed(seed, "seed")
     sc, ctl = _resolve_inputs(scenario, controller, seed, overrides)
+    version, fmu = _fmu_for(sc, fmi_version, fmu)
+    prof = scenario_mod.profiles(sc)
+    rec = Recorder(sc.n_steps, len(ctl.telemetry_names))
+    plant = open_plant(fmu, plant_parameters(sc, seed), sc.dt)
+    try:
+        status, error = _loop(plant, ctl, sc, prof, rec, progress)
+    finally:
+        plant.close()
+    return finish_run(sc, ctl.name, tuple(ctl.telemetry_names), getattr(ctl, "params", {}),
+                      seed, version, plant.sha256, prof, rec, status, error,
+                      time.perf_counter() - t_wall, out=out, logs=logs,
+                      can_format=can_format, compute=compute, extra_meta=extra_meta)
+
+
+def _fmu_for(sc: scenario_mod.Scenario, fmi_version: int | None,
+             fmu: str | Path | None) -> tuple[int, str | Path]:
+    """The FMI version a run uses (``fmi_version`` or the scenario's) and its FMU file."""
     version = int(fmi_version or sc.data["fmi_version"])
     if fmu is None:
         from scorpio.fmu.build import fmu_path
 
         fmu = fmu_path(version)
-    prof = scenario_mod.profiles(sc)
-    n, dt = sc.n_steps, sc.dt
-    tel_names = tuple(ctl.telemetry_names)
-    rec = _Recorder(n, len(tel_names))
-    status, error, fell, t_fall = "complete", None, False, None
+    return version, fmu
 
-    plant = open_plant(fmu, plant_parameters(sc, seed), dt)
-    try:
-        status, error = _loop(plant, ctl, sc, prof, rec, progress)
-    finally:
-        plant.close()
+
+def finish_run(sc: scenario_mod.Scenario, ctl_name: str, tel_names: tuple[str, ...],
+               params: Mapping[str, Any], seed: int, version: int, fmu_sha256: str,
+               prof: scenario_mod.InputProfiles, rec: Recorder, status: str,
+               error: str | None, wall_s: float, *, out: str | Path | None = None,
+               logs: str = "all", can_format: str = "blf", compute: bool = True,
+               extra_meta: Mapping[str, Any] | None = None) -> RunResult:
+    """A run's :class:`RunResult` from what its loop recorded: the time series, the
+    metrics, ``run.json``'s content and, with ``out``, its run directory. The one place
+    that turns a record into a result, for a run alone (:func:`simulate`) and a run of a
+    lockstep block (:mod:`scorpio.pipeline.sim.lockstep`) alike, so that both give the
+    same files."""
+    t_wall = time.perf_counter()
+    dt, n = sc.dt, sc.n_steps
+    fell, t_fall = False, None
     if rec.rows and rec.fallen[rec.rows - 1]:
         fell = True
         t_fall = float(np.argmax(rec.fallen[: rec.rows]) * dt)
     ts = _frame(rec, prof, dt, tel_names)
-    params = getattr(ctl, "params", {})
     meta = {
         "status": status,
         "scenario_name": sc.name,
         "scenario": sc.data,
         "scenario_source": sc.source,
-        "controller": {"name": ctl.name, "params": params},
+        "controller": {"name": ctl_name, "params": params},
         "seed": int(seed),
         "fmi_version": version,
-        "fmu_sha256": plant.sha256,
+        "fmu_sha256": fmu_sha256,
         "events": prof.events,
         "fell": fell,
         "t_fall": t_fall,
@@ -292,7 +324,7 @@ def simulate(
                        t_fall=t_fall, error=error, meta=meta)
     if compute:
         result.metrics = _metrics(ts, prof.events, fell, sc.data["plant"].get("I_max"))
-    meta["sim_wall_time_s"] = time.perf_counter() - t_wall
+    meta["sim_wall_time_s"] = wall_s + (time.perf_counter() - t_wall)
     if out is not None:
         from scorpio.pipeline.sim.rundir import write_run
 
@@ -309,7 +341,7 @@ def _metrics(ts: pd.DataFrame, events: list, fell: bool,
 
 
 def _loop(plant: Plant, ctl: Controller, sc: scenario_mod.Scenario,
-          prof: scenario_mod.InputProfiles, rec: _Recorder, progress) -> tuple[str, str | None]:
+          prof: scenario_mod.InputProfiles, rec: Recorder, progress) -> tuple[str, str | None]:
     """The step loop; returns (status, error). Kept flat: it is the hot path."""
     n, dt = sc.n_steps, sc.dt
     delay = sc.data["delay_steps"]

@@ -327,7 +327,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
     out : path
         Study directory; must be new or empty unless ``resume``.
     executor : mapping, optional
-        ``workers``, ``scheduler`` or ``dask_local`` for the batch engine.
+        ``workers``, ``scheduler``, ``dask_local`` or ``lockstep`` for the batch engine
+        (:func:`scorpio.pipeline.batch.engine.run_batch`).
     resume : bool
         Continue a study in ``out``: finished batches are read back, unfinished ones
         resumed by the batch engine (the result equals an uninterrupted study).
