@@ -61,7 +61,7 @@ from scorpio.pipeline.sim.runner import (
 MAX_BLOCK = 1024
 #: Memory the record of one block may take, bytes (outputs, encoders, currents and
 #: telemetry of every step of every run; a run's DataFrame is built from it at the end).
-BLOCK_MEMORY = 512 * 2**20
+BLOCK_MEMORY = 768 * 2**20
 
 
 @dataclass
