@@ -25,6 +25,7 @@ itself (see docs/performance.md). This module is FMI glue only: the physics are 
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import os
 import shutil
@@ -145,6 +146,34 @@ def open_plant(fmu: str | Path, parameters: Mapping[str, float | int | bool],
     return plant
 
 
+@lru_cache(maxsize=8)
+def _template(version: int, guid: str, unzipdir: str, model_identifier: str):
+    """fmpy's FMU object of one extracted FMU, loaded once per process (never freed)."""
+    if version == 2:
+        from fmpy.fmi2 import FMU2Slave as cls
+    else:
+        from fmpy.fmi3 import FMU3Slave as cls
+    return cls(guid=guid, unzipDirectory=unzipdir, modelIdentifier=model_identifier,
+               instanceName="plant")
+
+
+def _slave(version: int, guid: str, unzipdir: str, model_identifier: str):
+    """A new fmpy FMU object for one instance, without fmpy's per-object function loading.
+
+    fmpy's constructor wraps each of the ~40 FMI functions (``_loadFunctions``, with
+    ``inspect.signature``): ~8 ms per object here, as much as a 2 s run's whole step
+    loop in a lockstep block. The wrappers depend only on the library, so each instance
+    gets a shallow copy of one template object per FMU (its own ``component``,
+    callbacks and other attributes), with its own handle on the already loaded library:
+    ``freeInstance`` closes that handle, and the template's keeps the library and the
+    wrapped functions loaded.
+    """
+    template = _template(version, guid, unzipdir, model_identifier)
+    clone = copy.copy(template)
+    clone.dll = ctypes.cdll.LoadLibrary(template.dll._name)
+    return clone
+
+
 class _GilHoldingFunctions:
     """The FMU's C functions called *without* releasing the GIL.
 
@@ -206,13 +235,11 @@ class Plant:
         self.messages: list[tuple[int, str]] = []
         self.h = float(step)
         self.t = float(t0)
-        kwargs = dict(guid=md.guid, unzipDirectory=str(self.unzipdir),
-                      modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName="plant")
+        self.fmu = _slave(self.fmi_version, md.guid, str(self.unzipdir),
+                          md.coSimulation.modelIdentifier)
         if self.fmi_version == 2:
             from fmpy import fmi2
 
-            self.fmu = fmi2.FMU2Slave(**kwargs)
 
             def logger(env, name, status, category, message):  # noqa: ARG001
                 # the FMU formats its messages itself (with '%' doubled for printf)
@@ -229,9 +256,6 @@ class Plant:
             self._callbacks = cb
             self.fmu.instantiate(loggingOn=False, callbacks=cb)
         else:
-            from fmpy.fmi3 import FMU3Slave
-
-            self.fmu = FMU3Slave(**kwargs)
 
             def logger3(env, status, category, message):  # noqa: ARG001
                 self.messages.append((int(status), message.decode(errors="replace")))

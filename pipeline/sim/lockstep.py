@@ -155,9 +155,10 @@ def simulate_many(
             done(i, _alone(rq, fmi_version, fmu, common))
         return results  # type: ignore[return-value]
     groups: dict[tuple, list[_Run]] = {}
+    fmus: dict[int, str | Path] = {}
     for i, rq in enumerate(requests):
         try:
-            run = _resolve(i, rq, fmi_version, fmu)
+            run = _resolve(i, rq, fmi_version, fmu, fmus)
         except Exception as exc:  # noqa: BLE001 - reported per run, the others go on
             done(i, exc)
             continue
@@ -182,9 +183,16 @@ def _alone(rq: RunRequest, fmi_version: int | None, fmu: str | Path | None,
 
 
 def _resolve(i: int, rq: RunRequest, fmi_version: int | None,
-             fmu: str | Path | None) -> _Run:
+             fmu: str | Path | None, fmus: dict[int, str | Path] | None = None) -> _Run:
+    """A request's scenario, parameters and FMU (``fmus``: the project's FMU of each
+    FMI version, found once per call: its lookup hashes the C sources)."""
     seed = check_seed(rq.seed, "seed")
     sc, ctl = _resolve_inputs(rq.scenario, rq.controller, seed, rq.overrides)
+    if fmu is None and fmus is not None:
+        v = int(fmi_version or sc.data["fmi_version"])
+        if v not in fmus:
+            fmus[v] = _fmu_for(sc, v, None)[1]
+        fmu = fmus[v]
     version, path = _fmu_for(sc, fmi_version, fmu)
     params = getattr(ctl, "params", None)
     if params is None or not isinstance(rq.controller, str):
