@@ -12,6 +12,10 @@ same samples to ~1e-12.
 
 from __future__ import annotations
 
+import sys
+
+import numpy as np
+
 
 class SlidingWindow:
     """Mean and population variance of the last ``n`` samples.
@@ -101,3 +105,145 @@ class SlidingWindow:
         if c < self.n:
             return self._buf[:c]
         return self._buf[self._i:] + self._buf[: self._i]
+
+
+def keep(mask: np.ndarray | None, new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """``new`` where ``mask`` is True (all of it if ``mask`` is None), else ``old``.
+
+    The masked update of every array block (issue 22): a run masked out keeps its state
+    exactly. ``np.where`` only selects, so each element is one of the two, bit for bit.
+    """
+    if mask is None:
+        return new
+    return np.where(mask, new, old)
+
+
+def python_sum(rows: np.ndarray) -> np.ndarray:
+    """Python's ``sum(list)`` of each column of ``rows`` (shape (m, n) -> (n,)), bit for bit.
+
+    ``np.sum`` adds pairwise, which rounds differently. Python's ``sum`` starts from the
+    int 0 (``0 + -0.0`` is ``0.0``) and adds left to right; from Python 3.12 on it adds
+    floats with Neumaier's compensated summation (CPython's ``builtin_sum_impl``), which
+    is replicated here for the interpreter that runs the scalar code.
+    """
+    acc = 0.0 + rows[0]
+    if sys.version_info < (3, 12):
+        for j in range(1, rows.shape[0]):
+            acc = acc + rows[j]
+        return acc
+    c = np.zeros_like(acc)
+    for j in range(1, rows.shape[0]):
+        x = rows[j]
+        t = acc + x
+        c = c + np.where(np.abs(acc) >= np.abs(x), (acc - t) + x, (x - t) + acc)
+        acc = t
+    # CPython adds the compensation only when it is nonzero and finite (keeps -0.0, inf)
+    return np.where((c != 0.0) & np.isfinite(c), acc + c, acc)
+
+
+class SlidingWindowArray:
+    """The array form of :class:`SlidingWindow`, bit for bit: N windows of one length.
+
+    Each run has its own ring buffer, counters and moments and does exactly what its
+    :class:`SlidingWindow` does (the same sliding Welford update, the same exact
+    recomputation every ``length`` pushes of that run); a run masked out of a
+    :meth:`push` does not advance.
+
+    Parameters
+    ----------
+    length : int
+        Window length, samples (>= 1), equal for all runs.
+    n : int
+        Number of runs.
+
+    Attributes
+    ----------
+    mean : ndarray, shape (n,)
+        Mean of each run's window.
+    count : ndarray of int64, shape (n,)
+        Samples in each run's window.
+    """
+
+    def __init__(self, length: int, n: int) -> None:
+        if length < 1:
+            raise ValueError(f"window length must be >= 1, got {length}")
+        self.length = int(length)
+        self.n = int(n)
+        self._cols = np.arange(self.n)
+        self._buf = np.zeros((self.length, self.n))
+        self.reset()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Empty the windows of all runs, or of those where ``mask`` is True."""
+        if mask is None:
+            self._buf[:] = 0.0
+            self._i = np.zeros(self.n, dtype=np.int64)
+            self.count = np.zeros(self.n, dtype=np.int64)
+            self.mean = np.zeros(self.n)
+            self._m2 = np.zeros(self.n)
+            self._since_exact = np.zeros(self.n, dtype=np.int64)
+            return
+        self._buf[:, mask] = 0.0
+        for name in ("_i", "count", "mean", "_m2", "_since_exact"):
+            getattr(self, name)[mask] = 0
+
+    @property
+    def full(self) -> np.ndarray:
+        """True for the runs whose window holds ``length`` samples."""
+        return self.count == self.length
+
+    @property
+    def var(self) -> np.ndarray:
+        """Population variance of each run's window (as :attr:`SlidingWindow.var`)."""
+        with np.errstate(all="ignore"):
+            v = self._m2 / self.count
+        return np.where(self.count == 0, 0.0, np.where(v > 0.0, v, 0.0))
+
+    def push(self, x: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Add one sample per run (runs where ``mask`` is False are left alone); return
+        the means, shape (n,). :meth:`SlidingWindow.push`'s operations, per run."""
+        L = self.length
+        cols = self._cols
+        count, mean, m2, i = self.count, self.mean, self._m2, self._i
+        with np.errstate(all="ignore"):
+            growing = count < L
+            # growing phase: plain Welford
+            c1 = count + 1
+            d = x - mean
+            mean_g = mean + d / c1
+            m2_g = m2 + d * (x - mean_g)
+            # full: one sample in, the oldest out
+            old = self._buf[i, cols]
+            mean_f = mean + (x - old) / L
+            m2_f = m2 + (x - old) * (x - mean_f + old - mean)
+            new_mean = np.where(growing, mean_g, mean_f)
+            new_m2 = np.where(growing, m2_g, m2_f)
+            new_count = np.where(growing, c1, count)
+        act = np.ones(self.n, dtype=bool) if mask is None else mask
+        self._buf[i[act], cols[act]] = x[act]
+        i1 = i + 1
+        self._i = keep(mask, np.where(i1 == L, 0, i1), i)
+        self.count = keep(mask, new_count, count)
+        self.mean = keep(mask, new_mean, mean)
+        self._m2 = keep(mask, new_m2, m2)
+        self._since_exact = keep(mask, self._since_exact + 1, self._since_exact)
+        due = self._since_exact >= L
+        if due.any():
+            self._exact(due)
+        return self.mean
+
+    def _exact(self, rows: np.ndarray) -> None:
+        """Recompute mean and squared deviations of the runs ``rows`` (bool) from their
+        buffers (:meth:`SlidingWindow._exact`). A run is due after ``length`` pushes
+        since its reset or last recomputation, so its window is full: the whole buffer,
+        in buffer order, as the scalar's ``sum(buf)`` and its loop."""
+        buf = self._buf[:, rows]
+        with np.errstate(all="ignore"):
+            mean = python_sum(buf) / self.length
+            m2 = np.zeros_like(mean)
+            for j in range(self.length):
+                d = buf[j] - mean
+                m2 = m2 + d * d
+        self.mean[rows] = mean
+        self._m2[rows] = m2
+        self._since_exact[rows] = 0
