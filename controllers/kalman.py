@@ -20,6 +20,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from scorpio.controllers import vmath
+from scorpio.controllers.window import keep
+
 
 class AttitudeKalman:
     """Three-state pitch / pitch-rate / gyro-bias Kalman filter.
@@ -174,3 +179,122 @@ class AttitudeKalman:
         return [[self.p00, self.p01, self.p02],
                 [self.p01, self.p11, self.p12],
                 [self.p02, self.p12, self.p22]]
+
+
+class AttitudeKalmanArray:
+    """The array form of :class:`AttitudeKalman`, bit for bit: N filters, one per run.
+
+    Parameters are those of :class:`AttitudeKalman`; ``dt`` is shared by the block, the
+    others are per-run arrays, shape (n,) (or floats, broadcast). Every attribute of the
+    scalar filter (``theta, omega, bias, p00 ... p22, nis, r0_eff, gated, n_gated,
+    innov_theta, innov_gyro, initialised``) is an array over the runs (``n_gated``
+    int64, ``gated`` and ``initialised`` bool).
+    """
+
+    _STATE = ("theta", "omega", "bias", "p00", "p01", "p02", "p11", "p12", "p22", "nis",
+              "innov_theta", "innov_gyro", "r0_eff", "gated", "n_gated", "initialised")
+
+    def __init__(self, dt: float, q_theta, q_omega, q_bias, r_theta, r_omega, p0_theta,
+                 p0_omega, p0_bias, gate) -> None:
+        arrays = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (
+            q_theta, q_omega, q_bias, r_theta, r_omega, p0_theta, p0_omega, p0_bias, gate)))
+        (self.q0, self.q1, self.q2, self.r0, self.r1, p0t, p0o, p0b,
+         self.gate) = (np.array(a, ndmin=1) for a in arrays)
+        self.dt = float(dt)
+        self.n = self.q0.shape[0]
+        self.p0_diag = (p0t, p0o, p0b)
+        self.reset()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the state of all runs (or of those where ``mask`` is True)."""
+        z = np.zeros(self.n)
+        fresh = {"theta": z, "omega": z, "bias": z, "p00": self.p0_diag[0],
+                 "p01": z, "p02": z, "p11": self.p0_diag[1], "p12": z,
+                 "p22": self.p0_diag[2], "nis": z, "innov_theta": z, "innov_gyro": z,
+                 "r0_eff": self.r0, "gated": np.zeros(self.n, dtype=bool),
+                 "n_gated": np.zeros(self.n, dtype=np.int64),
+                 "initialised": np.zeros(self.n, dtype=bool)}
+        for name, value in fresh.items():
+            setattr(self, name, value.copy() if mask is None
+                    else keep(mask, value, getattr(self, name)))
+
+    @staticmethod
+    def theta_acc(acc_x: np.ndarray, acc_z: np.ndarray) -> np.ndarray:
+        """Pitch from the accelerometer, ``atan2(-a_x, a_z)``, rad, per run."""
+        return vmath.atan2(-acc_x, acc_z)
+
+    def update(self, theta_meas: np.ndarray, gyro: np.ndarray,
+               mask: np.ndarray | None = None) -> np.ndarray:
+        """One predict + update step (eqs. 15–19) of every run (or of the runs where
+        ``mask`` is True); return the pitch estimates, rad, shape (n,).
+
+        The operations of :meth:`AttitudeKalman.update` in the same order; its branches
+        (first update, gate) are masks.
+        """
+        with np.errstate(all="ignore"):
+            return self._update(theta_meas, gyro, mask)
+
+    def _update(self, theta_meas, gyro, mask):
+        init = self.initialised
+        # start from the first measurement: no spurious transient at power-up
+        theta0 = np.where(init, self.theta, theta_meas)
+        omega0 = np.where(init, self.omega, gyro - self.bias)
+        dt = self.dt
+        # ---- predict (eqs. 15, 16): A = [[1, dt, 0], [0, 1, 0], [0, 0, 1]]
+        th = theta0 + dt * omega0
+        om = omega0
+        b = self.bias
+        p01 = self.p01 + dt * self.p11
+        p02 = self.p02 + dt * self.p12
+        p00 = self.p00 + dt * (self.p01 + p01) + self.q0
+        p11 = self.p11 + self.q1
+        p12 = self.p12
+        p22 = self.p22 + self.q2
+        # ---- innovation, H = [[1, 0, 0], [0, 1, 1]]
+        y0 = theta_meas - th
+        y1 = gyro - (om + b)
+        c00, c01 = p00, p01 + p02
+        c10, c11 = p01, p11 + p12
+        c20, c21 = p02, p12 + p22
+        # robust gate: inflate R so that y0² = gate² (p00 + r0_eff)
+        gate = self.gate
+        g2 = gate * gate
+        gated = (gate > 0.0) & (y0 * y0 > g2 * (p00 + self.r0))
+        r0 = np.where(gated, y0 * y0 / g2 - p00, self.r0)
+        s00 = p00 + r0
+        s01 = c01
+        s11 = c11 + c21 + self.r1
+        inv_det = 1.0 / (s00 * s11 - s01 * s01)
+        i00 = s11 * inv_det
+        i01 = -s01 * inv_det
+        i11 = s00 * inv_det
+        # K = C S⁻¹ (eq. 17 with the inverse)
+        k00 = c00 * i00 + c01 * i01
+        k01 = c00 * i01 + c01 * i11
+        k10 = c10 * i00 + c11 * i01
+        k11 = c10 * i01 + c11 * i11
+        k20 = c20 * i00 + c21 * i01
+        k21 = c20 * i01 + c21 * i11
+        new = {
+            # state update (eq. 19)
+            "theta": th + k00 * y0 + k01 * y1,
+            "omega": om + k10 * y0 + k11 * y1,
+            "bias": b + k20 * y0 + k21 * y1,
+            # covariance update (eq. 18) as P - K Cᵀ
+            "p00": p00 - (k00 * c00 + k01 * c01),
+            "p01": p01 - (k00 * c10 + k01 * c11),
+            "p02": p02 - (k00 * c20 + k01 * c21),
+            "p11": p11 - (k10 * c10 + k11 * c11),
+            "p12": p12 - (k10 * c20 + k11 * c21),
+            "p22": p22 - (k20 * c20 + k21 * c21),
+            "nis": y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1),
+            "innov_theta": y0,
+            "innov_gyro": y1,
+            "r0_eff": r0,
+            "gated": gated,
+            "n_gated": self.n_gated + gated,
+            "initialised": np.ones(self.n, dtype=bool),
+        }
+        for name, value in new.items():
+            setattr(self, name, keep(mask, value, getattr(self, name)))
+        return self.theta
