@@ -26,7 +26,10 @@ from __future__ import annotations
 
 import math
 
-from scorpio.controllers.window import SlidingWindow
+import numpy as np
+
+from scorpio.controllers import vmath
+from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, keep, saturate
 
 
 class VelocityEstimator:
@@ -201,4 +204,137 @@ class SpeedLoop:
         self.u_raw = u
         om = self.out_max
         self.u = om if u > om else (-om if u < -om else u)
+        return self.u
+
+
+class VelocityEstimatorArray:
+    """The array form of :class:`VelocityEstimator`, bit for bit: N runs' speed estimates.
+
+    Parameters
+    ----------
+    r : ndarray, shape (n,)
+        Wheel radius of each run, m.
+    enc_cpr : int
+        Encoder counts per revolution (structural: equal over the block).
+    dt : float
+        Sampling period, s (shared).
+    window : int
+        Sliding-window length, samples (shared).
+
+    Attributes
+    ----------
+    v, v_left, v_right, x : ndarray, shape (n,)
+        As the scalar's, per run (m/s, m/s, m/s, m).
+    win : SlidingWindowArray
+        The speed window.
+    """
+
+    _STATE = ("_prev_l", "_prev_r", "v", "v_left", "v_right", "x", "_theta0", "_enc0",
+              "_started")
+
+    def __init__(self, r: np.ndarray, enc_cpr: int = 4096, dt: float = 0.005,
+                 window: int = 10) -> None:
+        self.r = np.array(r, dtype=np.float64, ndmin=1)
+        self.n = self.r.shape[0]
+        self.enc_cpr, self.dt = int(enc_cpr), float(dt)
+        self.win = SlidingWindowArray(window, self.n)
+        self._k = 2.0 * math.pi / self.enc_cpr / self.dt  # as the scalar's, a Python float
+        self._kx = math.pi / self.enc_cpr
+        self.reset()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the history of all runs (or of those where ``mask`` is True)."""
+        self.win.reset(mask)
+        zi = np.zeros(self.n, dtype=np.int64)
+        zf = np.zeros(self.n)
+        fresh = {"_prev_l": zi, "_prev_r": zi, "v": zf, "v_left": zf, "v_right": zf,
+                 "x": zf, "_theta0": zf, "_enc0": zi,
+                 "_started": np.zeros(self.n, dtype=bool)}
+        for name, value in fresh.items():
+            setattr(self, name, value.copy() if mask is None
+                    else keep(mask, value, getattr(self, name)))
+
+    def update(self, enc_left: np.ndarray, enc_right: np.ndarray, omega: np.ndarray,
+               theta: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Wheel ground speed ``r (φ̇_rel + ω)`` window-averaged, per run (m/s), as
+        :meth:`VelocityEstimator.update`; encoder counts int64, differences in int64."""
+        st = self._started
+        prev_l = np.where(st, self._prev_l, enc_left)
+        prev_r = np.where(st, self._prev_r, enc_right)
+        theta0 = np.where(st, self._theta0, theta)
+        enc0 = np.where(st, self._enc0, enc_left + enc_right)
+        k = self._k
+        rr = self.r
+        with np.errstate(all="ignore"):
+            wl = (enc_left - prev_l) * k + omega
+            wr = (enc_right - prev_r) * k + omega
+            v_left = rr * wl
+            v_right = rr * wr
+            v = self.win.push(0.5 * (v_left + v_right), mask)
+            # wheel absolute angle = relative angle + pitch
+            x = rr * ((enc_left + enc_right - enc0) * self._kx + theta - theta0)
+        new = {"_prev_l": enc_left, "_prev_r": enc_right, "v": v, "v_left": v_left,
+               "v_right": v_right, "x": x, "_theta0": theta0, "_enc0": enc0,
+               "_started": np.ones(self.n, dtype=bool)}
+        for name, value in new.items():
+            setattr(self, name, keep(mask, value, getattr(self, name)))
+        return self.v
+
+
+class SpeedLoopArray:
+    """The array form of :class:`SpeedLoop`, bit for bit: the cosh speed law (eqs. 24–25,
+    odd form) of N runs, each with its own gains.
+
+    Parameters are those of :class:`SpeedLoop` as (n,) arrays (``integral_limit`` None:
+    ``out_max / 3`` per run), ``dt`` a shared float. Attributes ``e1, e0_prev, u_i, u,
+    u_raw`` (n,) as the scalar's; ``e1_max`` (n,) is computed per run by the scalar's
+    bisection at construction.
+    """
+
+    _STATE = ("e1", "e0_prev", "u_i", "u", "u_raw")
+
+    def __init__(self, k0, k1, k2, w0, w1, w2, out_max, integral_limit=None,
+                 dt: float = 0.005) -> None:
+        if integral_limit is None:
+            integral_limit = np.asarray(out_max, dtype=np.float64) / 3.0
+        arrays = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (
+            k0, k1, k2, w0, w1, w2, out_max, integral_limit)))
+        (self.k0, self.k1, self.k2, self.w0, self.w1, self.w2, self.out_max,
+         self.integral_limit) = (np.array(a, ndmin=1) for a in arrays)
+        self.dt = float(dt)
+        self.n = self.k0.shape[0]
+        # per run with the scalar's function: construction only, not the step
+        self.e1_max = np.array([_cosh_term_limit(abs(k), w, lim) for k, w, lim in zip(
+            self.k1.tolist(), self.w1.tolist(), self.integral_limit.tolist(), strict=True)])
+        self.reset()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Zero the integral and the difference memory of all runs (or of the masked)."""
+        for name in self._STATE:
+            setattr(self, name, np.zeros(self.n) if mask is None
+                    else keep(mask, 0.0, getattr(self, name)))
+
+    def hold(self, v_target: np.ndarray, v_hat: np.ndarray,
+             mask: np.ndarray | None = None) -> None:
+        """Track the error without acting (robot resting), as :meth:`SpeedLoop.hold`."""
+        self.e0_prev = keep(mask, v_target - v_hat, self.e0_prev)
+
+    def step(self, v_target: np.ndarray, v_hat: np.ndarray, gain: np.ndarray | float = 1.0,
+             mask: np.ndarray | None = None) -> np.ndarray:
+        """Target pitch (rad) of each run, ``u_v = gain (k0 e0 cosh(w0 e0) + k1 e1
+        cosh(w1 e1) + k2 e2 cosh(w2 e2))`` saturated at ``±out_max`` (eq. 24, odd form),
+        as :meth:`SpeedLoop.step`; runs where ``mask`` is False keep their state."""
+        with np.errstate(all="ignore"):
+            e0 = v_target - v_hat
+            e1 = saturate(self.e1 + e0 * self.dt, self.e1_max)
+            e2 = e0 - self.e0_prev
+            ui = self.k1 * e1 * vmath.cosh(self.w1 * e1)
+            # cosh arguments capped: the law saturates long before, and cosh(>710) overflows
+            a0 = saturate(self.w0 * e0, _CAP)
+            a2 = saturate(self.w2 * e2, _CAP)
+            u = gain * (self.k0 * e0 * vmath.cosh(a0) + ui + self.k2 * e2 * vmath.cosh(a2))
+            new = {"e1": e1, "e0_prev": e0, "u_i": gain * ui, "u_raw": u,
+                   "u": saturate(u, self.out_max)}
+        for name, value in new.items():
+            setattr(self, name, keep(mask, value, getattr(self, name)))
         return self.u

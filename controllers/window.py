@@ -118,6 +118,15 @@ def keep(mask: np.ndarray | None, new: np.ndarray, old: np.ndarray) -> np.ndarra
     return np.where(mask, new, old)
 
 
+def saturate(u: np.ndarray, lim: np.ndarray | float) -> np.ndarray:
+    """The scalar code's ``lim if u > lim else (-lim if u < -lim else u)`` per element.
+
+    The same two comparisons in the same order, so NaN passes through and -0.0 stays
+    -0.0 as in the scalar ternary (``np.clip`` does not promise either).
+    """
+    return np.where(u > lim, lim, np.where(u < -lim, -lim, u))
+
+
 def python_sum(rows: np.ndarray) -> np.ndarray:
     """Python's ``sum(list)`` of each column of ``rows`` (shape (m, n) -> (n,)), bit for bit.
 

@@ -9,6 +9,12 @@ import numpy as np
 import pytest
 
 from scorpio.controllers.kalman import AttitudeKalman, AttitudeKalmanArray
+from scorpio.controllers.speed import (
+    SpeedLoop,
+    SpeedLoopArray,
+    VelocityEstimator,
+    VelocityEstimatorArray,
+)
 from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, python_sum
 
 N = 6
@@ -112,3 +118,67 @@ def test_attitude_kalman() -> None:
     want = [AttitudeKalman.theta_acc(a, b) for a, b in zip(acc_x.tolist(), acc_z.tolist(),
                                                             strict=True)]
     assert_same(AttitudeKalmanArray.theta_acc(acc_x, acc_z), want, "theta_acc", 0)
+
+
+def test_velocity_estimator() -> None:
+    rng = np.random.default_rng(3)
+    r = rng.uniform(0.1, 0.3, N)
+    scalars = [VelocityEstimator(float(r[j]), 2048, 0.005, 7) for j in range(N)]
+    arr = VelocityEstimatorArray(r, 2048, 0.005, 7)
+    enc = rng.integers(-10**6, 10**6, (2, N))
+    for k in range(TICKS):
+        enc = enc + rng.integers(-40, 60, (2, N))
+        omega, theta = rng.normal(0.0, 0.5, N), rng.normal(0.0, 0.05, N)
+        if k % 601 == 500:
+            m = rng.random(N) > 0.5
+            arr.reset(m)
+            for j in np.flatnonzero(m):
+                scalars[j].reset()
+        m = masks(rng)
+        got = arr.update(enc[0], enc[1], omega, theta, m)
+        for j, e in enumerate(scalars):
+            if m is None or m[j]:
+                e.update(int(enc[0, j]), int(enc[1, j]), float(omega[j]), float(theta[j]))
+        assert_same(got, [e.v for e in scalars], "v", k)
+        for name in ("v", "v_left", "v_right", "x"):
+            assert_same(getattr(arr, name), [getattr(e, name) for e in scalars], name, k)
+
+
+def test_speed_loop() -> None:
+    rng = np.random.default_rng(4)
+    kw = {"k0": rng.uniform(0.1, 1.0, N), "k1": rng.uniform(0.0, 0.5, N),
+          "k2": rng.uniform(0.0, 0.1, N), "w0": np.array([0.0, 1.0, 5.0, 0.0, 2.0, 40.0]),
+          "w1": np.array([0.0, 2.0, 0.5, 3.0, 0.0, 1.0]),
+          "w2": np.array([0.0, 0.0, 3.0, 1.0, 2.0, 50.0]), "out_max": rng.uniform(0.1, 0.2, N),
+          "integral_limit": rng.uniform(0.01, 0.05, N)}
+    scalars = [SpeedLoop(**{a: float(v[j]) for a, v in kw.items()}, dt=0.005)
+               for j in range(N)]
+    arr = SpeedLoopArray(**kw, dt=0.005)
+    n_sat = n_clamp = 0
+    for k in range(TICKS):
+        vt = np.where(rng.random(N) < 0.7, 0.0, rng.normal(0.0, 1.0, N))
+        vh = rng.normal(0.0, 0.8, N)
+        gain = rng.uniform(0.5, 2.0, N) if k % 3 else 1.0
+        if k % 557 == 400:
+            m = rng.random(N) > 0.5
+            arr.reset(m)
+            for j in np.flatnonzero(m):
+                scalars[j].reset()
+        act = rng.random(N)
+        stepping, holding = act < 0.7, act > 0.85
+        arr.hold(vt, vh, holding)
+        got = arr.step(vt, vh, gain, None if stepping.all() else stepping)
+        g = np.broadcast_to(gain, (N,))
+        for j, s in enumerate(scalars):
+            if holding[j]:
+                s.hold(float(vt[j]), float(vh[j]))
+            if stepping[j]:
+                s.step(float(vt[j]), float(vh[j]), float(g[j]))
+        assert_same(got, [s.u for s in scalars], "u", k)
+        n_sat += int((np.abs(got) == arr.out_max).sum())
+        n_clamp += int((np.abs(arr.e1) == arr.e1_max).sum())
+        for name in SpeedLoopArray._STATE:
+            assert_same(getattr(arr, name), [getattr(s, name) for s in scalars], name, k)
+    assert_same(arr.e1_max, [s.e1_max for s in scalars], "e1_max", 0)
+    # the saturations and the integral clamp were exercised
+    assert n_sat > 0 and n_clamp > 0
