@@ -24,6 +24,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from scorpio.controllers.window import keep, saturate
+
 _TWO_PI = 2.0 * math.pi
 
 
@@ -133,4 +137,95 @@ class SteeringLoop:
         u = kd * wrap(self.yaw_hold - yaw_hat) + self.k_rate * (yaw_rate_target - yaw_rate_hat)
         om = self.out_max
         self.u = om if u > om else (-om if u < -om else u)
+        return self.u
+
+
+def wrap_array(a: np.ndarray) -> np.ndarray:
+    """:func:`wrap` per element, bit for bit (the same operations; ``floor`` is exact)."""
+    return a - _TWO_PI * np.floor((a + math.pi) / _TWO_PI)
+
+
+def heading_gain_array(k0: np.ndarray, v_target: np.ndarray,
+                       yaw_rate_target: np.ndarray) -> np.ndarray:
+    """Paper eq. 28 per run: ``k0`` where ``|v_T| + |ω_T| = 0``, else 0 (:func:`heading_gain`)."""
+    return np.where(np.abs(v_target) + np.abs(yaw_rate_target) == 0.0, k0, 0.0)
+
+
+class YawEstimatorArray:
+    """The array form of :class:`YawEstimator`, bit for bit: N runs' gyro + compass filters.
+
+    Parameters: ``dt`` (s, shared), ``k_compass`` and ``k_bias`` (n,) arrays. Attributes
+    ``yaw``, ``bias``, ``rate`` (n,) as the scalar's.
+    """
+
+    _STATE = ("yaw", "bias", "rate", "_started")
+
+    def __init__(self, dt: float, k_compass: np.ndarray, k_bias: np.ndarray) -> None:
+        kc, kb = np.broadcast_arrays(np.asarray(k_compass, dtype=np.float64),
+                                     np.asarray(k_bias, dtype=np.float64))
+        self.k_compass, self.k_bias = np.array(kc, ndmin=1), np.array(kb, ndmin=1)
+        self.dt = float(dt)
+        self.n = self.k_compass.shape[0]
+        self.reset()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the state of all runs (or of the masked ones)."""
+        for name in self._STATE:
+            fresh = np.zeros(self.n, dtype=bool if name == "_started" else np.float64)
+            setattr(self, name, fresh if mask is None else keep(mask, fresh, getattr(self, name)))
+
+    def update(self, gyro_z: np.ndarray, heading: np.ndarray,
+               mask: np.ndarray | None = None) -> np.ndarray:
+        """``ŷ ← ŷ + Δt (gyro_z - b̂) + k_c ε``, ``b̂ ← b̂ - k_b ε``, ``ε = wrap(heading - ŷ)``
+        per run (:meth:`YawEstimator.update`); return the yaw estimates, rad."""
+        with np.errstate(all="ignore"):
+            yaw0 = np.where(self._started, self.yaw, heading)
+            rate = gyro_z - self.bias
+            y = yaw0 + self.dt * rate
+            eps = wrap_array(heading - y)
+            new = {"yaw": y + self.k_compass * eps, "bias": self.bias - self.k_bias * eps,
+                   "rate": rate, "_started": np.ones(self.n, dtype=bool)}
+        for name, value in new.items():
+            setattr(self, name, keep(mask, value, getattr(self, name)))
+        return self.yaw
+
+
+class SteeringLoopArray:
+    """The array form of :class:`SteeringLoop`, bit for bit: heading hold (eq. 28
+    schedule) plus yaw-rate feedback of N runs, each with its own gains.
+
+    Parameters ``k0``, ``k_rate``, ``out_max``: (n,) arrays. Attributes ``yaw_hold``,
+    ``k_delta``, ``u`` (n,) as the scalar's.
+    """
+
+    _STATE = ("yaw_hold", "k_delta", "u")
+
+    def __init__(self, k0: np.ndarray, k_rate: np.ndarray, out_max: np.ndarray) -> None:
+        arrays = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64)
+                                       for v in (k0, k_rate, out_max)))
+        self.k0, self.k_rate, self.out_max = (np.array(a, ndmin=1) for a in arrays)
+        self.n = self.k0.shape[0]
+        self.reset(np.zeros(self.n))
+
+    def reset(self, yaw: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Hold heading ``yaw`` (rad, per run) and zero the output, for all runs or the
+        masked ones."""
+        yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), (self.n,))
+        fresh = {"yaw_hold": yaw.copy(), "k_delta": np.zeros(self.n), "u": np.zeros(self.n)}
+        for name, value in fresh.items():
+            setattr(self, name, value if mask is None else keep(mask, value, getattr(self, name)))
+
+    def step(self, yaw_hat: np.ndarray, yaw_rate_hat: np.ndarray, v_target: np.ndarray,
+             yaw_rate_target: np.ndarray, gain: np.ndarray | float = 1.0,
+             mask: np.ndarray | None = None) -> np.ndarray:
+        """Differential current (A, positive turns left) of each run, ``u_s = k_δ
+        wrap(δ_hold - ŷ) + k_r (ω_T - ω̂)`` saturated (:meth:`SteeringLoop.step`)."""
+        with np.errstate(all="ignore"):
+            kd = heading_gain_array(self.k0, v_target, yaw_rate_target) * gain
+            # command active: hold the heading the robot has when it stops
+            hold = np.where(kd == 0.0, yaw_hat, self.yaw_hold)
+            u = kd * wrap_array(hold - yaw_hat) + self.k_rate * (yaw_rate_target - yaw_rate_hat)
+            new = {"yaw_hold": hold, "k_delta": kd, "u": saturate(u, self.out_max)}
+        for name, value in new.items():
+            setattr(self, name, keep(mask, value, getattr(self, name)))
         return self.u

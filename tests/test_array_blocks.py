@@ -5,6 +5,8 @@ payloads count)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,14 @@ from scorpio.controllers.speed import (
     SpeedLoopArray,
     VelocityEstimator,
     VelocityEstimatorArray,
+)
+from scorpio.controllers.steering import (
+    SteeringLoop,
+    SteeringLoopArray,
+    YawEstimator,
+    YawEstimatorArray,
+    wrap,
+    wrap_array,
 )
 from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, python_sum
 
@@ -182,3 +192,67 @@ def test_speed_loop() -> None:
     assert_same(arr.e1_max, [s.e1_max for s in scalars], "e1_max", 0)
     # the saturations and the integral clamp were exercised
     assert n_sat > 0 and n_clamp > 0
+
+
+def test_wrap() -> None:
+    rng = np.random.default_rng(5)
+    a = np.concatenate([rng.normal(0.0, 10.0, 2000), [math.pi, -math.pi, 0.0, -0.0,
+                                                      3 * math.pi, 1e6]])
+    assert_same(wrap_array(a), [wrap(x) for x in a.tolist()], "wrap", 0)
+
+
+def test_yaw_estimator() -> None:
+    rng = np.random.default_rng(6)
+    kc, kb = rng.uniform(0.0, 0.05, N), rng.uniform(0.0, 1e-3, N)
+    scalars = [YawEstimator(0.005, float(kc[j]), float(kb[j])) for j in range(N)]
+    arr = YawEstimatorArray(0.005, kc, kb)
+    truth = rng.uniform(-3.0, 3.0, N)
+    for k in range(TICKS):
+        rate = rng.normal(0.0, 2.0, N)
+        truth = truth + 0.005 * rate
+        heading = np.array([wrap(x) for x in truth.tolist()]) + rng.normal(0.0, 0.05, N)
+        gz = rate + 0.01 + rng.normal(0.0, 0.01, N)
+        if k % 613 == 500:
+            m = rng.random(N) > 0.5
+            arr.reset(m)
+            for j in np.flatnonzero(m):
+                scalars[j].reset()
+        m = masks(rng)
+        got = arr.update(gz, heading, m)
+        for j, e in enumerate(scalars):
+            if m is None or m[j]:
+                e.update(float(gz[j]), float(heading[j]))
+        assert_same(got, [e.yaw for e in scalars], "yaw", k)
+        for name in ("yaw", "bias", "rate"):
+            assert_same(getattr(arr, name), [getattr(e, name) for e in scalars], name, k)
+
+
+def test_steering_loop() -> None:
+    rng = np.random.default_rng(7)
+    k0, kr, om = rng.uniform(0.0, 50.0, N), rng.uniform(0.0, 50.0, N), rng.uniform(5, 15, N)
+    scalars = [SteeringLoop(float(k0[j]), float(kr[j]), float(om[j])) for j in range(N)]
+    arr = SteeringLoopArray(k0, kr, om)
+    n_hold = n_sat = 0
+    for k in range(TICKS):
+        # mostly zero commands (the heading is held), -0.0 among them
+        vt = np.where(rng.random(N) < 0.6, 0.0, rng.normal(0.0, 1.0, N))
+        wt = np.where(rng.random(N) < 0.6, -0.0, rng.normal(0.0, 1.0, N))
+        yaw, yr = rng.normal(0.0, 3.0, N), rng.normal(0.0, 1.0, N)
+        gain = rng.uniform(0.5, 2.0, N) if k % 2 else 1.0
+        if k % 401 == 300:
+            m = rng.random(N) > 0.5
+            arr.reset(yaw, m)
+            for j in np.flatnonzero(m):
+                scalars[j].reset(float(yaw[j]))
+        m = masks(rng)
+        got = arr.step(yaw, yr, vt, wt, gain, m)
+        g = np.broadcast_to(gain, (N,))
+        for j, s in enumerate(scalars):
+            if m is None or m[j]:
+                s.step(float(yaw[j]), float(yr[j]), float(vt[j]), float(wt[j]), float(g[j]))
+        assert_same(got, [s.u for s in scalars], "u", k)
+        for name in SteeringLoopArray._STATE:
+            assert_same(getattr(arr, name), [getattr(s, name) for s in scalars], name, k)
+        n_hold += int((arr.k_delta != 0.0).sum())
+        n_sat += int((np.abs(got) == arr.out_max).sum())
+    assert n_hold > 0 and n_sat > 0
