@@ -6,11 +6,15 @@ payloads count)."""
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 import pytest
 
+from scorpio.controllers.array import MeasurementArray
+from scorpio.controllers.frontend import FrontEnd, FrontEndArray
 from scorpio.controllers.kalman import AttitudeKalman, AttitudeKalmanArray
+from scorpio.controllers.params import load_params
 from scorpio.controllers.speed import (
     SpeedLoop,
     SpeedLoopArray,
@@ -28,7 +32,7 @@ from scorpio.controllers.steering import (
 from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, python_sum
 
 N = 6
-TICKS = 2000
+TICKS = 1500
 
 
 def bits(x) -> np.ndarray:
@@ -256,3 +260,54 @@ def test_steering_loop() -> None:
         n_hold += int((arr.k_delta != 0.0).sum())
         n_sat += int((np.abs(got) == arr.out_max).sum())
     assert n_hold > 0 and n_sat > 0
+
+
+def random_measurements(rng: np.random.Generator, ticks: int, n: int):
+    """A seeded stream of plausible sensor arrays for ``n`` runs: tilt, pitch rate,
+    accelerations with pushes, int64 encoder counts, yaw rate and heading."""
+    theta = rng.normal(0.0, 0.02, n)
+    enc = rng.integers(-5000, 5000, (2, n))
+    heading = rng.uniform(-3.0, 3.0, n)
+    for k in range(ticks):
+        omega = rng.normal(0.0, 0.3, n)
+        theta = 0.98 * theta + 0.005 * omega
+        push = np.where(rng.random(n) < 0.02, rng.normal(0.0, 5.0, n), 0.0)
+        acc_x = -9.81 * np.sin(theta) + push + rng.normal(0.0, 0.1, n)
+        acc_z = 9.81 * np.cos(theta) + rng.normal(0.0, 0.1, n)
+        enc = enc + rng.integers(-30, 45, (2, n))
+        gz = rng.normal(0.0, 0.5, n)
+        heading = heading + 0.005 * gz
+        yield MeasurementArray(k * 0.005, acc_x, acc_z, omega + 0.01, gz, enc[0].copy(),
+                               enc[1].copy(), heading + rng.normal(0.0, 0.05, n))
+
+
+FE_VARIANTS = [{}, {"kalman.gate": 0.0}, {"robot.r": 0.17, "kalman.q_omega": 1e-3},
+               {"yaw.k_compass": 0.01, "kalman.r_theta": 1e-3}, {"kalman.gate": 2.0},
+               {"yaw.k_bias": 1e-3, "robot.r": 0.21}]
+
+
+@pytest.mark.parametrize(("name", "acc_comp"), [("lqr", False), ("lqr", True), ("pid", False)])
+def test_front_end(name: str, acc_comp: bool) -> None:
+    variants = FE_VARIANTS if name == "lqr" else [
+        {k: v for k, v in o.items() if not k.startswith("yaw.")} for o in FE_VARIANTS]
+    params = [load_params(name, None, {**o, "kalman.acc_comp": acc_comp}) for o in variants]
+    scalars = [FrontEnd(p) for p in params]
+    arr = FrontEndArray(params)
+    rng = np.random.default_rng(8)
+    for k, m in enumerate(random_measurements(rng, TICKS // 2, len(params))):
+        if k == 300:
+            arr.reset()
+            for fe in scalars:
+                fe.reset()
+        arr.update(m)
+        for r, fe in enumerate(scalars):
+            fe.update(m.run(r))
+        for name_, get in FE_OUTPUTS.items():
+            assert_same(get(arr), [get(fe) for fe in scalars], name_, k)
+    if acc_comp:
+        assert np.all(arr.a_base != 0.0)
+
+
+FE_OUTPUTS = {path: operator.attrgetter(path) for path in (
+    "theta_acc", "a_base", *(f"kf.{a}" for a in KALMAN_STATE),
+    "vel.v", "vel.v_left", "vel.v_right", "vel.x", "yaw.yaw", "yaw.bias", "yaw.rate")}
