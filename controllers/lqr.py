@@ -14,15 +14,17 @@ heading reference is held while the yaw-rate command is zero.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 
+from scorpio.controllers.array import CommandArray, MeasurementArray, per_run
 from scorpio.controllers.base import Actuation, Command, Measurement
-from scorpio.controllers.frontend import SensorFedController
-from scorpio.controllers.steering import wrap
+from scorpio.controllers.frontend import SensorFedArray, SensorFedController
+from scorpio.controllers.steering import wrap, wrap_array
+from scorpio.controllers.window import saturate
 from scorpio.errors import ConfigError
 from scorpio.fmu.linear import linearize
 
@@ -163,3 +165,81 @@ class LQR(SensorFedController):
     def telemetry(self) -> tuple[float, ...]:
         """Values in the order of :attr:`telemetry_names`."""
         return self._tel
+
+
+class LQRArray(SensorFedArray):
+    """The array form of :class:`LQR`, bit for bit: discrete LQR state feedback of N
+    runs, each with its own weights (and so gains: computed per run at construction by
+    :func:`lqr_gains`, as the scalar does).
+
+    Runs resting on their tracks (``cmd.balance`` False) move their references with the
+    estimates and output zero current, as the scalar does.
+    """
+
+    name = "lqr"
+    telemetry_names = LQR_TELEMETRY
+
+    def __init__(self, params: Sequence[Mapping[str, Any]]) -> None:
+        super().__init__(params)
+        gains = [lqr_gains(p["lqr"], self.dt) for p in self.params]
+        k4 = np.array([[float(k) for k in K4[0]] for K4, _ in gains])
+        k2 = np.array([[float(k) for k in K2[0]] for _, K2 in gains])
+        self.kx, self.kv, self.kth, self.kom = (k4[:, j].copy() for j in range(4))
+        self.ky, self.kyr = (k2[:, j].copy() for j in range(2))
+        self.x_err_max = per_run(self.params, "lqr", "x_err_max")
+        self.steer_max = per_run(self.params, "lqr", "steer_max")
+        self._tel = np.zeros((len(LQR_TELEMETRY), self.n))
+        self.reset()
+
+    def reset(self) -> None:
+        """Estimators and references of every run back to their initial state."""
+        self.fe.reset()
+        self.x_ref = np.zeros(self.n)
+        self.yaw_ref = np.zeros(self.n)
+        self._tel[:] = 0.0
+
+    def step(self, meas: MeasurementArray, cmd: CommandArray) -> tuple[np.ndarray, np.ndarray]:
+        """One controller period of every run (:meth:`LQR.step`): ``u = -K (s - s_ref)``
+        for the pitch and yaw subsystems, the position error clamped at ``x_err_max``."""
+        fe = self.fe
+        fe.update(meas)
+        kf, vel, yaw = fe.kf, fe.vel, fe.yaw
+        th, om, v, x = kf.theta, kf.omega, vel.v, vel.x
+        vt, wt = cmd.v_target, cmd.yaw_rate_target
+        bal = cmd.balance
+        all_bal = bool(bal.all())
+        with np.errstate(all="ignore"):
+            x_ref = self.x_ref + vt * self.dt
+            ex = x - x_ref
+            xm = self.x_err_max
+            hi = ex > xm
+            lo = ~hi & (ex < -xm)
+            ex = saturate(ex, xm)
+            # don't store an error the loop is not allowed to act on
+            x_ref = np.where(hi, x - xm, np.where(lo, x + xm, x_ref))
+            u_speed = -(self.kx * ex + self.kv * (v - vt))
+            u = u_speed - (self.kth * th + self.kom * om)
+            yaw_ref = np.where(wt != 0.0, yaw.yaw, self.yaw_ref)
+            us = -(self.ky * wrap_array(yaw.yaw - yaw_ref) + self.kyr * (yaw.rate - wt))
+            us = saturate(us, self.steer_max)
+            il = saturate(u - us, self.i_max)
+            ir = saturate(u + us, self.i_max)
+        tel = self._tel
+        for j, value in enumerate((th, om, kf.bias, v, yaw.yaw)):
+            tel[j] = value
+        if all_bal:
+            self.x_ref, self.yaw_ref = x_ref, yaw_ref
+            tel[7], tel[8], tel[9] = u, u_speed, us
+        else:
+            # resting runs: the references follow the estimates, zero current
+            self.x_ref = np.where(bal, x_ref, x)
+            self.yaw_ref = np.where(bal, yaw_ref, yaw.yaw)
+            tel[7], tel[8], tel[9] = (np.where(bal, a, 0.0) for a in (u, u_speed, us))
+            il, ir = np.where(bal, il, 0.0), np.where(bal, ir, 0.0)
+        tel[10] = x
+        tel[11] = self.x_ref
+        return il, ir
+
+    def telemetry(self) -> np.ndarray:
+        """Each run's telemetry, shape (n, len(telemetry_names)) (a view: copy to keep)."""
+        return self._tel.T
