@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from scorpio.config import check_seed
+from scorpio.controllers import controller_class
 from scorpio.controllers.array import (
     CommandArray,
     ControllerArray,
@@ -43,6 +44,7 @@ from scorpio.controllers.array import (
     block_key,
     make_controller_array,
 )
+from scorpio.controllers.params import load_params
 from scorpio.fmu.driver import BATCH_OUTPUTS, REAL_INPUTS, REAL_OUTPUTS, PlantBatch
 from scorpio.fmu.variables import default_parameters
 from scorpio.pipeline.sim import scenario as scenario_mod
@@ -50,10 +52,12 @@ from scorpio.pipeline.sim.runner import (
     Recorder,
     RunResult,
     _fmu_for,
-    _resolve_inputs,
+    _resolve_scenario,
+    check_period,
     finish_run,
     plant_parameters,
     simulate,
+    split_overrides,
 )
 
 #: Largest block: beyond ~1,000 runs the per-step numpy work is far above its fixed cost
@@ -187,19 +191,26 @@ def _resolve(i: int, rq: RunRequest, fmi_version: int | None,
     """A request's scenario, parameters and FMU (``fmus``: the project's FMU of each
     FMI version, found once per call: its lookup hashes the C sources)."""
     seed = check_seed(rq.seed, "seed")
-    sc, ctl = _resolve_inputs(rq.scenario, rq.controller, seed, rq.overrides)
+    if not isinstance(rq.controller, str):
+        raise TypeError("simulate_many takes controllers by name")
+    # the scenario and the controller's parameters as simulate resolves them; the
+    # controller itself is built once for the block, as its array form (a setting
+    # refused as a whole, an LQR without solution, then fails the block, whose runs
+    # are simulated alone and report it as simulate does)
+    sc_over, ctl_over = split_overrides(rq.overrides)
+    sc = _resolve_scenario(rq.scenario, seed, sc_over)
+    cls = controller_class(rq.controller)
+    params = load_params(rq.controller, None, ctl_over or None)
+    check_period(sc, float(params["robot"]["dt"]))
     if fmu is None and fmus is not None:
         v = int(fmi_version or sc.data["fmi_version"])
         if v not in fmus:
             fmus[v] = _fmu_for(sc, v, None)[1]
         fmu = fmus[v]
     version, path = _fmu_for(sc, fmi_version, fmu)
-    params = getattr(ctl, "params", None)
-    if params is None or not isinstance(rq.controller, str):
-        raise TypeError("simulate_many takes controllers by name")
-    run = _Run(i, rq, sc, ctl.name, tuple(ctl.telemetry_names), params, seed, version, path,
+    run = _Run(i, rq, sc, cls.name, tuple(cls.telemetry_names), params, seed, version, path,
                scenario_mod.profiles(sc))
-    run.key = (str(path), version, sc.n_steps, sc.dt, block_key(ctl.name, params))
+    run.key = (str(path), version, sc.n_steps, sc.dt, block_key(cls.name, params))
     return run
 
 

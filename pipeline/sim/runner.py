@@ -184,6 +184,26 @@ def _frame(rec: Recorder, prof: scenario_mod.InputProfiles, dt: float,
 
 def _resolve_inputs(scenario, controller, seed, overrides):
     sc_over, ctl_over = split_overrides(overrides)
+    sc = _resolve_scenario(scenario, seed, sc_over)
+    if isinstance(controller, Controller):
+        if ctl_over:
+            raise ConfigError("ctl.* overrides need a controller name, not an instance")
+        ctl = controller
+    else:
+        ctl = make_controller(str(controller), overrides=ctl_over or None)
+    check_period(sc, ctl.dt)
+    return sc, ctl
+
+
+def check_period(sc: scenario_mod.Scenario, dt: float) -> None:
+    """The scenario's period must be the controller's (ConfigError naming the file)."""
+    if abs(dt - sc.dt) > 1e-12:
+        raise ConfigError(f"{sc.source}: key 'dt': {sc.dt} s differs from the controller's "
+                          f"period {dt} s")
+
+
+def _resolve_scenario(scenario, seed, sc_over):
+    """The run's scenario, resolved with its seed and scenario overrides."""
     if isinstance(scenario, scenario_mod.Scenario):
         if sc_over:
             raise ConfigError("overrides of scenario keys need a scenario name or file")
@@ -194,16 +214,7 @@ def _resolve_inputs(scenario, controller, seed, overrides):
         sc = scenario_mod.resolve(data, seed, name="custom", source="<scenario dict>")
     else:
         sc = scenario_mod.load_resolved(scenario, seed, sc_over)
-    if isinstance(controller, Controller):
-        if ctl_over:
-            raise ConfigError("ctl.* overrides need a controller name, not an instance")
-        ctl = controller
-    else:
-        ctl = make_controller(str(controller), overrides=ctl_over or None)
-    if abs(ctl.dt - sc.dt) > 1e-12:
-        raise ConfigError(f"{sc.source}: key 'dt': {sc.dt} s differs from the controller's "
-                          f"period {ctl.dt} s")
-    return sc, ctl
+    return sc
 
 
 def simulate(
