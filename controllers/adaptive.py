@@ -18,6 +18,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from scorpio.controllers import vmath
+
 
 def omega1_for(theta_max: float) -> float:
     """``ω1 = asinh(1) / (θ_max / 2)``, 1/rad."""
@@ -71,4 +75,66 @@ class AdaptiveRegulator:
         c = -c if c < 0.0 else c
         kb = self.kB0 * math.cosh(c) if c < 700.0 else math.inf
         self.k_B = kb if kb < self.kB_max else self.kB_max
+        return self.k_v, self.k_B
+
+
+class AdaptiveRegulatorArray:
+    """The array form of :class:`AdaptiveRegulator` (eqs. 26–27 as scheduling), bit for
+    bit, for N runs.
+
+    Parameters
+    ----------
+    kv0, kB0, kB_max, theta_max, omega2 : ndarray, shape (n,)
+        Each run's :class:`AdaptiveRegulator` parameters (same units).
+    enabled : bool
+        Structural, equal over the block.
+
+    Attributes
+    ----------
+    k_v, k_B : ndarray, shape (n,)
+        The scheduled factors of the last update.
+    """
+
+    __slots__ = ("kv0", "kB0", "kB_max", "theta_max", "omega1", "omega2", "enabled",
+                 "k_v", "k_B")
+
+    def __init__(self, kv0: np.ndarray, kB0: np.ndarray, kB_max: np.ndarray,
+                 theta_max: np.ndarray, omega2: np.ndarray, enabled: bool = True) -> None:
+        f = [np.array(a, dtype=np.float64) for a in (kv0, kB0, kB_max, theta_max, omega2)]
+        self.kv0, self.kB0, self.kB_max, self.theta_max, self.omega2 = f
+        # ω1 as the scalar constructor computes it (math.asinh, Python floats)
+        self.omega1 = np.array([omega1_for(float(t)) for t in self.theta_max])
+        self.enabled = bool(enabled)
+        self.reset()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Nominal gains for every run, or for the runs where ``mask`` is True."""
+        if mask is None:
+            self.k_v = self.kv0.copy()
+            self.k_B = self.kB0.copy()
+        else:
+            self.k_v = np.where(mask, self.kv0, self.k_v)
+            self.k_B = np.where(mask, self.kB0, self.k_B)
+
+    def update(self, theta: np.ndarray, v: np.ndarray, mask: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Eqs. 26–27: ``(k_v, k_B)`` of each run for the pitch deviations (rad) and speeds
+        (m/s); only the runs where ``mask`` is True (all if None) are updated."""
+        if not self.enabled:
+            return self.k_v, self.k_B
+        with np.errstate(all="ignore"):
+            a = self.omega1 * theta
+            a = np.where(a < 0.0, -a, a)  # not abs: -0.0 stays -0.0, as the scalar
+            big = ~(a < 700.0)  # the scalar's else branch (also NaN)
+            k_v = np.where(big, 0.0, self.kv0 / vmath.cosh(np.where(big, 0.0, a)))
+            c = self.omega2 * v
+            c = np.where(c < 0.0, -c, c)
+            big = ~(c < 700.0)
+            kb = np.where(big, np.inf, self.kB0 * vmath.cosh(np.where(big, 0.0, c)))
+            k_B = np.where(kb < self.kB_max, kb, self.kB_max)
+        if mask is None:
+            self.k_v, self.k_B = k_v, k_B
+        else:
+            self.k_v = np.where(mask, k_v, self.k_v)
+            self.k_B = np.where(mask, k_B, self.k_B)
         return self.k_v, self.k_B

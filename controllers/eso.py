@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from scorpio.controllers.fal import fal_slope0
+from scorpio.controllers.fal import fal_array, fal_slope0
 from scorpio.errors import ConfigError
 
 
@@ -139,4 +139,92 @@ class ESO:
 
     def compensation(self) -> float:
         """Eq. 23's term ``-z3 / b``, A (add it to the attitude law's ``u0``)."""
+        return -self.z3 / self.b
+
+
+def _select(mask: np.ndarray | None, new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """``new`` where ``mask`` (all if None), ``old`` elsewhere (the masked-update rule)."""
+    return new if mask is None else np.where(mask, new, old)
+
+
+class ESOArray:
+    """The array form of :class:`ESO` (paper eqs. 22–23), bit for bit, for N runs.
+
+    Parameters
+    ----------
+    b, beta01, beta02, beta03, lambda1, lambda2, delta, z3_max : ndarray, shape (n,)
+        Each run's :class:`ESO` parameters (same units).
+    h : float
+        Observer step, s (the block's controller period).
+
+    Raises
+    ------
+    ConfigError
+        A run's setting is invalid (``b`` zero or not finite, or the linearised observer
+        unstable): the scalar constructor's message, which names the key.
+
+    Attributes
+    ----------
+    z1, z2, z3 : ndarray, shape (n,)
+        Observer state (rad, rad/s, rad/s²).
+    radius : ndarray, shape (n,)
+        Each run's spectral radius (:func:`eso_spectral_radius`).
+    """
+
+    __slots__ = ("b", "beta01", "beta02", "beta03", "lambda1", "lambda2", "delta", "h",
+                 "z3_max", "radius", "z1", "z2", "z3", "_g1", "_g2", "n")
+
+    def __init__(self, b: np.ndarray, beta01: np.ndarray, beta02: np.ndarray,
+                 beta03: np.ndarray, lambda1: np.ndarray, lambda2: np.ndarray,
+                 delta: np.ndarray, h: float, z3_max: np.ndarray) -> None:
+        f = [np.array(a, dtype=np.float64) for a in (b, beta01, beta02, beta03, lambda1,
+                                                     lambda2, delta, z3_max)]
+        (self.b, self.beta01, self.beta02, self.beta03, self.lambda1, self.lambda2,
+         self.delta, self.z3_max) = f
+        self.h = float(h)
+        self.n = self.b.size
+        # one scalar observer per run validates it and gives the slopes and the radius
+        # exactly as the scalar constructor computes them (one implementation)
+        ref = [ESO(*(float(a[r]) for a in f[:7]), h=self.h, z3_max=float(f[7][r]))
+               for r in range(self.n)]
+        self.radius = np.array([o.radius for o in ref])
+        self._g1 = np.array([o._g1 for o in ref])
+        self._g2 = np.array([o._g2 for o in ref])
+        self.z1 = np.zeros(self.n)
+        self.z2 = np.zeros(self.n)
+        self.z3 = np.zeros(self.n)
+
+    def reset(self, z1: np.ndarray | float = 0.0, z2: np.ndarray | float = 0.0,
+              z3: np.ndarray | float = 0.0, mask: np.ndarray | None = None) -> None:
+        """Set the observer state (rad, rad/s, rad/s²) of every run, or of the runs where
+        ``mask`` is True."""
+        shape = (self.n,)
+        self.z1 = _select(mask, np.broadcast_to(np.asarray(z1, np.float64), shape), self.z1)
+        self.z2 = _select(mask, np.broadcast_to(np.asarray(z2, np.float64), shape), self.z2)
+        self.z3 = _select(mask, np.broadcast_to(np.asarray(z3, np.float64), shape), self.z3)
+        if mask is None:
+            self.z1, self.z2, self.z3 = self.z1.copy(), self.z2.copy(), self.z3.copy()
+
+    def update(self, y: np.ndarray, u: np.ndarray, mask: np.ndarray | None = None
+               ) -> np.ndarray:
+        """One step of eq. 22 for each run (or the runs where ``mask`` is True) with
+        output ``y`` (rad) and applied input ``u`` (A); returns z3, shape (n,)."""
+        with np.errstate(all="ignore"):
+            e = self.z1 - y
+            fe = fal_array(e, self.lambda1, self.delta, self._g1)
+            fe1 = fal_array(e, self.lambda2, self.delta, self._g2)
+            h = self.h
+            z1, z2, z3 = self.z1, self.z2, self.z3
+            n1 = z1 + h * (z2 - self.beta01 * e)
+            n2 = z2 + h * (z3 - self.beta02 * fe + self.b * u)
+            z3 = z3 - h * self.beta03 * fe1
+            zm = self.z3_max
+            n3 = np.where(z3 > zm, zm, np.where(z3 < -zm, -zm, z3))
+        self.z1 = _select(mask, n1, self.z1)
+        self.z2 = _select(mask, n2, self.z2)
+        self.z3 = _select(mask, n3, self.z3)
+        return self.z3
+
+    def compensation(self) -> np.ndarray:
+        """Eq. 23's term ``-z3 / b`` of each run, A."""
         return -self.z3 / self.b

@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from scorpio.controllers import vmath
+
 
 def fal(x: float, lam: float, h: float) -> float:
     """Paper eq. 21.
@@ -87,3 +91,74 @@ class AttitudeLaw:
                 f2 = math.copysign(abs(e_omega) ** self.lambda2, e_omega)
             return self.k1 * f1 + self.k2 * f2
         return self.k1 * self._g1 * e_theta + self.k2 * self._g2 * e_omega
+
+
+def fal_array(x: np.ndarray, lam: np.ndarray | float, h: np.ndarray | float,
+              slope: np.ndarray | None = None) -> np.ndarray:
+    """Paper eq. 21 element by element: :func:`fal` of each run, bit for bit.
+
+    Parameters
+    ----------
+    x : ndarray of float64, shape (n,)
+        Inputs (any unit).
+    lam, h : ndarray, shape (n,), or float
+        Exponents λ in [0, 1] and linear-zone half-widths (> 0, unit of ``x``), per run.
+    slope : ndarray, shape (n,), optional
+        The linear zone's slope ``h^(λ-1)`` (:func:`fal_slope0`) if the caller holds it
+        (the blocks compute it once, as their scalar forms do); computed if None.
+
+    Returns
+    -------
+    ndarray
+        ``x h^(λ-1)`` where ``|x| <= h``, ``|x|^λ sign(x)`` elsewhere (NaN as the scalar:
+        outside the zone).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    lam, h = (np.broadcast_to(np.asarray(a, dtype=np.float64), x.shape) for a in (lam, h))
+    with np.errstate(all="ignore"):
+        if slope is None:
+            slope = vmath.power(h, lam - 1.0)
+        return np.where((-h <= x) & (x <= h), x * slope,
+                        np.copysign(vmath.power(np.abs(x), lam), x))
+
+
+class AttitudeLawArray:
+    """The array form of :class:`AttitudeLaw` (paper eq. 20), bit for bit, for N runs.
+
+    Parameters
+    ----------
+    k1, k2, lambda1, lambda2, h1, h2 : ndarray of float64, shape (n,)
+        Each run's :class:`AttitudeLaw` parameters (same units).
+    nonlinear : bool
+        Structural, equal over the block (see :class:`AttitudeLaw`).
+
+    Notes
+    -----
+    The law has no state; :meth:`step` returns ``u0`` of every run (a mask would not
+    change anything, so there is none).
+    """
+
+    __slots__ = ("k1", "k2", "lambda1", "lambda2", "h1", "h2", "nonlinear", "_g1", "_g2")
+
+    def __init__(self, k1: np.ndarray, k2: np.ndarray, lambda1: np.ndarray,
+                 lambda2: np.ndarray, h1: np.ndarray, h2: np.ndarray,
+                 nonlinear: bool = True) -> None:
+        f = [np.array(a, dtype=np.float64) for a in (k1, k2, lambda1, lambda2, h1, h2)]
+        self.k1, self.k2, self.lambda1, self.lambda2, self.h1, self.h2 = f
+        self.nonlinear = bool(nonlinear)
+        # the slopes as the scalar constructor computes them (Python's float **)
+        self._g1 = np.array([fal_slope0(float(a), float(b))
+                             for a, b in zip(self.lambda1, self.h1, strict=True)])
+        self._g2 = np.array([fal_slope0(float(a), float(b))
+                             for a, b in zip(self.lambda2, self.h2, strict=True)])
+
+    def step(self, e_theta: np.ndarray, e_omega: np.ndarray) -> np.ndarray:
+        """Eq. 20: ``u0`` (A) of each run for the pitch errors (rad) and pitch-rate errors
+        (rad/s), shape (n,)."""
+        if self.nonlinear:
+            f1 = fal_array(e_theta, self.lambda1, self.h1, self._g1)
+            f2 = fal_array(e_omega, self.lambda2, self.h2, self._g2)
+            with np.errstate(all="ignore"):
+                return self.k1 * f1 + self.k2 * f2
+        with np.errstate(all="ignore"):
+            return self.k1 * self._g1 * e_theta + self.k2 * self._g2 * e_omega

@@ -1,0 +1,200 @@
+"""The ANC's array blocks (issue 22, lockstep) equal their scalar forms bit for bit.
+
+Each block: N runs with different per-run parameters and seeded random inputs (with
+values inside and outside the fal zones, saturations, exact zeros, -0.0, inf and NaN as
+a fallen run may give), masked steps and masked resets; every output and every state is
+compared each tick as bits (``view(np.int64)``: -0.0 differs from 0.0; NaN equals NaN).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from scorpio.controllers.adaptive import AdaptiveRegulator, AdaptiveRegulatorArray
+from scorpio.controllers.eso import ESO, ESOArray
+from scorpio.controllers.fal import AttitudeLaw, AttitudeLawArray, fal, fal_array
+from scorpio.controllers.params import load_params
+
+N = 6
+TICKS = 2000
+
+
+def same(a, b) -> bool:
+    """Bit equality of two float arrays (NaN equal to NaN: a NaN's payload is not data)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    nan = np.isnan(a)
+    if not np.array_equal(nan, np.isnan(b)):
+        return False
+    return bool(np.array_equal(a[~nan].view(np.int64), b[~nan].view(np.int64)))
+
+
+def assert_same(array_value, scalar_values, what: str, tick: int) -> None:
+    ref = np.array([float(x) for x in scalar_values])
+    assert same(array_value, ref), (what, tick, np.asarray(array_value), ref)
+
+
+def signals(rng: np.random.Generator, n: int, scale: float, special: bool = True
+            ) -> np.ndarray:
+    """One tick's inputs: mostly ``scale``-sized, some tiny, some large, some special."""
+    x = rng.normal(0.0, scale, n) * rng.choice([0.01, 0.1, 1.0, 10.0], n)
+    if special:
+        pick = rng.random(n)
+        x = np.where(pick < 0.01, 0.0, x)
+        x = np.where((pick >= 0.01) & (pick < 0.02), -0.0, x)
+        x = np.where((pick >= 0.02) & (pick < 0.023), np.inf, x)
+        x = np.where((pick >= 0.023) & (pick < 0.026), -np.inf, x)
+        x = np.where((pick >= 0.026) & (pick < 0.03), np.nan, x)
+    return x
+
+
+def varied(rng: np.random.Generator, value: float, lo: float = 0.7, hi: float = 1.3
+           ) -> np.ndarray:
+    """A per-run parameter: the shipped value, run 0 exactly, the others scaled."""
+    f = rng.uniform(lo, hi, N)
+    f[0] = 1.0
+    return value * f
+
+
+def test_fal_array_equals_fal():
+    rng = np.random.default_rng(1)
+    x = np.concatenate([signals(rng, 4000, 0.05), signals(rng, 4000, 1.0)])
+    lam = rng.uniform(0.0, 1.0, x.size)
+    lam[:50] = 0.0
+    lam[50:100] = 1.0
+    h = rng.uniform(0.001, 0.5, x.size)
+    # exact zone edges
+    x[100:150] = h[100:150]
+    x[150:200] = -h[150:200]
+    got = fal_array(x, lam, h)
+    ref = [fal(float(a), float(b), float(c)) for a, b, c in zip(x, lam, h, strict=True)]
+    assert same(got, ref)
+    # scalar parameters broadcast
+    assert same(fal_array(x[:300], 0.5, 0.01), [fal(float(a), 0.5, 0.01) for a in x[:300]])
+
+
+@pytest.mark.parametrize("nonlinear", [True, False])
+def test_attitude_law_array(nonlinear):
+    rng = np.random.default_rng(2)
+    a = load_params("anc")["attitude"]
+    p = {k: varied(rng, a[k]) for k in ("k1", "k2", "h1", "h2")}
+    p["lambda1"] = varied(rng, a["lambda1"], 0.5, 1.33)
+    p["lambda2"] = varied(rng, a["lambda2"], 0.5, 1.33)
+    p["lambda1"][1] = 1.0
+    scal = [AttitudeLaw(p["k1"][r], p["k2"][r], p["lambda1"][r], p["lambda2"][r],
+                        p["h1"][r], p["h2"][r], nonlinear=nonlinear) for r in range(N)]
+    arr = AttitudeLawArray(p["k1"], p["k2"], p["lambda1"], p["lambda2"], p["h1"], p["h2"],
+                           nonlinear=nonlinear)
+    for t in range(TICKS):
+        et, eo = signals(rng, N, 0.05), signals(rng, N, 0.3)
+        u = arr.step(et, eo)
+        assert_same(u, [s.step(float(et[r]), float(eo[r])) for r, s in enumerate(scal)],
+                    "u0", t)
+
+
+def eso_params(rng):
+    e = load_params("anc")["eso"]
+    p = {k: varied(rng, e[k], 0.85, 1.1) for k in ("b", "beta01", "beta02", "beta03",
+                                                   "delta", "z3_max")}
+    p["lambda1"] = varied(rng, e["lambda1"], 0.8, 1.2)
+    p["lambda2"] = varied(rng, e["lambda2"], 0.8, 1.2)
+    return p
+
+
+ESO_KEYS = ("b", "beta01", "beta02", "beta03", "lambda1", "lambda2", "delta")
+
+
+def test_eso_array():
+    rng = np.random.default_rng(3)
+    p = eso_params(rng)
+    p["z3_max"][2] = 5.0  # a small clamp, reached often
+    scal = [ESO(*(float(p[k][r]) for k in ESO_KEYS), h=0.005, z3_max=float(p["z3_max"][r]))
+            for r in range(N)]
+    arr = ESOArray(*(p[k] for k in ESO_KEYS), h=0.005, z3_max=p["z3_max"])
+    assert same(arr.radius, [s.radius for s in scal])
+    y = np.zeros(N)
+    for t in range(TICKS):
+        # a wandering pitch (the observer tracks it), noisy, with jumps and specials
+        y = y + rng.normal(0.0, 0.002, N)
+        y = np.where(rng.random(N) < 0.005, rng.normal(0.0, 0.3, N), y)
+        yt = np.where(rng.random(N) < 0.003, np.nan, y)
+        u = signals(rng, N, 5.0, special=t % 500 > 480)
+        mask = rng.random(N) < 0.8
+        if t % 97 == 0:
+            z = (signals(rng, N, 0.05), signals(rng, N, 0.3), np.zeros(N))
+            arr.reset(*z, mask=mask)
+            for r in np.flatnonzero(mask):
+                scal[r].reset(z[0][r], z[1][r], z[2][r])
+        elif t % 1000 == 999:
+            arr.reset()
+            for s in scal:
+                s.reset()
+        else:
+            z3 = arr.update(yt, u, mask=mask)
+            ref = [s.update(float(yt[r]), float(u[r])) if mask[r] else s.z3
+                   for r, s in enumerate(scal)]
+            assert_same(z3, ref, "z3 returned", t)
+        for name in ("z1", "z2", "z3"):
+            assert_same(getattr(arr, name), [getattr(s, name) for s in scal], name, t)
+        assert_same(arr.compensation(), [s.compensation() for s in scal], "u_eso", t)
+
+
+def test_eso_array_refuses_an_unstable_run():
+    from scorpio.errors import ConfigError
+
+    rng = np.random.default_rng(4)
+    p = eso_params(rng)
+    p["beta03"][3] = 1e7
+    with pytest.raises(ConfigError, match="unstable"):
+        ESOArray(*(p[k] for k in ESO_KEYS), h=0.005, z3_max=p["z3_max"])
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_adaptive_array(enabled):
+    rng = np.random.default_rng(5)
+    a = load_params("anc")["adaptive"]
+    p = {k: varied(rng, a[k]) for k in ("kv0", "kB0", "theta_max", "omega2")}
+    p["kB_max"] = p["kB0"] * rng.uniform(1.0, 2.0, N)
+    scal = [AdaptiveRegulator(p["kv0"][r], p["kB0"][r], p["kB_max"][r], p["theta_max"][r],
+                              p["omega2"][r], enabled=enabled) for r in range(N)]
+    arr = AdaptiveRegulatorArray(p["kv0"], p["kB0"], p["kB_max"], p["theta_max"],
+                                 p["omega2"], enabled=enabled)
+    assert same(arr.omega1, [s.omega1 for s in scal])
+    for t in range(TICKS if enabled else 200):
+        th = signals(rng, N, 0.1)
+        v = signals(rng, N, 3.0)
+        # the overflow branches: |ω1 θ| and |ω2 v| at and beyond 700
+        if t % 50 == 0:
+            th[1] = 700.0 / arr.omega1[1] * rng.choice([-1.0, 1.0, 1.5])
+            v[2] = 700.0 / arr.omega2[2] * rng.choice([-1.0, 1.0, 3.0])
+        mask = rng.random(N) < 0.8
+        if t % 113 == 0:
+            arr.reset(mask=mask)
+            for r in np.flatnonzero(mask):
+                scal[r].reset()
+        kv, kb = arr.update(th, v, mask=mask)
+        ref = [s.update(float(th[r]), float(v[r])) if mask[r] else (s.k_v, s.k_B)
+               for r, s in enumerate(scal)]
+        assert_same(kv, [x[0] for x in ref], "k_v", t)
+        assert_same(kb, [x[1] for x in ref], "k_B", t)
+        assert_same(arr.k_v, [s.k_v for s in scal], "k_v state", t)
+        assert_same(arr.k_B, [s.k_B for s in scal], "k_B state", t)
+
+
+def test_no_warning_from_fallen_runs():
+    # inf / NaN inputs (a fallen run keeps being stepped) raise nothing and warn nothing
+    import warnings
+
+    rng = np.random.default_rng(6)
+    p = eso_params(rng)
+    arr = ESOArray(*(p[k] for k in ESO_KEYS), h=0.005, z3_max=p["z3_max"])
+    bad = np.array([np.inf, -np.inf, np.nan, 1e308, -1e308, 0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(5):
+            arr.update(bad, bad[::-1])
+        fal_array(bad, 0.5, 0.01)
+    assert math.isnan(arr.z1[2])
