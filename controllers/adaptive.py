@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from scorpio.controllers import vmath
+from scorpio.controllers.window import keep
 
 
 def omega1_for(theta_max: float) -> float:
@@ -109,12 +110,8 @@ class AdaptiveRegulatorArray:
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Nominal gains for every run, or for the runs where ``mask`` is True."""
-        if mask is None:
-            self.k_v = self.kv0.copy()
-            self.k_B = self.kB0.copy()
-        else:
-            self.k_v = np.where(mask, self.kv0, self.k_v)
-            self.k_B = np.where(mask, self.kB0, self.k_B)
+        self.k_v = keep(mask, self.kv0.copy(), getattr(self, "k_v", None))
+        self.k_B = keep(mask, self.kB0.copy(), getattr(self, "k_B", None))
 
     def update(self, theta: np.ndarray, v: np.ndarray, mask: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -132,9 +129,6 @@ class AdaptiveRegulatorArray:
             big = ~(c < 700.0)
             kb = np.where(big, np.inf, self.kB0 * vmath.cosh(np.where(big, 0.0, c)))
             k_B = np.where(kb < self.kB_max, kb, self.kB_max)
-        if mask is None:
-            self.k_v, self.k_B = k_v, k_B
-        else:
-            self.k_v = np.where(mask, k_v, self.k_v)
-            self.k_B = np.where(mask, k_B, self.k_B)
+        self.k_v = keep(mask, k_v, self.k_v)
+        self.k_B = keep(mask, k_B, self.k_B)
         return self.k_v, self.k_B

@@ -24,7 +24,9 @@ Freeze (the paper's two conditions, zeroing μ): while ``|mean(θ) - θ_o|`` is 
 
 from __future__ import annotations
 
-from scorpio.controllers.window import SlidingWindow
+import numpy as np
+
+from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, keep
 
 
 class CoGCompensator:
@@ -127,4 +129,96 @@ class CoGCompensator:
         self.theta_c = tm if tc > tm else (-tm if tc < -tm else tc)
         to = (1.0 - self.c0) * self.theta_o + self.c0 * self.theta_c
         self.theta_o = tm if to > tm else (-tm if to < -tm else to)
+        return self.theta_o
+
+
+class CoGCompensatorArray:
+    """The array form of :class:`CoGCompensator` (paper eqs. 29–30), bit for bit, for N
+    runs, on :class:`SlidingWindowArray`.
+
+    Parameters
+    ----------
+    window : int
+        Sliding-window length, samples (structural, equal over the block).
+    d0, mu, h_max, c0, threshold, theta_o0, theta_max : ndarray, shape (n,)
+        Each run's :class:`CoGCompensator` parameters (same units).
+    enabled : bool
+        Structural, equal over the block.
+
+    Attributes
+    ----------
+    theta_o, theta_c, theta_sigma, h : ndarray, shape (n,)
+        As :class:`CoGCompensator`'s, per run.
+    frozen : ndarray of bool, shape (n,)
+        Whether each run's last update was frozen.
+    """
+
+    __slots__ = ("d0", "mu", "h_max", "c0", "threshold", "theta_o0", "theta_max",
+                 "enabled", "win_i", "win_t", "theta_o", "theta_c", "theta_sigma", "h",
+                 "frozen", "n")
+
+    def __init__(self, window: int, d0: np.ndarray, mu: np.ndarray, h_max: np.ndarray,
+                 c0: np.ndarray, threshold: np.ndarray, theta_o0: np.ndarray,
+                 theta_max: np.ndarray, enabled: bool = True) -> None:
+        f = [np.array(a, dtype=np.float64) for a in (d0, mu, h_max, c0, threshold,
+                                                     theta_o0, theta_max)]
+        self.d0, self.mu, self.h_max, self.c0, self.threshold, self.theta_o0, \
+            self.theta_max = f
+        self.n = self.d0.size
+        self.enabled = bool(enabled)
+        self.win_i = SlidingWindowArray(window, self.n)
+        self.win_t = SlidingWindowArray(window, self.n)
+        self.theta_o = self.theta_o0.copy()
+        self.reset()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Initial compensation and empty windows for every run, or for the runs where
+        ``mask`` is True."""
+        self.win_i.reset(mask)
+        self.win_t.reset(mask)
+        o0 = self.theta_o0
+        if mask is None:
+            self.theta_o, self.theta_c, self.theta_sigma = o0.copy(), o0.copy(), o0.copy()
+            self.h = np.zeros(self.n)
+            self.frozen = np.ones(self.n, dtype=bool)
+            return
+        self.theta_o = keep(mask, o0, self.theta_o)
+        self.theta_c = keep(mask, o0, self.theta_c)
+        self.theta_sigma = keep(mask, o0, self.theta_sigma)
+        self.h = keep(mask, 0.0, self.h)
+        self.frozen = keep(mask, True, self.frozen)
+
+    def update(self, u_i: np.ndarray, theta: np.ndarray, command_active: np.ndarray,
+               mask: np.ndarray | None = None) -> np.ndarray:
+        """Eqs. 29–30 for each run (or the runs where ``mask`` is True): the speed loop's
+        integral contributions ``u_i`` (rad), the estimated pitches ``theta`` (rad) and
+        whether each run's remote command is active (bool); returns θ_o (rad), shape (n,).
+        """
+        if not self.enabled:
+            return self.theta_o
+        wi, wt = self.win_i, self.win_t
+        with np.errstate(all="ignore"):
+            mi = wi.push(self.theta_o + u_i / self.d0, mask)
+            mt = wt.push(theta, mask)
+            s1, s2 = wi.var, wt.var
+            ssum = s1 + s2
+            sigma = np.where(ssum > 0.0, (s2 * mi + s1 * mt) / ssum, 0.5 * (mi + mt))
+            d = mt - self.theta_o
+            thr = self.threshold
+            frozen = command_active | ~wt.full | ((-thr < d) & (d < thr))
+            prod = s1 * s2
+            h_max = self.h_max
+            h = np.where(prod <= 0.0, h_max, self.mu / prod)
+            h = np.where(h > h_max, h_max, h)
+            h = np.where(frozen, 0.0, h)
+            tm = self.theta_max
+            tc = (1.0 - h) * self.theta_c + h * sigma
+            tc = np.where(tc > tm, tm, np.where(tc < -tm, -tm, tc))
+            to = (1.0 - self.c0) * self.theta_o + self.c0 * tc
+            to = np.where(to > tm, tm, np.where(to < -tm, -tm, to))
+        self.theta_sigma = keep(mask, sigma, self.theta_sigma)
+        self.frozen = keep(mask, frozen, self.frozen)
+        self.h = keep(mask, h, self.h)
+        self.theta_c = keep(mask, tc, self.theta_c)
+        self.theta_o = keep(mask, to, self.theta_o)
         return self.theta_o

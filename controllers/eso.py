@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from scorpio.controllers.fal import fal_array, fal_slope0
+from scorpio.controllers.window import keep
 from scorpio.errors import ConfigError
 
 
@@ -142,11 +143,6 @@ class ESO:
         return -self.z3 / self.b
 
 
-def _select(mask: np.ndarray | None, new: np.ndarray, old: np.ndarray) -> np.ndarray:
-    """``new`` where ``mask`` (all if None), ``old`` elsewhere (the masked-update rule)."""
-    return new if mask is None else np.where(mask, new, old)
-
-
 class ESOArray:
     """The array form of :class:`ESO` (paper eqs. 22–23), bit for bit, for N runs.
 
@@ -199,9 +195,9 @@ class ESOArray:
         """Set the observer state (rad, rad/s, rad/s²) of every run, or of the runs where
         ``mask`` is True."""
         shape = (self.n,)
-        self.z1 = _select(mask, np.broadcast_to(np.asarray(z1, np.float64), shape), self.z1)
-        self.z2 = _select(mask, np.broadcast_to(np.asarray(z2, np.float64), shape), self.z2)
-        self.z3 = _select(mask, np.broadcast_to(np.asarray(z3, np.float64), shape), self.z3)
+        self.z1 = keep(mask, np.broadcast_to(np.asarray(z1, np.float64), shape), self.z1)
+        self.z2 = keep(mask, np.broadcast_to(np.asarray(z2, np.float64), shape), self.z2)
+        self.z3 = keep(mask, np.broadcast_to(np.asarray(z3, np.float64), shape), self.z3)
         if mask is None:
             self.z1, self.z2, self.z3 = self.z1.copy(), self.z2.copy(), self.z3.copy()
 
@@ -220,9 +216,9 @@ class ESOArray:
             z3 = z3 - h * self.beta03 * fe1
             zm = self.z3_max
             n3 = np.where(z3 > zm, zm, np.where(z3 < -zm, -zm, z3))
-        self.z1 = _select(mask, n1, self.z1)
-        self.z2 = _select(mask, n2, self.z2)
-        self.z3 = _select(mask, n3, self.z3)
+        self.z1 = keep(mask, n1, self.z1)
+        self.z2 = keep(mask, n2, self.z2)
+        self.z3 = keep(mask, n3, self.z3)
         return self.z3
 
     def compensation(self) -> np.ndarray:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from scorpio.controllers.adaptive import AdaptiveRegulator, AdaptiveRegulatorArray
+from scorpio.controllers.cog import CoGCompensator, CoGCompensatorArray
 from scorpio.controllers.eso import ESO, ESOArray
 from scorpio.controllers.fal import AttitudeLaw, AttitudeLawArray, fal, fal_array
 from scorpio.controllers.params import load_params
@@ -198,3 +199,54 @@ def test_no_warning_from_fallen_runs():
             arr.update(bad, bad[::-1])
         fal_array(bad, 0.5, 0.01)
     assert math.isnan(arr.z1[2])
+
+
+COG_KEYS = ("d0", "mu", "h_max", "c0", "threshold", "theta_o0", "theta_max")
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_cog_array(enabled):
+    rng = np.random.default_rng(7)
+    c = load_params("anc")["cog"]
+    window = 25  # short: the windows fill, slide and recompute exactly many times
+    p = {k: varied(rng, c[k]) for k in COG_KEYS}
+    p["mu"] = 10.0 ** rng.uniform(-13.0, -9.0, N)  # h = mu / (Σ1 Σ2) below and at h_max
+    p["h_max"] = rng.uniform(0.005, 0.05, N)
+    p["c0"] = rng.uniform(0.002, 0.05, N)
+    p["theta_o0"] = rng.uniform(-0.01, 0.01, N)
+    p["theta_max"][3], p["theta_o0"][3], p["c0"][3] = 0.005, 0.0, 0.05  # a bound, reached
+    scal = [CoGCompensator(window, *(float(p[k][r]) for k in COG_KEYS), enabled=enabled)
+            for r in range(N)]
+    arr = CoGCompensatorArray(window, *(p[k] for k in COG_KEYS), enabled=enabled)
+    offset = rng.uniform(-0.05, 0.05, N)
+    ui = np.zeros(N)
+    seen = {"moving": 0, "h_max": 0, "bound": 0}
+    for t in range(TICKS if enabled else 200):
+        ui = ui + rng.normal(0.0, 1e-4, N)
+        ui[3] = 0.05 + 1e-3 * rng.normal()  # run 3: a large integral, pushed to its bound
+        th = offset + rng.normal(0.0, 0.01, N)
+        if 600 <= t < 700:
+            # constant inputs: zero variances (the ssum <= 0 and prod <= 0 branches)
+            th[5], ui[5] = 0.01, 0.0
+        if t % 400 == 399:
+            offset = rng.uniform(-0.05, 0.05, N)
+        th = np.where(rng.random(N) < 0.002, np.nan, th)
+        active = rng.random(N) < 0.1
+        mask = rng.random(N) < 0.85
+        if t % 301 == 0:
+            arr.reset(mask=mask)
+            for r in np.flatnonzero(mask):
+                scal[r].reset()
+        to = arr.update(ui, th, active, mask=mask)
+        ref = [s.update(float(ui[r]), float(th[r]), bool(active[r])) if mask[r]
+               else s.theta_o for r, s in enumerate(scal)]
+        assert_same(to, ref, "theta_o returned", t)
+        for name in ("theta_o", "theta_c", "theta_sigma", "h"):
+            assert_same(getattr(arr, name), [getattr(s, name) for s in scal], name, t)
+        assert np.array_equal(arr.frozen, [s.frozen for s in scal]), t
+        seen["moving"] += int(np.sum((arr.h > 0.0) & (arr.h < arr.h_max)))
+        seen["h_max"] += int(np.sum(arr.h == arr.h_max))
+        seen["bound"] += int(abs(arr.theta_c[3]) == 0.005)
+    if enabled:
+        # the test reached the unfrozen update, the h_max bound and the angle bound
+        assert min(seen.values()) > 0, seen
