@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, keep
+from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, keep, saturate
 
 
 class CoGCompensator:
@@ -213,9 +213,9 @@ class CoGCompensatorArray:
             h = np.where(frozen, 0.0, h)
             tm = self.theta_max
             tc = (1.0 - h) * self.theta_c + h * sigma
-            tc = np.where(tc > tm, tm, np.where(tc < -tm, -tm, tc))
+            tc = saturate(tc, tm)
             to = (1.0 - self.c0) * self.theta_o + self.c0 * tc
-            to = np.where(to > tm, tm, np.where(to < -tm, -tm, to))
+            to = saturate(to, tm)
         self.theta_sigma = keep(mask, sigma, self.theta_sigma)
         self.frozen = keep(mask, frozen, self.frozen)
         self.h = keep(mask, h, self.h)

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from scorpio.controllers.fal import fal_array, fal_slope0
-from scorpio.controllers.window import keep
+from scorpio.controllers.window import keep, saturate
 from scorpio.errors import ConfigError
 
 
@@ -214,8 +214,7 @@ class ESOArray:
             n1 = z1 + h * (z2 - self.beta01 * e)
             n2 = z2 + h * (z3 - self.beta02 * fe + self.b * u)
             z3 = z3 - h * self.beta03 * fe1
-            zm = self.z3_max
-            n3 = np.where(z3 > zm, zm, np.where(z3 < -zm, -zm, z3))
+            n3 = saturate(z3, self.z3_max)
         self.z1 = keep(mask, n1, self.z1)
         self.z2 = keep(mask, n2, self.z2)
         self.z3 = keep(mask, n3, self.z3)
