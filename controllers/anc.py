@@ -23,17 +23,21 @@ tick starts from the measured state with no stored error.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-from scorpio.controllers.adaptive import AdaptiveRegulator
+import numpy as np
+
+from scorpio.controllers.adaptive import AdaptiveRegulator, AdaptiveRegulatorArray
+from scorpio.controllers.array import CommandArray, MeasurementArray, per_run, shared
 from scorpio.controllers.base import Actuation, Command, Measurement
-from scorpio.controllers.cog import CoGCompensator
-from scorpio.controllers.eso import ESO
-from scorpio.controllers.fal import AttitudeLaw
-from scorpio.controllers.frontend import SensorFedController
-from scorpio.controllers.speed import SpeedLoop
-from scorpio.controllers.steering import SteeringLoop
+from scorpio.controllers.cog import CoGCompensator, CoGCompensatorArray
+from scorpio.controllers.eso import ESO, ESOArray
+from scorpio.controllers.fal import AttitudeLaw, AttitudeLawArray
+from scorpio.controllers.frontend import SensorFedArray, SensorFedController
+from scorpio.controllers.speed import SpeedLoop, SpeedLoopArray
+from scorpio.controllers.steering import SteeringLoop, SteeringLoopArray
+from scorpio.controllers.window import saturate
 
 ANC_TELEMETRY = (
     "theta_hat", "omega_hat", "bias_hat", "v_hat", "yaw_hat", "theta_target", "theta_o",
@@ -214,4 +218,144 @@ class ANC(SensorFedController):
 
     def telemetry(self) -> tuple[float, ...]:
         """Values in the order of :attr:`telemetry_names`."""
+        return self._tel
+
+
+class ANCArray(SensorFedArray):
+    """The array form of :class:`ANC`, bit for bit: N runs of the paper's Fig. 3 stepped
+    together (issue 22, lockstep), each with its own float parameters.
+
+    Every block is its array form (:class:`AttitudeLawArray`, :class:`ESOArray`,
+    :class:`SpeedLoopArray`, :class:`SteeringLoopArray`, :class:`AdaptiveRegulatorArray`,
+    :class:`CoGCompensatorArray`, on :class:`FrontEndArray`) and :meth:`step` is
+    :meth:`ANC.step` with its per-run branches as masks: the rest mode (``cmd.balance``
+    False) and the CoG reset on a balance-to-rest transition per run; ``_was_balancing``
+    and ``_u_applied`` are per run.
+
+    Parameters
+    ----------
+    params : sequence of mapping
+        One validated ANC parameter set per run (:func:`scorpio.controllers.params.load_params`),
+        with equal structural parameters (:func:`scorpio.controllers.array.block_key`).
+    """
+
+    name = "anc"
+    telemetry_names = ANC_TELEMETRY
+
+    def __init__(self, params: Sequence[Mapping[str, Any]]) -> None:
+        super().__init__(params)
+        ps = self.params
+
+        def f(section: str, key: str) -> np.ndarray:
+            return per_run(ps, section, key)
+
+        self.att = AttitudeLawArray(f("attitude", "k1"), f("attitude", "k2"),
+                                    f("attitude", "lambda1"), f("attitude", "lambda2"),
+                                    f("attitude", "h1"), f("attitude", "h2"),
+                                    nonlinear=shared(ps, "attitude", "nonlinear"))
+        self.eso_on = bool(shared(ps, "eso", "enabled"))
+        self.eso = ESOArray(f("eso", "b"), f("eso", "beta01"), f("eso", "beta02"),
+                            f("eso", "beta03"), f("eso", "lambda1"), f("eso", "lambda2"),
+                            f("eso", "delta"), h=self.dt, z3_max=f("eso", "z3_max"))
+        out_max = f("speed", "out_max")
+        self.speed = SpeedLoopArray(f("speed", "k0"), f("speed", "k1"), f("speed", "k2"),
+                                    f("speed", "w0"), f("speed", "w1"), f("speed", "w2"),
+                                    out_max=out_max, integral_limit=out_max / 3.0,
+                                    dt=self.dt)
+        self.steer = SteeringLoopArray(f("steering", "k0"), f("steering", "k_rate"),
+                                       f("steering", "out_max"))
+        self.adapt = AdaptiveRegulatorArray(f("adaptive", "kv0"), f("adaptive", "kB0"),
+                                            f("adaptive", "kB_max"),
+                                            f("adaptive", "theta_max"),
+                                            f("adaptive", "omega2"),
+                                            enabled=shared(ps, "adaptive", "enabled"))
+        self.cog = CoGCompensatorArray(shared(ps, "cog", "window"), f("cog", "d0"),
+                                       f("cog", "mu"), f("cog", "h_max"), f("cog", "c0"),
+                                       f("cog", "threshold"), f("cog", "theta_o0"),
+                                       f("cog", "theta_max"),
+                                       enabled=shared(ps, "cog", "enabled"))
+        self._tel = np.zeros((self.n, len(ANC_TELEMETRY)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Every run's estimators, loops and observer back to their initial state."""
+        n = self.n
+        self.fe.reset()
+        self.eso.reset()
+        self.speed.reset()
+        self.steer.reset(np.zeros(n))
+        self.adapt.reset()
+        self.cog.reset()
+        self._u_applied = np.zeros(n)
+        self._was_balancing = np.zeros(n, dtype=bool)
+        self.theta_target = self.cog.theta_o.copy()
+        self.u_att, self.u0, self.u_eso, self.u_steer = (np.zeros(n) for _ in range(4))
+        self._tel[:] = 0.0
+
+    def step(self, meas: MeasurementArray, cmd: CommandArray) -> tuple[np.ndarray, np.ndarray]:
+        """One controller period of every run (:meth:`ANC.step` per run): measurements and
+        commands in, the current set-points ``(i_left, i_right)`` (A, shape (n,)) out."""
+        fe = self.fe
+        fe.update(meas)
+        kf = fe.kf
+        th, om = kf.theta, kf.omega
+        v = fe.vel.v
+        yaw = fe.yaw
+        speed, cog, eso = self.speed, self.cog, self.eso
+        vt, wt = cmd.v_target, cmd.yaw_rate_target
+        bal = np.asarray(cmd.balance, dtype=bool)
+        rest = ~bal
+        with np.errstate(all="ignore"):
+            if rest.any():
+                # resting on the tracks: estimators only, loops held at their start
+                speed.hold(vt, v, mask=rest)
+                eso.reset(th, om, 0.0, mask=rest)
+                self.steer.reset(yaw.yaw, mask=rest)
+                stop = rest & self._was_balancing
+                if stop.any():
+                    cog.reset(mask=stop)
+            theta_o = cog.theta_o
+            k_v, k_B = self.adapt.update(th - theta_o, v, mask=bal)
+            u_v = speed.step(vt, v, k_v, mask=bal)
+            command_active = (vt != 0.0) | (wt != 0.0)
+            cog.update(speed.u_i, th, command_active, mask=bal)
+            ref = theta_o + u_v
+            u0 = k_B * self.att.step(th - ref, om)
+            if self.eso_on:
+                eso.update(th, self._u_applied, mask=bal)
+                u_eso = -eso.z3 / eso.b
+            else:
+                u_eso = np.zeros(self.n)
+            u_b = u0 + u_eso
+            us = self.steer.step(yaw.yaw, yaw.rate, vt, wt, mask=bal)
+            lim = self.i_max
+            il = saturate(u_b - us, lim)
+            ir = saturate(u_b + us, lim)
+            # the ESO is fed what the drivers are actually asked for (saturated, eq. 22's u)
+            u_applied = 0.5 * (il + ir)
+        # rest mode's zeros, per run
+        self._was_balancing = bal.copy()
+        self._u_applied = np.where(bal, u_applied, 0.0)
+        self.u_att = np.where(bal, u_b, 0.0)
+        self.u0 = np.where(bal, u0, 0.0)
+        self.u_eso = np.where(bal, u_eso, 0.0)
+        self.u_steer = np.where(bal, us, 0.0)
+        self.theta_target = np.where(bal, ref, cog.theta_o)
+        self._record(th, om, kf.bias, v, yaw.yaw, np.where(bal, u_v, 0.0))
+        return np.where(bal, il, 0.0), np.where(bal, ir, 0.0)
+
+    def _record(self, th: np.ndarray, om: np.ndarray, b: np.ndarray, v: np.ndarray,
+                yaw: np.ndarray, u_v: np.ndarray) -> None:
+        # the columns of ANC._record, in ANC_TELEMETRY's order
+        eso, ad, cog = self.eso, self.adapt, self.cog
+        cols = (th, om, b, v, yaw, self.theta_target, cog.theta_o, self.u_att, u_v,
+                self.u_steer, eso.z1, eso.z2, eso.z3, ad.k_v, ad.k_B, self.speed.u_i,
+                self.u0, self.u_eso, cog.theta_c, cog.h, self.steer.k_delta, self.fe.vel.x)
+        tel = self._tel
+        for j, col in enumerate(cols):
+            tel[:, j] = col
+
+    def telemetry(self) -> np.ndarray:
+        """Each run's telemetry, shape (n, len(telemetry_names)); row ``r`` equals run
+        ``r``'s :meth:`ANC.telemetry` (reused by the next step: copy what you keep)."""
         return self._tel

@@ -14,10 +14,15 @@ import numpy as np
 import pytest
 
 from scorpio.controllers.adaptive import AdaptiveRegulator, AdaptiveRegulatorArray
+from scorpio.controllers.anc import ANC, ANC_TELEMETRY, ANCArray
+from scorpio.controllers.array import CommandArray, MeasurementArray
+from scorpio.controllers.base import Command, Measurement
 from scorpio.controllers.cog import CoGCompensator, CoGCompensatorArray
 from scorpio.controllers.eso import ESO, ESOArray
 from scorpio.controllers.fal import AttitudeLaw, AttitudeLawArray, fal, fal_array
 from scorpio.controllers.params import load_params
+from scorpio.pipeline.sim import scenario as scenario_mod
+from scorpio.pipeline.sim.runner import simulate
 
 N = 6
 TICKS = 2000
@@ -250,3 +255,160 @@ def test_cog_array(enabled):
     if enabled:
         # the test reached the unfrozen update, the h_max bound and the angle bound
         assert min(seen.values()) > 0, seen
+
+
+# --- the whole ANC over every shipped scenario ----------------------------------------
+
+#: Each shipped scenario shortened (the events moved early) so that the file stays fast;
+#: a scenario not listed here runs its first 3 s.
+SHORT = {
+    "cog_change": {"duration": 5.0, "payload.0.t": 1.5, "payload.1.t": 3.5},
+    "drive": {"duration": 6.0},
+    "mode_switch": {"duration": 3.0},
+    "mode_switch_loaded": {"duration": 3.0},
+    "push_150N": {"duration": 3.5},
+    "push_loaded": {"duration": 4.0, "push.0.t": 2.5},
+    "push_loaded_late": {"duration": 4.0, "payload.0.t": 0.5, "push.0.t": 2.5},
+    "stand": {"duration": 2.0},
+    "sysid": {"duration": 5.0},
+}
+
+
+class RecordingANC(ANC):
+    """The scalar ANC in the runner's closed loop, keeping what it was given."""
+
+    def __init__(self, params):
+        super().__init__(params)
+        self.inputs: list[tuple[Measurement, Command]] = []
+        self.outputs: list[tuple[float, ...]] = []
+
+    def step(self, meas, cmd):
+        a = super().step(meas, cmd)
+        self.inputs.append((meas, cmd))
+        self.outputs.append((a.i_left, a.i_right, *self.telemetry()))
+        return a
+
+
+@pytest.fixture(scope="module")
+def recordings():
+    """``{scenario: RecordingANC}``: the closed loop of the real FMU and the scalar ANC
+    (the runner's own loop) over every shipped scenario."""
+    out = {}
+    for k, name in enumerate(sorted(scenario_mod.available())):
+        ctl = RecordingANC(load_params("anc"))
+        res = simulate(name, ctl, seed=k, overrides=SHORT.get(name, {"duration": 3.0}),
+                       compute=False)
+        assert res.status == "complete" and not res.fell, name
+        assert len(ctl.inputs) == res.meta["steps"]
+        out[name] = ctl
+    return out
+
+
+def toggled(inputs, periods, turns=()):
+    """The same measurements with the balance flag off in ``periods`` (tick ranges) and a
+    remote command on inside them (balance -> rest -> balance transitions), and a
+    yaw-rate command alone while balancing in ``turns`` (it freezes the CoG update)."""
+    out = []
+    for k, (m, c) in enumerate(inputs):
+        if any(a <= k < b for a, b in periods):
+            c = Command(0.3, -0.2, False)
+        elif any(a <= k < b for a, b in turns):
+            c = Command(0.0, 0.1, True)
+        out.append((m, c))
+    return out
+
+
+def as_arrays(seqs):
+    """Per-run input sequences (padded to one length by repeating the last tick) as one
+    (MeasurementArray, CommandArray) per tick."""
+    T = max(len(s) for s in seqs)
+    seqs = [s + [s[-1]] * (T - len(s)) for s in seqs]
+    ticks = []
+    for k in range(T):
+        ms = [s[k][0] for s in seqs]
+        cs = [s[k][1] for s in seqs]
+        f = {name: np.array([getattr(m, name) for m in ms], dtype=np.float64)
+             for name in ("acc_x", "acc_z", "gyro_y", "gyro_z", "heading")}
+        i = {name: np.array([getattr(m, name) for m in ms], dtype=np.int64)
+             for name in ("enc_left", "enc_right")}
+        meas = MeasurementArray(ms[0].t, f["acc_x"], f["acc_z"], f["gyro_y"], f["gyro_z"],
+                                i["enc_left"], i["enc_right"], f["heading"])
+        cmd = CommandArray(np.array([c.v_target for c in cs]),
+                           np.array([c.yaw_rate_target for c in cs]),
+                           np.array([c.balance for c in cs]))
+        ticks.append((meas, cmd))
+    return seqs, ticks
+
+
+def check_block(params, seqs) -> None:
+    """One ANCArray of these runs against one scalar ANC per run, every tick: currents and
+    telemetry as bits."""
+    seqs, ticks = as_arrays(seqs)
+    T, n = len(ticks), len(params)
+    arr = ANCArray(params)
+    arr.reset()
+    got = np.empty((T, n, 2 + len(ANC_TELEMETRY)))
+    for k, (meas, cmd) in enumerate(ticks):
+        il, ir = arr.step(meas, cmd)
+        got[k, :, 0], got[k, :, 1] = il, ir
+        got[k, :, 2:] = arr.telemetry()
+    want = np.empty_like(got)
+    for r, p in enumerate(params):
+        ctl = ANC(p)
+        ctl.reset()
+        for k, (m, c) in enumerate(seqs[r]):
+            a = ctl.step(m, c)
+            want[k, r] = (a.i_left, a.i_right, *ctl.telemetry())
+    bad = ~((got.view(np.int64) == want.view(np.int64)) | (np.isnan(got) & np.isnan(want)))
+    if bad.any():
+        k, r, j = np.argwhere(bad)[0]
+        name = ("i_left", "i_right", *ANC_TELEMETRY)[j]
+        raise AssertionError(f"run {r}, tick {k}: {name} array {got[k, r, j]!r} "
+                             f"!= scalar {want[k, r, j]!r} ({int(bad.sum())} values differ)")
+    return want
+
+
+#: Per-run float parameters changed (one block: they are not structural).
+VARIANTS = ({"cog.mu": 1e-13}, {"attitude.k1": 1000.0}, {"eso.beta01": 90.0},
+            {"speed.k0": 0.22, "speed.w2": 60.0}, {"steering.k0": 20.0},
+            {"adaptive.omega2": 0.2, "adaptive.kB_max": 1.3},
+            {"kalman.q_omega": 8e-4}, {"robot.i_max": 12.0}, {"cog.threshold": 1e-4})
+
+
+def test_anc_array_over_every_shipped_scenario(recordings):
+    names = sorted(recordings)
+    assert set(names) == set(scenario_mod.available())
+    seqs = [recordings[s].inputs for s in names]
+    params = [load_params("anc") for _ in names]
+    # the parameter variants, each on one of the scenarios' measurements
+    for j, over in enumerate(VARIANTS):
+        seqs.append(recordings[names[j % len(names)]].inputs)
+        params.append(load_params("anc", None, over))
+    # balance -> rest -> balance (a remote command during the rest): no shipped scenario
+    # has it; the ESO, steering and CoG resets per run
+    seqs.append(toggled(recordings["drive"].inputs, [(300, 360), (700, 705)]))
+    params.append(load_params("anc", None, {"cog.mu": 1e-12}))
+    # and after the CoG compensator has moved (the weight of cog_change at 1.5 s)
+    seqs.append(toggled(recordings["cog_change"].inputs, [(760, 770)], [(985, 990)]))
+    params.append(load_params("anc", None, {"cog.mu": 1e-14}))
+    want = check_block(params, seqs)
+    # the CoG compensator had moved when the last run went to rest, and moved again after
+    tel = {name: want[:, -1, 2 + j] for j, name in enumerate(ANC_TELEMETRY)}
+    assert tel["theta_o"][759] != 0.0 and tel["theta_o"][770] == 0.0
+    assert np.any(tel["cog_h"][971:985] > 0.0) and np.all(tel["cog_h"][985:990] == 0.0)
+    # the scalar replay of the default runs is the closed loop itself
+    for r, s in enumerate(names):
+        rec = np.array(recordings[s].outputs)
+        assert same(want[: len(rec), r], rec), s
+
+
+@pytest.mark.parametrize("ablation", ["eso.enabled", "adaptive.enabled", "cog.enabled",
+                                      "attitude.nonlinear"])
+def test_anc_array_ablations(recordings, ablation):
+    # structural parameters: each setting is a block of its own
+    names = sorted(recordings)
+    seqs = [recordings[s].inputs for s in names]
+    seqs.append(toggled(recordings["sysid"].inputs, [(100, 150), (400, 401)]))
+    params = [load_params("anc", None, {ablation: False, "attitude.k2": 300.0 + r})
+              for r in range(len(seqs))]
+    check_block(params, seqs)
