@@ -274,7 +274,10 @@ class ANCArray(SensorFedArray):
                                        f("cog", "threshold"), f("cog", "theta_o0"),
                                        f("cog", "theta_max"),
                                        enabled=shared(ps, "cog", "enabled"))
-        self._tel = np.zeros((self.n, len(ANC_TELEMETRY)))
+        # one contiguous row per telemetry value (fast to fill); telemetry() is its
+        # transpose, shape (n, len(ANC_TELEMETRY)), row r the run's values
+        self._tel_rows = np.zeros((len(ANC_TELEMETRY), self.n))
+        self._tel = self._tel_rows.T
         self.reset()
 
     def reset(self) -> None:
@@ -305,8 +308,10 @@ class ANCArray(SensorFedArray):
         vt, wt = cmd.v_target, cmd.yaw_rate_target
         bal = np.asarray(cmd.balance, dtype=bool)
         rest = ~bal
+        # the balancing runs' mask; None (no selection to make) when all balance
+        on = None if bal.all() else bal
         with np.errstate(all="ignore"):
-            if rest.any():
+            if on is not None:
                 # resting on the tracks: estimators only, loops held at their start
                 speed.hold(vt, v, mask=rest)
                 eso.reset(th, om, 0.0, mask=rest)
@@ -315,34 +320,35 @@ class ANCArray(SensorFedArray):
                 if stop.any():
                     cog.reset(mask=stop)
             theta_o = cog.theta_o
-            k_v, k_B = self.adapt.update(th - theta_o, v, mask=bal)
-            u_v = speed.step(vt, v, k_v, mask=bal)
+            k_v, k_B = self.adapt.update(th - theta_o, v, mask=on)
+            u_v = speed.step(vt, v, k_v, mask=on)
             command_active = (vt != 0.0) | (wt != 0.0)
-            cog.update(speed.u_i, th, command_active, mask=bal)
+            cog.update(speed.u_i, th, command_active, mask=on)
             ref = theta_o + u_v
             u0 = k_B * self.att.step(th - ref, om)
             if self.eso_on:
-                eso.update(th, self._u_applied, mask=bal)
+                eso.update(th, self._u_applied, mask=on)
                 u_eso = -eso.z3 / eso.b
             else:
                 u_eso = np.zeros(self.n)
             u_b = u0 + u_eso
-            us = self.steer.step(yaw.yaw, yaw.rate, vt, wt, mask=bal)
+            us = self.steer.step(yaw.yaw, yaw.rate, vt, wt, mask=on)
             lim = self.i_max
             il = saturate(u_b - us, lim)
             ir = saturate(u_b + us, lim)
             # the ESO is fed what the drivers are actually asked for (saturated, eq. 22's u)
             u_applied = 0.5 * (il + ir)
-        # rest mode's zeros, per run
         self._was_balancing = bal.copy()
-        self._u_applied = np.where(bal, u_applied, 0.0)
-        self.u_att = np.where(bal, u_b, 0.0)
-        self.u0 = np.where(bal, u0, 0.0)
-        self.u_eso = np.where(bal, u_eso, 0.0)
-        self.u_steer = np.where(bal, us, 0.0)
-        self.theta_target = np.where(bal, ref, cog.theta_o)
-        self._record(th, om, kf.bias, v, yaw.yaw, np.where(bal, u_v, 0.0))
-        return np.where(bal, il, 0.0), np.where(bal, ir, 0.0)
+        if on is not None:
+            # the resting runs' zeros (ANC.step's rest branch)
+            u_applied, u_b, u0, u_eso, us, u_v, il, ir = (
+                np.where(on, x, 0.0) for x in (u_applied, u_b, u0, u_eso, us, u_v, il, ir))
+            ref = np.where(on, ref, cog.theta_o)
+        self._u_applied = u_applied
+        self.u_att, self.u0, self.u_eso, self.u_steer = u_b, u0, u_eso, us
+        self.theta_target = ref
+        self._record(th, om, kf.bias, v, yaw.yaw, u_v)
+        return il, ir
 
     def _record(self, th: np.ndarray, om: np.ndarray, b: np.ndarray, v: np.ndarray,
                 yaw: np.ndarray, u_v: np.ndarray) -> None:
@@ -351,9 +357,9 @@ class ANCArray(SensorFedArray):
         cols = (th, om, b, v, yaw, self.theta_target, cog.theta_o, self.u_att, u_v,
                 self.u_steer, eso.z1, eso.z2, eso.z3, ad.k_v, ad.k_B, self.speed.u_i,
                 self.u0, self.u_eso, cog.theta_c, cog.h, self.steer.k_delta, self.fe.vel.x)
-        tel = self._tel
+        rows = self._tel_rows
         for j, col in enumerate(cols):
-            tel[:, j] = col
+            rows[j] = col
 
     def telemetry(self) -> np.ndarray:
         """Each run's telemetry, shape (n, len(telemetry_names)); row ``r`` equals run

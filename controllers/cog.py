@@ -151,11 +151,16 @@ class CoGCompensatorArray:
         As :class:`CoGCompensator`'s, per run.
     frozen : ndarray of bool, shape (n,)
         Whether each run's last update was frozen.
+    win : SlidingWindowArray
+        The two windows of eq. 29 of every run in one window array of 2n columns:
+        columns ``0..n-1`` are the scalar's ``win_i`` (θ_I), ``n..2n-1`` its ``win_t``
+        (θ). The columns are independent, so this is the scalar's two windows, bit for
+        bit, in one push per tick instead of two (the step's cost is numpy's per-call
+        overhead).
     """
 
     __slots__ = ("d0", "mu", "h_max", "c0", "threshold", "theta_o0", "theta_max",
-                 "enabled", "win_i", "win_t", "theta_o", "theta_c", "theta_sigma", "h",
-                 "frozen", "n")
+                 "enabled", "win", "theta_o", "theta_c", "theta_sigma", "h", "frozen", "n")
 
     def __init__(self, window: int, d0: np.ndarray, mu: np.ndarray, h_max: np.ndarray,
                  c0: np.ndarray, threshold: np.ndarray, theta_o0: np.ndarray,
@@ -166,16 +171,14 @@ class CoGCompensatorArray:
             self.theta_max = f
         self.n = self.d0.size
         self.enabled = bool(enabled)
-        self.win_i = SlidingWindowArray(window, self.n)
-        self.win_t = SlidingWindowArray(window, self.n)
+        self.win = SlidingWindowArray(window, 2 * self.n)
         self.theta_o = self.theta_o0.copy()
         self.reset()
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Initial compensation and empty windows for every run, or for the runs where
         ``mask`` is True."""
-        self.win_i.reset(mask)
-        self.win_t.reset(mask)
+        self.win.reset(None if mask is None else np.concatenate((mask, mask)))
         o0 = self.theta_o0
         if mask is None:
             self.theta_o, self.theta_c, self.theta_sigma = o0.copy(), o0.copy(), o0.copy()
@@ -196,16 +199,18 @@ class CoGCompensatorArray:
         """
         if not self.enabled:
             return self.theta_o
-        wi, wt = self.win_i, self.win_t
+        n, win = self.n, self.win
         with np.errstate(all="ignore"):
-            mi = wi.push(self.theta_o + u_i / self.d0, mask)
-            mt = wt.push(theta, mask)
-            s1, s2 = wi.var, wt.var
+            x = np.concatenate((self.theta_o + u_i / self.d0, theta))
+            means = win.push(x, None if mask is None else np.concatenate((mask, mask)))
+            var = win.var
+            mi, mt = means[:n], means[n:]
+            s1, s2 = var[:n], var[n:]
             ssum = s1 + s2
             sigma = np.where(ssum > 0.0, (s2 * mi + s1 * mt) / ssum, 0.5 * (mi + mt))
             d = mt - self.theta_o
             thr = self.threshold
-            frozen = command_active | ~wt.full | ((-thr < d) & (d < thr))
+            frozen = command_active | ~win.full[n:] | ((-thr < d) & (d < thr))
             prod = s1 * s2
             h_max = self.h_max
             h = np.where(prod <= 0.0, h_max, self.mu / prod)

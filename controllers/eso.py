@@ -26,7 +26,8 @@ import math
 
 import numpy as np
 
-from scorpio.controllers.fal import fal_array, fal_slope0
+from scorpio.controllers import vmath
+from scorpio.controllers.fal import fal_slope0
 from scorpio.controllers.window import keep, saturate
 from scorpio.errors import ConfigError
 
@@ -207,8 +208,13 @@ class ESOArray:
         output ``y`` (rad) and applied input ``u`` (A); returns z3, shape (n,)."""
         with np.errstate(all="ignore"):
             e = self.z1 - y
-            fe = fal_array(e, self.lambda1, self.delta, self._g1)
-            fe1 = fal_array(e, self.lambda2, self.delta, self._g2)
+            # fal(e, λ1, δ) and fal(e, λ2, δ) (eq. 21) sharing the zone test and |e|, as
+            # the scalar update does
+            d = self.delta
+            inside = (-d <= e) & (e <= d)
+            ae = np.abs(e)
+            fe = np.where(inside, e * self._g1, np.copysign(vmath.power(ae, self.lambda1), e))
+            fe1 = np.where(inside, e * self._g2, np.copysign(vmath.power(ae, self.lambda2), e))
             h = self.h
             z1, z2, z3 = self.z1, self.z2, self.z3
             n1 = z1 + h * (z2 - self.beta01 * e)

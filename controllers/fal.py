@@ -114,9 +114,9 @@ def fal_array(x: np.ndarray, lam: np.ndarray | float, h: np.ndarray | float,
         outside the zone).
     """
     x = np.asarray(x, dtype=np.float64)
-    lam, h = (np.broadcast_to(np.asarray(a, dtype=np.float64), x.shape) for a in (lam, h))
     with np.errstate(all="ignore"):
         if slope is None:
+            lam, h = np.broadcast_arrays(np.asarray(lam, dtype=np.float64), h, x)[:2]
             slope = vmath.power(h, lam - 1.0)
         return np.where((-h <= x) & (x <= h), x * slope,
                         np.copysign(vmath.power(np.abs(x), lam), x))
@@ -138,7 +138,8 @@ class AttitudeLawArray:
     change anything, so there is none).
     """
 
-    __slots__ = ("k1", "k2", "lambda1", "lambda2", "h1", "h2", "nonlinear", "_g1", "_g2")
+    __slots__ = ("k1", "k2", "lambda1", "lambda2", "h1", "h2", "nonlinear", "_g1", "_g2",
+                 "_lam", "_h", "_g", "n")
 
     def __init__(self, k1: np.ndarray, k2: np.ndarray, lambda1: np.ndarray,
                  lambda2: np.ndarray, h1: np.ndarray, h2: np.ndarray,
@@ -151,14 +152,20 @@ class AttitudeLawArray:
                              for a, b in zip(self.lambda1, self.h1, strict=True)])
         self._g2 = np.array([fal_slope0(float(a), float(b))
                              for a, b in zip(self.lambda2, self.h2, strict=True)])
+        # both fal terms in one call on the stacked errors (θ terms, then ω terms): the
+        # step's cost is numpy's per-call overhead
+        self.n = self.k1.size
+        self._lam = np.concatenate((self.lambda1, self.lambda2))
+        self._h = np.concatenate((self.h1, self.h2))
+        self._g = np.concatenate((self._g1, self._g2))
 
     def step(self, e_theta: np.ndarray, e_omega: np.ndarray) -> np.ndarray:
         """Eq. 20: ``u0`` (A) of each run for the pitch errors (rad) and pitch-rate errors
         (rad/s), shape (n,)."""
         if self.nonlinear:
-            f1 = fal_array(e_theta, self.lambda1, self.h1, self._g1)
-            f2 = fal_array(e_omega, self.lambda2, self.h2, self._g2)
+            f = fal_array(np.concatenate((e_theta, e_omega)), self._lam, self._h, self._g)
+            n = self.n
             with np.errstate(all="ignore"):
-                return self.k1 * f1 + self.k2 * f2
+                return self.k1 * f[:n] + self.k2 * f[n:]
         with np.errstate(all="ignore"):
             return self.k1 * self._g1 * e_theta + self.k2 * self._g2 * e_omega
