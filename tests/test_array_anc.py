@@ -15,7 +15,12 @@ import pytest
 
 from scorpio.controllers.adaptive import AdaptiveRegulator, AdaptiveRegulatorArray
 from scorpio.controllers.anc import ANC, ANC_TELEMETRY, ANCArray
-from scorpio.controllers.array import CommandArray, MeasurementArray
+from scorpio.controllers.array import (
+    CommandArray,
+    MeasurementArray,
+    block_key,
+    make_controller_array,
+)
 from scorpio.controllers.base import Command, Measurement
 from scorpio.controllers.cog import CoGCompensator, CoGCompensatorArray
 from scorpio.controllers.eso import ESO, ESOArray
@@ -402,13 +407,54 @@ def test_anc_array_over_every_shipped_scenario(recordings):
         assert same(want[: len(rec), r], rec), s
 
 
-@pytest.mark.parametrize("ablation", ["eso.enabled", "adaptive.enabled", "cog.enabled",
-                                      "attitude.nonlinear"])
-def test_anc_array_ablations(recordings, ablation):
-    # structural parameters: each setting is a block of its own
+@pytest.mark.parametrize("key, value", [
+    ("eso.enabled", False), ("adaptive.enabled", False), ("cog.enabled", False),
+    ("attitude.nonlinear", False), ("kalman.acc_comp", True), ("cog.window", 50)])
+def test_anc_array_structural_settings(recordings, key, value):
+    # structural parameters (the ablations, the windows): each setting is a block of its
+    # own, built the way the runner builds one
     names = sorted(recordings)
     seqs = [recordings[s].inputs for s in names]
-    seqs.append(toggled(recordings["sysid"].inputs, [(100, 150), (400, 401)]))
-    params = [load_params("anc", None, {ablation: False, "attitude.k2": 300.0 + r})
+    seqs.append(toggled(recordings["cog_change"].inputs, [(100, 150), (760, 761)],
+                        [(900, 905)]))
+    params = [load_params("anc", None, {key: value, "attitude.k2": 300.0 + r})
               for r in range(len(seqs))]
+    assert len({block_key("anc", p) for p in params}) == 1
+    assert block_key("anc", params[0]) != block_key("anc", load_params("anc"))
+    assert isinstance(make_controller_array("anc", params), ANCArray)
     check_block(params, seqs)
+
+
+def test_anc_array_fallen_runs_do_not_disturb(recordings):
+    # a fallen run keeps being stepped by the lockstep runner with whatever its plant
+    # gives (inf, NaN, huge values): no warning, no exception, and the other runs of the
+    # block are exactly their scalar runs
+    import warnings
+
+    good = recordings["push_150N"].inputs[:400]
+    junk = [Measurement(m.t, *(x * 1e300 if k % 3 else math.nan for x in (
+        m.acc_x, m.acc_z, m.gyro_y, m.gyro_z)), 2**62, -(2**62), math.inf)
+        for k, (m, _) in enumerate(good)]
+    bad = [(junk[k], c) if k >= 100 else (m, c) for k, (m, c) in enumerate(good)]
+    seqs, ticks = as_arrays([good, bad, good, bad])
+    arr = ANCArray([load_params("anc")] * 4)
+    got = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for meas, cmd in ticks:
+            il, ir = arr.step(meas, cmd)
+            got.append(np.concatenate((il, ir, arr.telemetry().ravel())))
+    got = np.array(got)
+    ctl = ANC(load_params("anc"))
+    want = []
+    for m, c in good:
+        a = ctl.step(m, c)
+        want.append((a.i_left, a.i_right, *ctl.telemetry()))
+    want = np.array(want)
+    n_tel = len(ANC_TELEMETRY)
+    # got's columns: i_left of the 4 runs, i_right of the 4 runs, then each run's telemetry
+    for r in (0, 2):
+        assert same(got[:, r], want[:, 0]) and same(got[:, 4 + r], want[:, 1])
+        assert same(got[:, 8 + r * n_tel: 8 + (r + 1) * n_tel], want[:, 2:])
+    # the junk did reach the fallen runs' estimates
+    assert not np.all(np.isfinite(got[150:, 8 + n_tel]))
