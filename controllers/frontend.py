@@ -20,6 +20,7 @@ from scorpio.controllers.base import Controller, Measurement
 from scorpio.controllers.kalman import AttitudeKalman, AttitudeKalmanArray
 from scorpio.controllers.speed import VelocityEstimator, VelocityEstimatorArray
 from scorpio.controllers.steering import YawEstimator, YawEstimatorArray
+from scorpio.controllers.window import Limit
 
 
 class FrontEnd:
@@ -147,6 +148,7 @@ class FrontEndArray:
         self._vi = 0
         self.a_base = np.zeros(self.n)
         self.theta_acc = np.zeros(self.n)
+        self._all_full = False  # every run's speed window full (it stays so until reset)
 
     def update(self, m: MeasurementArray) -> None:
         """Run the three estimators of every run on one measurement (:meth:`FrontEnd.update`)."""
@@ -167,8 +169,11 @@ class FrontEndArray:
             old = self._vbuf[i].copy()
             self._vbuf[i] = v
             self._vi = 0 if i + 1 == self._n else i + 1
-            self.a_base = np.where(self.vel.win.count >= self._n,
-                                   (v - old) / self._a_div, self.a_base)
+            if not self._all_full:
+                self._all_full = bool((self.vel.win.count >= self._n).all())
+            a = (v - old) / self._a_div
+            self.a_base = a if self._all_full else np.where(self.vel.win.count >= self._n,
+                                                            a, self.a_base)
             self.yaw.update(m.gyro_z, m.heading)
 
 
@@ -182,4 +187,5 @@ class SensorFedArray(ControllerArray):
         self.n = len(self.params)
         self.dt = float(shared(self.params, "robot", "dt"))
         self.i_max = per_run(self.params, "robot", "i_max")
+        self._i_lim = Limit(self.i_max)
         self.fe = FrontEndArray(self.params)

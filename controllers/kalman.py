@@ -217,6 +217,7 @@ class AttitudeKalmanArray:
         for name, value in fresh.items():
             setattr(self, name, value.copy() if mask is None
                     else keep(mask, value, getattr(self, name)))
+        self._all_init = False  # every run initialised: the first-update branch is skipped
 
     @staticmethod
     def theta_acc(acc_x: np.ndarray, acc_z: np.ndarray) -> np.ndarray:
@@ -235,10 +236,13 @@ class AttitudeKalmanArray:
             return self._update(theta_meas, gyro, mask)
 
     def _update(self, theta_meas, gyro, mask):
-        init = self.initialised
-        # start from the first measurement: no spurious transient at power-up
-        theta0 = np.where(init, self.theta, theta_meas)
-        omega0 = np.where(init, self.omega, gyro - self.bias)
+        if self._all_init:
+            theta0, omega0 = self.theta, self.omega
+        else:
+            # start from the first measurement: no spurious transient at power-up
+            init = self.initialised
+            theta0 = np.where(init, self.theta, theta_meas)
+            omega0 = np.where(init, self.omega, gyro - self.bias)
         dt = self.dt
         # ---- predict (eqs. 15, 16): A = [[1, dt, 0], [0, 1, 0], [0, 0, 1]]
         th = theta0 + dt * omega0
@@ -293,8 +297,11 @@ class AttitudeKalmanArray:
             "r0_eff": r0,
             "gated": gated,
             "n_gated": self.n_gated + gated,
-            "initialised": np.ones(self.n, dtype=bool),
         }
+        if not self._all_init:
+            new["initialised"] = np.ones(self.n, dtype=bool)
         for name, value in new.items():
             setattr(self, name, keep(mask, value, getattr(self, name)))
+        if not self._all_init:
+            self._all_init = bool(self.initialised.all())
         return self.theta

@@ -24,7 +24,7 @@ from scorpio.controllers.array import CommandArray, MeasurementArray, per_run
 from scorpio.controllers.base import Actuation, Command, Measurement
 from scorpio.controllers.frontend import SensorFedArray, SensorFedController
 from scorpio.controllers.steering import wrap, wrap_array
-from scorpio.controllers.window import saturate
+from scorpio.controllers.window import Limit, saturate
 from scorpio.errors import ConfigError
 from scorpio.fmu.linear import linearize
 
@@ -188,6 +188,7 @@ class LQRArray(SensorFedArray):
         self.ky, self.kyr = (k2[:, j].copy() for j in range(2))
         self.x_err_max = per_run(self.params, "lqr", "x_err_max")
         self.steer_max = per_run(self.params, "lqr", "steer_max")
+        self._x_lim, self._steer_lim = Limit(self.x_err_max), Limit(self.steer_max)
         self._tel = np.zeros((len(LQR_TELEMETRY), self.n))
         self.reset()
 
@@ -214,16 +215,16 @@ class LQRArray(SensorFedArray):
             xm = self.x_err_max
             hi = ex > xm
             lo = ~hi & (ex < -xm)
-            ex = saturate(ex, xm)
+            ex = saturate(ex, self._x_lim)
             # don't store an error the loop is not allowed to act on
             x_ref = np.where(hi, x - xm, np.where(lo, x + xm, x_ref))
             u_speed = -(self.kx * ex + self.kv * (v - vt))
             u = u_speed - (self.kth * th + self.kom * om)
             yaw_ref = np.where(wt != 0.0, yaw.yaw, self.yaw_ref)
             us = -(self.ky * wrap_array(yaw.yaw - yaw_ref) + self.kyr * (yaw.rate - wt))
-            us = saturate(us, self.steer_max)
-            il = saturate(u - us, self.i_max)
-            ir = saturate(u + us, self.i_max)
+            us = saturate(us, self._steer_lim)
+            il = saturate(u - us, self._i_lim)
+            ir = saturate(u + us, self._i_lim)
         tel = self._tel
         for j, value in enumerate((th, om, kf.bias, v, yaw.yaw)):
             tel[j] = value

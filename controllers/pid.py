@@ -25,7 +25,7 @@ from scorpio.controllers.array import CommandArray, MeasurementArray, per_run
 from scorpio.controllers.base import Actuation, Command, Measurement
 from scorpio.controllers.frontend import SensorFedArray, SensorFedController
 from scorpio.controllers.speed import SpeedLoop, SpeedLoopArray
-from scorpio.controllers.window import saturate
+from scorpio.controllers.window import Limit, saturate
 
 PID_TELEMETRY = (
     "theta_hat", "omega_hat", "bias_hat", "v_hat", "yaw_hat", "theta_target", "theta_o",
@@ -110,6 +110,7 @@ class PIDArray(SensorFedArray):
                                     0.0, 0.0, 0.0, per_run(p, "speed", "out_max"),
                                     per_run(p, "speed", "i_limit"), self.dt)
         self.ks, self.steer_max = per_run(p, "steering", "kp"), per_run(p, "steering", "out_max")
+        self._steer_lim = Limit(self.steer_max)
         # telemetry stored one row per signal (cheap writes), returned transposed
         self._tel = np.zeros((len(PID_TELEMETRY), self.n))
         self.reset()
@@ -134,9 +135,9 @@ class PIDArray(SensorFedArray):
             tt = self.speed.step(cmd.v_target, v, 1.0, None if all_bal else bal)
             # attitude (PD) and steering (P), the scalar's operations
             u = self.kp * (th - tt) + self.kd * om
-            us = saturate(self.ks * (cmd.yaw_rate_target - meas.gyro_z), self.steer_max)
-            il = saturate(u - us, self.i_max)
-            ir = saturate(u + us, self.i_max)
+            us = saturate(self.ks * (cmd.yaw_rate_target - meas.gyro_z), self._steer_lim)
+            il = saturate(u - us, self._i_lim)
+            ir = saturate(u + us, self._i_lim)
         tel = self._tel
         for j, value in enumerate((th, om, kf.bias, v, fe.yaw.yaw)):
             tel[j] = value

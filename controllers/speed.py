@@ -29,7 +29,13 @@ import math
 import numpy as np
 
 from scorpio.controllers import vmath
-from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, keep, saturate
+from scorpio.controllers.window import (
+    Limit,
+    SlidingWindow,
+    SlidingWindowArray,
+    keep,
+    saturate,
+)
 
 
 class VelocityEstimator:
@@ -253,16 +259,20 @@ class VelocityEstimatorArray:
         for name, value in fresh.items():
             setattr(self, name, value.copy() if mask is None
                     else keep(mask, value, getattr(self, name)))
+        self._all_started = False  # every run started: the start branch is skipped
 
     def update(self, enc_left: np.ndarray, enc_right: np.ndarray, omega: np.ndarray,
                theta: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """Wheel ground speed ``r (φ̇_rel + ω)`` window-averaged, per run (m/s), as
         :meth:`VelocityEstimator.update`; encoder counts int64, differences in int64."""
-        st = self._started
-        prev_l = np.where(st, self._prev_l, enc_left)
-        prev_r = np.where(st, self._prev_r, enc_right)
-        theta0 = np.where(st, self._theta0, theta)
-        enc0 = np.where(st, self._enc0, enc_left + enc_right)
+        if self._all_started:
+            prev_l, prev_r, theta0, enc0 = self._prev_l, self._prev_r, self._theta0, self._enc0
+        else:
+            st = self._started
+            prev_l = np.where(st, self._prev_l, enc_left)
+            prev_r = np.where(st, self._prev_r, enc_right)
+            theta0 = np.where(st, self._theta0, theta)
+            enc0 = np.where(st, self._enc0, enc_left + enc_right)
         k = self._k
         rr = self.r
         with np.errstate(all="ignore"):
@@ -276,8 +286,13 @@ class VelocityEstimatorArray:
         new = {"_prev_l": enc_left, "_prev_r": enc_right, "v": v, "v_left": v_left,
                "v_right": v_right, "x": x, "_theta0": theta0, "_enc0": enc0,
                "_started": np.ones(self.n, dtype=bool)}
+        if self._all_started:
+            for name in ("_theta0", "_enc0", "_started"):
+                del new[name]
         for name, value in new.items():
             setattr(self, name, keep(mask, value, getattr(self, name)))
+        if not self._all_started:
+            self._all_started = bool(self._started.all())
         return self.v
 
 
@@ -306,6 +321,7 @@ class SpeedLoopArray:
         # per run with the scalar's function: construction only, not the step
         self.e1_max = np.array([_cosh_term_limit(abs(k), w, lim) for k, w, lim in zip(
             self.k1.tolist(), self.w1.tolist(), self.integral_limit.tolist(), strict=True)])
+        self._e1_lim, self._out_lim = Limit(self.e1_max), Limit(self.out_max)
         self.reset()
 
     def reset(self, mask: np.ndarray | None = None) -> None:
@@ -326,7 +342,7 @@ class SpeedLoopArray:
         as :meth:`SpeedLoop.step`; runs where ``mask`` is False keep their state."""
         with np.errstate(all="ignore"):
             e0 = v_target - v_hat
-            e1 = saturate(self.e1 + e0 * self.dt, self.e1_max)
+            e1 = saturate(self.e1 + e0 * self.dt, self._e1_lim)
             e2 = e0 - self.e0_prev
             ui = self.k1 * e1 * vmath.cosh(self.w1 * e1)
             # cosh arguments capped: the law saturates long before, and cosh(>710) overflows
@@ -334,7 +350,7 @@ class SpeedLoopArray:
             a2 = saturate(self.w2 * e2, _CAP)
             u = gain * (self.k0 * e0 * vmath.cosh(a0) + ui + self.k2 * e2 * vmath.cosh(a2))
             new = {"e1": e1, "e0_prev": e0, "u_i": gain * ui, "u_raw": u,
-                   "u": saturate(u, self.out_max)}
+                   "u": saturate(u, self._out_lim)}
         for name, value in new.items():
             setattr(self, name, keep(mask, value, getattr(self, name)))
         return self.u

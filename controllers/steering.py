@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from scorpio.controllers.window import keep, saturate
+from scorpio.controllers.window import Limit, keep, saturate
 
 _TWO_PI = 2.0 * math.pi
 
@@ -173,20 +173,25 @@ class YawEstimatorArray:
         for name in self._STATE:
             fresh = np.zeros(self.n, dtype=bool if name == "_started" else np.float64)
             setattr(self, name, fresh if mask is None else keep(mask, fresh, getattr(self, name)))
+        self._all_started = False
 
     def update(self, gyro_z: np.ndarray, heading: np.ndarray,
                mask: np.ndarray | None = None) -> np.ndarray:
         """``ŷ ← ŷ + Δt (gyro_z - b̂) + k_c ε``, ``b̂ ← b̂ - k_b ε``, ``ε = wrap(heading - ŷ)``
         per run (:meth:`YawEstimator.update`); return the yaw estimates, rad."""
         with np.errstate(all="ignore"):
-            yaw0 = np.where(self._started, self.yaw, heading)
+            yaw0 = self.yaw if self._all_started else np.where(self._started, self.yaw, heading)
             rate = gyro_z - self.bias
             y = yaw0 + self.dt * rate
             eps = wrap_array(heading - y)
             new = {"yaw": y + self.k_compass * eps, "bias": self.bias - self.k_bias * eps,
-                   "rate": rate, "_started": np.ones(self.n, dtype=bool)}
+                   "rate": rate}
+        if not self._all_started:
+            new["_started"] = np.ones(self.n, dtype=bool)
         for name, value in new.items():
             setattr(self, name, keep(mask, value, getattr(self, name)))
+        if not self._all_started:
+            self._all_started = bool(self._started.all())
         return self.yaw
 
 
@@ -205,6 +210,7 @@ class SteeringLoopArray:
                                        for v in (k0, k_rate, out_max)))
         self.k0, self.k_rate, self.out_max = (np.array(a, ndmin=1) for a in arrays)
         self.n = self.k0.shape[0]
+        self._out_lim = Limit(self.out_max)
         self.reset(np.zeros(self.n))
 
     def reset(self, yaw: np.ndarray, mask: np.ndarray | None = None) -> None:
@@ -225,7 +231,7 @@ class SteeringLoopArray:
             # command active: hold the heading the robot has when it stops
             hold = np.where(kd == 0.0, yaw_hat, self.yaw_hold)
             u = kd * wrap_array(hold - yaw_hat) + self.k_rate * (yaw_rate_target - yaw_rate_hat)
-            new = {"yaw_hold": hold, "k_delta": kd, "u": saturate(u, self.out_max)}
+            new = {"yaw_hold": hold, "k_delta": kd, "u": saturate(u, self._out_lim)}
         for name, value in new.items():
             setattr(self, name, keep(mask, value, getattr(self, name)))
         return self.u

@@ -118,12 +118,38 @@ def keep(mask: np.ndarray | None, new: np.ndarray, old: np.ndarray) -> np.ndarra
     return np.where(mask, new, old)
 
 
-def saturate(u: np.ndarray, lim: np.ndarray | float) -> np.ndarray:
+class Limit:
+    """A symmetric saturation ``±lim`` of N runs, prepared once for :func:`saturate`.
+
+    Parameters
+    ----------
+    lim : ndarray, shape (n,), or float
+        The limit of each run (> 0 for the fast form; 0, negative or NaN are valid too).
+    """
+
+    __slots__ = ("hi", "lo", "positive")
+
+    def __init__(self, lim: np.ndarray | float) -> None:
+        self.hi = np.array(lim, dtype=np.float64)
+        self.lo = -self.hi
+        self.positive = bool(np.all(self.hi > 0.0))
+
+
+def saturate(u: np.ndarray, lim: np.ndarray | float | Limit) -> np.ndarray:
     """The scalar code's ``lim if u > lim else (-lim if u < -lim else u)`` per element.
 
-    The same two comparisons in the same order, so NaN passes through and -0.0 stays
-    -0.0 as in the scalar ternary (``np.clip`` does not promise either).
+    With every limit > 0, ``minimum(maximum(u, -lim), lim)`` gives the same bits (u
+    beyond a limit gives the limit; u inside, u itself; at a tie both are the same
+    nonzero value; NaN propagates) and is several times cheaper than two ``np.where``.
+    Otherwise (a zero limit, where -0.0 and 0.0 tie) the same two comparisons in the
+    same order as the ternary (``np.clip`` does not promise its sign of zero).
     """
+    if isinstance(lim, Limit):
+        if lim.positive:
+            return np.minimum(np.maximum(u, lim.lo), lim.hi)
+        lim = lim.hi
+    elif isinstance(lim, float) and lim > 0.0:
+        return np.minimum(np.maximum(u, -lim), lim)
     return np.where(u > lim, lim, np.where(u < -lim, -lim, u))
 
 
@@ -191,10 +217,23 @@ class SlidingWindowArray:
             self.mean = np.zeros(self.n)
             self._m2 = np.zeros(self.n)
             self._since_exact = np.zeros(self.n, dtype=np.int64)
+            # every run's counters are equal until a masked push or reset: kept as
+            # Python ints, the ring position is then one row for the whole block
+            self._uniform = True
+            self._u_i = self._u_since = 0
             return
+        self._leave_uniform()
         self._buf[:, mask] = 0.0
+        # rebound, never written in place: callers may hold the previous arrays
         for name in ("_i", "count", "mean", "_m2", "_since_exact"):
-            getattr(self, name)[mask] = 0
+            setattr(self, name, keep(mask, np.zeros_like(getattr(self, name)),
+                                     getattr(self, name)))
+
+    def _leave_uniform(self) -> None:
+        if self._uniform:
+            self._i = np.full(self.n, self._u_i, dtype=np.int64)
+            self._since_exact = np.full(self.n, self._u_since, dtype=np.int64)
+            self._uniform = False
 
     @property
     def full(self) -> np.ndarray:
@@ -211,6 +250,9 @@ class SlidingWindowArray:
     def push(self, x: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """Add one sample per run (runs where ``mask`` is False are left alone); return
         the means, shape (n,). :meth:`SlidingWindow.push`'s operations, per run."""
+        if mask is None and self._uniform:
+            return self._push_uniform(x)
+        self._leave_uniform()
         L = self.length
         cols = self._cols
         count, mean, m2, i = self.count, self.mean, self._m2, self._i
@@ -241,7 +283,34 @@ class SlidingWindowArray:
             self._exact(due)
         return self.mean
 
-    def _exact(self, rows: np.ndarray) -> None:
+    def _push_uniform(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`push` of every run while all runs' counters are equal (the usual case:
+        no masks), the same operations with the counters as Python ints."""
+        L, i = self.length, self._u_i
+        with np.errstate(all="ignore"):
+            c = int(self.count[0])
+            if c < L:
+                # growing phase: plain Welford
+                c += 1
+                d = x - self.mean
+                mean = self.mean + d / c
+                self._m2 = self._m2 + d * (x - mean)
+                self.count = np.full(self.n, c, dtype=np.int64)
+            else:
+                old = self._buf[i]
+                mean_old = self.mean
+                mean = mean_old + (x - old) / L
+                self._m2 = self._m2 + (x - old) * (x - mean + old - mean_old)
+            self.mean = mean
+        self._buf[i] = x
+        self._u_i = 0 if i + 1 == L else i + 1
+        self._u_since += 1
+        if self._u_since >= L:
+            self._exact(slice(None))
+            self._u_since = 0
+        return self.mean
+
+    def _exact(self, rows: np.ndarray | slice) -> None:
         """Recompute mean and squared deviations of the runs ``rows`` (bool) from their
         buffers (:meth:`SlidingWindow._exact`). A run is due after ``length`` pushes
         since its reset or last recomputation, so its window is full: the whole buffer,
@@ -253,6 +322,9 @@ class SlidingWindowArray:
             for j in range(self.length):
                 d = buf[j] - mean
                 m2 = m2 + d * d
-        self.mean[rows] = mean
+        if isinstance(rows, slice):
+            self.mean, self._m2 = mean, m2
+            return
+        self.mean[rows] = mean  # both arrays were made by this push
         self._m2[rows] = m2
         self._since_exact[rows] = 0

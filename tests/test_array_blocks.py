@@ -29,7 +29,13 @@ from scorpio.controllers.steering import (
     wrap,
     wrap_array,
 )
-from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, python_sum
+from scorpio.controllers.window import (
+    Limit,
+    SlidingWindow,
+    SlidingWindowArray,
+    python_sum,
+    saturate,
+)
 
 N = 6
 TICKS = 1500
@@ -66,8 +72,10 @@ def test_python_sum_is_builtin_sum() -> None:
     want = [sum(rows[:, c].tolist()) for c in range(rows.shape[1])]
     assert np.array_equal(bits(got), bits(want))
 
-@pytest.mark.parametrize("length", [1, 10])
-def test_sliding_window(length: int) -> None:
+@pytest.mark.parametrize(("length", "masked"), [(1, True), (10, True), (10, False)])
+def test_sliding_window(length: int, masked: bool) -> None:
+    """Masked pushes and resets, or none (every run's counters equal: the block's
+    uniform path, whole resets)."""
     rng = np.random.default_rng(length)
     scalars = [SlidingWindow(length) for _ in range(N)]
     arr = SlidingWindowArray(length, N)
@@ -76,12 +84,12 @@ def test_sliding_window(length: int) -> None:
         x = offset + rng.normal(0.0, 1.0, N)
         if k % 97 == 5:
             x[k % N] = -0.0
-        if k % 503 == 400:  # reset some runs
-            m = rng.random(N) > 0.5
-            arr.reset(m)
+        if k % 503 == 400:  # reset some runs, or all
+            m = rng.random(N) > 0.5 if masked else np.ones(N, dtype=bool)
+            arr.reset(m if masked else None)
             for r in np.flatnonzero(m):
                 scalars[r].reset()
-        m = masks(rng)
+        m = masks(rng) if masked else None
         got = arr.push(x, m)
         want = []
         for r, w in enumerate(scalars):
@@ -311,3 +319,20 @@ def test_front_end(name: str, acc_comp: bool) -> None:
 FE_OUTPUTS = {path: operator.attrgetter(path) for path in (
     "theta_acc", "a_base", *(f"kf.{a}" for a in KALMAN_STATE),
     "vel.v", "vel.v_left", "vel.v_right", "vel.x", "yaw.yaw", "yaw.bias", "yaw.rate")}
+
+
+@pytest.mark.parametrize("lim", [40.0, 0.0, -0.0, np.inf, "array", "array with zeros"])
+def test_saturate_is_the_scalar_ternary(lim) -> None:
+    rng = np.random.default_rng(9)
+    u = np.concatenate([rng.normal(0.0, 50.0, 300), [0.0, -0.0, np.nan, np.inf, -np.inf,
+                                                     40.0, -40.0]])
+    if lim == "array":
+        lim = rng.uniform(1.0, 60.0, u.size)
+        lim[-2:] = 40.0
+    elif lim == "array with zeros":
+        lim = np.where(rng.random(u.size) < 0.3, 0.0, rng.uniform(1.0, 60.0, u.size))
+        lim[-9:] = [0.0, 0.0, -0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    lims = np.broadcast_to(lim, u.shape).tolist()
+    want = [m if x > m else (-m if x < -m else x) for x, m in zip(u.tolist(), lims, strict=True)]
+    for form in (lim, Limit(lim)):
+        assert_same(saturate(u, form), want, "saturate", 0)
