@@ -203,6 +203,9 @@ class AttitudeKalmanArray:
         self.dt = float(dt)
         self.n = self.q0.shape[0]
         self.p0_diag = (p0t, p0o, p0b)
+        self._g2 = self.gate * self.gate
+        self._gate_on = self.gate > 0.0
+        self._any_gate = bool(self._gate_on.any())
         self.reset()
 
     def reset(self, mask: np.ndarray | None = None) -> None:
@@ -261,10 +264,12 @@ class AttitudeKalmanArray:
         c10, c11 = p01, p11 + p12
         c20, c21 = p02, p12 + p22
         # robust gate: inflate R so that y0² = gate² (p00 + r0_eff)
-        gate = self.gate
-        g2 = gate * gate
-        gated = (gate > 0.0) & (y0 * y0 > g2 * (p00 + self.r0))
-        r0 = np.where(gated, y0 * y0 / g2 - p00, self.r0)
+        if self._any_gate:
+            g2 = self._g2
+            gated = self._gate_on & (y0 * y0 > g2 * (p00 + self.r0))
+            r0 = np.where(gated, y0 * y0 / g2 - p00, self.r0)
+        else:
+            gated, r0 = np.zeros(self.n, dtype=bool), self.r0
         s00 = p00 + r0
         s01 = c01
         s11 = c11 + c21 + self.r1

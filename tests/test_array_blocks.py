@@ -106,13 +106,14 @@ def test_sliding_window(length: int, masked: bool) -> None:
 KALMAN_STATE = AttitudeKalmanArray._STATE
 
 
-def test_attitude_kalman() -> None:
+@pytest.mark.parametrize("gates", [[3.0, 0.0, 2.5, 3.0, 0.0, 1.5], [0.0] * N])
+def test_attitude_kalman(gates: list[float]) -> None:
     rng = np.random.default_rng(2)
     kw = {"q_theta": rng.uniform(1e-9, 1e-7, N), "q_omega": rng.uniform(1e-4, 1e-3, N),
           "q_bias": rng.uniform(1e-11, 1e-9, N), "r_theta": rng.uniform(1e-4, 1e-3, N),
           "r_omega": rng.uniform(1e-6, 1e-5, N), "p0_theta": rng.uniform(1e-3, 1e-1, N),
           "p0_omega": rng.uniform(1e-3, 1e-1, N), "p0_bias": rng.uniform(1e-5, 1e-3, N),
-          "gate": np.array([3.0, 0.0, 2.5, 3.0, 0.0, 1.5])}
+          "gate": np.array(gates)}
     scalars = [AttitudeKalman(0.005, **{k: float(v[r]) for k, v in kw.items()})
                for r in range(N)]
     arr = AttitudeKalmanArray(0.005, **kw)
@@ -135,7 +136,7 @@ def test_attitude_kalman() -> None:
         assert_same(got, [f.theta for f in scalars], "theta", k)
         for name in KALMAN_STATE:
             assert_same(getattr(arr, name), [getattr(f, name) for f in scalars], name, k)
-    assert arr.n_gated.sum() > 10 and arr.n_gated[1] == 0
+    assert (arr.n_gated.sum() > 10) == any(gates) and arr.n_gated[1] == 0
     acc_x, acc_z = rng.normal(0.0, 3.0, 500), rng.normal(9.8, 1.0, 500)
     want = [AttitudeKalman.theta_acc(a, b) for a, b in zip(acc_x.tolist(), acc_z.tolist(),
                                                             strict=True)]
