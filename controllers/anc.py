@@ -37,7 +37,7 @@ from scorpio.controllers.fal import AttitudeLaw, AttitudeLawArray
 from scorpio.controllers.frontend import SensorFedArray, SensorFedController
 from scorpio.controllers.speed import SpeedLoop, SpeedLoopArray
 from scorpio.controllers.steering import SteeringLoop, SteeringLoopArray
-from scorpio.controllers.window import saturate
+from scorpio.controllers.window import Limit, saturate
 
 ANC_TELEMETRY = (
     "theta_hat", "omega_hat", "bias_hat", "v_hat", "yaw_hat", "theta_target", "theta_o",
@@ -257,6 +257,7 @@ class ANCArray(SensorFedArray):
         self.eso = ESOArray(f("eso", "b"), f("eso", "beta01"), f("eso", "beta02"),
                             f("eso", "beta03"), f("eso", "lambda1"), f("eso", "lambda2"),
                             f("eso", "delta"), h=self.dt, z3_max=f("eso", "z3_max"))
+        self._i_lim = Limit(self.i_max)
         out_max = f("speed", "out_max")
         self.speed = SpeedLoopArray(f("speed", "k0"), f("speed", "k1"), f("speed", "k2"),
                                     f("speed", "w0"), f("speed", "w1"), f("speed", "w2"),
@@ -333,7 +334,7 @@ class ANCArray(SensorFedArray):
                 u_eso = np.zeros(self.n)
             u_b = u0 + u_eso
             us = self.steer.step(yaw.yaw, yaw.rate, vt, wt, mask=on)
-            lim = self.i_max
+            lim = self._i_lim
             il = saturate(u_b - us, lim)
             ir = saturate(u_b + us, lim)
             # the ESO is fed what the drivers are actually asked for (saturated, eq. 22's u)

@@ -26,7 +26,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from scorpio.controllers.window import SlidingWindow, SlidingWindowArray, keep, saturate
+from scorpio.controllers.window import (
+    Limit,
+    SlidingWindow,
+    SlidingWindowArray,
+    keep,
+    saturate,
+)
 
 
 class CoGCompensator:
@@ -160,7 +166,8 @@ class CoGCompensatorArray:
     """
 
     __slots__ = ("d0", "mu", "h_max", "c0", "threshold", "theta_o0", "theta_max",
-                 "enabled", "win", "theta_o", "theta_c", "theta_sigma", "h", "frozen", "n")
+                 "enabled", "win", "theta_o", "theta_c", "theta_sigma", "h", "frozen", "n",
+                 "_tm_lim")
 
     def __init__(self, window: int, d0: np.ndarray, mu: np.ndarray, h_max: np.ndarray,
                  c0: np.ndarray, threshold: np.ndarray, theta_o0: np.ndarray,
@@ -172,6 +179,7 @@ class CoGCompensatorArray:
         self.n = self.d0.size
         self.enabled = bool(enabled)
         self.win = SlidingWindowArray(window, 2 * self.n)
+        self._tm_lim = Limit(self.theta_max)
         self.theta_o = self.theta_o0.copy()
         self.reset()
 
@@ -216,7 +224,7 @@ class CoGCompensatorArray:
             h = np.where(prod <= 0.0, h_max, self.mu / prod)
             h = np.where(h > h_max, h_max, h)
             h = np.where(frozen, 0.0, h)
-            tm = self.theta_max
+            tm = self._tm_lim
             tc = (1.0 - h) * self.theta_c + h * sigma
             tc = saturate(tc, tm)
             to = (1.0 - self.c0) * self.theta_o + self.c0 * tc

@@ -28,7 +28,7 @@ import numpy as np
 
 from scorpio.controllers import vmath
 from scorpio.controllers.fal import fal_slope0
-from scorpio.controllers.window import keep, saturate
+from scorpio.controllers.window import Limit, keep, saturate
 from scorpio.errors import ConfigError
 
 
@@ -169,7 +169,7 @@ class ESOArray:
     """
 
     __slots__ = ("b", "beta01", "beta02", "beta03", "lambda1", "lambda2", "delta", "h",
-                 "z3_max", "radius", "z1", "z2", "z3", "_g1", "_g2", "n")
+                 "z3_max", "radius", "z1", "z2", "z3", "_g1", "_g2", "n", "_z3_lim")
 
     def __init__(self, b: np.ndarray, beta01: np.ndarray, beta02: np.ndarray,
                  beta03: np.ndarray, lambda1: np.ndarray, lambda2: np.ndarray,
@@ -185,6 +185,7 @@ class ESOArray:
         ref = [ESO(*(float(a[r]) for a in f[:7]), h=self.h, z3_max=float(f[7][r]))
                for r in range(self.n)]
         self.radius = np.array([o.radius for o in ref])
+        self._z3_lim = Limit(self.z3_max)
         self._g1 = np.array([o._g1 for o in ref])
         self._g2 = np.array([o._g2 for o in ref])
         self.z1 = np.zeros(self.n)
@@ -220,7 +221,7 @@ class ESOArray:
             n1 = z1 + h * (z2 - self.beta01 * e)
             n2 = z2 + h * (z3 - self.beta02 * fe + self.b * u)
             z3 = z3 - h * self.beta03 * fe1
-            n3 = saturate(z3, self.z3_max)
+            n3 = saturate(z3, self._z3_lim)
         self.z1 = keep(mask, n1, self.z1)
         self.z2 = keep(mask, n2, self.z2)
         self.z3 = keep(mask, n3, self.z3)
