@@ -106,12 +106,12 @@ class AdaptiveRegulatorArray:
         # ω1 as the scalar constructor computes it (math.asinh, Python floats)
         self.omega1 = np.array([omega1_for(float(t)) for t in self.theta_max])
         self.enabled = bool(enabled)
-        self.reset()
+        self.k_v, self.k_B = self.kv0.copy(), self.kB0.copy()
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Nominal gains for every run, or for the runs where ``mask`` is True."""
-        self.k_v = keep(mask, self.kv0.copy(), getattr(self, "k_v", None))
-        self.k_B = keep(mask, self.kB0.copy(), getattr(self, "k_B", None))
+        self.k_v = self.kv0.copy() if mask is None else keep(mask, self.kv0, self.k_v)
+        self.k_B = self.kB0.copy() if mask is None else keep(mask, self.kB0, self.k_B)
 
     def update(self, theta: np.ndarray, v: np.ndarray, mask: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -123,6 +123,7 @@ class AdaptiveRegulatorArray:
             a = self.omega1 * theta
             a = np.where(a < 0.0, -a, a)  # not abs: -0.0 stays -0.0, as the scalar
             big = ~(a < 700.0)  # the scalar's else branch (also NaN)
+            # cosh only of the runs that take it (the others' would overflow, unused)
             k_v = np.where(big, 0.0, self.kv0 / vmath.cosh(np.where(big, 0.0, a)))
             c = self.omega2 * v
             c = np.where(c < 0.0, -c, c)
