@@ -120,15 +120,15 @@ class AdaptiveRegulatorArray:
         if not self.enabled:
             return self.k_v, self.k_B
         with np.errstate(all="ignore"):
-            a = self.omega1 * theta
-            a = np.where(a < 0.0, -a, a)  # not abs: -0.0 stays -0.0, as the scalar
-            big = ~(a < 700.0)  # the scalar's else branch (also NaN)
+            # np.abs where the scalar has `-a if a < 0.0 else a`: they differ only on the
+            # sign of -0.0 and NaN, which neither `a < 700` nor the even cosh sees
+            a = np.abs(self.omega1 * theta)
+            ok = a < 700.0  # the scalar's first branch (NaN takes the second)
             # cosh only of the runs that take it (the others' would overflow, unused)
-            k_v = np.where(big, 0.0, self.kv0 / vmath.cosh(np.where(big, 0.0, a)))
-            c = self.omega2 * v
-            c = np.where(c < 0.0, -c, c)
-            big = ~(c < 700.0)
-            kb = np.where(big, np.inf, self.kB0 * vmath.cosh(np.where(big, 0.0, c)))
+            k_v = np.where(ok, self.kv0 / vmath.cosh(np.where(ok, a, 0.0)), 0.0)
+            c = np.abs(self.omega2 * v)
+            ok = c < 700.0
+            kb = np.where(ok, self.kB0 * vmath.cosh(np.where(ok, c, 0.0)), np.inf)
             k_B = np.where(kb < self.kB_max, kb, self.kB_max)
         self.k_v = keep(mask, k_v, self.k_v)
         self.k_B = keep(mask, k_B, self.k_B)
