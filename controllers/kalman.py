@@ -203,6 +203,9 @@ class AttitudeKalmanArray:
         self.dt = float(dt)
         self.n = self.q0.shape[0]
         self.p0_diag = (p0t, p0o, p0b)
+        self._g2 = self.gate * self.gate
+        self._gate_on = self.gate > 0.0
+        self._any_gate = bool(self._gate_on.any())
         self.reset()
 
     def reset(self, mask: np.ndarray | None = None) -> None:
@@ -217,6 +220,7 @@ class AttitudeKalmanArray:
         for name, value in fresh.items():
             setattr(self, name, value.copy() if mask is None
                     else keep(mask, value, getattr(self, name)))
+        self._all_init = False  # every run initialised: the first-update branch is skipped
 
     @staticmethod
     def theta_acc(acc_x: np.ndarray, acc_z: np.ndarray) -> np.ndarray:
@@ -235,10 +239,13 @@ class AttitudeKalmanArray:
             return self._update(theta_meas, gyro, mask)
 
     def _update(self, theta_meas, gyro, mask):
-        init = self.initialised
-        # start from the first measurement: no spurious transient at power-up
-        theta0 = np.where(init, self.theta, theta_meas)
-        omega0 = np.where(init, self.omega, gyro - self.bias)
+        if self._all_init:
+            theta0, omega0 = self.theta, self.omega
+        else:
+            # start from the first measurement: no spurious transient at power-up
+            init = self.initialised
+            theta0 = np.where(init, self.theta, theta_meas)
+            omega0 = np.where(init, self.omega, gyro - self.bias)
         dt = self.dt
         # ---- predict (eqs. 15, 16): A = [[1, dt, 0], [0, 1, 0], [0, 0, 1]]
         th = theta0 + dt * omega0
@@ -257,10 +264,12 @@ class AttitudeKalmanArray:
         c10, c11 = p01, p11 + p12
         c20, c21 = p02, p12 + p22
         # robust gate: inflate R so that y0² = gate² (p00 + r0_eff)
-        gate = self.gate
-        g2 = gate * gate
-        gated = (gate > 0.0) & (y0 * y0 > g2 * (p00 + self.r0))
-        r0 = np.where(gated, y0 * y0 / g2 - p00, self.r0)
+        if self._any_gate:
+            g2 = self._g2
+            gated = self._gate_on & (y0 * y0 > g2 * (p00 + self.r0))
+            r0 = np.where(gated, y0 * y0 / g2 - p00, self.r0)
+        else:
+            gated, r0 = np.zeros(self.n, dtype=bool), self.r0
         s00 = p00 + r0
         s01 = c01
         s11 = c11 + c21 + self.r1
@@ -293,8 +302,11 @@ class AttitudeKalmanArray:
             "r0_eff": r0,
             "gated": gated,
             "n_gated": self.n_gated + gated,
-            "initialised": np.ones(self.n, dtype=bool),
         }
+        if not self._all_init:
+            new["initialised"] = np.ones(self.n, dtype=bool)
         for name, value in new.items():
             setattr(self, name, keep(mask, value, getattr(self, name)))
+        if not self._all_init:
+            self._all_init = bool(self.initialised.all())
         return self.theta
