@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from scorpio.controllers import vmath
-from scorpio.controllers.window import keep
+from scorpio.controllers.window import keep, update_state
 
 
 class AttitudeKalman:
@@ -305,8 +305,7 @@ class AttitudeKalmanArray:
         }
         if not self._all_init:
             new["initialised"] = np.ones(self.n, dtype=bool)
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         if not self._all_init:
             self._all_init = bool(self.initialised.all())
         return self.theta

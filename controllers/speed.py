@@ -35,6 +35,7 @@ from scorpio.controllers.window import (
     SlidingWindowArray,
     keep,
     saturate,
+    update_state,
 )
 
 
@@ -289,8 +290,7 @@ class VelocityEstimatorArray:
         if self._all_started:
             for name in ("_theta0", "_enc0", "_started"):
                 del new[name]
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         if not self._all_started:
             self._all_started = bool(self._started.all())
         return self.v
@@ -351,6 +351,5 @@ class SpeedLoopArray:
             u = gain * (self.k0 * e0 * vmath.cosh(a0) + ui + self.k2 * e2 * vmath.cosh(a2))
             new = {"e1": e1, "e0_prev": e0, "u_i": gain * ui, "u_raw": u,
                    "u": saturate(u, self._out_lim)}
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         return self.u

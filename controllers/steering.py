@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from scorpio.controllers.window import Limit, keep, saturate
+from scorpio.controllers.window import Limit, keep, saturate, update_state
 
 _TWO_PI = 2.0 * math.pi
 
@@ -188,8 +188,7 @@ class YawEstimatorArray:
                    "rate": rate}
         if not self._all_started:
             new["_started"] = np.ones(self.n, dtype=bool)
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         if not self._all_started:
             self._all_started = bool(self._started.all())
         return self.yaw
@@ -232,6 +231,5 @@ class SteeringLoopArray:
             hold = np.where(kd == 0.0, yaw_hat, self.yaw_hold)
             u = kd * wrap_array(hold - yaw_hat) + self.k_rate * (yaw_rate_target - yaw_rate_hat)
             new = {"yaw_hold": hold, "k_delta": kd, "u": saturate(u, self._out_lim)}
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         return self.u

@@ -118,6 +118,16 @@ def keep(mask: np.ndarray | None, new: np.ndarray, old: np.ndarray) -> np.ndarra
     return np.where(mask, new, old)
 
 
+def update_state(block: object, new: dict[str, np.ndarray], mask: np.ndarray | None) -> None:
+    """Set the state attributes ``new`` (name -> (n,) array) of an array block, only for
+    the runs where ``mask`` is True (all if None): the others keep their values."""
+    if mask is None:
+        block.__dict__.update(new)
+        return
+    for name, value in new.items():
+        setattr(block, name, np.where(mask, value, getattr(block, name)))
+
+
 class Limit:
     """A symmetric saturation ``±lim`` of N runs, prepared once for :func:`saturate`.
 
