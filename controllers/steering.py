@@ -221,10 +221,11 @@ class SteeringLoopArray:
             setattr(self, name, value if mask is None else keep(mask, value, getattr(self, name)))
 
     def step(self, yaw_hat: np.ndarray, yaw_rate_hat: np.ndarray, v_target: np.ndarray,
-             yaw_rate_target: np.ndarray, gain: np.ndarray | float = 1.0,
-             mask: np.ndarray | None = None) -> np.ndarray:
+             yaw_rate_target: np.ndarray, mask: np.ndarray | None = None, *,
+             gain: np.ndarray | float = 1.0) -> np.ndarray:
         """Differential current (A, positive turns left) of each run, ``u_s = k_δ
-        wrap(δ_hold - ŷ) + k_r (ω_T - ω̂)`` saturated (:meth:`SteeringLoop.step`)."""
+        wrap(δ_hold - ŷ) + k_r (ω_T - ω̂)`` saturated (:meth:`SteeringLoop.step`; its
+        ``gain`` scales the heading gain, keyword-only here)."""
         with np.errstate(all="ignore"):
             kd = heading_gain_array(self.k0, v_target, yaw_rate_target) * gain
             # command active: hold the heading the robot has when it stops

@@ -258,7 +258,7 @@ def test_steering_loop() -> None:
             for j in np.flatnonzero(m):
                 scalars[j].reset(float(yaw[j]))
         m = masks(rng)
-        got = arr.step(yaw, yr, vt, wt, gain, m)
+        got = arr.step(yaw, yr, vt, wt, m, gain=gain)
         g = np.broadcast_to(gain, (N,))
         for j, s in enumerate(scalars):
             if m is None or m[j]:
