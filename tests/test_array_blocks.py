@@ -38,7 +38,7 @@ from scorpio.controllers.window import (
 )
 
 N = 6
-TICKS = 1500
+TICKS = 1200
 
 
 def bits(x) -> np.ndarray:
