@@ -41,7 +41,19 @@ SCENARIO_OVERRIDES = {"push_loaded_late": {"push.0.t": 5.0}}
 #: in the harder scenarios, which exercises the padding and the saturations)
 VARIANTS = [{}, {"robot.i_max": 8.0, "robot.r": 0.185, "kalman.r_theta": 9e-4,
                  "kalman.gate": 2.0}]
+#: and per controller, gains of its own laws changed in that second variant too (per-run
+#: parameters of every block differ within the array)
+OWN_VARIANT = {"pid": {"attitude.kp": 1500.0, "attitude.kd": 600.0, "speed.ki": 0.2,
+                       "steering.kp": 25.0},
+               "lqr": {"lqr.q_x": 30.0, "lqr.r_u": 0.02, "lqr.q_yaw": 2.0,
+                       "lqr.x_err_max": 0.3}}
+#: the controllers with an array form under test (the ANC's joins with its name here)
 CONTROLLERS = ["pid", "lqr"]
+
+
+def variants(name: str) -> list[dict]:
+    """The parameter variants of controller ``name``."""
+    return [VARIANTS[0], {**VARIANTS[1], **OWN_VARIANT.get(name, {})}]
 
 
 class Recording(Controller):
@@ -79,7 +91,7 @@ def closed_loop_runs(name: str) -> tuple[list[dict], list[Recording]]:
     """Every shipped scenario x every variant in closed loop with the scalar controller."""
     params, recs = [], []
     for i, scenario in enumerate(sorted(scenario_mod.available())):
-        for variant in VARIANTS:
+        for variant in variants(name):
             p = load_params(name, None, variant)
             rec = Recording(build_controller(name, p))
             res = simulate(scenario, rec, seed=11 + i, overrides={
@@ -149,6 +161,9 @@ def test_array_equals_scalar_tick_by_tick(recorded) -> None:
             a, b = ctl.step(m, c)
             il[k], ir[k] = a, b
             tel[k] = ctl.telemetry()
+    # the current limits were reached (the saturations were exercised)
+    i_max = np.array([p["robot"]["i_max"] for p in params])
+    assert (np.abs(il) == i_max).any()
     for j, rec in enumerate(recs):
         n = lengths[j]
         want_act = np.array(rec.act)
@@ -167,7 +182,7 @@ def test_array_equals_scalar_tick_by_tick(recorded) -> None:
 def test_fallen_runs_neither_warn_nor_raise(name: str) -> None:
     """The runner keeps stepping runs that fell: inf and NaN in some runs' sensors must
     not warn, raise, or change the other runs' results."""
-    params = [load_params(name, None, v) for v in VARIANTS] * 2
+    params = [load_params(name, None, v) for v in variants(name)] * 2
     ctl, ref = make_controller_array(name, params), make_controller_array(name, params)
     rng = np.random.default_rng(5)
     n = len(params)
