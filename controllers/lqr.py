@@ -181,7 +181,15 @@ class LQRArray(SensorFedArray):
 
     def __init__(self, params: Sequence[Mapping[str, Any]]) -> None:
         super().__init__(params)
-        gains = [lqr_gains(p["lqr"], self.dt) for p in self.params]
+        # one Riccati solution per distinct [lqr] table (~4 ms each): the runs of a block
+        # often share their weights (seeds, plant variants); same inputs, same bits
+        solved: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        gains = []
+        for p in self.params:
+            key = tuple(sorted((k, repr(v)) for k, v in p["lqr"].items()))  # -0.0 != 0.0
+            if key not in solved:
+                solved[key] = lqr_gains(p["lqr"], self.dt)
+            gains.append(solved[key])
         k4 = np.array([[float(k) for k in K4[0]] for K4, _ in gains])
         k2 = np.array([[float(k) for k in K2[0]] for _, K2 in gains])
         self.kx, self.kv, self.kth, self.kom = (k4[:, j].copy() for j in range(4))

@@ -318,9 +318,18 @@ class SpeedLoopArray:
          self.integral_limit) = (np.array(a, ndmin=1) for a in arrays)
         self.dt = float(dt)
         self.n = self.k0.shape[0]
-        # per run with the scalar's function: construction only, not the step
-        self.e1_max = np.array([_cosh_term_limit(abs(k), w, lim) for k, w, lim in zip(
-            self.k1.tolist(), self.w1.tolist(), self.integral_limit.tolist(), strict=True)])
+        # per run with the scalar's function (construction only, not the step), once
+        # per distinct (k1, w1, limit): the bisection costs ~0.1 ms
+        # (keyed by repr: -0.0 and 0.0 are different inputs)
+        solved: dict[str, float] = {}
+        e1_max = []
+        for k, w, lim in zip(self.k1.tolist(), self.w1.tolist(), self.integral_limit.tolist(),
+                             strict=True):
+            key = repr((k, w, lim))
+            if key not in solved:
+                solved[key] = _cosh_term_limit(abs(k), w, lim)
+            e1_max.append(solved[key])
+        self.e1_max = np.array(e1_max)
         self._e1_lim, self._out_lim = Limit(self.e1_max), Limit(self.out_max)
         self.reset()
 
