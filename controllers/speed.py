@@ -35,6 +35,7 @@ from scorpio.controllers.window import (
     SlidingWindowArray,
     keep,
     saturate,
+    update_state,
 )
 
 
@@ -289,8 +290,7 @@ class VelocityEstimatorArray:
         if self._all_started:
             for name in ("_theta0", "_enc0", "_started"):
                 del new[name]
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         if not self._all_started:
             self._all_started = bool(self._started.all())
         return self.v
@@ -318,9 +318,18 @@ class SpeedLoopArray:
          self.integral_limit) = (np.array(a, ndmin=1) for a in arrays)
         self.dt = float(dt)
         self.n = self.k0.shape[0]
-        # per run with the scalar's function: construction only, not the step
-        self.e1_max = np.array([_cosh_term_limit(abs(k), w, lim) for k, w, lim in zip(
-            self.k1.tolist(), self.w1.tolist(), self.integral_limit.tolist(), strict=True)])
+        # per run with the scalar's function (construction only, not the step), once
+        # per distinct (k1, w1, limit): the bisection costs ~0.1 ms
+        # (keyed by repr: -0.0 and 0.0 are different inputs)
+        solved: dict[str, float] = {}
+        e1_max = []
+        for k, w, lim in zip(self.k1.tolist(), self.w1.tolist(), self.integral_limit.tolist(),
+                             strict=True):
+            key = repr((k, w, lim))
+            if key not in solved:
+                solved[key] = _cosh_term_limit(abs(k), w, lim)
+            e1_max.append(solved[key])
+        self.e1_max = np.array(e1_max)
         self._e1_lim, self._out_lim = Limit(self.e1_max), Limit(self.out_max)
         self.reset()
 
@@ -351,6 +360,5 @@ class SpeedLoopArray:
             u = gain * (self.k0 * e0 * vmath.cosh(a0) + ui + self.k2 * e2 * vmath.cosh(a2))
             new = {"e1": e1, "e0_prev": e0, "u_i": gain * ui, "u_raw": u,
                    "u": saturate(u, self._out_lim)}
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         return self.u

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from scorpio.controllers.window import Limit, keep, saturate
+from scorpio.controllers.window import Limit, keep, saturate, update_state
 
 _TWO_PI = 2.0 * math.pi
 
@@ -188,8 +188,7 @@ class YawEstimatorArray:
                    "rate": rate}
         if not self._all_started:
             new["_started"] = np.ones(self.n, dtype=bool)
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         if not self._all_started:
             self._all_started = bool(self._started.all())
         return self.yaw
@@ -222,16 +221,16 @@ class SteeringLoopArray:
             setattr(self, name, value if mask is None else keep(mask, value, getattr(self, name)))
 
     def step(self, yaw_hat: np.ndarray, yaw_rate_hat: np.ndarray, v_target: np.ndarray,
-             yaw_rate_target: np.ndarray, gain: np.ndarray | float = 1.0,
-             mask: np.ndarray | None = None) -> np.ndarray:
+             yaw_rate_target: np.ndarray, mask: np.ndarray | None = None, *,
+             gain: np.ndarray | float = 1.0) -> np.ndarray:
         """Differential current (A, positive turns left) of each run, ``u_s = k_δ
-        wrap(δ_hold - ŷ) + k_r (ω_T - ω̂)`` saturated (:meth:`SteeringLoop.step`)."""
+        wrap(δ_hold - ŷ) + k_r (ω_T - ω̂)`` saturated (:meth:`SteeringLoop.step`; its
+        ``gain`` scales the heading gain, keyword-only here)."""
         with np.errstate(all="ignore"):
             kd = heading_gain_array(self.k0, v_target, yaw_rate_target) * gain
             # command active: hold the heading the robot has when it stops
             hold = np.where(kd == 0.0, yaw_hat, self.yaw_hold)
             u = kd * wrap_array(hold - yaw_hat) + self.k_rate * (yaw_rate_target - yaw_rate_hat)
             new = {"yaw_hold": hold, "k_delta": kd, "u": saturate(u, self._out_lim)}
-        for name, value in new.items():
-            setattr(self, name, keep(mask, value, getattr(self, name)))
+        update_state(self, new, mask)
         return self.u
