@@ -39,7 +39,17 @@ _PROBE = np.concatenate([
 
 
 def _exact(fn: Callable[..., float], nin: int) -> Callable[..., np.ndarray]:
-    ufunc = np.frompyfunc(fn, nin, 1)
+    def total(*args: float) -> float:
+        # numpy's answers where math raises (sin(inf), cosh(1000), asinh is total):
+        # a run that fell and is stepped on in its block must not stop the block
+        try:
+            return fn(*args)
+        except ValueError:
+            return math.nan
+        except OverflowError:
+            return math.inf
+
+    ufunc = np.frompyfunc(total, nin, 1)
 
     def apply(*args: np.ndarray) -> np.ndarray:
         return np.asarray(ufunc(*args), dtype=np.float64)
