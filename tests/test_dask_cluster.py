@@ -2,8 +2,9 @@
 ``dask worker`` processes on 127.0.0.1 (subprocesses of this test, on free ports, torn
 down at the end), reached with ``run_batch(scheduler=...)`` as ``--scheduler`` does.
 
-The verdict is not timing-based: the cluster's results must be bit-identical (without
-the timing columns) to the same batch run by one local worker.
+The verdict is not timing-based: the cluster's results (lockstep blocks, one Dask task
+each) must be bit-identical (without the timing columns) to the same batch run by one
+local worker, and to the batch run one run at a time (``--no-lockstep``).
 """
 
 from __future__ import annotations
@@ -24,11 +25,12 @@ SPEC = """
 description = "a batch for a separately started cluster"
 scenarios = ["stand", "push_150N"]
 controllers = ["pid", "anc"]
-seeds = [0, 1]
+seeds = {count = 12}
 logs = "none"
 
 [grid]
-"duration" = [1.5]
+"duration" = [1.0]
+"plant.M" = [150.0, 170.0]
 """
 
 
@@ -93,13 +95,15 @@ def test_a_batch_on_a_scheduler_and_two_workers_equals_the_local_batch(tmp_path,
     p = tmp_path / "small.toml"
     p.write_text(SPEC)
     spec = batch_spec.load(p)
-    remote = run_batch(spec, tmp_path / "remote", scheduler=cluster)
+    remote = run_batch(spec, tmp_path / "remote", scheduler=cluster)  # lockstep blocks
     local = run_batch(spec, tmp_path / "local", workers=1)
-    assert len(remote) == len(spec.runs) == 8
+    one = run_batch(spec, tmp_path / "one", workers=2, lockstep=False)
+    assert results_digest(one) == results_digest(local)
+    assert len(remote) == len(spec.runs) == 96  # 24 runs per block: four lockstep blocks
     assert (remote["status"] == "complete").all()
     assert results_digest(remote) == results_digest(local)
     # the runs ran in the cluster's worker processes, not in this one
     assert not remote["worker"].str.endswith(f":{os.getpid()}").any()
     assert (tmp_path / "remote" / "summary.md").is_file()
     # every run directory is where the batch put it, written by the workers
-    assert len(list((tmp_path / "remote" / "runs").iterdir())) == 8
+    assert len(list((tmp_path / "remote" / "runs").iterdir())) == 96

@@ -49,7 +49,7 @@ def test_every_shipped_scenario_lockstep_equals_alone(controller):
     # scenario: every run's record equals the run alone, bit for bit
     requests = [RunRequest(s, controller, seed, {"duration": 3.0})
                 for s in SCENARIOS for seed in (0, 1)]
-    many = simulate_many(requests, logs="none")
+    many = simulate_many(requests, logs="none", min_block=1)
     for rq, m in zip(requests, many, strict=True):
         _assert_same(simulate(rq.scenario, rq.controller, rq.seed, rq.overrides), m)
 
@@ -69,7 +69,7 @@ def test_a_block_keeps_each_runs_own_parameters_delays_and_falls():
     requests = [RunRequest("push_150N", "pid", i, o) for i, o in enumerate(over)]
     groups = {lockstep._resolve(i, rq, None, None).key for i, rq in enumerate(requests)}
     assert len(groups) == 1  # all in one block
-    many = simulate_many(requests, logs="none")
+    many = simulate_many(requests, logs="none", min_block=1)
     fell = [m.fell for m in many]
     assert fell[3] and fell[5] and not fell[0]  # masked runs, the others went on
     for rq, m in zip(requests, many, strict=True):
@@ -81,7 +81,7 @@ def test_a_run_the_plant_refuses_is_recorded_as_alone_and_spares_its_block():
     requests = [RunRequest("stand", "anc", 0, {"duration": 1.0}),
                 RunRequest("stand", "anc", 0, {"duration": 1.0, "plant.tau_i": 1e-300}),
                 RunRequest("stand", "anc", 1, {"duration": 1.0})]
-    many = simulate_many(requests, logs="none")
+    many = simulate_many(requests, logs="none", min_block=1)
     assert [m.status for m in many] == ["complete", "failed", "complete"]
     assert "RK4 sub-steps" in many[1].error
     for rq, m in zip(requests, many, strict=True):
@@ -92,7 +92,7 @@ def test_a_run_that_cannot_be_set_up_is_its_own_error():
     requests = [RunRequest("stand", "pid", 0, {"duration": 0.5}),
                 RunRequest("no_such_scenario", "pid", 0),
                 RunRequest("stand", "pid", 0, {"ctl.attitude.nope": 1.0})]
-    many = simulate_many(requests, logs="none")
+    many = simulate_many(requests, logs="none", min_block=1)
     assert many[0].status == "complete"
     assert "no_such_scenario" in str(many[1])
     assert "attitude.nope" in str(many[2])
@@ -116,7 +116,7 @@ def test_written_run_directories_are_the_same_bytes(tmp_path):
     over = [{"duration": 2.0}, {"duration": 2.0, "plant.M": 140.0}]
     requests = [RunRequest("mode_switch", "anc", i, o, out=tmp_path / "ls" / f"r{i}")
                 for i, o in enumerate(over)]
-    simulate_many(requests, logs="all")
+    simulate_many(requests, logs="all", min_block=1)
     for i, o in enumerate(over):
         simulate("mode_switch", "anc", i, o, tmp_path / "alone" / f"r{i}", logs="all")
         a, b = _files(tmp_path / "alone" / f"r{i}"), _files(tmp_path / "ls" / f"r{i}")
@@ -140,19 +140,22 @@ def test_block_sizes_fill_blocks_evenly_within_the_memory_cap():
     # a long timeline: the record of a block stays within BLOCK_MEMORY
     n = block_size(200_000, 22, 1000)
     assert n * 200_000 * (8 * 40) <= lockstep.BLOCK_MEMORY * 1.01
-    sizes = {block_size(1000, 12, 11)}
-    assert sizes == {11}
+    assert block_size(1000, 12, 11) == 11
+    # small groups go one at a time: a block of 3 runs steps no run lockstep
+    rq = [RunRequest("stand", "pid", s, {"duration": 0.2}) for s in range(3)]
+    assert all(m.status == "complete" for m in simulate_many(rq, logs="none"))
+    assert lockstep.MIN_BLOCK > 3
 
 
 SPEC = """
 description = "lockstep against one at a time"
-scenarios = ["stand", "push_150N", "mode_switch"]
+scenarios = ["push_150N", "mode_switch"]
 controllers = ["pid", "anc"]
-seeds = [0, 1, 2]
+seeds = {count = 13}
 logs = "none"
 
 [grid]
-"duration" = [2.0]
+"duration" = [1.5]
 "plant.M" = [150.0, 170.0]
 """
 
@@ -164,15 +167,16 @@ def test_a_batch_lockstep_equals_the_batch_one_at_a_time(tmp_path):
     tasks, _, _ = prepare(spec, tmp_path / "plan", False, None)
     units = plan_units(tasks, 2)
     assert sorted(t.run_id for u in units for t in u) == sorted(t.run_id for t in tasks)
-    assert max(len(u) for u in units) > 1 and len(units) < len(tasks)
+    # 26 runs per controller and scenario: one block each (lockstep.MIN_BLOCK = 24)
+    assert sorted(len(u) for u in units) == [26, 26, 26, 26]
     ls = run_batch(spec, tmp_path / "ls", workers=2)
     one = run_batch(spec, tmp_path / "one", workers=2, lockstep=False)
-    assert len(ls) == 36 and (ls["status"] == "complete").all()
+    assert len(ls) == 104 and (ls["status"] == "complete").all()
     assert results_digest(ls) == results_digest(one)
     for d in sorted((tmp_path / "one" / "runs").iterdir()):
         assert _files(d) == _files(tmp_path / "ls" / "runs" / d.name)
-    # --resume per run: a run removed from the lockstep batch is run again, alone
-    # in its block, and the batch equals the one-at-a-time batch again
+    # --resume per run: a run removed from the lockstep batch is run again (alone: one
+    # run is below MIN_BLOCK), and the batch equals the one-at-a-time batch again
     victim = sorted((tmp_path / "ls" / "runs").iterdir())[5]
     (victim / "metrics.json").unlink()
     again = run_batch(spec, tmp_path / "ls", workers=2, resume=True)

@@ -348,24 +348,29 @@ def plan_units(tasks: list[Task], workers: int, lockstep: bool = True,
     """The units of work of a batch, longest first.
 
     Without lockstep, one run per unit. With lockstep, the runs are grouped by
-    :func:`_group_key` and each group cut into blocks of at most
-    ``ceil(runs / (2 * workers))`` runs (and :data:`~scorpio.pipeline.sim.lockstep.MAX_BLOCK`):
-    large blocks step many runs per call, and at least two per worker keep every worker
-    busy to the end.
+    :func:`_group_key`; a group of fewer than
+    :data:`~scorpio.pipeline.sim.lockstep.MIN_BLOCK` runs goes one run per unit, a larger
+    one is cut into equal blocks of about ``ceil(runs / (2 * workers))`` runs (at least
+    ``MIN_BLOCK``, at most :data:`~scorpio.pipeline.sim.lockstep.MAX_BLOCK`): large
+    blocks step many runs per call, and two units per worker keep every worker busy.
     """
     if not lockstep:
         return [[t] for t, _ in _longest_first(tasks)]
-    from scorpio.pipeline.sim.lockstep import MAX_BLOCK
+    from scorpio.pipeline.sim.lockstep import MAX_BLOCK, MIN_BLOCK
 
     cap = max_block or MAX_BLOCK
-    size = max(1, min(cap, -(-len(tasks) // (2 * max(1, workers)))))
+    size = max(MIN_BLOCK, min(cap, -(-len(tasks) // (2 * max(1, workers)))))
     groups: dict[tuple, list[tuple[Task, float]]] = {}
     for t, c in _longest_first(tasks):
         groups.setdefault(_group_key(t), []).append((t, c))
     units: list[tuple[float, list[Task]]] = []
     for members in groups.values():
-        n_blocks = -(-len(members) // size)
-        per = -(-len(members) // n_blocks)  # equal blocks: 11 in 6 + 5, not 8 + 3
+        if len(members) < MIN_BLOCK:
+            # too few for a block to pay off: one at a time (lockstep.MIN_BLOCK)
+            units.extend((c, [t]) for t, c in members)
+            continue
+        n_blocks = max(1, len(members) // size)
+        per = -(-len(members) // n_blocks)  # equal blocks: 50 in 25 + 25, not 24 + 24 + 2
         for b in range(0, len(members), per):
             part = members[b:b + per]
             # a block's cost: its duration times its runs plus the per-step cost all

@@ -63,6 +63,11 @@ from scorpio.pipeline.sim.runner import (
 #: Largest block: beyond ~1,000 runs the per-step numpy work is far above its fixed cost
 #: and the record of a block only grows.
 MAX_BLOCK = 1024
+#: Smallest block: below it the runs go one at a time. An array step costs a fixed
+#: ~0.4-0.9 ms per tick (a few hundred numpy calls) plus little per run; a scalar run
+#: costs ~50-100 us per tick with its plant calls, so a block pays off from ~12 runs
+#: (PID) or ~20 (ANC) on this machine (benchmarks/bench_lockstep.py, docs/performance.md).
+MIN_BLOCK = 24
 #: Memory the record of one block may take, bytes (outputs, encoders, currents and
 #: telemetry of every step of every run; a run's DataFrame is built from it at the end).
 BLOCK_MEMORY = 768 * 2**20
@@ -118,6 +123,7 @@ def simulate_many(
     compute: bool = True,
     lockstep: bool = True,
     max_block: int | None = None,
+    min_block: int = MIN_BLOCK,
     on_result: Callable[[int, RunResult | Exception], None] | None = None,
 ) -> list[RunResult | Exception]:
     """Simulate many runs, stepping those that share a timeline together.
@@ -131,9 +137,13 @@ def simulate_many(
         As for :func:`~scorpio.pipeline.sim.runner.simulate`, the same for every run.
     lockstep : bool
         False: each run alone with :func:`~scorpio.pipeline.sim.runner.simulate` (the
-        reference; the results are the same).
+        reference; the results are the same). Runs of a group smaller than
+        :data:`MIN_BLOCK` go alone in any case.
     max_block : int, optional
         At most this many runs per block (default :func:`block_size`).
+    min_block : int
+        Groups of fewer runs go one at a time (default :data:`MIN_BLOCK`; 1: every
+        group is a block, as the tests do to step small blocks).
     on_result : callable, optional
         Called as ``on_result(i, result)`` as soon as run ``i``'s result is there (with
         the exception instead for a run that could not be set up).
@@ -168,6 +178,11 @@ def simulate_many(
             continue
         groups.setdefault(run.key, []).append(run)
     for runs in groups.values():
+        if len(runs) < min_block:
+            # too few to gain from a block: each alone (the same results, faster)
+            for run in runs:
+                done(run.index, _alone(run.request, run.version, run.fmu, common))
+            continue
         size = block_size(runs[0].sc.n_steps, len(runs[0].tel_names), len(runs))
         if max_block is not None:
             size = min(size, max(1, int(max_block)))
