@@ -943,7 +943,32 @@ def _window_end(events: Sequence[Mapping[str, Any]], t_e: float) -> float:
 # The run's metrics
 # --------------------------------------------------------------------------------------
 
-def _col(ts: pd.DataFrame, name: str) -> np.ndarray | None:
+class _Columns:
+    """A timeseries' columns as float arrays, each converted once per
+    :func:`compute_metrics` call (a run's ~30 column lookups through pandas took about as
+    long as the metrics themselves: ~10 ms of a 10 s run). The arrays are read-only, so
+    a metric that would change its input in place fails instead of changing the next
+    metric's input."""
+
+    def __init__(self, ts: pd.DataFrame) -> None:
+        self.ts = ts
+        self.names = set(ts.columns)
+        self.cache: dict[str, np.ndarray] = {}
+
+    def get(self, name: str) -> np.ndarray | None:
+        if name not in self.names:
+            return None
+        a = self.cache.get(name)
+        if a is None:
+            a = np.array(self.ts[name].to_numpy(dtype=float))
+            a.flags.writeable = False
+            self.cache[name] = a
+        return a
+
+
+def _col(ts: pd.DataFrame | _Columns, name: str) -> np.ndarray | None:
+    if isinstance(ts, _Columns):
+        return ts.get(name)
     if name not in ts.columns:
         return None
     return ts[name].to_numpy(dtype=float)
@@ -977,7 +1002,7 @@ def _push_direction(ev: Mapping[str, Any], t: np.ndarray, f_push: np.ndarray | N
         return 1.0
 
 
-def _window_metrics(ts: pd.DataFrame, t: np.ndarray, i0: int, i1: int, t_e: float,
+def _window_metrics(ts: pd.DataFrame | _Columns, t: np.ndarray, i0: int, i1: int, t_e: float,
                     t_end: float, t_fall: float | None,
                     ev: Mapping[str, Any] | None,
                     current_limit: float = CURRENT_LIMIT) -> dict[str, Value]:
@@ -1095,13 +1120,14 @@ def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
     t_fall = fall_time(t, fallen, fell)
     # Samples after the first fallen one show a body lying on its chassis: not a response.
     n = len(t) if t_fall is None else int(np.searchsorted(t, t_fall, side="right"))
+    cols = _Columns(ts)  # every metric below reads its columns through it
 
     def window(ev: Mapping[str, Any] | None) -> dict[str, Value]:
         t_e = float(ev["t"]) if ev is not None else (float(t[0]) if len(t) else 0.0)
         i0 = int(np.searchsorted(t, t_e - 1e-9, side="left"))
         t_end = _window_end(evs, t_e) if ev is not None else math.inf
         i1 = min(int(np.searchsorted(t, t_end - 1e-9, side="left")), n)
-        return _window_metrics(ts, t, i0, max(i0, i1), t_e, t_end, t_fall, ev,
+        return _window_metrics(cols, t, i0, max(i0, i1), t_e, t_end, t_fall, ev,
                                CURRENT_LIMIT if current_limit is None else current_limit)
 
     out: dict[str, Value] = window(primary_event(evs))
@@ -1113,18 +1139,18 @@ def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
     run["t_fall"] = t_fall
     run["duration"] = float(t[-1] - t[0]) if len(t) else None
     tr = t[:n]
-    yaw = _col(ts, "yaw")
+    yaw = _col(cols, "yaw")
     if yaw is not None:
-        ytt = _col(ts, "yaw_rate_target")
+        ytt = _col(cols, "yaw_rate_target")
         run["yaw_drift"] = yaw_drift(yaw[:n], None if ytt is None else ytt[:n])
-    il, ir = _col(ts, "i_left"), _col(ts, "i_right")
+    il, ir = _col(cols, "i_left"), _col(cols, "i_right")
     if il is not None and ir is not None:
         run["run_peak_current"] = peak_current(il[:n], ir[:n])
-        ul, ur = _col(ts, "u_left"), _col(ts, "u_right")
+        ul, ur = _col(cols, "u_left"), _col(cols, "u_right")
         if ul is not None and ur is not None and t_fall is None:
             run["run_energy_abs"] = electrical_energy(tr, ul[:n], il[:n], ur[:n], ir[:n],
                                                       absolute=True)
-    x = _col(ts, "x")
+    x = _col(cols, "x")
     if x is not None and n:
         run["run_max_displacement"] = max_displacement(x[:n], float(x[0]))
         if t_fall is None:
