@@ -98,7 +98,7 @@ from scorpio.pipeline.sim.lockstep import RunRequest, simulate_many
 n, duration, ctl = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 simulate_many([RunRequest("push_150N", ctl, s, {"duration": duration}) for s in range(n)],
-              logs="none", max_block=n)
+              logs="none", max_block=n, keep=False)
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(json.dumps({"before_kib": before, "after_kib": after}))
 """

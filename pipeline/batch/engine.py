@@ -33,6 +33,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -163,27 +164,40 @@ def execute_block(tasks: list[Task]) -> list[dict]:
     start, t0, c0 = time.time(), time.perf_counter(), time.process_time()
     worker = f"{os.uname().nodename}:{os.getpid()}"
     rows = [_row(t.run, t.run_id, "failed", worker=worker, start_time=start) for t in tasks]
+    recorded: set[int] = set()
+
+    def on_result(i: int, result: Any) -> None:
+        recorded.add(i)
+        _record(tasks[i], rows[i], result)
+
     try:
         fmu = _fmu_file(tasks[0].fmu, tasks[0].fmu_sha256)
         requests = [RunRequest(t.run.scenario, t.run.controller, t.run.seed, t.run.overrides,
                                out=t.run_dir, extra_meta={"batch": _batch_stamp(t)})
                     for t in tasks]
-        results = simulate_many(requests, fmu=fmu, logs=tasks[0].logs)
-    except Exception as exc:  # noqa: BLE001 - the block could not start (its FMU)
-        results = [exc] * len(tasks)
-    for task, row, result in zip(tasks, rows, results, strict=True):
-        if isinstance(result, Exception):
-            row["error"] = f"{type(result).__name__}: {result}"
-            _write_failed(Path(task.run_dir), task, row["error"])
-            continue
-        row.update(status=result.status, error=result.error, fell=result.fell,
-                   t_fall=result.t_fall)
-        row.update({f"m.{k}": v for k, v in result.metrics.items()})
+        # each row as its run finishes; the runs' time series are not kept
+        simulate_many(requests, fmu=fmu, logs=tasks[0].logs, keep=False,
+                      on_result=on_result)
+    except Exception as exc:  # noqa: BLE001 - one bad block must not stop the batch
+        for i, (task, row) in enumerate(zip(tasks, rows, strict=True)):
+            if i not in recorded:
+                _record(task, row, exc)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     for row in rows:
         row["wall_time_s"] = wall / len(tasks)
         row["cpu_time_s"] = cpu / len(tasks)
     return [to_jsonable(r) for r in rows]
+
+
+def _record(task: Task, row: dict, result: Any) -> None:
+    """A run's outcome into its results row (an exception: the run failed to start)."""
+    if isinstance(result, Exception):
+        row["error"] = f"{type(result).__name__}: {result}"
+        _write_failed(Path(task.run_dir), task, row["error"])
+        return
+    row.update(status=result.status, error=result.error, fell=result.fell,
+               t_fall=result.t_fall)
+    row.update({f"m.{k}": v for k, v in result.metrics.items()})
 
 
 def execute_unit(tasks: list[Task], lockstep: bool) -> list[dict]:

@@ -124,6 +124,7 @@ def simulate_many(
     lockstep: bool = True,
     max_block: int | None = None,
     min_block: int = MIN_BLOCK,
+    keep: bool = True,
     on_result: Callable[[int, RunResult | Exception], None] | None = None,
 ) -> list[RunResult | Exception]:
     """Simulate many runs, stepping those that share a timeline together.
@@ -147,6 +148,10 @@ def simulate_many(
     on_result : callable, optional
         Called as ``on_result(i, result)`` as soon as run ``i``'s result is there (with
         the exception instead for a run that could not be set up).
+    keep : bool
+        False: hand each result to ``on_result`` only and keep none (the list holds
+        None): a block's time series then never all sit in memory at once (a batch
+        needs each run's metrics and run directory, not its DataFrame).
 
     Returns
     -------
@@ -159,7 +164,8 @@ def simulate_many(
     results: list[RunResult | Exception | None] = [None] * len(requests)
 
     def done(i: int, res: RunResult | Exception) -> None:
-        results[i] = res
+        if keep:
+            results[i] = res
         if on_result is not None:
             on_result(i, res)
 
@@ -234,35 +240,39 @@ def _block(runs: list[_Run], common: Mapping[str, Any],
     """Simulate one block and hand each run's result to ``done``."""
     t0 = time.perf_counter()
     try:
-        recs, status, error, ctl, sha, redo = _step_block(runs)
+        recorder, status, error, ctl, sha, redo = _step_block(runs)
     except KeyboardInterrupt:
         raise
     except Exception:  # noqa: BLE001 - the controller raised: every run alone instead
-        recs, redo = None, list(range(len(runs)))
+        recorder, redo = None, list(range(len(runs)))
     wall = (time.perf_counter() - t0) / len(runs)
     for j, run in enumerate(runs):
         rq = run.request
-        if recs is None or j in redo:
+        if recorder is None or j in redo:
             done(run.index, _alone(rq, run.version, run.fmu, common))
             continue
         done(run.index, finish_run(
             run.sc, run.name, run.tel_names, run.params, run.seed, run.version, sha,
-            run.prof, recs[j], status[j], error[j], wall, out=rq.out,
+            run.prof, recorder(j), status[j], error[j], wall, out=rq.out,
             extra_meta=rq.extra_meta, **common))
-        recs[j] = None  # free the run's record as soon as it is written
 
 
 def _stack(runs: list[_Run], name: str) -> np.ndarray:
-    """A profile of every run as one (n_steps, n_runs) array."""
-    return np.ascontiguousarray(np.stack([getattr(r.prof, name) for r in runs], axis=1),
-                                dtype=np.float64)
+    """A profile of every run as one (n_steps, n_runs) array; each run's profile then
+    becomes its column of it (a view: the block holds its inputs once, not twice)."""
+    a = np.ascontiguousarray(np.stack([getattr(r.prof, name) for r in runs], axis=1),
+                             dtype=np.float64)
+    for j, r in enumerate(runs):
+        if getattr(r.prof, name).dtype == np.float64:
+            setattr(r.prof, name, a[:, j])
+    return a
 
 
 def _step_block(runs: list[_Run]):
     """The block's step loop (the hot path, kept flat like ``runner._loop``).
 
-    Returns the per-run recorders, statuses and errors, the controller, the FMU's hash
-    and the runs to simulate again alone (an FMU error).
+    Returns ``recorder(r)`` (run r's record), the statuses and errors, the controller,
+    the FMU's hash and the runs to simulate again alone (an FMU error).
     """
     n_runs = len(runs)
     sc0 = runs[0].sc
@@ -373,8 +383,10 @@ def _loop(runs, ctl, pb, out, enc, act, tel, rows, fell_at):
                 rows[r] = k
                 status[r] = "interrupted"
                 error[r] = "interrupted by the user (SIGINT)"
-    recs = []
-    for r in range(n_runs):
+    def recorder(r: int) -> Recorder:
+        """Run ``r``'s record: views into the block's arrays, made when the run is
+        finished (copies of every run's currents and telemetry at once would double
+        the block's memory)."""
         rec = Recorder(n, len(ctl.telemetry_names), allocate=False)
         m_rows = int(rows[r])
         rec.rows = m_rows
@@ -389,5 +401,6 @@ def _loop(runs, ctl, pb, out, enc, act, tel, rows, fell_at):
             a[fell_at[r]] = 0.0
             t[fell_at[r]] = np.nan
         rec.act_rows, rec.tel_rows = a, t
-        recs.append(rec)
-    return recs, status, error, ctl, pb.plants[0].sha256, redo
+        return rec
+
+    return recorder, status, error, ctl, pb.plants[0].sha256, redo
