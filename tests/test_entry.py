@@ -31,7 +31,16 @@ COMMANDS = ([sys.executable, "-m", "scorpio.pipeline"],       # python -m
 def _python_start_up(err: str) -> bool:
     """A traceback in which no line of ours but the import of the entry point is: the
     interrupt came while Python itself was starting (site packages, runpy importing
-    the packages), before the entry point's ``try``; Python prints that itself."""
+    the packages), before the entry point's ``try``; Python prints that itself.
+
+    Or CPython's own fatal error with no Python frame at all: its SIGINT handler is
+    installed (what ``wait_until_python_catches_sigint`` waits for) before it opens
+    the standard streams, and an interrupt that lands in between ends the interpreter
+    with "Fatal Python error: init_sys_streams: ..." and status 1 (seen once in ~1,000
+    runs of this test on a loaded machine)."""
+    if ("Fatal Python error" in err and "KeyboardInterrupt" in err
+            and "<no Python frame>" in err):
+        return True
     frames = [line for line in err.splitlines() if line.strip().startswith("File ")
               and not line.strip().startswith(f'File "{ROOT / "pipeline" / "__main__.py"}"')]
     return "Traceback" in err and not any(code in f for f in frames for code in OUR_CODE)
