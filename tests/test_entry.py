@@ -36,8 +36,8 @@ def _python_start_up(err: str) -> bool:
     Or CPython's own fatal error with no Python frame at all: its SIGINT handler is
     installed (what ``wait_until_python_catches_sigint`` waits for) before it opens
     the standard streams, and an interrupt that lands in between ends the interpreter
-    with "Fatal Python error: init_sys_streams: ..." and status 1 (seen once in ~1,000
-    runs of this test on a loaded machine)."""
+    with "Fatal Python error: init_sys_streams: ..." and status 1 (seen once, in one of
+    this test's 24 interrupts, in a full-suite run on a loaded machine)."""
     if ("Fatal Python error" in err and "KeyboardInterrupt" in err
             and "<no Python frame>" in err):
         return True
