@@ -138,15 +138,12 @@ def execute_run(task: Task) -> dict:
         fmu = _fmu_file(task.fmu, task.fmu_sha256)
         # the batch's identity goes into run.json as the run is written: one write, so a
         # run directory that exists is a complete, stamped result
-        result = simulate(task.run.scenario, task.run.controller, task.run.seed,
-                          task.run.overrides, out=task.run_dir, fmu=fmu, logs=task.logs,
-                          extra_meta={"batch": _batch_stamp(task)})
-        row.update(status=result.status, error=result.error, fell=result.fell,
-                   t_fall=result.t_fall)
-        row.update({f"m.{k}": v for k, v in result.metrics.items()})
+        result: Any = simulate(task.run.scenario, task.run.controller, task.run.seed,
+                               task.run.overrides, out=task.run_dir, fmu=fmu,
+                               logs=task.logs, extra_meta={"batch": _batch_stamp(task)})
     except Exception as exc:  # noqa: BLE001 - one bad run must not stop the batch
-        row["error"] = f"{type(exc).__name__}: {exc}"
-        _write_failed(Path(task.run_dir), task, row["error"])
+        result = exc
+    _record(task, row, result)
     row["wall_time_s"] = time.perf_counter() - t0
     row["cpu_time_s"] = time.process_time() - c0
     return to_jsonable(row)
@@ -350,8 +347,9 @@ def _group_key(task: Task) -> tuple:
     decides only how full the blocks are, never a result."""
     r = task.run
     over = r.overrides or {}
+    # (a block takes each run's own measurement delay: delay_steps does not split it)
     timeline = tuple(sorted((k, repr(v)) for k, v in over.items()
-                            if k in ("duration", "dt", "fmi_version", "delay_steps")))
+                            if k in ("duration", "dt", "fmi_version")))
     structure = tuple(sorted((k, repr(v)) for k, v in over.items()
                              if k.startswith("ctl.") and not isinstance(v, float)))
     return (r.controller, r.scenario, task.fmu_sha256, timeline, structure)
