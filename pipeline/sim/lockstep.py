@@ -46,7 +46,6 @@ from scorpio.controllers.array import (
 )
 from scorpio.controllers.params import load_params
 from scorpio.fmu.driver import BATCH_OUTPUTS, REAL_INPUTS, REAL_OUTPUTS, PlantBatch
-from scorpio.fmu.variables import default_parameters
 from scorpio.pipeline.sim import scenario as scenario_mod
 from scorpio.pipeline.sim.runner import (
     Recorder,
@@ -54,6 +53,7 @@ from scorpio.pipeline.sim.runner import (
     _fmu_for,
     _resolve_scenario,
     check_period,
+    fall_threshold,
     finish_run,
     plant_parameters,
     simulate,
@@ -223,12 +223,12 @@ def _resolve(i: int, rq: RunRequest, fmi_version: int | None,
     cls = controller_class(rq.controller)
     params = load_params(rq.controller, None, ctl_over or None)
     check_period(sc, float(params["robot"]["dt"]))
+    version = int(fmi_version or sc.data["fmi_version"])
     if fmu is None and fmus is not None:
-        v = int(fmi_version or sc.data["fmi_version"])
-        if v not in fmus:
-            fmus[v] = _fmu_for(sc, v, None)[1]
-        fmu = fmus[v]
-    version, path = _fmu_for(sc, fmi_version, fmu)
+        if version not in fmus:
+            fmus[version] = _fmu_for(sc, version, None)[1]
+        fmu = fmus[version]
+    version, path = _fmu_for(sc, version, fmu)
     run = _Run(i, rq, sc, cls.name, tuple(cls.telemetry_names), params, seed, version, path,
                scenario_mod.profiles(sc))
     run.key = (str(path), version, sc.n_steps, sc.dt, block_key(cls.name, params))
@@ -240,7 +240,7 @@ def _block(runs: list[_Run], common: Mapping[str, Any],
     """Simulate one block and hand each run's result to ``done``."""
     t0 = time.perf_counter()
     try:
-        recorder, status, error, ctl, sha, redo = _step_block(runs)
+        recorder, status, error, sha, redo = _step_block(runs)
     except KeyboardInterrupt:
         raise
     except Exception:  # noqa: BLE001 - the controller raised: every run alone instead
@@ -271,8 +271,8 @@ def _stack(runs: list[_Run], name: str) -> np.ndarray:
 def _step_block(runs: list[_Run]):
     """The block's step loop (the hot path, kept flat like ``runner._loop``).
 
-    Returns ``recorder(r)`` (run r's record), the statuses and errors, the controller,
-    the FMU's hash and the runs to simulate again alone (an FMU error).
+    Returns ``recorder(r)`` (run r's record), the statuses and errors, the FMU's hash
+    and the runs to simulate again alone (an FMU error).
     """
     n_runs = len(runs)
     sc0 = runs[0].sc
@@ -306,8 +306,7 @@ def _loop(runs, ctl, pb, out, enc, act, tel, rows, fell_at):
     o = {name: j for j, name in enumerate(BATCH_OUTPUTS)}
     ia, iz, igy, igz, ih = (o[k] for k in ("acc_x", "acc_z", "gyro_y", "gyro_z", "heading"))
     ith, ifl, iel, ier = o["theta"], o["fallen"], o["enc_left"], o["enc_right"]
-    fall_check = np.array([plant_parameters(r.sc, 0).get(
-        "theta_fall", default_parameters()["theta_fall"]) for r in runs]) * (1.0 - 1e-9)
+    fall_check = np.array([fall_threshold(r.sc) for r in runs])
     delay = np.array([r.sc.data["delay_steps"] for r in runs], dtype=np.int64)
     same_delay = bool(np.all(delay == delay[0]))
     cols = np.arange(n_runs)
@@ -403,4 +402,4 @@ def _loop(runs, ctl, pb, out, enc, act, tel, rows, fell_at):
         rec.act_rows, rec.tel_rows = a, t
         return rec
 
-    return recorder, status, error, ctl, pb.plants[0].sha256, redo
+    return recorder, status, error, pb.plants[0].sha256, redo

@@ -351,6 +351,14 @@ def _metrics(ts: pd.DataFrame, events: list, fell: bool,
     return compute_metrics(ts, events, fell=fell, current_limit=current_limit)
 
 
+def fall_threshold(sc: scenario_mod.Scenario) -> float:
+    """The truth pitch (rad, absolute) from which a run's loop checks the FMU's
+    ``fallen`` output: the scenario's ``theta_fall`` (or the FMU's default), less a
+    margin that covers the FMU's clamp at ``theta_fall`` rounding."""
+    theta_fall = plant_parameters(sc, 0).get("theta_fall", default_parameters()["theta_fall"])
+    return theta_fall * (1.0 - 1e-9)
+
+
 def _loop(plant: Plant, ctl: Controller, sc: scenario_mod.Scenario,
           prof: scenario_mod.InputProfiles, rec: Recorder, progress) -> tuple[str, str | None]:
     """The step loop; returns (status, error). Kept flat: it is the hot path."""
@@ -367,9 +375,8 @@ def _loop(plant: Plant, ctl: Controller, sc: scenario_mod.Scenario,
     i_px, i_pz = INPUT_INDEX["payload_x"], INPUT_INDEX["payload_z"]
     # The FMU sets `fallen` exactly when |theta| reaches theta_fall (and then clamps theta
     # there), so its Boolean output is only read once the truth pitch is that close:
-    # one FMI call fewer per step. The margin covers the clamp's rounding.
-    fall_check = plant_parameters(sc, 0).get("theta_fall", default_parameters()["theta_fall"])
-    fall_check *= 1.0 - 1e-9
+    # one FMI call fewer per step.
+    fall_check = fall_threshold(sc)
     # Values are read from and written to the plant's ctypes arrays: indexing them gives
     # Python floats, whose arithmetic in the controller is several times faster than
     # that of numpy scalars; the numpy view is only used to record the row.
