@@ -26,7 +26,8 @@ scorpio = scorpio_cli
 def tiny(tmp_path_factory):
     d = tmp_path_factory.mktemp("tune")
     for name in ("a", "b"):
-        p = scorpio("tune", "pid", "--budget", "6", "--seed", "1", "--out", str(d / name))
+        p = scorpio("tune", "pid", "--budget", "6", "--seed", "1", "--seeds", "1",
+                    "--out", str(d / name))
         assert p.returncode == 0, p.stderr
     return d
 
@@ -42,6 +43,16 @@ def test_tiny_study_writes_its_files(tiny):
     assert len(front) == int(trials["pareto"].sum()) >= 1
 
 
+def test_a_tiny_study_reports_that_it_has_not_converged(tiny):
+    info = json.loads((tiny / "a" / "study.json").read_text())
+    c = info["convergence"]
+    assert c["converged"] is False and c["evaluations"] == 6
+    assert list(c["criteria"]) == ["hypervolume", "box_edges", "refinement", "neighbours",
+                                   "seeds"] or set(c["criteria"]) == {
+        "hypervolume", "refinement", "neighbours", "box_edges", "seeds"}
+    assert "6 < 200 evaluations" in c["criteria"]["hypervolume"]["detail"]
+
+
 def test_same_seed_same_study_bit_for_bit(tiny):
     for f in FILES:
         assert (tiny / "a" / f).read_bytes() == (tiny / "b" / f).read_bytes(), f
@@ -49,8 +60,8 @@ def test_same_seed_same_study_bit_for_bit(tiny):
 
 def test_resume_of_a_finished_study_gives_the_same_files(tiny):
     before = {f: (tiny / "a" / f).read_bytes() for f in FILES}
-    p = scorpio("tune", "pid", "--budget", "6", "--seed", "1", "--out", str(tiny / "a"),
-                "--resume", "--json")
+    p = scorpio("tune", "pid", "--budget", "6", "--seed", "1", "--seeds", "1",
+                "--out", str(tiny / "a"), "--resume", "--json")
     assert p.returncode == 0, p.stderr
     assert {f: (tiny / "a" / f).read_bytes() for f in FILES} == before
     # --json: the summary is the study's own record

@@ -60,7 +60,8 @@ def test_a_long_study_says_its_estimated_time_first(tmp_path: Path,
     code, err = _cli(capsys, "pid", "--budget", "25000", "--yes", "--workers", "2",
                      "--out", str(full))
     assert code == 2 and "not empty" in err, err
-    assert "25000 evaluations, about 9.4 h on 2 workers" in err.splitlines()[0], err
+    assert "at most 25000 evaluations x 2 seeds, about 18.8 h on 2 workers" \
+        in err.splitlines()[0], err
     assert (full / "keep.txt").read_text() == "user data"
 
 

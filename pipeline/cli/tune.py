@@ -19,11 +19,18 @@ def register(app: typer.Typer) -> None:
     def tune(
         controller: str = typer.Argument(..., help="anc, pid, lqr or an ANC ablation "
                                          "(the tables of data/tuning/spaces.toml)"),
-        budget: int = typer.Option(..., "--budget", help="closed-loop evaluations (the same "
-                                   "for every controller; above 20000 only with --yes)"),
+        budget: int = typer.Option(..., "--budget", help="at most this many closed-loop "
+                                   "evaluations per seed; the study stops earlier once it "
+                                   "has converged (above 20000 only with --yes)"),
         seed: int = typer.Option(0, "--seed", help="sampler seed in [0, 2**32 - 1] (same "
                                  "seed, same study)"),
         out: Path = typer.Option(..., "--out", help="study directory (new or empty)"),
+        seeds: int = typer.Option(2, "--seeds", help="1 or 2: with 2, a second study with "
+                                  "seed + 1 runs into OUT/seedN and the two are compared "
+                                  "(convergence criterion 5)"),
+        min_evaluations: int = typer.Option(200, "--min-evaluations", help="the "
+                                            "hypervolume criterion is read from this many "
+                                            "evaluations on"),
         lockstep: opts.Lockstep = True,
         workers: opts.Workers = None,
         scheduler: opts.Scheduler = None,
@@ -35,10 +42,14 @@ def register(app: typer.Typer) -> None:
                                  "evaluations (hours of CPU)"),
         json_out: Json = False,
     ) -> None:
-        """Tune a controller: multi-objective search (optuna TPE) of start-up effort vs
-        disturbance rejection over its box in data/tuning/spaces.toml; writes
-        OUT/trials.parquet, front.parquet, study.json, selected.toml and front.png.
-        The estimated time is said on stderr before a study of more than a minute."""
+        """Tune a controller until its study converges: multi-objective search (optuna
+        TPE) of start-up effort vs disturbance rejection over its box in
+        data/tuning/spaces.toml, then a CMA-ES refinement from every front point, the
+        pick's one-parameter neighbours and its box edges (widened when the pick sits at
+        one), and a second seed; each reading is printed on stderr as it goes. Writes
+        OUT/trials.parquet, front.parquet, study.json (with its convergence report),
+        selected.toml and front.png (and OUT/seedN/ for the second seed). The estimated
+        time is said on stderr before a study of more than a minute."""
         import os
         import sys
 
@@ -55,7 +66,10 @@ def register(app: typer.Typer) -> None:
         if controller not in names:
             raise ConfigError(f"tune: unknown controller {controller!r} "
                               f"(tunable: {', '.join(names)})")
-        opts.check_positive(workers=workers, dask_local=dask_local, budget=budget)
+        opts.check_positive(workers=workers, dask_local=dask_local, budget=budget,
+                            min_evaluations=min_evaluations)
+        if seeds not in (1, 2):
+            raise ConfigError(f"--seeds: expected 1 or 2, got {seeds}")
         check_budget(budget, yes=yes)
         check_seed(seed)
         if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
@@ -65,17 +79,23 @@ def register(app: typer.Typer) -> None:
 
             probe_scheduler(check_scheduler(scheduler))
         n_workers = workers or dask_local or (None if scheduler else os.cpu_count() or 1)
-        seconds = estimate_seconds(budget, n_workers or 1)
+        seconds = estimate_seconds(budget * seeds, n_workers or 1)
         if seconds > 60:
             on = f"{n_workers} workers" if n_workers else "one worker of the scheduler"
-            print(f"tune {controller}: {budget} evaluations, about {format_duration(seconds)} "
+            print(f"tune {controller}: at most {budget} evaluations x {seeds} seeds, about "
+                  f"{format_duration(seconds)} "
                   f"on {on} (estimated; the progress bar's ETA follows)", file=sys.stderr)
         executor = {k: v for k, v in (("workers", workers), ("scheduler", scheduler),
                                       ("dask_local", dask_local)) if v is not None}
         executor["lockstep"] = lockstep
-        command = (f"scorpio tune {shlex.quote(controller)} --budget {budget} --seed {seed}")
+        command = (f"scorpio tune {shlex.quote(controller)} --budget {budget} --seed {seed}"
+                   + (f" --seeds {seeds}" if seeds != 2 else "")
+                   + (f" --min-evaluations {min_evaluations}" if min_evaluations != 200 else ""))
         bar = opts.progress_bar(f"tune {controller}")
-        task = bar.add_task("evaluations", total=budget)
+        task = bar.add_task("evaluations", total=budget * seeds)
+
+        def say(line: str) -> None:
+            bar.console.print(line, markup=False, highlight=False)
 
         def progress(n: int) -> None:
             # started on the first report, once the batch engine's workers are up
@@ -86,7 +106,8 @@ def register(app: typer.Typer) -> None:
         info = opts.run_with_bar(
             bar, lambda: run_study(controller, budget, seed, out, executor=executor,
                                    resume=resume, keep_runs=keep_runs, command=command,
-                                   progress=progress, temp_inside=True),
+                                   progress=progress, temp_inside=True, seeds=seeds,
+                                   min_evaluations=min_evaluations, say=say),
             f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
             f"--resume` continues the study", stderr=True)  # stderr: docs/cli.md
         if json_out:
@@ -94,6 +115,12 @@ def register(app: typer.Typer) -> None:
                         "parameters": out / "selected.toml", **info})
             return
         pk = info["picked"]
+        c = info["convergence"]
+        for k, v in c["criteria"].items():
+            mark = "met" if v["met"] is True else "NOT met" if v["met"] is False else "not run"
+            print(f"  {k}: {mark} - {v['detail']}")
+        print(f"{controller}: {'converged' if c['converged'] else 'NOT converged'} "
+              f"({c['evaluations']} evaluations)")
         print(f"{info['n_trials']} evaluations, {info['n_feasible']} feasible (no fall, settled), "
               f"{info['n_front']} on the front; picked trial {pk['number']}: effort "
               f"{pk['effort']:.4g} A, rejection {pk['rejection']:.4g} rad; "

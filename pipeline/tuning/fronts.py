@@ -38,13 +38,17 @@ def load_front(path: str | Path) -> tuple[str, pd.DataFrame, dict]:
     return info["name"], front.sort_values(["effort", "number"]), info
 
 
-def plot_fronts(paths: Iterable[str | Path], out_png: str | Path) -> Path:
+def plot_fronts(paths: Iterable[str | Path], out_png: str | Path,
+                history: bool = False) -> Path:
     """Draw the fronts of the studies in ``paths`` into ``out_png``.
 
     x: effort, the RMS wheel current over the 0.5 s after the release, A; y: rejection,
     rad (``pipeline/tuning/objectives.py``). Each study's Pareto front is a step line
     (a front point dominates everything up and to its right), its picked point a star.
-    Written atomically; returns the path.
+    With ``history``, a second panel draws each study's hypervolume (the convergence
+    report's ``hypervolume_history``, reference point in its title) against the
+    evaluations, with the evaluations where the box widened marked. Written atomically;
+    returns the path.
     """
     import matplotlib
 
@@ -52,9 +56,24 @@ def plot_fronts(paths: Iterable[str | Path], out_png: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
     out_png = Path(out_png)
-    fig, ax = plt.subplots(figsize=(7.0, 4.6))
+    paths = list(paths)
+    if history:
+        fig, (ax, hx) = plt.subplots(1, 2, figsize=(12.0, 4.6))
+    else:
+        fig, ax = plt.subplots(figsize=(7.0, 4.6))
     for p in paths:
         name, front, info = load_front(p)
+        c = info.get("convergence")
+        if history and c:
+            h = c.get("hypervolume_history") or []
+            if h:
+                hx.plot([x[0] for x in h], [x[1] for x in h],
+                        label=f"{name} seed {info['seed']}"
+                        f" ({'converged' if c.get('converged') else 'not converged'})")
+            for b in c.get("boxes", [])[1:]:
+                hx.axvline(b["evaluations"], color="grey", linestyle=":", linewidth=1)
+            hx.set_title(f"hypervolume, reference {tuple(c.get('reference_point', ()))} "
+                         "(dotted: box widened)", fontsize=9)
         if front.empty:
             continue
         line, = ax.step(front["effort"], front["rejection"], where="post", marker="o",
@@ -67,6 +86,12 @@ def plot_fronts(paths: Iterable[str | Path], out_png: str | Path) -> Path:
     ax.set_title("Pareto fronts of `scorpio tune` (star: shipped point)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+    if history:
+        hx.set_xlabel("evaluations")
+        hx.set_ylabel("hypervolume of the feasible front (A rad)")
+        hx.grid(True, alpha=0.3)
+        if hx.lines:
+            hx.legend(fontsize=8)
     fig.tight_layout()
     tmp = out_png.with_name(f".{out_png.stem}.{os.getpid()}.png")
     fig.savefig(tmp, dpi=110)

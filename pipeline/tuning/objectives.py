@@ -148,6 +148,13 @@ def fall_time(ts: pd.DataFrame) -> float | None:
     return float(ts["t"].to_numpy()[np.argmax(f)]) if f.any() else None
 
 
+def evaluate_failed() -> dict[str, float]:
+    """The objectives of an evaluation that could not run (a failed run, a setting the
+    controller refuses): :data:`FAILED`, infeasible."""
+    return {"effort": FAILED[0], "rejection": FAILED[1], "feasible": 0.0,
+            "falls": float(len(SCENARIOS)), "unsettled": 1.0}
+
+
 def evaluate_runs(runs: Mapping[str, tuple[pd.DataFrame | None, float]]) -> dict[str, float]:
     """Objectives and recorded extras of one evaluation.
 
@@ -167,8 +174,7 @@ def evaluate_runs(runs: Mapping[str, tuple[pd.DataFrame | None, float]]) -> dict
     """
     out: dict[str, float] = {}
     if any(runs[s][0] is None for s in SCENARIOS):
-        return {"effort": FAILED[0], "rejection": FAILED[1], "feasible": 0.0,
-                "falls": float(len(SCENARIOS)), "unsettled": 1.0}
+        return evaluate_failed()
     total, falls, effort_pen, unsettled = 0.0, 0, 0.0, 0.0
     for s in SCENARIOS:
         ts, t_end = runs[s]

@@ -39,7 +39,7 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -50,11 +50,15 @@ from scorpio.config import load_toml
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
 from scorpio.pipeline.output import claim_output
+from scorpio.pipeline.tuning import convergence as conv
 from scorpio.pipeline.tuning import objectives as obj
+
+#: An objective in place of the closed loop (:func:`run_study`'s ``objective``).
+Objective = Callable[[Mapping[str, float]], Mapping[str, float]]
 
 SPACES_FILE = data_path("tuning", "spaces.toml")
 VARIANTS_FILE = data_path("batches", "paper.toml")
-BATCH_SIZE = 10
+BATCH_SIZE = 24
 N_STARTUP = 20
 REJECTION_SLACK = 0.10
 SEED_RUNS = 0
@@ -123,10 +127,14 @@ def tunable() -> list[str]:
 
 
 def load_space(name: str) -> dict[str, Any]:
-    """The study definition of ``name``: ``base``, ``variant``, ``set``, ``space``.
+    """The study definition of ``name``: ``base``, ``variant``, ``set``, ``space``,
+    ``limits``, ``limit_reasons``.
 
     ``set`` holds the fixed controller overrides of the variant (from
-    ``data/batches/paper.toml``), ``space`` maps each searched key to ``(low, high)``.
+    ``data/batches/paper.toml``), ``space`` maps each searched key to ``(low, high)``;
+    ``limits`` (``[NAME.limits]``, inherited from the base like the space) the hard limits
+    past which a box never widens (a physical bound, a stability limit), each with its
+    reason (``why``) in ``limit_reasons``.
     """
     raw = load_toml(SPACES_FILE)
     if name not in raw:
@@ -156,6 +164,17 @@ def load_space(name: str) -> dict[str, Any]:
             raise ConfigError(f"{SPACES_FILE}: key '{name}.base': {base!r} differs from the "
                               f"variant's controller")
         fixed = dict(variants[variant].get("set", {}))
+    limits: dict[str, tuple[float | None, float | None]] = {}
+    reasons: dict[str, str] = {}
+    raw_limits = {**(raw[base].get("limits", {}) if base in raw else {}), **d.get("limits", {})}
+    for k, v in raw_limits.items():
+        if k not in space or not isinstance(v, Mapping) or not set(v) <= {"low", "high", "why"} \
+                or not isinstance(v.get("why"), str) or not ({"low", "high"} & set(v)) \
+                or not all(isinstance(v.get(e, 1.0), (int, float)) for e in ("low", "high")):
+            raise ConfigError(f"{SPACES_FILE}: key '{name}.limits.{k}': expected a key of the "
+                              f"space with {{low and/or high, why = \"...\"}}, got {v!r}")
+        limits[k] = (v.get("low"), v.get("high"))
+        reasons[k] = v["why"]
     box = {}
     for k, v in space.items():
         if k in drop:
@@ -165,7 +184,14 @@ def load_space(name: str) -> dict[str, Any]:
             raise ConfigError(f"{SPACES_FILE}: key '{name}.space.{k}': expected "
                               f"[low, high] with 0 < low < high, got {v!r}")
         box[k] = (float(v[0]), float(v[1]))
-    return {"name": name, "base": base, "variant": variant, "set": fixed, "space": box}
+        lo_hard, hi_hard = limits.get(k, (None, None))
+        if (lo_hard is not None and box[k][0] < lo_hard) or \
+                (hi_hard is not None and box[k][1] > hi_hard):
+            raise ConfigError(f"{SPACES_FILE}: key '{name}.space.{k}': the box {v!r} exceeds "
+                              f"the hard limits {[lo_hard, hi_hard]!r}")
+    return {"name": name, "base": base, "variant": variant, "set": fixed, "space": box,
+            "limits": {k: v for k, v in limits.items() if k in box},
+            "limit_reasons": {k: v for k, v in reasons.items() if k in box}}
 
 
 def expand(base: str, point: Mapping[str, float]) -> dict[str, float]:
@@ -309,19 +335,329 @@ def _read_objectives(path: Path, n: int) -> dict:
     return saved
 
 
+class _Search:
+    """One seed's search: TPE batches, then the convergence phases, every evaluation a
+    batch ``OUT/batches/bNNN`` of the batch engine (numbered in the order they run, so
+    ``--resume`` reads finished ones back and the study equals an uninterrupted one)."""
+
+    def __init__(self, study_def: dict, seed: int, out: Path, budget: int, *,
+                 executor: Mapping[str, Any], resume: bool, keep_runs: bool,
+                 progress: Callable[[int], None] | None, say: Callable[[str], None],
+                 min_evaluations: int, objective: Objective | None = None) -> None:
+        import optuna
+
+        self.optuna = optuna
+        self.d, self.seed, self.out, self.budget = study_def, seed, out, budget
+        self.executor, self.resume, self.keep_runs = executor, resume, keep_runs
+        self.progress, self.say, self.min_evaluations = progress, say, min_evaluations
+        self.objective = objective
+        self.space = dict(study_def["space"])
+        self.boxes = [{"evaluations": 0, "space": {k: list(v) for k, v in self.space.items()}}]
+        self.records: list[dict] = []
+        self.batch = 0
+        self._new_study()
+
+    # -- the optuna study over the current box -------------------------------------------
+    def _dists(self) -> dict:
+        fd = self.optuna.distributions.FloatDistribution
+        return {k: fd(lo, hi, log=True) for k, (lo, hi) in self.space.items()}
+
+    def _new_study(self) -> None:
+        """A study over the current box holding every evaluation so far (a widened box
+        changes the distributions, which optuna's multivariate TPE needs the same for all
+        trials: the trials are added again under the new ones, which contain them)."""
+        self.study = self.optuna.create_study(directions=["minimize", "minimize"],
+                                              sampler=_sampler(self.seed))
+        for r in self.records:
+            self._add(r)
+
+    def _add(self, r: dict) -> None:
+        t = self.optuna.trial.create_trial(
+            params={k: r[f"p.{k}"] for k in self.space}, distributions=self._dists(),
+            values=[r["effort"], r["rejection"]],
+            constraints={"falls": r["falls"], "unsettled": r["unsettled"]})
+        self.study.add_trial(t)
+
+    @property
+    def n(self) -> int:
+        return len(self.records)
+
+    def left(self) -> int:
+        return self.budget - self.n
+
+    # -- evaluations ---------------------------------------------------------------------
+    def evaluate(self, points: list[dict[str, float]], phase: str,
+                 asked: list | None = None) -> list[dict]:
+        """Evaluate ``points`` (rounded to 4 digits) as the next batch; record and return
+        their rows. ``asked``: optuna's trials of a TPE batch (told their results);
+        otherwise the evaluations are added to the optuna study as finished trials."""
+        from scorpio.controllers import make_controller
+
+        base = self.n
+        trials = []
+        for i, p in enumerate(points):
+            point = {k: round_sig(p[k]) for k in self.space}
+            over = expand(self.d["base"], point)
+            try:
+                make_controller(self.d["base"], {**self.d["set"], **over})
+            except ConfigError:
+                over = None  # e.g. an ESO the stability check refuses
+            trials.append({"number": base + i, "point": point, "overrides": over})
+        if self.objective is not None:
+            objs = [obj.evaluate_failed() if t["overrides"] is None else
+                    dict(self.objective(t["point"])) for t in trials]
+            if self.progress:
+                self.progress(len(trials))
+        else:
+            objs = _run_batch(f"tune-{self.d['name']}-b{self.batch:03d}", self.d, trials,
+                              self.out / "batches" / f"b{self.batch:03d}", self.executor,
+                              self.resume, self.keep_runs, self.progress)
+        rows = []
+        for i, (tr, o) in enumerate(zip(trials, objs, strict=True)):
+            row = {"number": tr["number"], "batch": self.batch, "phase": phase,
+                   **{f"p.{k}": v for k, v in tr["point"].items()},
+                   "valid": tr["overrides"] is not None, **o}
+            if asked is not None:
+                t = asked[i]
+                t.set_constraint("falls", o["falls"])
+                t.set_constraint("unsettled", o["unsettled"])
+                self.study.tell(t, [o["effort"], o["rejection"]])
+            self.records.append(row)
+            if asked is None:
+                self._add(row)
+            rows.append(row)
+        self.batch += 1
+        return rows
+
+    def tpe_batch(self) -> None:
+        k = min(BATCH_SIZE, self.left())
+        dists = self._dists()
+        asked = [self.study.ask(dists) for _ in range(k)]
+        assert [t.number for t in asked] == list(range(self.n, self.n + k))
+        self.evaluate([t.params for t in asked], "tpe", asked)
+
+    def trials(self) -> pd.DataFrame:
+        df = pd.DataFrame(self.records)
+        feasible = df[df["feasible"] > 0]
+        front = set(nondominated(feasible)) if len(feasible) else set(nondominated(df))
+        df["pareto"] = df["number"].isin(front)
+        df["picked"] = df["number"] == pick(df)
+        return df
+
+    # -- the phases ----------------------------------------------------------------------
+    def refine(self, df: pd.DataFrame) -> dict[str, Any]:
+        """Criterion 2: a CMA-ES (the ``cma`` package) from each feasible front point (at
+        most :data:`REFINE_POINTS`, spread along the front, the pick among them), in
+        the log-box scaled to [0, 1], minimising :func:`~.convergence.refinement_score`
+        (the gain in one objective without a loss in the other). All the front points'
+        generations run together, one batch per generation."""
+        import cma
+
+        front = _spread(df[df["pareto"] & (df["feasible"] > 0)], REFINE_POINTS,
+                        int(df.loc[df["picked"], "number"].iloc[0]))
+        keys = list(self.space)
+        lo = np.log([self.space[k][0] for k in keys])
+        width = np.log([self.space[k][1] for k in keys]) - lo
+        need = len(front) * refine_popsize(len(keys)) * REFINE_GENERATIONS
+        if not len(front) or need > self.left():
+            return {"met": None, "value": None, "limit": conv.IMPROVEMENT,
+                    "detail": f"not run: {need} evaluations needed, {self.left()} left"}
+        es, anchors = [], []
+        for j, (_, r) in enumerate(front.iterrows()):
+            u0 = (np.log([r[f"p.{k}"] for k in keys]) - lo) / width
+            es.append(cma.CMAEvolutionStrategy(
+                np.clip(u0, 0.0, 1.0).tolist(), REFINE_SIGMA,
+                {"seed": self.seed * 1000 + self.batch * 31 + j + 1, "bounds": [0.0, 1.0],
+                 "popsize": refine_popsize(len(keys)), "verbose": -9}))
+            anchors.append((float(r["effort"]), float(r["rejection"]), int(r["number"])))
+        best = [0.0] * len(es)
+        found = [None] * len(es)
+        for _ in range(REFINE_GENERATIONS):
+            asks = [e.ask() for e in es]
+            pts = [{k: float(math.exp(lo[i] + width[i] * u[i])) for i, k in enumerate(keys)}
+                   for us in asks for u in us]
+            rows = iter(self.evaluate(pts, "refine"))
+            for j, (e, us) in enumerate(zip(es, asks, strict=True)):
+                p = anchors[j][:2]
+                scores = []
+                for _u in us:
+                    row = next(rows)
+                    q = (row["effort"], row["rejection"])
+                    scores.append(conv.refinement_score(p, q, row["feasible"] > 0))
+                    g = conv.improvement(p, q, row["feasible"] > 0)
+                    if g > best[j]:
+                        best[j], found[j] = g, row["number"]
+                e.tell(us, scores)
+        j = int(np.argmax(best))
+        met = best[j] <= conv.IMPROVEMENT
+        return {"met": bool(met), "value": best[j], "limit": conv.IMPROVEMENT,
+                "front_points": len(es), "evaluations": len(es) * REFINE_GENERATIONS
+                * refine_popsize(len(keys)),
+                "detail": (f"CMA-ES from {len(es)} front points: best gain {best[j]:.2%} "
+                           f"(trial {found[j]} from trial {anchors[j][2]})" if found[j] is not None
+                           else f"CMA-ES from {len(es)} front points: no gain")
+                + f" ({'≤' if met else '>'} {conv.IMPROVEMENT:.0%})"}
+
+    def neighbours(self, df: pd.DataFrame) -> dict[str, Any]:
+        """Criterion 3: every one-parameter neighbour of the pick (× and ÷ 1.5 and 3, both
+        box edges) evaluated; none may be feasible and better by more than 1 % in one
+        objective while not worse in the other."""
+        row = df[df["picked"]].iloc[0]
+        point = {k: float(row[f"p.{k}"]) for k in self.space}
+        moves = conv.neighbours(point, self.space)
+        if len(moves) > self.left():
+            return {"met": None, "value": None, "limit": conv.IMPROVEMENT,
+                    "detail": f"not run: {len(moves)} evaluations needed, {self.left()} left"}
+        rows = self.evaluate([m[2] for m in moves], "neighbour")
+        p = (float(row["effort"]), float(row["rejection"]))
+        gains = [(conv.improvement(p, (r["effort"], r["rejection"]), r["feasible"] > 0), m, r)
+                 for m, r in zip(moves, rows, strict=True)]
+        g, m, r = max(gains, key=lambda x: x[0])
+        met = g <= conv.IMPROVEMENT
+        return {"met": bool(met), "value": g, "limit": conv.IMPROVEMENT,
+                "pick": int(row["number"]), "evaluations": len(moves),
+                "detail": (f"{len(moves)} neighbours of trial {int(row['number'])}: best "
+                           + (f"{m[0]} {m[1]} (trial {r['number']}) gains {g:.2%}" if g > 0
+                              else "gains nothing")
+                           + f" ({'≤' if met else '>'} {conv.IMPROVEMENT:.0%})")}
+
+    def box_edges(self, df: pd.DataFrame) -> dict[str, Any]:
+        """Criterion 4: no picked parameter within 2 % of a soft edge of its log-box (a
+        soft edge there is widened by the caller); an edge that is the parameter's hard
+        limit (``spaces.toml``) holds with its reason."""
+        row = df[df["picked"]].iloc[0]
+        at = conv.edges({k: float(row[f"p.{k}"]) for k in self.space}, self.space,
+                        self.d["limits"])
+        soft = [e for e in at if not e["hard"]]
+        hard = [e for e in at if e["hard"]]
+        text = ", ".join(f"{e['key']} at its {e['side']} edge" for e in soft) or "none"
+        return {"met": not soft, "edges": at, "value": len(soft), "limit": 0,
+                "detail": f"soft edges: {text}" + (
+                    "; at hard limits: " + ", ".join(
+                        f"{e['key']} ({e['side']}: {self.d['limit_reasons'].get(e['key'], '')})"
+                        for e in hard) if hard else "")}
+
+    def run(self) -> tuple[pd.DataFrame, dict[str, Any]]:
+        """Search until criteria 1-4 hold in one round, or the budget is spent.
+
+        A round, once TPE's hypervolume is flat: the box edges (a soft edge widens the
+        box, and TPE goes on), the refinement (a gain above 1 %: TPE goes on from the new
+        front), the pick's neighbours (one that dominates by more than 1 %, or a new pick:
+        again), and the hypervolume read again on everything. Each reading records the
+        evaluation count it was taken at (``at``); one met in an earlier round than the
+        last is reported stale, not met."""
+        crit: dict[str, Any] = {}
+
+        def read(name: str, r: dict[str, Any]) -> bool:
+            crit[name] = {**r, "at": self.n}
+            self.say(f"[seed {self.seed}] {name}: {r['detail']}")
+            return r["met"] is True
+
+        round_start = 0
+        while True:
+            while self.left() > 0:
+                self.tpe_batch()
+                if conv.hypervolume_criterion(self.trials(), self.min_evaluations)["met"]:
+                    break
+            df = self.trials()
+            round_start = self.n  # a round: the readings of criteria 1-4 in a row
+            if not read("hypervolume", conv.hypervolume_criterion(df, self.min_evaluations)):
+                break  # the budget is spent
+            if not read("box_edges", self.box_edges(df)):
+                # first, as it costs nothing: a pick held by its box is widened before the
+                # refinement spends evaluations inside the box that holds it
+                self.space = conv.widen(self.space, crit["box_edges"]["edges"], self.d["limits"])
+                self.boxes.append({"evaluations": self.n,
+                                   "space": {k: list(v) for k, v in self.space.items()}})
+                self.say(f"[seed {self.seed}] box widened: " + ", ".join(
+                    f"{e['key']} {list(self.space[e['key']])}" for e in crit["box_edges"]["edges"]
+                    if not e["hard"]))
+                self._new_study()
+                continue
+            if not read("refinement", self.refine(df)):
+                if crit["refinement"]["met"] is None:
+                    break
+                continue  # a better point joined the front: search on from there
+            df = self.trials()
+            picked = int(df.loc[df["picked"], "number"].iloc[0])
+            if not read("neighbours", self.neighbours(df)):
+                if crit["neighbours"]["met"] is None:
+                    break
+                continue
+            df = self.trials()
+            if int(df.loc[df["picked"], "number"].iloc[0]) != picked:
+                continue  # a neighbour within 1 % became the pick: check its edges, neighbours
+            if read("hypervolume", conv.hypervolume_criterion(df, self.min_evaluations)):
+                break  # all four held in one round, with nothing evaluated in between
+        df = self.trials()
+        for c in conv.CRITERIA[:4]:
+            r = crit.get(c)
+            if r is None:
+                crit[c] = {"met": None, "value": None, "at": None,
+                           "detail": "not reached: the budget was spent first"}
+            elif r["met"] is True and r["at"] < round_start:
+                crit[c] = {**r, "met": None, "detail": f"stale: met at {r['at']} evaluations, "
+                           f"before the last round ({r['detail']})"}
+        return df, {"criteria": crit, "evaluations": self.n,
+                    "hypervolume": conv.hypervolume(conv.feasible_points(df)),
+                    "hypervolume_history": conv.hypervolume_history(df),
+                    "boxes": self.boxes, "space": {k: list(v) for k, v in self.space.items()}}
+
+
+def _spread(front: pd.DataFrame, k: int, picked: int) -> pd.DataFrame:
+    """At most ``k`` points of ``front`` spread along it: both ends, the pick, and the
+    rest evenly by their rank in effort (a long front of a converging study holds many
+    points a fraction of a percent apart; a refinement from each would cost thousands of
+    evaluations and find what its neighbour's refinement finds)."""
+    f = front.sort_values(["effort", "number"]).reset_index(drop=True)
+    if len(f) <= k:
+        return f
+    idx = {int(round(x)) for x in np.linspace(0, len(f) - 1, k - 1)}
+    idx |= set(f.index[f["number"] == picked])
+    return f.loc[sorted(idx)]
+
+
+def refine_popsize(d: int) -> int:
+    """The refinement's CMA-ES population for ``d`` parameters: cma's default, 4 + 3 ln d."""
+    return 4 + int(3 * math.log(max(d, 1)))
+
+
+#: The refinement's CMA-ES step (of the log-box scaled to [0, 1]) and its generations
+#: from each front point.
+REFINE_SIGMA = 0.05
+#: The refinement starts from at most this many front points (:func:`_spread`).
+REFINE_POINTS = 8
+REFINE_GENERATIONS = 3
+
+
 def run_study(name: str, budget: int, seed: int, out: str | Path, *,
               executor: Mapping[str, Any] | None = None, resume: bool = False,
               keep_runs: bool = False, command: str | None = None,
               progress: Callable[[int], None] | None = None,
-              temp_inside: bool = False) -> dict[str, Any]:
-    """Run the tuning study of ``name`` and write ``out`` (see the module docstring).
+              temp_inside: bool = False, seeds: int = 2,
+              min_evaluations: int = conv.MIN_EVALUATIONS,
+              say: Callable[[str], None] | None = None,
+              keys: Sequence[str] | None = None,
+              objective: Objective | None = None) -> dict[str, Any]:
+    """Run the tuning study of ``name`` until it converges, and write ``out``.
+
+    The search (module docstring) runs until the convergence criteria of
+    :mod:`~.convergence` hold together — the hypervolume flat over the last quarter, a
+    CMA-ES refinement from every front point that gains nothing, no one-parameter
+    neighbour of the pick that dominates it, no picked parameter at a soft box edge (the
+    box widens and the search goes on) — or ``budget`` evaluations are spent. With
+    ``seeds`` = 2 a second, independent study (sampler seed ``seed + 1``) runs into
+    ``out/seedN`` and the two are compared (criterion 5). ``study.json``'s
+    ``convergence`` records every criterion, the evaluations used and the box history;
+    the study has converged when all five are met.
 
     Parameters
     ----------
     name : str
         A table of ``data/tuning/spaces.toml`` (controller or ANC ablation).
     budget : int
-        Closed-loop evaluations (each runs every scenario of ``SCENARIOS``).
+        At most this many closed-loop evaluations per seed (each runs every scenario of
+        ``SCENARIOS``); the study stops earlier when it has converged.
     seed : int
         Sampler seed: the same seed gives the same study, bit for bit.
     out : path
@@ -339,19 +675,39 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
         the workers' forkserver) in ``OUT/.tmp``, emptied at the start of each run, so
         that a killed study leaves nothing in the system's temporary directory. For a
         process that ends with the study (the CLI): it sets :data:`tempfile.tempdir`.
+    seeds : int
+        1 or 2: the second seed's study for criterion 5 (with 1 it is not met).
+    min_evaluations : int
+        The hypervolume criterion is read from this many evaluations on.
+    say : callable, optional
+        ``say(line)`` for each convergence reading as the study goes (the CLI prints them
+        on stderr).
+    keys : sequence of str, optional
+        Search only these keys of the space (the others keep the controller's shipped
+        values); all of them by default.
+    objective : callable, optional
+        ``objective(point) -> {"effort", "rejection", "feasible", "falls", "unsettled"}``
+        in place of the closed-loop evaluation: the same procedure on a function whose
+        optimum is known (how the tests check the procedure itself); nothing is simulated.
 
     Returns
     -------
     dict
         The content of ``study.json``.
     """
-    import optuna
-
-    from scorpio.controllers import make_controller
-
     check_budget(budget, yes=True)  # the CLI asked for the confirmation
     check_seed(seed)
+    if seeds not in (1, 2):
+        raise ConfigError(f"--seeds: expected 1 or 2, got {seeds}")
+    if seeds == 2:
+        check_seed(seed + 1)
     study_def = load_space(name)
+    if keys is not None:
+        unknown = [k for k in keys if k not in study_def["space"]]
+        if unknown or not keys:
+            raise ConfigError(f"keys: {', '.join(unknown) or 'none given'}: not in the space "
+                              f"of {name} ({', '.join(study_def['space'])})")
+        study_def["space"] = {k: study_def["space"][k] for k in keys}
     out = Path(out)
     if not resume and out.is_dir() and not out.is_symlink() and any(out.iterdir()):
         raise ConfigError(f"{out}: exists and is not empty; add --resume to continue the "
@@ -361,59 +717,58 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
     claim_output(out, "tune")
     if temp_inside:
         _temp_inside(out)
+    import optuna
+
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(directions=["minimize", "minimize"], sampler=_sampler(seed))
-    space = study_def["space"]
-    dists = {k: optuna.distributions.FloatDistribution(lo, hi, log=True)
-             for k, (lo, hi) in space.items()}
-    records = []
-    n_done, b = 0, 0
-    while n_done < budget:
-        k = min(BATCH_SIZE, budget - n_done)
-        asked = [study.ask(dists) for _ in range(k)]
-        trials = []
-        for t in asked:
-            point = {key: round_sig(t.params[key]) for key in space}
-            over = expand(study_def["base"], point)
-            try:
-                make_controller(study_def["base"], {**study_def["set"], **over})
-            except ConfigError:
-                over = None  # e.g. an ESO the stability check refuses
-            trials.append({"number": t.number, "point": point, "overrides": over})
-        objs = _run_batch(f"tune-{name}-b{b:03d}", study_def, trials,
-                          out / "batches" / f"b{b:03d}", executor or {}, resume, keep_runs,
-                          progress)
-        for t, tr, o in zip(asked, trials, objs, strict=True):
-            # a fall, a failure or a run that does not settle is infeasible: the
-            # sampler and the front know it
-            t.set_constraint("falls", o["falls"])
-            t.set_constraint("unsettled", o["unsettled"])
-            study.tell(t, [o["effort"], o["rejection"]])
-            records.append({"number": tr["number"], "batch": b,
-                            **{f"p.{key}": v for key, v in tr["point"].items()},
-                            "valid": tr["overrides"] is not None, **o})
-        n_done += k
-        b += 1
-    trials_df = pd.DataFrame(records)
-    front_numbers = {t.number for t in study.best_trials}
-    if not front_numbers:
-        # no feasible trial (a tiny budget): optuna's best_trials is then empty; the
-        # front of all trials is kept so that the study still names a point
-        front_numbers = set(nondominated(trials_df))
-    trials_df["pareto"] = trials_df["number"].isin(front_numbers)
-    picked = pick(trials_df)
-    trials_df["picked"] = trials_df["number"] == picked
-    front = trials_df[trials_df["pareto"]].sort_values(["effort", "number"])
+    say = say or (lambda line: None)
+    runs = []
+    for k in range(seeds):
+        d = out if k == 0 else out / f"seed{seed + k}"
+        d.mkdir(parents=True, exist_ok=True)
+        s = _Search(study_def, seed + k, d, budget, executor=executor or {}, resume=resume,
+                    keep_runs=keep_runs, progress=progress, say=say,
+                    min_evaluations=min_evaluations, objective=objective)
+        runs.append((d, seed + k, *s.run()))
+    infos = [_study_info(study_def, budget, sd, df, c, command, name) for _, sd, df, c in runs]
+    if seeds == 2:
+        a, b = ({"seed": i["seed"], "hypervolume": i["convergence"]["hypervolume"],
+                 "picked": i["picked"]} for i in infos)
+        sc = conv.seeds_criterion(a, b)
+        say(f"seeds: {sc['detail']}")
+    else:
+        sc = {"met": None, "value": None, "limit": conv.SEED_AGREEMENT,
+              "detail": "not run: one seed (--seeds 1)"}
+    for (d, _, df, _), info in zip(runs, infos, strict=True):
+        info["convergence"]["criteria"]["seeds"] = sc
+        c = info["convergence"]
+        c["converged"] = all(c["criteria"][k]["met"] is True for k in conv.CRITERIA)
+        _write_study(d, df, info)
+    say(f"{name}: {'converged' if infos[0]['convergence']['converged'] else 'NOT converged'}"
+        f" after {', '.join(str(i['n_trials']) for i in infos)} evaluations")
+    return infos[0]
+
+
+def _study_info(study_def: dict, budget: int, seed: int, trials_df: pd.DataFrame,
+                c: dict, command: str | None, name: str) -> dict[str, Any]:
+    """``study.json`` of one seed's search (``convergence`` without criterion 5 yet)."""
+    import optuna
+
+    space = c["space"]
+    picked = int(trials_df.loc[trials_df["picked"], "number"].iloc[0])
     row = trials_df.set_index("number").loc[picked]
     point = {k: float(row[f"p.{k}"]) for k in space}
     overrides = {**study_def["set"], **expand(study_def["base"], point)}
-    info = {
+    return {
         "name": name, "base": study_def["base"], "variant": study_def["variant"],
-        "set": study_def["set"], "space": {k: list(v) for k, v in space.items()},
+        "set": study_def["set"], "space": space, "initial_space":
+        {k: list(v) for k, v in study_def["space"].items()},
         "space_file": "data/tuning/spaces.toml", "budget": budget, "seed": seed,
         "sampler": {"name": "optuna.samplers.TPESampler", "multivariate": True,
                     "constant_liar": True, "n_startup_trials": N_STARTUP,
                     "batch_size": BATCH_SIZE, "optuna": optuna.__version__},
+        "refinement": {"name": "cma.CMAEvolutionStrategy", "sigma0": REFINE_SIGMA,
+                       "generations": REFINE_GENERATIONS,
+                       "popsize": refine_popsize(len(space))},
         "scenarios": {k: {"scenario": v[0], "set": v[1]} for k, v in obj.SCENARIO_RUNS.items()},
         "scenario_seed": SEED_RUNS,
         "objectives": {
@@ -428,13 +783,21 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
                         f"{obj.SETTLE_AFTER} s after each disturbance to the next; infeasible "
                         f"otherwise"},
         "pick_rule": PICK_RULE,
-        "picked": {"number": int(picked), "params": point, "overrides": overrides,
+        "picked": {"number": picked, "params": point, "overrides": overrides,
                    "effort": float(row["effort"]), "rejection": float(row["rejection"])},
         "n_trials": len(trials_df), "n_front": int(trials_df["pareto"].sum()),
         "n_feasible": int((trials_df["feasible"] > 0).sum()),
         "front_feasible": bool((trials_df.loc[trials_df["pareto"], "feasible"] > 0).all()),
+        "convergence": {"converged": False, "evaluations": c["evaluations"],
+                        "criteria": c["criteria"], "reference_point":
+                        list(conv.REFERENCE_POINT), "hypervolume": c["hypervolume"],
+                        "hypervolume_history": c["hypervolume_history"], "boxes": c["boxes"]},
         "command": command or f"scorpio tune {name} --budget {budget} --seed {seed}",
     }
+
+
+def _write_study(out: Path, trials_df: pd.DataFrame, info: dict) -> None:
+    front = trials_df[trials_df["pareto"]].sort_values(["effort", "number"])
     _write_parquet(trials_df, out / "trials.parquet")
     _write_parquet(front.reset_index(drop=True), out / "front.parquet")
     from scorpio.pipeline.sim.rundir import write_json
@@ -443,8 +806,7 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
     write_selected(info, out / "selected.toml")
     from scorpio.pipeline.tuning.fronts import plot_fronts
 
-    plot_fronts([out], out / "front.png")
-    return info
+    plot_fronts([out], out / "front.png", history=True)
 
 
 def nondominated(trials: pd.DataFrame) -> list[int]:
