@@ -395,3 +395,13 @@ def test_cli_unreachable_scheduler_is_one_line_after_the_timeout(tmp_path):
     _one_line_error(p, "--scheduler tcp://127.0.0.1:", "no Dask scheduler answered within 10 s")
     assert time.monotonic() - t0 < 120  # 10 s of trying, plus the start on a busy machine
     assert not out.exists()
+
+
+def test_a_reduction_is_only_the_projects_own_function():
+    import pandas as pd
+
+    from scorpio.pipeline.batch.engine import reduction
+
+    for name in ("os:system", "scorpio", "builtins:eval"):
+        with pytest.raises(ValueError, match="not a scorpio module:function"):
+            reduction(name, pd.DataFrame())

@@ -186,3 +186,31 @@ def test_settling_is_a_constraint():
     early = _ts(n)
     early.loc[early["t"] < 3.4, "theta"] = 0.2
     assert obj.evaluate_runs(dict(ok, mode_switch=(early, 7.0)))["feasible"] == 1.0
+
+
+def test_objectives_from_the_workers_equal_those_of_the_written_time_series(tmp_path):
+    """The batch engine's reduction (run_terms in the worker) gives the objectives that
+    evaluate_runs gives from the runs' timeseries.parquet, bit for bit, and a resumed
+    batch gives them again from its directory."""
+    from scorpio.pipeline.sim import scenario as scenario_mod
+    from scorpio.pipeline.tuning.study import _run_batch
+
+    d = load_space("pid")
+    pts = [{k: float(np.sqrt(lo * hi)) * f for k, (lo, hi) in d["space"].items()}
+           for f in (0.7, 1.3)]
+    trials = [{"number": i, "point": p, "overrides": expand("pid", p)}
+              for i, p in enumerate(pts)]
+    out = tmp_path / "b"
+    res = _run_batch("chk", d, trials, out, {"workers": 2}, False, True, None)
+    durations = {s: float(scenario_mod.load(sh, so)["duration"])
+                 for s, (sh, so) in obj.SCENARIO_RUNS.items()}
+    dirs = {json.loads((p / "run.json").read_text())["batch"]["label"]: p
+            for p in (out / "runs").iterdir()}
+    for tr, r in zip(trials, res, strict=True):
+        parts = {s: (pd.read_parquet(dirs[f"{s}/pid/t{tr['number']:04d}"]
+                                     / "timeseries.parquet"), durations[s])
+                 for s in obj.SCENARIOS}
+        assert obj.evaluate_runs(parts) == r
+    (out / "objectives.json").unlink()  # resume the batch itself, from its run directories
+    again = _run_batch("chk", d, trials, out, {"workers": 2}, True, True, None)
+    assert again == res

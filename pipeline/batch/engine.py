@@ -83,6 +83,22 @@ class Task:
     logs: str
     fmu: str | bytes
     fmu_sha256: str
+    #: ``module:function`` of the project applied to the run's time series in the worker
+    #: (:func:`reduction`): its values go into the row as ``r.KEY`` columns
+    reduce: str | None = None
+
+
+def reduction(name: str, ts: pd.DataFrame) -> dict[str, float]:
+    """``name`` (``scorpio.…:function``, a function of a time series returning a flat dict
+    of numbers) applied to ``ts``, as ``{"r.KEY": value}``. Only the project's own
+    functions: the name comes from the calling code (``scorpio tune``), never from data."""
+    import importlib
+
+    module, _, func = name.partition(":")
+    if not module.startswith("scorpio.") or not func:
+        raise ValueError(f"reduce: {name!r} is not a scorpio module:function")
+    f = getattr(importlib.import_module(module), func)
+    return {f"r.{k}": float(v) for k, v in f(ts).items()}
 
 
 def _fmu_file(fmu: str | bytes, sha: str) -> str:
@@ -195,6 +211,12 @@ def _record(task: Task, row: dict, result: Any) -> None:
     row.update(status=result.status, error=result.error, fell=result.fell,
                t_fall=result.t_fall)
     row.update({f"m.{k}": v for k, v in result.metrics.items()})
+    if task.reduce and result.status == "complete":
+        try:
+            row.update(reduction(task.reduce, result.timeseries))
+        except Exception as exc:  # noqa: BLE001 - the row says so; the batch goes on
+            row.update(status="failed", error=f"reduce {task.reduce}: "
+                       f"{type(exc).__name__}: {exc}")
 
 
 def execute_unit(tasks: list[Task], lockstep: bool) -> list[dict]:
@@ -307,11 +329,15 @@ def _parquet_complete(path: Path) -> bool:
         return False
 
 
-def _row_from_disk(run: RunSpec, rid: str, meta: dict, metrics: dict) -> dict:
+def _row_from_disk(run: RunSpec, rid: str, meta: dict, metrics: dict,
+                   run_dir: Path | None = None, reduce: str | None = None) -> dict:
     row = _row(run, rid, meta["status"], error=meta.get("error"), fell=meta.get("fell"),
                t_fall=meta.get("t_fall"), worker="resumed",
                wall_time_s=meta.get("sim_wall_time_s"))
     row.update({f"m.{k}": v for k, v in metrics.items()})
+    if reduce and run_dir is not None and meta["status"] == "complete":
+        # a resumed run's reduction from the time series it wrote (the same function)
+        row.update(reduction(reduce, pd.read_parquet(run_dir / "timeseries.parquet")))
     return to_jsonable(row)
 
 
@@ -699,8 +725,8 @@ class _DaskExecutor:
                       else _chunks(tasks, n_workers))
             futures = {}
             for i, chunk in enumerate(chunks):
-                remote = [Task(t.run, t.run_id, t.run_dir, t.logs, b"", t.fmu_sha256)
-                          for t in chunk]
+                remote = [Task(t.run, t.run_id, t.run_dir, t.logs, b"", t.fmu_sha256,
+                               t.reduce) for t in chunk]
                 fut = client.submit(_execute_chunk, remote, fmu_bytes[chunk[0].fmu_sha256],
                                     self.lockstep, key=f"runs-{i}-{chunk[0].run_id}",
                                     retries=1, pure=False)
@@ -802,7 +828,8 @@ def _execute_chunk(tasks: list[Task], fmu: bytes, lockstep: bool = False) -> lis
 
 
 def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
-            fmu: Path | None = None) -> tuple[list[Task], list[dict], dict]:
+            fmu: Path | None = None,
+            reduce: str | None = None) -> tuple[list[Task], list[dict], dict]:
     """Plan a batch: (tasks to run, rows already complete, batch.json content)."""
     from scorpio.fmu.build import fmu_path
     from scorpio.fmu.driver import extracted
@@ -831,9 +858,9 @@ def prepare(spec: BatchSpec, out: Path, resume: bool, logs: str | None,
         run_dir = out / "runs" / r.dirname()
         prev = completed_row(run_dir, rid) if resume else None
         if prev is not None:
-            done.append(_row_from_disk(r, rid, *prev))
+            done.append(_row_from_disk(r, rid, *prev, run_dir=run_dir, reduce=reduce))
         else:
-            tasks.append(Task(r, rid, str(run_dir), logs, str(fmu), sha))
+            tasks.append(Task(r, rid, str(run_dir), logs, str(fmu), sha, reduce))
     info = {"name": spec.name, "source": spec.source, "spec": spec.data,
             "spec_hash": spec.spec_hash(), "code_version": version, "fmu_sha256": sha,
             "runs": [{"label": r.label, "run_id": ids[r.label], "dir": r.dirname()}
@@ -876,7 +903,7 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
               resume: bool = False, logs: str | None = None, fmu: Path | None = None,
               progress: Callable[[int, int, dict | None], None] | None = None,
               summary: bool = True, force: bool = False,
-              lockstep: bool = True) -> pd.DataFrame:
+              lockstep: bool = True, reduce: str | None = None) -> pd.DataFrame:
     """Run (or finish) a batch and write its directory; return the results table.
 
     Parameters
@@ -910,6 +937,11 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
         Step the runs that share a timeline together in blocks (the default,
         :mod:`scorpio.pipeline.sim.lockstep`); False runs them one at a time
         (``--no-lockstep``). The results are the same.
+    reduce : str, optional
+        ``scorpio.MODULE:FUNCTION`` applied in the worker to each complete run's time
+        series (:func:`reduction`), its values added to the run's row as ``r.KEY``:
+        how ``scorpio tune`` gets its objectives without reading every time series back
+        in the calling process. A resumed run's is computed from its directory.
     """
     out = Path(out)
     if sum(x is not None for x in (scheduler, dask_local)) + (workers is not None) > 1:
@@ -921,16 +953,17 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None,
     claim_output(out, "batch", force=force, inputs=[spec.source] if spec.source else ())
     with batch_lock(out):
         return _run_locked(spec, out, workers, scheduler, dask_local, resume, logs, fmu,
-                           progress, summary, lockstep)
+                           progress, summary, lockstep, reduce)
 
 
 def _run_locked(spec: BatchSpec, out: Path, workers: int | None, scheduler: str | None,
                 dask_local: int | None, resume: bool, logs: str | None, fmu: Path | None,
                 progress: Callable[[int, int, dict | None], None] | None,
-                summary: bool = True, lockstep: bool = True) -> pd.DataFrame:
+                summary: bool = True, lockstep: bool = True,
+                reduce: str | None = None) -> pd.DataFrame:
     """:func:`run_batch` once the batch directory's lock is held."""
     t_start = time.perf_counter()
-    tasks, rows, info = prepare(spec, out, resume, logs, fmu)
+    tasks, rows, info = prepare(spec, out, resume, logs, fmu, reduce)
     t_prepared = time.perf_counter()
     try:
         (out / "runs").mkdir(parents=True, exist_ok=True)

@@ -36,6 +36,7 @@ rejection. These are computed here from the time series rather than taken from
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -155,52 +156,86 @@ def evaluate_failed() -> dict[str, float]:
             "falls": float(len(SCENARIOS)), "unsettled": 1.0}
 
 
-def evaluate_runs(runs: Mapping[str, tuple[pd.DataFrame | None, float]]) -> dict[str, float]:
-    """Objectives and recorded extras of one evaluation.
+#: The time-series columns the objectives read.
+COLUMNS = ("t", "x", "theta", "theta_eq", "i_left", "i_right", "i_ref_left", "i_ref_right",
+           "fallen", "support", "F_push", "payload_mass")
 
-    Parameters
-    ----------
-    runs : mapping
-        Scenario name → (time series, or None for a failed run; planned duration T, s),
-        for every scenario of :data:`SCENARIOS`.
 
-    Returns
-    -------
-    dict
-        ``effort`` (A), ``rejection`` (rad), ``feasible`` (0/1 as float: no fall, no
-        failure, settled), ``falls``, ``unsettled`` (rad: the sum over the scenarios of
-        the settling error beyond :data:`SETTLE_TOL`), ``settle.SCENARIO`` (rad), and
-        the extras named in the module docstring.
+def run_terms(ts: pd.DataFrame) -> dict[str, float]:
+    """What the objectives need of one run, from its time series: the rejection from its
+    first disturbance (rad), its fall time (s, NaN if none), its settling error (rad),
+    the current over :data:`EFFORT_WINDOW` after the disturbance (``rms``, ``charge``,
+    ``t_limit``), and ``finite`` (0 when a current set-point is not finite: the
+    controller diverged, counted as a failed run).
+
+    A flat dict of numbers, so that the batch engine computes it in the worker
+    (``run_batch(reduce="scorpio.pipeline.tuning.objectives:run_terms")``) and no time
+    series is read back; :func:`combine` makes the objectives of an evaluation of them.
     """
-    out: dict[str, float] = {}
-    if any(runs[s][0] is None for s in SCENARIOS):
+    refs = ts[["i_ref_left", "i_ref_right"]].to_numpy()
+    if not np.isfinite(refs).all():
+        return {"finite": 0.0}
+    t0 = disturbance_time(ts)
+    tf = fall_time(ts)
+    w = window_effort(ts, t0)
+    return {"finite": 1.0, "rejection": rejection(ts, t0),
+            "t_fall": float("nan") if tf is None else tf,
+            "settle": settle_error(ts) if tf is None else float("nan"),
+            "rms": w["rms"], "charge": w["charge"], "t_limit": w["t_limit"]}
+
+
+def combine(terms: Mapping[str, Mapping[str, float] | None],
+            durations: Mapping[str, float]) -> dict[str, float]:
+    """Objectives and recorded extras of one evaluation from its runs' :func:`run_terms`
+    (scenario name → terms, or None for a failed run) and planned durations T (s).
+
+    Returns ``effort`` (A), ``rejection`` (rad), ``feasible`` (0/1 as float: no fall, no
+    failure, settled), ``falls``, ``unsettled`` (rad: the sum over the scenarios of the
+    settling error beyond :data:`SETTLE_TOL`), ``settle.SCENARIO`` (rad), and the extras
+    named in the module docstring.
+    """
+    if any(terms.get(s) is None or not terms[s].get("finite") for s in SCENARIOS):
         return evaluate_failed()
+    # a NaN may arrive as None (the batch engine's rows are JSON-safe)
+    terms = {s: {k: float("nan") if v is None else float(v) for k, v in terms[s].items()}
+             for s in SCENARIOS}
+    out: dict[str, float] = {}
     total, falls, effort_pen, unsettled = 0.0, 0, 0.0, 0.0
     for s in SCENARIOS:
-        ts, t_end = runs[s]
-        t0 = disturbance_time(ts)
-        r = rejection(ts, t0)
-        tf = fall_time(ts)
-        if tf is not None:
+        tr, t_end = terms[s], durations[s]
+        r = tr["rejection"]
+        fell = not math.isnan(tr["t_fall"])
+        if fell:
             falls += 1
-            r += FALL_PENALTY + (t_end - tf) / t_end
-            effort_pen = max(effort_pen, I_MAX + (t_end - tf))
+            r += FALL_PENALTY + (t_end - tr["t_fall"]) / t_end
+            effort_pen = max(effort_pen, I_MAX + (t_end - tr["t_fall"]))
         out[f"rejection.{s}"] = r
         total += r
-        se = settle_error(ts) if tf is None else float("nan")
-        out[f"settle.{s}"] = se
-        unsettled += max(0.0, se - SETTLE_TOL) if tf is None else 1.0
+        out[f"settle.{s}"] = tr["settle"]
+        unsettled += 1.0 if fell else max(0.0, tr["settle"] - SETTLE_TOL)
         if s == EFFORT_SCENARIO:
-            w = window_effort(ts, t0)
-            out.update({"startup.rms": w["rms"], "startup.charge": w["charge"],
-                        "startup.t_limit": w["t_limit"]})
+            out.update({"startup.rms": tr["rms"], "startup.charge": tr["charge"],
+                        "startup.t_limit": tr["t_limit"]})
         if s == PUSH_SCENARIO:
-            w = window_effort(ts, t0)
-            out.update({"push.rms": w["rms"], "push.charge": w["charge"],
-                        "push.t_limit": w["t_limit"]})
+            out.update({"push.rms": tr["rms"], "push.charge": tr["charge"],
+                        "push.t_limit": tr["t_limit"]})
     out["effort"] = max(out["startup.rms"], effort_pen) if falls else out["startup.rms"]
     out["rejection"] = total
     out["feasible"] = 0.0 if falls or unsettled > 0.0 else 1.0
     out["falls"] = float(falls)
     out["unsettled"] = unsettled
     return out
+
+
+def evaluate_runs(runs: Mapping[str, tuple[pd.DataFrame | None, float]]) -> dict[str, float]:
+    """Objectives and recorded extras of one evaluation (:func:`combine` of the runs'
+    :func:`run_terms`).
+
+    Parameters
+    ----------
+    runs : mapping
+        Scenario name → (time series, or None for a failed run; planned duration T, s),
+        for every scenario of :data:`SCENARIOS`.
+    """
+    return combine({s: None if runs[s][0] is None else run_terms(runs[s][0])
+                    for s in SCENARIOS}, {s: runs[s][1] for s in SCENARIOS})

@@ -62,6 +62,8 @@ BATCH_SIZE = 24
 N_STARTUP = 20
 REJECTION_SLACK = 0.10
 SEED_RUNS = 0
+#: The batch engine's reduction of each tuning run (its objectives' terms, in the worker).
+REDUCE = "scorpio.pipeline.tuning.objectives:run_terms"
 #: Budgets above this many evaluations are refused unless confirmed (``--yes``): at the
 #: measured cost below, 20,000 evaluations are about 5.6 h on 2 workers.
 BUDGET_CEILING = 20_000
@@ -257,33 +259,24 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
                 progress(done // len(obj.SCENARIOS) - counter[0])
                 counter[0] = done // len(obj.SCENARIOS)
 
+        # the objectives' terms are computed in the workers (run_terms, as the batch's
+        # reduction): no time series is read back here
         df = run_batch(spec, out, resume=resume, logs="none", progress=on_progress,
-                       summary=False, **executor)
+                       summary=False, reduce=REDUCE, **executor)
         by_label = {r["label"]: r for r in df.to_dict("records")}
     durations = {s: float(scenario_mod.load(shipped, sc_over)["duration"])
                  for s, (shipped, sc_over) in obj.SCENARIO_RUNS.items()}
     result = []
     for tr in trials:
         if tr["overrides"] is None:
-            result.append(obj.evaluate_runs({s: (None, durations[s]) for s in obj.SCENARIOS}))
+            result.append(obj.evaluate_failed())
             continue
-        parts = {}
-        for r in runs:
-            if not r.label.endswith(f"/t{tr['number']:04d}"):
-                continue
-            row = by_label.get(r.label, {})
-            ts = None
-            if row.get("status") == "complete":
-                ts = pd.read_parquet(out / "runs" / r.dirname() / "timeseries.parquet",
-                                     columns=["t", "x", "theta", "theta_eq", "i_left",
-                                              "i_right", "i_ref_left", "i_ref_right",
-                                              "fallen", "support", "F_push", "payload_mass"])
-                refs = ts[["i_ref_left", "i_ref_right"]].to_numpy()
-                if not np.isfinite(refs).all():
-                    ts = None
-            name = r.label.split("/", 1)[0]
-            parts[name] = (ts, durations[name])
-        result.append(obj.evaluate_runs(parts))
+        terms: dict[str, dict | None] = {}
+        for s in obj.SCENARIOS:
+            row = by_label.get(f"{s}/{study['name']}/t{tr['number']:04d}", {})
+            terms[s] = ({k[2:]: row[k] for k in row if k.startswith("r.")}
+                        if row.get("status") == "complete" else None)
+        result.append(obj.combine(terms, durations))
     if progress and not runs:
         progress(len(trials))
     from scorpio.pipeline.sim.rundir import write_json
