@@ -75,25 +75,6 @@ static double rng_gauss(SmModel *m) {
 
 /* ------------------------------------------------------------------ parameters */
 
-/* What a variable's value must satisfy; an empty string means any finite value. */
-static const char *value_rule(unsigned vr, double x) {
-    switch (vr) {
-    case SM_VR_M: case SM_VR_m: case SM_VR_r: case SM_VR_L: case SM_VR_D:
-    case SM_VR_J_W: case SM_VR_J_p: case SM_VR_J_delta: case SM_VR_K_m: case SM_VR_r_a:
-    case SM_VR_tau_i: case SM_VR_U_bus: case SM_VR_I_max: case SM_VR_enc_cpr:
-    case SM_VR_acc_range: case SM_VR_gyro_range:
-        return x > 0.0 ? "" : "must be > 0";
-    case SM_VR_K_e: case SM_VR_g: case SM_VR_b_motor: case SM_VR_b_roll:
-    case SM_VR_acc_noise: case SM_VR_gyro_noise: case SM_VR_gyro_bias_rw:
-    case SM_VR_compass_noise: case SM_VR_payload_mass:
-        return x >= 0.0 ? "" : "must be >= 0";
-    case SM_VR_theta_fall:
-        return (x > 0.0 && x <= PI / 2) ? "" : "must be in (0, pi/2]";
-    default:
-        return "";
-    }
-}
-
 int sm_check_value(unsigned vr, double x, char *msg, size_t n) {
     if (vr < 1 || vr > SM_NVARS) {
         snprintf(msg, n, "unknown value reference %u", vr);
@@ -104,9 +85,15 @@ int sm_check_value(unsigned vr, double x, char *msg, size_t n) {
         snprintf(msg, n, "%s: non-finite value %g rejected", info->name, x);
         return SM_ERROR;
     }
-    const char *rule = value_rule(vr, x);
-    if (rule[0]) {
-        snprintf(msg, n, "%s = %g is not physical: %s", info->name, x, rule);
+    /* the ranges are the table's (generated into SM_VAR_TABLE), the same that
+     * scorpio.fmu.variables.Variable.range_error checks in Python, with the same words */
+    if (info->has_min && (info->min_exclusive ? !(x > info->min) : !(x >= info->min))) {
+        snprintf(msg, n, "%s = %g is not physical: must be %s %g", info->name, x,
+                 info->min_exclusive ? ">" : ">=", info->min);
+        return SM_ERROR;
+    }
+    if (info->has_max && !(x <= info->max)) {
+        snprintf(msg, n, "%s = %g is not physical: must be <= %g", info->name, x, info->max);
         return SM_ERROR;
     }
     return SM_OK;

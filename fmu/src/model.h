@@ -3,10 +3,10 @@
  * decoupled yaw, current-controlled hub-motor drivers and IMU / encoder / compass
  * sensors (docs/model.md).
  *
- * This file and model.c know nothing of FMI: the two thin glue layers (fmi2.c, fmi3.c)
- * translate FMI calls into the functions below. Every variable of the FMU is held in
+ * This file and model.c know nothing of FMI: the shared instance layer (instance.c,
+ * under the thin fmi2.c and fmi3.c) translates FMI calls into the functions below. Every variable of the FMU is held in
  * one array indexed by its value reference; the table of variables (names, types,
- * causalities, start values) is generated at build time from fmu/variables.toml into
+ * causalities, start values, physical ranges) is generated at build time from fmu/variables.toml into
  * scorpio_vars.h (the build directory, never committed).
  */
 #ifndef SCORPIO_MODEL_H
@@ -34,6 +34,10 @@ typedef struct {
     char type;        /* 'R' Real, 'I' Integer, 'B' Boolean */
     char causality;   /* 'p' parameter, 'i' input, 'o' output */
     double start;
+    /* The physical range, the table's min / min_exclusive / max (SI units): a value is
+     * refused if it is below min (at min too with min_exclusive) or above max. */
+    char has_min, min_exclusive, has_max;
+    double min, max;
 } SmVarInfo;
 
 /* The variable table, index = value reference (index 0 unused: `time` in FMI 3). */
@@ -60,8 +64,8 @@ typedef struct {
 /* Put every variable to its start value; the model is not yet initialized. */
 void sm_reset(SmModel *m);
 
-/* Check a value about to be assigned to a variable (type, finiteness, physical range).
- * Returns SM_OK or SM_ERROR with a message in msg. */
+/* Check a value about to be assigned to a variable: finite, and inside its physical
+ * range from the table. Returns SM_OK or SM_ERROR with a message in msg. */
 int sm_check_value(unsigned vr, double value, char *msg, size_t n);
 
 /* Assign a variable: parameters only before initialization (running = 0), inputs at
