@@ -11,7 +11,8 @@ The archive holds::
 
     modelDescription.xml
     binaries/<platform>/ScorpioPlant.so
-    sources/            model.c model.h batch.c batch.h fmi<v>.c scorpio_vars.h
+    sources/            model.c model.h instance.c instance.h batch.c batch.h
+                        fmi<v>.c scorpio_vars.h
                         (+ buildDescription.xml, FMI 3)
     documentation/      index.html, ScorpioPlant_ref.csv (the reference result)
 
@@ -45,10 +46,11 @@ from scorpio.fmu.variables import TABLE, Variable, load_variables
 
 MODEL_NAME = "ScorpioPlant"
 SRC_DIR = Path(__file__).with_name("src")
-#: The C files compiled into every FMU beside the FMI glue: the model core and the batch
-#: step (an extra entry point, docs/model.md "Batch step").
-C_SOURCES = ("model.c", "batch.c")
-CORE_SOURCES = (*C_SOURCES, "model.h", "batch.h")
+#: The C files compiled into every FMU beside the FMI version's file (fmi2.c or fmi3.c,
+#: which maps its API onto the instance layer): the model core, the instance layer shared
+#: by both versions, and the batch step (an extra entry point, docs/model.md "Batch step").
+C_SOURCES = ("model.c", "instance.c", "batch.c")
+CORE_SOURCES = (*C_SOURCES, "model.h", "instance.h", "batch.h")
 #: What the shared library exports beside the FMI functions (batch.h).
 EXTRA_EXPORTS = ("scorpio_batch_step",)
 CFLAGS = ("-Wall", "-Wextra", "-Werror", "-fvisibility=hidden", "-O2", "-fPIC", "-shared")

@@ -656,8 +656,10 @@ class PlantBatch:
     @property
     def times(self) -> np.ndarray:
         """Each instance's own time, s, read from the FMUs now (one FMI call per plant;
-        an instance that was skipped or failed is behind :attr:`t`). Not tracked per
-        step: a numpy mask update cost more than the C call for small batches."""
+        an instance that was skipped is behind :attr:`t`; one that failed is in the FMI
+        error state, where FMI 2.0 answers no status query, so there only an FMI 3.0
+        instance gives its time). Not tracked per step: a numpy mask update cost more
+        than the C call for small batches."""
         return np.array([p.fmu_time() for p in self.plants])
 
     def failed(self) -> dict[int, str]:

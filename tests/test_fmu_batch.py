@@ -151,13 +151,15 @@ def test_an_instance_with_an_input_out_of_range_errors_alone(twins) -> None:
     assert "error state" in batch.failed()[bad]
     # the FMI error state: no step until a state is restored (FMI 2.0 / 3.0 status Error)
     plant = batch.plants[bad]
-    with pytest.raises(FMUStatusError, match="not allowed after termination or an error"):
+    with pytest.raises(FMUStatusError,
+                       match=r"fmi[23]Set(Real|Float64): not allowed in the error state"):
         plant.step()
     saved = plant.deserialize(before)
-    plant.set_state(saved, batch.times[bad])
+    plant.set_state(saved, ref[bad].t)  # stopped at step 20, as its twin
     plant.free_state(saved)
     plant.step()
     assert plant.t == ref[bad].t + H
+    assert batch.times[bad] == plant.t
 
 
 def test_not_in_step_mode_is_refused_and_keeps_its_state(fmu_any: Path) -> None:
@@ -165,7 +167,7 @@ def test_not_in_step_mode_is_refused_and_keeps_its_state(fmu_any: Path) -> None:
     waiting = Plant(fmu_any, step=H, initialize=False)
     with PlantBatch([ready, waiting]) as batch:
         assert list(batch.step()) == [BATCH_OK, BATCH_ERROR]
-        assert "not in step mode" in batch.failed()[1]
+        assert "only in step mode" in batch.failed()[1]
         waiting.initialize(params(1))  # still instantiated: initialization goes on
         assert waiting.fallen is False
 

@@ -1,5 +1,7 @@
 """Bad inputs get an error status and a logged message, never a crash or NaN outputs;
-FMU states roll a run back and serialize."""
+a call that returns the error status puts the instance in the FMI error state, from which
+only the calls the standard allows there work, until a saved FMU state is restored or the
+instance is reset; FMU states roll a run back and serialize."""
 
 from __future__ import annotations
 
@@ -39,10 +41,31 @@ def outputs_finite(plant: Plant) -> bool:
     return all(math.isfinite(float(v)) for v in plant.get_dict().values())
 
 
+def in_error_state(plant: Plant) -> bool:
+    """Whether the instance refuses a step as in the FMI error state (the refusal is an
+    error too: it leaves the instance where it was)."""
+    try:
+        plant.step()
+    except FMUStatusError as exc:
+        return "not allowed in the error state" in str(exc)
+    return False
+
+
+def restore(plant: Plant, state, t: float) -> None:
+    """Back to a saved state: the way out of the error state that keeps the run (a step
+    goes through, then the state is restored again)."""
+    plant.set_state(state, t)
+    plant.step()
+    plant.set_state(state, t)
+
+
 @pytest.mark.parametrize(("name", "value"), BAD_PARAMETERS)
 def test_non_physical_parameter_is_rejected(fmu_any: Path, name: str, value) -> None:
     with Plant(fmu_any, initialize=False) as plant:
         expect_error(plant, lambda: plant.set(**{name: value}), match=name)
+        # the error state: initialization is refused until the instance is reset
+        expect_error(plant, plant.initialize, match="not allowed in the error state")
+        plant.fmu.reset()
         plant.initialize()  # the bad value was not stored: initialization succeeds
         plant.step(0.005)
         assert outputs_finite(plant)
@@ -54,8 +77,12 @@ def test_non_physical_parameter_is_rejected(fmu_any: Path, name: str, value) -> 
 def test_non_finite_input_is_rejected(fmu_any: Path, name: str, value: float) -> None:
     with Plant(fmu_any) as plant:
         plant.step(0.005)
+        saved = plant.get_state()
         expect_error(plant, lambda: plant.set(**{name: value}), match="non-finite")
-        plant.step(0.005)  # still running, with the previous value
+        assert in_error_state(plant)
+        restore(plant, saved, 0.005)
+        plant.free_state(saved)
+        plant.step(0.005)  # running again, with the previous value
         assert outputs_finite(plant)
 
 
@@ -67,23 +94,83 @@ def test_negative_payload_mass_is_rejected(fmu_any: Path) -> None:
 def test_communication_point_must_match_the_fmu_time(fmu_any: Path) -> None:
     with Plant(fmu_any) as plant:
         plant.step(0.005)
-        plant.t = 0.1
-        expect_error(plant, plant.step, 0.005, match="does not match")
-        plant.t = 0.0
-        expect_error(plant, plant.step, 0.005, match="does not match")
+        saved = plant.get_state()
+        for t, h, match in [(0.1, 0.005, "does not match"), (0.0, 0.005, "does not match"),
+                            (0.005, -0.005, "negative"), (0.005, NAN, "non-finite")]:
+            plant.t = t
+            expect_error(plant, plant.step, h, match=match)
+            assert in_error_state(plant)
+            restore(plant, saved, 0.005)
         plant.t = 0.005 * (1 + 1e-12)
         plant.step(0.005)  # within the tolerance
-        plant.t = 0.01 * (1 + 1e-12)
-        expect_error(plant, plant.step, -0.005, match="negative")
-        expect_error(plant, plant.step, NAN, match="non-finite")
         assert outputs_finite(plant)
+        plant.free_state(saved)
 
 
 def test_absurd_step_size_is_refused_not_hung(fmu_any: Path) -> None:
     with Plant(fmu_any) as plant:
+        saved = plant.get_state()
         expect_error(plant, plant.step, 1e9, match="sub-steps")
         assert plant.t == 0.0
+        restore(plant, saved, 0.0)
+        plant.free_state(saved)
         plant.step(0.005)
+
+
+def test_outputs_and_fixed_parameters_cannot_be_set_while_running(fmu_any: Path) -> None:
+    with Plant(fmu_any) as plant:
+        saved = plant.get_state()
+        expect_error(plant, lambda: plant.set(theta=0.1), match="output")
+        restore(plant, saved, 0.0)
+        expect_error(plant, lambda: plant.set(M=100.0), match="before initialization")
+        plant.free_state(saved)
+
+
+def test_the_error_state_allows_only_what_the_standard_allows(fmu_any: Path) -> None:
+    """FMI 2.0 section 4.2.4 / FMI 3.0 section 4.1: after an error status, getters and
+    FMU states work, setters, DoStep and Terminate are refused (error again), the FMU
+    status queries of FMI 2 too; SetFMUState goes back to step mode, Reset to the
+    instantiated state (and a new initialization)."""
+    with Plant(fmu_any, {"theta0": 0.02, "noise": False}) as plant:
+        plant.step(0.005)
+        good = plant.get_state()
+        theta = plant.get("theta")[0]
+        expect_error(plant, lambda: plant.set(payload_mass=-1.0), match="payload_mass")
+        assert plant.get("theta")[0] == theta  # getters: the last communication point
+        assert plant.get("payload_mass")[0] == 0.0  # the refused value was not stored
+        data = plant.serialize(good)  # FMU states work
+        refused = [lambda: plant.set(F_push=1.0), lambda: plant.step(0.005)]
+        if plant.fmi_version == 2:
+            refused.append(plant.fmu_time)  # fmi2GetRealStatus: not in the error state
+        for call in refused:
+            expect_error(plant, call, match="not allowed in the error state")
+        n = len(plant.messages)
+        status = (plant.fmu._functions["fmi2Terminate"] if plant.fmi_version == 2
+                  else plant.fmu._functions["fmi3Terminate"])(plant.fmu.component)
+        assert status == ERROR and "error state" in plant.messages[n][1]
+        # SetFMUState: back to step mode, at the restored point
+        copy = plant.deserialize(data)
+        plant.set_state(copy, 0.005)
+        plant.free_state(copy)
+        plant.step(0.005)
+        assert plant.fmu_time() == pytest.approx(0.01)
+        # Reset: back to the instantiated state, from the error state too
+        expect_error(plant, lambda: plant.set(theta=0.0), match="output")
+        plant.fmu.reset()
+        plant.t = 0.0
+        plant.initialize({"theta0": 0.02, "noise": False})
+        assert plant.get("theta")[0] == 0.02
+        plant.free_state(good)
+
+
+def test_a_call_out_of_sequence_is_an_error_and_enters_the_error_state(fmu_any: Path) -> None:
+    with Plant(fmu_any, initialize=False) as plant:
+        expect_error(plant, plant.step, 0.005, match="not allowed in the instantiated state")
+        expect_error(plant, plant.initialize, match="not allowed in the error state")
+        plant.fmu.reset()
+        plant.initialize()
+        expect_error(plant, plant.initialize, match="not allowed in step mode")
+        assert in_error_state(plant)
 
 
 def test_wrong_guid_is_refused(fmu2: Path) -> None:
@@ -100,12 +187,6 @@ def test_wrong_guid_is_refused(fmu2: Path) -> None:
         fmu.instantiate()
     fmu.freeLibrary()
     assert zipfile.is_zipfile(fmu2)
-
-
-def test_outputs_and_fixed_parameters_cannot_be_set_while_running(fmu_any: Path) -> None:
-    with Plant(fmu_any) as plant:
-        expect_error(plant, lambda: plant.set(theta=0.1), match="output")
-        expect_error(plant, lambda: plant.set(M=100.0), match="before initialization")
 
 
 def test_null_pointers_are_errors_not_crashes(fmu2: Path, fmu3: Path) -> None:
@@ -128,9 +209,11 @@ def test_unsupported_functions_log_and_fail(fmu2: Path, fmu3: Path) -> None:
     with Plant(fmu2) as p2:
         assert p2.fmu._functions["fmi2CancelStep"](p2.fmu.component) == 3
         assert "not supported" in p2.messages[-1][1]
+        assert in_error_state(p2)  # fmi2Error, as any other
     with Plant(fmu3) as p3:
         assert p3.fmu._functions["fmi3EnterEventMode"](p3.fmu.component) == 3
         assert "not supported" in p3.messages[-1][1]
+        assert in_error_state(p3)
 
 
 def test_fmu_state_rolls_back_and_serializes(fmu_any: Path) -> None:

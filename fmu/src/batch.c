@@ -1,16 +1,19 @@
 /*
  * scorpio_batch_step (batch.h): N FMI instances stepped by one call.
  *
- * Written once on SmModel for both FMI versions: the glue layer linked into the same
- * library (fmi2.c or fmi3.c) supplies the two accessors, so the loop does not depend
- * on either instance struct. Per instance it does what fmi2SetReal + fmi2DoStep +
- * fmi2GetReal (or their FMI 3 counterparts) do, through the same model functions in
- * the same order, so its results are bit for bit those of the separate calls.
+ * Written once for both FMI versions on the shared instance layer (instance.h): the
+ * instances are ScInstance, whichever glue file (fmi2.c or fmi3.c) is linked into the
+ * library. Per instance it does what fmi2SetReal + fmi2DoStep + fmi2GetReal (or their
+ * FMI 3 counterparts) do, through the same model functions in the same order, so its
+ * results are bit for bit those of the separate calls.
  */
 #include <math.h>
 #include <stdio.h>
 
 #include "batch.h"
+#include "instance.h"
+
+static const char FN[] = "scorpio_batch_step";
 
 /* An input value as the FMI setters would store it (fmi2SetBoolean stores 0 or 1). */
 static double as_stored(unsigned vr, double x) {
@@ -100,7 +103,7 @@ int scorpio_batch_step(void *const instances[], size_t n, double t, double h,
     if (msg[0]) {
         for (size_t k = 0; k < n; k++) {
             status[k] = SCORPIO_BATCH_ERROR;
-            if (instances && instances[k]) sm_glue_error(instances[k], msg, 0);
+            if (instances && instances[k]) sc_log_error(instances[k], FN, msg);
         }
         return SCORPIO_BATCH_ERROR;
     }
@@ -111,25 +114,24 @@ int scorpio_batch_step(void *const instances[], size_t n, double t, double h,
             continue;
         }
         status[k] = SCORPIO_BATCH_ERROR;
-        void *inst = instances[k];
-        SmModel *m = NULL;
-        const char *why = "not in step mode";
-        if (inst) m = sm_glue_stepping(inst, &why);
-        if (!m) {
-            /* as fmi2DoStep / fmi3DoStep outside step mode: refused, state unchanged */
+        ScInstance *inst = (ScInstance *)instances[k];
+        if (!inst || sc_state_allows(inst, ST_STEP, msg, sizeof(msg)) != SM_OK) {
+            /* refused as fmi2DoStep / fmi3DoStep outside step mode would be, but the
+             * instance keeps its state: the call is not an FMI call, and one instance's
+             * refusal says nothing about its model */
             if (inst) {
-                snprintf(line, sizeof(line), "instance %zu: %s", k, why);
-                sm_glue_error(inst, line, 0);
+                snprintf(line, sizeof(line), "instance %zu: %s", k, msg);
+                sc_log_error(inst, FN, line);
             }
             worst = SCORPIO_BATCH_ERROR;
             continue;
         }
+        SmModel *m = &inst->model;
         /* no pointer arithmetic on a NULL array when there are no inputs or outputs */
         const double *x = n_in ? inputs + k * n_in : NULL;
         double *y = n_out ? outputs + k * n_out : NULL;
         if (step_one(m, t, h, in_vr, n_in, x, out_vr, n_out, y, msg, sizeof(msg)) != SM_OK) {
-            snprintf(line, sizeof(line), "instance %zu: %s", k, msg);
-            sm_glue_error(inst, line, 1);
+            sc_fail(inst, FN, "instance %zu: %s", k, msg);  /* the FMI error state */
             worst = SCORPIO_BATCH_ERROR;
             continue;
         }

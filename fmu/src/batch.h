@@ -5,8 +5,8 @@
  * instances (fmi2Instantiate / fmi3InstantiateCoSimulation), each with its own
  * parameters, seed and noise generator.
  *
- * batch.c holds the loop, written once on SmModel; each glue layer (fmi2.c, fmi3.c)
- * implements the two accessors below for its own instance struct.
+ * batch.c holds the loop, written once on the shared instance layer (instance.h) that
+ * both glue files (fmi2.c, fmi3.c) map their FMI functions onto.
  */
 #ifndef SCORPIO_BATCH_H
 #define SCORPIO_BATCH_H
@@ -46,7 +46,7 @@
  * is refused and keeps its FMI state. An instance whose input is rejected or whose step
  * fails is left at its last communication point (no input stored), logs the reason
  * through its FMI logger and enters the FMI error state (only fmi2SetFMUstate /
- * fmi3SetFMUState, reset, terminate, free and getters are allowed afterwards); its
+ * fmi3SetFMUState, reset, free and getters are allowed afterwards); its
  * outputs row is not written; the other instances go on.
  *
  * Arguments that are wrong for every instance (a NULL array, a value reference that is
@@ -62,14 +62,5 @@ SCORPIO_EXPORT int scorpio_batch_step(void *const instances[], size_t n, double 
                                       const double inputs[], const unsigned out_vr[],
                                       size_t n_out, double outputs[], const int8_t active[],
                                       int status[]);
-
-/* Accessors, implemented by the glue layer of each FMI version. */
-
-/* The model of an instance in step mode; NULL (and *why set) otherwise. */
-SmModel *sm_glue_stepping(void *instance, const char **why);
-
-/* Log msg as an error of scorpio_batch_step through the instance's FMI logger; with
- * enter_error != 0 the instance also enters the FMI error state. */
-void sm_glue_error(void *instance, const char *msg, int enter_error);
 
 #endif
