@@ -31,12 +31,12 @@ typedef enum {
 
 #define ST_ANY (ST_INSTANTIATED | ST_INIT | ST_STEP | ST_TERMINATED | ST_ERROR)
 
-/* Where each call is allowed: the co-simulation state tables of FMI 2.0 (section 4.2.4)
- * and FMI 3.0 (section 4.1) for the calls this FMU supports. Two deliberate extensions,
- * kept from before the shared layer: getters work in the instantiated state too (the
- * start values, and the outputs of the initial state computed on a copy), and
- * fmi3Set* is refused in the terminated state (FMI 3 allows it; nothing is simulated
- * afterwards). In the error state: getters, FMU states, reset, free, debug logging. */
+/* Where each call is allowed: the co-simulation state table of FMI 2.0 (section 4.2.4)
+ * and the state machine of FMI 3.0, for the calls this FMU supports. Two deliberate
+ * extensions, kept from before the shared layer: getters work in the instantiated
+ * state too (the start values, and the outputs of the initial state computed on a
+ * copy), and fmi3Set* is refused in the terminated state (FMI 3 allows it; nothing is
+ * simulated afterwards). In the error state: getters, FMU states, reset, free, debug logging. */
 #define SC_IN_ERROR ST_ERROR
 #define SC_ALLOW_GET (ST_INSTANTIATED | ST_INIT | ST_STEP | ST_TERMINATED | SC_IN_ERROR)
 #define SC_ALLOW_SET (ST_INSTANTIATED | ST_INIT | ST_STEP)

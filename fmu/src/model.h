@@ -4,10 +4,11 @@
  * sensors (docs/model.md).
  *
  * This file and model.c know nothing of FMI: the shared instance layer (instance.c,
- * under the thin fmi2.c and fmi3.c) translates FMI calls into the functions below. Every variable of the FMU is held in
- * one array indexed by its value reference; the table of variables (names, types,
- * causalities, start values, physical ranges) is generated at build time from fmu/variables.toml into
- * scorpio_vars.h (the build directory, never committed).
+ * under the thin fmi2.c and fmi3.c) translates FMI calls into the functions below.
+ * Every variable of the FMU is held in one array indexed by its value reference; the
+ * table of variables (names, types, causalities, start values, physical ranges) is
+ * generated at build time from fmu/variables.toml into scorpio_vars.h (the build
+ * directory, never committed).
  */
 #ifndef SCORPIO_MODEL_H
 #define SCORPIO_MODEL_H
