@@ -127,7 +127,7 @@ def test_outputs_and_fixed_parameters_cannot_be_set_while_running(fmu_any: Path)
 
 
 def test_the_error_state_allows_only_what_the_standard_allows(fmu_any: Path) -> None:
-    """FMI 2.0 section 4.2.4 / FMI 3.0 section 4.1: after an error status, getters and
+    """FMI 2.0 section 4.2.4 / FMI 3.0 state machine: after an error status, getters and
     FMU states work, setters, DoStep and Terminate are refused (error again), the FMU
     status queries of FMI 2 too; SetFMUState goes back to step mode, Reset to the
     instantiated state (and a new initialization)."""

@@ -6,7 +6,8 @@ killing the test session, and a hang as a timeout. Each case sets random paramet
 (valid, invalid, NaN, infinite), initializes, then steps with a random communication step
 size (tiny, huge, zero, negative, NaN) under a random input sequence (extremes, NaN,
 infinities). Every call must return OK or a documented error status (fmi2Error /
-fmi3Error: the value is refused, the instance goes on); after every OK step every Real
+fmi3Error: the value is refused and the instance is in the FMI error state, which
+refuses the case's later calls too, docs/model.md §9); after every OK step every Real
 output must be finite; a fall is an outcome.
 """
 
