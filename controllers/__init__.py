@@ -1,4 +1,4 @@
-"""Controllers of the Scorpio robot: the paper's ANC, its PID baseline and an LQR.
+"""Controllers of the Scorpio robot: the paper's ANC, its PID baseline, an LQR and an LQI.
 
 ``make_controller("anc")`` builds a controller from its parameter file
 (``data/controllers/<name>.toml``) with optional dotted-key overrides.
@@ -14,22 +14,24 @@ from scorpio.controllers.base import Actuation, Command, Controller, Measurement
 from scorpio.errors import ConfigError
 
 #: Names accepted by :func:`make_controller`.
-CONTROLLERS: tuple[str, ...] = ("anc", "pid", "lqr")
+CONTROLLERS: tuple[str, ...] = ("anc", "pid", "lqr", "lqi")
 
 __all__ = ["CONTROLLERS", "Actuation", "Command", "Controller", "Measurement",
            "build_controller", "make_controller"]
 
 
 def controller_class(name: str) -> type[Controller]:
-    """The class of controller ``name`` (``anc``, ``pid`` or ``lqr``)."""
+    """The class of controller ``name`` (``anc``, ``pid``, ``lqr`` or ``lqi``)."""
     if name not in CONTROLLERS:
         raise ConfigError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
     if name == "anc":
         from scorpio.controllers.anc import ANC as cls
     elif name == "pid":
         from scorpio.controllers.pid import PID as cls
-    else:
+    elif name == "lqr":
         from scorpio.controllers.lqr import LQR as cls
+    else:
+        from scorpio.controllers.lqr import LQI as cls
     return cls
 
 
@@ -49,7 +51,7 @@ def make_controller(name: str, overrides: Mapping[str, Any] | None = None,
 
     Parameters
     ----------
-    name : {"anc", "pid", "lqr"}
+    name : {"anc", "pid", "lqr", "lqi"}
     overrides : mapping, optional
         Dotted keys, e.g. ``{"attitude.k1": 40.0, "eso.enabled": False}``.
     params_file : path, optional

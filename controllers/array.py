@@ -221,6 +221,7 @@ ARRAY_CLASSES: dict[str, tuple[str, str]] = {
     "anc": ("scorpio.controllers.anc", "ANCArray"),
     "pid": ("scorpio.controllers.pid", "PIDArray"),
     "lqr": ("scorpio.controllers.lqr", "LQRArray"),
+    "lqi": ("scorpio.controllers.lqr", "LQIArray"),
 }
 
 

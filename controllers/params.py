@@ -162,7 +162,20 @@ LQR_SCHEMA: dict[str, Any] = {
     },
 }
 
-SCHEMAS: dict[str, dict[str, Any]] = {"anc": ANC_SCHEMA, "pid": PID_SCHEMA, "lqr": LQR_SCHEMA}
+#: The LQI (the LQR with the position error's integral as a fifth state): the LQR's keys and
+#: the integral's weight and limit (``controllers/lqr.py``, docs/controllers.md).
+LQI_SCHEMA: dict[str, Any] = {
+    **LQR_SCHEMA,
+    "lqr": {
+        **LQR_SCHEMA["lqr"],
+        "q_i": F(float, min=_POS, doc="weight of the position error's integral, 1/(m^2 s^2)"),
+        "i_theta_max": F(float, 0.2, min=_POS, max=1.0, doc="anti-windup: limit of the "
+                         "integral's current, as the pitch whose feedback it equals, rad"),
+    },
+}
+
+SCHEMAS: dict[str, dict[str, Any]] = {"anc": ANC_SCHEMA, "pid": PID_SCHEMA, "lqr": LQR_SCHEMA,
+                                      "lqi": LQI_SCHEMA}
 
 
 def default_file(name: str) -> Path:

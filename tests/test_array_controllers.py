@@ -46,9 +46,12 @@ VARIANTS = [{}, {"robot.i_max": 8.0, "robot.r": 0.185, "kalman.r_theta": 9e-4,
 OWN_VARIANT = {"pid": {"attitude.kp": 1500.0, "attitude.kd": 600.0, "speed.ki": 0.2,
                        "steering.kp": 25.0},
                "lqr": {"lqr.q_x": 30.0, "lqr.r_u": 0.02, "lqr.q_yaw": 2.0,
-                       "lqr.x_err_max": 0.3}}
+                       "lqr.x_err_max": 0.3},
+               # a strong integral with a tight anti-windup: the clamp of ξ is exercised
+               "lqi": {"lqr.q_x": 30.0, "lqr.r_u": 0.02, "lqr.q_yaw": 2.0,
+                       "lqr.x_err_max": 0.3, "lqr.q_i": 300.0, "lqr.i_theta_max": 0.01}}
 #: the controllers with an array form under test (the ANC's joins with its name here)
-CONTROLLERS = ["pid", "lqr"]
+CONTROLLERS = ["pid", "lqr", "lqi"]
 
 
 def variants(name: str) -> list[dict]:
