@@ -167,6 +167,8 @@ def test_array_equals_scalar_tick_by_tick(recorded) -> None:
     # the current limits were reached (the saturations were exercised)
     i_max = np.array([p["robot"]["i_max"] for p in params])
     assert (np.abs(il) == i_max).any()
+    if name == "lqi":  # and the integral's anti-windup clamp, in some run
+        assert (np.abs(tel[:, :, ctl.telemetry_names.index("x_int")]) == ctl.xi_max).any()
     for j, rec in enumerate(recs):
         n = lengths[j]
         want_act = np.array(rec.act)
