@@ -76,7 +76,7 @@ def test_shipped_unloaded_scenarios_through_runner(scenario):
 # ---------------------------------------------------------------------------- LQI
 
 #: Two 5 kg weights put on 0.35 m forward, 0.45 m up while balancing: a balance offset of
-#: ~0.09 rad (fmu.linear.body_properties), whose pitch feedback the LQR's clamped position
+#: 0.085 rad (fmu.linear.body_properties), whose pitch feedback the LQR's clamped position
 #: error (0.5 m) cannot cancel, so the LQR drives off at a constant speed. 40 s: the
 #: shipped (tuned) LQI's integral is slow, it is back within 2 cm of its start after ~30 s.
 TWO_WEIGHTS = {"description": "two 5 kg weights off the axle while balancing",
