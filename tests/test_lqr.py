@@ -2,6 +2,7 @@
 the LQI's offset-free hold of a payload and its anti-windup."""
 
 import numpy as np
+import pandas as pd
 import pytest
 from closed_loop import (
     SHIPPED_UNLOADED,
@@ -160,3 +161,24 @@ def test_lqi_resting_zero_output_and_balances():
 @pytest.mark.parametrize("scenario", SHIPPED_UNLOADED)
 def test_lqi_shipped_unloaded_scenarios_through_runner(scenario):
     check_settles_on_shipped(scenario, make_controller("lqi"))
+
+
+def test_lqi_lockstep_equals_runs_alone():
+    """The lockstep runner steps the LQI with its array form (one block per timeline, runs
+    with their own weights and seeds): every run's time series equals the run alone,
+    bit for bit, with the payload scenarios where the integral works."""
+    from scorpio.controllers.array import array_class, make_controller_array
+    from scorpio.pipeline.sim.lockstep import RunRequest, simulate_many
+    from scorpio.pipeline.sim.runner import simulate
+
+    assert type(make_controller_array("lqi", [load_params("lqi")])) is array_class("lqi")
+    requests = [RunRequest(s, "lqi", seed, {"duration": 6.0, **over})
+                for s in ("cog_change", "mode_switch_loaded")
+                for seed, over in ((0, {}), (1, {}), (0, {"ctl.lqr.q_i": 50.0}))]
+    many = simulate_many(requests, logs="none", min_block=1)
+    for rq, m in zip(requests, many, strict=True):
+        assert not isinstance(m, Exception), m
+        alone = simulate(rq.scenario, rq.controller, rq.seed, rq.overrides, logs="none")
+        assert alone.status == m.status == "complete"
+        assert "ctl_x_int" in m.timeseries
+        pd.testing.assert_frame_equal(alone.timeseries, m.timeseries, check_exact=True)
