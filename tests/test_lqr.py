@@ -182,3 +182,28 @@ def test_lqi_lockstep_equals_runs_alone():
         assert alone.status == m.status == "complete"
         assert "ctl_x_int" in m.timeseries
         pd.testing.assert_frame_equal(alone.timeseries, m.timeseries, check_exact=True)
+
+
+def test_shipped_lqi_file_is_its_studys_pick():
+    """data/controllers/lqi.toml holds the picked point of data/tuning/lqi/ key for key,
+    picked by the project's rule from the committed trials (as tests/test_tune.py checks
+    for anc, pid and lqr)."""
+    import json
+
+    from scorpio.data import data_path
+    from scorpio.pipeline.tuning.study import pick
+
+    d = data_path("tuning", "lqi")
+    info = json.loads((d / "study.json").read_text())
+    trials = pd.read_parquet(d / "trials.parquet")
+    assert len(trials) == info["n_trials"] == 200
+    n = pick(trials)
+    assert n == info["picked"]["number"]
+    row = trials.set_index("number").loc[n]
+    assert row["pareto"] and row["feasible"] > 0
+    lq = load_params("lqi")["lqr"]
+    assert info["picked"]["overrides"].keys() == {f"lqr.{k}" for k in
+                                                  ("q_i", "q_x", "q_v", "q_theta", "q_omega",
+                                                   "x_err_max")}
+    for key, value in info["picked"]["overrides"].items():
+        assert lq[key.split(".", 1)[1]] == value == row[f"p.{key}"], key
