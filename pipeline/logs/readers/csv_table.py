@@ -1,4 +1,4 @@
-"""CSV IMU tables (``.csv`` whose header is not python-can's CAN CSV header).
+r"""CSV IMU tables (``.csv`` whose header is not python-can's CAN CSV header).
 
 A numeric table with a time column, read with pandas in chunks of ``chunk_frames`` rows
 (``pandas.read_csv(chunksize=...)``), so memory stays bounded. The time column is the
@@ -20,6 +20,14 @@ handed on in ``TableChunk.units``. A signal map may name the time column and its
 (``s``, ``ms``, ``us``, ``ns`` or ``iso`` for ISO 8601 timestamps), the separator and the
 header line (``time_column``, ``time_unit``, ``separator``, ``header_row``), which reach
 the reader as its options.
+
+Tables as small robots write them over a serial port (``docs/logs_reading.md``,
+"Headerless tables"): ``separator = " "`` is any run of spaces and tabs (pandas'
+``sep=r"\s+"``), ``columns`` names the fields of a file without a header line (pandas'
+``header=None, names=...``), ``comment`` is the character that starts a comment line or
+the comment at the end of a line (pandas' ``comment=``). Such a file is read under any
+suffix (``.dat``, ``.txt``, ``.tsv``) when a ``csv`` signal map is given
+(:func:`open_table`).
 
 ``.csv`` files are told apart by their header: python-can's CAN CSV starts with
 ``timestamp,arbitration_id,extended,remote,error,dlc,data``
@@ -97,15 +105,30 @@ class CsvTableReader(LogReader):
 
     def __init__(self, path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
                  header: list[str] | None = None, time_column: str = "",
-                 time_unit: str = "", separator: str = ",", header_row: int = 1) -> None:
+                 time_unit: str = "", separator: str = ",", header_row: int | None = None,
+                 columns: list[str] | None = None, comment: str = "") -> None:
         super().__init__(path, chunk_frames)
         self.separator = separator
-        if not 1 <= int(header_row) <= MAX_HEADER_ROW:
+        #: pandas' separator: " " is any run of whitespace (columns aligned with several
+        #: spaces, or tabs and spaces mixed, as printf-style logs are)
+        self.sep = r"\s+" if separator == " " else separator
+        self.comment = comment or None
+        #: the file has no header line: ``columns`` names its fields
+        self.names = list(columns) if columns else None
+        rows = 1 if header_row is None else int(header_row)
+        if not 1 <= rows <= MAX_HEADER_ROW:
             raise self.not_a_log(f"header_row {header_row}: expected 1 to {MAX_HEADER_ROW}")
-        self.skip = int(header_row) - 1  # lines before the header
-        if header is None:
+        # lines before the header; with ``columns``, a header_row given is a header line
+        # of the file that the columns replace (skipped with the lines before it)
+        self.skip = (0 if header_row is None else rows) if self.names else rows - 1
+        if self.names is not None:
+            if _head_text(self.path) is None:
+                raise self.not_a_log("binary content")
+            header = self.names
+        elif header is None:
             line = self._header_line()
-            header = [h.strip() for h in next(csv.reader([line], delimiter=separator), [])]
+            header = (line.split() if separator == " " else
+                      [h.strip() for h in next(csv.reader([line], delimiter=separator), [])])
         if len(header) > MAX_COLUMNS:
             raise self.not_a_log(f"header of {len(header)} columns, more than "
                                  f"{MAX_COLUMNS}")
@@ -170,8 +193,11 @@ class CsvTableReader(LogReader):
                 n += 1
                 if n == 1:
                     raw = raw.removeprefix(b"\xef\xbb\xbf")
-                if n > self.skip and (self.skip or raw.strip()):
-                    return raw.decode("utf-8", "replace").strip()
+                text = raw.decode("utf-8", "replace")
+                if self.comment:
+                    text = text.split(self.comment, 1)[0]  # pandas skips these too
+                if n > self.skip and (self.skip or text.strip()):
+                    return text.strip()
 
     def _chunks(self) -> Iterator[TableChunk]:
         view = CompleteLines(self.path)
@@ -180,10 +206,9 @@ class CsvTableReader(LogReader):
         topic = self.path.stem
         row = 0
         try:
-            reader = pd.read_csv(stream, chunksize=self.chunk_frames, skipinitialspace=True,
-                                 sep=self.separator, skiprows=self.skip,
-                                 on_bad_lines="error", low_memory=False,
-                                 encoding="utf-8-sig", encoding_errors="replace")
+            reader = pd.read_csv(stream, chunksize=self.chunk_frames,
+                                 skiprows=self.skip, on_bad_lines="error",
+                                 **self._layout())
             for frame in reader:
                 chunk = self._convert(frame, topic, row)
                 row += len(frame)
@@ -196,7 +221,7 @@ class CsvTableReader(LogReader):
             # rows of that block before the damaged line ("... in line N, saw M")
             self.report.mark_partial(f"after row {row}: {str(exc).strip()[:120]}")
             m = re.search(r"line (\d+)", str(exc))
-            good = int(m.group(1)) - 2 - self.skip - row if m else 0
+            good = self._rows_before(int(m.group(1))) - row if m else 0
             if good > 0:
                 chunk = self._reread(row, good, topic)
                 if chunk is not None and len(chunk):
@@ -215,21 +240,70 @@ class CsvTableReader(LogReader):
                                      f"line ({view.tail_bytes} bytes not read)")
             self.report.drop("unterminated last line", 1)
 
+    def _layout(self) -> dict[str, object]:
+        """pandas' options for this table's layout (separator, header, comments)."""
+        out: dict[str, object] = {"sep": self.sep, "skipinitialspace": True,
+                                  "low_memory": False, "encoding": "utf-8-sig",
+                                  "encoding_errors": "replace"}
+        if self.comment:
+            out["comment"] = self.comment
+        if self.names is not None:
+            # index_col=False: a line with more fields than names is damage, not an index
+            out.update(header=None, names=self.names, index_col=False)
+        return out
+
+    def _rows_before(self, line: int) -> int:
+        """The data rows of the file before its (1-based) ``line``, as pandas counts
+        them: lines skipped, the header, blank and comment lines are not rows.
+
+        The file is scanned line by line up to ``line`` (only when pandas found a
+        damaged line there), each line at most :data:`MAX_LINE_BYTES`.
+        """
+        comment = self.comment.encode() if self.comment else None
+        rows = 0
+        header = self.names is None
+        with open(self.path, "rb") as fh:
+            for n in range(1, line):
+                raw = fh.readline(MAX_LINE_BYTES + 1)
+                if not raw:
+                    break
+                if n <= self.skip:
+                    continue
+                if n == 1:
+                    raw = raw.removeprefix(b"\xef\xbb\xbf")
+                if comment is not None:
+                    raw = raw.split(comment, 1)[0]
+                if not raw.strip():
+                    continue
+                if header:
+                    header = False
+                    continue
+                rows += 1
+        return rows
+
     def _reread(self, skip: int, nrows: int, topic: str) -> TableChunk | None:
+        """Rows ``skip + 1 ... skip + nrows`` again (those before a damaged line):
+        pandas reads no further than the rows asked for, in chunks, so the damaged
+        line is not reached and the memory stays one chunk's."""
         view = CompleteLines(self.path)
+        got: list[pd.DataFrame] = []
         try:
-            lead = list(range(self.skip))
-            frame = pd.read_csv(io.BufferedReader(view), sep=self.separator,
-                                skiprows=lead + list(range(self.skip + 1,
-                                                           self.skip + skip + 1)),
-                                nrows=nrows, skipinitialspace=True, low_memory=False,
-                                encoding="utf-8-sig", encoding_errors="replace",
-                                on_bad_lines="skip")
+            reader = pd.read_csv(io.BufferedReader(view), skiprows=self.skip,
+                                 nrows=skip + nrows, chunksize=self.chunk_frames,
+                                 on_bad_lines="skip", **self._layout())
+            seen = 0
+            for frame in reader:
+                lo = max(0, skip - seen)
+                seen += len(frame)
+                if lo < len(frame):
+                    got.append(frame.iloc[lo:])
         except (pd.errors.ParserError, ValueError):
             return None
         finally:
             view.close()
-        return self._convert(frame, topic, skip)
+        if not got:
+            return None
+        return self._convert(pd.concat(got, ignore_index=True), topic, skip)
 
     def _convert(self, frame: pd.DataFrame, topic: str, row0: int) -> TableChunk | None:
         cols: dict[str, np.ndarray] = {}
@@ -310,3 +384,15 @@ def open_csv(path: Path, chunk_frames: int, **options: object) -> LogReader:
     if is_can_csv(path):
         return CanCsvReader(path, chunk_frames)
     return CsvTableReader(path, chunk_frames, **options)  # type: ignore[arg-type]
+
+
+def open_table(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+               **options: object) -> LogReader:
+    """The reader of a file a ``csv`` signal map describes, whatever its suffix
+    (``.dat``, ``.txt``, ``.tsv``, ``.log``, none): a ``.csv`` may still be python-can's
+    CAN CSV (:func:`open_csv` tells them apart), any other file is read as a table."""
+    p = Path(path)
+    if p.suffix.lower() == ".csv":
+        return open_csv(p, chunk_frames, **options)
+    # the reader's own checks refuse a missing, empty or binary file in one line
+    return CsvTableReader(p, chunk_frames, **options)  # type: ignore[arg-type]
