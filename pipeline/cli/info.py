@@ -20,6 +20,10 @@ def register(app: typer.Typer) -> None:
             help="any log: CAN log, MCAP, ROS 2 bag (file or directory), CSV table")],
         dbc: Annotated[Path | None, typer.Option(
             "--dbc", help="DBC: name each ID's message and signals, list unknown IDs")] = None,
+        signal_map: Annotated[Path | None, typer.Option(
+            "--signal-map", help="signal map (file or shipped name): read the log as it "
+                                 "says (a table under any suffix) and list its channels")
+        ] = None,
         json_out: Json = False,
     ) -> None:
         """List a log's IDs (count, rate, DLC, first/last time) or topics (type, count, rate).
@@ -29,7 +33,7 @@ def register(app: typer.Typer) -> None:
         from scorpio.errors import EXIT_PARTIAL
         from scorpio.pipeline.logs.info import format_info, log_info
 
-        info = log_info(log, dbc)
+        info = log_info(log, dbc, signal_map=signal_map)
         if json_out:
             print_json(info)
         else:

@@ -6,7 +6,10 @@ returns its format, duration, frame count and, per CAN ID, the count, rate, DLCs
 and last time (vectorised per chunk: one stable sort by ID); per topic of an MCAP or a
 ROS 2 bag, the message type, count, rate and fields. With a DBC, each ID gets its
 message and signal names, and the IDs the DBC does not know and the DBC messages the log
-does not carry are listed. No DBC is needed.
+does not carry are listed. No DBC is needed. With a signal map, the file is read as the map
+describes it (a ``csv`` map: a table under any suffix, headerless, whitespace-separated)
+and each mapped channel is listed (samples, rate, range in its canonical unit); a file no
+reader classifies gets the one line that says how to read it (:data:`HOW_TO_READ`).
 """
 
 from __future__ import annotations
@@ -16,7 +19,14 @@ from typing import Any
 
 import numpy as np
 
+from scorpio.errors import LogFormatError
 from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, CanChunk, open_log
+
+#: What a file no reader classifies (an unknown suffix, a ``.csv`` without a header or a
+#: time column) is told: it may well be a table a signal map reads.
+HOW_TO_READ = ('to read it as a table, give a signal map with source = "csv" and '
+               'columns = [...] (scorpio info FILE --signal-map MAP): see '
+               'docs/logs_reading.md, "Headerless tables"')
 
 
 def can_keys(chunk: CanChunk) -> np.ndarray:
@@ -34,8 +44,56 @@ def _rate(count: int, first: int, last: int) -> float:
     return (count - 1) / ((last - first) / 1e9) if count > 1 and last > first else float("nan")
 
 
+def _open(path: str | Path, signal_map: Any, chunk_frames: int) -> Any:
+    """The reader of ``path``: by the map (:func:`~scorpio.pipeline.logs.signal_map.
+    open_mapped`) or by its suffix; a file no reader classifies is refused with
+    :data:`HOW_TO_READ` added to its one line."""
+    if signal_map is not None:
+        from scorpio.pipeline.logs.signal_map import open_mapped
+
+        return open_mapped(path, signal_map, chunk_frames)
+    try:
+        return open_log(path, chunk_frames=chunk_frames)
+    except LogFormatError as exc:
+        msg = str(exc)
+        p = Path(path)
+        from scorpio.pipeline.logs.readers.base import READERS
+
+        unclassified = (p.is_file() and (p.suffix.lower() not in READERS
+                                         or "no time column" in msg))
+        if not unclassified:
+            raise
+        raise LogFormatError(f"{msg.rstrip('.')}; {HOW_TO_READ}") from None
+
+
+def _mapped_channels(path: str | Path, smap: Any, chunk_frames: int) -> list[dict]:
+    """Each channel of ``smap`` read from ``path``: samples, mean rate, first and last
+    time (s from the log's first sample of any channel), min and max in its canonical
+    unit."""
+    from scorpio.pipeline.logs.signal_map import CANONICAL, load_channels
+
+    data = load_channels(path, smap, chunk_frames=chunk_frames)
+    starts = [int(t.min()) for t, _ in data.channels.values() if t.size]
+    t0 = min(starts) if starts else 0
+    rows = []
+    for name, spec in smap.channels.items():
+        t, v = data.channels.get(name, (np.zeros(0, np.int64), np.zeros(0)))
+        row: dict[str, Any] = {
+            "channel": name, "unit": CANONICAL.get(name, spec.unit or "1"),
+            "from": (f"expr {spec.expr.text}" if spec.expr is not None
+                     else f"{spec.source}:{spec.field}" if spec.source else spec.field),
+            "count": int(t.size)}
+        if t.size:
+            row.update(rate_hz=_rate(int(t.size), int(t.min()), int(t.max())),
+                       first_s=(int(t.min()) - t0) / 1e9, last_s=(int(t.max()) - t0) / 1e9,
+                       min=float(np.min(v)), max=float(np.max(v)))
+        rows.append(row)
+    return rows
+
+
 def log_info(path: str | Path, dbc: str | Path | None = None,
-             chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> dict[str, Any]:
+             chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+             signal_map: str | Path | None = None) -> dict[str, Any]:
     """Summarise a log: format, duration, frames, and per CAN ID or per topic.
 
     Parameters
@@ -44,6 +102,9 @@ def log_info(path: str | Path, dbc: str | Path | None = None,
         Any readable log (CAN formats, MCAP, ROS 2 bag, CSV table).
     dbc : path, optional
         A DBC: names the message and signals of each ID and lists unknown IDs.
+    signal_map : path, optional
+        A signal map (file or shipped name): the file is read as it describes it and
+        ``channels`` lists each mapped channel (a CAN log's map needs ``dbc``).
 
     Returns
     -------
@@ -54,12 +115,19 @@ def log_info(path: str | Path, dbc: str | Path | None = None,
         (from the log's first frame), and with a DBC ``message``, ``signals``) and,
         with a DBC, ``unknown_ids`` and ``dbc_messages_absent``; tables: ``topics``
         (``topic``, ``type``, ``count``, ``rate_hz``, ``first_s``, ``last_s``,
-        ``fields``); ``read``: the reader's report.
+        ``fields``); ``read``: the reader's report; with a map, ``signal_map`` and
+        ``channels`` (``channel``, ``unit``, ``from``, ``count``, ``rate_hz``,
+        ``first_s``, ``last_s``, ``min``, ``max``).
     """
     from scorpio.pipeline.logs.decode import key_label, load_dbc
 
     db = load_dbc(dbc) if dbc is not None else None
-    reader = open_log(path, chunk_frames=chunk_frames)
+    smap = None
+    if signal_map is not None:
+        from scorpio.pipeline.logs.signal_map import load_signal_map
+
+        smap = load_signal_map(signal_map)
+    reader = _open(path, smap, chunk_frames)
     per: dict[Any, list] = {}  # key -> [count, first, last, set of DLCs] / topic -> ...
     fields: dict[str, list[str]] = {}
     t_min, t_max = None, None
@@ -135,6 +203,10 @@ def log_info(path: str | Path, dbc: str | Path | None = None,
              "fields": fields.get(topic, [])}
             for topic in sorted(per)]
     out["read"] = rep.to_dict()
+    if smap is not None:
+        out["signal_map"] = smap.path
+        out["channels"] = _mapped_channels(path, smap, chunk_frames) if (
+            reader.kind != "can" or dbc is not None) else []
     return out
 
 
@@ -179,4 +251,16 @@ def format_info(info: dict[str, Any], max_signals: int = 6) -> str:
             lines.append(f"  {r['topic']:<24} {str(r['type'] or '-'):<28} {r['count']:>8} "
                          f"{r['rate_hz']:>9.2f} {r['first_s']:>9.3f} {r['last_s']:>9.3f}  "
                          f"{', '.join(f[:max_signals])}{more}")
+    if "channels" in info:
+        lines.append(f"channels of the signal map {info['signal_map']}:")
+        lines.append(f"  {'channel':<16} {'unit':<7} {'count':>8} {'rate Hz':>9} "
+                     f"{'min':>11} {'max':>11}  from")
+        for r in info["channels"]:
+            if r["count"]:
+                lines.append(f"  {r['channel']:<16} {r['unit']:<7} {r['count']:>8} "
+                             f"{r['rate_hz']:>9.2f} {r['min']:>11.5g} {r['max']:>11.5g}  "
+                             f"{r['from']}")
+            else:
+                lines.append(f"  {r['channel']:<16} {r['unit']:<7} {0:>8} {'-':>9} "
+                             f"{'-':>11} {'-':>11}  {r['from']} (not in the log)")
     return "\n".join(lines)

@@ -22,16 +22,24 @@ channels ``column`` (the whole header, ``"Gyroscope Y (deg/s)"``, or the name be
 unit, ``"Gyroscope Y"``). A CSV map may name its time column, its unit, the separator
 and the header line in ``[map]`` (``time_column``, ``time_unit``, ``separator``,
 ``header_row``); a channel without ``unit`` takes it from a ``Name (unit)`` header (CSV) or
-is SI (ROS 2, REP 103). Every channel's unit is converted to the canonical unit of the channel
-(:data:`CANONICAL`), e.g. deg/s -> rad/s, g -> m/s², deg -> rad. A map that names a
-message, signal, topic, field or column that does not exist is a one-line
+is SI (ROS 2, REP 103). A CSV map reads tables as robots write them too: ``separator = " "``
+(any run of whitespace), ``columns = ["t", "rate", ...]`` (a file without a header line),
+``comment = "#"``, under any suffix (``.dat``, ``.txt``, ``.tsv``). A channel of a CSV map
+may be derived, ``expr = "radians(pitch_deg)"``: an expression over the table's columns and
+the map's other channels (:func:`parse_expression`, :func:`evaluate_expression`; its
+``unit`` is the unit of the expression's value, converted after evaluation as a column's,
+default the channel's canonical unit). Every channel's unit is converted to the canonical
+unit of the channel (:data:`CANONICAL`), e.g. deg/s -> rad/s, g -> m/s², deg -> rad. A
+map that names a message, signal, topic, field or column that does not exist is a one-line
 :class:`~scorpio.errors.ConfigError` naming it (:meth:`SignalMap.check_dbc`,
 :meth:`SignalMap.check_tables`, and :func:`load_channels` when the log is read).
 """
 
 from __future__ import annotations
 
+import ast
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -41,7 +49,13 @@ import numpy as np
 from scorpio.config import Field, load_toml, validate
 from scorpio.errors import ConfigError
 from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, ReadReport, open_log
-from scorpio.pipeline.logs.readers.csv_table import MAX_HEADER_ROW, TIME_UNITS, split_unit
+from scorpio.pipeline.logs.readers.csv_table import (
+    MAX_COLUMNS,
+    MAX_HEADER_ROW,
+    TIME_UNITS,
+    open_table,
+    split_unit,
+)
 
 #: Bounds of a signal map (``docs/logs_reading.md``): its file size, its channels and
 #: alive counters. The shipped maps are 2-3 KiB with at most ~30 channels, 1,000
@@ -50,6 +64,8 @@ from scorpio.pipeline.logs.readers.csv_table import MAX_HEADER_ROW, TIME_UNITS, 
 #: tomllib takes before the channels can be counted (~8,000 tables in 256 KiB: ~1 s).
 MAX_MAP_BYTES = 1 << 18
 MAX_CHANNELS = 1000
+#: Names of ``map.columns`` (the table reader's own bound on a header).
+MAX_COLUMNS_MAP = MAX_COLUMNS
 
 #: Canonical channels and their units (``docs/interfaces.md``); ``ctl_*`` channels
 #: (online estimates) keep their unit (``unit = "1"`` or the canonical one of the
@@ -65,6 +81,9 @@ CANONICAL: dict[str, str] = {
     "yaw_rate": "rad/s", "theta_eq": "rad", "u_left": "V", "u_right": "V",
     "fallen": "1", "support": "1", "F_push": "N", "payload_mass": "kg",
     "v_target": "m/s", "yaw_rate_target": "rad/s",
+    # the accelerometer's pitch as a robot logs it (instead of acc_x, acc_z): the
+    # offline attitude filters take it directly (pipeline/reanalysis/offline_kalman.py)
+    "acc_pitch": "rad",
     # a recorded device's own attitude, as a reference
     "ref_pitch": "rad", "ref_roll": "rad", "ref_heading": "rad",
 }
@@ -74,7 +93,8 @@ CANONICAL: dict[str, str] = {
 SOURCES: dict[str, str] = {
     "can": "CAN log decoded with a DBC: message + signal",
     "mcap": "MCAP with JSON messages (the project's own): topic + field",
-    "csv": "CSV table: column (time column named in [map] or found by name)",
+    "csv": "table (CSV, or whitespace/tab-separated with or without a header, any "
+           "suffix): column or expr (time column named in [map] or found by name)",
     "ros2": "ROS 2 bag (rosbag2 directory, .mcap or .db3, CDR): topic + field",
 }
 
@@ -103,16 +123,25 @@ _MAP_SCHEMA = {
     "time_column": Field(str, default="", doc="CSV: the time column (default: by name)"),
     "time_unit": Field(str, default="", choices=("", *TIME_UNITS),
                        doc="CSV: unit of the time column (default: from its name)"),
-    "separator": Field(str, default=",", doc="CSV: field separator (one character)"),
+    "separator": Field(str, default=",", doc="CSV: field separator (one character; "
+                                             "' ': any run of spaces and tabs)"),
     "header_row": Field(int, default=1, min=1, max=MAX_HEADER_ROW,
-                        doc="CSV: line number of the header"),
+                        doc="CSV: line number of the header (with columns: a header "
+                            "line to skip)"),
+    "columns": Field(list, default=[], doc="CSV: names of the fields of a file without a "
+                                           "header line"),
+    "comment": Field(str, default="", doc="CSV: character starting a comment ('#')"),
 }
+#: ``[map]`` keys handed to the table reader (CSV maps only).
+_CSV_KEYS = ("time_column", "time_unit", "separator", "header_row", "columns", "comment")
 _CHANNEL_SCHEMA = {
     "message": Field(str, default="", doc="CAN: DBC message name or frame ID ('0x9')"),
     "signal": Field(str, default="", doc="CAN: DBC signal name"),
     "topic": Field(str, default="", doc="MCAP: topic"),
     "field": Field(str, default="", doc="MCAP: field (dotted for nested)"),
     "column": Field(str, default="", doc="CSV: column"),
+    "expr": Field(str, default="", doc="CSV: derived channel, an expression over "
+                                       "columns and channels"),
     "unit": Field(str, default="", choices=("", *UNITS),
                   doc="unit of the source value (default: CSV header's, ROS 2: SI)"),
     "optional": Field(bool, default=False, doc="skip the channel if the log lacks it"),
@@ -140,6 +169,8 @@ class ChannelSpec:
     offset: float
     unwrap: int = 0  # modulus of a wrapping source counter, 0 if none
     optional: bool = False  # the log may lack it (e.g. wheel joints of a ROS 2 bag)
+    #: a derived channel's expression (``field`` is then empty), else None
+    expr: Expression | None = None
 
     def convert(self, values: np.ndarray) -> np.ndarray:
         """Source values to the canonical unit (float64; unwrapping is done later)."""
@@ -168,8 +199,27 @@ class SignalMap:
     description: str
     channels: dict[str, ChannelSpec]
     alive: dict[str, AliveSpec] = field(default_factory=dict)
-    #: CSV reading options of ``[map]`` (time_column, time_unit, separator, header_row).
+    #: CSV reading options of ``[map]`` (time_column, time_unit, separator, header_row,
+    #: columns, comment).
     csv: dict[str, Any] = field(default_factory=dict)
+
+    def derived(self) -> list[str]:
+        """The derived channels, each after the channels its expression reads."""
+        return _topological(self)
+
+    def select(self, keep: Any) -> None:
+        """Keep only the channels ``keep(name)`` accepts and those the derived ones
+        among them read (their values are needed to evaluate them)."""
+        wanted = {k for k in self.channels if keep(k)}
+        todo = list(wanted)
+        while todo:
+            spec = self.channels[todo.pop()]
+            if spec.expr is not None:
+                for n in spec.expr.names:
+                    if n in self.channels and n != spec.name and n not in wanted:
+                        wanted.add(n)
+                        todo.append(n)
+        self.channels = {k: v for k, v in self.channels.items() if k in wanted}
 
     def sources(self) -> set[str]:
         """The messages (CAN) or topics (MCAP) the map reads."""
@@ -200,6 +250,10 @@ class SignalMap:
             what = spec.name if isinstance(spec, ChannelSpec) else f"alive.{spec.source}"
             if isinstance(spec, ChannelSpec) and spec.optional:
                 continue
+            if isinstance(spec, ChannelSpec) and spec.expr is not None:
+                cols = set().union(*fields.values()) if fields else set()
+                self.check_names(spec, cols)
+                continue
             if self.source == "csv":
                 cols = set().union(*fields.values()) if fields else set()
                 if find_column(spec.field, cols) is None:
@@ -212,6 +266,47 @@ class SignalMap:
             if spec.field not in fields[spec.source]:
                 raise ConfigError(f"{self.path}: channel '{what}': field {spec.field!r} "
                                   f"is not in topic {spec.source!r}")
+
+
+    def check_names(self, spec: ChannelSpec, columns: Any) -> None:
+        """Raise :class:`ConfigError` naming the first name of a derived channel's
+        expression that is neither a channel of the map nor a column of the table."""
+        assert spec.expr is not None
+        for n in sorted(spec.expr.names):
+            if (n in self.channels and n != spec.name) or find_column(n, columns):
+                continue
+            raise ConfigError(f"{self.path}: channel '{spec.name}': expression "
+                              f"{spec.expr.text!r}: {n!r} is neither a column of the "
+                              "table nor another channel of the map")
+
+
+def _topological(smap: SignalMap) -> list[str]:
+    """The derived channels of ``smap`` in an order where each comes after the derived
+    channels it reads; a cycle is a one-line :class:`ConfigError` naming it."""
+    order: list[str] = []
+    state: dict[str, int] = {}  # 1: being visited, 2: done
+
+    def visit(name: str, path: list[str]) -> None:
+        if state.get(name) == 2:
+            return
+        if state.get(name) == 1:
+            cycle = " -> ".join(path[path.index(name):] + [name])
+            raise ConfigError(f"{smap.path}: channel '{name}': its expression depends on "
+                              f"itself through other channels ({cycle})")
+        state[name] = 1
+        spec = smap.channels[name]
+        assert spec.expr is not None
+        for n in sorted(spec.expr.names):
+            dep = smap.channels.get(n)
+            if dep is not None and n != name and dep.expr is not None:
+                visit(n, [*path, name])
+        state[name] = 2
+        order.append(name)
+
+    for name, spec in smap.channels.items():
+        if spec.expr is not None:
+            visit(name, [])
+    return order
 
 
 def _find_messages(db: Any, ref: str) -> list[Any]:
@@ -325,6 +420,11 @@ def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -
             raise ConfigError(f"{src}: key 'channels.{name}': not a canonical channel "
                               f"(expected one of {', '.join(CANONICAL)} or ctl_*)")
         unit = c["unit"]
+        if c["expr"]:
+            if kind != "csv":
+                raise ConfigError(f"{src}: key '{prefix}expr': derived channels are read "
+                                  "from tables only (a 'csv' map)")
+            unit = unit or canonical or "1"  # the expression's value: canonical by default
         if not unit and kind == "ros2":
             unit = canonical or "1"  # ROS messages are SI (REP 103)
         if not unit and kind != "csv":
@@ -336,10 +436,18 @@ def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -
             if canonical is not None and target != canonical:
                 raise ConfigError(f"{src}: key '{prefix}unit': {unit!r} cannot be "
                                   f"converted to {canonical} (channel {name})")
-        source, fld = _source_field(c, kind, src, prefix)
+        expr = None
+        if c["expr"]:
+            if c["column"]:
+                raise ConfigError(f"{src}: key '{prefix}column': a derived channel "
+                                  "(expr) reads no column of its own")
+            expr = parse_expression(c["expr"], f"{src}: channel '{name}'")
+            source, fld = "", ""
+        else:
+            source, fld = _source_field(c, kind, src, prefix)
         channels[name] = ChannelSpec(name, source, fld, unit,
                                      factor * c["scale"] * c["sign"], c["offset"],
-                                     c["unwrap"], c["optional"])
+                                     c["unwrap"], c["optional"], expr)
     alive: dict[str, AliveSpec] = {}
     alive_raw = raw.get("alive", {})
     if not isinstance(alive_raw, dict):
@@ -347,12 +455,48 @@ def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -
     for source, body in alive_raw.items():
         a = validate(body, _ALIVE_SCHEMA, src, f"alive.{source}.")
         alive[source] = AliveSpec(source, a["signal"], a["modulo"])
-    csv_opts = {k: head[k] for k in ("time_column", "time_unit", "separator", "header_row")
-                if head[k] != _MAP_SCHEMA[k].default}
+    csv_opts = {k: head[k] for k in _CSV_KEYS if head[k] != _MAP_SCHEMA[k].default}
     if csv_opts and kind != "csv":
         raise ConfigError(f"{src}: key 'map.{next(iter(csv_opts))}': only for a 'csv' map")
-    return SignalMap(src, head["name"], kind, head["description"], channels, alive,
+    _check_layout(head, src)
+    smap = SignalMap(src, head["name"], kind, head["description"], channels, alive,
                      csv_opts)
+    smap.derived()  # a cycle between derived channels is refused now, not when read
+    for spec in channels.values():
+        for n in sorted(spec.expr.names if spec.expr is not None else ()):
+            if n != spec.name and n in channels and channels[n].unwrap:
+                raise ConfigError(f"{src}: channel '{spec.name}': expression reads "
+                                  f"channel {n!r}, which is unwrapped (read its column "
+                                  "instead)")
+    if head["columns"]:
+        for spec in channels.values():
+            if spec.expr is not None:
+                smap.check_names(spec, head["columns"])
+            elif kind == "csv" and not spec.optional and spec.field not in head["columns"]:
+                raise ConfigError(f"{src}: channel '{spec.name}': column {spec.field!r} "
+                                  f"is not in map.columns")
+    return smap
+
+
+def _check_layout(head: dict, src: str) -> None:
+    """The table layout keys of ``[map]``: ``columns`` a list of distinct names,
+    ``comment`` one character that is not the separator (one-line ConfigError)."""
+    cols = head["columns"]
+    if not all(isinstance(c, str) and c.strip() for c in cols):
+        raise ConfigError(f"{src}: key 'map.columns': expected a list of column names "
+                          "(non-empty strings)")
+    if len(cols) > MAX_COLUMNS_MAP:
+        raise ConfigError(f"{src}: key 'map.columns': {len(cols)} names, more than "
+                          f"{MAX_COLUMNS_MAP}")
+    dup = next((c for i, c in enumerate(cols) if c in cols[:i]), None)
+    if dup is not None:
+        raise ConfigError(f"{src}: key 'map.columns': {dup!r} named twice")
+    com = head["comment"]
+    if com and (len(com) != 1 or com in "\"'\r\n\x00.+-" or com.isalnum()
+                or com.isspace() or com == head["separator"]):
+        raise ConfigError(f"{src}: key 'map.comment': expected one character that is not "
+                          "a quote, a space, a letter, a digit, '.+-' or the separator, "
+                          f"got {com!r}")
 
 
 def _source_field(c: dict, kind: str, src: str, prefix: str) -> tuple[str, str]:
@@ -369,6 +513,163 @@ def _source_field(c: dict, kind: str, src: str, prefix: str) -> tuple[str, str]:
     if kind == "csv":
         return "", c["column"]
     return (c["message"], c["signal"]) if kind == "can" else (c["topic"], c["field"])
+
+
+# ---------------------------------------------------------------- derived channels
+
+#: Functions of a derived channel's expression -> numexpr's name, or None for those the
+#: AST pass computes itself (numexpr has no radians, degrees, diff or cumsum).
+EXPR_FUNCTIONS: dict[str, str | None] = {
+    "sin": "sin", "cos": "cos", "tan": "tan", "asin": "arcsin", "acos": "arccos",
+    "atan": "arctan", "atan2": "arctan2", "sqrt": "sqrt", "abs": "abs", "exp": "exp",
+    "log": "log", "radians": None, "degrees": None, "diff": None, "cumsum": None}
+#: Named constants of an expression.
+EXPR_CONSTANTS: dict[str, float] = {"pi": math.pi}
+#: Bounds of an expression: its text and its AST nodes (a map is a user's file).
+MAX_EXPR_CHARS = 1000
+MAX_EXPR_NODES = 400
+_EXPR_NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Call, ast.Name, ast.Constant,
+               ast.Load, ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.Mod, ast.USub,
+               ast.UAdd)
+
+
+@dataclass(frozen=True)
+class Expression:
+    """A derived channel's validated expression (:func:`parse_expression`)."""
+
+    text: str
+    tree: ast.Expression
+    #: the columns and channels it reads (not its functions or constants)
+    names: frozenset[str]
+
+
+def parse_expression(text: str, where: str) -> Expression:
+    """Parse and validate a derived channel's expression (nothing is evaluated).
+
+    Why ``ast`` and not ``eval``: the map is a user's file, so the text is only parsed
+    (``ast.parse``, mode ``eval``) and every node checked against a whitelist —
+    arithmetic (``+ - * / ** %``, unary ``-``), numbers, names, and calls of
+    :data:`EXPR_FUNCTIONS` by name with positional arguments. Nothing else (attributes,
+    subscripts, keywords, comparisons, lambdas, strings) reaches the evaluation.
+
+    Raises
+    ------
+    ConfigError
+        ``where`` (the map file and the channel) and what is wrong, in one line: a
+        syntax error, an unknown function, a wrong number of arguments, a node that is
+        not allowed.
+    """
+    if len(text) > MAX_EXPR_CHARS:
+        raise ConfigError(f"{where}: expression of {len(text)} characters, more than "
+                          f"{MAX_EXPR_CHARS}")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ConfigError(f"{where}: expression {text!r}: syntax error "
+                          f"({exc.msg}, at character {exc.offset})") from None
+    except (RecursionError, MemoryError, ValueError):
+        raise ConfigError(f"{where}: expression {text!r}: too deeply nested") from None
+    names: set[str] = set()
+    nodes = list(ast.walk(tree))
+    if len(nodes) > MAX_EXPR_NODES:
+        raise ConfigError(f"{where}: expression {text!r}: {len(nodes)} terms, more than "
+                          f"{MAX_EXPR_NODES}")
+    calls = {id(n.func) for n in nodes if isinstance(n, ast.Call)}
+    for node in nodes:
+        if not isinstance(node, _EXPR_NODES):
+            raise ConfigError(f"{where}: expression {text!r}: "
+                              f"{type(node).__name__.lower()} is not allowed (numbers, "
+                              "names, + - * / ** %, and calls of "
+                              f"{', '.join(EXPR_FUNCTIONS)})")
+        if isinstance(node, ast.Constant) and (
+                isinstance(node.value, bool) or not isinstance(node.value, int | float)):
+            raise ConfigError(f"{where}: expression {text!r}: {node.value!r} is not a "
+                              "number")
+        if isinstance(node, ast.Call):
+            fname = node.func.id if isinstance(node.func, ast.Name) else None
+            if fname not in EXPR_FUNCTIONS:
+                what = fname or ast.unparse(node.func)
+                raise ConfigError(f"{where}: expression {text!r}: unknown function "
+                                  f"{what!r} (expected one of {', '.join(EXPR_FUNCTIONS)})")
+            want = 2 if fname == "atan2" else 1
+            if node.keywords or len(node.args) != want:
+                raise ConfigError(f"{where}: expression {text!r}: {fname}() takes {want} "
+                                  f"argument{'s' if want > 1 else ''}")
+        if isinstance(node, ast.Name) and id(node) not in calls:
+            if node.id in EXPR_FUNCTIONS:
+                raise ConfigError(f"{where}: expression {text!r}: function {node.id!r} "
+                                  "is not called")
+            if node.id not in EXPR_CONSTANTS:
+                names.add(node.id)
+    return Expression(text, tree, frozenset(names))
+
+
+def evaluate_expression(expr: Expression, values: Mapping[str, np.ndarray],
+                        t_s: np.ndarray) -> np.ndarray:
+    """The value of ``expr`` per row (float64).
+
+    ``values``: each name of ``expr.names`` -> its row values (a column as read, or a
+    channel in its canonical unit); ``t_s``: each row's time, s. The elementwise part is
+    numexpr's (its own parser, on the text that :func:`ast.unparse` writes back from the
+    validated tree); the AST pass computes what numexpr lacks, in numpy, and hands the
+    result to numexpr as a variable: ``radians(x)``, ``degrees(x)`` (a factor),
+    ``diff(x)`` = dx/dt (``numpy.gradient`` over the row times: second-order central
+    differences, one-sided at the ends) and ``cumsum(x)`` = ∫x dt from the first row
+    (``scipy.integrate.cumulative_trapezoid``). Non-finite samples of a diff's or
+    cumsum's argument are left out of it (NaN there, so a sample is not made up).
+    """
+    import numexpr
+    from scipy.integrate import cumulative_trapezoid
+
+    n = len(t_s)
+    local: dict[str, np.ndarray] = {}
+    for k in expr.names:
+        local[k] = np.asarray(values[k], dtype=np.float64)
+
+    def run(node: ast.AST) -> np.ndarray:
+        text = ast.unparse(lower(node))
+        with np.errstate(all="ignore"):
+            out = numexpr.evaluate(text, local_dict=local, global_dict={})
+        return np.broadcast_to(np.asarray(out, dtype=np.float64), (n,)).copy()
+
+    def lower(node: ast.AST) -> ast.AST:
+        if isinstance(node, ast.Expression):
+            return lower(node.body)
+        if isinstance(node, ast.Constant):
+            return ast.Constant(float(node.value))  # true division, float64 throughout
+        if isinstance(node, ast.Name):
+            if node.id in EXPR_CONSTANTS:
+                return ast.Constant(EXPR_CONSTANTS[node.id])
+            return ast.Name(node.id, ast.Load())
+        if isinstance(node, ast.UnaryOp):
+            return ast.UnaryOp(node.op, lower(node.operand))
+        if isinstance(node, ast.BinOp):
+            return ast.BinOp(lower(node.left), node.op, lower(node.right))
+        assert isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+        fname = node.func.id
+        if fname in ("radians", "degrees"):
+            f = math.pi / 180 if fname == "radians" else 180 / math.pi
+            return ast.BinOp(lower(node.args[0]), ast.Mult(), ast.Constant(f))
+        if fname in ("diff", "cumsum"):
+            x = run(node.args[0])
+            y = np.full(n, np.nan)
+            ok = np.isfinite(x) & np.isfinite(t_s)
+            if ok.sum() >= 2:
+                with np.errstate(all="ignore"):  # repeated times: inf, dropped later
+                    y[ok] = (np.gradient(x[ok], t_s[ok]) if fname == "diff"
+                             else cumulative_trapezoid(x[ok], t_s[ok], initial=0.0))
+            elif ok.any() and fname == "cumsum":
+                y[ok] = 0.0
+            key = f"_v{len(local)}"
+            while key in local:  # a column of that name
+                key += "_"
+            local[key] = y
+            return ast.Name(key, ast.Load())
+        name = EXPR_FUNCTIONS[fname]
+        assert name is not None
+        return ast.Call(ast.Name(name, ast.Load()), [lower(a) for a in node.args], [])
+
+    return run(expr.tree)
 
 
 # ------------------------------------------------------------------------ extraction
@@ -422,8 +723,7 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
         The log cannot be read at all.
     """
     smap = signal_map if isinstance(signal_map, SignalMap) else load_signal_map(signal_map)
-    options = smap.csv if Path(log).suffix.lower() == ".csv" else {}
-    reader = open_log(log, chunk_frames=chunk_frames, **options)
+    reader = open_mapped(log, smap, chunk_frames)
     kind = "can" if reader.kind == "can" else {"csv-table": "csv", "ros2": "ros2"}.get(
         reader.format, "mcap")
     if kind != smap.source:
@@ -431,6 +731,9 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
                           f"{reader.format} log")
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     alive_parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    # derived channels: the rows' times and the values of what their expressions read
+    rows: dict[str, list[np.ndarray]] = {}
+    needs = _derived_inputs(smap)
     stats = None
     with reader:
         if kind == "can":
@@ -470,6 +773,8 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
                     cols = _csv_columns(smap, cols, chunk.units)
                 _collect(smap, ref, chunk.timestamp_ns, cols, parts, alive_parts,
                          finite=kind == "csv")
+                if needs:
+                    _collect_rows(smap, needs, chunk.timestamp_ns, cols, rows)
             smap.check_tables(seen)
             if kind == "csv":
                 _report_nonfinite(smap, reader)
@@ -501,7 +806,101 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
     for k, lst in alive_parts.items():
         alive[k] = (times(lst), np.concatenate([v for _, v in lst]))
         del lst[:]
+    if needs:
+        channels.update(_evaluate_derived(smap, rows, reader.report))
     return ChannelData(channels, alive, reader.report, stats)
+
+
+#: Suffixes of binary logs a ``csv`` map does not read as a table (their own readers
+#: say what they are); every other file a ``csv`` map is given for is a table.
+_NOT_TABLES = (".blf", ".mf4", ".mcap", ".db", ".db3")
+
+
+def open_mapped(log: str | Path, smap: SignalMap,
+                chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> Any:
+    """The reader of ``log`` as ``smap`` describes it: a ``csv`` map's file is a table
+    whatever its suffix (``.dat``, ``.txt``, ``.tsv``, ``.log``: robots name their
+    serial-port logs so), read with the map's layout (``[map]`` keys); any other map's
+    log is opened by its suffix (:func:`~scorpio.pipeline.logs.readers.open_log`)."""
+    p = Path(log)
+    if smap.source == "csv" and not p.is_dir() and p.suffix.lower() not in _NOT_TABLES:
+        return open_table(p, chunk_frames, **smap.csv)
+    return open_log(p, chunk_frames=chunk_frames)
+
+
+def _derived_inputs(smap: SignalMap) -> dict[str, str]:
+    """What the derived channels of ``smap`` read: name -> ``"channel"`` (another
+    channel of the map, in its canonical unit) or ``"column"`` (a column as read)."""
+    out: dict[str, str] = {}
+    for spec in smap.channels.values():
+        if spec.expr is None:
+            continue
+        for n in spec.expr.names:
+            other = smap.channels.get(n)
+            if other is not None and n != spec.name:
+                if other.expr is None:
+                    out[n] = "channel"
+            else:
+                out.setdefault(f"column:{n}", "column")
+    if out:
+        out["time:"] = "time"
+    return out
+
+
+def _collect_rows(smap: SignalMap, needs: dict[str, str], ts: np.ndarray,
+                  cols: dict[str, np.ndarray], rows: dict[str, list[np.ndarray]]) -> None:
+    """Append one chunk's row times and the row values the derived channels read
+    (non-finite values kept: they are dropped from each result, not from the rows)."""
+    rows.setdefault("time:", []).append(ts)
+    for key, what in needs.items():
+        if what == "channel":
+            spec = smap.channels[key]
+            col = find_column(spec.field, cols)
+            v = (spec.convert(cols[col]) if col is not None and not spec.unwrap
+                 else np.full(len(ts), np.nan))
+        elif what == "column":
+            col = find_column(key[7:], cols)
+            v = (np.asarray(cols[col], dtype=np.float64) if col is not None
+                 else np.full(len(ts), np.nan))
+        else:
+            continue
+        rows.setdefault(key, []).append(v)
+
+
+def _evaluate_derived(smap: SignalMap, rows: dict[str, list[np.ndarray]],
+                      report: ReadReport) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The derived channels of ``smap`` on the table's rows, in dependency order: each
+    expression's value in its unit, converted to the canonical one (``unit``, ``scale``,
+    ``sign``, ``offset``, ``unwrap`` as a column's); non-finite results are dropped and
+    counted in the report's ``dropped_reasons`` (an expression's NaN is not damage of
+    the file: ``sqrt`` of a negative value, or a sample its inputs lack)."""
+    t_ns = np.concatenate(rows.pop("time:")) if rows.get("time:") else np.zeros(0, np.int64)
+    joined = {k: np.concatenate(v) for k, v in rows.items()}
+    rows.clear()
+    t_s = (t_ns - (t_ns[0] if t_ns.size else 0)) / 1e9  # relative: full float precision
+    done: dict[str, np.ndarray] = {}
+    out = {}
+    for name in smap.derived():
+        spec = smap.channels[name]
+        assert spec.expr is not None
+        values = {}
+        for n in spec.expr.names:
+            if n in done and n != name:
+                values[n] = done[n]
+            elif n in smap.channels and n != name:
+                values[n] = joined[n]
+            else:
+                values[n] = joined[f"column:{n}"]
+        raw = evaluate_expression(spec.expr, values, t_s)
+        v = (unwrap(raw, spec.unwrap) * spec.factor + spec.offset if spec.unwrap
+             else spec.convert(raw))
+        done[name] = v
+        ok = np.isfinite(v)
+        if not ok.all():
+            report.dropped_reasons[f"channel {name}: non-finite values of its expression "
+                                   "dropped"] = int((~ok).sum())
+        out[name] = (t_ns[ok], v[ok])
+    return out
 
 
 def _csv_columns(smap: SignalMap, cols: dict[str, np.ndarray],
@@ -543,8 +942,13 @@ def _report_nonfinite(smap: SignalMap, reader: Any) -> None:
     """Report the non-finite values (``nan``, ``inf``, empty cells) of the CSV columns the
     map reads as damage: partial, first row and count per column (the samples themselves
     are dropped by :func:`_collect`). Columns the map does not read are not reported."""
-    wanted = [(name, spec.field) for name, spec in smap.channels.items()]
+    wanted = [(name, spec.field) for name, spec in smap.channels.items()
+              if spec.expr is None]
     wanted += [(f"alive.{k}", a.field) for k, a in smap.alive.items()]
+    # the columns the derived channels read are read too
+    wanted += [(name, n) for name, spec in smap.channels.items() if spec.expr is not None
+               for n in sorted(spec.expr.names)
+               if n not in smap.channels or n == name]
     for what, fld in wanted:
         col = find_column(fld, reader.nonfinite)
         if col is None:
@@ -563,7 +967,7 @@ def _collect(smap: SignalMap, ref: str, ts: np.ndarray, cols: dict[str, np.ndarr
     whose value is not finite (a CSV's empty, ``nan`` or ``inf`` cells: no sample, so
     the estimators never see them; the zero-order hold keeps the previous one)."""
     for name, spec in smap.channels.items():
-        if spec.source == ref and spec.field in cols:
+        if spec.expr is None and spec.source == ref and spec.field in cols:
             t, v = ts, spec.convert(cols[spec.field])
             if finite and not (ok := np.isfinite(v)).all():
                 t, v = t[ok], v[ok]

@@ -15,6 +15,7 @@ import pandas as pd
 from scorpio.config import parse_assignments
 from scorpio.errors import ConfigError, LogFormatError, PartialLogError
 from scorpio.pipeline.reanalysis.cog import QS_OMEGA, QS_V, SETTLE_S, batch_offset, replay_cog
+from scorpio.pipeline.reanalysis.offline_kalman import pitch_source
 from scorpio.pipeline.reanalysis.replay import (
     replay_controller,
     replay_kalman,
@@ -98,14 +99,17 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
         f = grid.frame
         if len(f) == 0:
             raise LogFormatError(f"{src.path}: no samples")
-        for need in ("acc_x", "acc_z", "gyro_y"):
+        acc = pitch_source(f) or ("acc_x", "acc_z")  # or the accelerometer's angle
+        for need in (*acc, "gyro_y"):
             if need not in f and src.kind == "can" and dbc is None:
                 raise ConfigError(f"{src.path}: no frame of the project's bus "
                                   "(data/scorpio.dbc) carries the IMU; a foreign CAN log "
                                   "needs --dbc and --signal-map")
             if need not in f:
                 raise ConfigError(f"{src.path}: the log has no channel {need!r} (the "
-                                  "signal map must map it)")
+                                  "signal map must map it" + (
+                                      ", or the accelerometer's angle as acc_pitch"
+                                      if need != "gyro_y" else "") + ")")
     except (ConfigError, LogFormatError) as exc:
         # a log damaged so early that what is missing is missing because of the damage
         # ("topic '/imu' is not in the log", "needs --dbc") is a damaged log (exit 3,

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from scipy.signal import lfilter
@@ -409,6 +410,30 @@ def rejection_stats(rejected: np.ndarray, dt: float, t: np.ndarray | None = None
         out.update(longest_ticks=length, longest_s=length * float(dt),
                    longest_start_s=float(t[start]) if t is not None else start * float(dt))
     return out
+
+
+#: The accelerometer's pitch as a log may carry it, in the order taken: the accelerations
+#: (the online filter's own measurement, ``controllers/frontend.py``), else the angle the
+#: robot logged (canonical channel ``acc_pitch``, rad).
+PITCH_SOURCES = (("acc_x", "acc_z"), ("acc_pitch",))
+
+
+def pitch_source(columns: Any) -> tuple[str, ...] | None:
+    """The channels the accelerometer's pitch is taken from among ``columns``
+    (:data:`PITCH_SOURCES`, first complete one), or None."""
+    return next((s for s in PITCH_SOURCES if set(s) <= set(columns)), None)
+
+
+def accelerometer_pitch(frame: Any, rows: Any = slice(None)) -> np.ndarray:
+    """The accelerometer's pitch of ``frame``'s ``rows``, rad: :func:`theta_acc` of
+    ``acc_x``, ``acc_z`` where the log has them, else its ``acc_pitch`` as logged (a
+    robot that logs the angle needs no made-up accelerations)."""
+    src = pitch_source(frame)
+    if src is None:
+        raise KeyError("acc_x, acc_z or acc_pitch")
+    if len(src) == 2:
+        return theta_acc(frame["acc_x"].to_numpy()[rows], frame["acc_z"].to_numpy()[rows])
+    return np.asarray(frame["acc_pitch"].to_numpy(dtype=np.float64)[rows], dtype=np.float64)
 
 
 def theta_acc(acc_x: np.ndarray, acc_z: np.ndarray) -> np.ndarray:

@@ -20,10 +20,11 @@ import pandas as pd
 from scorpio.config import Field, SetPrefix, check_set_keys, check_value
 from scorpio.errors import ConfigError
 from scorpio.pipeline.reanalysis.offline_kalman import (
+    accelerometer_pitch,
+    pitch_source,
     rejection_stats,
     run_fast,
     run_step,
-    theta_acc,
 )
 from scorpio.pipeline.reanalysis.source import release_memory
 
@@ -132,10 +133,11 @@ def resolve_params(meta: Mapping[str, Any], overrides: Mapping[str, Any]
 
 def _inputs(frame: pd.DataFrame, delay: int) -> tuple[np.ndarray, int, int]:
     """Row index the controller saw at each row (delay), first usable row, filled rows."""
-    need = frame[["acc_x", "acc_z", "gyro_y"]].to_numpy()
+    acc = pitch_source(frame) or ("acc_x", "acc_z")  # or the accelerometer's angle
+    need = frame[[*acc, "gyro_y"]].to_numpy()
     ok = np.isfinite(need).all(axis=1)
     if not ok.any():
-        raise ConfigError("the log has no complete IMU sample (acc_x, acc_z, gyro_y)")
+        raise ConfigError(f"the log has no complete IMU sample ({', '.join(acc)}, gyro_y)")
     first = int(np.argmax(ok))
     idx = np.arange(len(frame))
     idx = np.maximum(idx - delay, 0)
@@ -153,16 +155,17 @@ def replay_kalman(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0
     kp = dict(params["kalman"])
     dt = float(params["robot"]["dt"])
     src, first, filled = _inputs(frame, delay)
-    ax = frame["acc_x"].to_numpy()[src][first:]
-    az = frame["acc_z"].to_numpy()[src][first:]
     gy = frame["gyro_y"].to_numpy()[src][first:]
     n = len(frame)
     out = {k: np.full(n, np.nan) for k in ("theta_acc", "theta_off", "omega_off",
                                            "bias_off", "theta_fast")}
     info: dict[str, Any] = {"first_row": first, "filled_rows": filled, "delay_steps": delay}
-    ta = theta_acc(ax, az)
+    ta = accelerometer_pitch(frame, src[first:])
     out["theta_acc"][first:] = ta
     if kp.get("acc_comp", False):
+        if not {"acc_x", "acc_z"} <= set(frame):
+            raise ConfigError("kalman.acc_comp = true needs acc_x, acc_z in the log (it "
+                              "corrects the accelerations, not an angle)")
         if not {"enc_left", "enc_right"} <= set(frame):
             raise ConfigError("kalman.acc_comp = true needs the encoders in the log")
         from scorpio.controllers.base import Measurement

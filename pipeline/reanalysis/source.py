@@ -33,7 +33,8 @@ _IMU_SIGNALS = (("acc_x", "IMU_Accel", "ImuAccX"), ("acc_z", "IMU_Accel", "ImuAc
                 ("gyro_y", "IMU_Gyro", "ImuGyroY"), ("gyro_z", "IMU_Gyro", "ImuGyroZ"))
 #: Canonical channels read from a log (besides every ``ctl_*``).
 USED_CHANNELS = frozenset({
-    "acc_x", "acc_z", "gyro_y", "gyro_z", "enc_left", "enc_right", "heading", "support",
+    "acc_x", "acc_z", "acc_pitch", "gyro_y", "gyro_z", "enc_left", "enc_right", "heading",
+    "support",
     "v_target", "yaw_rate_target", "fallen", "theta", "omega", "theta_eq", "v",
     "ref_pitch", "ref_roll"})
 CAN_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4", ".db")
@@ -133,6 +134,16 @@ def resolve_source(log: str | Path, dbc: str | Path | None = None,
 
     p = Path(log)
     sm = resolve_map_path(signal_map) if signal_map else None  # a file or a shipped name
+    if sm is not None and p.is_file() and p.suffix.lower() not in (".parquet", ".mcap",
+                                                                   ".db3"):
+        from scorpio.pipeline.logs.signal_map import load_signal_map
+
+        if load_signal_map(sm).source == "csv":
+            # a table under any suffix (a robot's .dat, .txt, .tsv, .log): the map says
+            # what it is (pipeline/logs/signal_map.py open_mapped)
+            src = Source(p, "csv", bool(_run_json(p.parent)), sm, meta=_run_json(p.parent))
+            src.notes.append(f"table ({p.suffix or 'no suffix'}): signal map {sm.name}")
+            return src
     if is_rosbag_dir(p) or p.suffix.lower() == ".db3" or (
             p.suffix.lower() == ".mcap" and p.is_file() and is_ros2_mcap(p)):
         sm = sm or MAPS_DIR / "ros2_imu.toml"
@@ -194,7 +205,8 @@ def resolve_source(log: str | Path, dbc: str | Path | None = None,
         return src
     raise LogFormatError(f"{p}: unknown log suffix {p.suffix!r} (expected a run "
                          "directory, .parquet, .mcap, .csv or a CAN log "
-                         f"{' '.join(CAN_SUFFIXES)})")
+                         f"{' '.join(CAN_SUFFIXES)}; a table under another suffix needs "
+                         "--signal-map with source = \"csv\": see docs/logs_reading.md)")
 
 
 # ---------------------------------------------------------------------------- memory
@@ -349,10 +361,10 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None,
         smap = _identity_csv_map(src.path)
     elif smap is not None:
         smap = load_signal_map(smap, map_overrides)
-    # only the channels asked for (memory: an hour is 720,000 ticks)
-    smap.channels = {k: v for k, v in smap.channels.items()
-                     if (k in channels if channels is not None
-                         else k in USED_CHANNELS or k.startswith("ctl_"))}
+    # only the channels asked for (memory: an hour is 720,000 ticks), and those the
+    # derived ones among them read
+    smap.select(lambda k: (k in channels if channels is not None
+                           else k in USED_CHANNELS or k.startswith("ctl_")))
     data = load_channels(src.path, smap, dbc=src.dbc, progress=progress)
     tol = (SCORPIO_CAN_TOLERANCE_NS if (src.kind == "can" and src.project)
            else DEFAULT_TOLERANCE_NS)
