@@ -210,3 +210,22 @@ def test_damaged_dat_is_partial(tmp_path: Path, capsys: pytest.CaptureFixture) -
     assert data.channels["acc_pitch"][0].size == 2998
     assert _run(["info", str(log), "--signal-map", str(smap)]) == 3
     capsys.readouterr()
+
+
+def test_shipped_map_reads_the_log(tmp_path: Path) -> None:
+    log = _log(tmp_path / "robot.log")  # a .log that is no candump: the map says so
+    data = load_channels(log, load_signal_map("small_robot_dat"))
+    t, pitch = data.channels["acc_pitch"]
+    assert t.size == int(DURATION_S * RATE_HZ) and not data.read_report.partial
+    truth, _ = _truth(t / 1e9)
+    assert np.sqrt(np.mean((np.degrees(pitch) - truth) ** 2)) == pytest.approx(0.6, rel=0.1)
+
+
+def test_headerless_csv_says_how_to_read_it(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture) -> None:
+    log = tmp_path / "robot.csv"
+    log.write_text("0.000,1.5,0.2\n0.002,1.4,0.3\n")
+    assert _run(["info", str(log)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no time column" in err
+    assert 'columns = [...]' in err

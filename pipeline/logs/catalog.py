@@ -5,12 +5,14 @@ its help and the docs show (``tests/test_cli_docs.py`` checks the docs against i
 - :data:`CAN_WRITE_FORMATS` — CAN log formats a run can write
   (``scorpio simulate --can-format``; the writers' own tuple);
 - :data:`TABLE_FORMATS` — logs of tables (MCAP, ROS 2 bags, CSV);
-- :data:`SIGNAL_MAP_SOURCES` and :data:`UNITS` — re-exported from
-  :mod:`~scorpio.pipeline.logs.signal_map`.
+- :data:`SIGNAL_MAP_SOURCES`, :data:`UNITS` and :data:`CANONICAL_CHANNELS` (each
+  canonical channel's unit, ``acc_pitch`` the accelerometer's angle among them) —
+  re-exported from :mod:`~scorpio.pipeline.logs.signal_map`.
 """
 
 from __future__ import annotations
 
+from scorpio.pipeline.logs.signal_map import CANONICAL as CANONICAL_CHANNELS
 from scorpio.pipeline.logs.signal_map import SOURCES as SIGNAL_MAP_SOURCES
 from scorpio.pipeline.logs.signal_map import UNITS
 
@@ -30,6 +32,8 @@ TABLE_FORMATS: dict[str, str] = {
     "mcap": "MCAP with JSON messages (the project's own), or a ROS 2 bag's MCAP",
     "db3": "ROS 2 bag, SQLite3 storage",
     "csv": "numeric table with a time column",
+    "(any, with a csv signal map)": "table separated by whitespace, tabs or a character, "
+                                    "with or without a header line (.dat, .txt, .tsv)",
     "(directory)": "rosbag2 bag (metadata.yaml)",
 }
 
@@ -43,5 +47,5 @@ def _write_formats() -> tuple[str, ...]:
 #: CAN log formats the writers write (``scorpio simulate --can-format``).
 CAN_WRITE_FORMATS: tuple[str, ...] = _write_formats()
 
-__all__ = ["CAN_READ_FORMATS", "CAN_WRITE_FORMATS", "SIGNAL_MAP_SOURCES", "TABLE_FORMATS",
-           "UNITS"]
+__all__ = ["CANONICAL_CHANNELS", "CAN_READ_FORMATS", "CAN_WRITE_FORMATS", "SIGNAL_MAP_SOURCES",
+           "TABLE_FORMATS", "UNITS"]
