@@ -229,3 +229,21 @@ def test_headerless_csv_says_how_to_read_it(tmp_path: Path,
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no time column" in err
     assert 'columns = [...]' in err
+
+
+def test_damaged_dat_reanalysis_is_exit_3(tmp_path: Path,
+                                          capsys: pytest.CaptureFixture) -> None:
+    smap = tmp_path / "robot.toml"
+    smap.write_text(MAP)
+    log = _log(tmp_path / "robot.dat")
+    text = log.read_text()
+    log.write_text(text[: len(text) // 2 + 7])  # cut mid-line: the rest is analysed
+    assert _run(["reanalyze", str(log), "--signal-map", str(smap),
+                 "--out", str(tmp_path / "cut")]) == 3
+    assert (tmp_path / "cut" / "reanalysis.parquet").is_file()
+    # damaged before its first complete row: nothing salvaged, still a damaged log
+    log.write_text("# banner\n0.000 1.0 x 0.1 0\n0.002 1.0 2.0 0.1 0\n")
+    assert _run(["reanalyze", str(log), "--signal-map", str(smap),
+                 "--out", str(tmp_path / "early")]) == 3
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "damaged log" in err and "robot.dat" in err

@@ -52,6 +52,7 @@ from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, ReadReport,
 from scorpio.pipeline.logs.readers.csv_table import (
     MAX_COLUMNS,
     MAX_HEADER_ROW,
+    TIME_COLUMNS,
     TIME_UNITS,
     open_table,
     split_unit,
@@ -472,7 +473,8 @@ def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -
         for spec in channels.values():
             if spec.expr is not None:
                 smap.check_names(spec, head["columns"])
-            elif kind == "csv" and not spec.optional and spec.field not in head["columns"]:
+            elif (kind == "csv" and not spec.optional
+                  and find_column(spec.field, head["columns"]) is None):
                 raise ConfigError(f"{src}: channel '{spec.name}': column {spec.field!r} "
                                   f"is not in map.columns")
     return smap
@@ -491,6 +493,15 @@ def _check_layout(head: dict, src: str) -> None:
     dup = next((c for i, c in enumerate(cols) if c in cols[:i]), None)
     if dup is not None:
         raise ConfigError(f"{src}: key 'map.columns': {dup!r} named twice")
+    if cols and not head["time_column"] and not any(
+            c.lower() in TIME_COLUMNS or split_unit(c)[0].lower() in TIME_COLUMNS
+            for c in cols):
+        raise ConfigError(f"{src}: key 'map.columns': no time column among "
+                          f"{', '.join(cols[:8])} (name one t, time, t_ms, ... or set "
+                          "map.time_column)")
+    if head["time_column"] and cols and find_column(head["time_column"], cols) is None:
+        raise ConfigError(f"{src}: key 'map.time_column': {head['time_column']!r} is not "
+                          "in map.columns")
     com = head["comment"]
     if com and (len(com) != 1 or com in "\"'\r\n\x00.+-" or com.isalnum()
                 or com.isspace() or com == head["separator"]):

@@ -114,7 +114,7 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
         # a log damaged so early that what is missing is missing because of the damage
         # ("topic '/imu' is not in the log", "needs --dbc") is a damaged log (exit 3,
         # the reader's reason, as `scorpio decode` says), not a usage error
-        damage = log_damage(src.path)
+        damage = log_damage(src.path, src.signal_map if src.kind == "csv" else None)
         if damage is None:
             raise
         raise PartialLogError(f"{src.path}: damaged log, {damage}; nothing usable was "

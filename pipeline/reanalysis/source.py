@@ -89,14 +89,18 @@ def _mcap_meta(path: Path) -> dict:
     return {}
 
 
-def log_damage(path: Path) -> str | None:
+def log_damage(path: Path, signal_map: str | Path | None = None) -> str | None:
     """Where ``path`` is damaged, as its reader reports it (``read N frames up to
-    WHERE``), or None for an intact file or one no reader takes."""
+    WHERE``), or None for an intact file or one no reader takes. ``signal_map``: the
+    map the log is read with (a ``csv`` map's table under any suffix is read as the map
+    lays it out)."""
     from scorpio.errors import ScorpioError
     from scorpio.pipeline.logs.readers import open_log
+    from scorpio.pipeline.logs.signal_map import load_signal_map, open_mapped
 
     try:
-        reader = open_log(path)
+        reader = (open_log(path) if signal_map is None
+                  else open_mapped(path, load_signal_map(signal_map)))
         with reader:
             for _ in reader:
                 pass
