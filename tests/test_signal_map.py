@@ -134,3 +134,47 @@ def test_project_mcap_map_fits_the_writer_streams() -> None:
                              if c.source == "/controller"}
     smap.check_tables(fields)
     assert smap.source == "mcap" and smap.channels["theta"].source == "/truth"
+
+
+_TABLE = """
+[map]
+name = "t"
+source = "csv"
+separator = " "
+columns = ["t", "rate", "ang"]
+
+[channels.gyro_y]
+column = "rate"
+unit = "deg/s"
+"""
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    (GOOD + '\n[channels.acc_pitch]\nexpr = "1"\n',
+     r"channels.acc_pitch.expr': derived channels are read from tables only"),
+    (_TABLE + '\n[channels.acc_pitch]\nexpr = "ang"\ncolumn = "ang"\n',
+     r"channels.acc_pitch.column': a derived channel"),
+    (_TABLE + '\n[channels.acc_pitch]\nexpr = "__ang"\n', r"channel 'acc_pitch'.*'__'"),
+    (_TABLE + '\n[channels.acc_pitch]\nexpr = "ang.real"\n', r"attribute is not allowed"),
+    (_TABLE + '\n[channels.acc_pitch]\nexpr = "atan2(ang)"\n', r"atan2\(\) takes 2"),
+    (_TABLE + '\n[channels.acc_pitch]\ncolumn = "angle"\n',
+     r"channel 'acc_pitch': column 'angle' is not in map.columns"),
+    (_TABLE.replace('"ang"]', '"ang", "ang"]'), r"'ang' named twice"),
+    (_TABLE.replace('"t", ', ""), r"map.columns': no time column"),
+    (_TABLE.replace('separator = " "', 'separator = " "\ncomment = " "'),
+     r"key 'map.comment'"),
+    (GOOD.replace('source = "can"', 'source = "can"\ncolumns = ["t"]'),
+     r"map.columns': only for a 'csv' map"),
+])
+def test_table_and_expression_keys(tmp_path: Path, text: str, match: str) -> None:
+    with pytest.raises(ConfigError, match=match) as exc:
+        load_signal_map(_write(tmp_path, text))
+    assert "\n" not in str(exc.value) and "map.toml" in str(exc.value)
+
+
+def test_derived_channels_kept_with_what_they_read(tmp_path: Path) -> None:
+    smap = load_signal_map(_write(tmp_path, _TABLE + '\n[channels.x]\ncolumn = "ang"\n'
+                                  'unit = "m"\n\n[channels.acc_pitch]\nexpr = "x * 2"\n'))
+    smap.select(lambda k: k == "acc_pitch")
+    assert set(smap.channels) == {"acc_pitch", "x"}
+    assert smap.channels["acc_pitch"].unit == "rad"  # default: the canonical unit

@@ -472,7 +472,8 @@ def load_signal_map(path: str | Path, overrides: dict[str, Any] | None = None) -
     if head["columns"]:
         for spec in channels.values():
             if spec.expr is not None:
-                smap.check_names(spec, head["columns"])
+                if not spec.optional:
+                    smap.check_names(spec, head["columns"])
             elif (kind == "csv" and not spec.optional
                   and find_column(spec.field, head["columns"]) is None):
                 raise ConfigError(f"{src}: channel '{spec.name}': column {spec.field!r} "
@@ -610,6 +611,9 @@ def parse_expression(text: str, where: str) -> Expression:
             if node.id in EXPR_FUNCTIONS:
                 raise ConfigError(f"{where}: expression {text!r}: function {node.id!r} "
                                   "is not called")
+            if node.id.startswith("__"):
+                raise ConfigError(f"{where}: expression {text!r}: name {node.id!r}: "
+                                  "names starting with '__' are not allowed")
             if node.id not in EXPR_CONSTANTS:
                 names.add(node.id)
     return Expression(text, tree, frozenset(names))
@@ -818,7 +822,8 @@ def load_channels(log: str | Path, signal_map: SignalMap | str | Path,
         alive[k] = (times(lst), np.concatenate([v for _, v in lst]))
         del lst[:]
     if needs:
-        channels.update(_evaluate_derived(smap, rows, reader.report))
+        columns = set().union(*seen.values()) if kind == "csv" and seen else set()
+        channels.update(_evaluate_derived(smap, rows, reader.report, columns))
     return ChannelData(channels, alive, reader.report, stats)
 
 
@@ -879,21 +884,36 @@ def _collect_rows(smap: SignalMap, needs: dict[str, str], ts: np.ndarray,
 
 
 def _evaluate_derived(smap: SignalMap, rows: dict[str, list[np.ndarray]],
-                      report: ReadReport) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+                      report: ReadReport, columns: set[str]
+                      ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The derived channels of ``smap`` on the table's rows, in dependency order: each
     expression's value in its unit, converted to the canonical one (``unit``, ``scale``,
     ``sign``, ``offset``, ``unwrap`` as a column's); non-finite results are dropped and
     counted in the report's ``dropped_reasons`` (an expression's NaN is not damage of
-    the file: ``sqrt`` of a negative value, or a sample its inputs lack)."""
+    the file: ``sqrt`` of a negative value, or a sample its inputs lack). An optional
+    derived channel whose columns or channels the table lacks is left out, as an
+    optional column is; a required one is a one-line ConfigError naming it."""
     t_ns = np.concatenate(rows.pop("time:")) if rows.get("time:") else np.zeros(0, np.int64)
     joined = {k: np.concatenate(v) for k, v in rows.items()}
     rows.clear()
     t_s = (t_ns - (t_ns[0] if t_ns.size else 0)) / 1e9  # relative: full float precision
     done: dict[str, np.ndarray] = {}
     out = {}
+    absent: set[str] = {k for k, c in smap.channels.items() if c.expr is None
+                         and find_column(c.field, columns) is None}
     for name in smap.derived():
         spec = smap.channels[name]
         assert spec.expr is not None
+        lacks = sorted(n for n in spec.expr.names
+                       if (n in absent and n != name) or (
+                           (n not in smap.channels or n == name)
+                           and find_column(n, columns) is None))
+        if lacks:
+            if spec.optional:
+                absent.add(name)
+                continue
+            raise ConfigError(f"{smap.path}: channel '{name}': expression "
+                              f"{spec.expr.text!r}: {lacks[0]!r} is not in the log")
         values = {}
         for n in spec.expr.names:
             if n in done and n != name:
@@ -902,7 +922,12 @@ def _evaluate_derived(smap: SignalMap, rows: dict[str, list[np.ndarray]],
                 values[n] = joined[n]
             else:
                 values[n] = joined[f"column:{n}"]
-        raw = evaluate_expression(spec.expr, values, t_s)
+        try:
+            raw = evaluate_expression(spec.expr, values, t_s)
+        except (ValueError, KeyError, TypeError, SyntaxError) as exc:  # numexpr's own
+            raise ConfigError(f"{smap.path}: channel '{name}': expression "
+                              f"{spec.expr.text!r} cannot be evaluated "
+                              f"({type(exc).__name__}: {str(exc)[:80]})") from None
         v = (unwrap(raw, spec.unwrap) * spec.factor + spec.offset if spec.unwrap
              else spec.convert(raw))
         done[name] = v
