@@ -96,3 +96,25 @@ def test_damaged_and_unreadable(tmp_path: Path, capsys: pytest.CaptureFixture) -
     assert _run(["info", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_info_with_a_signal_map_lists_the_channels(capsys: pytest.CaptureFixture) -> None:
+    data = Path(__file__).parent / "data"
+    assert _run(["info", str(data / "phone_imu.csv"), "--signal-map",
+                 str(data / "phone_imu.toml"), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    chans = {c["channel"]: c for c in info["channels"]}
+    assert chans["gyro_y"]["unit"] == "rad/s" and chans["gyro_y"]["count"] == 1200
+    assert chans["acc_z"]["from"] == "Accelerometer Z (g)"
+    assert 9.7 < chans["acc_z"]["max"] < 10.5  # g -> m/s^2
+    assert chans["gyro_y"]["rate_hz"] == pytest.approx(200, rel=0.01)
+
+
+def test_info_of_an_unknown_suffix_says_how_to_read_it(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture) -> None:
+    log = tmp_path / "robot.txt"
+    log.write_text("0.000 1.0 2.0\n0.002 1.1 2.1\n")
+    assert _run(["info", str(log)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "robot.txt" in err
+    assert 'signal map with source = "csv"' in err and "docs/logs_reading.md" in err

@@ -66,13 +66,14 @@ def _open(path: str | Path, signal_map: Any, chunk_frames: int) -> Any:
         raise LogFormatError(f"{msg.rstrip('.')}; {HOW_TO_READ}") from None
 
 
-def _mapped_channels(path: str | Path, smap: Any, chunk_frames: int) -> list[dict]:
+def _mapped_channels(path: str | Path, smap: Any, chunk_frames: int,
+                     dbc: str | Path | None = None) -> list[dict]:
     """Each channel of ``smap`` read from ``path``: samples, mean rate, first and last
     time (s from the log's first sample of any channel), min and max in its canonical
-    unit."""
+    unit (a CAN log's map needs ``dbc``, one line otherwise)."""
     from scorpio.pipeline.logs.signal_map import CANONICAL, load_channels
 
-    data = load_channels(path, smap, chunk_frames=chunk_frames)
+    data = load_channels(path, smap, dbc=dbc, chunk_frames=chunk_frames)
     starts = [int(t.min()) for t, _ in data.channels.values() if t.size]
     t0 = min(starts) if starts else 0
     rows = []
@@ -205,8 +206,7 @@ def log_info(path: str | Path, dbc: str | Path | None = None,
     out["read"] = rep.to_dict()
     if smap is not None:
         out["signal_map"] = smap.path
-        out["channels"] = _mapped_channels(path, smap, chunk_frames) if (
-            reader.kind != "can" or dbc is not None) else []
+        out["channels"] = _mapped_channels(path, smap, chunk_frames, dbc)
     return out
 
 
