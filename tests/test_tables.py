@@ -247,3 +247,26 @@ def test_damaged_dat_reanalysis_is_exit_3(tmp_path: Path,
                  "--out", str(tmp_path / "early")]) == 3
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "damaged log" in err and "robot.dat" in err
+
+
+def test_accelerometer_pitch_prefers_the_accelerations() -> None:
+    import pandas as pd
+
+    from scorpio.pipeline.reanalysis.offline_kalman import accelerometer_pitch, theta_acc
+    from scorpio.pipeline.reanalysis.replay import replay_kalman, resolve_params
+
+    ax, az = np.array([0.5, -1.0, 0.0]), np.array([9.8, 9.7, 9.81])
+    both = pd.DataFrame({"acc_x": ax, "acc_z": az, "acc_pitch": [1.0, 2.0, 3.0]})
+    np.testing.assert_array_equal(accelerometer_pitch(both), theta_acc(ax, az))
+    angle = pd.DataFrame({"acc_pitch": [0.1, 0.2, 0.3]})
+    np.testing.assert_array_equal(accelerometer_pitch(angle, [2, 0]), [0.3, 0.1])
+    # the filter on the angle alone; acc_comp corrects accelerations and says it needs them
+    frame = pd.DataFrame({"t": np.arange(3) * 0.005, "acc_pitch": [0.1, 0.1, 0.1],
+                          "gyro_y": [0.0, 0.0, 0.0]})
+    params, _ = resolve_params({}, {})
+    out, _ = replay_kalman(frame, params)
+    np.testing.assert_array_equal(out["theta_acc"], [0.1, 0.1, 0.1])
+    assert abs(out["theta_off"][-1] - 0.1) < 1e-12
+    params["kalman"]["acc_comp"] = True
+    with pytest.raises(ConfigError, match="acc_comp = true needs acc_x, acc_z"):
+        replay_kalman(frame, params)

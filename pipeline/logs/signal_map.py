@@ -948,6 +948,8 @@ def _csv_columns(smap: SignalMap, cols: dict[str, np.ndarray],
     """
     out = dict(cols)
     for name, spec in list(smap.channels.items()):
+        if spec.expr is not None:  # a derived channel's unit is its map's (or canonical)
+            continue
         col = find_column(spec.field, cols)
         if col is None:
             continue
