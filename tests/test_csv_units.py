@@ -117,3 +117,22 @@ def test_unit_table_is_the_one_of_the_docs() -> None:
     doc = (Path(__file__).parents[1] / "docs" / "logs_reading.md").read_text()
     for unit in UNITS:
         assert f"`{unit}`" in doc, unit
+
+
+def test_whitespace_table_with_header_comments_and_header_units(tmp_path: Path) -> None:
+    log = tmp_path / "robot.txt"
+    log.write_text("# banner of the firmware\n"
+                   "t_ms   rate(deg/s)  ang(deg)   # fields\n"
+                   "0      1.0   2.0\n"
+                   "2\t    2.0   4.0\n"
+                   "\n"
+                   "4      3.0   6.0  # a note\n")
+    smap = _map(tmp_path, '[map]\nname = "r"\nsource = "csv"\nseparator = " "\n'
+                'comment = "#"\n\n[channels.gyro_y]\ncolumn = "rate"\n\n'
+                '[channels.acc_pitch]\ncolumn = "ang"\n')
+    data = load_channels(log, load_signal_map(smap))
+    t, gy = data.channels["gyro_y"]
+    assert t.tolist() == [0, 2_000_000, 4_000_000]  # t_ms: ms
+    np.testing.assert_allclose(gy, np.radians([1.0, 2.0, 3.0]))  # unit from the header
+    np.testing.assert_allclose(data.channels["acc_pitch"][1], np.radians([2.0, 4.0, 6.0]))
+    assert not data.read_report.partial
