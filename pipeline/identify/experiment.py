@@ -114,10 +114,12 @@ def _csv_interval(src) -> tuple[float, str, str]:
     built, whose size a wrong unit multiplies."""
     from scorpio.pipeline.logs.readers import open_log
     from scorpio.pipeline.logs.readers.csv_table import TIME_UNITS
-    from scorpio.pipeline.logs.signal_map import load_signal_map
+    from scorpio.pipeline.logs.signal_map import load_signal_map, open_mapped
 
-    opts = load_signal_map(src.signal_map).csv if src.signal_map is not None else {}
-    with open_log(src.path, chunk_frames=1000, **opts) as reader:
+    # through the map's reader, so that a table under any suffix (.dat, .txt) opens
+    reader_cm = (open_mapped(src.path, load_signal_map(src.signal_map), 1000)
+                 if src.signal_map is not None else open_log(src.path, chunk_frames=1000))
+    with reader_cm as reader:
         chunk = next(iter(reader), None)
         col, factor = reader.time_column, reader.time_factor
     ts = np.unique(chunk.timestamp_ns) if chunk is not None else np.zeros(0)

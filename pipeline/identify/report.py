@@ -480,16 +480,13 @@ def _controller(meta: Mapping[str, Any], name: str | None):
         raise ConfigError("--validate: the log has no run metadata with the controller's "
                           "parameters (run.json): give --controller NAME")
     cname = ctl.get("name", "anc")
-    if cname == "anc":
-        from scorpio.controllers.anc import ANC as cls
-    elif cname == "pid":
-        from scorpio.controllers.pid import PID as cls
-    elif cname == "lqr":
-        from scorpio.controllers.lqr import LQR as cls
-    else:
+    from scorpio.controllers import CONTROLLERS, controller_class
+
+    if cname not in CONTROLLERS:  # the one table of controller names (controllers/__init__)
         raise ConfigError(f"--validate: the log's controller {cname!r} is unknown: give "
                           "--controller NAME")
-    return cls(dict(ctl["params"])), cname, "the run's parameters (run.json)"
+    return (controller_class(cname)(dict(ctl["params"])), cname,
+            "the run's parameters (run.json)")
 
 
 def validate(result: dict, controller: str | None = None,
