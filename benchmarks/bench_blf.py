@@ -40,12 +40,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_reanalysis_memory import make_log  # noqa: E402
-from timing import timed  # noqa: E402
+from bench_reanalysis_memory import make_log
+from timing import timed
 
-from scorpio.pipeline.logs.readers import blf as blf_mod  # noqa: E402
-from scorpio.pipeline.logs.readers import open_log  # noqa: E402
-from scorpio.pipeline.reanalysis.source import build_grid, resolve_source  # noqa: E402
+from scorpio.pipeline.logs.readers import blf as blf_mod
+from scorpio.pipeline.logs.readers import open_log
+from scorpio.pipeline.reanalysis.source import build_grid, resolve_source
 
 
 def read_digest(log: Path) -> tuple[int, list]:

@@ -36,10 +36,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_fmu import c_model_ns_per_step  # noqa: E402
+from bench_fmu import c_model_ns_per_step
 
-from scorpio.fmu.build import fmu_path  # noqa: E402
-from scorpio.fmu.driver import PlantBatch, open_plant  # noqa: E402
+from scorpio.fmu.build import fmu_path
+from scorpio.fmu.driver import PlantBatch, open_plant
 
 H = 0.005
 SIZES = (1, 64, 256, 1024)

@@ -37,7 +37,7 @@ from scorpio.controllers.params import load_params
 from scorpio.pipeline.sim.runner import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from timing import timed  # noqa: E402
+from timing import timed
 
 
 class _Recording(Controller):

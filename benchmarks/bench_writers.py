@@ -28,7 +28,7 @@ from scorpio.pipeline.logs.writers import write_can, write_mcap, write_parquet
 
 # the synthetic run is a test helper (tests/synthetic.py), not part of the package
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from synthetic import synthetic_timeseries  # noqa: E402
+from synthetic import synthetic_timeseries
 
 EVENTS = [
     {"kind": "release", "t": 0.5},
@@ -57,7 +57,7 @@ def _fmpy_us(seconds: float, reps: int, steps: int) -> tuple[float | None, str]:
         from scorpio.fmu.build import fmu_path
 
         fmu = str(fmu_path(2))
-    except Exception as exc:  # the FMU is built by another part of the project
+    except Exception as exc:  # noqa: BLE001 - the FMU is built by another part of the project
         return None, f"unavailable ({type(exc).__name__}: {exc})"
     times = []
     for _ in range(reps):

@@ -92,7 +92,7 @@ class Worker:
 def _warm() -> None:
     import asammdf  # noqa: F401
 
-    import scorpio.fmu.driver  # noqa: F401
+    import scorpio.fmu.driver
     import scorpio.pipeline.logs.readers.formats  # noqa: F401
 
 

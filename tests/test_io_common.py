@@ -6,6 +6,7 @@ It holds no tests itself except a check of the helpers.
 from __future__ import annotations
 
 import multiprocessing as mp
+import queue
 import time
 import traceback
 from pathlib import Path
@@ -104,7 +105,7 @@ def run_with_timeout(fn: Any, *args: Any, timeout: float = 20.0) -> tuple[str, A
     p.start()
     try:
         status, value = q.get(timeout=timeout)
-    except Exception:  # queue.Empty: the child did not answer in time
+    except queue.Empty:  # the child did not answer in time
         p.kill()
         p.join()
         return "hang", None

@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from real_data import REAL  # noqa: E402
+from real_data import REAL
 
-from scorpio.errors import ScorpioError  # noqa: E402
-from scorpio.pipeline.logs.readers import CanChunk, open_log  # noqa: E402
+from scorpio.errors import ScorpioError
+from scorpio.pipeline.logs.readers import CanChunk, open_log
 
 MF4 = REAL / "gnss_imu.MF4"
 

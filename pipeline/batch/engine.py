@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -48,6 +49,8 @@ from scorpio.pipeline.output import (
     write_bytes_atomic,
 )
 from scorpio.pipeline.sim.rundir import disk_error, write_json
+
+_LOG = logging.getLogger(__name__)
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
 #: local executor's forkserver, this process before a Dask LocalCluster forks): in
@@ -482,11 +485,11 @@ def batch_lock(out: Path) -> Iterator[None]:
 
     The lock is an ``flock`` on the file, which also holds the owner's pid: the kernel
     releases it when its owner dies, so a lock file left by a killed batch is stale and
-    is taken over (said on stderr). A second batch or a ``--resume`` started while one
+    is taken over (a warning of this module's logger: on stderr unless the caller
+    configured logging). A second batch or a ``--resume`` started while one
     runs is refused with one line naming the owner's pid.
     """
     import fcntl
-    import sys
 
     out = Path(out)
     try:
@@ -519,8 +522,10 @@ def batch_lock(out: Path) -> Iterator[None]:
         os.close(fd)
     stale = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
     if stale:
-        print(f"note: {path}: stale lock of pid {stale} (no longer running) taken over",
-              file=sys.stderr)
+        # logging, not print: the library does not write to the terminal itself; with no
+        # logging configured, Python's last-resort handler prints the line on stderr
+        _LOG.warning("note: %s: stale lock of pid %s (no longer running) taken over",
+                     path, stale)
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     try:

@@ -96,4 +96,4 @@ def _keep_exit_status() -> None:
     mark before it evaluates anything, so evaluating an empty string here clears it;
     there is no public API for it.
     """
-    exec("")  # noqa: S102 - see the docstring: clears the mark, runs nothing
+    exec("")  # see the docstring: clears the mark, runs nothing

@@ -54,7 +54,7 @@ def load_dbc(path: str | Path) -> cantools.database.can.Database:
     log.setLevel(logging.ERROR)  # "Overwriting message ..." for duplicated names
     try:
         db = cantools.database.load_file(str(p), database_format="dbc", strict=False)
-    except Exception as exc:  # cantools raises ParseError, UnsupportedDatabaseFormatError..
+    except Exception as exc:  # noqa: BLE001 - cantools raises ParseError, UnsupportedDatabase..
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ConfigError(f"{p}: not a readable DBC ({first[:160]})") from None
     finally:

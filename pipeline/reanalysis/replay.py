@@ -428,7 +428,7 @@ def _replay_pipelined(ctl: Any, blocks: list[tuple[int, int]],
                 while view:
                     view = view[os.write(w, view):]
             code = 0
-        except BaseException:  # noqa: BLE001, S110 - the parent sees the short read
+        except BaseException:  # noqa: BLE001 - the parent sees the short read
             pass
         finally:
             os._exit(code)

@@ -229,7 +229,7 @@ def read_run_dir(path: str | Path, recompute: bool = False) -> RunData:
         raise ConfigError(f"{p / 'run.json'}: expected a JSON object")
     try:
         ts = pd.read_parquet(p / "timeseries.parquet")
-    except Exception as exc:  # pyarrow raises several types for a damaged file
+    except Exception as exc:  # noqa: BLE001 - pyarrow raises several types on damage
         raise ConfigError(f"{p / 'timeseries.parquet'}: cannot be read "
                           f"({type(exc).__name__}: {exc})") from None
     if "t" not in ts.columns:

@@ -311,7 +311,7 @@ class PythonCanTextReader(LogReader):
                 st["n"] += 1
                 if chunk is not None:
                     yield chunk
-        except Exception as exc:  # python-can raises ValueError, IndexError, ... on bad lines
+        except Exception as exc:  # noqa: BLE001 - python-can raises ValueError, IndexError..
             self.report.mark_partial(
                 f"after frame {st['n']}, near byte {near()}: "
                 f"{type(exc).__name__}: {str(exc)[:120]}")

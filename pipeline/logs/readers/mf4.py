@@ -66,7 +66,7 @@ class Mf4Reader(LogReader):
                 # file to stdout before it raises (MDF4._finalize): not the user's to see
                 with contextlib.redirect_stdout(io.StringIO()):
                     mdf = MDF(str(self.path), process_bus_logging=False)
-            except Exception as exc:  # asammdf raises many kinds on a damaged file
+            except Exception as exc:  # noqa: BLE001 - asammdf raises many kinds on damage
                 self.report.mark_partial(
                     f"byte 0: asammdf cannot open the file ({type(exc).__name__}: "
                     f"{str(exc)[:100]})")
@@ -165,7 +165,7 @@ class Mf4Reader(LogReader):
         try:
             with contextlib.redirect_stdout(io.StringIO()):
                 cut = MDF(io.BytesIO(head), process_bus_logging=False)
-        except Exception as exc:  # asammdf raises many kinds on a damaged file
+        except Exception as exc:  # noqa: BLE001 - asammdf raises many kinds on damage
             self.report.mark_partial(f"byte 0: asammdf cannot open the file's first "
                                      f"{cut_at} bytes ({type(exc).__name__})")
             return None
@@ -183,7 +183,7 @@ class Mf4Reader(LogReader):
             try:
                 sig = mdf.get("CAN_DataFrame", gi, record_offset=offset,
                               record_count=want, raw=False)
-            except Exception as exc:
+            except Exception as exc:  # noqa: BLE001 - asammdf raises many kinds on damage
                 self._stopped = True
                 self.report.mark_partial(
                     f"group {gi}, record {offset}: asammdf cannot read "

@@ -403,7 +403,7 @@ def _write_sqlite(path: Path, times: np.ndarray, ids: np.ndarray, data: np.ndarr
 
     conn = None
     try:
-        conn = can.SqliteWriter._create_db(str(path), "messages")  # noqa: SLF001 - its schema
+        conn = can.SqliteWriter._create_db(str(path), "messages")  # private: its schema
         blob = np.ascontiguousarray(data).tobytes()
         w = data.shape[1]
         rows = ((t, i, False, False, False, w, blob[k * w : (k + 1) * w])
