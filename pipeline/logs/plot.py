@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from scorpio.errors import ConfigError
-from scorpio.pipeline.logs.readers.base import CanChunk, open_log
+from scorpio.pipeline.logs.readers import CanChunk, open_log
 from scorpio.pipeline.output import output_file
 
 Series = dict[str, tuple[np.ndarray, np.ndarray, str]]  # name -> (t_ns, values, unit)

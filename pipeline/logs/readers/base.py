@@ -1,9 +1,12 @@
-"""The reader interface shared by every log format: chunks, report, registry.
+"""The reader interface shared by every log format: chunks, report, helpers.
 
 The organisation follows python-can's ``can/io`` package (one reader class per format,
 chosen by the file suffix through a registry) but the readers yield *columnar chunks*
 (numpy arrays) instead of one Python object per frame, so that memory stays bounded
-by ``chunk_frames`` whatever the length of the log and decoding can be vectorised.
+by ``chunk_frames`` whatever the length of the log and decoding can be vectorised. The
+registry and :func:`~scorpio.pipeline.logs.readers.formats.open_log` sit above the
+readers, in :mod:`scorpio.pipeline.logs.readers.formats` (python-can's ``player.py``):
+this module imports none of them.
 
 Damage policy (``docs/logs_reading.md``): a reader never raises half-way through a
 file. When it meets damage it stops, keeps every complete frame read before the damage,
@@ -360,57 +363,22 @@ def _file_size(path: Path) -> int:
 
 # ----------------------------------------------------------------------------- registry
 
-#: Suffix (lower case, with dot) -> factory ``(path, chunk_frames) -> LogReader``.
-READERS: dict[str, Callable[[Path, int], LogReader]] = {}
+# The registry and open_log live in readers/formats.py, above the per-format modules
+# (python-can's can/io/player.py keeps its suffix table above the readers the same way),
+# so this module imports no reader. Transitional: pipeline/logs/signal_map.py and
+# pipeline/logs/info.py still import open_log from here; once they import it from
+# scorpio.pipeline.logs.readers, delete this function and its entry in
+# tests/test_architecture.py's LAZY_BACK_EDGES.
+_MOVED = ("open_log", "read_all", "READERS", "DIRECTORY_READER", "register_reader")
 
 
-#: ``(is_log_directory(path), factory)`` for logs that are directories (rosbag2).
-DIRECTORY_READER: tuple[Callable[[Path], bool], Callable[[Path, int], LogReader]] | None = None
+def __getattr__(name: str) -> Any:
+    """The registry's names, moved to :mod:`scorpio.pipeline.logs.readers.formats`."""
+    if name in _MOVED:
+        from scorpio.pipeline.logs.readers import formats
 
-
-def register_reader(suffix: str, factory: Callable[[Path, int], LogReader]) -> None:
-    """Register (or replace) the reader for a file suffix such as ``".blf"``."""
-    READERS[suffix.lower()] = factory
-
-
-def open_log(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
-             **options: Any) -> LogReader:
-    """Open a log file with the reader its suffix selects.
-
-    Parameters
-    ----------
-    path : str or Path
-        ``.blf``, ``.asc``, ``.log`` (candump), ``.csv`` (python-can CAN CSV or a
-        numeric table with a time column, told apart by the header), ``.trc``, ``.mf4``,
-        ``.mcap``.
-    chunk_frames : int
-        Maximum frames (rows) per chunk.
-    **options
-        Reading options of the format's reader (CSV tables: ``time_column``,
-        ``time_unit``, ``separator``, ``header_row``, from a signal map's ``[map]``).
-
-    Returns
-    -------
-    LogReader
-        Iterate it for chunks; its ``report`` is complete after the iteration.
-
-    Raises
-    ------
-    LogFormatError
-        Unknown suffix, missing, empty or non-log file (one line naming the file).
-    """
-    from scorpio.pipeline.logs.readers import formats  # noqa: F401  (fills the registry)
-
-    p = Path(path)
-    if p.is_dir() and DIRECTORY_READER is not None and DIRECTORY_READER[0](p):
-        return DIRECTORY_READER[1](p, chunk_frames)
-    suffix = p.suffix.lower()
-    if suffix not in READERS:
-        known = ", ".join(sorted(READERS))
-        raise LogFormatError(f"{p}: unknown log suffix {p.suffix!r}, expected one of {known}")
-    if options:
-        return READERS[suffix](p, chunk_frames, **options)
-    return READERS[suffix](p, chunk_frames)
+        return getattr(formats, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -555,20 +523,3 @@ class ChunkBuilder:
                          self.channel[:n].copy(), self.remote[:n].copy())
         self._new()
         return chunk
-
-
-def read_all(path: str | Path, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
-             strict: bool = False) -> tuple[list[CanChunk | TableChunk], ReadReport]:
-    """Read a whole log into a list of chunks (for tests and small files).
-
-    Parameters
-    ----------
-    strict : bool
-        Raise :class:`PartialLogError` (carrying the report) if the file was damaged.
-    """
-    reader = open_log(path, chunk_frames=chunk_frames)
-    with reader:
-        chunks = list(reader)
-    if strict:
-        reader.raise_if_partial()
-    return chunks, reader.report
