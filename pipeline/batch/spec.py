@@ -41,12 +41,16 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from scorpio.config import MAX_SEED, Field, check_random, draw_random, load_toml, validate
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
+
+if TYPE_CHECKING:  # importlib.resources.abc is Python 3.11+
+    from importlib.resources.abc import Traversable
 
 BATCH_DIR = data_path("batches")
 
@@ -288,16 +292,53 @@ def _check_size(src: str, count: int, members: int, grid_sizes: list[int],
                           f"(docs/batch.md); pass --yes to run it")
 
 
+#: What the code hash covers, by import name, so that an editable install (the
+#: packages in the checkout's folders, pyproject's package-dir) and a regular one (all of
+#: them under site-packages/scorpio/) hash the same files under the same names: every
+#: Python package with its subpackages and their C sources and tables, and the data a
+#: run reads (controller parameters, scenarios).
+_CODE_PACKAGES = ("scorpio", "scorpio.controllers", "scorpio.fmu", "scorpio.pipeline")
+_CODE_DATA = ("controllers", "scenarios")  # folders of scorpio.data
+_CODE_SUFFIXES = (".py", ".toml", ".c", ".h")
+
+
+def code_files() -> dict[str, bytes]:
+    """The files :func:`code_version` hashes: ``{"scorpio/pipeline/batch/spec.py": bytes}``.
+
+    Read from the installed package through :mod:`importlib.resources`, which finds
+    each package where the import system does (the checkout for an editable install,
+    site-packages otherwise). A package's folders that are packages of their own
+    (``scorpio/pipeline`` inside ``scorpio/`` in a regular install) or data
+    (``scorpio/data``) are walked under their own entry, not twice.
+    """
+    from importlib.resources import files
+
+    separate = {p.replace(".", "/") for p in _CODE_PACKAGES} | {"scorpio/data"}
+    out: dict[str, bytes] = {}
+
+    def walk(node: Traversable, name: str) -> None:
+        for entry in node.iterdir():
+            sub = f"{name}/{entry.name}"
+            if entry.is_dir():
+                if entry.name != "__pycache__" and sub not in separate:
+                    walk(entry, sub)
+            elif entry.name.endswith(_CODE_SUFFIXES):
+                out[sub] = entry.read_bytes()
+
+    for package in _CODE_PACKAGES:
+        walk(files(package), package.replace(".", "/"))
+    for folder in _CODE_DATA:
+        walk(files("scorpio.data") / folder, f"scorpio/data/{folder}")
+    return out
+
+
 def code_version(fmu_sha256: str) -> str:
-    """A hash of the plant FMU and every Python source and data file a result depends on."""
-    root = Path(__file__).resolve().parents[2]  # the checkout: scorpio/, pipeline/, ...
+    """A hash of the plant FMU and every Python source and data file a result depends on
+    (:func:`code_files`, in name order): what ``--resume`` trusts to reuse a run."""
     h = hashlib.sha256(fmu_sha256.encode())
-    for folder in ("scorpio", "controllers", "pipeline", "fmu", "data/controllers",
-                   "data/scenarios"):
-        for f in sorted((root / folder).rglob("*")):
-            if f.is_file() and f.suffix in (".py", ".toml", ".c", ".h"):
-                h.update(str(f.relative_to(root)).encode())
-                h.update(f.read_bytes())
+    for name, content in sorted(code_files().items()):
+        h.update(name.encode())
+        h.update(content)
     return h.hexdigest()[:16]
 
 
