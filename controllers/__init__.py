@@ -25,12 +25,16 @@ def controller_class(name: str) -> type[Controller]:
     if name not in CONTROLLERS:
         raise ConfigError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
     if name == "anc":
-        from scorpio.controllers.anc import ANC as cls
-    elif name == "pid":
-        from scorpio.controllers.pid import PID as cls
-    else:
-        from scorpio.controllers.lqr import LQR as cls
-    return cls
+        from scorpio.controllers.anc import ANC
+
+        return ANC
+    if name == "pid":
+        from scorpio.controllers.pid import PID
+
+        return PID
+    from scorpio.controllers.lqr import LQR
+
+    return LQR
 
 
 def build_controller(name: str, params: Mapping[str, Any]) -> Controller:

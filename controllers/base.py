@@ -12,7 +12,9 @@ forward (and pitches the body backward by reaction).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 
 @dataclass(slots=True)
@@ -88,6 +90,12 @@ class Controller(ABC):
     dt: float = 0.005
     #: Names of the telemetry values, in the order :meth:`telemetry` returns them.
     telemetry_names: tuple[str, ...] = ()
+
+    if TYPE_CHECKING:
+        # The constructor every controller has: one validated parameter set
+        # (controllers.params.load_params), as build_controller calls it. Declared for the
+        # type checker only: the base class itself keeps object's constructor.
+        def __init__(self, params: Mapping[str, Any]) -> None: ...
 
     @abstractmethod
     def reset(self) -> None:

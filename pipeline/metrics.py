@@ -1011,7 +1011,7 @@ def _window_metrics(ts: pd.DataFrame | _Columns, t: np.ndarray, i0: int, i1: int
     m: dict[str, Value] = dict.fromkeys(EVENT_METRICS)
     m["event_t"] = t_e
     fell_here = t_fall is not None and t_e - 1e-9 <= t_fall < t_end - 1e-9
-    if fell_here:
+    if fell_here and t_fall is not None:  # (fell_here implies it: said for mypy)
         m["time_to_fall"] = t_fall - t_e
     if i1 - i0 < 1:
         return m

@@ -255,8 +255,9 @@ def _failed(task: Task, error: str) -> dict:
     return to_jsonable(_row(task.run, task.run_id, "failed", error=error))
 
 
-def completed_row(run_dir: Path, rid: str) -> dict | None:
-    """The results row of a run already complete with this run id, else None."""
+def completed_row(run_dir: Path, rid: str) -> tuple[dict, dict] | None:
+    """``(run.json, metrics.json)`` of a run already complete with this run id, else
+    None (its results row: :func:`_row_from_disk`)."""
     try:
         meta = json.loads((run_dir / "run.json").read_text())
         metrics = json.loads((run_dir / "metrics.json").read_text())
@@ -709,6 +710,8 @@ class _DaskExecutor:
                 raise ConfigError(f"--scheduler {self.scheduler}: cannot connect "
                                   f"({msg})") from None
         else:
+            # run_batch asks for a LocalCluster with its size, or names a scheduler
+            assert self.local_workers is not None
             cluster = _start_local_cluster(self.local_workers, tasks[0].logs)
             client = Client(cluster)
         on_start()
@@ -814,7 +817,8 @@ def _chunks(tasks: list[Task], workers: int, per_worker: int = 2) -> list[list[T
     i = 0
     while i < len(ordered):
         target = remaining / (per_worker * max(1, workers))
-        chunk, cost = [], 0.0
+        chunk: list[Task] = []
+        cost = 0.0
         while i < len(ordered) and (not chunk or cost + ordered[i][1] <= target):
             cost += ordered[i][1]
             chunk.append(ordered[i][0])
@@ -995,6 +999,7 @@ def _run_locked(spec: BatchSpec, out: Path, workers: int | None, scheduler: str 
             progress(len(rows), total, None)
 
     if tasks:
+        ex: _DaskExecutor | _LocalExecutor
         if scheduler or dask_local:
             ex = _DaskExecutor(scheduler, dask_local, lockstep)
         else:

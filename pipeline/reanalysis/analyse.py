@@ -116,7 +116,8 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
         raise PartialLogError(f"{src.path}: damaged log, {damage}; nothing usable was "
                               f"salvaged ({exc})") from None
     params, params_from = resolve_params(src.meta, ov)
-    scen = src.meta.get("scenario") if isinstance(src.meta.get("scenario"), Mapping) else {}
+    scen_meta = src.meta.get("scenario")
+    scen = scen_meta if isinstance(scen_meta, Mapping) else {}
     delay = int(scen.get("delay_steps", 0) or 0)
     t = f["t"].to_numpy()
     kal, kinfo = replay_kalman(f, params, delay, fast=fast)
@@ -139,7 +140,7 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
         command = (np.nan_to_num(vt) != 0.0) | (np.nan_to_num(wt) != 0.0)
     rep = None
     ctl_name, ctl_params = run_controller(src.meta)
-    if controller and src.project and ctl_name is not None:
+    if controller and src.project and ctl_name is not None and ctl_params is not None:
         # the run's own controller, with the --set overrides of the sections it has
         rep = replay_controller(f, ctl_name, {k: params[k] for k in ctl_params}, delay,
                                 None if progress is None
@@ -159,13 +160,13 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     cols["theta_o_off"] = theta_o
     if u_i is not None:
         cols["u_I"] = u_i
-    v = None
+    v_hat: np.ndarray | None = None
     for name in ("ctl_v_hat",):
         if name in f:
-            v = f[name].to_numpy()
-    if v is None and rep is not None:
-        v = rep.get("v_hat")
-    b_med, b_mean, qs = batch_offset(kal["theta_off"], kal["omega_off"], t, v, balance)
+            v_hat = f[name].to_numpy()
+    if v_hat is None and rep is not None:
+        v_hat = rep.get("v_hat")
+    b_med, b_mean, qs = batch_offset(kal["theta_off"], kal["omega_off"], t, v_hat, balance)
     cols["quasi_static"] = qs
     cols["batch_offset"] = np.full(len(t), b_med)
     for c in f.columns:
@@ -188,7 +189,7 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     metrics["batch_offset"] = {
         "median": b_med, "mean": b_mean, "samples": int(qs.sum()),
         "formula": (f"median of offline theta over t >= {SETTLE_S} s, |omega| < "
-                    f"{QS_OMEGA} rad/s" + (f", |v| < {QS_V} m/s" if v is not None else "")
+                    f"{QS_OMEGA} rad/s" + (f", |v| < {QS_V} m/s" if v_hat is not None else "")
                     + (", balancing" if balance is not None else ""))}
     if "theta_eq" in out:
         teq = out["theta_eq"].to_numpy()

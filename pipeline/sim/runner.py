@@ -388,9 +388,10 @@ def _loop(plant: Plant, ctl: Controller, sc: scenario_mod.Scenario,
     queue: collections.deque = collections.deque(maxlen=delay + 1)
     # byte views: a memoryview slice assignment is the cheapest copy of one row from the
     # plant's ctypes buffers into the record (cheaper than ctypes.memmove or numpy)
-    out_rec, out_src, out_row = memoryview(rec.out).cast("B"), memoryview(out_c).cast("B"), \
+    # (ndarray.data: the array's memoryview, what memoryview(array) gives)
+    out_rec, out_src, out_row = rec.out.data.cast("B"), memoryview(out_c).cast("B"), \
         rec.out.strides[0]
-    enc_rec, enc_src, enc_row = memoryview(rec.enc).cast("B"), memoryview(enc_c).cast("B"), \
+    enc_rec, enc_src, enc_row = rec.enc.data.cast("B"), memoryview(enc_c).cast("B"), \
         rec.enc.strides[0]
     act_append, tel_append = rec.act.append, rec.tel.append
     has_tel = rec.n_tel > 0
