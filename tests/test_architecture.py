@@ -35,7 +35,8 @@ ALLOWED: dict[str, set[str]] = {
     "scorpio.errors": set(),
     "scorpio.config": {"scorpio.errors"},
     "scorpio.data": set(),
-    "scorpio": set(),
+    # the package re-exports the public API (issue 24: scorpio/api.py, imported lazily)
+    "scorpio": {"scorpio.api"},
     "scorpio.fmu": BASE,
     "scorpio.controllers": BASE | {"scorpio.fmu"},
     "scorpio.pipeline.metrics": BASE,
@@ -51,6 +52,12 @@ ALLOWED: dict[str, set[str]] = {
                                         "scorpio.pipeline.batch"},
     "scorpio.pipeline.analysis": LOW | {"scorpio.pipeline.logs", "scorpio.pipeline.sim",
                                         "scorpio.pipeline.batch", "scorpio.pipeline.tuning"},
+    # the public API a script imports (issue 24): above every library package, below the
+    # command line, whose commands call it
+    "scorpio.api": LOW | {"scorpio.pipeline.logs", "scorpio.pipeline.sim",
+                          "scorpio.pipeline.reanalysis", "scorpio.pipeline.batch",
+                          "scorpio.pipeline.tuning", "scorpio.pipeline.identify",
+                          "scorpio.pipeline.analysis"},
     "scorpio.pipeline.cli": {"*"},
     # the package itself re-exports the runner's simulate (lazily) and runs the CLI
     "scorpio.pipeline": {"scorpio.pipeline.sim", "scorpio.pipeline.cli"},
