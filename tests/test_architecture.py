@@ -17,6 +17,7 @@ imports first, is not an edge: only what an ``import`` statement names.
 from __future__ import annotations
 
 import ast
+import functools
 import graphlib
 from pathlib import Path
 
@@ -93,8 +94,14 @@ def _from_name(node: ast.ImportFrom, path: Path, module: str) -> str:
     return ".".join(base + ([node.module] if node.module else []))
 
 
+@functools.cache
+def _tree(path: Path) -> ast.Module:
+    """The parsed source (parsed once for every check of the session)."""
+    return ast.parse(path.read_text(), str(path))
+
+
 def _imports(path: Path, module: str) -> list[tuple[int, str]]:
-    tree = ast.parse(path.read_text(), str(path))
+    tree = _tree(path)
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -223,7 +230,7 @@ def _import_edges(path: Path, module: str, modules: set[str]) -> list[tuple[int,
                         out.append((child.lineno, target, top))
             visit(child, inner)
 
-    visit(ast.parse(path.read_text(), str(path)), True)
+    visit(_tree(path), True)
     return [(n, t, top) for n, t, top in out if t != module]
 
 
