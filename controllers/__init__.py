@@ -25,14 +25,20 @@ def controller_class(name: str) -> type[Controller]:
     if name not in CONTROLLERS:
         raise ConfigError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
     if name == "anc":
-        from scorpio.controllers.anc import ANC as cls
-    elif name == "pid":
-        from scorpio.controllers.pid import PID as cls
-    elif name == "lqr":
-        from scorpio.controllers.lqr import LQR as cls
-    else:
-        from scorpio.controllers.lqr import LQI as cls
-    return cls
+        from scorpio.controllers.anc import ANC
+
+        return ANC
+    if name == "pid":
+        from scorpio.controllers.pid import PID
+
+        return PID
+    if name == "lqr":
+        from scorpio.controllers.lqr import LQR
+
+        return LQR
+    from scorpio.controllers.lqr import LQI
+
+    return LQI
 
 
 def build_controller(name: str, params: Mapping[str, Any]) -> Controller:

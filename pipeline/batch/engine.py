@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -48,6 +49,8 @@ from scorpio.pipeline.output import (
     write_bytes_atomic,
 )
 from scorpio.pipeline.sim.rundir import disk_error, write_json
+
+_LOG = logging.getLogger(__name__)
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
 #: local executor's forkserver, this process before a Dask LocalCluster forks): in
@@ -252,8 +255,9 @@ def _failed(task: Task, error: str) -> dict:
     return to_jsonable(_row(task.run, task.run_id, "failed", error=error))
 
 
-def completed_row(run_dir: Path, rid: str) -> dict | None:
-    """The results row of a run already complete with this run id, else None."""
+def completed_row(run_dir: Path, rid: str) -> tuple[dict, dict] | None:
+    """``(run.json, metrics.json)`` of a run already complete with this run id, else
+    None (its results row: :func:`_row_from_disk`)."""
     try:
         meta = json.loads((run_dir / "run.json").read_text())
         metrics = json.loads((run_dir / "metrics.json").read_text())
@@ -482,11 +486,11 @@ def batch_lock(out: Path) -> Iterator[None]:
 
     The lock is an ``flock`` on the file, which also holds the owner's pid: the kernel
     releases it when its owner dies, so a lock file left by a killed batch is stale and
-    is taken over (said on stderr). A second batch or a ``--resume`` started while one
+    is taken over (a warning of this module's logger: on stderr unless the caller
+    configured logging). A second batch or a ``--resume`` started while one
     runs is refused with one line naming the owner's pid.
     """
     import fcntl
-    import sys
 
     out = Path(out)
     try:
@@ -519,8 +523,10 @@ def batch_lock(out: Path) -> Iterator[None]:
         os.close(fd)
     stale = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
     if stale:
-        print(f"note: {path}: stale lock of pid {stale} (no longer running) taken over",
-              file=sys.stderr)
+        # logging, not print: the library does not write to the terminal itself; with no
+        # logging configured, Python's last-resort handler prints the line on stderr
+        _LOG.warning("note: %s: stale lock of pid %s (no longer running) taken over",
+                     path, stale)
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     try:
@@ -704,6 +710,8 @@ class _DaskExecutor:
                 raise ConfigError(f"--scheduler {self.scheduler}: cannot connect "
                                   f"({msg})") from None
         else:
+            # run_batch asks for a LocalCluster with its size, or names a scheduler
+            assert self.local_workers is not None
             cluster = _start_local_cluster(self.local_workers, tasks[0].logs)
             client = Client(cluster)
         on_start()
@@ -809,7 +817,8 @@ def _chunks(tasks: list[Task], workers: int, per_worker: int = 2) -> list[list[T
     i = 0
     while i < len(ordered):
         target = remaining / (per_worker * max(1, workers))
-        chunk, cost = [], 0.0
+        chunk: list[Task] = []
+        cost = 0.0
         while i < len(ordered) and (not chunk or cost + ordered[i][1] <= target):
             cost += ordered[i][1]
             chunk.append(ordered[i][0])
@@ -990,6 +999,7 @@ def _run_locked(spec: BatchSpec, out: Path, workers: int | None, scheduler: str 
             progress(len(rows), total, None)
 
     if tasks:
+        ex: _DaskExecutor | _LocalExecutor
         if scheduler or dask_local:
             ex = _DaskExecutor(scheduler, dask_local, lockstep)
         else:
