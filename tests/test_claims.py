@@ -37,6 +37,12 @@ def table(values: dict[tuple[str, str], dict[str, object]], seeds=(0, 1, 2)) -> 
     return pd.DataFrame(rows)
 
 
+def evaluate(results, *args, **kw) -> list[dict]:
+    """``evaluate_claims`` with no tuned studies (every claim decided), unless given."""
+    kw.setdefault("convergence", {})
+    return C.evaluate_claims(results, *args, **kw)
+
+
 def by_id(results: list[dict]) -> dict[str, dict]:
     return {c["id"]: c for c in results}
 
@@ -75,10 +81,12 @@ def test_shipped_claims_cover_c1_to_c8_with_known_metrics():
             assert M.metric_info(t.metric) is not None
             assert t.relation in C.RELATIONS
     c4 = next(c for c in claims if c.id == "C4")
-    div = c4.tests[0]
-    assert div.relation == "any" and div.a.variant == "pid"
-    # "diverges" = a fall or a growing speed: no threshold that grows with the window
-    assert {x.metric for x in div.any} == {"fell", "payload2_speed_trend"}
+    pid, anc = c4.tests
+    assert pid.relation == "all" and pid.a.variant == "pid" and pid.expect == "fails"
+    assert anc.a.variant == "anc" and anc.expect == "holds"
+    # "does not hold the weight" = a fall, a drive-off or a drift
+    assert [x.metric for x in pid.nested] == ["fell", "payload2_final_speed",
+                                              "payload2_final_displacement"]
     c2 = next(c for c in claims if c.id == "C2")
     assert "rebound_travel" in {t.metric for t in c2.tests}
     c6 = next(c for c in claims if c.id == "C6")
@@ -137,7 +145,7 @@ def test_verdict_is_computed_and_flips_with_one_metric_value():
     vals = {("mode_switch", "anc"): {"peak_pitch_rate": [0.50, 0.52, 0.51]},
             ("mode_switch", "pid"): {"peak_pitch_rate": [0.80, 0.79, 0.81]}}
     df = table(vals)
-    c1 = by_id(C.evaluate_claims(df))["C1"]
+    c1 = by_id(evaluate(df))["C1"]
     t = c1["tests"][0]
     assert t["metric"] == "peak_pitch_rate" and t["verdict"] == "holds"
     assert t["a"]["median"] == pytest.approx(0.51) and t["b"]["median"] == pytest.approx(0.80)
@@ -153,7 +161,7 @@ def test_verdict_is_computed_and_flips_with_one_metric_value():
             "m.peak_pitch_rate"] = 0.30
     df2.loc[(df2.scenario == "mode_switch") & (df2.variant == "pid") & (df2.seed == 2),
             "m.peak_pitch_rate"] = 0.31
-    t2 = by_id(C.evaluate_claims(df2))["C1"]["tests"][0]
+    t2 = by_id(evaluate(df2))["C1"]["tests"][0]
     assert t2["verdict"] == "fails" and not t2["holds"] and t2["seeds_agree"] == "1/3"
 
 
@@ -165,30 +173,30 @@ def test_whole_claims_hold_and_fail_from_the_numbers():
                                  "max_displacement": 0.10, "pitch_crossings": 4},
         ("mode_switch", "anc_no_adapt"): {"peak_current": 38.0},
         ("cog_change", "pid"): {"payload2_final_speed": [0.05, 0.05, 0.05],
-                                "payload2_speed_trend": [0.0, 0.001, -0.001]},
+                                "payload2_final_displacement": [0.3, 0.2, 0.4]},
     }
     df = table(vals)
-    res = by_id(C.evaluate_claims(df))
+    res = by_id(evaluate(df))
     assert res["C1"]["holds"] and res["C1"]["verdict"] == "reproduced"
     assert res["C7"]["holds"]
-    # C4's divergence test: PID neither fell nor ran away -> fails
+    # C4's first test: the PID holds the weight (no fall, slow, no drift) -> fails
     div = res["C4"]["tests"][0]
-    assert div["relation"] == "any" and div["verdict"] == "fails"
-    assert [x["verdict"] for x in div["any"]] == ["fails", "fails"]
+    assert div["relation"] == "all" and div["outcome"] is True and div["verdict"] == "fails"
+    assert [x["verdict"] for x in div["nested"]] == ["holds", "holds", "holds"]
 
-    # a fall on one seed makes "any_true" (and so the divergence) hold
+    # a fall on one seed: the PID no longer holds it, so C4's first test holds
     df.loc[(df.scenario == "cog_change") & (df.variant == "pid") & (df.seed == 2),
            "m.fell"] = True
-    div = by_id(C.evaluate_claims(df))["C4"]["tests"][0]
-    assert div["verdict"] == "holds" and div["any"][0]["detail"] == "1/3 seeds fell"
+    div = by_id(evaluate(df))["C4"]["tests"][0]
+    assert div["verdict"] == "holds" and div["nested"][0]["detail"] == "1/3 seeds fell: fails"
 
     # a tie (both at the same current limit) is not "lower"
     df.loc[(df.scenario == "mode_switch") & (df.variant == "anc"), "m.peak_current"] = 40.0
-    c1 = by_id(C.evaluate_claims(df))["C1"]
+    c1 = by_id(evaluate(df))["C1"]
     assert not c1["holds"] and "tie" in c1["tests"][1]["detail"]
     df.loc[(df.scenario == "mode_switch") & (df.variant == "anc_no_adapt"),
            "m.peak_current"] = 40.0 + 1e-9
-    assert not by_id(C.evaluate_claims(df))["C7"]["holds"]
+    assert not by_id(evaluate(df))["C7"]["holds"]
 
 
 def test_saturated_sides_are_marked_and_decided_by_the_robust_metric():
@@ -199,18 +207,18 @@ def test_saturated_sides_are_marked_and_decided_by_the_robust_metric():
             ("mode_switch", "pid"): {"peak_current": 40.0, "time_at_limit": 0.040,
                                      "initial_rms_current": 20.0}}
     df = table(vals)
-    t = by_id(C.evaluate_claims(df))["C1"]["tests"][1]
+    t = by_id(evaluate(df))["C1"]["tests"][1]
     assert t["metric"] == "peak_current" and t["saturated"]
     assert t["a"]["saturated"] and t["b"]["saturated"] and "saturated (25 ms" in t["a"]["text"]
     assert t["verdict"] == "holds" and "decided by initial_rms_current" in t["detail"]
     df.loc[(df.variant == "anc"), "m.initial_rms_current"] = 21.0
-    assert by_id(C.evaluate_claims(df))["C1"]["tests"][1]["verdict"] == "fails"
+    assert by_id(evaluate(df))["C1"]["tests"][1]["verdict"] == "fails"
     # one side below the limit: the peaks compare as usual
     df.loc[(df.variant == "anc"), "m.time_at_limit"] = 0.0
     df.loc[(df.variant == "anc"), "m.peak_current"] = 35.0
-    t = by_id(C.evaluate_claims(df))["C1"]["tests"][1]
+    t = by_id(evaluate(df))["C1"]["tests"][1]
     assert not t["saturated"] and not t["a"]["saturated"] and t["b"]["saturated"]
-    assert t["verdict"] == "holds" and t["detail"].startswith("35 < 40")
+    assert t["verdict"] == "holds" and t["detail"] == "35 < 40: holds"
 
 
 def test_similar_band_cross_scenario_and_factor():
@@ -218,57 +226,59 @@ def test_similar_band_cross_scenario_and_factor():
             ("mode_switch_loaded", "anc"): {"max_displacement": 0.12},
             ("mode_switch", "pid"): {"max_displacement": 0.10},
             ("mode_switch_loaded", "pid"): {"max_displacement": 0.35}}
-    res = by_id(C.evaluate_claims(table(vals)))["C5"]
+    res = by_id(evaluate(table(vals)))["C5"]
     assert [t["verdict"] for t in res["tests"]] == ["holds", "holds", "holds"]
     assert res["holds"]
     assert res["tests"][0]["b"]["scenario"] == "mode_switch"
     vals[("mode_switch_loaded", "anc")] = {"max_displacement": 0.13}  # 30 % > 25 % band
     vals[("mode_switch_loaded", "pid")] = {"max_displacement": 0.19}  # < 2 x 0.10
-    res = by_id(C.evaluate_claims(table(vals)))["C5"]
+    res = by_id(evaluate(table(vals)))["C5"]
     assert [t["verdict"] for t in res["tests"]] == ["fails", "fails", "holds"]
 
 
 def test_per_seed_relations_and_failed_runs(tmp_path):
     df = table({("push_loaded_late", "anc"): {"settling_time": [2.0, None, 2.1],
                                          "final_speed": 0.01}})
-    c6 = by_id(C.evaluate_claims(df))["C6"]
+    c6 = by_id(evaluate(df))["C6"]
     assert c6["tests"][0]["verdict"] == "holds"  # fell on no seed
     assert c6["tests"][1]["verdict"] == "fails"  # settled on 2 of 3 seeds
-    assert c6["tests"][1]["detail"] == "defined on 2/3 seeds"
+    assert c6["tests"][1]["detail"] == "defined on 2/3 seeds: fails"
     # a failed run is left out and counted
     df.loc[(df.scenario == "push_loaded_late") & (df.variant == "anc") & (df.seed == 1),
            "status"] = "failed"
-    c6 = by_id(C.evaluate_claims(df))["C6"]
+    c6 = by_id(evaluate(df))["C6"]
     assert c6["tests"][1]["verdict"] == "holds"
     assert c6["tests"][1]["a"]["failed"] == 1 and c6["tests"][1]["a"]["runs"] == 2
     assert "(1 failed)" in c6["anc"]["settling_time"]["text"]
     # no runs at all: undefined, does not hold
-    assert by_id(C.evaluate_claims(df[df.scenario != "push_loaded_late"]))["C6"]["holds"] is False
+    assert by_id(evaluate(df[df.scenario != "push_loaded_late"]))["C6"]["holds"] is False
 
 
 def test_output_objects_are_json_and_substitution_tests_an_ablation():
     vals = {("cog_change", "anc"): {"payload2_final_speed": 0.01,
-                                    "payload2_speed_trend": -0.001},
+                                    "payload2_final_displacement": 0.1},
             ("cog_change", "anc_no_cog"): {"payload2_final_speed": 0.3,
-                                           "payload2_speed_trend": 0.02}}
+                                           "payload2_final_displacement": 4.0}}
     df = table(vals)
-    res = C.evaluate_claims(df)
+    res = evaluate(df)
     for c in res:
-        assert {"id", "claim", "metric", "anc", "pid", "holds", "tests"} <= set(c)
+        assert {"id", "claim", "metric", "anc", "pid", "holds", "would_hold", "decided",
+                "verdict", "tests"} <= set(c)
         assert isinstance(c["holds"], bool)
     json.dumps(res, allow_nan=False)
     c4 = by_id(res)["C4"]
-    assert [t["verdict"] for t in c4["tests"][1:]] == ["holds", "holds", "holds"]
-    sub = by_id(C.evaluate_claims(df, substitute={"anc": "anc_no_cog"}))["C4"]
-    assert [t["verdict"] for t in sub["tests"][1:]] == ["holds", "fails", "fails"]
-    assert sub["tests"][2]["a"]["variant"] == "anc_no_cog"
+    assert c4["tests"][1]["verdict"] == "holds"  # the ANC holds the weight
+    sub = by_id(evaluate(df, substitute={"anc": "anc_no_cog"}))["C4"]
+    assert sub["tests"][1]["verdict"] == "fails"
+    assert [x["verdict"] for x in sub["tests"][1]["nested"]] == ["holds", "fails", "fails"]
+    assert sub["tests"][1]["a"]["variant"] == "anc_no_cog"
 
 
 def test_custom_claims_file(tmp_path):
     p = write(tmp_path, ONE)
     df = table({("mode_switch", "anc"): {"peak_pitch_rate": 1.0},
                 ("mode_switch", "pid"): {"peak_pitch_rate": 2.0}})
-    (res,) = C.evaluate_claims(df, p)
+    (res,) = evaluate(df, p)
     assert res["id"] == "X1" and res["holds"] and res["metric"] == "peak_pitch_rate"
 
 
@@ -279,19 +289,19 @@ def test_tables_show_degrees_and_the_data_keeps_radians():
     vals = {("cog_change", "anc"): {"payload1_zero_offset_error": [0.004, 0.0045, 0.006]},
             ("push_150N", "anc"): {"peak_pitch_error": [0.077, 0.078, 0.079]},
             ("push_150N", "pid"): {"peak_pitch_error": [0.134, 0.134, 0.134]}}
-    claims = C.evaluate_claims(table(vals))
+    claims = evaluate(table(vals))
     c3 = by_id(claims)["C3"]
     t = next(x for x in c3["tests"] if x["metric"] == "payload1_zero_offset_error")
     # the data (claims.json) in the metric's SI unit
-    assert t["test"] == "anc < 0.005 rad" and t["detail"] == "0.0045 < 0.005"
+    assert t["test"] == "anc < 0.005 rad" and t["detail"] == "0.0045 < 0.005: holds"
     assert c3["anc"]["payload1_zero_offset_error"]["text"] == "0.0045 [0.004–0.006]"
     # the tables in degrees, through metrics.display_unit
     assert C.describe(t, display=True) == "anc < 0.286 deg"
-    assert C.detail(t, display=True) == f"{math.degrees(0.0045):.3g} < 0.286"
+    assert C.detail(t, display=True) == f"{math.degrees(0.0045):.3g} < 0.286: holds"
     c2 = by_id(claims)["C2"]
     p = next(x for x in c2["tests"] if x["metric"] == "peak_pitch_error")
     assert C.detail(p, display=True) == \
-        f"{math.degrees(0.078):.3g} < {math.degrees(0.134):.3g}"
+        f"{math.degrees(0.078):.3g} < {math.degrees(0.134):.3g}: holds"
     summary = {r["id"]: r for r in paper.claim_summary(claims)}
     assert "payload1_zero_offset_error (deg)" in summary["C3"]["metrics"]
     assert f"{math.degrees(0.0045):.3g} [{math.degrees(0.004):.3g}–" \

@@ -8,6 +8,15 @@ more) — and computes the test's verdict from those numbers; a claim holds when
 tests hold. Nothing here knows which claims *should* hold: a claim that fails is
 reported as not reproduced, with its numbers (``docs/claims.md``).
 
+A test may be *paired* ("significantly", C7, C9): the difference of the two sides seed by
+seed (same seed, same noise and payload draws) must have a 95 % Student-t interval
+(``scipy.stats.ttest_1samp``) that excludes zero and a mean larger than a stated practical
+size. A named test (``[define.NAME]``, used by ``use = "NAME"``) is one definition applied
+to several sides (C4, C8: the same hold test for the ANC and for the side it is compared
+with). A claim whose sides come from a tuning study that has not converged
+(:func:`scorpio.pipeline.tuning.convergence.load_convergence`) is *undecided*: the
+verdict its tests would give is kept (``would_hold``), never reported as holds or fails.
+
 The results table is the one :func:`scorpio.pipeline.batch.engine.run_batch` returns: one row
 per run with ``scenario``, ``variant``, ``seed``, ``status`` and ``m.<metric>``.
 """
@@ -36,7 +45,11 @@ TWO_SIDED = ("less", "greater", "similar")
 THRESHOLD = ("below", "above")
 #: Relations on every seed of one side.
 PER_SEED = ("all_false", "any_true", "all_defined")
-RELATIONS = TWO_SIDED + THRESHOLD + PER_SEED + ("any",)
+#: Relations over nested tests (``[[...any]]`` / ``[[...all]]``) of one side.
+NESTED = ("any", "all")
+RELATIONS = TWO_SIDED + THRESHOLD + PER_SEED + NESTED
+#: Confidence level of a paired test's interval.
+CONFIDENCE = 0.95
 #: ``less`` / ``greater``: values closer than this fraction of the larger magnitude are a
 #: tie, which does not hold (two peak currents both saturated at the driver's 40 A limit
 #: are not "lower" by a rounding difference). Overridable per test (``tolerance``).
@@ -47,6 +60,7 @@ _CLAIM = {
     "claim": Field(str),
     "source": Field(str, default=""),
     "tests": Field(list),
+    "front": Field(list, default=None),
 }
 _TEST = {
     "scenario": Field(str),
@@ -59,7 +73,12 @@ _TEST = {
     "tolerance": Field(float, default=None, min=0.0, max=1.0),
     "value": Field(float, default=None),
     "any": Field(list, default=None),
+    "all": Field(list, default=None),
     "when_saturated": Field(str, default=None),
+    "paired": Field(bool, default=False),
+    "practical": Field(float, default=None, min=0.0, max=10.0),
+    "expect": Field(str, default="holds", choices=("holds", "fails")),
+    "use": Field(str, default=None),
 }
 _SIDE = {"variant": Field(str), "scenario": Field(str, default=None)}
 
@@ -112,13 +131,25 @@ class Test:
         Relative tie tolerance of ``less`` / ``greater`` (default :data:`TIE_TOLERANCE`).
     value : float or None
         Threshold of ``below`` / ``above``, in the metric's unit.
-    any : tuple of Test
-        The alternatives of ``any``.
+    nested : tuple of Test
+        The nested tests of ``any`` (one must hold) or ``all`` (every one must hold).
     when_saturated : str or None
         A ``*peak_current`` test only: the saturation-robust metric (``initial_rms_current``,
         ``initial_charge``) that decides, with the same relation, when both sides are
         *saturated* (their ``time_at_limit`` median is > 0: both peaks are the drivers'
         limit, a tie that says nothing about the controllers).
+    paired : bool
+        ``less`` / ``greater`` only: decided by the paired difference over seeds
+        (:func:`paired_difference`) instead of the medians: its 95 % t interval excludes
+        zero and its mean exceeds ``practical``.
+    practical : float or None
+        The practical size of a paired test, relative to side b's mean.
+    expect : str
+        ``holds`` (default) or ``fails``: the test holds when its computed outcome is
+        this (``fails``: "the PID does *not* hold the weight", with the same test as
+        the ANC's).
+    use : str or None
+        The name of the ``[define.NAME]`` definition this test applies (C4, C8).
     """
 
     scenario: str
@@ -130,18 +161,24 @@ class Test:
     factor: float | None = None
     tolerance: float | None = None
     value: float | None = None
-    any: tuple[Test, ...] = ()
+    nested: tuple[Test, ...] = ()
     when_saturated: str | None = None
+    paired: bool = False
+    practical: float | None = None
+    expect: str = "holds"
+    use: str | None = None
 
 
 @dataclass(frozen=True)
 class Claim:
-    """One claim of the paper: its words, where the paper makes it, and its tests."""
+    """One claim of the paper: its words, where the paper makes it, its tests, and the
+    two tuning studies whose fronts it is also read on (``front``: ``(a, b)``, or None)."""
 
     id: str
     claim: str
     source: str
     tests: tuple[Test, ...]
+    front: tuple[str, str] | None = None
 
 
 def _side(raw: Any, scenario: str, where: str, src: str) -> Side:
@@ -161,11 +198,31 @@ def _check_scenario(name: str, where: str, src: str) -> None:
         raise ConfigError(f"{src}: key '{where}': {exc}") from None
 
 
-def _test(raw: Any, where: str, src: str, parent: Test | None = None) -> Test:
+def _resolve_use(raw: dict, where: str, src: str,
+                 defines: Mapping[str, Any]) -> dict:
+    """A test that ``use``s a ``[define.NAME]``: the definition, with the test's own keys
+    (``a``, ``expect``, ``scenario``) put over it."""
+    name = raw.get("use")
+    if name is None:
+        return raw
+    if name not in defines:
+        raise ConfigError(f"{src}: key '{where}.use': no [define.{name}] "
+                          f"(defined: {', '.join(sorted(defines)) or 'none'})")
+    allowed = {"use", "a", "expect", "scenario"}
+    for k in raw:
+        if k not in allowed:
+            raise ConfigError(f"{src}: key '{where}.{k}': a test that uses [define.{name}] "
+                              f"takes only {', '.join(sorted(allowed))}")
+    base = {k: v for k, v in dict(defines[name]).items() if k != "doc"}
+    return {**base, **raw}
+
+
+def _test(raw: Any, where: str, src: str, parent: Test | None = None,
+          defines: Mapping[str, Any] | None = None) -> Test:
     if not isinstance(raw, Mapping):
         raise ConfigError(f"{src}: key '{where}': expected a table, got {raw!r}")
-    raw = dict(raw)
-    if parent is not None:  # an alternative of `any`: inherits scenario and side a
+    raw = _resolve_use(dict(raw), where, src, defines or {})
+    if parent is not None:  # a nested test of `any` / `all`: inherits scenario and side a
         raw.setdefault("scenario", parent.scenario)
         raw.setdefault("a", {"variant": parent.a.variant, "scenario": parent.a.scenario})
     t = validate(raw, _TEST, src, prefix=f"{where}.")
@@ -196,6 +253,19 @@ def _test(raw: Any, where: str, src: str, parent: Test | None = None) -> Test:
         if t[key] is not None and rel not in ("less", "greater"):
             raise ConfigError(f"{src}: key '{where}.{key}': only for relations 'less', "
                               "'greater'")
+    if t["paired"]:
+        if rel not in ("less", "greater"):
+            raise ConfigError(f"{src}: key '{where}.paired': only for relations 'less', "
+                              "'greater'")
+        if t["practical"] is None:
+            raise ConfigError(f"{src}: key '{where}.practical': missing, a paired test "
+                              "needs a practical size (relative to b's mean)")
+        for key in ("factor", "tolerance"):
+            if t[key] is not None:
+                raise ConfigError(f"{src}: key '{where}.{key}': not with 'paired' (the "
+                                  "interval and the practical size decide)")
+    elif t["practical"] is not None:
+        raise ConfigError(f"{src}: key '{where}.practical': only with 'paired = true'")
     if rel in ("all_false", "any_true") and info.unit != "bool":
         raise ConfigError(f"{src}: key '{where}.metric': relation {rel!r} needs a true/false "
                           f"metric (e.g. 'fell'), got {t['metric']!r}")
@@ -211,16 +281,19 @@ def _test(raw: Any, where: str, src: str, parent: Test | None = None) -> Test:
             raise ConfigError(f"{src}: key '{where}.when_saturated': unknown metric {ws!r}")
     test = Test(scenario=t["scenario"], metric=t["metric"], relation=rel, a=a, b=b,
                 band=t["band"], factor=t["factor"], tolerance=t["tolerance"],
-                value=t["value"], when_saturated=ws)
-    if rel == "any":
-        alts = t["any"]
-        if not alts:
-            raise ConfigError(f"{src}: key '{where}.any': missing, relation 'any' needs at "
-                              "least one [[...any]] test")
-        test = replace(test, any=tuple(_test(x, f"{where}.any[{i}]", src, parent=test)
-                                       for i, x in enumerate(alts)))
-    elif t["any"] is not None:
-        raise ConfigError(f"{src}: key '{where}.any': only for relation 'any'")
+                value=t["value"], when_saturated=ws, paired=t["paired"],
+                practical=t["practical"], expect=t["expect"], use=t["use"])
+    for kind in NESTED:
+        if rel == kind:
+            alts = t[kind]
+            if not alts:
+                raise ConfigError(f"{src}: key '{where}.{kind}': missing, relation {kind!r} "
+                                  f"needs at least one [[...{kind}]] test")
+            test = replace(test, nested=tuple(
+                _test(x, f"{where}.{kind}[{i}]", src, parent=test, defines=defines)
+                for i, x in enumerate(alts)))
+        elif t[kind] is not None:
+            raise ConfigError(f"{src}: key '{where}.{kind}': only for relation {kind!r}")
     return test
 
 
@@ -248,8 +321,15 @@ def load_claims(path: str | Path | None = None) -> list[Claim]:
     src = str(p)
     raw = load_toml(p)
     for key in raw:
-        if key != "claim":
-            raise ConfigError(f"{src}: unknown key '{key}' (allowed: claim)")
+        if key not in ("claim", "define"):
+            raise ConfigError(f"{src}: unknown key '{key}' (allowed: claim, define)")
+    defines = raw.get("define", {})
+    if not isinstance(defines, Mapping) or not all(isinstance(v, Mapping)
+                                                   for v in defines.values()):
+        raise ConfigError(f"{src}: key 'define': expected [define.NAME] tables")
+    for name, d in defines.items():  # each definition is checked once, on a placeholder side
+        _test({**{k: v for k, v in d.items() if k != "doc"}, "a": d.get("a", "anc")},
+              f"define.{name}", src, defines=defines)
     items = raw.get("claim")
     if not isinstance(items, list) or not items:
         raise ConfigError(f"{src}: key 'claim': expected one or more [[claim]] tables")
@@ -262,9 +342,16 @@ def load_claims(path: str | Path | None = None) -> list[Claim]:
         seen.add(c["id"])
         if not c["tests"]:
             raise ConfigError(f"{src}: key 'claim[{i}].tests': expected at least one test")
-        tests = tuple(_test(t, f"claim[{i}].tests[{j}]", src) for j, t in enumerate(c["tests"]))
+        tests = tuple(_test(t, f"claim[{i}].tests[{j}]", src, defines=defines)
+                      for j, t in enumerate(c["tests"]))
+        front = c["front"]
+        if front is not None and (len(front) != 2 or not all(isinstance(x, str) and x
+                                                             for x in front)):
+            raise ConfigError(f"{src}: key 'claim[{i}].front': expected two study names "
+                              f"[a, b], got {front!r}")
         claims.append(Claim(id=c["id"], claim=" ".join(c["claim"].split()),
-                            source=c["source"], tests=tests))
+                            source=c["source"], tests=tests,
+                            front=tuple(front) if front else None))
     return claims
 
 
@@ -474,18 +561,70 @@ def _compare(rel: str, a: float, b: float, t: Test) -> bool:
     raise ValueError(rel)
 
 
+def paired_difference(pairs: Sequence[tuple[float, float]], relation: str,
+                      practical: float,
+                      confidence: float = CONFIDENCE) -> dict[str, Any] | None:
+    """The paired test of "significantly": the per-seed difference in the claimed
+    direction and its Student-t interval.
+
+    Parameters
+    ----------
+    pairs : sequence of (float, float)
+        ``(a, b)`` per seed (same seed on both sides: the same sensor noise and draws).
+    relation : str
+        ``greater`` (the difference is ``a − b``) or ``less`` (``b − a``): positive when
+        the claim's direction holds.
+    practical : float
+        The practical size, relative to ``|mean(b)|`` (0.03: 3 % of b).
+    confidence : float
+        Level of the interval (0.95).
+
+    Returns
+    -------
+    dict or None
+        ``n``, ``mean`` (mean difference, the metric's unit), ``ci_low``, ``ci_high``
+        (the two-sided t interval of the mean, ``scipy.stats.ttest_1samp``; a zero
+        spread gives the mean itself), ``b_mean``, ``relative`` (mean / |mean(b)|),
+        ``practical``, ``excludes_zero`` (``ci_low > 0``), ``holds`` (it excludes zero
+        and ``relative > practical``); None with fewer than 2 pairs.
+    """
+    import numpy as np
+    from scipy import stats
+
+    if len(pairs) < 2:
+        return None
+    a = np.array([float(x) for x, _ in pairs])
+    b = np.array([float(y) for _, y in pairs])
+    d = a - b if relation == "greater" else b - a
+    mean = float(d.mean())
+    if float(d.std()) == 0.0:  # no spread: the t interval is the point itself
+        lo = hi = mean
+    else:
+        ci = stats.ttest_1samp(d, 0.0).confidence_interval(confidence_level=confidence)
+        lo, hi = float(ci.low), float(ci.high)
+    b_mean = float(b.mean())
+    rel = mean / abs(b_mean) if b_mean else math.inf * (1 if mean > 0 else -1)
+    return {"n": len(d), "mean": mean, "ci_low": lo, "ci_high": hi, "b_mean": b_mean,
+            "relative": rel, "practical": float(practical), "confidence": confidence,
+            "excludes_zero": lo > 0.0, "holds": bool(lo > 0.0 and rel > practical)}
+
+
 def _fields(t: Test | Mapping[str, Any]) -> dict[str, Any]:
     """What :func:`describe` needs, from a :class:`Test` or an :func:`evaluate_test` result."""
     if isinstance(t, Test):
         return {"relation": t.relation, "metric": t.metric, "a": t.a.name(t.scenario),
                 "b": t.b.name(t.scenario) if t.b is not None else "", "factor": t.factor,
-                "band": t.band, "value": t.value, "any": [_fields(x) for x in t.any]}
+                "band": t.band, "value": t.value, "paired": t.paired,
+                "practical": t.practical, "expect": t.expect, "use": t.use,
+                "nested": [_fields(x) for x in t.nested]}
     a, b = t["a"], t.get("b")
     return {"relation": t["relation"], "metric": t["metric"],
             "a": Side(a["variant"], a["scenario"]).name(t["scenario"]),
             "b": Side(b["variant"], b["scenario"]).name(t["scenario"]) if b else "",
             "factor": t.get("factor"), "band": t.get("band"), "value": t.get("value"),
-            "any": [_fields(x) for x in t.get("any") or ()]}
+            "paired": t.get("paired", False), "practical": t.get("practical"),
+            "expect": t.get("expect", "holds"), "use": t.get("use"),
+            "nested": [_fields(x) for x in t.get("nested") or ()]}
 
 
 def _threshold(value: float, metric: str, display: bool) -> str:
@@ -512,14 +651,23 @@ def describe(t: Test | Mapping[str, Any], display: bool = False) -> str:
 
 
 def _describe(t: Mapping[str, Any], display: bool) -> str:
+    text = _describe_relation(t, display)
+    if t.get("expect") == "fails" and t["relation"] not in NESTED:
+        return f"not ({text})"
+    return text
+
+
+def _describe_relation(t: Mapping[str, Any], display: bool) -> str:
     a, b = t["a"], t["b"]
     f = t["factor"] or 1.0
     fx = "" if f == 1.0 else f"{f:g} × "
     rel = t["relation"]
+    sig = (f" (paired over seeds: 95 % interval > 0 and mean > {100 * t['practical']:g} % "
+           f"of {b})") if t.get("paired") else ""
     if rel == "less":
-        return f"{fx}{a} < {b}"
+        return f"{fx}{a} < {b}{sig}"
     if rel == "greater":
-        return f"{a} > {fx}{b}"
+        return f"{a} > {fx}{b}{sig}"
     if rel == "similar":
         return f"{a} ≈ {b} (±{100 * float(t['band']):g} % of {b})"
     if rel == "below":
@@ -532,14 +680,20 @@ def _describe(t: Mapping[str, Any], display: bool) -> str:
         return f"{a}: {t['metric']} on some seed"
     if rel == "all_defined":
         return f"{a}: {t['metric']} defined on every seed"
-    return f"{a}: any of (" + "; ".join(_phrase(x, display) for x in t["any"]) + ")"
+    parts = "; ".join(_phrase(x, display) for x in t["nested"])
+    if t.get("use"):
+        neg = "not " if t.get("expect") == "fails" else ""
+        return f"{a}: {neg}{t['use']} ({rel} of: {parts})"
+    return f"{a}: {rel} of ({parts})"
 
 
 def _phrase(t: Mapping[str, Any], display: bool) -> str:
-    """An alternative of ``any`` without its side: ``fell on some seed``, ``v > 0.1 m/s``."""
+    """A nested test without its side: ``fell on some seed``, ``v > 0.1 m/s``."""
     text = _describe(t, display)
-    if t["relation"] in PER_SEED or t["relation"] == "any":
-        return f"{text.split(': ', 1)[1]}" if t["relation"] != "any" else text
+    if t["relation"] in NESTED:
+        return text
+    if t["relation"] in PER_SEED:
+        return text.split(": ", 1)[1]
     return f"{t['metric']} {text.split(' ', 1)[1]}"
 
 
@@ -547,8 +701,20 @@ def _num(v: float, f: float) -> str:
     return _fmt(v * f)
 
 
+def _signed(v: float, f: float) -> str:
+    return f"{v * f:+.3g}"
+
+
+#: The relation shown when a comparison does not hold: the detail states the outcome.
+_NOT = {"<": "≥", ">": "≤", "≈": "≉"}
+
+
 def detail(r: Mapping[str, Any], display: bool = False) -> str:
-    """The numbers a test's verdict was computed from, in words.
+    """The numbers a test's verdict was computed from, the relation they are in, and the
+    verdict.
+
+    The relation printed is the one the numbers satisfy: a failing ``below`` reads
+    ``0.00886 ≥ 0.005: fails``, never ``0.00886 < 0.005``.
 
     Parameters
     ----------
@@ -561,15 +727,28 @@ def detail(r: Mapping[str, Any], display: bool = False) -> str:
     Returns
     -------
     str
-        E.g. ``0.0773 < 0.134`` (``4.43 < 7.68`` in degrees), ``1/3 seeds fell``,
-        ``both saturated (…): decided by initial_rms_current: 13.5 < 13.7``.
+        E.g. ``0.0773 < 0.134: holds`` (``4.43 < 7.68: holds`` in degrees),
+        ``1/3 seeds fell: holds``, ``both saturated (…): decided by initial_rms_current:
+        13.5 < 13.7: holds``.
     """
+    if r.get("decided_by") is not None:
+        a, b = r["a"], r["b"]
+        return (f"both saturated ({1000 * a['time_at_limit']:.0f} ms, "
+                f"{1000 * b['time_at_limit']:.0f} ms at the limit): decided by "
+                f"{r['decided_by']['metric']}: {detail(r['decided_by'], display)}")
+    return f"{_detail_body(r, display)}: {r['verdict']}"
+
+
+def _detail_body(r: Mapping[str, Any], display: bool) -> str:
     rel, a, b = r["relation"], r["a"], r.get("b")
     f = M.display_unit(r["metric"])[1] if display else 1.0
-    if rel == "any":
-        mark = {"holds": "✓", "fails": "✗", "undefined": "?"}
-        return "; ".join(f"{x['metric']}: {detail(x, display)} {mark[x['verdict']]}"
-                         for x in r["any"])
+    outcome = r.get("outcome")
+    if rel in NESTED:
+        body = "; ".join(f"{x['metric']}: {detail(x, display)}" for x in r["nested"])
+        if r.get("expect") == "fails" and outcome is not None:
+            body += (f" ⇒ {a['variant']} {'meets' if outcome else 'does not meet'} "
+                     f"{r.get('use') or 'it'}")
+        return body
     if rel in PER_SEED:
         vals = list(a["values"].values())
         if not vals:
@@ -582,12 +761,27 @@ def detail(r: Mapping[str, Any], display: bool = False) -> str:
         if a["median"] is None:
             return f"{a['variant']}: no values"
         op = "<" if rel == "below" else ">"
+        if outcome is False:
+            op = _NOT[op]
         value = f"{r['value']:g}" if f == 1.0 else _num(r["value"], f)
         return f"{_num(a['median'], f)} {op} {value}"
-    if r.get("decided_by") is not None:
-        return (f"both saturated ({1000 * a['time_at_limit']:.0f} ms, "
-                f"{1000 * b['time_at_limit']:.0f} ms at the limit): decided by "
-                f"{r['decided_by']['metric']}: {detail(r['decided_by'], display)}")
+    if r.get("paired"):
+        p = r.get("paired_difference")
+        if p is None:
+            return (f"paired over seeds: fewer than 2 seeds with values on both sides "
+                    f"({r['seeds_agree'] or '0'})")
+        unit = M.display_unit(r["metric"])[0] if display else (
+            M.metric_info(r["metric"]).unit if M.metric_info(r["metric"]) else "")
+        d = "a − b" if rel == "greater" else "b − a"
+        b_name = Side(b["variant"], b["scenario"]).name(r["scenario"])
+        ex = "excludes 0" if p["excludes_zero"] else "does not exclude 0"
+        size = 100 * p["relative"]
+        op = ">" if size > 100 * p["practical"] else "≤"
+        return (f"paired over {p['n']} seeds: {d} = {_signed(p['mean'], f)} {unit} "
+                f"({size:+.1f} % of {b_name}'s mean), "
+                f"{100 * p['confidence']:g} % t interval [{_signed(p['ci_low'], f)}, "
+                f"{_signed(p['ci_high'], f)}] {ex}; {size:+.1f} % {op} "
+                f"{100 * p['practical']:g} % practical size")
     if a["median"] is None or b is None or b["median"] is None:
         return "no values for " + " and ".join(
             s["variant"] for s in (a, b) if s is None or s["median"] is None)
@@ -598,11 +792,15 @@ def detail(r: Mapping[str, Any], display: bool = False) -> str:
         rhs = f"{_num(b['median'], f)} / {fac:g}"
     extra = ""
     bb = b["median"] / fac if rel == "less" else fac * b["median"]
-    if rel in ("less", "greater") and _tie(a["median"], bb, r.get("tolerance")):
+    tie = rel in ("less", "greater") and _tie(a["median"], bb, r.get("tolerance"))
+    if tie:
         tol = TIE_TOLERANCE if r.get("tolerance") is None else r["tolerance"]
         extra = f" (a tie: within {100 * tol:g} %)"
         if a.get("saturated") and b.get("saturated"):
             extra = " (both saturated at the drivers' limit: a tie)"
+        op = "≈"
+    elif outcome is False:
+        op = _NOT[op]
     if rel == "similar":
         d = abs(a["median"] - b["median"]) / abs(b["median"]) if b["median"] else math.inf
         extra = f" (differ by {100 * d:.0f} %, band {100 * float(r['band']):g} %)"
@@ -623,58 +821,72 @@ def evaluate_test(results: pd.DataFrame | ResultsIndex, t: Test) -> dict[str, An
     -------
     dict
         ``scenario``, ``metric``, ``relation``, ``test`` (in words), ``a`` and ``b`` (as
-        :func:`side_values`), the parameters (``band``, ``factor``, ``value``), ``holds``
-        (bool), ``verdict`` (``holds`` / ``fails`` / ``undefined``: a side without values,
-        which counts as not holding), ``detail`` (the numbers compared), ``seeds_agree``
-        (two-sided: on how many seeds, paired by seed, the relation holds, ``k/n``) and
-        for ``any`` the alternatives' results.
+        :func:`side_values`), the parameters (``band``, ``factor``, ``value``,
+        ``paired``, ``practical``, ``expect``, ``use``), ``outcome`` (the relation's
+        computed truth, before ``expect``), ``holds`` (bool), ``verdict`` (``holds`` /
+        ``fails`` / ``undefined``: a side without values, which counts as not holding),
+        ``detail`` (the numbers compared, the relation they satisfy and the verdict),
+        ``seeds_agree`` (two-sided: on how many seeds, paired by seed, the relation
+        holds, ``k/n``), ``paired_difference`` (:func:`paired_difference`, paired tests)
+        and for ``any`` / ``all`` the nested results (``nested``).
     """
     results = _index(results)
     out: dict[str, Any] = {"scenario": t.scenario, "metric": t.metric, "relation": t.relation,
                            "test": describe(t), "band": t.band, "factor": t.factor,
-                           "tolerance": t.tolerance, "value": t.value, "seeds_agree": None,
-                           "saturated": False}
+                           "tolerance": t.tolerance, "value": t.value, "paired": t.paired,
+                           "practical": t.practical, "expect": t.expect, "use": t.use,
+                           "seeds_agree": None, "saturated": False}
     a = side_values(results, t.a, t.metric)
     b = side_values(results, t.b, t.metric) if t.b is not None else None
     out["a"], out["b"] = a, b
-    if t.relation != "any":
-        out["detail"] = ""  # filled at the end; here for the key order of claims.json
-    holds: bool | None
-    if t.relation == "any":
-        alts = [evaluate_test(results, x) for x in t.any]
-        out["any"] = alts
-        out["detail"] = ""  # filled at the end; here for the key order of claims.json
+    out["detail"] = ""  # filled at the end; here for the key order of claims.json
+    outcome: bool | None
+    if t.relation in NESTED:
+        alts = [evaluate_test(results, x) for x in t.nested]
+        out["nested"] = alts
         defined = [x for x in alts if x["verdict"] != "undefined"]
-        holds = any(x["holds"] for x in alts) if defined else None
+        if t.relation == "any":
+            outcome = any(x["holds"] for x in alts) if defined else None
+        else:  # all: undefined if any nested test is, unless one already fails
+            if any(x["verdict"] == "fails" for x in alts):
+                outcome = False
+            else:
+                outcome = None if len(defined) < len(alts) else True
     elif t.relation in PER_SEED:
         vals = list(a["values"].values())
         if not vals:
-            holds = None
+            outcome = None
         elif t.relation == "all_defined":
-            holds = sum(v is not None for v in vals) == len(vals)
+            outcome = sum(v is not None for v in vals) == len(vals)
         else:
             known = [v for v in vals if v is not None]
             k = sum(bool(v) for v in known)
-            holds = None if not known else (k == 0 if t.relation == "all_false" else k > 0)
+            outcome = None if not known else (k == 0 if t.relation == "all_false" else k > 0)
     elif t.relation in THRESHOLD:
-        holds = None if a["median"] is None else _compare(t.relation, a["median"], 0.0, t)
+        outcome = None if a["median"] is None else _compare(t.relation, a["median"], 0.0, t)
     elif (t.when_saturated and b is not None and a.get("saturated") and b.get("saturated")):
         # both peaks are the drivers' limit: the saturation-robust metric decides
         alt = evaluate_test(results, replace(t, metric=t.when_saturated, when_saturated=None))
-        holds = None if alt["verdict"] == "undefined" else alt["holds"]
+        outcome = None if alt["verdict"] == "undefined" else alt["outcome"]
         out["saturated"] = True
         out["seeds_agree"] = alt["seeds_agree"]
         out["decided_by"] = alt
     elif a["median"] is None or b is None or b["median"] is None:
-        holds = None
+        outcome = None
     else:
-        holds = _compare(t.relation, a["median"], b["median"], t)
+        outcome = _compare(t.relation, a["median"], b["median"], t)
         pairs = [(a["values"][s], b["values"][s]) for s in a["values"]
                  if s in b["values"] and a["values"][s] is not None
                  and b["values"][s] is not None]
         if pairs:
             k = sum(_compare(t.relation, float(x), float(y), t) for x, y in pairs)
             out["seeds_agree"] = f"{k}/{len(pairs)}"
+        if t.paired:
+            p = paired_difference(pairs, t.relation, float(t.practical))
+            out["paired_difference"] = p
+            outcome = None if p is None else p["holds"]
+    out["outcome"] = outcome
+    holds = None if outcome is None else (outcome if t.expect == "holds" else not outcome)
     out["holds"] = bool(holds)
     out["verdict"] = "undefined" if holds is None else ("holds" if holds else "fails")
     out["detail"] = detail(out)
@@ -685,7 +897,8 @@ def _substitute(t: Test, subs: Mapping[str, str]) -> Test:
     def side(s: Side | None) -> Side | None:
         return None if s is None else Side(subs.get(s.variant, s.variant), s.scenario)
 
-    return replace(t, a=side(t.a), b=side(t.b), any=tuple(_substitute(x, subs) for x in t.any))
+    return replace(t, a=side(t.a), b=side(t.b),
+                   nested=tuple(_substitute(x, subs) for x in t.nested))
 
 
 def claim_variants(claim: Claim) -> set[str]:
@@ -696,7 +909,7 @@ def claim_variants(claim: Claim) -> set[str]:
         out.add(t.a.variant)
         if t.b is not None:
             out.add(t.b.variant)
-        for x in t.any:
+        for x in t.nested:
             walk(x)
 
     for t in claim.tests:
@@ -704,9 +917,84 @@ def claim_variants(claim: Claim) -> set[str]:
     return out
 
 
+# --------------------------------------------------------------------------------------
+# Undecided: a verdict that rests on a study that has not converged
+# --------------------------------------------------------------------------------------
+
+#: What a convergence look-up may be given per study: a report (the ``convergence``
+#: block of ``study.json``) or a study directory / ``study.json`` path.
+ConvergenceSource = Mapping[str, Any] | str | Path
+
+
+def study_of(results: pd.DataFrame | ResultsIndex, variant: str) -> str:
+    """The tuning study a variant's parameters come from: its base controller.
+
+    A paper variant runs a shipped controller (``data/controllers/NAME.toml``, the pick
+    of the study ``data/tuning/NAME/``) with parts switched off: ``anc_no_cog`` is the
+    ANC's gains without the compensator, so it rests on the ``anc`` study, not on the
+    ``anc_no_cog`` study (which tunes that ablation for itself and is read on the fronts
+    only). The base controller is the results' ``controller`` column; without one, the
+    variant's own name."""
+    df = _index(results).results
+    if len(df) and "controller" in df.columns:
+        sel = df.loc[df["variant"] == variant, "controller"]
+        if len(sel):
+            return str(sel.iloc[0])
+    return variant
+
+
+def study_convergence(name: str, convergence: Mapping[str, ConvergenceSource] | None = None
+                      ) -> dict[str, Any] | None:
+    """The convergence report of study ``name``, or None when it is not tuned.
+
+    Parameters
+    ----------
+    name : str
+        Study name (= the controller's name: ``anc``, ``pid``, ``lqr``).
+    convergence : mapping, optional
+        ``{study: report or study path}``, instead of the committed studies; a name not
+        in it is not tuned. Default: ``data/tuning/NAME/study.json`` through
+        :func:`scorpio.pipeline.tuning.convergence.load_convergence`; a controller with no
+        study there is not tuned (its parameters are fixed by the paper) and needs none.
+    """
+    from scorpio.pipeline.tuning.convergence import load_convergence
+
+    if convergence is None:
+        if not data_path("tuning", name, "study.json").is_file():
+            return None
+        return load_convergence(name)
+    if name not in convergence:
+        return None
+    src = convergence[name]
+    return dict(src) if isinstance(src, Mapping) else load_convergence(src)
+
+
+def _decision(results: ResultsIndex, claim: Claim,
+              convergence: Mapping[str, ConvergenceSource] | None,
+              cache: dict[str, dict[str, Any] | None]) -> dict[str, dict[str, Any]]:
+    """``{study: {converged, reason}}`` of every tuned study a claim's sides rest on."""
+    out: dict[str, dict[str, Any]] = {}
+    for v in sorted(claim_variants(claim)):
+        name = study_of(results, v)
+        if name not in cache:
+            cache[name] = study_convergence(name, convergence)
+        rep = cache[name]
+        if rep is None or name in out:
+            continue
+        reason = rep.get("reason")
+        if not reason and not rep.get("converged"):
+            unmet = [k for k, c in (rep.get("criteria") or {}).items()
+                     if isinstance(c, Mapping) and not c.get("met")]
+            reason = "criteria not met: " + (", ".join(unmet) or "unknown")
+        out[name] = {"converged": bool(rep.get("converged")), "reason": reason or ""}
+    return out
+
+
 def evaluate_claims(results: pd.DataFrame | ResultsIndex, claims_file: str | Path | None = None, *,
                     claims: Sequence[Claim] | None = None,
-                    substitute: Mapping[str, str] | None = None) -> list[dict[str, Any]]:
+                    substitute: Mapping[str, str] | None = None,
+                    convergence: Mapping[str, ConvergenceSource] | None = None
+                    ) -> list[dict[str, Any]]:
     """Test every claim against a results table.
 
     Parameters
@@ -722,6 +1010,9 @@ def evaluate_claims(results: pd.DataFrame | ResultsIndex, claims_file: str | Pat
     substitute : mapping, optional
         Replace variants before testing, e.g. ``{"anc": "anc_no_cog"}``: the claim tested
         with an ablated ANC (the ablation table).
+    convergence : mapping, optional
+        The studies' convergence (:func:`study_convergence`): ``{}`` treats every side as
+        not tuned (decided); default: the committed studies.
 
     Returns
     -------
@@ -729,13 +1020,19 @@ def evaluate_claims(results: pd.DataFrame | ResultsIndex, claims_file: str | Pat
         One per claim, in file order: ``id``, ``claim``, ``source``, ``metric`` (the
         metrics tested, comma-separated), ``anc`` and ``pid`` (``{metric: summary}``: the
         ``anc`` and ``pid`` variants on each test's scenario, as :func:`side_values`;
-        ``metric@scenario`` keys if a metric is tested on two scenarios), ``holds``
-        (every test holds), ``verdict`` (``reproduced`` / ``not reproduced``) and
-        ``tests`` (:func:`evaluate_test` of each).
+        ``metric@scenario`` keys if a metric is tested on two scenarios),
+        ``would_hold`` (every test holds), ``studies`` (``{study: {converged, reason}}``
+        of the tuned studies its sides rest on, :func:`study_of`), ``decided`` (every
+        one converged), ``holds`` (decided and every test holds), ``verdict``
+        (``reproduced`` / ``not reproduced`` / ``undecided``), ``would`` (the verdict
+        the tests give: ``reproduced`` / ``not reproduced``), ``undecided_reason``,
+        ``front`` (the studies of its front reading, or None) and ``tests``
+        (:func:`evaluate_test` of each).
     """
     if claims is None:
         claims = load_claims(claims_file)
     results = _index(results)
+    cache: dict[str, dict[str, Any] | None] = {}
     out = []
     for c in claims:
         tests = [t if not substitute else _substitute(t, substitute) for t in c.tests]
@@ -748,9 +1045,32 @@ def evaluate_claims(results: pd.DataFrame | ResultsIndex, claims_file: str | Pat
             key = f"{m}@{scen}" if m in clash else m
             for v in cols:
                 cols[v][key] = side_values(results, Side(v, scen), m)
-        holds = all(r["holds"] for r in results_t)
+        would = all(r["holds"] for r in results_t)
+        studies = _decision(results, replace(c, tests=tuple(tests)), convergence, cache)
+        open_ = {k: v for k, v in studies.items() if not v["converged"]}
+        decided = not open_
+        would_text = "reproduced" if would else "not reproduced"
+        by_reason: dict[str, list[str]] = {}
+        for k, v in open_.items():
+            by_reason.setdefault(v["reason"], []).append(k)
+        reason = "; ".join(
+            f"{'studies' if len(ks) > 1 else 'study'} {', '.join(ks)} "
+            f"{'have' if len(ks) > 1 else 'has'} not converged ({r})"
+            for r, ks in by_reason.items())
         out.append({"id": c.id, "claim": c.claim, "source": c.source,
                     "metric": ", ".join(metrics), "anc": cols["anc"], "pid": cols["pid"],
-                    "holds": holds, "verdict": "reproduced" if holds else "not reproduced",
+                    "would_hold": would, "studies": studies, "decided": decided,
+                    "holds": decided and would,
+                    "verdict": would_text if decided else "undecided",
+                    "would": would_text, "undecided_reason": reason,
+                    "front": list(c.front) if c.front else None,
                     "tests": results_t})
     return out
+
+
+def verdict_text(c: Mapping[str, Any]) -> str:
+    """A claim's verdict in words: ``reproduced``, ``not reproduced``, or
+    ``undecided (would be reproduced: study anc has not converged ...)``."""
+    if c.get("decided", True):
+        return c["verdict"]
+    return f"undecided (would be {c['would']}: {c['undecided_reason']})"

@@ -191,7 +191,7 @@ def claim_pairs(claims: Sequence[C.Claim]) -> list[tuple[str, str]]:
         for s in (t.a, t.b):
             if s is not None:
                 out[(s.scenario, s.variant)] = None
-        for x in t.any:
+        for x in t.nested:
             walk(x)
 
     for c in claims:
@@ -322,6 +322,13 @@ def wilson_interval(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[flo
     return float(ci.low), float(ci.high)
 
 
+def wilson_half_width(k: int, n: int, confidence: float = CONFIDENCE) -> float:
+    """Half the width of the Wilson interval of ``k / n`` (a fraction, 0..1): how tightly
+    a claim map of ``n`` conditions reads (issue 23: ≤ 0.07 needs ~200 conditions)."""
+    lo, hi = wilson_interval(k, n, confidence)
+    return 0.5 * (hi - lo)
+
+
 def condition_of(label: str) -> int:
     """Condition index of a run label ``.../c<j>``."""
     return int(label.rsplit("/c", 1)[1])
@@ -330,19 +337,22 @@ def condition_of(label: str) -> int:
 def verdicts(results: pd.DataFrame, claims: Sequence[C.Claim],
              tests: bool = False) -> pd.DataFrame:
     """Each claim's verdict in each condition: rows ``condition``, columns claim ids
-    (True: the claim holds with that condition's runs); with ``tests``, one column per
-    test instead, ``ID/i`` for test ``i`` (0-based) of claim ``ID``."""
+    (True: the claim's tests all hold with that condition's runs, ``would_hold``: an
+    undecided claim is mapped by the verdict it would have); with ``tests``, one column
+    per test instead, ``ID/i`` for test ``i`` (0-based) of claim ``ID``."""
     if not len(results):
         return pd.DataFrame(columns=[c.id for c in claims])
     cond = results["label"].map(condition_of)
     rows = {}
     for j, sub in results.groupby(cond, sort=True):
-        ev = C.evaluate_claims(sub, claims=claims)
+        # the verdict the tests give (``would_hold``): whether it is decided rests on the
+        # studies' convergence, the same for every condition, and the map shows the data
+        ev = C.evaluate_claims(sub, claims=claims, convergence={})
         if tests:
             rows[int(j)] = {f"{c['id']}/{i}": bool(t["holds"]) for c in ev
                             for i, t in enumerate(c["tests"])}
         else:
-            rows[int(j)] = {c["id"]: bool(c["holds"]) for c in ev}
+            rows[int(j)] = {c["id"]: bool(c["would_hold"]) for c in ev}
     df = pd.DataFrame.from_dict(rows, orient="index")
     df.index.name = "condition"
     return df
@@ -408,9 +418,10 @@ def map_claims(results: pd.DataFrame, table: pd.DataFrame, claims: Sequence[C.Cl
     Returns
     -------
     list of dict
-        One per claim: ``id``; ``conditions`` (``{n, holds, fraction, ci_low, ci_high}``:
-        ``n`` conditions, ``holds`` of them with the claim holding, the Wilson 95 %
-        interval of the fraction); ``tests`` (per test: ``test`` in words, ``scenario``,
+        One per claim: ``id``; ``conditions`` (``{n, holds, fraction, ci_low, ci_high,
+        half_width}``: ``n`` conditions, ``holds`` of them with the claim's tests all
+        holding, the Wilson 95 % interval of the fraction and its half-width);
+        ``tests`` (per test: ``test`` in words, ``scenario``,
         ``metric``, ``holds`` / ``n`` conditions, ``fraction``); ``mapped`` (what the
         sensitivity and the map are of: ``"claim"``, or — when the claim's verdict is the
         same in every condition — its bottleneck, the test holding in the fewest
@@ -452,7 +463,8 @@ def map_claims(results: pd.DataFrame, table: pd.DataFrame, claims: Sequence[C.Cl
         order = sorted(names, key=lambda x: (-sens[x], names.index(x)))
         out.append({"id": c.id,
                     "conditions": {"n": n, "holds": k, "fraction": k / n if n else None,
-                                   "ci_low": lo, "ci_high": hi},
+                                   "ci_low": lo, "ci_high": hi,
+                                   "half_width": wilson_half_width(k, n)},
                     "tests": [{kk: vv for kk, vv in t.items() if kk != "_col"}
                               for t in tests],
                     "mapped": mapped,

@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import html
 import json
+import math
 import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -193,6 +194,173 @@ def conditions_batch(claims: Sequence[C.Claim], n: int | None = None,
     return spec, table, cs
 
 
+def tuning_seeds(tuning_dir: str | Path | None = None) -> dict[str, dict[int, list[str]]]:
+    """Every seed the committed tuning studies ran on, and which study used it.
+
+    Reads each ``study.json`` under ``tuning_dir`` (default ``data/tuning``, the second-
+    seed studies of ``seed2/`` included): ``scenario_seed`` (the noise seed of every
+    evaluation, :data:`scorpio.pipeline.tuning.study.SEED_RUNS`) or a list
+    ``scenario_seeds``, and ``conditions_seed`` / ``conditions_seeds`` (the Latin-hypercube
+    seed of a study tuned over sampled conditions).
+
+    Returns
+    -------
+    dict
+        ``{"scenario": {seed: [study.json, ...]}, "conditions": {seed: [...]}}``.
+    """
+    from scorpio.data import data_path
+
+    root = Path(tuning_dir) if tuning_dir is not None else data_path("tuning")
+    out: dict[str, dict[int, list[str]]] = {"scenario": {}, "conditions": {}}
+    for f in sorted(root.rglob("study.json")) if root.is_dir() else ():
+        try:
+            info = json.loads(f.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ConfigError(f"{f}: unreadable study ({type(exc).__name__})") from None
+        if not isinstance(info, dict):
+            raise ConfigError(f"{f}: expected a JSON object (a `scorpio tune` study)")
+        for kind in ("scenario", "conditions"):
+            seeds = list(info.get(f"{kind}_seeds") or [])
+            if info.get(f"{kind}_seed") is not None:
+                seeds.append(info[f"{kind}_seed"])
+            for x in seeds:
+                if isinstance(x, bool) or not isinstance(x, int):
+                    raise ConfigError(f"{f}: key '{kind}_seed': expected an integer, "
+                                      f"got {x!r}")
+                out[kind].setdefault(int(x), []).append(str(f))
+    return out
+
+
+def check_out_of_sample(seeds: Sequence[int], cs: K.ConditionSet | None = None,
+                        tuning_dir: str | Path | None = None, source: str = "") -> None:
+    """Refuse claims judged on seeds or conditions the tuning saw.
+
+    The claims' seeds (the paper batch's ``seeds``) and the conditions batch's
+    sensor-noise seed (``run_seed``) must differ from every noise seed a committed study
+    ran its evaluations with, and the conditions' Latin-hypercube seed from every
+    conditions seed a study was tuned over (:func:`tuning_seeds`).
+
+    Raises
+    ------
+    scorpio.errors.ConfigError
+        Naming the seed, where it is set and the study that used it.
+    """
+    used = tuning_seeds(tuning_dir)
+    checks = [(int(x), source or f"data/batches/{BATCH}.toml", "seeds", "scenario")
+              for x in seeds]
+    if cs is not None:
+        checks += [(cs.run_seed, cs.source, "run_seed", "scenario"),
+                   (cs.seed, cs.source, "seed", "conditions")]
+    for seed, where, key, kind in checks:
+        if seed in used[kind]:
+            raise ConfigError(
+                f"{where}: key '{key}': seed {seed} is a tuning {kind} seed "
+                f"({used[kind][seed][0]}{' and others' if len(used[kind][seed]) > 1 else ''})"
+                "; the claims must be judged on seeds the tuning never saw")
+
+
+#: Rejection levels at which two fronts are compared (spread over their overlap).
+FRONT_LEVELS = 5
+
+
+def _study_dirs(name: str, tuning_dir: Path) -> list[Path]:
+    """The committed studies of ``name``: ``data/tuning/NAME`` and the second-seed one
+    ``data/tuning/seed2/NAME`` (any ``*/NAME`` under the tuning directory), when they
+    hold a front."""
+    dirs = [tuning_dir / name, *sorted(p.parent
+                                       for p in tuning_dir.glob(f"*/{name}/front.parquet"))]
+    return [d for d in dict.fromkeys(dirs) if (d / "front.parquet").is_file()]
+
+
+def front_reading(a: str, b: str, tuning_dir: str | Path | None = None,
+                  convergence: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """A claim read on the tuning fronts: at equal rejection, which front needs less
+    start-up effort, over the studies' seeds.
+
+    The committed studies of ``a`` and ``b`` (the sampler seeds of ``data/tuning/NAME``
+    and ``data/tuning/seed2/NAME``) are paired by sampler seed (a seed only one side has
+    is read against each study of the other) and compared by
+    :func:`scorpio.pipeline.tuning.fronts.compare_fronts` at :data:`FRONT_LEVELS`
+    rejection levels spread evenly over the range both feasible fronts reach.
+
+    Returns
+    -------
+    dict
+        ``a``, ``b``, ``pairs`` (per seed pair: ``seed_a``, ``seed_b``, ``levels``
+        (rad), ``diff`` (effort a − b at each level, A)), ``less`` (levels where a needs
+        less), ``n`` (levels compared), ``diff_min``, ``diff_max`` (A), ``converged``
+        (both studies, :func:`scorpio.pipeline.analysis.claims.study_convergence`) and
+        ``text``.
+    """
+    import numpy as np
+
+    from scorpio.data import data_path
+    from scorpio.pipeline.tuning.fronts import compare_fronts, load_front
+
+    root = Path(tuning_dir) if tuning_dir is not None else data_path("tuning")
+    fronts: dict[str, list[tuple[int, pd.DataFrame]]] = {}
+    for name in (a, b):
+        fronts[name] = []
+        for d in _study_dirs(name, root):
+            _, f, info = load_front(d)
+            if "feasible" in f.columns:
+                f = f[f["feasible"].astype(bool)]
+            fronts[name].append((int(info.get("seed", 0)), f))
+    pairs = []
+    seeds_a = {sa for sa, _ in fronts[a]}
+    seeds_b = {sb for sb, _ in fronts[b]}
+    for sa, fa in fronts[a]:
+        for sb, fb in fronts[b]:
+            # the same sampler seed is paired with itself; a seed only one side has is
+            # read against each study of the other
+            if sa != sb and sa in seeds_b and sb in seeds_a:
+                continue
+            lo = max(fa["rejection"].min(), fb["rejection"].min())
+            hi = min(fa["rejection"].max(), fb["rejection"].max())
+            if not len(fa) or not len(fb) or not lo <= hi:
+                pairs.append({"seed_a": sa, "seed_b": sb, "levels": [], "diff": []})
+                continue
+            cmp = compare_fronts(fa, fb, np.linspace(lo, hi, FRONT_LEVELS))
+            pairs.append({"seed_a": sa, "seed_b": sb, "levels": cmp["rejection"].tolist(),
+                          "diff": cmp["diff"].tolist()})
+    diffs = [d for p in pairs for d in p["diff"] if math.isfinite(d)]
+    conv = {n: C.study_convergence(n, convergence) for n in (a, b)}
+    converged = all(r is None or r.get("converged") for r in conv.values())
+    out: dict[str, Any] = {"a": a, "b": b, "pairs": pairs, "less": sum(d < 0 for d in diffs),
+                           "n": len(diffs), "diff_min": min(diffs) if diffs else None,
+                           "diff_max": max(diffs) if diffs else None,
+                           "converged": converged}
+    if not diffs:
+        out["text"] = (f"no front reading: {a} and {b} have no committed fronts that reach "
+                       "a common rejection")
+        return out
+    per = []
+    for p in pairs:
+        d = [x for x in p["diff"] if math.isfinite(x)]
+        per.append(f"seeds {p['seed_a']}/{p['seed_b']}: "
+                   + (f"{min(d):+.2f} to {max(d):+.2f} A" if d else "no common rejection"))
+    spread = "per seed pair " + "; ".join(per)
+    if out["less"] == len(diffs):
+        who = f"{a}'s front needs less effort at every level compared"
+    elif out["less"] == 0:
+        who = f"{b}'s front needs less effort at every level compared"
+    else:
+        who = f"the fronts cross: {a} needs less effort at {out['less']}/{len(diffs)} levels"
+    out["text"] = (f"at equal rejection, {who} (effort {a} − {b}: {out['diff_min']:+.2f} "
+                   f"to {out['diff_max']:+.2f} A at {FRONT_LEVELS} levels per pair; {spread})"
+                   + ("" if converged else "; undecided: the studies have not converged"))
+    return out
+
+
+def attach_fronts(evaluated: list[dict], tuning_dir: str | Path | None = None,
+                  convergence: Mapping[str, Any] | None = None) -> None:
+    """Put :func:`front_reading` into every claim object that names a ``front``."""
+    for c in evaluated:
+        if c.get("front"):
+            c["front_reading"] = front_reading(*c["front"], tuning_dir=tuning_dir,
+                                               convergence=convergence)
+
+
 def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
               seeds: int | None = None, resume: bool = False,
               claims_file: str | Path | None = None,
@@ -245,12 +413,14 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
 
     out = Path(out)
     claims = C.load_claims(claims_file)  # a bad claims file fails before anything is made
-    claim_output(out, "paper", force=force,
-                 inputs=[claims_file] if claims_file is not None else ())
     spec = paper_spec(seeds)
     cond = None
     if conditions != 0:
         cond = conditions_batch(claims, conditions, conditions_file, seeds)
+    # judged out of sample: no seed the tuning ran on, checked before anything is made
+    check_out_of_sample(spec.data["seeds"], cond[2] if cond else None, source=spec.source)
+    claim_output(out, "paper", force=force,
+                 inputs=[claims_file] if claims_file is not None else ())
     total = len(spec.runs) + (len(cond[0].runs) if cond else 0)
     batch_dir = out / "batch"
     _prepare_batch_dir(batch_dir, resume)
@@ -304,8 +474,12 @@ def _median_cell(df: pd.DataFrame | C.ResultsIndex, scenario: str, variant: str,
     return C._fmt(M.display(metric, s["median"])[0]) if s["n"] else "–"
 
 
-def _yes(holds: bool) -> str:
-    return "yes" if holds else "**no — not reproduced**"
+def _yes(c: Mapping[str, Any]) -> str:
+    """The holds column of a claim: ``yes``, ``**no — not reproduced**``, or
+    ``**undecided** (would: yes/no)``."""
+    if not c.get("decided", True):
+        return f"**undecided** (would: {'yes' if c.get('would_hold') else 'no'})"
+    return "yes" if c["holds"] else "**no — not reproduced**"
 
 
 def claim_summary(claims: Sequence[dict]) -> list[dict[str, Any]]:
@@ -352,7 +526,7 @@ def verdict_rows(claims: Sequence[dict]) -> list[list[str]]:
             extra = [f"{C.Side(s['variant'], s['scenario']).name(t['scenario'])} = "
                      f"{C.side_text(s, t['metric'], True)}" for s in _other_sides(t)]
             test = C.describe(t, True) + (f" [{'; '.join(extra)}]" if extra else "")
-            result = t["verdict"] + f": {C.detail(t, True)}"
+            result = C.detail(t, True)  # the relation the numbers satisfy, and the verdict
             if t["seeds_agree"]:
                 result += f" (per seed {t['seeds_agree']})"
             rows.append([c["id"], t["scenario"], t["metric"], test, result])
@@ -374,9 +548,15 @@ def _notes(df: pd.DataFrame, info: dict) -> list[str]:
         "each other are a tie, which does not hold; `similar` holds within the stated "
         "relative band; `below` / `above` compare the median with a stated threshold; "
         "`fell on no seed`, `defined on every seed` look at every seed. \"per seed k/n\": "
-        "on how many seeds, paired by seed, the relation holds as well. A claim holds when "
+        "on how many seeds, paired by seed, the relation holds as well. \"Significantly\" "
+        "(C7, C9) is a paired test: the per-seed difference must have a 95 % t interval "
+        "that excludes zero and a mean above the stated practical size. C4 and C8 apply "
+        "one hold test (no fall, final speed, drift) to both sides. A claim holds when "
         "all its tests hold; otherwise it is reported as **not reproduced**, with its "
-        "numbers. The controllers are never adjusted to make a claim hold. Angles are shown "
+        "numbers; a claim whose sides come from a tuning study that has not converged "
+        "is **undecided**, shown with the verdict its tests would give. The claims are "
+        "judged on seeds the tuning never ran (checked before the batch). The "
+        "controllers are never adjusted to make a claim hold. Angles are shown "
         "in degrees, thresholds included (`claims.json` keeps radians).",
         "",
         "**Baselines.** Every controller's gains come from the same documented, repeatable "
@@ -397,22 +577,38 @@ def claims_md_rows(claims: Sequence[dict]) -> list[list[str]]:
         for i, t in enumerate(r["tests"]):
             rows.append([r["id"], r["claim"].replace("\n", " ") if i == 0 else "″",
                          t["metric"], t["test"], t["a"], t["b"], t["diff"], t["result"],
-                         _yes(r["holds"])])
+                         _yes(r)])
     return rows
 
 
 def write_claims_md(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict) -> Path:
     """Write ``claims.md`` (the claims table with the notes on how verdicts are computed)."""
-    n = sum(c["holds"] for c in claims)
-    md = ["# The paper's claims, tested", "",
-          f"**{n} of {len(claims)} claims reproduced** "
-          f"({', '.join(c['id'] for c in claims if c['holds']) or 'none'}); not reproduced: "
-          f"{', '.join(c['id'] for c in claims if not c['holds']) or 'none'}.", "",
+    md = ["# The paper's claims, tested", "", headline(claims), "",
           *_notes(df, info), "",
-          markdown_table(claims_md_rows(claims)),
+          markdown_table(claims_md_rows(claims)), "",
+          "## Undecided claims and front readings", "",
+          *[f"- **{c['id']}**: {C.verdict_text(c)}" for c in claims if not c["decided"]],
+          *[f"- **{c['id']}** front reading ({c['front_reading']['a']} against "
+            f"{c['front_reading']['b']}): {c['front_reading']['text']}"
+            for c in claims if c.get("front_reading")],
           "", "## The tests behind the verdicts", "", markdown_table(verdict_rows(claims)), "",
           "Ablations: `ablation.md`; all metrics: `metrics.md`; figures: `index.html`.", ""]
     return write_text_atomic(out / "claims.md", "\n".join(md))
+
+
+def headline(claims: Sequence[dict]) -> str:
+    """``**k of n claims reproduced** (…); not reproduced: …; undecided: … (would hold: …)``."""
+    held = [c["id"] for c in claims if c["holds"]]
+    failed = [c["id"] for c in claims if c.get("decided", True) and not c["holds"]]
+    open_ = [c for c in claims if not c.get("decided", True)]
+    text = (f"**{len(held)} of {len(claims)} claims reproduced** ({', '.join(held) or 'none'})"
+            f"; not reproduced: {', '.join(failed) or 'none'}")
+    if open_:
+        would = [c["id"] for c in open_ if c["would_hold"]]
+        text += (f"; **undecided**: {', '.join(c['id'] for c in open_)} (their sides' tuning "
+                 f"studies have not converged; the tests would reproduce "
+                 f"{', '.join(would) or 'none'})")
+    return text + "."
 
 
 def write_claims_json(claims: Sequence[dict], out: Path) -> Path:
@@ -432,7 +628,7 @@ def scenario_metrics(scenario: str, claims: Sequence[C.Claim]) -> list[str]:
     def walk(t: C.Test) -> None:
         if t.scenario == scenario or t.a.scenario == scenario:
             names.append(t.metric)
-        for x in t.any:
+        for x in t.nested:
             walk(x)
 
     for c in claims:
@@ -470,16 +666,18 @@ def ablation_tables(df: pd.DataFrame, claims: Sequence[C.Claim]) -> dict[str, li
     idx = C.ResultsIndex(df)
     earns = [["claim", "anc", *ablations, "earned by"]]
     for c in vs_pid:
-        base = C.evaluate_claims(idx, claims=[c])[0]
+        # the tests' verdicts (would_hold): whether a claim is decided rests on the
+        # studies' convergence, the same for every column
+        base = C.evaluate_claims(idx, claims=[c], convergence={})[0]
         cells, earned = [], []
         for v in ["anc", *ablations]:
-            r = base if v == "anc" else C.evaluate_claims(idx, claims=[c],
+            r = base if v == "anc" else C.evaluate_claims(idx, claims=[c], convergence={},
                                                           substitute={"anc": v})[0]
             k = sum(t["holds"] for t in r["tests"])
-            cells.append(f"{'holds' if r['holds'] else 'fails'} ({k}/{len(r['tests'])})")
-            if v != "anc" and base["holds"] and not r["holds"]:
+            cells.append(f"{'holds' if r['would_hold'] else 'fails'} ({k}/{len(r['tests'])})")
+            if v != "anc" and base["would_hold"] and not r["would_hold"]:
                 earned.append(ABLATIONS[v])
-        note = ", ".join(earned) if earned else ("–" if base["holds"]
+        note = ", ".join(earned) if earned else ("–" if base["would_hold"]
                                                   else "(not reproduced with the ANC)")
         earns.append([c.id, *cells, note])
     metric_rows = [["claim", "scenario", "metric", "unit", *(["anc", *ablations, "pid"])]]
@@ -507,12 +705,13 @@ def write_ablation_md(df: pd.DataFrame, claims: Sequence[C.Claim],
           f"Variants ({parts}; `data/batches/paper.toml`). Each claim that compares the ANC "
           "with the PID is tested again with the ablated ANC in place of the ANC (same tests, "
           "same thresholds): a part *earns* a claim when the claim holds with the full ANC "
-          "and fails without that part. Cells: verdict (tests holding / tests).", "",
+          "and fails without that part. Cells: the tests' verdict (tests holding / tests), "
+          "at the ANC's gains, whether or not the claim is decided (`claims.md`).", "",
           markdown_table(tabs["earns"]), "",
           "## The ablation claims", "",
-          *[f"- **{c['id']}** ({'holds' if c['holds'] else 'not reproduced'}): {c['claim']} "
+          *[f"- **{c['id']}** ({C.verdict_text(c)}): {c['claim']} "
             + "; ".join(f"`{C.describe(t, True)}` on `{t['scenario']}` · `{t['metric']}`: "
-                        f"{t['verdict']}, {C.detail(t, True)}" for t in c["tests"])
+                        f"{C.detail(t, True)}" for t in c["tests"])
             for c in direct], "",
           "## The metric of each claim test (median over seeds)", "",
           markdown_table(tabs["metrics"]), ""]
@@ -636,7 +835,7 @@ def test_row(t: Mapping[str, Any]) -> dict[str, str]:
         b_text = f"threshold: {C._threshold(t['value'], metric, True)}"
     else:
         b_text = "–"
-    result = f"{t['verdict']}: {C.detail(t, True)}"
+    result = C.detail(t, True)
     if t["seeds_agree"]:
         result += f" (per seed {t['seeds_agree']})"
     return {"metric": label, "test": C.describe(t, True), "a": a_text, "b": b_text,
@@ -646,8 +845,10 @@ def test_row(t: Mapping[str, Any]) -> dict[str, str]:
 
 def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
     """The report's first table, one entry per claim: ``id``, ``claim``, ``nominal``
-    (verdict of the paper batch), ``holds``, ``conditions`` (``k/n = f % [lo–hi %]`` or
-    ``–``), ``saturated`` (the sides whose peak current is the drivers' limit),
+    (verdict of the paper batch; ``undecided (would be …)``), ``decided``,
+    ``undecided_reason``, ``front`` (the front reading in words, or ``""``), ``holds``,
+    ``conditions`` (``k/n = f % [lo–hi %] (±h)`` or ``–``), ``saturated`` (the sides
+    whose peak current is the drivers' limit),
     ``influential`` (the conditions that move the verdict most) and ``tests``: one
     :func:`test_row` per test, so that a table shows one row per test and every value
     stays on the row of its metric whatever wraps."""
@@ -664,9 +865,18 @@ def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
         ctext = "–"
         if cond and cond["n"]:
             ctext = (f"{cond['holds']}/{cond['n']} = {100 * cond['fraction']:.0f} % "
-                     f"[{100 * cond['ci_low']:.0f}–{100 * cond['ci_high']:.0f} %]")
+                     f"[{100 * cond['ci_low']:.0f}–{100 * cond['ci_high']:.0f} %] "
+                     f"(±{100 * K.wilson_half_width(cond['holds'], cond['n']):.0f})")
+        if not c.get("decided", True):
+            nominal = f"undecided (would be {c['would']})"
+        else:
+            nominal = "holds" if c["holds"] else "not reproduced"
+        reading = c.get("front_reading")
         out.append({"id": c["id"], "claim": f"{c['claim']} ({c['source']})",
-                    "nominal": "holds" if c["holds"] else "not reproduced",
+                    "nominal": nominal, "decided": c.get("decided", True),
+                    "undecided_reason": c.get("undecided_reason", ""),
+                    "front": (f"front reading ({reading['a']} against {reading['b']}): "
+                              f"{reading['text']}") if reading else "",
                     "holds": c["holds"], "conditions": ctext, "saturated": sat or ["–"],
                     "tests": [test_row(t) for t in c["tests"]],
                     "influential": c.get("influential") or [],
@@ -715,7 +925,8 @@ def write_claim_maps(mapped: Sequence[dict], table: pd.DataFrame, cs: K.Conditio
         k = m["conditions"]
         title = (f"{m['id']}: holds in {k['holds']}/{k['n']} conditions "
                  f"({100 * k['fraction']:.0f} %, 95 % CI {100 * k['ci_low']:.0f}–"
-                 f"{100 * k['ci_high']:.0f} %)")
+                 f"{100 * k['ci_high']:.0f} %, ±"
+                 f"{100 * K.wilson_half_width(k['holds'], k['n']):.0f})")
         if m["mapped"] != "claim":  # the claim never turns: the map of its bottleneck test
             t = m["tests"][int(m["mapped"].split()[1])]
             title += (f"\nshown: its test {t['metric']} ({t['test']}), "
@@ -764,13 +975,15 @@ def write_conditions_md(mapped: Sequence[dict], table: pd.DataFrame, cs: K.Condi
 
         cond_rows.append([c.name, c.doc, unit, f"{num(c.low)}–{num(c.high)}", num(c.nominal),
                           ", ".join(c.scenarios) if c.scenarios else "every scenario"])
-    frac = [["claim", "holds in", "fraction", "95 % interval (Wilson)", "moved most by"]]
+    frac = [["claim", "holds in", "fraction", "95 % interval (Wilson)", "half-width",
+             "moved most by"]]
     for m in mapped:
         k = m["conditions"]
         top = [f"{n} ({m['sensitivity'][n]:.2f})" for n in m["influential"]
                if m["sensitivity"][n] > 0]
         frac.append([m["id"], f"{k['holds']}/{k['n']}", f"{100 * k['fraction']:.0f} %",
                      f"{100 * k['ci_low']:.0f}–{100 * k['ci_high']:.0f} %",
+                     f"±{100 * K.wilson_half_width(k['holds'], k['n']):.1f} points",
                      ", ".join(top) or "– (the same verdict in every condition)"])
     by_id = {c.id: c for c in claims or ()}
     blocks = [["claim", "test", "scenario", "holds in"]]
@@ -813,7 +1026,7 @@ def _html_story(claims: Sequence[dict]) -> str:
            "<th>holds in conditions [95 % CI]</th><th>metric (unit)</th><th>test</th>"
            "<th>A</th><th>B</th><th>A − B</th><th>result</th></tr>"]
     for r in story_rows(claims):
-        cls = "ok" if r["holds"] else "no"
+        cls = ("ok" if r["holds"] else "no") if r["decided"] else "open"
         of = (f" (its bottleneck test, {r['influential_of']})" if r["influential_of"]
               else "")
         infl = (f"<br><small>moved most by {html.escape(', '.join(r['influential']) + of)}"
@@ -823,7 +1036,11 @@ def _html_story(claims: Sequence[dict]) -> str:
             tcls = {"holds": "ok", "fails": "no"}.get(t["verdict"], "")
             head = (f'<td class="{cls}"{span}>{html.escape(r["id"])}</td>'
                     f'<td class="txt"{span}>{html.escape(r["claim"])}</td>'
-                    f'<td class="{cls}"{span}>{html.escape(r["nominal"])}</td>'
+                    f'<td class="{cls}"{span}>{html.escape(r["nominal"])}'
+                    + (f"<br><small>{html.escape(r['undecided_reason'])}</small>"
+                       if not r["decided"] else "")
+                    + (f"<br><small>{html.escape(r['front'])}</small>" if r["front"] else "")
+                    + "</td>"
                     f"<td{span}>{html.escape(r['conditions'])}{infl}</td>") if i == 0 else ""
             # long names (payload1_final_displacement) may break; numbers never do
             out.append(f'<tr>{head}<td class="metric long">{html.escape(t["metric"])}</td>'
@@ -859,6 +1076,7 @@ _CSS = """body{font-family:sans-serif;margin:1.5em;max-width:1400px}
 table{border-collapse:collapse;margin:1em 0;font-size:13px}
 td,th{border:1px solid #bbb;padding:3px 6px;vertical-align:top;text-align:left}
 th{background:#eee}td.ok{background:#e6f4e6}td.no{background:#fbe3e3}
+td.open{background:#fdf3d6}
 td.txt{max-width:22em}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}
 table.claims{width:100%}table.claims td.long{overflow-wrap:anywhere;min-width:7em}
 table.claims td.txt{min-width:10em;width:13em}table.claims td.metric{min-width:11em}
@@ -875,7 +1093,6 @@ def write_index(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict,
     test: nominal verdict, fraction of conditions, the sides compared, A − B), the
     tuning fronts, the claim maps with the sensitivity table, the paper-layout figures;
     then the method (how verdicts are computed, the tests) and the files."""
-    n = sum(c["holds"] for c in claims)
     note_html = "".join(f"<p>{html.escape(p)}</p>" for p in _notes(df, info) if p)
     note_html = note_html.replace("**", "")
     def rel(p: Path) -> str:
@@ -914,7 +1131,7 @@ def write_index(claims: Sequence[dict], df: pd.DataFrame, out: Path, info: dict,
             "<title>Scorpio ANC — the paper's experiments</title>",
             f"<style>{_CSS}</style>", "</head><body>",
             "<h1>The paper's experiments and claims, in simulation</h1>",
-            f"<p><b>{n} of {len(claims)} claims reproduced</b> at the paper's point "
+            f"<p>{html.escape(headline(claims)).replace('**', '')} At the paper's point "
             f"({len(df)} runs{cond_line}{timing}).</p>",
             "<h2>Claims</h2>", _html_story(claims),
             "<h2>Tuning fronts</h2>", fronts_html,
@@ -932,7 +1149,9 @@ def write_paper_report(results: pd.DataFrame, out: str | Path, batch_dir: str | 
                  claims_file: str | Path | None = None,
                  t_start: float | None = None,
                  conditions: tuple[pd.DataFrame, pd.DataFrame, K.ConditionSet] | None = None,
-                 fronts: Callable[[Path], Path | None] | None = None) -> PaperReport:
+                 fronts: Callable[[Path], Path | None] | None = None,
+                 convergence: Mapping[str, Any] | None = None,
+                 tuning_dir: str | Path | None = None) -> PaperReport:
     """Write the report of a finished paper batch.
 
     Parameters
@@ -954,6 +1173,10 @@ def write_paper_report(results: pd.DataFrame, out: str | Path, batch_dir: str | 
         adds ``conditions`` to each claim, ``conditions.md`` and the claim maps.
     fronts : callable, optional
         ``fronts(png_path) -> path or None`` draws the tuning fronts into the report.
+    convergence : mapping, optional
+        The studies' convergence (``evaluate_claims``; default: the committed studies).
+    tuning_dir : path, optional
+        Where the front readings' studies are (default ``data/tuning``).
 
     Returns
     -------
@@ -968,7 +1191,8 @@ def write_paper_report(results: pd.DataFrame, out: str | Path, batch_dir: str | 
         info = json.loads((batch_dir / "batch.json").read_text())
     except (OSError, json.JSONDecodeError):
         info = {}
-    evaluated = C.evaluate_claims(results, claims=claims)
+    evaluated = C.evaluate_claims(results, claims=claims, convergence=convergence)
+    attach_fronts(evaluated, tuning_dir, convergence)
     files: dict[str, Path] = {}
     maps: dict[str, Path] = {}
     sens = None
@@ -1027,6 +1251,11 @@ def summary_lines(report: PaperReport) -> list[str]:
         where = (f"in {cond['holds']:>3}/{cond['n']:<3} conditions "
                  f"[{100 * cond['ci_low']:.0f}-{100 * cond['ci_high']:.0f} %]  "
                  if cond else "")
-        lines.append(f"{c['id']:<4} {'holds' if c['holds'] else 'NOT REPRODUCED':<15} "
-                     f"{where}{tests}")
+        if not c.get("decided", True):
+            head = f"undecided (would be {'held' if c['would_hold'] else 'not reproduced'})"
+        else:
+            head = "holds" if c["holds"] else "NOT REPRODUCED"
+        lines.append(f"{c['id']:<4} {head:<15} {where}{tests}")
+        if c.get("front_reading"):
+            lines.append(f"     front: {c['front_reading']['text']}")
     return lines

@@ -46,13 +46,14 @@ def paper_command(
     workers: int = typer.Option(None, "--workers",
                                 help="Local worker processes (default: the core count)."),
     seeds: int = typer.Option(None, "--seeds",
-                              help="Use only the first N seeds of the paper batch (default 3)."),
+                              help="Use only the first N seeds of the paper batch "
+                                   "(default: all, 10)."),
     resume: bool = typer.Option(False, "--resume",
                                 help="Keep runs of OUT/batch and OUT/conditions already "
                                      "complete with the same code and configuration."),
     conditions: int = typer.Option(None, "--conditions",
                                    help="Conditions of the claim maps (default: `count` of "
-                                        "data/conditions.toml; 0: none)."),
+                                        "data/conditions.toml, 200; 0: none)."),
     scheduler: str = typer.Option(None, "--scheduler",
                                   help="Address of a Dask scheduler (tcp://host:8786)."),
     dask_local: int = typer.Option(None, "--dask-local",
@@ -110,13 +111,15 @@ def paper_command(
     df = report.results
     ok = int((df["status"] == "complete").sum()) if len(df) else 0
     held = sum(c["holds"] for c in report.claims)
+    undecided = sum(not c.get("decided", True) for c in report.claims)
     cdf = report.conditions
     c_ok = int((cdf["status"] == "complete").sum()) if cdf is not None and len(cdf) else 0
     if json_out:
         print_json({"out": out, "runs": len(df), "runs_complete": ok,
                     "condition_runs": None if cdf is None else len(cdf),
                     "condition_runs_complete": None if cdf is None else c_ok,
-                    "claims_held": held, "claims": report.claims,
+                    "claims_held": held, "claims_undecided": undecided,
+                    "claims": report.claims,
                     "wall_time_s": report.wall_time_s, "files": report.files})
         return
     for line in summary_lines(report):
@@ -125,7 +128,8 @@ def paper_command(
     if cdf is not None:
         cond = f" (+ {c_ok}/{len(cdf)} condition runs)"
     print(f"{ok}/{len(df)} runs complete{cond}; {held}/{len(report.claims)} claims "
-          f"reproduced at the paper's point; {report.wall_time_s:.0f} s")
+          f"reproduced at the paper's point, {undecided} undecided (tuning not "
+          f"converged); {report.wall_time_s:.0f} s")
     print(f"report: {report.files['index.html'].resolve()} "
           f"(claims table: {report.files['claims.md'].resolve()})")
 
