@@ -309,3 +309,190 @@ def test_tables_show_degrees_and_the_data_keeps_radians():
     rows = paper.verdict_rows(claims)
     assert any(r[3] == "anc < 0.286 deg" for r in rows)
     assert not any("rad" in cell for r in rows for cell in r)
+
+
+# --------------------------------------------------------------------------------------
+# Issue 23: one hold test for both sides, "significantly", undecided, out of sample
+# --------------------------------------------------------------------------------------
+
+def test_one_hold_test_is_applied_to_both_sides():
+    """C4 and C8 use the same [define] for the ANC and for the side compared with it:
+    the same nested tests and thresholds, only the side and the expected outcome differ."""
+    by = {c.id: c for c in C.load_claims()}
+    sides = [t for cid in ("C4", "C8") for t in by[cid].tests
+             if t.use == "holds_second_weight"]
+    assert {t.a.variant for t in sides} == {"pid", "anc", "anc_no_cog"}
+    assert {t.expect for t in sides if t.a.variant != "anc"} == {"fails"}
+    shapes = {tuple((x.metric, x.relation, x.value) for x in t.nested) for t in sides}
+    assert shapes == {(("fell", "all_false", None), ("payload2_final_speed", "below", 0.1),
+                       ("payload2_final_displacement", "below", 1.0))}
+
+    def c4(pid: dict) -> dict:
+        vals = {("cog_change", "anc"): {"payload2_final_speed": 0.01,
+                                        "payload2_final_displacement": 0.1},
+                ("cog_change", "pid"): pid}
+        return by_id(evaluate(table(vals)))["C4"]
+
+    # the issue's PID: no fall, driving off at 0.13-0.25 m/s for 2.4-5.3 m: not held
+    off = c4({"payload2_final_speed": [0.13, 0.18, 0.25],
+              "payload2_final_displacement": [2.4, 3.5, 5.3]})
+    assert off["holds"] and [t["verdict"] for t in off["tests"]] == ["holds", "holds"]
+    assert "⇒ pid does not meet holds_second_weight: holds" in off["tests"][0]["detail"]
+    # a creep under the speed bound that drifts 1.6 m: not held either (the drift)
+    creep = c4({"payload2_final_speed": 0.08, "payload2_final_displacement": 1.6})
+    assert creep["holds"]
+    assert [x["verdict"] for x in creep["tests"][0]["nested"]] == ["holds", "holds", "fails"]
+    # a PID that stops within 0.3 m holds it by the ANC's own test: C4 fails
+    held = c4({"payload2_final_speed": 0.01, "payload2_final_displacement": 0.3})
+    assert not held["holds"] and held["tests"][0]["verdict"] == "fails"
+    # the PID's values missing: undefined, never "does not hold"
+    assert c4({})["tests"][0]["verdict"] == "undefined"
+
+
+def c7_table(delta: list[float], base: float = 13.5) -> pd.DataFrame:
+    """C7 with both sides saturated: the start-up RMS current of anc and anc_no_adapt
+    over 10 seeds, anc_no_adapt = anc + delta (A) seed by seed."""
+    seeds = list(range(101, 111))
+    anc = [base + 0.01 * k for k in range(10)]
+    vals = {("mode_switch", "anc"): {"peak_current": 40.0, "time_at_limit": 0.03,
+                                     "initial_rms_current": anc},
+            ("mode_switch", "anc_no_adapt"): {
+                "peak_current": 40.0, "time_at_limit": 0.03,
+                "initial_rms_current": [a + d for a, d in zip(anc, delta, strict=True)]}}
+    return table(vals, seeds=seeds)
+
+
+def test_significantly_is_a_paired_interval_and_a_practical_size():
+    from scipy import stats
+
+    def c7(delta):
+        return by_id(evaluate(c7_table(delta)))["C7"]["tests"][0]["decided_by"]
+
+    # +5 % on every seed, a little spread: the interval excludes 0, 5 % > 3 %: holds
+    up = [0.675 + 0.02 * (k % 3 - 1) for k in range(10)]
+    t = c7(up)
+    p = t["paired_difference"]
+    ci = stats.ttest_1samp(up, 0.0).confidence_interval(0.95)
+    assert p["n"] == 10 and p["ci_low"] == pytest.approx(ci.low)
+    assert p["ci_high"] == pytest.approx(ci.high) and p["excludes_zero"]
+    assert t["verdict"] == "holds" and "excludes 0" in t["detail"]
+    assert t["detail"].endswith("> 3 % practical size: holds")
+    # +2.4 % (the issue's C7): excludes 0 but under the practical size: fails
+    t = c7([0.324] * 10)
+    assert t["paired_difference"]["excludes_zero"] and t["verdict"] == "fails"
+    assert "≤ 3 % practical size: fails" in t["detail"]
+    # a 5 % median difference but a paired difference of either sign: fails
+    t = c7([2.0, -1.5, 2.0, -1.5, 2.0, -1.5, 2.0, -1.5, 2.0, 0.0])
+    assert not t["paired_difference"]["excludes_zero"] and t["verdict"] == "fails"
+    assert "does not exclude 0" in t["detail"]
+    # one seed only: no interval, undefined
+    one = c7_table([0.675] * 10)
+    one = one[one.seed == 101]
+    t = by_id(evaluate(one))["C7"]["tests"][0]
+    assert t["verdict"] == "undefined" and "fewer than 2 seeds" in t["detail"]
+
+
+def test_a_claim_on_an_unconverged_study_is_undecided(tmp_path):
+    vals = {("mode_switch", "anc"): {"peak_pitch_rate": 0.5},
+            ("mode_switch", "pid"): {"peak_pitch_rate": 0.8}}
+    df = table(vals)
+    p = write(tmp_path, ONE)
+
+    def study(name: str, convergence: dict | None) -> str:
+        d = tmp_path / name
+        d.mkdir()
+        info = {"name": name, "n_trials": 200}
+        if convergence is not None:
+            info["convergence"] = convergence
+        (d / "study.json").write_text(json.dumps(info))
+        return str(d)
+
+    old = study("old", None)  # a study from before the convergence criteria
+    done = study("done", {"converged": True, "evaluations": 900, "criteria": {}})
+    # the ANC's study has no convergence report: undecided, the would-be verdict kept
+    (r,) = C.evaluate_claims(df, p, convergence={"anc": old, "pid": done})
+    assert r["verdict"] == "undecided" and not r["decided"] and not r["holds"]
+    assert r["would_hold"] and r["would"] == "reproduced"
+    assert r["studies"]["anc"]["converged"] is False and r["studies"]["pid"]["converged"]
+    assert "study anc has not converged (no convergence report" in r["undecided_reason"]
+    assert C.verdict_text(r).startswith("undecided (would be reproduced: study anc")
+    # both converged: decided; a controller with no study is not tuned and needs none
+    (r,) = C.evaluate_claims(df, p, convergence={"anc": done})
+    assert r["decided"] and r["holds"] and r["verdict"] == "reproduced"
+    assert set(r["studies"]) == {"anc"}
+    # a report given as a mapping, criteria unmet: the reason names them
+    rep = {"converged": False, "criteria": {"hypervolume": {"met": True},
+                                            "neighbours": {"met": False}}}
+    (r,) = C.evaluate_claims(df, p, convergence={"pid": rep})
+    assert r["verdict"] == "undecided" and "criteria not met: neighbours" in r["undecided_reason"]
+    # an ablation variant runs the ANC's gains: it rests on the anc study
+    assert C.study_of(df, "anc_no_cog") == "anc"
+    # the committed studies (default) have no convergence report today
+    assert all(c["verdict"] == "undecided" for c in C.evaluate_claims(df))
+
+
+def test_detail_states_the_relation_the_numbers_satisfy():
+    vals = {("cog_change", "anc"): {"payload1_zero_offset_error": 0.00886},
+            ("mode_switch", "anc"): {"max_displacement": 0.125},
+            ("mode_switch", "pid"): {"max_displacement": 0.104},
+            ("mode_switch_loaded", "anc"): {"max_displacement": 0.604}}
+    res = by_id(evaluate(table(vals)))
+    zo = next(t for t in res["C3"]["tests"] if t["metric"] == "payload1_zero_offset_error")
+    assert zo["detail"] == "0.00886 ≥ 0.005: fails"
+    disp = next(t for t in res["C1"]["tests"] if t["metric"] == "max_displacement")
+    assert disp["detail"] == "0.125 ≥ 0.104: fails"
+    c5 = res["C5"]["tests"][0]
+    assert c5["detail"].startswith("0.604 ≉ 0.125 (differ by 383 %") and \
+        c5["detail"].endswith(": fails")
+
+
+@pytest.mark.parametrize("old, new, match", [
+    ('relation = "less"', 'relation = "less"\npaired = true', r"\.practical': missing"),
+    ('relation = "less"', 'relation = "less"\npractical = 0.03',
+     r"\.practical': only with 'paired = true'"),
+    ('relation = "less"', 'relation = "less"\npaired = true\npractical = 0.03\nfactor = 2.0',
+     r"\.factor': not with 'paired'"),
+    ('[[claim.tests]]\nscenario = "mode_switch"', '[[claim.tests]]\nuse = "nothing"\na = "pid"'
+     '\n[[claim.tests]]\nscenario = "mode_switch"', r"\.use': no \[define\.nothing\]"),
+])
+def test_new_keys_are_validated(tmp_path, old, new, match):
+    assert old in ONE
+    with pytest.raises(ConfigError, match=match):
+        C.load_claims(write(tmp_path, ONE.replace(old, new, 1)))
+
+
+def test_claims_are_judged_out_of_sample(tmp_path):
+    from scorpio.pipeline.analysis import conditions as K
+    from scorpio.pipeline.analysis import paper
+
+    # the shipped seeds and conditions against the committed studies: disjoint
+    spec = paper.paper_spec()
+    cs = K.load_conditions()
+    paper.check_out_of_sample(spec.data["seeds"], cs)
+    assert 0 not in spec.data["seeds"] and cs.run_seed != 0
+    # studies recording one seed, a list, and a conditions seed
+    for name, info in (("a", {"scenario_seed": 0}), ("b", {"scenario_seeds": [5, 7]}),
+                       ("seed2/a", {"scenario_seed": 0, "conditions_seed": 15})):
+        (tmp_path / name).mkdir(parents=True)
+        (tmp_path / name / "study.json").write_text(json.dumps({"name": name, **info}))
+    used = paper.tuning_seeds(tmp_path)
+    assert sorted(used["scenario"]) == [0, 5, 7] and list(used["conditions"]) == [15]
+    paper.check_out_of_sample([1, 2, 3], tuning_dir=tmp_path)
+    with pytest.raises(ConfigError, match=r"key 'seeds': seed 7 is a tuning scenario seed "
+                                          r"\(.*b/study\.json\)"):
+        paper.check_out_of_sample([1, 7], tuning_dir=tmp_path)
+    # the conditions' noise seed and Latin-hypercube seed are checked too
+    clash = type(cs)(cs.source, cs.count, cs.seed, 5, cs.conditions)
+    with pytest.raises(ConfigError, match=r"conditions\.toml: key 'run_seed': seed 5"):
+        paper.check_out_of_sample([1], clash, tuning_dir=tmp_path)
+    with pytest.raises(ConfigError, match=r"key 'seed': seed 15 is a tuning conditions seed"):
+        paper.check_out_of_sample([1], cs, tuning_dir=tmp_path / "seed2")
+    # scorpio paper refuses before anything is written
+    bad = tmp_path / "bad"
+    (bad / "x").mkdir(parents=True)
+    (bad / "x" / "study.json").write_text(json.dumps({"scenario_seed": 101}))
+    with pytest.raises(ConfigError, match="seed 101"):
+        paper.check_out_of_sample(spec.data["seeds"], tuning_dir=bad)
+    with pytest.raises(ConfigError, match=r"paper\.toml: key 'seeds': seed 101"):
+        paper.run_paper(tmp_path / "out", seeds=1, conditions=0, tuning_dir=bad)
+    assert not (tmp_path / "out").exists()

@@ -51,6 +51,7 @@ def test_paper_json_summary_is_the_report(report_dir):
     claims = json.loads((report_dir / "claims.json").read_text())
     assert [c["id"] for c in summary["claims"]] == [c["id"] for c in claims]
     assert summary["claims_held"] == sum(c["holds"] for c in claims)
+    assert summary["claims_undecided"] == sum(not c["decided"] for c in claims)
     assert summary["runs"] == summary["runs_complete"] == len(paper.EXPERIMENTS) * 7
     assert summary["condition_runs"] == summary["condition_runs_complete"] > 0
     assert Path(summary["files"]["index.html"]) == report_dir / "index.html"
@@ -61,14 +62,26 @@ def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys
     ids = [c["id"] for c in claims]
     assert {f"C{i}" for i in range(1, 9)} <= set(ids)
     for c in claims:
-        assert {"id", "claim", "metric", "anc", "pid", "holds", "tests"} <= set(c)
+        assert {"id", "claim", "metric", "anc", "pid", "holds", "would_hold", "decided",
+                "tests"} <= set(c)
         assert isinstance(c["holds"], bool)
-        assert c["holds"] == all(t["holds"] for t in c["tests"])
+        assert c["would_hold"] == all(t["holds"] for t in c["tests"])
+        assert c["holds"] == (c["decided"] and c["would_hold"])
+        # the committed studies have no convergence report: every claim is undecided
+        assert c["verdict"] == "undecided" and c["undecided_reason"]
         for t in c["tests"]:
             assert t["verdict"] in ("holds", "fails", "undefined")
+            assert t["detail"].endswith(f": {t['verdict']}") or "decided by" in t["detail"]
+    # front readings next to C1, C2, C7 (anc against pid, anc_no_adapt)
+    fronts = {c["id"]: c["front_reading"] for c in claims if c.get("front_reading")}
+    if STUDIES:
+        assert set(fronts) == {"C1", "C2", "C7"}
+        assert fronts["C7"]["b"] == "anc_no_adapt" and "at equal rejection" in \
+            fronts["C7"]["text"]
     # the verdicts are those computed from the batch's results table
     df = pd.read_parquet(report_dir / "batch" / "results.parquet")
-    assert len(df) == len(paper.EXPERIMENTS) * 7 and set(df["seed"]) == {0}
+    first = paper.paper_spec().data["seeds"][0]
+    assert len(df) == len(paper.EXPERIMENTS) * 7 and set(df["seed"]) == {first}
     assert (df["status"] == "complete").all()
     again = C.evaluate_claims(df)
     assert [c["holds"] for c in again] == [c["holds"] for c in claims]
@@ -83,7 +96,9 @@ def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys
         rows = [line for line in table.splitlines() if line.startswith(f"| {c['id']} |")]
         assert len(rows) == len(c["tests"])
         for row in rows:
-            assert row.rstrip().endswith("| yes |" if c["holds"] else "not reproduced** |")
+            assert row.rstrip().endswith(f"| **undecided** (would: "
+                                         f"{'yes' if c['would_hold'] else 'no'}) |")
+    assert "## Undecided claims and front readings" in md and "front reading" in md
     # angles in degrees in the tables (claims.json keeps radians): C2's peak pitch error
     c2 = next(c for c in claims if c["id"] == "C2")
     rad = c2["anc"]["peak_pitch_error"]["median"]
@@ -159,7 +174,7 @@ def test_resume_reuses_the_runs_and_rewrites_the_report(report_dir):
 def test_paper_option_and_directory_errors(tmp_path):
     with pytest.raises(ConfigError, match="--seeds"):
         paper.paper_spec(0)
-    assert {r.seed for r in paper.paper_spec(2).runs} == {0, 1}
+    assert {r.seed for r in paper.paper_spec(2).runs} == {101, 102}
     other = tmp_path / "out" / "batch"
     other.mkdir(parents=True)
     (other / "something.txt").write_text("mine")
@@ -189,14 +204,16 @@ def test_claims_over_the_conditions_are_counted_from_the_condition_runs(report_d
     v = K.verdicts(cdf, C.load_claims())
     for c in claims:
         k = c["conditions"]
-        assert set(k) == {"n", "holds", "fraction", "ci_low", "ci_high"}
+        assert set(k) == {"n", "holds", "fraction", "ci_low", "ci_high", "half_width"}
+        assert k["half_width"] == pytest.approx(0.5 * (k["ci_high"] - k["ci_low"]))
         assert k["n"] == CONDITIONS and k["holds"] == int(v[c["id"]].sum())
         assert k["ci_low"] <= k["fraction"] <= k["ci_high"]
         assert set(c["sensitivity"]) == set(cs.names())
     # one condition's runs alone give that condition's verdicts
     j = 1
     sub = cdf[cdf["label"].str.endswith(f"/c{j}")]
-    assert {r["id"]: r["holds"] for r in C.evaluate_claims(sub)} == v.loc[j].to_dict()
+    assert {r["id"]: r["would_hold"] for r in C.evaluate_claims(sub)} == v.loc[j].to_dict()
+    assert "half-width" in (report_dir / "conditions.md").read_text()
 
 
 def test_index_tells_the_story_in_order(report_dir):
@@ -244,15 +261,16 @@ def small_results() -> pd.DataFrame:
     for s in sorted(scen):
         for v in ("anc", "pid", "lqr", "anc_no_adapt", "anc_no_cog", "anc_no_eso",
                   "anc_linear"):
-            row = {"label": f"{s}/{v}/s0", "scenario": s, "variant": v, "seed": 0,
-                   "status": "complete", "m.fell": False}
-            row.update({f"m.{k}": x for k, x in values.get((s, v), {}).items()})
-            rows.append(row)
+            for seed in (101, 102):  # two seeds: the paired tests (C7, C9) have an interval
+                row = {"label": f"{s}/{v}/s{seed}", "scenario": s, "variant": v,
+                       "seed": seed, "status": "complete", "m.fell": False}
+                row.update({f"m.{k}": x for k, x in values.get((s, v), {}).items()})
+                rows.append(row)
     return pd.DataFrame(rows)
 
 
 def test_claims_table_has_one_row_per_test_with_the_deciding_metric():
-    claims = C.evaluate_claims(small_results())
+    claims = C.evaluate_claims(small_results(), convergence={})
     story = {r["id"]: r for r in paper.story_rows(claims)}
     for c in claims:  # one row per test, in order
         assert [t["test"] for t in story[c["id"]]["tests"]] == \
@@ -295,3 +313,33 @@ def test_difference_pct_only_where_a_percentage_means_something():
     assert paper.difference_pct(side(0.0), side(0.6)) == pytest.approx(-100.0)
     assert paper.difference_text(side(-0.5), side(0.6), "final_speed") == "-1.1 m/s"
     assert paper.difference_text(side(0.5), None, "final_speed") == "–"
+
+
+def test_front_reading_compares_the_fronts_at_equal_rejection(tmp_path):
+    """Two studies per side (sampler seeds 1 and 2, the second under seed2/): paired by
+    seed, compared at equal rejection by the tuning package's compare_fronts."""
+    def study(path: Path, name: str, seed: int, efforts: list[float]) -> None:
+        path.mkdir(parents=True)
+        (path / "study.json").write_text(json.dumps({"name": name, "seed": seed}))
+        pd.DataFrame({"number": range(4), "effort": efforts,
+                      "rejection": [0.20, 0.15, 0.12, 0.10],
+                      "feasible": True}).to_parquet(path / "front.parquet")
+
+    study(tmp_path / "fast", "fast", 1, [10.0, 11.0, 12.0, 13.0])
+    study(tmp_path / "slow", "slow", 1, [11.0, 12.0, 13.0, 14.0])
+    study(tmp_path / "seed2" / "fast", "fast", 2, [12.0, 13.0, 14.0, 15.0])
+    study(tmp_path / "seed2" / "slow", "slow", 2, [11.0, 12.0, 13.0, 14.0])
+    r = paper.front_reading("fast", "slow", tmp_path, convergence={})
+    assert [(p["seed_a"], p["seed_b"]) for p in r["pairs"]] == [(1, 1), (2, 2)]
+    assert r["pairs"][0]["diff"] == [-1.0] * paper.FRONT_LEVELS
+    assert r["pairs"][1]["diff"] == [1.0] * paper.FRONT_LEVELS
+    assert r["less"] == paper.FRONT_LEVELS and r["n"] == 2 * paper.FRONT_LEVELS
+    assert "the fronts cross" in r["text"] and "seeds 1/1: -1.00 to -1.00 A" in r["text"]
+    assert "undecided" not in r["text"] and r["converged"]
+    # the seed-2 studies alone: the slow front needs less effort everywhere
+    r = paper.front_reading("fast", "slow", tmp_path / "seed2", convergence={})
+    assert r["less"] == 0 and "slow's front needs less effort at every level" in r["text"]
+    # an unconverged study marks the reading undecided
+    r = paper.front_reading("fast", "slow", tmp_path,
+                            convergence={"fast": {"converged": False}})
+    assert r["text"].endswith("undecided: the studies have not converged")

@@ -368,7 +368,8 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
               scheduler: str | None = None, dask_local: int | None = None,
               fronts: Callable[[Path], Path | None] | None = None,
               progress: Callable[[int, int, dict | None], None] | None = None,
-              force: bool = False, lockstep: bool = True) -> PaperReport:
+              force: bool = False, lockstep: bool = True,
+              tuning_dir: str | Path | None = None) -> PaperReport:
     """Run the paper batch and the conditions batch, and write the report.
 
     ``out`` is claimed by the output policy (:func:`scorpio.pipeline.output.claim_output`;
@@ -401,6 +402,9 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
         ``progress(done, total, row)`` after each run of either batch (``total``: both).
     lockstep : bool
         Run both batches lockstep (the default; :func:`run_batch`), or one run at a time.
+    tuning_dir : path, optional
+        The tuning studies the seeds must be disjoint from and the front readings read
+        (default ``data/tuning``).
 
     Returns
     -------
@@ -418,7 +422,8 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
     if conditions != 0:
         cond = conditions_batch(claims, conditions, conditions_file, seeds)
     # judged out of sample: no seed the tuning ran on, checked before anything is made
-    check_out_of_sample(spec.data["seeds"], cond[2] if cond else None, source=spec.source)
+    check_out_of_sample(spec.data["seeds"], cond[2] if cond else None, tuning_dir,
+                        source=spec.source)
     claim_output(out, "paper", force=force,
                  inputs=[claims_file] if claims_file is not None else ())
     total = len(spec.runs) + (len(cond[0].runs) if cond else 0)
@@ -442,7 +447,7 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
         table = cond[1]
     report = write_paper_report(df, out, batch_dir, claims=claims, claims_file=claims_file,
                           t_start=t0, conditions=(cdf, table, cond[2]) if cond else None,
-                          fronts=fronts)
+                          fronts=fronts, tuning_dir=tuning_dir)
     return report
 
 
@@ -845,7 +850,7 @@ def test_row(t: Mapping[str, Any]) -> dict[str, str]:
 
 def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
     """The report's first table, one entry per claim: ``id``, ``claim``, ``nominal``
-    (verdict of the paper batch; ``undecided (would be …)``), ``decided``,
+    (verdict of the paper batch; ``undecided (would be …)``), ``decided``, ``would_hold``,
     ``undecided_reason``, ``front`` (the front reading in words, or ``""``), ``holds``,
     ``conditions`` (``k/n = f % [lo–hi %] (±h)`` or ``–``), ``saturated`` (the sides
     whose peak current is the drivers' limit),
@@ -874,6 +879,7 @@ def story_rows(claims: Sequence[dict]) -> list[dict[str, Any]]:
         reading = c.get("front_reading")
         out.append({"id": c["id"], "claim": f"{c['claim']} ({c['source']})",
                     "nominal": nominal, "decided": c.get("decided", True),
+                    "would_hold": c.get("would_hold", c["holds"]),
                     "undecided_reason": c.get("undecided_reason", ""),
                     "front": (f"front reading ({reading['a']} against {reading['b']}): "
                               f"{reading['text']}") if reading else "",
