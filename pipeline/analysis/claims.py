@@ -3,8 +3,8 @@
 :func:`load_claims` reads and validates the claims file (unknown key, unknown metric,
 relation or scenario: a one-line :class:`~scorpio.errors.ConfigError` naming the file and
 the key). :func:`evaluate_claims` reduces each side of each test to its values over the
-seeds — median and spread (min–max over the seeds) — and computes the test's verdict from those numbers; a claim holds when all its
-tests hold. Nothing here knows which claims *should* hold: a claim that fails is
+seeds — median and spread (min–max over the seeds) — and computes the test's verdict
+from those numbers; a claim holds when all its tests hold. Nothing here knows which claims *should* hold: a claim that fails is
 reported as not reproduced, with its numbers (``docs/claims.md``).
 
 A test may be *paired* ("significantly", C7, C9): the difference of the two sides seed by
