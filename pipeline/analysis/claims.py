@@ -4,8 +4,9 @@
 relation or scenario: a one-line :class:`~scorpio.errors.ConfigError` naming the file and
 the key). :func:`evaluate_claims` reduces each side of each test to its values over the
 seeds — median and spread (min–max over the seeds) — and computes the test's verdict
-from those numbers; a claim holds when all its tests hold. Nothing here knows which claims *should* hold: a claim that fails is
-reported as not reproduced, with its numbers (``docs/claims.md``).
+from those numbers; a claim holds when all its tests hold. Nothing here knows which
+claims *should* hold: a claim that fails is reported as not reproduced, with its numbers
+(``docs/claims.md``).
 
 A test may be *paired* ("significantly", C7, C9): the difference of the two sides seed by
 seed (same seed, same noise and payload draws) must have a 95 % Student-t interval
