@@ -71,7 +71,9 @@ def test_the_conditions_batch_is_every_claim_pair_times_every_condition():
     assert len(spec.runs) == 5 * len(pairs) and len(table) == 5
     labels = [r.label for r in spec.runs]
     assert len(set(labels)) == len(labels)
-    r = next(r for r in spec.runs if r.label == "mode_switch/anc_no_adapt/s0/c3")
+    r = next(r for r in spec.runs
+             if r.label == f"mode_switch/anc_no_adapt/s{cs.run_seed}/c3")
+    assert r.seed == cs.run_seed == 100  # out of sample: not the tuning's seed 0
     assert r.controller == "anc" and r.overrides["ctl.adaptive.enabled"] is False
     assert r.overrides["initial.theta"] == table.loc[3, "theta0"]
     assert K.condition_of(r.label) == 3
@@ -127,3 +129,12 @@ def test_cli_rejects_a_negative_number_of_conditions(tmp_path, capsys):
     assert exc.value.code == 2
     assert "error: --conditions: expected a number >= 0, got -1" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()  # nothing written
+
+
+def test_default_maps_are_tight_enough_to_read():
+    """Issue 23: the committed report's maps need >= 200 conditions, a 95 % Wilson
+    half-width <= 7 points whatever the fraction."""
+    cs = K.load_conditions()
+    assert cs.count >= 200
+    assert max(K.wilson_half_width(k, cs.count) for k in range(cs.count + 1)) <= 0.07
+    assert K.wilson_half_width(20, 40) > 0.07  # the former 40 were not
