@@ -238,7 +238,7 @@ def _check_baseline_keys(p: Path, data: dict) -> None:
 
 def claim_metrics(path: Path | None = None) -> set[str]:
     """Every metric the paper's claims read (``data/claims.toml``): each test's metric,
-    its ``when_saturated`` metric, the nested ``any`` tests' and ``time_at_limit`` (the
+    its ``when_saturated`` metric, the nested ``any`` / ``all`` tests' and ``time_at_limit`` (the
     saturation rule): the check must cover what the claims decide on."""
     from scorpio.pipeline.analysis.claims import load_claims
 
@@ -249,7 +249,7 @@ def claim_metrics(path: Path | None = None) -> set[str]:
         names.add(t.metric)
         if t.when_saturated:
             names.add(t.when_saturated)
-        todo += list(t.any)
+        todo += list(t.nested)
     return names
 
 
