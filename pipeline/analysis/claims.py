@@ -603,10 +603,12 @@ def paired_difference(pairs: Sequence[tuple[float, float]], relation: str,
         ci = stats.ttest_1samp(d, 0.0).confidence_interval(confidence_level=confidence)
         lo, hi = float(ci.low), float(ci.high)
     b_mean = float(b.mean())
-    rel = mean / abs(b_mean) if b_mean else math.inf * (1 if mean > 0 else -1)
+    # relative to b: undefined (None, does not hold) when b's mean is zero
+    rel = mean / abs(b_mean) if b_mean else None
     return {"n": len(d), "mean": mean, "ci_low": lo, "ci_high": hi, "b_mean": b_mean,
             "relative": rel, "practical": float(practical), "confidence": confidence,
-            "excludes_zero": lo > 0.0, "holds": bool(lo > 0.0 and rel > practical)}
+            "excludes_zero": lo > 0.0,
+            "holds": bool(lo > 0.0 and rel is not None and rel > practical)}
 
 
 def _fields(t: Test | Mapping[str, Any]) -> dict[str, Any]:
@@ -775,13 +777,15 @@ def _detail_body(r: Mapping[str, Any], display: bool) -> str:
         d = "a − b" if rel == "greater" else "b − a"
         b_name = Side(b["variant"], b["scenario"]).name(r["scenario"])
         ex = "excludes 0" if p["excludes_zero"] else "does not exclude 0"
+        head = (f"paired over {p['n']} seeds: {d} = {_signed(p['mean'], f)} {unit}")
+        interval = (f"{100 * p['confidence']:g} % t interval [{_signed(p['ci_low'], f)}, "
+                    f"{_signed(p['ci_high'], f)}] {ex}")
+        if p["relative"] is None:
+            return f"{head}, {interval}; {b_name}'s mean is 0: no relative size"
         size = 100 * p["relative"]
         op = ">" if size > 100 * p["practical"] else "≤"
-        return (f"paired over {p['n']} seeds: {d} = {_signed(p['mean'], f)} {unit} "
-                f"({size:+.1f} % of {b_name}'s mean), "
-                f"{100 * p['confidence']:g} % t interval [{_signed(p['ci_low'], f)}, "
-                f"{_signed(p['ci_high'], f)}] {ex}; {size:+.1f} % {op} "
-                f"{100 * p['practical']:g} % practical size")
+        return (f"{head} ({size:+.1f} % of {b_name}'s mean), {interval}; {size:+.1f} % "
+                f"{op} {100 * p['practical']:g} % practical size")
     if a["median"] is None or b is None or b["median"] is None:
         return "no values for " + " and ".join(
             s["variant"] for s in (a, b) if s is None or s["median"] is None)
