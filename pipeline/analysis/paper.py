@@ -1258,7 +1258,7 @@ def summary_lines(report: PaperReport) -> list[str]:
                  f"[{100 * cond['ci_low']:.0f}-{100 * cond['ci_high']:.0f} %]  "
                  if cond else "")
         if not c.get("decided", True):
-            head = f"undecided (would be {'held' if c['would_hold'] else 'not reproduced'})"
+            head = f"undecided (would {'hold' if c['would_hold'] else 'fail'})"
         else:
             head = "holds" if c["holds"] else "NOT REPRODUCED"
         lines.append(f"{c['id']:<4} {head:<15} {where}{tests}")
