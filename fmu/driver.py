@@ -100,7 +100,7 @@ def extracted(fmu: str | Path) -> tuple[Path, str]:
 
 
 @lru_cache(maxsize=8)
-def _description(unzipdir: str, sha256: str):  # noqa: ARG001 - sha256 keys the cache
+def _description(unzipdir: str, sha256: str):  # sha256 (unused) keys the cache
     # the unpacked directory is keyed by the FMU's hash, so its content never changes;
     # parsing it was ~2 ms of every run
     md = read_model_description(unzipdir)
@@ -138,7 +138,7 @@ def open_plant(fmu: str | Path, parameters: Mapping[str, float | int | bool],
     plant = Plant(fmu, step=step, initialize=False)
     try:
         plant.initialize(parameters)
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception for an fmiError
         msg = "; ".join(plant.message_texts(3)) or str(exc)
         plant.close()
         raise FMUError(f"plant FMU {plant.sha256[:12]}: the FMU refused the parameters: "
@@ -241,7 +241,7 @@ class Plant:
             from fmpy import fmi2
 
 
-            def logger(env, name, status, category, message):  # noqa: ARG001
+            def logger(env, name, status, category, message):  # fmpy's callback signature
                 # the FMU formats its messages itself (with '%' doubled for printf)
                 text = message.decode(errors="replace").replace("%%", "%")
                 self.messages.append((int(status), text))
@@ -257,7 +257,7 @@ class Plant:
             self.fmu.instantiate(loggingOn=False, callbacks=cb)
         else:
 
-            def logger3(env, status, category, message):  # noqa: ARG001
+            def logger3(env, status, category, message):  # fmpy's callback signature
                 self.messages.append((int(status), message.decode(errors="replace")))
 
             self.fmu.instantiate(loggingOn=False, logMessage=logger3)

@@ -196,9 +196,6 @@ LAZY_BACK_EDGES: dict[tuple[str, str], str] = {
     ("scorpio.controllers.array", "scorpio.controllers"):
         "make_controller_array falls back to the package's scalar factory "
         "(build_controller), which imports the controllers that import array",
-    ("scorpio.pipeline.logs.readers.base", "scorpio.pipeline.logs.readers.formats"):
-        "transitional: base's __getattr__ forwards open_log to the registry until "
-        "pipeline/logs/signal_map.py and info.py import it from the package",
 }
 
 

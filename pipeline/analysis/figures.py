@@ -33,13 +33,13 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only; never needs a display
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
 
-from scorpio.pipeline.metrics import DEG_PER_RAD  # noqa: E402
-from scorpio.pipeline.output import EVENT_STYLE, atomic_path  # noqa: E402
-from scorpio.pipeline.sim.scenario import event_label  # noqa: E402
+from scorpio.pipeline.metrics import DEG_PER_RAD
+from scorpio.pipeline.output import EVENT_STYLE, atomic_path
+from scorpio.pipeline.sim.scenario import event_label
 
 if TYPE_CHECKING:
     from scorpio.pipeline.sim.rundir import RunData

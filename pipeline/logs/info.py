@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from scorpio.errors import LogFormatError
-from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, CanChunk, open_log
+from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, CanChunk
 
 #: What a file no reader classifies (an unknown suffix, a ``.csv`` without a header or a
 #: time column) is told: it may well be a table a signal map reads.
@@ -53,11 +53,13 @@ def _open(path: str | Path, signal_map: Any, chunk_frames: int) -> Any:
 
         return open_mapped(path, signal_map, chunk_frames)
     try:
+        from scorpio.pipeline.logs.readers.formats import open_log
+
         return open_log(path, chunk_frames=chunk_frames)
     except LogFormatError as exc:
         msg = str(exc)
         p = Path(path)
-        from scorpio.pipeline.logs.readers.base import READERS
+        from scorpio.pipeline.logs.readers.formats import READERS
 
         unclassified = (p.is_file() and (p.suffix.lower() not in READERS
                                          or "no time column" in msg))

@@ -48,7 +48,7 @@ import numpy as np
 
 from scorpio.config import Field, load_toml, validate
 from scorpio.errors import ConfigError
-from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, ReadReport, open_log
+from scorpio.pipeline.logs.readers.base import DEFAULT_CHUNK_FRAMES, ReadReport
 from scorpio.pipeline.logs.readers.csv_table import (
     MAX_COLUMNS,
     MAX_HEADER_ROW,
@@ -841,6 +841,9 @@ def open_mapped(log: str | Path, smap: SignalMap,
     p = Path(log)
     if smap.source == "csv" and not p.is_dir() and p.suffix.lower() not in _NOT_TABLES:
         return open_table(p, chunk_frames, **smap.csv)
+    # the registry loads every format's module: imported when a log is opened
+    from scorpio.pipeline.logs.readers.formats import open_log
+
     return open_log(p, chunk_frames=chunk_frames)
 
 

@@ -369,18 +369,6 @@ def _file_size(path: Path) -> int:
 # pipeline/logs/info.py still import open_log from here; once they import it from
 # scorpio.pipeline.logs.readers, delete this function and its entry in
 # tests/test_architecture.py's LAZY_BACK_EDGES.
-_MOVED = ("open_log", "read_all", "READERS", "DIRECTORY_READER", "register_reader")
-
-
-def __getattr__(name: str) -> Any:
-    """The registry's names, moved to :mod:`scorpio.pipeline.logs.readers.formats`."""
-    if name in _MOVED:
-        from scorpio.pipeline.logs.readers import formats
-
-        return getattr(formats, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 # ----------------------------------------------------------------------------- helpers
 
 
