@@ -92,6 +92,7 @@ class ANC(SensorFedController):
         self.cog = CoGCompensator(c["window"], c["d0"], c["mu"], c["h_max"], c["c0"],
                                   c["threshold"], c["theta_o0"], c["theta_max"],
                                   enabled=c["enabled"])
+        self.reset_on_rest = bool(c.get("reset_on_rest", True))
         self.reset()
 
     def reset(self) -> None:
@@ -123,7 +124,7 @@ class ANC(SensorFedController):
             speed.hold(vt, v)
             eso.reset(th, om, 0.0)
             self.steer.reset(yaw.yaw)
-            if self._was_balancing:
+            if self._was_balancing and self.reset_on_rest:
                 cog.reset()
             self._was_balancing = False
             self._u_applied = 0.0
@@ -198,7 +199,7 @@ class ANC(SensorFedController):
         vt = cmd.v_target
         if not cmd.balance:
             speed.hold(vt, v)
-            if self._was_balancing:
+            if self._was_balancing and self.reset_on_rest:
                 cog.reset()
             self._was_balancing = False
             return th, cog.theta_o, speed.u_i, v
@@ -275,6 +276,7 @@ class ANCArray(SensorFedArray):
                                        f("cog", "threshold"), f("cog", "theta_o0"),
                                        f("cog", "theta_max"),
                                        enabled=shared(ps, "cog", "enabled"))
+        self.reset_on_rest = bool(shared(ps, "cog", "reset_on_rest"))
         # one contiguous row per telemetry value (fast to fill); telemetry() is its
         # transpose, shape (n, len(ANC_TELEMETRY)), row r the run's values
         self._tel_rows = np.zeros((len(ANC_TELEMETRY), self.n))
@@ -318,7 +320,7 @@ class ANCArray(SensorFedArray):
                 eso.reset(th, om, 0.0, mask=rest)
                 self.steer.reset(yaw.yaw, mask=rest)
                 stop = rest & self._was_balancing
-                if stop.any():
+                if self.reset_on_rest and stop.any():
                     cog.reset(mask=stop)
             theta_o = cog.theta_o
             k_v, k_B = self.adapt.update(th - theta_o, v, mask=on)

@@ -120,6 +120,9 @@ ANC_SCHEMA: dict[str, Any] = {
                        "below this, rad"),
         "theta_o0": F(float, 0.0, min=-0.5, max=0.5, doc="initial compensation, rad"),
         "theta_max": F(float, 0.2, min=0.0, max=1.0, doc="bound on the compensation, rad"),
+        "reset_on_rest": F(bool, True, doc="back to theta_o0 whenever the robot comes to "
+                           "rest (a balance-to-rest switch); false: the estimate is "
+                           "carried over to the next balancing"),
     },
 }
 

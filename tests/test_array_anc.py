@@ -409,7 +409,8 @@ def test_anc_array_over_every_shipped_scenario(recordings):
 
 @pytest.mark.parametrize("key, value", [
     ("eso.enabled", False), ("adaptive.enabled", False), ("cog.enabled", False),
-    ("attitude.nonlinear", False), ("kalman.acc_comp", True), ("cog.window", 50)])
+    ("attitude.nonlinear", False), ("kalman.acc_comp", True), ("cog.window", 50),
+    ("cog.reset_on_rest", False)])
 def test_anc_array_structural_settings(recordings, key, value):
     # structural parameters (the ablations, the windows): each setting is a block of its
     # own, built the way the runner builds one

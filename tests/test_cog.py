@@ -77,3 +77,28 @@ def test_disabled():
     for _ in range(300):
         c.update(-0.1, -0.1, False)
     assert c.theta_o == 0.01
+
+
+def test_the_balance_estimate_is_reset_at_rest_or_carried_over():
+    """cog.reset_on_rest (claim C5's two readings): a balance-to-rest switch sends theta_o
+    back to theta_o0, or (false) keeps it for the next balancing."""
+    from scorpio.controllers import make_controller
+    from scorpio.controllers.base import Command, Measurement
+
+    def run(reset: bool) -> tuple[float, float]:
+        ctl = make_controller("anc", {"cog.reset_on_rest": reset})
+        m = Measurement(t=0.0, acc_x=0.0, acc_z=9.81, gyro_y=0.0, gyro_z=0.0, enc_left=0,
+                        enc_right=0, heading=0.0)
+        ctl.step(m, Command(balance=True))
+        # the estimate as a balancing robot had identified it (eqs. 29-30 move it over
+        # seconds of closed loop; the switch is what is tested here)
+        for name in ("theta_o", "theta_c", "theta_sigma"):
+            setattr(ctl.cog, name, 0.04)
+        ctl.step(m, Command(balance=False))
+        at_rest = ctl.cog.theta_o
+        ctl.step(m, Command(balance=True))
+        return at_rest, ctl.cog.theta_o
+
+    assert run(True)[0] == 0.0                      # back to theta_o0
+    rest, again = run(False)
+    assert rest == 0.04 and abs(again - 0.04) < 1e-3  # carried over to the next balancing

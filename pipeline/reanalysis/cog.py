@@ -30,8 +30,8 @@ def replay_cog(theta: np.ndarray, u_i: np.ndarray | None, params: Mapping[str, A
         The speed loop's integral output, rad; None: pitch only
         (``u_I := d0 (θ - θ_o)`` each tick, both of eq. 29's estimates are the pitch).
     balance : ndarray of bool, optional
-        Ticks the robot balanced (the ANC runs the compensator only then and resets it
-        when it comes to rest); default all.
+        Ticks the robot balanced (the ANC runs the compensator only then and, with
+        ``cog.reset_on_rest``, resets it when it comes to rest); default all.
     command : ndarray of bool, optional
         A remote command active (freezes the update); default none.
 
@@ -52,6 +52,7 @@ def replay_cog(theta: np.ndarray, u_i: np.ndarray | None, params: Mapping[str, A
     command = None if command is None else np.asarray(command, bool)
     out = np.full(n, np.nan)
     was = False
+    reset_on_rest = bool(c.get("reset_on_rest", True))
     d0 = cog.d0
     upd = cog.update
     start = -1
@@ -77,7 +78,7 @@ def replay_cog(theta: np.ndarray, u_i: np.ndarray | None, params: Mapping[str, A
             if first < 0:
                 first = a + j
             if not bal[j]:
-                if was:
+                if was and reset_on_rest:
                     cog.reset()
                 was = False
                 res.append(cog.theta_o)
