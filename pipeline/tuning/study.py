@@ -533,10 +533,12 @@ class _Search:
     def run(self) -> tuple[pd.DataFrame, dict[str, Any]]:
         """Search until criteria 1-4 hold in one round, or the budget is spent.
 
-        A round, once TPE's hypervolume is flat: the box edges (a soft edge widens the
-        box, and TPE goes on), the refinement (a gain above 1 %: TPE goes on from the new
-        front), the pick's neighbours (one that dominates by more than 1 %, or a new pick:
-        again), and the hypervolume read again on everything. Each reading records the
+        A round, once TPE's hypervolume is flat or every :data:`ROUND_EVALUATIONS` of TPE
+        (from ``min_evaluations`` on): the box edges (a soft edge widens the box, and TPE
+        goes on), the refinement (a gain above 1 %: TPE goes on from the new front), the
+        pick's neighbours (one that dominates by more than 1 %, or a new pick: again),
+        and the hypervolume read again on everything; the study has converged when the
+        hypervolume was flat at the round's start and all four hold. Each reading records the
         evaluation count it was taken at (``at``); one met in an earlier round than the
         last is reported stale, not met."""
         crit: dict[str, Any] = {}
@@ -548,13 +550,17 @@ class _Search:
 
         round_start = 0
         while True:
+            since = 0
             while self.left() > 0:
                 self.tpe_batch()
-                if conv.hypervolume_criterion(self.trials(), self.min_evaluations)["met"]:
+                since += BATCH_SIZE
+                if conv.hypervolume_criterion(self.trials(), self.min_evaluations)["met"] \
+                        or (self.n >= self.min_evaluations and since >= ROUND_EVALUATIONS):
                     break
             df = self.trials()
             round_start = self.n  # a round: the readings of criteria 1-4 in a row
-            if not read("hypervolume", conv.hypervolume_criterion(df, self.min_evaluations)):
+            hv_met = read("hypervolume", conv.hypervolume_criterion(df, self.min_evaluations))
+            if self.left() <= 0 and not hv_met:
                 break  # the budget is spent
             if not read("box_edges", self.box_edges(df)):
                 # first, as it costs nothing: a pick held by its box is widened before the
@@ -580,7 +586,8 @@ class _Search:
             df = self.trials()
             if int(df.loc[df["picked"], "number"].iloc[0]) != picked:
                 continue  # a neighbour within 1 % became the pick: check its edges, neighbours
-            if read("hypervolume", conv.hypervolume_criterion(df, self.min_evaluations)):
+            if hv_met and read("hypervolume",
+                               conv.hypervolume_criterion(df, self.min_evaluations)):
                 break  # all four held in one round, with nothing evaluated in between
         df = self.trials()
         for c in conv.CRITERIA[:4]:
@@ -618,6 +625,11 @@ def refine_popsize(d: int) -> int:
 #: The refinement's CMA-ES step (of the log-box scaled to [0, 1]) and its generations
 #: from each front point.
 REFINE_SIGMA = 0.05
+#: TPE evaluations after which a round (box edges, refinement, neighbours) runs even if
+#: the hypervolume still grows: TPE alone can creep for thousands of evaluations in a
+#: narrow valley (the PID study: rejection 0.255 rad after 720, while one parameter of an
+#: old pick moved alone gives 0.092), where the local refinement walks straight down it.
+ROUND_EVALUATIONS = 240
 #: The refinement starts from at most this many front points (:func:`_spread`).
 REFINE_POINTS = 8
 REFINE_GENERATIONS = 3
