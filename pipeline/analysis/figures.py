@@ -11,7 +11,7 @@ current is the mean of the two wheels (equal unless the robot turns). Each event
 runs gets one vertical marker, labelled with its kind.
 
 Styles: one colour and one line style per controller (:data:`CONTROLLER_STYLES`: ANC
-blue solid, PID orange dotted, LQR green dash-dot, each ANC ablation its own colour,
+blue solid, PID orange dotted, LQR green and LQI olive dash-dot, each ANC ablation its own colour,
 dashed), the same in ``scorpio paper`` and ``scorpio compare`` whatever the order of the
 runs; a run's key is its batch variant (``run.json`` ``batch.variant``) or else its
 controller name (:func:`style_key`). A second run of the same key (two seeds, two
@@ -53,13 +53,14 @@ CONTROLLER_STYLES: dict[str, tuple[str, str]] = {
     "anc": ("tab:blue", "-"),
     "pid": ("tab:orange", ":"),
     "lqr": ("tab:green", "-."),
+    "lqi": ("tab:olive", "-."),
     "anc_no_adapt": ("tab:red", "--"),
     "anc_no_cog": ("tab:purple", "--"),
     "anc_no_eso": ("tab:brown", "--"),
     "anc_linear": ("tab:pink", "--"),
 }
 #: Colours of keys :data:`CONTROLLER_STYLES` does not name, in order of appearance.
-OTHER_COLOURS = ("tab:gray", "tab:olive", "tab:cyan", "black")
+OTHER_COLOURS = ("tab:gray", "tab:cyan", "black")
 #: Line style of keys :data:`CONTROLLER_STYLES` does not name.
 OTHER_LINESTYLE = "--"
 

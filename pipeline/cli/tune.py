@@ -17,7 +17,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("tune", no_args_is_help=True)
     def tune(
-        controller: str = typer.Argument(..., help="anc, pid, lqr or an ANC ablation "
+        controller: str = typer.Argument(..., help="anc, pid, lqr, lqi or an ANC ablation "
                                          "(the tables of data/tuning/spaces.toml)"),
         budget: int = typer.Option(..., "--budget", help="at most this many closed-loop "
                                    "evaluations per seed; the study stops earlier once it "
