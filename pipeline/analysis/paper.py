@@ -141,6 +141,48 @@ class PaperReport:
     conditions: pd.DataFrame | None = None
 
 
+#: Claim C5 read as the paper ran it (section V-C: "the mode switch experiment was
+#: repeated following modification of the robot's center of gravity"): the ANC starts the
+#: loaded mode switch with the balance estimate it identified while balancing with the
+#: same load, carried over (``cog.reset_on_rest`` = false keeps it; here it is the
+#: start value ``cog.theta_o0``). The estimate is the one the ANC's own run of
+#: :data:`CARRIED_FROM` ends with, seed by seed (the weight is the same: 5 kg at 0.30 m,
+#: 0.40 m); the runs are variant :data:`CARRIED_VARIANT` of :data:`CARRIED_SCENARIO`.
+CARRIED_VARIANT = "anc_carried"
+CARRIED_SCENARIO = "mode_switch_loaded"
+CARRIED_FROM = "push_loaded_late"
+
+
+def carried_spec(spec: BatchSpec, df: pd.DataFrame, batch_dir: Path) -> BatchSpec | None:
+    """The runs of :data:`CARRIED_VARIANT`: for each seed whose ANC run of
+    :data:`CARRIED_FROM` completed without a fall, :data:`CARRIED_SCENARIO` with the
+    ANC's final balance estimate ``ctl_theta_o`` (rad, 6 digits) as ``cog.theta_o0``.
+    None when the paper batch has no such run (a claims file without C5)."""
+    from scorpio.pipeline.batch.spec import RunSpec
+
+    done = {r["label"]: r for r in df.to_dict("records")}
+    runs = []
+    for r in spec.runs:
+        if (r.scenario, r.variant) != (CARRIED_FROM, "anc"):
+            continue
+        row = done.get(r.label, {})
+        if row.get("status") != "complete" or row.get("fell"):
+            continue
+        ts = pd.read_parquet(batch_dir / "runs" / r.dirname() / "timeseries.parquet",
+                             columns=["ctl_theta_o"])
+        theta_o = float(ts["ctl_theta_o"].to_numpy()[-1])
+        runs.append(RunSpec(label=f"{CARRIED_SCENARIO}/{CARRIED_VARIANT}/s{r.seed}",
+                            scenario=CARRIED_SCENARIO, controller="anc",
+                            variant=CARRIED_VARIANT, seed=r.seed,
+                            overrides={"ctl.cog.theta_o0": round(theta_o, 6)}))
+    if not runs:
+        return None
+    data = {"logs": spec.data["logs"], "seeds": sorted({r.seed for r in runs}),
+            "carried": {"from": CARRIED_FROM, "scenario": CARRIED_SCENARIO},
+            "runs": [[r.label, r.overrides] for r in runs]}
+    return BatchSpec(name="paper-carried", source=spec.source, data=data, runs=tuple(runs))
+
+
 def paper_spec(seeds: int | None = None) -> BatchSpec:
     """The paper batch, with its seeds cut to the first ``seeds`` when given.
 
@@ -190,8 +232,15 @@ def conditions_batch(claims: Sequence[C.Claim], n: int | None = None,
     """The conditions batch of ``scorpio paper`` (``--conditions N``; default: the file's
     ``count``): the spec, the sampled conditions and the conditions file."""
     cs = K.load_conditions(conditions_file)
-    spec, table = K.conditions_spec(claims, paper_spec(seeds), cs, n)
+    spec, table = K.conditions_spec(mappable(claims), paper_spec(seeds), cs, n)
     return spec, table, cs
+
+
+def mappable(claims: Sequence[C.Claim]) -> list[C.Claim]:
+    """The claims the conditions batch maps: not those read on :data:`CARRIED_VARIANT`,
+    whose start value comes from another run of the same seed (each condition would need
+    its own; the report says the map is not drawn)."""
+    return [c for c in claims if CARRIED_VARIANT not in C.claim_variants(c)]
 
 
 def tuning_seeds(tuning_dir: str | Path | None = None) -> dict[str, dict[int, list[str]]]:
@@ -438,6 +487,13 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
         return lambda done, n, row: progress(offset + done, total, row)
 
     df = run_batch(spec, batch_dir, resume=resume, progress=shifted(0), **executor)
+    carried = carried_spec(spec, df, batch_dir)
+    if carried is not None:
+        # C5 as the paper ran it: a second batch, as it needs the first one's estimates
+        carried_dir = out / "carried"
+        _prepare_batch_dir(carried_dir, resume, "paper-carried")
+        df = pd.concat([df, run_batch(carried, carried_dir, resume=resume, summary=False,
+                                      **executor)], ignore_index=True)
     cdf = table = None
     if cond is not None:
         cdir = out / "conditions"
@@ -1205,7 +1261,7 @@ def write_paper_report(results: pd.DataFrame, out: str | Path, batch_dir: str | 
     n_cond = None
     if conditions is not None:
         cdf, table, cs = conditions
-        mapped = K.map_claims(cdf, table, claims, cs)
+        mapped = K.map_claims(cdf, table, mappable(claims), cs)
         attach_conditions(evaluated, mapped)
         (out / "conditions").mkdir(parents=True, exist_ok=True)
         with atomic_path(out / "conditions" / "conditions.parquet") as tmp:
