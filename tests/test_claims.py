@@ -92,9 +92,13 @@ def test_shipped_claims_cover_c1_to_c8_with_known_metrics():
     c6 = next(c for c in claims if c.id == "C6")
     assert {t.scenario for t in c6.tests} == {"push_loaded_late"}
     assert any(t.b is not None and t.b.variant == "pid" for t in c6.tests)
+    # C5 read as the paper ran it (the estimate carried over), C5r with the shipped reset
     c5 = next(c for c in claims if c.id == "C5")
     assert c5.tests[0].b == C.Side("anc", "mode_switch")
-    assert c5.tests[0].a == C.Side("anc", "mode_switch_loaded")
+    assert c5.tests[0].a == C.Side("anc_carried", "mode_switch_loaded")
+    c5r = next(c for c in claims if c.id == "C5r")
+    assert c5r.tests[0].a == C.Side("anc", "mode_switch_loaded")
+    assert [t.relation for t in c5r.tests] == [t.relation for t in c5.tests]
 
 
 # --------------------------------------------------------------------------------------
@@ -226,13 +230,13 @@ def test_similar_band_cross_scenario_and_factor():
             ("mode_switch_loaded", "anc"): {"max_displacement": 0.12},
             ("mode_switch", "pid"): {"max_displacement": 0.10},
             ("mode_switch_loaded", "pid"): {"max_displacement": 0.35}}
-    res = by_id(evaluate(table(vals)))["C5"]
+    res = by_id(evaluate(table(vals)))["C5r"]  # C5 read with the reset: the variant anc
     assert [t["verdict"] for t in res["tests"]] == ["holds", "holds", "holds"]
     assert res["holds"]
     assert res["tests"][0]["b"]["scenario"] == "mode_switch"
     vals[("mode_switch_loaded", "anc")] = {"max_displacement": 0.13}  # 30 % > 25 % band
     vals[("mode_switch_loaded", "pid")] = {"max_displacement": 0.19}  # < 2 x 0.10
-    res = by_id(evaluate(table(vals)))["C5"]
+    res = by_id(evaluate(table(vals)))["C5r"]
     assert [t["verdict"] for t in res["tests"]] == ["fails", "fails", "holds"]
 
 
@@ -441,7 +445,7 @@ def test_detail_states_the_relation_the_numbers_satisfy():
     assert zo["detail"] == "0.00886 ≥ 0.005: fails"
     disp = next(t for t in res["C1"]["tests"] if t["metric"] == "max_displacement")
     assert disp["detail"] == "0.125 ≥ 0.104: fails"
-    c5 = res["C5"]["tests"][0]
+    c5 = res["C5r"]["tests"][0]
     assert c5["detail"].startswith("0.604 ≉ 0.125 (differ by 383 %") and \
         c5["detail"].endswith(": fails")
 

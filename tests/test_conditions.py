@@ -63,7 +63,9 @@ def test_a_condition_sets_its_keys_by_mode():
 
 
 def test_the_conditions_batch_is_every_claim_pair_times_every_condition():
-    claims = C.load_claims()
+    # the mapped claims: not C5, read on the estimate another run carried over
+    claims = paper.mappable(C.load_claims())
+    assert "C5" not in {c.id for c in claims} and "C5r" in {c.id for c in claims}
     cs = K.load_conditions()
     spec, table = K.conditions_spec(claims, paper.paper_spec(), cs, 5)
     pairs = K.claim_pairs(claims)
