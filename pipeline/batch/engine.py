@@ -47,7 +47,7 @@ from scorpio.pipeline.output import (
     to_jsonable,
     write_bytes_atomic,
 )
-from scorpio.pipeline.sim.rundir import disk_error, write_json
+from scorpio.pipeline.sim.rundir import RunDir, disk_error, write_json
 
 #: What a batch worker imports, loaded once where the workers are forked from (the
 #: local executor's forkserver, this process before a Dask LocalCluster forks): in
@@ -252,81 +252,10 @@ def _failed(task: Task, error: str) -> dict:
     return to_jsonable(_row(task.run, task.run_id, "failed", error=error))
 
 
-def completed_row(run_dir: Path, rid: str) -> dict | None:
-    """The results row of a run already complete with this run id, else None."""
-    try:
-        meta = json.loads((run_dir / "run.json").read_text())
-        metrics = json.loads((run_dir / "metrics.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(meta, dict) or not isinstance(metrics, dict):
-        return None
-    b = meta.get("batch", {})
-    if not isinstance(b, dict):
-        return None
-    if meta.get("status") != "complete" or b.get("run_id") != rid:
-        return None
-    if not _parquet_complete(run_dir / "timeseries.parquet"):
-        return None  # e.g. cut short by a power loss before the data reached the disk
-    logs = meta.get("logs", {})
-    if not isinstance(logs, dict) or not all(_log_complete(run_dir / str(n)) for n in logs):
-        return None  # a log cut short (a power loss, a copy that stopped) is run again
-    sizes = meta.get("file_sizes")  # absent in run directories of earlier versions
-    if sizes is not None and not (isinstance(sizes, dict)
-                                  and all(_size_is(run_dir / str(n), s)
-                                          for n, s in sizes.items())):
-        return None  # a file cut or grown since the run wrote it
-    return meta, metrics
-
-
-def _size_is(path: Path, size: object) -> bool:
-    """Whether ``path`` has ``size`` bytes, as ``run.json["file_sizes"]`` recorded."""
-    try:
-        return isinstance(size, int) and path.stat().st_size == size
-    except OSError:
-        return False
-
-
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-def _log_complete(path: Path) -> bool:
-    """A cheap structural check of a run's log: whole, as its writer closed it.
-
-    MCAP starts and ends with its magic (the footer follows the summary); BLF's header
-    (``LOGG``) holds the file size the writer stamped at close; a text log ends with a
-    newline (ASC with ``End TriggerBlock``). Anything else: not empty.
-    """
-    try:
-        size = path.stat().st_size
-        with open(path, "rb") as fh:
-            head = fh.read(32)
-            fh.seek(max(0, size - 32))
-            tail = fh.read()
-    except OSError:
-        return False
-    suffix = path.suffix.lower()
-    if suffix == ".mcap":
-        return size >= 16 and head.startswith(_MCAP_MAGIC) and tail.endswith(_MCAP_MAGIC)
-    if suffix == ".blf":
-        return (len(head) >= 24 and head[:4] == b"LOGG"
-                and int.from_bytes(head[16:24], "little") == size)
-    if suffix == ".asc":
-        return tail.rstrip().lower().endswith(b"end triggerblock")
-    if suffix in (".log", ".csv", ".trc"):
-        return tail.endswith(b"\n")
-    return size > 0
-
-
-def _parquet_complete(path: Path) -> bool:
-    """Whether a Parquet file is whole: it starts and ends with the magic ``PAR1``."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(4)
-            fh.seek(-4, os.SEEK_END)
-            return head == b"PAR1" and fh.read(4) == b"PAR1"
-    except OSError:
-        return False
+def completed_row(run_dir: Path, rid: str) -> tuple[dict, dict] | None:
+    """``(run.json, metrics.json)`` of a run already complete with this run id, else None
+    (:meth:`scorpio.pipeline.sim.rundir.RunDir.completed`)."""
+    return RunDir(run_dir).completed(rid)
 
 
 def _row_from_disk(run: RunSpec, rid: str, meta: dict, metrics: dict,
@@ -1053,10 +982,10 @@ def status(out: str | Path) -> dict:
     failures = []
     for r in info["runs"]:
         try:
-            meta = json.loads((out / "runs" / r["dir"] / "run.json").read_text())
-        except (OSError, ValueError):
+            meta = RunDir(out / "runs" / r["dir"]).meta()
+        except ConfigError:
             meta = None
-        if not isinstance(meta, dict):
+        if meta is None:
             counts["missing"] += 1
             continue
         st = str(meta.get("status", "missing"))
