@@ -40,10 +40,12 @@ records the code that wrote the baseline. What the tolerances cover:
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -557,3 +559,225 @@ def _fmt(v: Any) -> str:
 def write_baseline(path: Path, baseline: dict) -> None:
     """Write a baseline file atomically."""
     write_json_atomic(Path(path), baseline, indent=1, sort_keys=True, parents=True)
+
+
+# --------------------------------------------------------------------------------------
+# The check as a whole (``scorpio check``; the command line only prints its result)
+# --------------------------------------------------------------------------------------
+
+def with_overrides(spec: Any, sets: Sequence[str]) -> Any:
+    """A batch spec with ``[TARGET:]KEY=VALUE`` assignments applied to its runs (labels
+    kept).
+
+    TARGET is a controller or a variant of the batch; without it an assignment applies to
+    every run. A target that names no run of the batch, or a key that names no parameter
+    of a run it applies to, is a one-line error (exit 2, :func:`check_set_keys`): a
+    mistyped ``anx:`` must never leave every run unchanged and pass the check.
+    """
+    from scorpio.config import check_choice, check_set_keys, parse_assignment
+    from scorpio.pipeline.batch.spec import RunSpec
+    from scorpio.pipeline.sim.runner import set_prefixes
+
+    targets = tuple(dict.fromkeys([*(r.controller for r in spec.runs),
+                                   *(r.variant for r in spec.runs)]))
+    parsed = []
+    for s in sets:
+        target = None
+        if ":" in s.split("=", 1)[0]:
+            target, s = s.split(":", 1)
+            check_choice(target.strip(), targets, "controller or variant",
+                         f"--set {target}:{s.split('=', 1)[0].strip()}")
+            target = target.strip()
+        key, value = parse_assignment(s)
+        parsed.append((target, key, value))
+    for target, key, value in parsed:
+        ctls = tuple(dict.fromkeys(r.controller for r in spec.runs
+                                   if target is None or target in (r.controller, r.variant)))
+        bad = []
+        for c in ctls:
+            try:
+                check_set_keys({key: value}, set_prefixes(c), target=target or "")
+            except ConfigError as exc:
+                bad.append((c, exc))
+        if bad and target is None and len(bad) < len(ctls):
+            good = [c for c in ctls if c not in {b for b, _ in bad}]
+            raise ConfigError(
+                f"--set {key}: a parameter of {', '.join(good)} only, not of "
+                f"{', '.join(b for b, _ in bad)}: limit it with a prefix, e.g. --set "
+                f"{good[0]}:{key}=VALUE (prefixes: {', '.join(targets)})")
+        if bad:
+            raise bad[0][1]
+    runs = []
+    for r in spec.runs:
+        extra = {k: v for t, k, v in parsed if t is None or t in (r.controller, r.variant)}
+        runs.append(RunSpec(r.label, r.scenario, r.controller, r.variant, r.seed,
+                            {**r.overrides, **extra}))
+    return dataclasses.replace(spec, runs=tuple(runs))
+
+
+@dataclass
+class CheckResult:
+    """What :func:`check` found (or, with ``update_baseline``, wrote).
+
+    Attributes
+    ----------
+    batch : str
+        The batch's name.
+    baseline : Path
+        The baseline file compared with (or written).
+    results : pandas.DataFrame
+        The batch's results table (:func:`scorpio.pipeline.batch.engine.run_batch`).
+    comparisons : list of Comparison
+        One per run and metric, with the coverage's ``missing`` / ``stale`` entries.
+    coverage : Coverage or None
+        What the baseline and the code disagree on besides values (None when written).
+    stack : list of str
+        How the code that wrote the baseline differs from this one.
+    baseline_data : dict or None
+        The baseline read (a check) or written (``update_baseline``).
+    written : bool
+        The baseline was written, not compared with.
+    """
+
+    batch: str
+    baseline: Path
+    results: pd.DataFrame
+    comparisons: list[Comparison]
+    coverage: Coverage | None
+    stack: list[str]
+    baseline_data: dict | None
+    written: bool = False
+
+    @property
+    def checked(self) -> list[Comparison]:
+        """The comparisons of values (not the coverage's missing or stale entries)."""
+        return [c for c in self.comparisons if c.verdict not in ("missing", "stale")]
+
+    @property
+    def moved(self) -> list[Comparison]:
+        """The values that moved at all."""
+        return [c for c in self.comparisons if c.moved]
+
+    @property
+    def regressions(self) -> list[Comparison]:
+        """The values that moved in their bad direction beyond tolerance."""
+        return [c for c in self.comparisons if c.verdict == "regression"]
+
+    @property
+    def improvements(self) -> list[Comparison]:
+        """The values that moved in their good direction beyond tolerance."""
+        return [c for c in self.comparisons if c.verdict == "improvement"]
+
+    @property
+    def stale_baseline(self) -> bool:
+        """The baseline does not match the code (what ``--strict`` fails on besides a
+        regression): improvements beyond tolerance, metrics missing or stale."""
+        cov = self.coverage
+        return bool(self.improvements or (cov and (cov.missing or cov.stale)))
+
+    @property
+    def notes(self) -> list[str]:
+        """The Markdown summary's notes: the code that wrote the baseline, if other."""
+        base = self.baseline_data or {}
+        return ([f"baseline written by other code ({base.get('created', '?')}): "
+                 + ", ".join(self.stack)] if self.stack else [])
+
+    def failed(self, strict: bool = False) -> bool:
+        """The gate failed (exit 1): a regression, or with ``strict`` a stale baseline."""
+        return bool(self.regressions or (strict and self.stale_baseline))
+
+
+def check(batch: str | Path = "ci", baseline: str | Path | None = None, *,
+          results: str | Path | None = None, junit: str | Path | None = None,
+          markdown: str | Path | None = None, update_baseline: bool = False,
+          sets: Sequence[str] = (), workers: int | None = None) -> CheckResult:
+    """Run a batch (or read its results) and compare its metrics with a baseline.
+
+    Parameters
+    ----------
+    batch : str or path
+        A shipped batch name (``"ci"``) or a batch ``.toml`` file.
+    baseline : path, optional
+        Baseline JSON (default ``data/baselines/BATCH.json``).
+    results : path, optional
+        Batch directory: results already computed there are reused (``--resume``),
+        missing ones run. Without it the batch runs in a temporary directory, removed.
+    junit, markdown : path, optional
+        Write a JUnit XML report / a Markdown summary (single files under the output
+        policy, claimed before the batch runs).
+    update_baseline : bool
+        Write ``baseline`` from these results instead of comparing.
+    sets : sequence of str
+        ``[CONTROLLER:]KEY=VALUE`` overrides for the runs (:func:`with_overrides`).
+    workers : int, optional
+        Local worker processes.
+
+    Returns
+    -------
+    CheckResult
+        :meth:`CheckResult.failed` says whether the gate failed.
+
+    Raises
+    ------
+    CheckError
+        The check could not be made: a baseline of another batch, missing runs.
+    scorpio.errors.ConfigError
+        An unreadable file, a bad ``--set``, a refused output (each named).
+    """
+    import tempfile
+
+    from scorpio.pipeline.batch import spec as batch_spec
+    from scorpio.pipeline.batch.engine import run_batch
+    from scorpio.pipeline.output import claim_file, output_file
+
+    spec = batch_spec.load(batch)
+    spec = with_overrides(spec, list(sets))
+    baseline = Path(baseline) if baseline else (batch_spec.BATCH_DIR.parent / "baselines"
+                                                / f"{spec.name}.json")
+    base = None
+    if not update_baseline:
+        base = load_baseline(baseline)
+        if base.get("batch") != spec.name or base.get("batch_spec_hash") != spec.spec_hash():
+            raise CheckError(
+                f"{baseline}: baseline of batch {base.get('batch')!r} "
+                f"(spec {base.get('batch_spec_hash')}), not of {spec.name!r} "
+                f"(spec {spec.spec_hash()}): choose the matching --baseline")
+    # --junit / --markdown under the output policy for one file, claimed before the
+    # batch runs: never a file scorpio did not write, a link, the baseline or a
+    # path inside the results (or any run) directory
+    reports = [p for p in (junit, markdown) if p is not None]
+    claim = {"inputs": [baseline, spec.source if spec.source else None],
+             "outputs": [results] if results is not None else []}
+    for report in reports:
+        claim_file(report, "check", **claim)
+    if len(reports) == 2 and Path(junit).resolve() == Path(markdown).resolve():
+        raise CheckError(f"{junit}: both --junit and --markdown; give two files")
+    tmp = None
+    if results is None:
+        tmp = tempfile.TemporaryDirectory(prefix="scorpio-check-")
+        results = Path(tmp.name) / spec.name
+    results = Path(results)
+    try:
+        df = run_batch(spec, results, workers=workers, resume=True)
+        info = json.loads((results / "batch.json").read_text())
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    if update_baseline:
+        tol = load_tolerances()
+        new = make_baseline(df, spec.name, spec.spec_hash(), code_stack(info), tol)
+        write_baseline(baseline, new)
+        return CheckResult(spec.name, baseline, df, [], None, [], new, written=True)
+    comps = check_against_baseline(df, base, str(baseline))
+    cov = coverage(df, base)
+    comps += coverage_comparisons(cov, df, base)
+    stack = stack_differences(base, code_stack(info))
+    res = CheckResult(spec.name, baseline, df, comps, cov, stack, base)
+    if junit:
+        with output_file(junit, "check", **claim) as tmp_junit:
+            write_junit(tmp_junit, comps, spec.name)
+    if markdown:
+        with output_file(markdown, "check", **claim) as tmp_md:
+            tmp_md.write_text(markdown_summary(comps, spec.name, res.notes),
+                              encoding="utf-8")
+    return res
