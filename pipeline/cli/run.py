@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
@@ -56,62 +55,23 @@ def summary_table(rows: list[tuple[str, object]]):
 
 
 def headline_json(result) -> dict:
-    """The summary of a run for ``--json``: peak |pitch − balance| (rad), peak current
-    (A), final position (m), fall time (s) and the run's metrics (``metrics.json``);
-    :func:`headline` shows the same figures for a person."""
-    ts = result.timeseries
-    out: dict = {"status": result.status, "fell": bool(result.fell),
-                 "t_fall_s": result.t_fall, "error": result.error,
-                 "peak_pitch_error_rad": None, "peak_current_A": None, "final_x_m": None}
-    if len(ts):
-        out["peak_pitch_error_rad"] = float((ts["theta"] - ts["theta_eq"]).abs().max())
-        out["peak_current_A"] = float(max(ts["i_left"].abs().max(), ts["i_right"].abs().max()))
-        out["final_x_m"] = float(ts["x"].iloc[-1])
-    out["metrics"] = result.metrics
-    return out
+    """:meth:`RunResult.headline <scorpio.pipeline.sim.runner.RunResult.headline>` (the
+    earlier name)."""
+    return result.headline()
 
 
 def headline(result) -> list[tuple[str, str]]:
-    """fell?, peak |pitch - balance| (deg), peak current (A), final position (m): the
-    figures of :func:`headline_json` as a person reads them."""
-    h = headline_json(result)
-    if h["peak_pitch_error_rad"] is None:
-        return [("status", result.status), ("fell", "-"), ("peak pitch", "-"),
-                ("peak current", "-"), ("final x", "-")]
-    fell = f"yes at {result.t_fall:.2f} s" if result.fell else "no"
-    return [("status", result.status), ("fell", fell),
-            ("peak pitch", f"{math.degrees(h['peak_pitch_error_rad']):.2f} deg"),
-            ("peak current", f"{h['peak_current_A']:.1f} A"),
-            ("final x", f"{h['final_x_m']:+.3f} m")]
+    """:meth:`RunResult.headline_text <scorpio.pipeline.sim.runner.RunResult.headline_text>`
+    (the earlier name)."""
+    return result.headline_text()
 
 
 def write_output_csv(ts, variables: list[str], path: Path, claim: dict | None = None
                      ) -> None:
-    """``time`` (s) and the chosen timeseries columns as CSV, like fmpy's ``--output-file``
-    (every column when ``variables`` is empty).
+    """:func:`scorpio.pipeline.sim.runner.write_output_csv` (the earlier name)."""
+    from scorpio.pipeline.sim.runner import write_output_csv as write
 
-    With ``claim`` (the keyword arguments of :func:`scorpio.pipeline.output.output_file`
-    but the path: a ``--output-file`` of the user's) the file is written under the
-    output policy for one file; without, ``path`` is inside the run directory this
-    command has just written (``RUN_DIR/outputs.csv``) and is written atomically."""
-    names = [x.strip() for v in variables for x in v.split(",") if x.strip()]
-    missing = [n for n in names if n not in ts.columns]
-    if missing:
-        raise ConfigError(f"--output-variables: {missing[0]!r} is not a timeseries column "
-                          f"(expected some of {', '.join(c for c in ts.columns if c != 't')})")
-    cols = names or [c for c in ts.columns if c != "t"]
-    frame = ts[["t", *cols]].rename(columns={"t": "time"})
-    from scorpio.pipeline.output import atomic_path, output_file
-
-    if claim is not None:
-        with output_file(path, "simulate", **claim) as tmp:
-            frame.to_csv(tmp, index=False)
-        return
-    try:
-        with atomic_path(path) as tmp:
-            frame.to_csv(tmp, index=False)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot write the output file ({exc.strerror})") from None
+    write(ts, variables, path, claim)
 
 
 def register(app: typer.Typer) -> None:

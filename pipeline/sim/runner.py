@@ -72,6 +72,81 @@ class RunResult:
     path: Path | None = None
     meta: dict = field(default_factory=dict)
 
+    def headline(self) -> dict:
+        """The run's headline figures, as ``scorpio simulate --json`` prints them:
+        ``status``, ``fell``, ``t_fall_s`` (s), ``error``, ``peak_pitch_error_rad`` (peak
+        |pitch − balance|, rad), ``peak_current_A`` (A), ``final_x_m`` (m; these three
+        None for a run without rows) and ``metrics`` (``metrics.json``);
+        :meth:`headline_text` shows the same figures for a person."""
+        ts = self.timeseries
+        out: dict = {"status": self.status, "fell": bool(self.fell),
+                     "t_fall_s": self.t_fall, "error": self.error,
+                     "peak_pitch_error_rad": None, "peak_current_A": None, "final_x_m": None}
+        if len(ts):
+            out["peak_pitch_error_rad"] = float((ts["theta"] - ts["theta_eq"]).abs().max())
+            out["peak_current_A"] = float(max(ts["i_left"].abs().max(),
+                                              ts["i_right"].abs().max()))
+            out["final_x_m"] = float(ts["x"].iloc[-1])
+        out["metrics"] = self.metrics
+        return out
+
+    def headline_text(self) -> list[tuple[str, str]]:
+        """status, fell?, peak |pitch − balance| (deg), peak current (A), final position
+        (m): the figures of :meth:`headline` as a person reads them, (name, text) pairs."""
+        import math
+
+        h = self.headline()
+        if h["peak_pitch_error_rad"] is None:
+            return [("status", self.status), ("fell", "-"), ("peak pitch", "-"),
+                    ("peak current", "-"), ("final x", "-")]
+        fell = f"yes at {self.t_fall:.2f} s" if self.fell else "no"
+        return [("status", self.status), ("fell", fell),
+                ("peak pitch", f"{math.degrees(h['peak_pitch_error_rad']):.2f} deg"),
+                ("peak current", f"{h['peak_current_A']:.1f} A"),
+                ("final x", f"{h['final_x_m']:+.3f} m")]
+
+    def write_csv(self, path: str | Path, variables: list[str] | tuple[str, ...] = (),
+                  claim: dict | None = None) -> Path:
+        """``time`` (s) and the chosen timeseries columns as CSV at ``path``
+        (:func:`write_output_csv`); returns ``path``."""
+        write_output_csv(self.timeseries, list(variables), Path(path), claim)
+        return Path(path)
+
+
+def write_output_csv(ts: pd.DataFrame, variables: list[str], path: Path,
+                     claim: dict | None = None) -> None:
+    """``time`` (s) and the chosen timeseries columns as CSV, like fmpy's ``--output-file``
+    (every column when ``variables`` is empty; each entry may list several, comma-separated).
+
+    With ``claim`` (the keyword arguments of :func:`scorpio.pipeline.output.output_file`
+    but the path: a ``--output-file`` of the user's) the file is written under the
+    output policy for one file; without, ``path`` is inside the run directory this
+    command has just written (``RUN_DIR/outputs.csv``) and is written atomically.
+
+    Raises
+    ------
+    scorpio.errors.ConfigError
+        A variable that is not a timeseries column; a file that cannot be written.
+    """
+    names = [x.strip() for v in variables for x in v.split(",") if x.strip()]
+    missing = [n for n in names if n not in ts.columns]
+    if missing:
+        raise ConfigError(f"--output-variables: {missing[0]!r} is not a timeseries column "
+                          f"(expected some of {', '.join(c for c in ts.columns if c != 't')})")
+    cols = names or [c for c in ts.columns if c != "t"]
+    frame = ts[["t", *cols]].rename(columns={"t": "time"})
+    from scorpio.pipeline.output import atomic_path, output_file
+
+    if claim is not None:
+        with output_file(path, "simulate", **claim) as tmp:
+            frame.to_csv(tmp, index=False)
+        return
+    try:
+        with atomic_path(path) as tmp:
+            frame.to_csv(tmp, index=False)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot write the output file ({exc.strerror})") from None
+
 
 def split_overrides(overrides: Mapping[str, Any] | None) -> tuple[dict, dict]:
     """Split dotted overrides into (scenario, controller) overrides.
