@@ -17,6 +17,7 @@ recorded is returned and, with ``out``, written as a valid, flagged run director
 from __future__ import annotations
 
 import collections
+import copy
 import time
 import traceback
 from collections.abc import Mapping
@@ -284,8 +285,12 @@ def _resolve_scenario(scenario, seed, sc_over):
             raise ConfigError("overrides of scenario keys need a scenario name or file")
         sc = scenario
     elif isinstance(scenario, Mapping):
-        data = scenario_mod.validate_dict(
-            {**scenario, **{}}, "<scenario dict>")
+        # a dict's scenario overrides apply as a file's do (they were dropped before:
+        # a notebook's {"duration": 1.0} on a loaded scenario ran the full duration)
+        raw = copy.deepcopy(dict(scenario))
+        for key, value in sc_over.items():
+            scenario_mod.set_dotted(raw, key, value, "<scenario dict> (override)")
+        data = scenario_mod.validate_dict(raw, "<scenario dict>")
         sc = scenario_mod.resolve(data, seed, name="custom", source="<scenario dict>")
     else:
         sc = scenario_mod.load_resolved(scenario, seed, sc_over)
