@@ -109,3 +109,83 @@ def test_cli_user_errors_are_one_line(tmp_path):
         assert p.returncode == 2, p.stderr
         assert needle in p.stderr and len(p.stderr.strip().splitlines()) == 1
         assert "Traceback" not in p.stderr
+
+
+# --- RunDir: the one owner of a run directory ---------------------------------------------
+
+def _copy_run(src, dst):
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_rundir_reads_back_what_simulate_returned(run):
+    from scorpio.pipeline.sim.rundir import RunDir
+
+    r, out = run
+    rd = RunDir(out)
+    assert rd.meta() == json.loads((out / "run.json").read_text())
+    back = rd.result()
+    pd.testing.assert_frame_equal(back.timeseries, r.timeseries)
+    assert back.metrics == json.loads((out / "metrics.json").read_text())
+    assert back.events == r.events and back.status == r.status and back.path == out
+    assert back.headline() == {**r.headline(), "metrics": back.metrics}
+
+
+@pytest.mark.parametrize("damage, why", [
+    (lambda d: (d / "run.json").unlink(), "run.json missing"),
+    (lambda d: (d / "run.json").write_text("{cut"), "run.json: not valid JSON"),
+    (lambda d: (d / "run.json").write_text("[1, 2]"), "run.json: expected a JSON object"),
+    (lambda d: (d / "run.json").write_bytes(b"\xff\xfe{}"), "run.json unreadable"),
+])
+def test_every_reader_of_run_json_fails_one_way(run, tmp_path, damage, why):
+    from scorpio.errors import ConfigError
+    from scorpio.pipeline.batch.engine import completed_row
+    from scorpio.pipeline.sim.rundir import RunDir, read_run_dir
+
+    d = _copy_run(run[1], tmp_path / "r")
+    rid = RunDir(d).meta().get("batch", {}).get("run_id")
+    damage(d)
+    msg = f"{d}: not a run directory ({why}"
+    for read in (lambda: RunDir(d).meta(), lambda: read_run_dir(d),
+                 lambda: RunDir(d).read(), lambda: RunDir(d).result()):
+        with pytest.raises(ConfigError) as exc:
+            read()
+        assert str(exc.value).startswith(msg) and "\n" not in str(exc.value)
+    # the resume check never raises: a directory it cannot trust is run again
+    assert completed_row(d, rid or "rid") is None
+
+
+def test_resume_check_refuses_a_cut_or_grown_file(run, tmp_path):
+    from scorpio.pipeline.sim.rundir import RunDir
+
+    d = _copy_run(run[1], tmp_path / "r")
+    meta = RunDir(d).meta()
+    meta["batch"] = {"run_id": "rid"}
+    (d / "run.json").write_text(json.dumps(meta))
+    rd = RunDir(d)
+    assert rd.completed("rid") is not None and rd.completed("other") is None
+    for name in ("timeseries.parquet", "log.mcap", "can.blf", "metrics.json"):
+        f = d / name
+        data = f.read_bytes()
+        f.write_bytes(data[:-1])                   # cut short by one byte
+        assert rd.completed("rid") is None, name
+        f.write_bytes(data + b"\n")                # grown by one byte
+        assert rd.completed("rid") is None, name
+        f.write_bytes(data)
+        assert rd.completed("rid") is not None, name
+
+
+def test_not_a_directory_and_no_timeseries_are_named(run, tmp_path):
+    from scorpio.errors import ConfigError
+    from scorpio.pipeline.sim.rundir import RunDir
+
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    with pytest.raises(ConfigError, match=r"file\.txt: not a run directory \(not a directory\)"):
+        RunDir(f).meta()
+    d = _copy_run(run[1], tmp_path / "r")
+    (d / "timeseries.parquet").unlink()
+    with pytest.raises(ConfigError, match=r"not a run directory \(timeseries\.parquet missing\)"):
+        RunDir(d).read()
