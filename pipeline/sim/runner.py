@@ -417,9 +417,9 @@ def finish_run(sc: scenario_mod.Scenario, ctl_name: str, tel_names: tuple[str, .
         result.metrics = _metrics(ts, prof.events, fell, sc.data["plant"].get("I_max"))
     meta["sim_wall_time_s"] = wall_s + (time.perf_counter() - t_wall)
     if out is not None:
-        from scorpio.pipeline.sim.rundir import write_run
+        from scorpio.pipeline.sim.rundir import RunDir
 
-        result.path = write_run(Path(out), result, logs=logs, can_format=can_format)
+        result.path = RunDir.write(Path(out), result, logs=logs, can_format=can_format).path
     return result
 
 
