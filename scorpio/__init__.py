@@ -13,8 +13,6 @@ Subpackages: :mod:`scorpio.fmu` (the plant FMU), :mod:`scorpio.controllers`
 (ANC, PID, LQR) and :mod:`scorpio.pipeline` (runner, logs, reanalysis, metrics, CLI).
 """
 
-from typing import Any
-
 __version__ = "0.1.0"
 
 #: The names :mod:`scorpio.api` gives, loaded on first access.
@@ -23,7 +21,7 @@ _API = ("simulate", "run_batch", "reanalyze", "decode", "open_log", "identify", 
         "RunResult", "RunDir", "RunData", "Reanalysis", "CheckResult")
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     """``scorpio.NAME`` of the API: :mod:`scorpio.api` imported now (PEP 562)."""
     if name in _API:
         import importlib

@@ -77,4 +77,9 @@ def test_every_example_of_docs_api_md_runs(tmp_path: Path) -> None:
     if p.returncode:
         pytest.fail(f"{p.stderr[-3000:]}\n{p.stdout[-1000:]}")
     assert (tmp_path / "runs" / "push" / "run.json").is_file()
-    assert (tmp_path / "decoded").is_dir() and (tmp_path / "reanalysis").is_dir()
+    # files only where an example asked for them (out=, results=, a baseline, a study):
+    # the calls without an output wrote nothing, not even a temporary directory
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "decoded", "reanalysis", "runs", "small-baseline.json", "small-results",
+        "small.toml", "study"]
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["push", "sysid"]
