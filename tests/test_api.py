@@ -83,3 +83,24 @@ def test_every_example_of_docs_api_md_runs(tmp_path: Path) -> None:
         "decoded", "reanalysis", "runs", "small-baseline.json", "small-results",
         "small.toml", "study"]
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["push", "sysid"]
+
+
+def test_bad_input_is_one_line_error_naming_it(tmp_path: Path) -> None:
+    import scorpio
+    from scorpio.errors import EXIT_USAGE, ScorpioError
+
+    cases = [
+        (lambda: scorpio.run_batch("no_such_batch"), "unknown batch 'no_such_batch'"),
+        (lambda: scorpio.load_scenario("no_such_scenario"), "no_such_scenario"),
+        (lambda: scorpio.simulate("stand", "nope"), "unknown controller 'nope'"),
+        (lambda: scorpio.evaluate_claims(tmp_path), f"{tmp_path}: not a batch directory"),
+        (lambda: scorpio.check("no_such_batch"), "unknown batch 'no_such_batch'"),
+        (lambda: scorpio.decode(tmp_path / "missing.blf"), "missing.blf"),
+        (lambda: scorpio.RunDir(tmp_path).read(), f"{tmp_path}: not a run directory"),
+    ]
+    for call, needle in cases:
+        with pytest.raises(ScorpioError) as exc:
+            call()
+        assert needle in str(exc.value) and "\n" not in str(exc.value), str(exc.value)
+        assert exc.value.exit_code == EXIT_USAGE, str(exc.value)  # the CLI's exit 2
+    assert list(tmp_path.iterdir()) == []  # nothing written by a refused call
