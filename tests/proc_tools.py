@@ -85,3 +85,23 @@ def assert_one_line_exit_2(code: int, err: str, *names: str) -> None:
     assert len(lines) == 1 and "Traceback" not in err, err
     for n in names:
         assert n in lines[0], (n, err)
+
+
+def wait_until_the_plant_is_loaded(proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Wait until the process ``proc`` runs has the plant FMU's shared library mapped
+    (``ScorpioPlant.so`` in ``/proc/PID/maps``): its imports are done and its
+    simulation loop starts, or it has ended.
+
+    A fixed sleep before a Ctrl-C that must land inside the loop is not enough on a loaded
+    machine: the command's imports alone took more than 4 s there, and the Ctrl-C then
+    interrupted the imports (exit 130, nothing written) instead of the run.
+    """
+    maps = Path(f"/proc/{proc.pid}/maps")
+    t0 = time.monotonic()
+    while proc.poll() is None and time.monotonic() - t0 < timeout:
+        try:
+            if "ScorpioPlant" in maps.read_text():
+                return
+        except OSError:  # the process is just ending
+            return
+        time.sleep(0.01)

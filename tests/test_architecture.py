@@ -196,6 +196,9 @@ LAZY_BACK_EDGES: dict[tuple[str, str], str] = {
     ("scorpio.controllers.array", "scorpio.controllers"):
         "make_controller_array falls back to the package's scalar factory "
         "(build_controller), which imports the controllers that import array",
+    ("scorpio.pipeline.sim.rundir", "scorpio.pipeline.sim.runner"):
+        "RunDir.result reads a run directory back as the runner's RunResult, and the "
+        "runner writes its run directory through RunDir (both on use)",
 }
 
 

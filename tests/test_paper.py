@@ -52,7 +52,9 @@ def test_paper_json_summary_is_the_report(report_dir):
     assert [c["id"] for c in summary["claims"]] == [c["id"] for c in claims]
     assert summary["claims_held"] == sum(c["holds"] for c in claims)
     assert summary["claims_undecided"] == sum(not c["decided"] for c in claims)
-    assert summary["runs"] == summary["runs_complete"] == len(paper.EXPERIMENTS) * 7
+    # every experiment x every controller and ablation, and C5's carried-over run
+    n_ctl = len(paper.paper_spec(1).data["controllers"])
+    assert summary["runs"] == summary["runs_complete"] == len(paper.EXPERIMENTS) * n_ctl + 1
     assert summary["condition_runs"] == summary["condition_runs_complete"] > 0
     assert Path(summary["files"]["index.html"]) == report_dir / "index.html"
 
