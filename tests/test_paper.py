@@ -83,7 +83,8 @@ def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys
     # the verdicts are those computed from the batch's results table
     df = pd.read_parquet(report_dir / "batch" / "results.parquet")
     first = paper.paper_spec().data["seeds"][0]
-    assert len(df) == len(paper.EXPERIMENTS) * 7 and set(df["seed"]) == {first}
+    n_ctl = len(paper.paper_spec(1).data["controllers"])
+    assert len(df) == len(paper.EXPERIMENTS) * n_ctl and set(df["seed"]) == {first}
     assert (df["status"] == "complete").all()
     again = C.evaluate_claims(df)
     assert [c["holds"] for c in again] == [c["holds"] for c in claims]
@@ -132,8 +133,8 @@ def test_paper_writes_every_file_atomically(report_dir):
     for name in ("claims.md", "claims.json", "metrics.md", "ablation.md", "index.html"):
         assert (report_dir / name).stat().st_size > 500, name
     figs = sorted(p.stem for p in (report_dir / "figures").glob("*.png"))
-    claims = json.loads((report_dir / "claims.json").read_text())
-    maps = [f"claim_map_{c['id']}" for c in claims]
+    # every claim the conditions map (not C5, read on an estimate another run carried over)
+    maps = [f"claim_map_{c.id}" for c in paper.mappable(C.load_claims())]
     # the tuning fronts, drawn from the committed studies (data/tuning/*/front.parquet)
     fronts = ["fronts"] if STUDIES else []
     assert figs == sorted([*paper.PAPER_FIGURES, *maps, *fronts])
@@ -157,7 +158,8 @@ def test_paper_writes_every_file_atomically(report_dir):
 
 def test_resume_reuses_the_runs_and_rewrites_the_report(report_dir):
     before = json.loads((report_dir / "claims.json").read_text())
-    ids = pd.read_parquet(report_dir / "batch" / "results.parquet").set_index("label")["run_id"]
+    ids = pd.concat([pd.read_parquet(report_dir / d / "results.parquet")
+                     for d in ("batch", "carried")]).set_index("label")["run_id"]
     from scorpio.pipeline.cli.analysis import draw_fronts
 
     rep = paper.run_paper(report_dir, seeds=1, workers=2, resume=True,
@@ -200,7 +202,7 @@ def test_claims_over_the_conditions_are_counted_from_the_condition_runs(report_d
     table = pd.read_parquet(report_dir / "conditions" / "conditions.parquet")
     cs = K.load_conditions()
     assert len(table) == CONDITIONS
-    assert len(cdf) == CONDITIONS * len(K.claim_pairs(C.load_claims()))
+    assert len(cdf) == CONDITIONS * len(K.claim_pairs(paper.mappable(C.load_claims())))
     # the sample is the seeded hypercube: drawn again, bit for bit the same
     pd.testing.assert_frame_equal(table, K.sample(cs, CONDITIONS))
     v = K.verdicts(cdf, C.load_claims())

@@ -80,7 +80,7 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def simulate(
         scenario: str = typer.Argument(..., help="shipped scenario name or a .toml file"),
-        controller: str = typer.Option("anc", "--controller", "-c", help="anc, pid or lqr"),
+        controller: str = typer.Option("anc", "--controller", "-c", help="anc, pid, lqr or lqi"),
         seed: int = typer.Option(0, "--seed", help="the run's seed (noise, random draws)"),
         set_: list[str] = typer.Option([], "--set", help="KEY=VALUE override: plant.M=180, "
                                        "ctl.attitude.k1=40, duration=5, push.0.peak=100"),
