@@ -86,7 +86,10 @@ def test_paper_writes_the_claims_table_with_computed_verdicts(report_dir, capsys
     n_ctl = len(paper.paper_spec(1).data["controllers"])
     assert len(df) == len(paper.EXPERIMENTS) * n_ctl and set(df["seed"]) == {first}
     assert (df["status"] == "complete").all()
-    again = C.evaluate_claims(df)
+    # with C5's carried-over run (OUT/carried, a batch of its own)
+    carried = pd.read_parquet(report_dir / "carried" / "results.parquet")
+    assert list(carried["variant"]) == [paper.CARRIED_VARIANT]
+    again = C.evaluate_claims(pd.concat([df, carried], ignore_index=True))
     assert [c["holds"] for c in again] == [c["holds"] for c in claims]
     assert [[t["verdict"] for t in c["tests"]] for c in again] == \
         [[t["verdict"] for t in c["tests"]] for c in claims]
@@ -206,7 +209,11 @@ def test_claims_over_the_conditions_are_counted_from_the_condition_runs(report_d
     # the sample is the seeded hypercube: drawn again, bit for bit the same
     pd.testing.assert_frame_equal(table, K.sample(cs, CONDITIONS))
     v = K.verdicts(cdf, C.load_claims())
+    mapped = {c.id for c in paper.mappable(C.load_claims())}
     for c in claims:
+        if c["id"] not in mapped:  # C5: no map (its start value comes from another run)
+            assert "conditions" not in c
+            continue
         k = c["conditions"]
         assert set(k) == {"n", "holds", "fraction", "ci_low", "ci_high", "half_width"}
         assert k["half_width"] == pytest.approx(0.5 * (k["ci_high"] - k["ci_low"]))
