@@ -149,7 +149,7 @@ def converged(tmp_path_factory):
     out = tmp_path_factory.mktemp("conv") / "pid"
     lines = []
     info = run_study("pid", 700, 0, out, keys=KEYS, min_evaluations=48,
-                     objective=_objective, say=lines.append)
+                     objective=_objective, say=lines.append, start={})
     return out, info, lines
 
 
@@ -185,7 +185,11 @@ def test_a_spent_budget_is_not_converged_and_says_why(tmp_path):
     from scorpio.pipeline.tuning.study import run_study
 
     info = run_study("pid", 60, 0, tmp_path / "s", keys=KEYS, min_evaluations=48,
-                     objective=_objective, seeds=1)
+                     objective=_objective, seeds=1, start={"attitude.kp": 200.0,
+                                                         "attitude.kd": 5000.0})
+    trials = pd.read_parquet(tmp_path / "s" / "trials.parquet")
+    # the start is the first trial, clipped into the box
+    assert (trials.loc[0, "p.attitude.kp"], trials.loc[0, "p.attitude.kd"]) == (200.0, 600.0)
     c = info["convergence"]
     assert not c["converged"] and c["evaluations"] == 60
     assert c["criteria"]["seeds"]["met"] is None and "one seed" in \
@@ -200,6 +204,6 @@ def test_same_seed_same_procedure_bit_for_bit(tmp_path):
 
     for d in ("a", "b"):
         run_study("pid", 150, 4, tmp_path / d, keys=KEYS, min_evaluations=48,
-                  objective=_objective, seeds=1)
+                  objective=_objective, seeds=1)  # from [pid.start]
     for f in ("trials.parquet", "study.json", "selected.toml"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f

@@ -191,9 +191,20 @@ def load_space(name: str) -> dict[str, Any]:
                 (hi_hard is not None and box[k][1] > hi_hard):
             raise ConfigError(f"{SPACES_FILE}: key '{name}.space.{k}': the box {v!r} exceeds "
                               f"the hard limits {[lo_hard, hi_hard]!r}")
+    raw_start = {**(raw[base].get("start", {}) if base in raw else {}), **d.get("start", {})}
+    start = {}
+    for k, v in raw_start.items():
+        if k not in space:
+            raise ConfigError(f"{SPACES_FILE}: key '{name}.start.{k}': not in the space")
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or v <= 0:
+            raise ConfigError(f"{SPACES_FILE}: key '{name}.start.{k}': expected a positive "
+                              f"number, got {v!r}")
+        if k in box:  # a dropped key keeps the controller's value; one outside is clipped
+            start[k] = min(max(float(v), box[k][0]), box[k][1])
     return {"name": name, "base": base, "variant": variant, "set": fixed, "space": box,
             "limits": {k: v for k, v in limits.items() if k in box},
-            "limit_reasons": {k: v for k, v in reasons.items() if k in box}}
+            "limit_reasons": {k: v for k, v in reasons.items() if k in box},
+            "start": start if len(start) == len(box) else {}}
 
 
 def expand(base: str, point: Mapping[str, float]) -> dict[str, float]:
@@ -349,6 +360,10 @@ class _Search:
         self.records: list[dict] = []
         self.batch = 0
         self._new_study()
+        if study_def.get("start") and len(study_def["start"]) == len(self.space):
+            # the study's documented starting point (spaces.toml [NAME.start]) is its
+            # first trial: each study starts from where its controller's last one ended
+            self.study.enqueue_trial(dict(study_def["start"]))
 
     # -- the optuna study over the current box -------------------------------------------
     def _dists(self) -> dict:
@@ -643,7 +658,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
               min_evaluations: int = conv.MIN_EVALUATIONS,
               say: Callable[[str], None] | None = None,
               keys: Sequence[str] | None = None,
-              objective: Objective | None = None) -> dict[str, Any]:
+              objective: Objective | None = None,
+              start: Mapping[str, float] | None = None) -> dict[str, Any]:
     """Run the tuning study of ``name`` until it converges, and write ``out``.
 
     The search (module docstring) runs until the convergence criteria of
@@ -694,6 +710,9 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
         ``objective(point) -> {"effort", "rejection", "feasible", "falls", "unsettled"}``
         in place of the closed-loop evaluation: the same procedure on a function whose
         optimum is known (how the tests check the procedure itself); nothing is simulated.
+    start : mapping, optional
+        The first trial's point (key -> value, clipped to the box); default the study's
+        ``[NAME.start]`` of ``spaces.toml``; ``{}`` starts from TPE's own draws.
 
     Returns
     -------
@@ -713,6 +732,13 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
             raise ConfigError(f"keys: {', '.join(unknown) or 'none given'}: not in the space "
                               f"of {name} ({', '.join(study_def['space'])})")
         study_def["space"] = {k: study_def["space"][k] for k in keys}
+        study_def["start"] = {k: v for k, v in study_def["start"].items() if k in keys}
+    if start is not None:
+        bad = [k for k in start if k not in study_def["space"]]
+        if bad:
+            raise ConfigError(f"start: {', '.join(bad)}: not in the space of {name}")
+        study_def["start"] = {k: min(max(float(v), study_def["space"][k][0]),
+                                     study_def["space"][k][1]) for k, v in start.items()}
     out = Path(out)
     if not resume and out.is_dir() and not out.is_symlink() and any(out.iterdir()):
         raise ConfigError(f"{out}: exists and is not empty; add --resume to continue the "
