@@ -1098,7 +1098,7 @@ def _html_story(claims: Sequence[dict]) -> str:
             tcls = {"holds": "ok", "fails": "no"}.get(t["verdict"], "")
             head = (f'<td class="{cls}"{span}>{html.escape(r["id"])}</td>'
                     f'<td class="txt"{span}>{html.escape(r["claim"])}</td>'
-                    f'<td class="{cls}"{span}>{html.escape(r["nominal"])}'
+                    f'<td class="{cls} verdict long"{span}>{html.escape(r["nominal"])}'
                     + (f"<br><small>{html.escape(r['undecided_reason'])}</small>"
                        if not r["decided"] else "")
                     + (f"<br><small>{html.escape(r['front'])}</small>" if r["front"] else "")
@@ -1141,7 +1141,7 @@ th{background:#eee}td.ok{background:#e6f4e6}td.no{background:#fbe3e3}
 td.open{background:#fdf3d6}
 td.txt{max-width:22em}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}
 table.claims{width:100%}table.claims td.long{overflow-wrap:anywhere;min-width:7em}
-table.claims td.txt{min-width:10em;width:13em}table.claims td.metric{min-width:11em}
+table.claims td.txt{min-width:8em;width:11em}table.claims td.metric{min-width:8em}
 table.claims td.diff{white-space:nowrap}"""
 
 
