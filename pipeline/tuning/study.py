@@ -454,7 +454,7 @@ class _Search:
 
     # -- the phases ----------------------------------------------------------------------
     def refine(self, df: pd.DataFrame) -> dict[str, Any]:
-        """Criterion 2: a CMA-ES (the ``cma`` package) from each feasible front point (at
+        """Criterion 3: a CMA-ES (the ``cma`` package) from each feasible front point (at
         most :data:`REFINE_POINTS`, spread along the front, the pick among them), in
         the log-box scaled to [0, 1], minimising :func:`~.convergence.refinement_score`
         (the gain in one objective without a loss in the other). All the front points'
@@ -507,7 +507,7 @@ class _Search:
                 + f" ({'≤' if met else '>'} {conv.IMPROVEMENT:.0%})"}
 
     def neighbours(self, df: pd.DataFrame) -> dict[str, Any]:
-        """Criterion 3: every one-parameter neighbour of the pick (× and ÷ 1.5 and 3, both
+        """Criterion 4: every one-parameter neighbour of the pick (× and ÷ 1.5 and 3, both
         box edges) evaluated; none may be feasible and better by more than 1 % in one
         objective while not worse in the other."""
         row = df[df["picked"]].iloc[0]
@@ -530,7 +530,7 @@ class _Search:
                            + f" ({'≤' if met else '>'} {conv.IMPROVEMENT:.0%})")}
 
     def box_edges(self, df: pd.DataFrame) -> dict[str, Any]:
-        """Criterion 4: no picked parameter within 2 % of a soft edge of its log-box (a
+        """Criterion 2: no picked parameter within 2 % of a soft edge of its log-box (a
         soft edge there is widened by the caller); an edge that is the parameter's hard
         limit (``spaces.toml``) holds with its reason."""
         row = df[df["picked"]].iloc[0]
@@ -569,7 +569,10 @@ class _Search:
             while self.left() > 0:
                 self.tpe_batch()
                 since += BATCH_SIZE
-                if conv.hypervolume_criterion(self.trials(), self.min_evaluations)["met"] \
+                # the hypervolume needs the objectives only, not the front and pick that
+                # trials() derives (an O(n) pass per batch)
+                if conv.hypervolume_criterion(pd.DataFrame(self.records),
+                                              self.min_evaluations)["met"] \
                         or (self.n >= self.min_evaluations and since >= ROUND_EVALUATIONS):
                     break
             df = self.trials()
@@ -664,7 +667,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
 
     The search (module docstring) runs until the convergence criteria of
     :mod:`~.convergence` hold together — the hypervolume flat over the last quarter, a
-    CMA-ES refinement from every front point that gains nothing, no one-parameter
+    CMA-ES refinement from the front (at most :data:`REFINE_POINTS` of its points) that
+    gains nothing, no one-parameter
     neighbour of the pick that dominates it, no picked parameter at a soft box edge (the
     box widens and the search goes on) — or ``budget`` evaluations are spent. With
     ``seeds`` = 2 a second, independent study (sampler seed ``seed + 1``) runs into
