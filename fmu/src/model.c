@@ -164,6 +164,29 @@ static Body body_of(const SmModel *m) {
     return b;
 }
 
+/* What the equations of motion need that depends on the parameters and the inputs only
+ * (the body with its payload, the mass-matrix terms): constant over a communication step,
+ * so computed once per step instead of in each of its 4 x (sub-steps) derivative
+ * evaluations and the sampling (hypot and atan2 were a sixth of the model's time). Each
+ * term is the same expression, evaluated in the same order, as it was inline, so the
+ * results are bit-identical. */
+typedef struct {
+    Body b;
+    double Kx, Kth, Jyaw, ML, c_yaw;
+} StepConsts;
+
+static StepConsts step_consts(const SmModel *m) {
+    StepConsts c;
+    double r = V(r), D = V(D), JW = V(J_W), mw = V(m);
+    c.b = body_of(m);
+    c.Kx = 2.0 * mw + c.b.M + 2.0 * JW / (r * r);
+    c.Kth = c.b.J + c.b.M * c.b.L * c.b.L;
+    c.Jyaw = V(J_delta) + D * D * (mw + JW / (r * r)) / 2.0;
+    c.ML = c.b.M * c.b.L;
+    c.c_yaw = V(b_roll) * D * D / 4.0;
+    return c;
+}
+
 /* The feasible current of one driver: the set-point clamped to +-I_max, then to the
  * range where the terminal voltage |r_a i + K_e w_rel| stays within U_bus (the voltage
  * limit wins when both cannot hold, as a real bridge saturates). */
@@ -187,7 +210,8 @@ static void wheel_rel(const SmModel *m, const double s[SM_NSTATES], double *wl, 
     *wr = (s[SM_V] + half) / V(r) - s[SM_OMEGA];
 }
 
-void sm_derivatives(const SmModel *m, const double s[SM_NSTATES], double ds[SM_NSTATES]) {
+static void derivatives(const SmModel *m, const StepConsts *k, const double s[SM_NSTATES],
+                        double ds[SM_NSTATES]) {
     double wl, wr;
     wheel_rel(m, s, &wl, &wr);
     double tau_i = V(tau_i);
@@ -199,30 +223,35 @@ void sm_derivatives(const SmModel *m, const double s[SM_NSTATES], double ds[SM_N
         ds[SM_YAW] = ds[SM_YAW_RATE] = ds[SM_PHI_L] = ds[SM_PHI_R] = 0.0;
         return;
     }
-    Body b = body_of(m);
-    double r = V(r), D = V(D), JW = V(J_W), mw = V(m), g = V(g);
+    double r = V(r), D = V(D), g = V(g);
     double bm = V(b_motor), br = V(b_roll), F = V(F_push);
     double v = s[SM_V], th = s[SM_THETA], om = s[SM_OMEGA], yr = s[SM_YAW_RATE];
-    double phi = th + b.alpha;
-    double Kx = 2.0 * mw + b.M + 2.0 * JW / (r * r);
-    double Kth = b.J + b.M * b.L * b.L;
-    double Jyaw = V(J_delta) + D * D * (mw + JW / (r * r)) / 2.0;
+    double phi = th + k->b.alpha;
+    double Kx = k->Kx, Kth = k->Kth;
     double tl = V(K_m) * s[SM_I_L] - bm * wl;
     double tr = V(K_m) * s[SM_I_R] - bm * wr;
     double tau = tl + tr;
-    double ML = b.M * b.L;
+    double ML = k->ML;
     double c = ML * cos(phi), sn = sin(phi);
+    /* the push's moment arm term; without a push it is a signed zero, F * h_F * cos(th)
+     * with cos(th) > 0 for |th| < 1.5 rad, so cos is skipped there (same bits) */
+    double push = (F == 0.0 && fabs(th) < 1.5) ? F * V(h_F) : F * V(h_F) * cos(th);
     double Qx = tau / r - br * v + F + ML * sn * om * om;
-    double Qth = -tau + F * V(h_F) * cos(th) + ML * g * sn;
+    double Qth = -tau + push + ML * g * sn;
     double det = Kx * Kth - c * c;  /* > 0: J_p > 0 and the wheels' inertia */
     ds[SM_X] = v;
     ds[SM_V] = (Kth * Qx - c * Qth) / det;
     ds[SM_THETA] = om;
     ds[SM_OMEGA] = (Kx * Qth - c * Qx) / det;
     ds[SM_YAW] = yr;
-    ds[SM_YAW_RATE] = ((tr - tl) * D / (2.0 * r) - br * D * D / 4.0 * yr) / Jyaw;
+    ds[SM_YAW_RATE] = ((tr - tl) * D / (2.0 * r) - k->c_yaw * yr) / k->Jyaw;
     ds[SM_PHI_L] = wl;
     ds[SM_PHI_R] = wr;
+}
+
+void sm_derivatives(const SmModel *m, const double s[SM_NSTATES], double ds[SM_NSTATES]) {
+    StepConsts k = step_consts(m);
+    derivatives(m, &k, s, ds);
 }
 
 /* After each sub-step: the drivers' current cannot leave the voltage-feasible range,
@@ -242,16 +271,16 @@ static void constrain(SmModel *m) {
     s[SM_I_R] = feasible_current(m, s[SM_I_R], wr);
 }
 
-static void rk4(SmModel *m, double dt) {
+static void rk4(SmModel *m, const StepConsts *k, double dt) {
     double k1[SM_NSTATES], k2[SM_NSTATES], k3[SM_NSTATES], k4[SM_NSTATES], y[SM_NSTATES];
     int j;
-    sm_derivatives(m, m->s, k1);
+    derivatives(m, k, m->s, k1);
     for (j = 0; j < SM_NSTATES; j++) y[j] = m->s[j] + 0.5 * dt * k1[j];
-    sm_derivatives(m, y, k2);
+    derivatives(m, k, y, k2);
     for (j = 0; j < SM_NSTATES; j++) y[j] = m->s[j] + 0.5 * dt * k2[j];
-    sm_derivatives(m, y, k3);
+    derivatives(m, k, y, k3);
     for (j = 0; j < SM_NSTATES; j++) y[j] = m->s[j] + dt * k3[j];
-    sm_derivatives(m, y, k4);
+    derivatives(m, k, y, k4);
     for (j = 0; j < SM_NSTATES; j++)
         m->s[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
     constrain(m);
@@ -286,13 +315,13 @@ static double encoder(double phi, double cpr) {
 }
 
 /* Sample every output at the current state (truth exactly, sensors with their errors). */
-static void sample_outputs(SmModel *m) {
+static void sample_outputs(SmModel *m, const StepConsts *k) {
     const double *s = m->s;
     double ds[SM_NSTATES];
-    sm_derivatives(m, s, ds);
+    derivatives(m, k, s, ds);
     double wl, wr;
     wheel_rel(m, s, &wl, &wr);
-    Body b = body_of(m);
+    Body b = k->b;
     V(x) = s[SM_X];
     V(v) = s[SM_V];
     V(theta) = s[SM_THETA];
@@ -361,7 +390,8 @@ int sm_initialize(SmModel *m, double t0, char *msg, size_t n) {
     rng_seed(m, (int64_t)V(seed));
     m->initialized = 1;
     constrain(m);
-    sample_outputs(m);
+    StepConsts k = step_consts(m);
+    sample_outputs(m, &k);
     return SM_OK;
 }
 
@@ -408,14 +438,15 @@ int sm_do_step(SmModel *m, double t, double h, char *msg, size_t n) {
         return SM_ERROR;
     }
     double dt = steps > 0.0 ? h / steps : 0.0;
-    for (double k = 0.0; k < steps; k += 1.0) rk4(m, dt);
+    StepConsts consts = step_consts(m);
+    for (double k = 0.0; k < steps; k += 1.0) rk4(m, &consts, dt);
     m->time = t + h;
     if (V(noise) != 0.0 && h > 0.0) {
         double sq = V(gyro_bias_rw) * sqrt(h);
         m->bias[0] += sq * rng_gauss(m);
         m->bias[1] += sq * rng_gauss(m);
     }
-    sample_outputs(m);
+    sample_outputs(m, &consts);
     if (!outputs_finite(m)) {
         *m = before;
         snprintf(msg, n, "the state became non-finite at t = %g (step rejected)", t);
