@@ -298,19 +298,23 @@ def _longest_first(tasks: list[Task]) -> list[tuple[Task, float]]:
     return sorted(pairs, key=lambda tc: tc[1], reverse=True)
 
 
-def _group_key(task: Task) -> tuple:
-    """What runs that may share a lockstep block have in common, read from the spec
-    alone (cheap: nothing is loaded). The worker groups a unit again by the exact key
-    (:func:`scorpio.controllers.array.block_key`, the scenario's timeline), so this
-    decides only how full the blocks are, never a result."""
+def _group_key(task: Task, duration: float) -> tuple:
+    """What runs that may share a lockstep block have in common, read from the spec and
+    the run's simulated ``duration`` (s, :func:`_expected_costs`) alone (cheap: nothing
+    is resolved). Runs of different scenarios with one timeline share a block (a tuning
+    batch's ``mode_switch`` and ``push_150N`` runs, both 10 s: one block of twice the
+    runs, so the array controller's fixed per-tick cost is paid once for both). The
+    worker groups a unit again by the exact key (:func:`scorpio.controllers.array
+    .block_key`, the scenario's timeline, its FMU), so this decides only how full the
+    blocks are, never a result."""
     r = task.run
     over = r.overrides or {}
     # (a block takes each run's own measurement delay: delay_steps does not split it)
     timeline = tuple(sorted((k, repr(v)) for k, v in over.items()
-                            if k in ("duration", "dt", "fmi_version")))
+                            if k in ("dt", "fmi_version")))
     structure = tuple(sorted((k, repr(v)) for k, v in over.items()
                              if k.startswith("ctl.") and not isinstance(v, float)))
-    return (r.controller, r.scenario, task.fmu_sha256, timeline, structure)
+    return (r.controller, task.fmu_sha256, duration, timeline, structure)
 
 
 def plan_units(tasks: list[Task], workers: int, lockstep: bool = True,
@@ -332,7 +336,7 @@ def plan_units(tasks: list[Task], workers: int, lockstep: bool = True,
     size = max(MIN_BLOCK, min(cap, -(-len(tasks) // (2 * max(1, workers)))))
     groups: dict[tuple, list[tuple[Task, float]]] = {}
     for t, c in _longest_first(tasks):
-        groups.setdefault(_group_key(t), []).append((t, c))
+        groups.setdefault(_group_key(t, c), []).append((t, c))
     units: list[tuple[float, list[Task]]] = []
     for members in groups.values():
         if len(members) < MIN_BLOCK:
