@@ -244,7 +244,9 @@ def tune(name: str, out: str | Path, budget: int = 2000, seed: int = 0,
     """Run the tuning study of ``name`` (a table of ``data/tuning/spaces.toml``) until it
     converges, into the study directory ``out``
     (:func:`scorpio.pipeline.tuning.study.run_study`; ``options``: ``seeds``,
-    ``min_evaluations``, ``keys``, ``objective``, ``executor``, ``resume``, ...).
+    ``min_evaluations``, ``keys``, ``objective``, ``executor``, ``resume``, ``plant``
+    (a plant parameter file such as ``scorpio identify``'s ``identified.toml``: every
+    evaluation runs on it), ...).
 
     A study always writes ``out`` (its trials are its result); the returned dict is
     ``study.json``'s content: the front, the pick and the convergence report.

@@ -31,6 +31,10 @@ def register(app: typer.Typer) -> None:
         min_evaluations: int = typer.Option(200, "--min-evaluations", help="the "
                                             "hypervolume criterion is read from this many "
                                             "evaluations on"),
+        plant: Path = typer.Option(None, "--plant", help="plant parameter file ([plant] "
+                                   "table, e.g. scorpio identify's identified.toml): every "
+                                   "evaluation runs on it (as scorpio simulate --plant; the "
+                                   "scenarios' events still act); recorded in study.json"),
         lockstep: opts.Lockstep = True,
         workers: opts.Workers = None,
         scheduler: opts.Scheduler = None,
@@ -48,8 +52,9 @@ def register(app: typer.Typer) -> None:
         pick's one-parameter neighbours and its box edges (widened when the pick sits at
         one), and a second seed; each reading is printed on stderr as it goes. Writes
         OUT/trials.parquet, front.parquet, study.json (with its convergence report),
-        selected.toml and front.png (and OUT/seedN/ for the second seed). The estimated
-        time is said on stderr before a study of more than a minute."""
+        selected.toml and front.png (and OUT/seedN/ for the second seed); with --plant,
+        OUT/plant.json. The estimated time is said on stderr before a study of more than
+        a minute."""
         import os
         import sys
 
@@ -72,6 +77,11 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"--seeds: expected 1 or 2, got {seeds}")
         check_budget(budget, yes=yes)
         check_seed(seed)
+        plant_line = None
+        if plant is not None:  # a missing or bad file: one line, exit 2, nothing written
+            from scorpio.pipeline.sim.plant_file import plant_record, plant_text
+
+            plant_line = f"tune {controller}: plant {plant_text(plant_record(plant))}"
         if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
             raise ConfigError("choose one of --workers, --scheduler, --dask-local")
         if scheduler is not None:  # the batch engine's one check, before the study starts
@@ -90,7 +100,10 @@ def register(app: typer.Typer) -> None:
         executor["lockstep"] = lockstep
         command = (f"scorpio tune {shlex.quote(controller)} --budget {budget} --seed {seed}"
                    + (f" --seeds {seeds}" if seeds != 2 else "")
-                   + (f" --min-evaluations {min_evaluations}" if min_evaluations != 200 else ""))
+                   + (f" --min-evaluations {min_evaluations}" if min_evaluations != 200 else "")
+                   + (f" --plant {shlex.quote(str(plant))}" if plant is not None else ""))
+        if plant_line is not None:
+            print(plant_line, file=sys.stderr)
         bar = opts.progress_bar(f"tune {controller}")
         task = bar.add_task("evaluations", total=budget * seeds)
 
@@ -107,7 +120,8 @@ def register(app: typer.Typer) -> None:
             bar, lambda: run_study(controller, budget, seed, out, executor=executor,
                                    resume=resume, keep_runs=keep_runs, command=command,
                                    progress=progress, temp_inside=True, seeds=seeds,
-                                   min_evaluations=min_evaluations, say=say),
+                                   min_evaluations=min_evaluations, say=say,
+                                   plant=plant),
             f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
             f"--resume` continues the study", stderr=True)  # stderr: docs/cli.md
         if json_out:
@@ -121,6 +135,10 @@ def register(app: typer.Typer) -> None:
             print(f"  {k}: {mark} - {v['detail']}")
         print(f"{controller}: {'converged' if c['converged'] else 'NOT converged'} "
               f"({c['evaluations']} evaluations)")
+        if info.get("plant"):
+            from scorpio.pipeline.sim.plant_file import plant_text
+
+            print(f"plant: {plant_text(info['plant'])}")
         print(f"{info['n_trials']} evaluations, {info['n_feasible']} feasible (no fall, settled), "
               f"{info['n_front']} on the front; picked trial {pk['number']}: effort "
               f"{pk['effort']:.4g} A, rejection {pk['rejection']:.4g} rad; "

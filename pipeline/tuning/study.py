@@ -17,6 +17,14 @@ For a controller (``anc``, ``pid``, ``lqr``) or an ANC ablation (``anc_no_adapt`
    LocalCluster or a remote scheduler, unchanged): every trial × the scenarios of
    :data:`~.objectives.SCENARIOS`, seed 0. Parameters are rounded to 4 significant
    digits before they run, so the shipped file holds exactly the evaluated point.
+   With a plant file (``plant``, ``scorpio tune --plant FILE``) every run of every
+   evaluation runs on its parameters, with the precedence of ``scorpio simulate
+   --plant``: the file's values replace the FMU's defaults (and a scenario's own
+   ``[plant]`` value of the same name: none of the tuning scenarios has one), then the
+   scenario's own settings act on top — its events (the release, the push, ``cog_change``'s
+   two payload steps, which are plant *inputs*, not parameters) and the overrides of
+   :data:`~.objectives.SCENARIO_RUNS` (``lean_start``'s lean) — and the controller's
+   values last.
 4. **Objectives** — effort and rejection (:mod:`~.objectives`), the same for all.
    Falls and a pitch error that does not settle (3 s after a disturbance, 0.03 rad)
    are constraints (optuna's ``Trial.set_constraint``).
@@ -28,7 +36,10 @@ Output (``DIR``): ``trials.parquet`` (every evaluation: parameters ``p.KEY``, ob
 extras, ``feasible``, ``pareto``, ``picked``), ``front.parquet`` (its Pareto rows),
 ``study.json`` (space, budget, seed, sampler, objectives, rule, picked point, command),
 ``selected.toml`` (the picked point as a parameter file of ``data/controllers/``),
-``front.png``; ``batches/bNNN/`` the engine's batch directories (their run directories
+``front.png``; with ``plant`` (``--plant FILE``) ``plant.json``, the plant file's record
+(:func:`scorpio.pipeline.sim.plant_file.plant_record`: path as given, values, hash),
+written before the first evaluation so that ``--resume`` can refuse another plant;
+``batches/bNNN/`` the engine's batch directories (their run directories
 are removed once read unless ``keep_runs``; ``objectives.json`` lets ``resume`` skip a
 finished batch).
 """
@@ -97,6 +108,57 @@ def check_seed(seed: int) -> None:
     """Refuse a sampler seed outside ``[0, 2**32 - 1]`` (:data:`SEED_MAX`)."""
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
         raise ConfigError(f"--seed: expected an integer in [0, 2**32 - 1], got {seed!r}")
+
+
+#: A study's record of the plant file it runs on (``run_study(plant=...)``), written
+#: before its first evaluation: ``study.json`` is written only at the end, and a
+#: ``--resume`` of an interrupted study must know which plant it was started on.
+PLANT_FILE = "plant.json"
+
+
+def study_plant(out: str | Path) -> tuple[bool, dict[str, Any] | None]:
+    """``(started, plant)`` of the study directory ``out``: whether it holds a started
+    study (``study.json``, ``plant.json`` or ``batches/``) and the record of the plant it
+    runs on (:data:`PLANT_FILE`, else ``study.json``'s ``plant``; None: the FMU's default
+    plant). A record that cannot be read is a one-line ConfigError naming the file."""
+    out = Path(out)
+    for f in (out / PLANT_FILE, out / "study.json"):
+        if not f.is_file():
+            continue
+        try:
+            info = json.loads(f.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ConfigError(f"{f}: damaged ({type(exc).__name__}), not what scorpio tune "
+                              "wrote") from None
+        rec = info if f.name == PLANT_FILE else (info.get("plant") if isinstance(info, dict)
+                                                 else None)
+        if rec is not None and not (isinstance(rec, dict)
+                                    and isinstance(rec.get("sha256"), str)):
+            raise ConfigError(f"{f}: key 'plant': not a plant record scorpio tune wrote")
+        if f.name == PLANT_FILE or rec is not None:
+            return True, rec
+        return True, None
+    return (out / "batches").is_dir(), None
+
+
+def check_resume_plant(out: str | Path, plant: Mapping[str, Any] | None) -> None:
+    """Refuse to ``--resume`` the study in ``out`` on another plant than it was started
+    on: a plant file with other values (:func:`~scorpio.pipeline.sim.plant_file.plant_hash`
+    differs; the same values under another path or with other comments are the same
+    plant), a plant file for a study of the default plant, or none for a study of a plant
+    file. One line naming both."""
+    from scorpio.pipeline.sim.plant_file import plant_text
+
+    started, was = study_plant(out)
+    if not started:
+        return
+    if (was or {}).get("sha256") == (plant or {}).get("sha256"):
+        return
+    raise ConfigError(f"{out}: --resume on another plant: the study runs on "
+                      f"{plant_text(was, limit=3)}, --plant gives "
+                      f"{plant_text(plant, limit=3) if plant else 'none (the default plant)'}"
+                      "; resume with the study's plant, or start a new study in "
+                      "another --out")
 
 
 def estimate_seconds(budget: int, workers: int) -> float:
@@ -236,8 +298,15 @@ def _sampler(seed: int):
 
 def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
                executor: Mapping[str, Any], resume: bool, keep_runs: bool,
-               progress: Callable[[int], None] | None) -> list[dict[str, float]]:
-    """Evaluate ``trials`` (their ``overrides``) as one batch; return their objectives."""
+               progress: Callable[[int], None] | None,
+               plant: Mapping[str, Any] | None = None) -> list[dict[str, float]]:
+    """Evaluate ``trials`` (their ``overrides``) as one batch; return their objectives.
+
+    ``plant``: the plant file's values as run overrides (``{"plant.NAME": value}``,
+    :func:`scorpio.pipeline.sim.plant_file.plant_overrides`), under the scenario's and the
+    controller's: the precedence of ``scorpio simulate --plant`` (module docstring). They
+    are part of every run's overrides, so of the batch's hash: a finished batch of another
+    plant is never read back as this one's."""
     from scorpio.pipeline.batch.engine import run_batch
     from scorpio.pipeline.batch.spec import BatchSpec, RunSpec
     from scorpio.pipeline.sim import scenario as scenario_mod
@@ -251,7 +320,7 @@ def _run_batch(spec_name: str, study: dict, trials: list[dict], out: Path,
             runs.append(RunSpec(label=f"{s}/{study['name']}/t{tr['number']:04d}",
                                 scenario=shipped, controller=study["base"],
                                 variant=study["name"], seed=SEED_RUNS,
-                                overrides={**sc_over, **over}))
+                                overrides={**(plant or {}), **sc_over, **over}))
     data = {"tuning": study["name"], "runs": [[r.label, r.overrides] for r in runs]}
     spec = BatchSpec(name=spec_name, source="scorpio tune", data=data, runs=tuple(runs))
     done_file = out / "objectives.json"
@@ -347,7 +416,8 @@ class _Search:
     def __init__(self, study_def: dict, seed: int, out: Path, budget: int, *,
                  executor: Mapping[str, Any], resume: bool, keep_runs: bool,
                  progress: Callable[[int], None] | None, say: Callable[[str], None],
-                 min_evaluations: int, objective: Objective | None = None) -> None:
+                 min_evaluations: int, objective: Objective | None = None,
+                 plant: Mapping[str, Any] | None = None) -> None:
         import optuna
 
         self.optuna = optuna
@@ -355,6 +425,7 @@ class _Search:
         self.executor, self.resume, self.keep_runs = executor, resume, keep_runs
         self.progress, self.say, self.min_evaluations = progress, say, min_evaluations
         self.objective = objective
+        self.plant = dict(plant or {})
         self.space = dict(study_def["space"])
         self.boxes = [{"evaluations": 0, "space": {k: list(v) for k, v in self.space.items()}}]
         self.records: list[dict] = []
@@ -419,7 +490,7 @@ class _Search:
         else:
             objs = _run_batch(f"tune-{self.d['name']}-b{self.batch:03d}", self.d, trials,
                               self.out / "batches" / f"b{self.batch:03d}", self.executor,
-                              self.resume, self.keep_runs, self.progress)
+                              self.resume, self.keep_runs, self.progress, self.plant)
         rows = []
         for i, (tr, o) in enumerate(zip(trials, objs, strict=True)):
             row = {"number": tr["number"], "batch": self.batch, "phase": phase,
@@ -662,7 +733,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
               say: Callable[[str], None] | None = None,
               keys: Sequence[str] | None = None,
               objective: Objective | None = None,
-              start: Mapping[str, float] | None = None) -> dict[str, Any]:
+              start: Mapping[str, float] | None = None,
+              plant: str | Path | None = None) -> dict[str, Any]:
     """Run the tuning study of ``name`` until it converges, and write ``out``.
 
     The search (module docstring) runs until the convergence criteria of
@@ -717,6 +789,14 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
     start : mapping, optional
         The first trial's point (key -> value, clipped to the box); default the study's
         ``[NAME.start]`` of ``spaces.toml``; ``{}`` starts from TPE's own draws.
+    plant : path, optional
+        A plant parameter file (``scorpio identify``'s ``identified.toml``): every run of
+        every evaluation uses its values (the precedence in the module docstring). Read
+        and checked before anything is written; recorded as ``study.json``'s ``plant``
+        and ``OUT/plant.json`` (path as given, values, hash:
+        :func:`scorpio.pipeline.sim.plant_file.plant_record`). ``resume`` of a study run
+        on another plant, or on the default one, is refused (one line naming both).
+        Default: the FMU's default plant (nothing recorded, as before).
 
     Returns
     -------
@@ -743,13 +823,25 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
             raise ConfigError(f"start: {', '.join(bad)}: not in the space of {name}")
         study_def["start"] = {k: min(max(float(v), study_def["space"][k][0]),
                                      study_def["space"][k][1]) for k, v in start.items()}
+    plant_rec = None
+    if plant is not None:
+        from scorpio.pipeline.sim.plant_file import plant_record
+
+        plant_rec = plant_record(plant)  # a missing or bad file: one line, nothing written
     out = Path(out)
+    if resume:
+        check_resume_plant(out, plant_rec)
     if not resume and out.is_dir() and not out.is_symlink() and any(out.iterdir()):
         raise ConfigError(f"{out}: exists and is not empty; add --resume to continue the "
                           f"study there or choose another --out")
     # the output policy (pipeline/output.py): a file, a symbolic link or a directory that
     # scorpio tune did not write is refused with one line, never replaced
-    claim_output(out, "tune")
+    claim_output(out, "tune", inputs=[plant] if plant is not None else ())
+    if plant_rec is not None and not (out / PLANT_FILE).is_file():
+        from scorpio.pipeline.sim.rundir import write_json
+
+        write_json(out / PLANT_FILE, plant_rec)
+    plant_set = {f"plant.{k}": v for k, v in (plant_rec or {}).get("values", {}).items()}
     if temp_inside:
         _temp_inside(out)
     import optuna
@@ -762,9 +854,10 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
         d.mkdir(parents=True, exist_ok=True)
         s = _Search(study_def, seed + k, d, budget, executor=executor or {}, resume=resume,
                     keep_runs=keep_runs, progress=progress, say=say,
-                    min_evaluations=min_evaluations, objective=objective)
+                    min_evaluations=min_evaluations, objective=objective, plant=plant_set)
         runs.append((d, seed + k, *s.run()))
-    infos = [_study_info(study_def, budget, sd, df, c, command, name) for _, sd, df, c in runs]
+    infos = [_study_info(study_def, budget, sd, df, c, command, name, plant_rec)
+             for _, sd, df, c in runs]
     if seeds == 2:
         a, b = ({"seed": i["seed"], "hypervolume": i["convergence"]["hypervolume"],
                  "picked": i["picked"]} for i in infos)
@@ -784,8 +877,11 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
 
 
 def _study_info(study_def: dict, budget: int, seed: int, trials_df: pd.DataFrame,
-                c: dict, command: str | None, name: str) -> dict[str, Any]:
-    """``study.json`` of one seed's search (``convergence`` without criterion 5 yet)."""
+                c: dict, command: str | None, name: str,
+                plant: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``study.json`` of one seed's search (``convergence`` without criterion 5 yet);
+    ``plant``: the plant file's record, the key ``plant`` (absent: the FMU's default
+    plant, so that the studies run before it keep their bytes)."""
     import optuna
 
     space = c["space"]
@@ -827,7 +923,9 @@ def _study_info(study_def: dict, budget: int, seed: int, trials_df: pd.DataFrame
                         "criteria": c["criteria"], "reference_point":
                         list(conv.REFERENCE_POINT), "hypervolume": c["hypervolume"],
                         "hypervolume_history": c["hypervolume_history"], "boxes": c["boxes"]},
-        "command": command or f"scorpio tune {name} --budget {budget} --seed {seed}",
+        "command": command or f"scorpio tune {name} --budget {budget} --seed {seed}"
+        + (f" --plant {plant['path']}" if plant is not None else ""),
+        **({"plant": dict(plant)} if plant is not None else {}),
     }
 
 
