@@ -100,8 +100,10 @@ def register(app: typer.Typer) -> None:
         executor["lockstep"] = lockstep
         command = (f"scorpio tune {shlex.quote(controller)} --budget {budget} --seed {seed}"
                    + (f" --seeds {seeds}" if seeds != 2 else "")
-                   + (f" --min-evaluations {min_evaluations}" if min_evaluations != 200 else "")
-                   + (f" --plant {shlex.quote(str(plant))}" if plant is not None else ""))
+                   + (f" --min-evaluations {min_evaluations}" if min_evaluations != 200 else ""))
+        # study.json's command gets the plant it was started with from run_study; the
+        # line that says how to resume names the one given now
+        again = command + (f" --plant {shlex.quote(str(plant))}" if plant is not None else "")
         if plant_line is not None:
             print(plant_line, file=sys.stderr)
         bar = opts.progress_bar(f"tune {controller}")
@@ -122,7 +124,7 @@ def register(app: typer.Typer) -> None:
                                    progress=progress, temp_inside=True, seeds=seeds,
                                    min_evaluations=min_evaluations, say=say,
                                    plant=plant),
-            f"interrupted: finished batches are kept in {out}; `{command} --out {out} "
+            f"interrupted: finished batches are kept in {out}; `{again} --out {out} "
             f"--resume` continues the study", stderr=True)  # stderr: docs/cli.md
         if json_out:
             print_json({"out": out, "study": out / "study.json",

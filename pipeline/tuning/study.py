@@ -49,6 +49,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shlex
 import shutil
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -831,6 +832,11 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
     out = Path(out)
     if resume:
         check_resume_plant(out, plant_rec)
+        if plant_rec is not None and (out / PLANT_FILE).is_file():
+            # the same plant (its hash): the study keeps the record it was started with,
+            # so that a resumed study's files equal an uninterrupted one's, whatever path
+            # the file is given under now
+            plant_rec = study_plant(out)[1]
     if not resume and out.is_dir() and not out.is_symlink() and any(out.iterdir()):
         raise ConfigError(f"{out}: exists and is not empty; add --resume to continue the "
                           f"study there or choose another --out")
@@ -881,7 +887,8 @@ def _study_info(study_def: dict, budget: int, seed: int, trials_df: pd.DataFrame
                 plant: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """``study.json`` of one seed's search (``convergence`` without criterion 5 yet);
     ``plant``: the plant file's record, the key ``plant`` (absent: the FMU's default
-    plant, so that the studies run before it keep their bytes)."""
+    plant, so that the studies run before it keep their bytes), and ``--plant PATH`` at
+    the end of the command (the path it was started with)."""
     import optuna
 
     space = c["space"]
@@ -923,8 +930,8 @@ def _study_info(study_def: dict, budget: int, seed: int, trials_df: pd.DataFrame
                         "criteria": c["criteria"], "reference_point":
                         list(conv.REFERENCE_POINT), "hypervolume": c["hypervolume"],
                         "hypervolume_history": c["hypervolume_history"], "boxes": c["boxes"]},
-        "command": command or f"scorpio tune {name} --budget {budget} --seed {seed}"
-        + (f" --plant {plant['path']}" if plant is not None else ""),
+        "command": (command or f"scorpio tune {name} --budget {budget} --seed {seed}")
+        + (f" --plant {shlex.quote(plant['path'])}" if plant is not None else ""),
         **({"plant": dict(plant)} if plant is not None else {}),
     }
 
