@@ -228,8 +228,11 @@ def _list_lengths(scenario: str) -> dict[str, int]:
 
 
 def overrides_for(cs: ConditionSet, row: Mapping[str, Any], scenario: str,
-                  seed: int) -> dict[str, Any]:
-    """The override keys that put one scenario in one condition (``row`` of :func:`sample`)."""
+                  seed: int, plant: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The override keys that put one scenario in one condition (``row`` of :func:`sample`).
+
+    ``plant``: the run's plant file values (``{"plant.NAME": value}``); an ``offset`` or
+    ``scale`` condition on one of them starts from it, not from the FMU default."""
     n_items = _list_lengths(scenario)
     out: dict[str, Any] = {}
     for c in cs.conditions:
@@ -242,10 +245,10 @@ def overrides_for(cs: ConditionSet, row: Mapping[str, Any], scenario: str,
                 head, _, tail = key.partition(".*.")
                 keys = [f"{head}.{i}.{tail}" for i in range(n_items.get(head, 0))]
             for k in keys:
-                if c.mode == "offset":
-                    out[k] = _base(scenario, k, seed) + v
-                elif c.mode == "scale":
-                    out[k] = _base(scenario, k, seed) * v
+                if c.mode in ("offset", "scale"):
+                    base = (float(plant[k]) if plant and k in plant
+                            else _base(scenario, k, seed))
+                    out[k] = base + v if c.mode == "offset" else base * v
                 elif c.mode == "integer":
                     out[k] = int(v)
                 else:
@@ -281,9 +284,10 @@ def conditions_spec(claims: Sequence[C.Claim], paper: BatchSpec, cs: ConditionSe
     seed = cs.run_seed
     runs: list[RunSpec] = []
     per_scenario: dict[str, list[dict]] = {}
+    plant = paper.data.get("plant_values")  # the paper batch's plant file (scorpio paper --plant)
     for scen, _ in claim_pairs(claims):
         if scen not in per_scenario:
-            per_scenario[scen] = [overrides_for(cs, row, scen, seed)
+            per_scenario[scen] = [overrides_for(cs, row, scen, seed, plant)
                                   for _, row in table.iterrows()]
     checked: set = set()
     for scen, var in claim_pairs(claims):

@@ -161,6 +161,10 @@ def carried_spec(spec: BatchSpec, df: pd.DataFrame, batch_dir: Path) -> BatchSpe
     from scorpio.pipeline.batch.spec import RunSpec
 
     done = {r["label"]: r for r in df.to_dict("records")}
+    # each carried run keeps the settings of the paper batch's own run of its scenario
+    # (the plant file and parameter files of --plant / --params; none by default)
+    own = {r.seed: r.overrides for r in spec.runs
+           if (r.scenario, r.variant) == (CARRIED_SCENARIO, "anc")}
     runs = []
     for r in spec.runs:
         if (r.scenario, r.variant) != (CARRIED_FROM, "anc"):
@@ -174,7 +178,8 @@ def carried_spec(spec: BatchSpec, df: pd.DataFrame, batch_dir: Path) -> BatchSpe
         runs.append(RunSpec(label=f"{CARRIED_SCENARIO}/{CARRIED_VARIANT}/s{r.seed}",
                             scenario=CARRIED_SCENARIO, controller="anc",
                             variant=CARRIED_VARIANT, seed=r.seed,
-                            overrides={"ctl.cog.theta_o0": round(theta_o, 6)}))
+                            overrides={**own.get(r.seed, {}),
+                                       "ctl.cog.theta_o0": round(theta_o, 6)}))
     if not runs:
         return None
     data = {"logs": spec.data["logs"], "seeds": sorted({r.seed for r in runs}),
@@ -183,13 +188,19 @@ def carried_spec(spec: BatchSpec, df: pd.DataFrame, batch_dir: Path) -> BatchSpe
     return BatchSpec(name="paper-carried", source=spec.source, data=data, runs=tuple(runs))
 
 
-def paper_spec(seeds: int | None = None) -> BatchSpec:
-    """The paper batch, with its seeds cut to the first ``seeds`` when given.
+def paper_spec(seeds: int | None = None, plant: str | Path | None = None,
+               params: Mapping[str, str | Path] | None = None) -> BatchSpec:
+    """The paper batch, with its seeds cut to the first ``seeds`` when given, on the plant
+    file ``plant`` and with the parameter files ``params`` when given.
 
     Parameters
     ----------
     seeds : int, optional
         Number of seeds to keep (>= 1).
+    plant : path, optional
+        A plant parameter file (:func:`plant_setting`): every run on its values.
+    params : mapping, optional
+        ``{controller: parameter file or study directory}`` (:func:`params_setting`).
 
     Returns
     -------
@@ -197,13 +208,196 @@ def paper_spec(seeds: int | None = None) -> BatchSpec:
     """
     from scorpio.pipeline.batch import spec as batch_spec
     spec = batch_spec.load(BATCH)
-    if seeds is None:
+    if seeds is not None:
+        if seeds < 1:
+            raise ConfigError(f"--seeds: expected a positive number, got {seeds}")
+        keep = list(spec.data["seeds"])[:seeds]
+        spec = dataclasses.replace(spec, data={**spec.data, "seeds": keep},
+                                   runs=tuple(r for r in spec.runs if r.seed in keep))
+    return with_setting(spec, plant_setting(plant), params_setting(params, spec))
+
+
+# --------------------------------------------------------------------------------------
+# Another plant (`--plant`) and other parameter files (`--params`)
+# --------------------------------------------------------------------------------------
+
+def plant_setting(plant: str | Path | None) -> dict[str, Any] | None:
+    """The plant file's record (:func:`scorpio.pipeline.sim.plant_file.plant_record`:
+    path as given, values, hash, the values that differ from the FMU defaults), or None
+    for the FMU's default plant. A missing or bad file is a one-line ConfigError."""
+    if plant is None:
+        return None
+    from scorpio.pipeline.sim.plant_file import plant_record
+
+    return plant_record(plant)
+
+
+def _flat(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        if isinstance(v, Mapping):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def params_setting(params: Mapping[str, str | Path] | None, spec: BatchSpec
+                   ) -> dict[str, dict[str, Any]]:
+    """``{controller: {"path", "file", "study", "overrides"}}`` of ``--params
+    NAME=PATH``: PATH is a parameter file of ``data/controllers/`` format (a study's
+    ``selected.toml``) or a study directory (its ``selected.toml``); ``study`` is the
+    study directory when the file sits in one (``study.json`` beside it: its convergence
+    decides the claims, its ``plant`` is compared with the paper's), else None.
+    ``overrides`` are the file's every value as ``ctl.TABLE.KEY`` run overrides (checked
+    by the controller's schema), applied to every run of that controller — its ablations
+    too, whose switches (``data/batches/paper.toml``'s variants) still win, as they do
+    over the shipped file today.
+
+    Raises
+    ------
+    ConfigError
+        A controller the paper batch does not run, a missing path, or a file the
+        controller's schema refuses (naming the file and key).
+    """
+    from scorpio.controllers.params import load_params
+
+    bases = sorted({r.controller for r in spec.runs})
+    out: dict[str, dict[str, Any]] = {}
+    for name, path in (params or {}).items():
+        if name not in bases:
+            raise ConfigError(f"--params {name}={path}: {name!r} is not a controller of "
+                              f"the paper batch ({', '.join(bases)})")
+        p = Path(path)
+        f = p / "selected.toml" if p.is_dir() else p
+        if not f.is_file():
+            raise ConfigError(f"--params {name}={path}: {f}: not found (a parameter file "
+                              "or a scorpio tune study directory)")
+        values = load_params(name, params_file=f)  # one line naming the file and key
+        study = f.parent if (f.parent / "study.json").is_file() else None
+        out[name] = {"path": str(path), "file": str(f),
+                     "study": None if study is None else str(study),
+                     "overrides": {f"ctl.{k}": v for k, v in _flat(values).items()}}
+    return out
+
+
+def params_convergence(params: Mapping[str, Mapping[str, Any]],
+                       tuning_dir: str | Path | None = None
+                       ) -> dict[str, C.ConvergenceSource] | None:
+    """The convergence sources of the claims (:func:`C.study_convergence`) with
+    ``--params``: the committed studies (``tuning_dir``, default ``data/tuning``), and for
+    each controller given a file, its study directory, or — for a file that is not a
+    study's — a report that has not converged (the claims resting on it are undecided:
+    nothing says how those parameters were found). None without ``params`` (the
+    committed studies, as :func:`C.evaluate_claims` reads them by default)."""
+    if not params:
+        return None
+    from scorpio.data import data_path
+
+    root = Path(tuning_dir) if tuning_dir is not None else data_path("tuning")
+    out: dict[str, C.ConvergenceSource] = {
+        p.parent.name: p.parent for p in sorted(root.glob("*/study.json"))}
+    for name, v in params.items():
+        out[name] = Path(v["study"]) if v["study"] else {
+            "converged": False, "criteria": {},
+            "reason": f"parameters from {v['path']}, not a scorpio tune study (no "
+                      "study.json beside the file)"}
+    return out
+
+
+def _setting_key(data: Mapping[str, Any]) -> tuple[str | None, dict[str, str]]:
+    rec = data.get("plant_record")
+    return ((rec or {}).get("sha256"),
+            {k: v["file"] for k, v in (data.get("params") or {}).items()})
+
+
+def check_resume_setting(batch_dir: Path, spec: BatchSpec) -> None:
+    """Refuse ``--resume`` of a paper batch started on another plant or with other
+    parameter files: one line naming both (the batch engine would only say "holds
+    another batch")."""
+    from scorpio.pipeline.sim.plant_file import plant_text
+
+    try:
+        old = json.loads((batch_dir / "batch.json").read_text()).get("spec", {})
+    except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+        return  # no batch yet, or the engine's own check names the damaged file
+    if not isinstance(old, dict) or _setting_key(old) == _setting_key(spec.data):
+        return
+    (was_plant, was_params), (new_plant, new_params) = (_setting_key(old),
+                                                        _setting_key(spec.data))
+    if was_plant != new_plant:
+        raise ConfigError(f"{batch_dir}: --resume on another plant: the batch runs on "
+                          f"{plant_text(old.get('plant_record'), limit=3)}, this one on "
+                          f"{plant_text(spec.data.get('plant_record'), limit=3)}; resume "
+                          "with the batch's --plant or choose another --out")
+    raise ConfigError(f"{batch_dir}: --resume with other --params: the batch ran with "
+                      f"{was_params or 'the shipped parameters'}, this one with "
+                      f"{new_params or 'the shipped parameters'}; choose another --out")
+
+
+def setting_lines(data: Mapping[str, Any]) -> list[str]:
+    """What the report says of the plant and the controllers' parameters of a paper batch
+    (its spec's data): which plant (path, hash, the values that differ from the FMU
+    defaults) and, per controller, which parameter file and the plant it was tuned on.
+    Empty for the default batch (the FMU's default plant, the shipped files)."""
+    from scorpio.pipeline.sim.plant_file import plant_text
+
+    rec = data.get("plant_record")
+    params = data.get("params") or {}
+    if rec is None and not params:
+        return []
+    lines = [f"Plant: {plant_text(rec)}."]
+    bases = list(dict.fromkeys(r for r in data.get("controllers", [])
+                               if r in ("anc", "pid", "lqr", "lqi")))
+    for name in dict.fromkeys([*bases, *params]):
+        v = params.get(name)
+        if v is None:
+            lines.append(f"{name}: the shipped data/controllers/{name}.toml, tuned on the "
+                         "FMU's default plant (data/tuning/)"
+                         + (" — not on this plant: pass --params "
+                            f"{name}=DIR (a `scorpio tune {name} --plant FILE` study) to "
+                            "compare it tuned for this plant" if rec is not None else "")
+                         + ".")
+            continue
+        tuned = "not from a scorpio tune study (its claims are undecided)"
+        if v["study"]:
+            try:
+                study = json.loads((Path(v["study"]) / "study.json").read_text())
+            except (OSError, UnicodeDecodeError, ValueError):
+                study = {}
+            srec = study.get("plant") if isinstance(study, dict) else None
+            same = (srec or {}).get("sha256") == (rec or {}).get("sha256")
+            tuned = (f"from the study {v['study']}, tuned on {plant_text(srec, limit=3)}"
+                     + ("" if same else " — NOT the plant of this report"))
+        lines.append(f"{name}: {v['file']} ({tuned}).")
+    if rec is not None:
+        lines.append("The front readings are those of the committed studies (data/tuning/, "
+                     "the FMU's default plant).")
+    return lines
+
+
+def with_setting(spec: BatchSpec, plant: Mapping[str, Any] | None,
+                 params: Mapping[str, Mapping[str, Any]]) -> BatchSpec:
+    """``spec`` on another plant and with other parameter files: every run's overrides
+    become ``{**plant values, **parameter file values, **the run's own}`` — the
+    precedence of a batch spec's ``plant = FILE`` (``pipeline/batch/spec.py``): a run's
+    own settings (a condition's ``plant.M`` or ``ctl.robot.i_max``, a variant's switch,
+    C5's carried estimate) win over the files. The spec's data records both
+    (``plant_record``, ``plant_values``: the keys a conditions batch reads, ``params``),
+    so its hash, and with it ``--resume``, tells them apart; with neither the spec is
+    returned unchanged (the default report keeps its hashes and baseline)."""
+    if plant is None and not params:
         return spec
-    if seeds < 1:
-        raise ConfigError(f"--seeds: expected a positive number, got {seeds}")
-    keep = list(spec.data["seeds"])[:seeds]
-    return dataclasses.replace(spec, data={**spec.data, "seeds": keep},
-                               runs=tuple(r for r in spec.runs if r.seed in keep))
+    plant_set = {f"plant.{k}": v for k, v in (plant or {}).get("values", {}).items()}
+    runs = tuple(dataclasses.replace(r, overrides={
+        **plant_set, **params.get(r.controller, {}).get("overrides", {}), **r.overrides})
+        for r in spec.runs)
+    data = dict(spec.data)
+    if plant is not None:
+        data.update(plant_record=dict(plant), plant_values=plant_set)
+    if params:
+        data["params"] = {k: dict(v) for k, v in params.items()}
+    return dataclasses.replace(spec, data=data, runs=runs)
 
 
 def _prepare_batch_dir(batch_dir: Path, resume: bool, batch: str = BATCH) -> None:
@@ -228,12 +422,19 @@ def _prepare_batch_dir(batch_dir: Path, resume: bool, batch: str = BATCH) -> Non
 
 def conditions_batch(claims: Sequence[C.Claim], n: int | None = None,
                      conditions_file: str | Path | None = None,
-                     seeds: int | None = None) -> tuple[BatchSpec, pd.DataFrame, K.ConditionSet]:
+                     seeds: int | None = None, plant: str | Path | None = None,
+                     params: Mapping[str, str | Path] | None = None
+                     ) -> tuple[BatchSpec, pd.DataFrame, K.ConditionSet]:
     """The conditions batch of ``scorpio paper`` (``--conditions N``; default: the file's
-    ``count``): the spec, the sampled conditions and the conditions file."""
+    ``count``): the spec, the sampled conditions and the conditions file. With ``plant``
+    and ``params`` (:func:`paper_spec`) every condition run is on that plant with those
+    parameter files, and a model-error condition (``mode = "scale"``: ``plant.M`` × u)
+    scales the plant file's value, not the FMU default."""
     cs = K.load_conditions(conditions_file)
-    spec, table = K.conditions_spec(mappable(claims), paper_spec(seeds), cs, n)
-    return spec, table, cs
+    paper = paper_spec(seeds, plant, params)
+    spec, table = K.conditions_spec(mappable(claims), paper, cs, n)
+    return (with_setting(spec, paper.data.get("plant_record"), paper.data.get("params", {})),
+            table, cs)
 
 
 def mappable(claims: Sequence[C.Claim]) -> list[C.Claim]:
@@ -281,13 +482,15 @@ def tuning_seeds(tuning_dir: str | Path | None = None) -> dict[str, dict[int, li
 
 
 def check_out_of_sample(seeds: Sequence[int], cs: K.ConditionSet | None = None,
-                        tuning_dir: str | Path | None = None, source: str = "") -> None:
+                        tuning_dir: str | Path | None = None, source: str = "",
+                        studies: Sequence[str | Path] = ()) -> None:
     """Refuse claims judged on seeds or conditions the tuning saw.
 
     The claims' seeds (the paper batch's ``seeds``) and the conditions batch's
     sensor-noise seed (``run_seed``) must differ from every noise seed a committed study
     ran its evaluations with, and the conditions' Latin-hypercube seed from every
-    conditions seed a study was tuned over (:func:`tuning_seeds`).
+    conditions seed a study was tuned over (:func:`tuning_seeds`); ``studies``: more
+    study directories whose seeds count too (those of ``--params``).
 
     Raises
     ------
@@ -295,6 +498,10 @@ def check_out_of_sample(seeds: Sequence[int], cs: K.ConditionSet | None = None,
         Naming the seed, where it is set and the study that used it.
     """
     used = tuning_seeds(tuning_dir)
+    for d in studies:
+        for kind, by_seed in tuning_seeds(d).items():
+            for x, files in by_seed.items():
+                used[kind].setdefault(x, []).extend(files)
     checks = [(int(x), source or f"data/batches/{BATCH}.toml", "seeds", "scenario")
               for x in seeds]
     if cs is not None:
@@ -418,7 +625,8 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
               fronts: Callable[[Path], Path | None] | None = None,
               progress: Callable[[int, int, dict | None], None] | None = None,
               force: bool = False, lockstep: bool = True,
-              tuning_dir: str | Path | None = None) -> PaperReport:
+              tuning_dir: str | Path | None = None, plant: str | Path | None = None,
+              params: Mapping[str, str | Path] | None = None) -> PaperReport:
     """Run the paper batch and the conditions batch, and write the report.
 
     ``out`` is claimed by the output policy (:func:`scorpio.pipeline.output.claim_output`;
@@ -454,6 +662,17 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
     tuning_dir : path, optional
         The tuning studies the seeds must be disjoint from and the front readings read
         (default ``data/tuning``).
+    plant : path, optional
+        A plant parameter file (``scorpio identify``'s ``identified.toml``): every run of
+        both batches on its values (:func:`with_setting`); the report names it (path,
+        hash, the values that differ from the FMU defaults). The controllers keep their
+        shipped parameters — tuned on the FMU's default plant — unless ``params`` gives
+        others, and the report says which.
+    params : mapping, optional
+        ``{controller: parameter file or scorpio tune study directory}``
+        (:func:`params_setting`): that controller's runs (its ablations too) use the file;
+        a study's convergence decides its claims, and its seeds join the out-of-sample
+        check.
 
     Returns
     -------
@@ -466,13 +685,17 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
 
     out = Path(out)
     claims = C.load_claims(claims_file)  # a bad claims file fails before anything is made
-    spec = paper_spec(seeds)
+    spec = paper_spec(seeds, plant, params)
     cond = None
     if conditions != 0:
-        cond = conditions_batch(claims, conditions, conditions_file, seeds)
+        cond = conditions_batch(claims, conditions, conditions_file, seeds, plant, params)
+    studies = [Path(v["study"]) for v in spec.data.get("params", {}).values() if v["study"]]
     # judged out of sample: no seed the tuning ran on, checked before anything is made
     check_out_of_sample(spec.data["seeds"], cond[2] if cond else None, tuning_dir,
-                        source=spec.source)
+                        source=spec.source, studies=studies)
+    convergence = params_convergence(spec.data.get("params", {}), tuning_dir)
+    if resume:
+        check_resume_setting(out / "batch", spec)
     claim_output(out, "paper", force=force,
                  inputs=[claims_file] if claims_file is not None else ())
     total = len(spec.runs) + (len(cond[0].runs) if cond else 0)
@@ -503,7 +726,7 @@ def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
         table = cond[1]
     report = write_paper_report(df, out, batch_dir, claims=claims, claims_file=claims_file,
                           t_start=t0, conditions=(cdf, table, cond[2]) if cond else None,
-                          fronts=fronts, tuning_dir=tuning_dir)
+                          fronts=fronts, tuning_dir=tuning_dir, convergence=convergence)
     return report
 
 
@@ -597,10 +820,13 @@ def verdict_rows(claims: Sequence[dict]) -> list[list[str]]:
 def _notes(df: pd.DataFrame, info: dict) -> list[str]:
     seeds = _seeds(df)
     n_ok = int((df["status"] == "complete").sum()) if len(df) else 0
+    setting = setting_lines(info.get("spec") or {})
     return [
         f"Runs: {len(df)} ({n_ok} complete), seeds {seeds}, code version "
         f"`{info.get('code_version', '?')}`, FMU `{str(info.get('fmu_sha256', '?'))[:12]}`.",
         "",
+        *([f"**Plant and parameters** (`--plant`, `--params`). {' '.join(setting)}", ""]
+          if setting else []),
         "**How the verdicts are computed.** Every verdict is computed from the metric values "
         "of this batch (`docs/metrics.md`), by the tests of `data/claims.toml` "
         "(`docs/claims.md`); none is written by hand. Each side of a test is reduced to its "

@@ -58,6 +58,16 @@ def paper_command(
                                   help="Address of a Dask scheduler (tcp://host:8786)."),
     dask_local: int = typer.Option(None, "--dask-local",
                                    help="Start a Dask LocalCluster of N workers."),
+    plant: Path = typer.Option(None, "--plant",
+                               help="Plant parameter file ([plant] table, e.g. scorpio "
+                                    "identify's identified.toml): every run on it; the "
+                                    "report names it."),
+    params: list[str] = typer.Option([], "--params", metavar="NAME=PATH",
+                                     help="Parameters of controller NAME (anc, pid, lqr, "
+                                          "lqi) from a parameter file or a `scorpio tune` "
+                                          "study directory (its selected.toml; its "
+                                          "convergence decides the claims); repeatable. "
+                                          "Default: the shipped files."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
     lockstep: bool = typer.Option(True, "--lockstep/--no-lockstep",
                                   help="Step the runs that share a timeline together "
@@ -82,6 +92,7 @@ def paper_command(
         conditions_batch,
         paper_spec,
         run_paper,
+        setting_lines,
         summary_lines,
     )
 
@@ -90,7 +101,17 @@ def paper_command(
             raise ConfigError(f"{name}: expected a positive number, got {v}")
     if conditions is not None and conditions < 0:
         raise ConfigError(f"--conditions: expected a number >= 0, got {conditions}")
-    total = len(paper_spec(seeds).runs)
+    by_name: dict[str, Path] = {}
+    for item in params:
+        name, sep, path = item.partition("=")
+        if not sep or not name.strip() or not path.strip():
+            raise ConfigError(f"--params {item!r}: expected NAME=PATH (anc=tuned/anc)")
+        if name.strip() in by_name:
+            raise ConfigError(f"--params: {name.strip()} given twice")
+        by_name[name.strip()] = Path(path.strip())
+    # the plant and parameter files are read and checked here, before anything is made
+    spec = paper_spec(seeds, plant, by_name)
+    total = len(spec.runs)
     if conditions != 0:
         total += len(conditions_batch(load_claims(), conditions, seeds=seeds)[0].runs)
     console = Console(stderr=True)
@@ -107,7 +128,8 @@ def paper_command(
             report = run_paper(out, workers=workers, seeds=seeds, resume=resume,
                                conditions=conditions, scheduler=scheduler,
                                dask_local=dask_local, fronts=draw_fronts, progress=progress,
-                               force=force, lockstep=lockstep)
+                               force=force, lockstep=lockstep, plant=plant,
+                               params=by_name or None)
     df = report.results
     ok = int((df["status"] == "complete").sum()) if len(df) else 0
     held = sum(c["holds"] for c in report.claims)
@@ -120,9 +142,13 @@ def paper_command(
                     "condition_runs_complete": None if cdf is None else c_ok,
                     "claims_held": held, "claims_undecided": undecided,
                     "claims": report.claims,
+                    "plant": spec.data.get("plant_record"),
+                    "params": spec.data.get("params"),
                     "wall_time_s": report.wall_time_s, "files": report.files})
         return
     for line in summary_lines(report):
+        print(line)
+    for line in setting_lines(spec.data):
         print(line)
     cond = ""
     if cdf is not None:
