@@ -236,6 +236,12 @@ def test_paper_on_the_plant_file_says_which_plant_and_parameters(studies, paper_
     claims = json.loads((paper_dir / "claims.json").read_text())
     on_pid = [c for c in claims if any("pid" == s for s in c.get("studies", {}))]
     assert on_pid and all(not c["decided"] for c in on_pid)
+    # the front readings read only studies of this plant: the PID's study is one, the
+    # ANC's committed study (the default plant) is not
+    fronts = [c["front_reading"] for c in claims if c.get("front_reading")]
+    assert fronts and all(f["text"].startswith("no front reading: anc ")
+                          and "no tune study on this report's plant" in f["text"]
+                          for f in fronts if "anc" in (f["a"], f["b"]))
 
 
 def test_paper_resume_on_another_plant_is_refused(studies, paper_dir, tmp_path):

@@ -371,8 +371,8 @@ def setting_lines(data: Mapping[str, Any]) -> list[str]:
                      + ("" if same else " — NOT the plant of this report"))
         lines.append(f"{name}: {v['file']} ({tuned}).")
     if rec is not None:
-        lines.append("The front readings are those of the committed studies (data/tuning/, "
-                     "the FMU's default plant).")
+        lines.append("The front readings read only studies tuned on this plant (the "
+                     "committed ones, data/tuning/, are of the FMU's default plant).")
     return lines
 
 
@@ -529,7 +529,8 @@ def _study_dirs(name: str, tuning_dir: Path) -> list[Path]:
 
 
 def front_reading(a: str, b: str, tuning_dir: str | Path | None = None,
-                  convergence: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                  convergence: Mapping[str, Any] | None = None,
+                  studies: FrontStudies | None = None) -> dict[str, Any]:
     """A claim read on the tuning fronts: at equal rejection, which front needs less
     start-up effort, over the studies' seeds.
 
@@ -538,6 +539,9 @@ def front_reading(a: str, b: str, tuning_dir: str | Path | None = None,
     is read against each study of the other) and compared by
     :func:`scorpio.pipeline.tuning.fronts.compare_fronts` at :data:`FRONT_LEVELS`
     rejection levels spread evenly over the range both feasible fronts reach.
+    ``studies`` (:func:`front_studies`: ``scorpio paper --plant`` / ``--params``) gives
+    the study directories of some names instead, or of every name (``exclusive``: a name
+    it lacks has no study on that plant, and no front reading).
 
     Returns
     -------
@@ -555,9 +559,12 @@ def front_reading(a: str, b: str, tuning_dir: str | Path | None = None,
 
     root = Path(tuning_dir) if tuning_dir is not None else data_path("tuning")
     fronts: dict[str, list[tuple[int, pd.DataFrame]]] = {}
+    given, exclusive = studies if studies is not None else ({}, False)
+    missing = [n for n in (a, b) if (exclusive or n in given) and not given.get(n)]
     for name in (a, b):
         fronts[name] = []
-        for d in _study_dirs(name, root):
+        dirs = given[name] if name in given else [] if exclusive else _study_dirs(name, root)
+        for d in dirs:
             _, f, info = load_front(d)
             if "feasible" in f.columns:
                 f = f[f["feasible"].astype(bool)]
@@ -586,6 +593,13 @@ def front_reading(a: str, b: str, tuning_dir: str | Path | None = None,
                            "n": len(diffs), "diff_min": min(diffs) if diffs else None,
                            "diff_max": max(diffs) if diffs else None,
                            "converged": converged}
+    if missing:
+        out["text"] = (f"no front reading: {' and '.join(missing)} "
+                       f"{'has' if len(missing) == 1 else 'have'} no tune study "
+                       + ("on this report's plant" if exclusive else "(parameters from a "
+                          "file)") + " (scorpio paper --params NAME=DIR gives a "
+                       "controller's)")
+        return out
     if not diffs:
         out["text"] = (f"no front reading: {a} and {b} have no committed fronts that reach "
                        "a common rejection")
@@ -608,13 +622,47 @@ def front_reading(a: str, b: str, tuning_dir: str | Path | None = None,
     return out
 
 
+#: The study directories of the front readings (:func:`front_studies`): name -> its
+#: studies' directories (one per sampler seed), and whether a name not given has none.
+FrontStudies = tuple[Mapping[str, Sequence[Path]], bool]
+
+
+def front_studies(data: Mapping[str, Any]) -> FrontStudies | None:
+    """The studies the front readings of a paper batch (its spec's data) read: None for
+    the default batch (the committed studies). With ``--params``, a controller given a
+    study directory reads that study (and its second seed, ``DIR/seedN``); with
+    ``--plant`` only studies tuned on that plant (``study.json``'s ``plant`` hash) count,
+    and every other name — the committed studies, tuned on the default plant — has no
+    front on it (``exclusive``)."""
+    rec = data.get("plant_record")
+    params = data.get("params") or {}
+    if rec is None and not params:
+        return None
+    given: dict[str, list[Path]] = {}
+    for name, v in params.items():
+        if not v.get("study"):
+            given[name] = []  # a bare parameter file has no front
+            continue
+        d = Path(v["study"])
+        try:
+            info = json.loads((d / "study.json").read_text())
+        except (OSError, UnicodeDecodeError, ValueError):
+            info = {}
+        srec = info.get("plant") if isinstance(info, dict) else None
+        same = (srec or {}).get("sha256") == (rec or {}).get("sha256")
+        given[name] = ([p for p in [d, *sorted(q.parent for q in d.glob("seed*/front.parquet"))]
+                        if (p / "front.parquet").is_file()] if same else [])
+    return given, rec is not None
+
+
 def attach_fronts(evaluated: list[dict], tuning_dir: str | Path | None = None,
-                  convergence: Mapping[str, Any] | None = None) -> None:
+                  convergence: Mapping[str, Any] | None = None,
+                  studies: FrontStudies | None = None) -> None:
     """Put :func:`front_reading` into every claim object that names a ``front``."""
     for c in evaluated:
         if c.get("front"):
             c["front_reading"] = front_reading(*c["front"], tuning_dir=tuning_dir,
-                                               convergence=convergence)
+                                               convergence=convergence, studies=studies)
 
 
 def run_paper(out: str | Path = DEFAULT_OUT, *, workers: int | None = None,
@@ -1480,7 +1528,7 @@ def write_paper_report(results: pd.DataFrame, out: str | Path, batch_dir: str | 
     except (OSError, json.JSONDecodeError):
         info = {}
     evaluated = C.evaluate_claims(results, claims=claims, convergence=convergence)
-    attach_fronts(evaluated, tuning_dir, convergence)
+    attach_fronts(evaluated, tuning_dir, convergence, front_studies(info.get("spec") or {}))
     files: dict[str, Path] = {}
     maps: dict[str, Path] = {}
     sens = None
