@@ -70,7 +70,15 @@ Objective = Callable[[Mapping[str, float]], Mapping[str, float]]
 
 SPACES_FILE = data_path("tuning", "spaces.toml")
 VARIANTS_FILE = data_path("batches", "paper.toml")
-BATCH_SIZE = 24
+#: Trials per ask-batch. 96: each batch's runs then form lockstep blocks large enough to
+#: pay the array controllers' fixed per-tick cost (~0.5 ms, a few hundred numpy calls)
+#: over many runs — the 10 s scenarios one block of 192 runs, the others 96 each. A
+#: tuning evaluation of the ANC cost 0.79 CPU-s with 24 evaluations per block and 0.36 s
+#: with 96 (PID 0.46 -> 0.26 s; `benchmarks/bench_lockstep.py --trials 24 / 96`, same
+#: machine and load, docs/performance.md). Constant liar keeps the 96 pending trials
+#: apart; the refinement's CMA-ES generations (~12 x up to 8 starts) and the neighbour
+#: checks (6 per parameter) are batches of about this size too.
+BATCH_SIZE = 96
 N_STARTUP = 20
 REJECTION_SLACK = 0.10
 SEED_RUNS = 0
