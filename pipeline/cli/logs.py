@@ -97,7 +97,8 @@ def register(app: typer.Typer) -> None:
 
 
 def _reanalyze_one(log: Path, out: Path, dbc: Path | None, signal_map: Path | None,
-                   overrides: list[str], show: bool) -> dict[str, Any]:
+                   overrides: list[str], show: bool, dt: float | None = None
+                   ) -> dict[str, Any]:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from scorpio.pipeline.reanalysis import reanalyze, write_outputs
@@ -115,7 +116,7 @@ def _reanalyze_one(log: Path, out: Path, dbc: Path | None, signal_map: Path | No
             bar.advance(tasks[stage], n)
 
         res = reanalyze(log, dbc=dbc, signal_map=signal_map, overrides=overrides,
-                        progress=progress)
+                        progress=progress, dt=dt)
         write_outputs(res, out)
     return res.metrics
 
@@ -143,18 +144,30 @@ def register_reanalyze(app: typer.Typer) -> None:
             "--progress/--no-progress", help="progress bar (default: long logs, terminal)"
         )] = None,
         force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False,
+        dt: Annotated[float | None, typer.Option(
+            "--dt", help="grid period, s (default: the log's own rate, the median sample "
+                         "interval of its IMU)")] = None,
+        strict: Annotated[bool, typer.Option(
+            "--strict", help="exit 3 when the axis and sign check finds something (the "
+                             "outputs are written)")] = False,
         json_out: Json = False,
     ) -> None:
         """Re-run the attitude filter and the CoG identification on logs, offline.
 
         Writes reanalysis.parquet, metrics.json, report.md, report.html and figures
-        per log.
-        Exit status 2 on bad input, 3 if a log was damaged (what was read is analysed),
-        130 on Ctrl-C (nothing half-written under the final names).
+        per log, on a grid at the log's own rate (or --dt), and checks the IMU's axes
+        and signs (warnings naming the fix for the signal map).
+        Exit status 2 on bad input, 3 if a log was damaged (what was read is analysed)
+        or, with --strict, if the axis check found something, 130 on Ctrl-C (nothing
+        half-written under the final names).
         """
         from scorpio.errors import EXIT_PARTIAL, ScorpioError
         from scorpio.pipeline.cli._common import on_interrupt
         from scorpio.pipeline.output import claim_output, inside, safe_name
+        from scorpio.pipeline.reanalysis.source import check_period
+
+        if dt is not None:
+            check_period(dt, None, "the log")  # <= 0: one line, before any log is read
 
         worst = 0
         taken: set[str] = set()
@@ -193,7 +206,8 @@ def register_reanalyze(app: typer.Typer) -> None:
                                                           and sys.stderr.isatty())
             try:
                 with on_interrupt():
-                    m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show)
+                    m = _reanalyze_one(log, target, dbc, signal_map, list(set_ or []), show,
+                                       dt)
             except ScorpioError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 entry.update(exit_code=exc.exit_code, error=str(exc))
@@ -212,6 +226,23 @@ def register_reanalyze(app: typer.Typer) -> None:
             # the Kalman gate's warnings (pipeline/reanalysis/replay.py: rejections)
             for w in (m.get("kalman") or {}).get("rejections", {}).get("warnings", ()):
                 print(f"warning: {log}: {w}", file=sys.stderr)
+            grid = m.get("grid") or {}
+            if grid:
+                print(f"{log}: grid {grid['period_s'] * 1e3:g} ms ({grid['from']})",
+                      file=sys.stderr)
+            if (m.get("choices") or {}).get("controller_replay", "").startswith(
+                    "not replayed: the grid"):
+                print(f"note: {log}: online controller "
+                      f"{m['choices']['controller_replay']}", file=sys.stderr)
+            # the axis and sign check (pipeline/reanalysis/axes.py): warnings, or with
+            # --strict errors and exit 3 (the outputs are written, as for a damaged log)
+            axes = m.get("axes") or []
+            for a in axes:
+                print(f"{'error' if strict else 'warning'}: {log}: {a['message']}",
+                      file=sys.stderr)
+            if axes and strict:
+                entry.update(exit_code=EXIT_PARTIAL)
+                worst = max(worst, EXIT_PARTIAL)
         if json_out:
             print_json(entries)
         if worst:

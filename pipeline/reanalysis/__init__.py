@@ -2,7 +2,8 @@
 
 Given a log — a project run directory or its ``timeseries.parquet`` / ``log.mcap`` /
 ``can.blf``, a foreign CAN log with its DBC and a signal map, or a CSV IMU table — the
-canonical channels are built on the 5 ms controller grid
+canonical channels are built on a grid at the log's own rate (the project's: the 5 ms
+controller grid)
 (:func:`~scorpio.pipeline.logs.signal_map.load_channels`,
 :func:`~scorpio.pipeline.logs.align.align`)
 and then, with the **online code** (``scorpio.controllers``):
@@ -27,8 +28,10 @@ attitude where the log has them (:func:`agreement_table`). See ``docs/reanalysis
 
 Modules:
 
-- :mod:`~.source` — the log and its channels on the 5 ms grid (:class:`Source`,
-  :func:`resolve_source`, :class:`Grid`, :func:`build_grid`);
+- :mod:`~.source` — the log and its channels on a grid at its own rate or ``--dt``
+  (:class:`Source`, :func:`resolve_source`, :class:`Grid`, :func:`build_grid`,
+  :func:`log_period`);
+- :mod:`~.axes` — the axis and sign check (:func:`check_axes`, :class:`AxisFinding`);
 - :mod:`~.replay` — replay of the online estimators (:func:`resolve_params`,
   :func:`replay_kalman`, :func:`replay_controller`);
 - :mod:`~.offline_kalman` — the vectorised attitude filter;
@@ -45,12 +48,20 @@ rule) and :mod:`scorpio.data`.
 """
 
 from scorpio.pipeline.reanalysis.analyse import Reanalysis, agreement, agreement_table, reanalyze
+from scorpio.pipeline.reanalysis.axes import AxisError, AxisFinding, check_axes
 from scorpio.pipeline.reanalysis.cog import batch_offset, replay_cog
 from scorpio.pipeline.reanalysis.offline_kalman import KF_KEYS
 from scorpio.pipeline.reanalysis.outputs import write_outputs
 from scorpio.pipeline.reanalysis.replay import replay_controller, replay_kalman, resolve_params
-from scorpio.pipeline.reanalysis.source import Grid, Source, build_grid, resolve_source
+from scorpio.pipeline.reanalysis.source import (
+    Grid,
+    Source,
+    build_grid,
+    log_period,
+    resolve_source,
+)
 
-__all__ = ["KF_KEYS", "Grid", "Reanalysis", "Source", "agreement", "agreement_table",
-           "batch_offset", "build_grid", "reanalyze", "replay_cog", "replay_controller",
-           "replay_kalman", "resolve_params", "resolve_source", "write_outputs"]
+__all__ = ["KF_KEYS", "AxisError", "AxisFinding", "Grid", "Reanalysis", "Source",
+           "agreement", "agreement_table", "batch_offset", "build_grid", "check_axes",
+           "log_period", "reanalyze", "replay_cog", "replay_controller", "replay_kalman",
+           "resolve_params", "resolve_source", "write_outputs"]

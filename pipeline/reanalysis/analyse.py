@@ -14,7 +14,15 @@ import pandas as pd
 
 from scorpio.config import parse_assignments
 from scorpio.errors import ConfigError, LogFormatError, PartialLogError
-from scorpio.pipeline.reanalysis.cog import QS_OMEGA, QS_V, SETTLE_S, batch_offset, replay_cog
+from scorpio.pipeline.reanalysis.axes import check_axes
+from scorpio.pipeline.reanalysis.cog import (
+    QS_OMEGA,
+    QS_V,
+    SETTLE_S,
+    batch_offset,
+    cog_at_period,
+    replay_cog,
+)
 from scorpio.pipeline.reanalysis.offline_kalman import pitch_source
 from scorpio.pipeline.reanalysis.replay import (
     replay_controller,
@@ -26,6 +34,7 @@ from scorpio.pipeline.reanalysis.source import (
     Grid,
     Source,
     build_grid,
+    check_period,
     log_damage,
     log_events,
     resolve_source,
@@ -69,7 +78,8 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
               signal_map: str | Path | None = None,
               overrides: Sequence[str] | Mapping[str, Any] | None = None,
               progress: Callable[[str, int], None] | None = None,
-              fast: bool = True, controller: bool = True) -> Reanalysis:
+              fast: bool = True, controller: bool = True,
+              dt: float | None = None) -> Reanalysis:
     """Reanalyse one log (see the module docstring).
 
     Parameters
@@ -84,18 +94,28 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     fast : bool
         Also run the vectorised Kalman and report its agreement.
     controller : bool
-        Replay the whole online ANC where the log allows it.
+        Replay the whole online ANC where the log allows it (at the controller's own
+        period only: on a grid of another period the replay is skipped, and
+        ``metrics["choices"]["controller_replay"]`` says why).
+    dt : float, optional
+        The grid's period, s (``--dt``); default the log's own rate
+        (:func:`~scorpio.pipeline.reanalysis.source.median_period`; the project's logs:
+        5 ms). Reported in ``metrics["grid"]``.
+
+    The axis and sign check (:func:`~scorpio.pipeline.reanalysis.axes.check_axes`) runs
+    on the grid; its findings are ``metrics["axes"]`` (JSON-ready, with their message).
 
     Returns
     -------
     Reanalysis
     """
+    period_ns = None if dt is None else check_period(dt, None, "the log")
     src = resolve_source(log, dbc, signal_map)
     ov = parse_assignments(overrides)
     map_ov = {k[4:]: ov.pop(k) for k in list(ov) if k.startswith("map.")}  # signal map
     try:
         grid = build_grid(src, None if progress is None else (lambda n: progress("read", n)),
-                          map_overrides=map_ov)
+                          map_overrides=map_ov, period_ns=period_ns)
         f = grid.frame
         if len(f) == 0:
             raise LogFormatError(f"{src.path}: no samples")
@@ -124,7 +144,13 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     scen = scen_meta if isinstance(scen_meta, Mapping) else {}
     delay = int(scen.get("delay_steps", 0) or 0)
     t = f["t"].to_numpy()
-    kal, kinfo = replay_kalman(f, params, delay, fast=fast)
+    # the filters step at the grid's period; the controller's own dt (the same float the
+    # online code used) where the grid is at its period, so the project's logs replay
+    # bit for bit
+    ctl_dt = float(params["robot"]["dt"])
+    same = grid.period_ns == int(round(ctl_dt * 1e9))
+    grid_dt = ctl_dt if same else grid.dt
+    kal, kinfo = replay_kalman(f, params, delay, fast=fast, dt=grid_dt)
     # the output's columns collected as arrays and made one frame at the end without a
     # copy (pd.DataFrame(copy=False): one block per column, which pyarrow also takes
     # without a copy): assigning them one by one copied each and consolidated the blocks
@@ -144,7 +170,18 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
         command = (np.nan_to_num(vt) != 0.0) | (np.nan_to_num(wt) != 0.0)
     rep = None
     ctl_name, ctl_params = run_controller(src.meta)
-    if controller and src.project and ctl_name is not None and ctl_params is not None:
+    replay_why = "replayed at the controller's period"
+    if not (controller and src.project and ctl_name is not None and ctl_params is not None):
+        replay_why = "not replayed: " + ("not asked" if not controller else
+                                         "no run metadata with the controller")
+    elif not same:
+        # the controller is a function of its ticks: on another grid its every time
+        # constant would be off; replayed only where it ran
+        replay_why = (f"not replayed: the grid is {grid.period_ns / 1e6:g} ms, the run's "
+                      f"controller ran every {ctl_dt * 1e3:g} ms (--dt {ctl_dt:g} "
+                      "replays it)")
+        grid.notes.append(f"online controller {replay_why}")
+    else:
         # the run's own controller, with the --set overrides of the sections it has
         rep = replay_controller(f, ctl_name, {k: params[k] for k in ctl_params}, delay,
                                 None if progress is None
@@ -160,7 +197,13 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
     else:
         u_i, ui_from = None, ("none in the log: pitch only (u_I := d0 (theta - theta_o), "
                               "theta_Sigma = window mean of the pitch)")
-    theta_o = replay_cog(kal["theta_off"], u_i, params, balance, command)
+    cog_params = params
+    if not same:
+        cog_params = {**params, "cog": cog_at_period(params["cog"], ctl_dt, grid_dt)}
+        grid.notes.append(f"CoG identification at the grid's {grid_dt * 1e3:g} ms: window "
+                          f"{cog_params['cog']['window']} samples, c0, h_max, mu scaled to "
+                          f"the same time constants as at {ctl_dt * 1e3:g} ms")
+    theta_o = replay_cog(kal["theta_off"], u_i, cog_params, balance, command)
     cols["theta_o_off"] = theta_o
     if u_i is not None:
         cols["u_I"] = u_i
@@ -186,9 +229,12 @@ def reanalyze(log: str | Path, dbc: str | Path | None = None,
                           "signal_map": str(src.signal_map) if src.signal_map else None,
                           "dbc": str(src.dbc) if src.dbc else None,
                           "parameters": params_from, "kalman": params["kalman"],
-                          "cog": params.get("cog"), "u_I": ui_from,
+                          "cog": cog_params.get("cog"), "u_I": ui_from,
+                          "controller_replay": replay_why,
                           "events": events_from, "notes": src.notes + grid.notes}
     metrics["events"] = events
+    metrics["grid"] = {"period_s": grid.dt, "from": grid.period_from}
+    metrics["axes"] = [a.to_dict() for a in check_axes(f, grid.dt)]
     metrics["kalman"] = kinfo
     metrics["batch_offset"] = {
         "median": b_med, "mean": b_mean, "samples": int(qs.sum()),

@@ -17,6 +17,25 @@ SETTLE_S = 2.0    # s after the start (filter transient) excluded
 BLOCK = 65536
 
 
+def cog_at_period(cog: Mapping[str, Any], dt_from: float, dt_to: float) -> dict[str, Any]:
+    """The CoG compensator's parameters ``[cog]``, tuned for a controller stepping every
+    ``dt_from`` s, for one stepping every ``dt_to`` s (a log's own rate), with the same
+    behaviour in time: the window (samples) keeps its length in seconds, and the
+    per-step factors their time constants — ``c0`` and ``h_max`` as
+    ``1 - (1 - c)^(dt_to/dt_from)`` (a first-order filter's step at another rate),
+    ``mu`` (``h = mu / (Σ1 Σ2)``, a per-step factor) in proportion ``dt_to/dt_from``.
+    Equal periods: the parameters unchanged."""
+    out = dict(cog)
+    if dt_from == dt_to:
+        return out
+    ratio = dt_to / dt_from
+    out["window"] = max(2, int(round(int(cog["window"]) / ratio)))
+    for k in ("c0", "h_max"):
+        out[k] = 1.0 - (1.0 - float(cog[k])) ** ratio
+    out["mu"] = float(cog["mu"]) * ratio
+    return out
+
+
 def replay_cog(theta: np.ndarray, u_i: np.ndarray | None, params: Mapping[str, Any],
                balance: np.ndarray | None = None, command: np.ndarray | None = None
                ) -> np.ndarray:

@@ -223,8 +223,15 @@ def report_blocks(res: Reanalysis, figs: list[tuple[str, str]]) -> list[tuple]:
     for w in rej.get("warnings", ()):
         blocks.append(("warn", f"**Kalman gate**: {w} (section *Rejected accelerometer "
                                "updates*)."))
+    for a in m.get("axes") or ():
+        blocks.append(("warn", f"**Axis check**: {a['message']} (section *Axis and sign "
+                               "check*)."))
+    grid = m.get("grid") or {}
     items = [f"kind: {ch['kind']}" + (" (the project's own log)" if ch["project_log"]
                                       else ""),
+             *([f"grid: {grid['period_s'] * 1e3:g} ms ({grid['from']})"] if grid else []),
+             *([f"online controller: {ch['controller_replay']}"]
+               if ch.get("controller_replay") else []),
              f"signal map: {ch['signal_map']}, DBC: {ch['dbc']}",
              f"parameters: {ch['parameters']}",
              f"u_I for the CoG identification: {ch['u_I']}",
@@ -247,6 +254,17 @@ def report_blocks(res: Reanalysis, figs: list[tuple[str, str]]) -> list[tuple]:
                             "nor a reference attitude."))
     if rej:
         blocks += [("h2", "Rejected accelerometer updates")] + rejection_blocks(rej)
+    if "axes" in m:
+        blocks.append(("h2", "Axis and sign check"))
+        if m["axes"]:
+            rows = [["channel", "problem", "fix for the signal map", "evidence"]]
+            rows += [[f"`{a['channel']}`", a["problem"], f"`{a['fix']}`", a["evidence"]]
+                     for a in m["axes"]]
+            blocks.append(("table", rows, "llll"))
+        else:
+            blocks.append(("p", "No finding: the integrated gyro follows the "
+                                "accelerometer's pitch with the map's sign and unit, or the "
+                                "log has too little motion to tell (docs/reanalysis.md)."))
     b = m["batch_offset"]
     blocks += [("h2", "Balance offset"),
                ("p", f"Batch offset: {_fmt(b['median'], DEG, '°')} "

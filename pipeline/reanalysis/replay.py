@@ -150,10 +150,14 @@ def _inputs(frame: pd.DataFrame, delay: int) -> tuple[np.ndarray, int, int]:
 
 
 def replay_kalman(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0,
-                  fast: bool = True) -> tuple[dict[str, np.ndarray], dict]:
-    """The online attitude filter on the logged IMU; also the vectorised one."""
+                  fast: bool = True, dt: float | None = None
+                  ) -> tuple[dict[str, np.ndarray], dict]:
+    """The online attitude filter on the logged IMU; also the vectorised one.
+
+    ``dt``: the grid's period, s (the filter's prediction step); default the
+    controller's ``robot.dt`` of ``params``."""
     kp = dict(params["kalman"])
-    dt = float(params["robot"]["dt"])
+    dt = float(params["robot"]["dt"]) if dt is None else float(dt)
     src, first, filled = _inputs(frame, delay)
     gy = frame["gyro_y"].to_numpy()[src][first:]
     n = len(frame)
@@ -171,7 +175,8 @@ def replay_kalman(frame: pd.DataFrame, params: Mapping[str, Any], delay: int = 0
         from scorpio.controllers.base import Measurement
         from scorpio.controllers.frontend import FrontEnd
 
-        fe = FrontEnd(params)
+        # the front end at the grid's period (its filter's step, its speed's differences)
+        fe = FrontEnd({**params, "robot": {**params["robot"], "dt": dt}})
         cols = [frame[c].to_numpy()[src][first:].tolist() for c in
                 ("acc_x", "acc_z", "gyro_y", "enc_left", "enc_right")]
         rows = []

@@ -1,17 +1,20 @@
-"""The log a reanalysis reads and its canonical channels on the 5 ms grid.
+"""The log a reanalysis reads and its canonical channels on a uniform grid.
 
 :func:`resolve_source` decides how a log is read (kind, signal map, DBC, run metadata);
 :func:`build_grid` reads it (:func:`~scorpio.pipeline.logs.signal_map.load_channels`)
-and aligns the channels onto the controller's 5 ms grid
-(:func:`~scorpio.pipeline.logs.align.align`).
+and aligns the channels onto a grid at the log's own rate (the median sample interval of
+its IMU, :func:`median_period`: the controller's 5 ms for the project's logs) or at a
+given ``--dt`` (:func:`~scorpio.pipeline.logs.align.align`); :func:`log_period` says
+which.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import math
 import sys
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,8 +36,8 @@ _IMU_SIGNALS = (("acc_x", "IMU_Accel", "ImuAccX"), ("acc_z", "IMU_Accel", "ImuAc
                 ("gyro_y", "IMU_Gyro", "ImuGyroY"), ("gyro_z", "IMU_Gyro", "ImuGyroZ"))
 #: Canonical channels read from a log (besides every ``ctl_*``).
 USED_CHANNELS = frozenset({
-    "acc_x", "acc_z", "acc_pitch", "gyro_y", "gyro_z", "enc_left", "enc_right", "heading",
-    "support",
+    "acc_x", "acc_z", "acc_pitch", "gyro_x", "gyro_y", "gyro_z", "enc_left", "enc_right",
+    "heading", "support",
     "v_target", "yaw_rate_target", "fallen", "theta", "omega", "theta_eq", "v",
     "ref_pitch", "ref_roll"})
 CAN_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4", ".db")
@@ -247,7 +250,7 @@ _TRIM: Any = None
 
 @dataclass
 class Grid:
-    """Canonical channels on the 5 ms grid and what reading them found.
+    """Canonical channels on the grid and what reading them found.
 
     Attributes
     ----------
@@ -261,6 +264,11 @@ class Grid:
     align : dict
         The alignment report (gaps, duplicates, alive counters), or empty.
     notes : list of str
+    period_ns : int
+        The grid's period, ns (:func:`log_period`).
+    period_from : str
+        Where it came from, in words ("median sample interval of gyro_y: 2.000 ms",
+        "--dt 0.004").
     """
 
     frame: pd.DataFrame
@@ -268,6 +276,73 @@ class Grid:
     read: dict = field(default_factory=dict)
     align: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    period_ns: int = PERIOD_NS
+    period_from: str = "the controller's 5 ms"
+
+    @property
+    def dt(self) -> float:
+        """The grid's period, s."""
+        return self.period_ns / 1e9
+
+
+#: The channels whose median sample interval is the log's rate, in order of preference
+#: (the gyro first: the attitude filter integrates it).
+RATE_CHANNELS = ("gyro_y", "acc_x", "acc_z", "acc_pitch")
+#: A ``--dt`` more than this factor away from the log's own rate is refused (a typo: a
+#: grid that holds each sample 10 times, or drops 9 of 10).
+MAX_DT_FACTOR = 10.0
+
+
+def median_period(channels: Mapping[str, tuple[np.ndarray, Any]]
+                  ) -> tuple[int, str] | None:
+    """The log's own rate: the median sample interval of its first IMU channel
+    (:data:`RATE_CHANNELS`), ns, rounded to 3 significant digits (why: timestamps kept
+    as float seconds or stamped by a bus carry ns of jitter, and a 2.000 ms loop must
+    give a 2 ms grid, not 1.999999 ms), and in words. None: no IMU channel with two
+    samples or more."""
+    for name in RATE_CHANNELS:
+        if name not in channels:
+            continue
+        t = np.asarray(channels[name][0], np.int64)
+        if t.size < 2:
+            continue
+        d = np.diff(np.sort(t))
+        d = d[d > 0]  # duplicated stamps are no interval
+        if not d.size:
+            continue
+        med = float(np.median(d))
+        digits = 2 - int(math.floor(math.log10(med)))
+        ns = int(round(med, digits))
+        return max(ns, 1), f"median sample interval of {name}: {ns / 1e6:.3f} ms"
+    return None
+
+
+def check_period(period_s: float, own_ns: int | None, what: str) -> int:
+    """``--dt`` (s) as a grid period in ns, checked: > 0, and within
+    :data:`MAX_DT_FACTOR` of the log's own rate ``own_ns`` where known.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the value (exit 2).
+    """
+    if not (isinstance(period_s, int | float) and math.isfinite(period_s) and period_s > 0):
+        raise ConfigError(f"--dt {period_s!r}: the grid's period must be a number of "
+                          "seconds > 0")
+    ns = int(round(period_s * 1e9))
+    if ns < 1000:
+        raise ConfigError(f"--dt {period_s:g}: under 1 µs, no log's rate")
+    if own_ns is not None and not (own_ns / MAX_DT_FACTOR <= ns <= own_ns * MAX_DT_FACTOR):
+        raise ConfigError(f"--dt {period_s:g}: {what} samples every {own_ns / 1e6:.3g} ms; "
+                          f"a grid more than {MAX_DT_FACTOR:g}x finer or coarser is refused")
+    return ns
+
+
+def log_period(grid: Grid) -> tuple[float, str]:
+    """The period the grid was built at, s, and where it came from, in words:
+    ``(0.002, "median sample interval of gyro_y: 2.000 ms")`` for a log's own rate,
+    ``(0.004, "--dt 0.004")`` for one given to :func:`build_grid`."""
+    return grid.period_ns / 1e9, grid.period_from
 
 
 def _identity_csv_map(path: Path) -> Any:
@@ -328,13 +403,27 @@ def _snap_imu(frame: pd.DataFrame, notes: list[str]) -> None:
 
 def build_grid(src: Source, progress: Callable[[int], None] | None = None,
                map_overrides: dict[str, Any] | None = None,
-               channels: Collection[str] | None = None) -> Grid:
-    """Read the log of ``src`` and put its canonical channels on the 5 ms grid.
+               channels: Collection[str] | None = None,
+               period_ns: int | None = None) -> Grid:
+    """Read the log of ``src`` and put its canonical channels on a uniform grid.
 
     ``map_overrides``: ``--set map.…`` assignments for the signal map
     (:func:`~scorpio.pipeline.logs.signal_map.apply_overrides`). ``channels``: the
     canonical channels to keep (default: those the reanalysis uses and every ``ctl_*``;
-    ``scorpio identify`` asks for the motor currents too)."""
+    ``scorpio identify`` asks for the motor currents too). ``period_ns``: the grid's
+    period, ns (``--dt``, checked against the log's rate by :func:`check_period`); None:
+    the log's own rate, :func:`median_period` of its IMU channels (5 ms for the
+    project's logs, whose samples sit on the controller's grid: today's grid, bit for
+    bit). The period used and its origin are ``Grid.period_ns`` / ``Grid.period_from``
+    (:func:`log_period`).
+
+    Raises
+    ------
+    ConfigError
+        ``period_ns`` ≤ 0 or more than :data:`MAX_DT_FACTOR` away from the log's rate.
+    """
+    if period_ns is not None and period_ns <= 0:
+        raise ConfigError(f"{src.path}: grid period {period_ns} ns: must be > 0")
     from scorpio.pipeline.logs.align import DEFAULT_TOLERANCE_NS, align
     from scorpio.pipeline.logs.signal_map import load_channels
 
@@ -357,7 +446,23 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None,
         size = src.path.stat().st_size
         read = {"format": "parquet", "frames_read": len(ts), "partial": False,
                 "file_size": size, "broke_at": None}
-        return Grid(frame, read=read)
+        stamps = frame["timestamp_ns"].to_numpy()
+        own = median_period({"gyro_y": (stamps, None)})
+        own_ns = own[0] if own else None
+        how = (f"median sample interval of the timeseries: {own_ns / 1e6:.3f} ms"
+               if own_ns else f"the controller's {PERIOD_NS / 1e6:g} ms (one sample)")
+        if period_ns is None or period_ns == own_ns:
+            return Grid(frame, read=read, period_ns=own_ns or PERIOD_NS,
+                        period_from=how if period_ns is None
+                        else f"--dt {period_ns / 1e9:g}")
+        from scorpio.pipeline.logs.align import align
+
+        check_period(period_ns / 1e9, own_ns, str(src.path))
+        cols = {c: (stamps, frame[c].to_numpy(dtype=np.float64)) for c in frame.columns
+                if c not in ("timestamp_ns", "t")}
+        out, rep = align(cols, period_ns=period_ns, consume=True)
+        return Grid(out, read=read, align=rep.to_dict(), period_ns=period_ns,
+                    period_from=f"--dt {period_ns / 1e9:g}")
     from scorpio.pipeline.logs.signal_map import load_signal_map
 
     smap: Any = src.signal_map
@@ -378,9 +483,18 @@ def build_grid(src: Source, progress: Callable[[int], None] | None = None,
     # samples themselves are consumed by align (freed channel by channel)
     times = {k: t for k, (t, _) in data.channels.items() if k.startswith("ctl_")}
     release_memory()  # what reading and decoding freed, before the grid is built
-    frame, rep = align(data.channels, period_ns=PERIOD_NS, alive=alive,
+    own = median_period(data.channels)
+    if period_ns is not None:
+        check_period(period_ns / 1e9, own[0] if own else None, str(src.path))
+        period, how = period_ns, f"--dt {period_ns / 1e9:g}"
+    elif own is not None:
+        period, how = own
+    else:  # no IMU channel: the reanalysis refuses the log, naming what is missing
+        period, how = PERIOD_NS, f"the controller's {PERIOD_NS / 1e6:g} ms (no IMU channel)"
+    frame, rep = align(data.channels, period_ns=period, alive=alive,
                        unknown_ids=unknown, tolerance_ns=tol, consume=True)
-    g = Grid(frame, read=data.read_report.to_dict(), align=rep.to_dict())
+    g = Grid(frame, read=data.read_report.to_dict(), align=rep.to_dict(),
+             period_ns=period, period_from=how)
     if tol != DEFAULT_TOLERANCE_NS:
         g.notes.append(f"aligned with a {tol / 1e6:g} ms tolerance: the project's bus "
                        "sends each tick's frames up to 3.125 ms after the tick")
