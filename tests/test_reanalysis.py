@@ -146,7 +146,10 @@ def test_real_log_vs_device_pitch() -> None:
     m = r.metrics
     ref = m["theta_off_vs_ref_pitch"]
     assert m["ref_pitch_summary"]["min"] == m["ref_pitch_summary"]["max"] == 0.0
-    assert ref["n"] > 9000 and ref["rms"] < 0.02 and ref["max_abs"] < 0.05  # 0.0134, 0.035
+    # on the log's own 10 ms grid (its IMU's median sample interval; 9,662 points and
+    # RMS 0.0134, max 0.035 on the fixed 5 ms grid before issue 25)
+    assert m["grid"]["period_s"] == 0.01
+    assert ref["n"] > 4500 and ref["rms"] < 0.02 and ref["max_abs"] < 0.05  # 0.0128, 0.021
     assert m["theta_acc_vs_ref_pitch"]["max_abs"] > ref["max_abs"]  # the filter smooths
     assert abs(m["batch_offset"]["median"] - 0.0125) < 0.003     # +0.72 deg at rest
     assert m["choices"]["u_I"].startswith("none in the log")

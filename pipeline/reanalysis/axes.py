@@ -18,9 +18,9 @@ filtered signals say what is wrong:
 - ``gyro_y`` uncorrelated while ``gyro_x`` or ``gyro_z`` follows the accelerometer's
   pitch: the wrong axis is mapped.
 
-Where the log has both wheel encoders, their mean speed is checked against the pitch: a
-balancing robot drives its wheels the way it leans (the wheels' acceleration follows the
-pitch, ``r > 0``); strongly the other way round, the encoders' sign is wrong.
+Where the log has both wheel encoders, the accelerometer also feels the wheels'
+acceleration (``θ_acc ≈ θ − a/g``): it is regressed out before the gyro is judged, and
+its own sign checks the encoders' (strongly positive: both encoders count backwards).
 
 A log with too little motion (a parked vehicle, a robot standing still) or too short a
 stretch is not judged: a false alarm is worse than no alarm. Thresholds below, each with
@@ -38,10 +38,11 @@ import pandas as pd
 
 from scorpio.errors import EXIT_PARTIAL, ScorpioError
 
-#: Band of the comparison, Hz: above the gyro bias's drift and the accelerometer's slow
-#: tilt errors, below its noise and the vibrations; a balancing robot's pitch moves in it
-#: (its falls and recoveries take 0.2-2 s).
-BAND_HZ = (0.2, 4.0)
+#: Band of the comparison, Hz: above the gyro bias's drift, below the accelerometer's
+#: noise, the vibrations and most of a push's jolt; a balancing robot's pitch moves in it
+#: (its leans and recoveries take 1-10 s). On the project's runs this band gave the
+#: clearest agreement of a right map (partial correlation 0.83-0.97 where judged).
+BAND_HZ = (0.1, 1.0)
 #: The shortest stretch judged, s (a few periods of the band's low edge).
 MIN_STRETCH_S = 8.0
 #: Too little pitch motion in the band to judge (rad, RMS of the filtered accelerometer
@@ -143,6 +144,17 @@ def _integral(rate: np.ndarray, dt: float) -> np.ndarray:
     return np.cumsum(rate) * dt
 
 
+def _partial(y: np.ndarray, x: np.ndarray, z: np.ndarray | None) -> tuple[float, float]:
+    """Correlation of ``y`` with ``x`` and the least-squares gain of ``x`` in ``y``, both
+    with ``z`` (if given) regressed out of them first: what ``x`` explains of ``y``
+    beyond ``z``."""
+    if z is not None and float(np.dot(z, z)) > 0.0:
+        y = y - float(np.dot(z, y)) / float(np.dot(z, z)) * z
+        x = x - float(np.dot(z, x)) / float(np.dot(z, z)) * z
+    xx = float(np.dot(x, x))
+    return _corr(y, x), (float(np.dot(x, y)) / xx if xx > 0.0 else 0.0)
+
+
 def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
     """Look for a wrong sign, axis or unit of the IMU and encoder channels of a log.
 
@@ -160,6 +172,14 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
     list of AxisFinding
         Empty when the map looks right, or when the log cannot tell (too short, too
         little pitch motion, no gyro or accelerometer): see the module docstring.
+
+    Method: the accelerometer's pitch ``θ_a``, the gyro's integral ``θ_g`` and, with
+    both encoders, the wheels' mean acceleration ``a_w`` are band-passed alike
+    (:data:`BAND_HZ`). A driven robot's accelerometer also feels its acceleration,
+    ``θ_a ≈ θ − a/g``, so ``a_w`` is regressed out first: the partial correlation ``r``
+    of ``θ_a`` with ``θ_g`` and the gain ``k`` (``θ_a ≈ k θ_g + c a_w``) judge the gyro
+    (``k ≈ 1`` when right; 0.5-1.2 on the project's runs), and the partial correlation
+    of ``θ_a`` with ``a_w`` the encoders (negative when right: ``−a/g``).
     """
     from scorpio.pipeline.reanalysis.offline_kalman import accelerometer_pitch, pitch_source
 
@@ -174,18 +194,28 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
     motion = float(np.std(ta))
     if motion < MIN_MOTION_RAD:
         return []
+    aw = _wheel_acceleration(frame, rows, dt)
     found: list[AxisFinding] = []
     gy = frame["gyro_y"].to_numpy(dtype=np.float64)[rows]
     tg = _band(_integral(gy, dt), dt)
-    r = _corr(tg, ta)
-    s = float(np.std(tg)) / motion
-    ev = f"corr of integrated rate with accelerometer pitch {r:+.2f}, ratio {s:.3g}"
+    r, k = _partial(ta, tg, aw)
+    given = " given the wheels' acceleration" if aw is not None else ""
+    ev = (f"corr of integrated rate with accelerometer pitch {r:+.2f}{given}, gain "
+          f"{k:.3g}")
     if r <= -STRONG:
         found.append(AxisFinding("gyro_y", "inverted", "sign = -1", ev))
     if abs(r) >= STRONG:
-        u = _unit(s, gy, theta_a, acc, ev)
+        u = _unit(1.0 / abs(k) if k else math.inf, gy, theta_a, acc, ev)
         if u is not None:
             found.append(u)
+        if aw is not None:
+            rw, _ = _partial(ta, aw, tg)
+            if rw >= STRONG:
+                evw = (f"corr of the wheels' mean acceleration with the accelerometer "
+                       f"pitch {rw:+.2f} given the gyro, expected negative: theta_acc = "
+                       "theta - a/g")
+                found += [AxisFinding(c, "inverted", "sign = -1", evw)
+                          for c in ("enc_left", "enc_right")]
     elif abs(r) < WEAK:
         # another gyro axis that follows the pitch: the map took the wrong one
         best = None
@@ -195,7 +225,7 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
             w = frame[other].to_numpy(dtype=np.float64)[rows]
             if not np.isfinite(w).all():
                 continue
-            ro = _corr(_band(_integral(w, dt), dt), ta)
+            ro, _ = _partial(ta, _band(_integral(w, dt), dt), aw)
             if abs(ro) >= STRONG and (best is None or abs(ro) > abs(best[1])):
                 best = (other, ro)
         if best is not None:
@@ -204,8 +234,7 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
                 "gyro_y", "axis",
                 f"map gyro_y to the signal now mapped as {other}"
                 + (" with sign = -1" if ro < 0 else ""),
-                f"corr with accelerometer pitch: gyro_y {r:+.2f}, {other} {ro:+.2f}"))
-    found.extend(_encoders(frame, rows, dt, theta_a))
+                f"corr with accelerometer pitch: gyro_y {r:+.2f}, {other} {ro:+.2f}{given}"))
     return found
 
 
@@ -236,27 +265,18 @@ def _unit(s: float, gy: np.ndarray, theta_a: np.ndarray, acc: tuple[str, ...],
                        ev)
 
 
-def _encoders(frame: pd.DataFrame, rows: np.ndarray, dt: float,
-              theta_a: np.ndarray) -> list[AxisFinding]:
-    """The wheels against the pitch: a balancing robot accelerates its wheels the way it
-    leans (the controller catches the fall), so the band-passed mean wheel acceleration
-    follows the band-passed pitch; strongly the other way round, both encoders' signs
-    are wrong (or the pitch's: the gyro and accelerometer agree, so the encoders)."""
+def _wheel_acceleration(frame: pd.DataFrame, rows: np.ndarray, dt: float
+                        ) -> np.ndarray | None:
+    """The band-passed mean acceleration of both wheels (counts/s², the differences'
+    quantisation tamed by the band's low-pass), or None without both encoders or with
+    wheels that do not move."""
     if not {"enc_left", "enc_right"} <= set(frame):
-        return []
+        return None
     el = frame["enc_left"].to_numpy(dtype=np.float64)[rows]
     er = frame["enc_right"].to_numpy(dtype=np.float64)[rows]
     if not (np.isfinite(el).all() and np.isfinite(er).all()):
-        return []
+        return None
     pos = 0.5 * (el + er)
     if float(np.std(np.diff(pos))) == 0.0:
-        return []
-    # the wheel's acceleration, band-passed (the band's low-pass tames the differences'
-    # quantisation noise)
-    acc = _band(np.gradient(np.gradient(pos, dt), dt), dt)
-    th = _band(theta_a, dt)
-    r = _corr(acc, th)
-    if r > -STRONG:
-        return []
-    ev = f"corr of the wheels' mean acceleration with the pitch {r:+.2f}"
-    return [AxisFinding(c, "inverted", "sign = -1", ev) for c in ("enc_left", "enc_right")]
+        return None
+    return _band(np.gradient(np.gradient(pos, dt), dt), dt)
