@@ -223,9 +223,6 @@ def register_reanalyze(app: typer.Typer) -> None:
                       file=sys.stderr)
                 entry.update(status="partial", exit_code=EXIT_PARTIAL)
                 worst = max(worst, EXIT_PARTIAL)
-            # the Kalman gate's warnings (pipeline/reanalysis/replay.py: rejections)
-            for w in (m.get("kalman") or {}).get("rejections", {}).get("warnings", ()):
-                print(f"warning: {log}: {w}", file=sys.stderr)
             grid = m.get("grid") or {}
             if grid:
                 print(f"{log}: grid {grid['period_s'] * 1e3:g} ms ({grid['from']})",
@@ -243,6 +240,10 @@ def register_reanalyze(app: typer.Typer) -> None:
             if axes and strict:
                 entry.update(exit_code=EXIT_PARTIAL)
                 worst = max(worst, EXIT_PARTIAL)
+            # the Kalman gate's warnings (pipeline/reanalysis/replay.py: rejections), after
+            # the axis check's (a wrong sign is often why the gate rejects)
+            for w in (m.get("kalman") or {}).get("rejections", {}).get("warnings", ()):
+                print(f"warning: {log}: {w}", file=sys.stderr)
         if json_out:
             print_json(entries)
         if worst:

@@ -201,7 +201,7 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
     r, k = _partial(ta, tg, aw)
     given = " given the wheels' acceleration" if aw is not None else ""
     ev = (f"corr of integrated rate with accelerometer pitch {r:+.2f}{given}, gain "
-          f"{k:.3g}")
+          f"{k:#.3g}")
     if r <= -STRONG:
         found.append(AxisFinding("gyro_y", "inverted", "sign = -1", ev))
     if abs(r) >= STRONG:
