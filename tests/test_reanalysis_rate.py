@@ -139,3 +139,18 @@ def test_cog_parameters_at_another_period() -> None:
         assert (1 - fast[k]) ** (1 / 0.002) == pytest.approx((1 - cog[k]) ** (1 / 0.005),
                                                              rel=1e-12)
     assert fast["mu"] == pytest.approx(cog["mu"] * 0.4, rel=1e-12)
+
+
+def test_median_period_rounding() -> None:
+    from scorpio.pipeline.reanalysis.source import median_period
+
+    # float seconds since the epoch (python-can's writers): ~0.2 µs of rounding noise
+    epoch = 1_767_225_600.0
+    for rate, expect in ((200.0, 5_000_000), (500.0, 2_000_000), (333.0, 3_003_000)):
+        t = epoch + np.arange(2000) / rate
+        ns = np.round(t * 1e9).astype(np.int64)
+        assert median_period({"gyro_y": (ns, None)})[0] == expect
+    # the gyro first; a channel with one sample, or only duplicated stamps, is skipped
+    ch = {"acc_x": (np.arange(10) * 4_000_000, None), "gyro_y": (np.zeros(5), None)}
+    assert median_period(ch) == (4_000_000, "median sample interval of acc_x: 4.000 ms")
+    assert median_period({"enc_left": (np.arange(10), None)}) is None

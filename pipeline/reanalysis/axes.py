@@ -45,6 +45,8 @@ from scorpio.errors import EXIT_PARTIAL, ScorpioError
 BAND_HZ = (0.1, 1.0)
 #: The shortest stretch judged, s (a few periods of the band's low edge).
 MIN_STRETCH_S = 8.0
+#: Fewer grid points than this are not filtered (the zero-phase filter's edges).
+MIN_POINTS = 100
 #: Too little pitch motion in the band to judge (rad, RMS of the filtered accelerometer
 #: pitch): 0.15 deg — ~3x the filtered noise of a cheap accelerometer's angle.
 MIN_MOTION_RAD = math.radians(0.15)
@@ -127,9 +129,7 @@ def _band(x: np.ndarray, dt: float) -> np.ndarray:
     ``x`` after its linear trend is removed (the gyro bias's ramp in ``∫ω``)."""
     from scipy.signal import butter, detrend, sosfiltfilt
 
-    nyq = 0.5 / dt
-    hi = min(BAND_HZ[1], 0.8 * nyq)
-    sos = butter(2, [BAND_HZ[0], hi], btype="bandpass", fs=1.0 / dt, output="sos")
+    sos = butter(2, BAND_HZ, btype="bandpass", fs=1.0 / dt, output="sos")
     return sosfiltfilt(sos, detrend(x))
 
 
@@ -184,20 +184,27 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
     from scorpio.pipeline.reanalysis.offline_kalman import accelerometer_pitch, pitch_source
 
     acc = pitch_source(frame)
-    if acc is None or "gyro_y" not in frame or not dt > 0:
+    # a grid too coarse for the band (its Nyquist frequency under the band's edges) or
+    # too few points to filter: not judged
+    if acc is None or "gyro_y" not in frame or not 0 < dt < 0.25 / BAND_HZ[1]:
         return []
     rows = _stretch(frame, [*acc, "gyro_y"])
-    if rows.size * dt < MIN_STRETCH_S:
+    if rows.size * dt < MIN_STRETCH_S or rows.size < MIN_POINTS:
         return []
     theta_a = accelerometer_pitch(frame, rows)
-    ta = _band(theta_a, dt)
-    motion = float(np.std(ta))
-    if motion < MIN_MOTION_RAD:
+    with np.errstate(over="ignore", invalid="ignore"):  # junk beyond float range
+        ta = _band(theta_a, dt)
+        motion = float(np.std(ta))
+    if not motion >= MIN_MOTION_RAD or not np.isfinite(motion):
         return []
     aw = _wheel_acceleration(frame, rows, dt)
     found: list[AxisFinding] = []
     gy = frame["gyro_y"].to_numpy(dtype=np.float64)[rows]
-    tg = _band(_integral(gy, dt), dt)
+    with np.errstate(over="ignore", invalid="ignore"):  # junk beyond float range
+        ig = _integral(gy, dt)
+    if not np.isfinite(ig).all():
+        return []
+    tg = _band(ig, dt)
     r, k = _partial(ta, tg, aw)
     given = " given the wheels' acceleration" if aw is not None else ""
     ev = (f"corr of integrated rate with accelerometer pitch {r:+.2f}{given}, gain "

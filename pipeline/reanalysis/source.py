@@ -296,10 +296,10 @@ MAX_DT_FACTOR = 10.0
 def median_period(channels: Mapping[str, tuple[np.ndarray, Any]]
                   ) -> tuple[int, str] | None:
     """The log's own rate: the median sample interval of its first IMU channel
-    (:data:`RATE_CHANNELS`), ns, rounded to 3 significant digits (why: timestamps kept
-    as float seconds or stamped by a bus carry ns of jitter, and a 2.000 ms loop must
-    give a 2 ms grid, not 1.999999 ms), and in words. None: no IMU channel with two
-    samples or more."""
+    (:data:`RATE_CHANNELS`), ns, rounded to the microsecond (why: timestamps kept as
+    float seconds since the epoch carry ~0.2 µs of rounding noise, and a 2.000 ms loop
+    must give a 2 ms grid, not 1.9999998 ms; a 333 Hz one keeps its 3.003 ms), and in
+    words. None: no IMU channel with two distinct sample times."""
     for name in RATE_CHANNELS:
         if name not in channels:
             continue
@@ -310,10 +310,10 @@ def median_period(channels: Mapping[str, tuple[np.ndarray, Any]]
         d = d[d > 0]  # duplicated stamps are no interval
         if not d.size:
             continue
-        med = float(np.median(d))
-        digits = 2 - int(math.floor(math.log10(med)))
-        ns = int(round(med, digits))
-        return max(ns, 1), f"median sample interval of {name}: {ns / 1e6:.3f} ms"
+        ns = int(round(float(np.median(d)), -3))
+        if ns <= 0:  # under 0.5 µs: no rate a grid can take (check_period's floor)
+            continue
+        return ns, f"median sample interval of {name}: {ns / 1e6:.3f} ms"
     return None
 
 
