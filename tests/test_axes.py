@@ -85,9 +85,7 @@ def test_flipped_gyro_warns_and_strict_exits_3(tmp_path: Path, robot: Path,
     err = capsys.readouterr().err
     assert "error: " in err and "gyro_y looks inverted: sign = -1" in err
     assert (strict / "reanalysis.parquet").is_file() and (strict / "report.md").is_file()
-    # the fix written into the map (the sign of the flipped map undone): no finding
-    assert _run(["reanalyze", str(robot), "--signal-map", str(_map(tmp_path, MAP)),
-                 "--strict", "--out", str(tmp_path / "fixed")]) == 0
+    # (the right map, no finding, exit 0 even with --strict: tests/test_reanalysis_rate.py)
 
 
 @pytest.mark.parametrize(("mapped", "channel", "fix"), [

@@ -40,10 +40,12 @@ def test_own_rate_2ms(tmp_path: Path, robot: tuple[Path, Path],
                       capsys: pytest.CaptureFixture) -> None:
     log, smap = robot
     out = tmp_path / "re"
-    assert _run(["reanalyze", str(log), "--signal-map", str(smap), "--out", str(out)]) == 0
+    # --strict: a finding would make it exit 3 (tests/test_axes.py)
+    assert _run(["reanalyze", str(log), "--signal-map", str(smap), "--strict",
+                 "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert "grid 2 ms (median sample interval of gyro_y: 2.000 ms)" in err
-    assert "warning" not in err  # no axis finding on the right map
+    assert "warning" not in err and "error" not in err  # no axis finding, no gate alarm
     frame = pd.read_parquet(out / "reanalysis.parquet")
     # every sample of the log on its own grid point: none dropped, none held twice
     assert len(frame) == int(DURATION_S * RATE_HZ)
