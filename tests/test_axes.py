@@ -140,9 +140,9 @@ def test_project_run_no_finding_and_its_flips_found(push_run: Path) -> None:
         assert check_axes(g.frame, g.dt) == [], log
     blf = push_run / "can.blf"
     cases = {("map.gyro_y.sign=-1",): [("gyro_y", "inverted", "sign = -1")],
-             ("map.enc_left.sign=-1", "map.enc_right.sign=-1"): [
-                 ("enc_left", "inverted", "sign = -1"),
-                 ("enc_right", "inverted", "sign = -1")],
+             # the encoders' sign is not judged (pipeline/reanalysis/axes.py: no
+             # threshold separates it on the project's runs), and a flip misleads nothing
+             ("map.enc_left.sign=-1", "map.enc_right.sign=-1"): [],
              ("map.gyro_y.unit=deg/s",): [("gyro_y", "unit", 'unit = "rad/s" (logged in '
                                           'rad/s, read as deg/s)')]}
     for ov, expect in cases.items():

@@ -19,8 +19,11 @@ filtered signals say what is wrong:
   pitch: the wrong axis is mapped.
 
 Where the log has both wheel encoders, the accelerometer also feels the wheels'
-acceleration (``θ_acc ≈ θ − a/g``): it is regressed out before the gyro is judged, and
-its own sign checks the encoders' (strongly positive: both encoders count backwards).
+acceleration (``θ_acc ≈ θ − a/g``): it is regressed out before the gyro is judged. The
+encoders' own sign is *not* judged: the partial correlation of ``θ_acc`` with the wheels'
+acceleration, expected negative, came out anywhere from −1.00 to +0.96 on right maps of
+the project's runs (mode_switch with the ANC: +0.73 and +0.96 on seeds 2 and 3), so no
+threshold separates a flipped encoder from a right one.
 
 A log with too little motion (a parked vehicle, a robot standing still) or too short a
 stretch is not judged: a false alarm is worse than no alarm. Thresholds below, each with
@@ -156,14 +159,15 @@ def _partial(y: np.ndarray, x: np.ndarray, z: np.ndarray | None) -> tuple[float,
 
 
 def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
-    """Look for a wrong sign, axis or unit of the IMU and encoder channels of a log.
+    """Look for a wrong sign, axis or unit of the IMU channels of a log.
 
     Parameters
     ----------
     frame : DataFrame
         Canonical channels on the grid (``build_grid(...).frame``): ``gyro_y`` and the
         accelerometer's pitch (``acc_x``, ``acc_z`` or ``acc_pitch``) at least; ``gyro_x``,
-        ``gyro_z``, ``enc_left``, ``enc_right``, ``support``, ``fallen`` where present.
+        ``gyro_z``, ``enc_left``, ``enc_right`` (their acceleration regressed out, not
+        judged), ``support``, ``fallen`` where present.
     dt : float
         The grid's period, s.
 
@@ -178,8 +182,7 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
     (:data:`BAND_HZ`). A driven robot's accelerometer also feels its acceleration,
     ``θ_a ≈ θ − a/g``, so ``a_w`` is regressed out first: the partial correlation ``r``
     of ``θ_a`` with ``θ_g`` and the gain ``k`` (``θ_a ≈ k θ_g + c a_w``) judge the gyro
-    (``k ≈ 1`` when right; 0.5-1.2 on the project's runs), and the partial correlation
-    of ``θ_a`` with ``a_w`` the encoders (negative when right: ``−a/g``).
+    (``k ≈ 1`` when right; 0.5-1.2 on the project's runs).
     """
     from scorpio.pipeline.reanalysis.offline_kalman import accelerometer_pitch, pitch_source
 
@@ -215,14 +218,6 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
         u = _unit(1.0 / abs(k) if k else math.inf, gy, theta_a, acc, ev)
         if u is not None:
             found.append(u)
-        if aw is not None:
-            rw, _ = _partial(ta, aw, tg)
-            if rw >= STRONG:
-                evw = (f"corr of the wheels' mean acceleration with the accelerometer "
-                       f"pitch {rw:+.2f} given the gyro, expected negative: theta_acc = "
-                       "theta - a/g")
-                found += [AxisFinding(c, "inverted", "sign = -1", evw)
-                          for c in ("enc_left", "enc_right")]
     elif abs(r) < WEAK:
         # another gyro axis that follows the pitch: the map took the wrong one
         best = None
