@@ -132,25 +132,30 @@ def run_batch(spec: Any, out: str | Path | None = None, *, workers: int | None =
 
 def reanalyze(log: str | Path, out: str | Path | None = None, *,
               dbc: str | Path | None = None, signal_map: str | Path | None = None,
-              overrides: Overrides = None, force: bool = False) -> Reanalysis:
+              overrides: Overrides = None, force: bool = False,
+              dt: float | None = None) -> Reanalysis:
     """Re-run the attitude filter and the CoG identification on a log, offline
     (:func:`scorpio.pipeline.reanalysis.reanalyze`).
 
     ``log`` is a run directory, ``timeseries.parquet``, ``log.mcap``, a CAN log or a CSV
     IMU table; ``overrides`` are ``kf.KEY``, ``cog.KEY`` or ``map....`` assignments. With
     ``out`` the report is written there (:func:`scorpio.pipeline.reanalysis.write_outputs`).
+    ``dt`` is the grid's period, s (``scorpio reanalyze --dt``); default the log's own
+    rate (its IMU's median sample interval), which is the controller's 5 ms for the
+    project's own logs. The axis and sign check's findings are in
+    ``metrics["axes"]``.
 
     Returns
     -------
     Reanalysis
-        ``frame`` (DataFrame on the controller grid), ``metrics``, ``events``.
+        ``frame`` (DataFrame on the grid), ``metrics``, ``events``.
     """
     from scorpio.pipeline.reanalysis import reanalyze as _reanalyze
     from scorpio.pipeline.reanalysis import write_outputs
 
     if out is not None:
         _claim(out, "reanalyze", force, [log, dbc, signal_map])
-    res = _reanalyze(log, dbc=dbc, signal_map=signal_map, overrides=overrides)
+    res = _reanalyze(log, dbc=dbc, signal_map=signal_map, overrides=overrides, dt=dt)
     if out is not None:
         write_outputs(res, out)
     return res
