@@ -148,8 +148,10 @@ def converged(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("conv") / "pid"
     lines = []
+    # ask-batches of 24, not the closed-loop studies' 96: a 2-parameter function needs no
+    # lockstep blocks, and 700 evaluations leave TPE ~30 sequential updates
     info = run_study("pid", 700, 0, out, keys=KEYS, min_evaluations=48,
-                     objective=_objective, say=lines.append, start={})
+                     objective=_objective, say=lines.append, start={}, batch_size=24)
     return out, info, lines
 
 
@@ -169,6 +171,7 @@ def test_the_procedure_converges_to_the_known_pick(converged):
     # the readings were said as the study went, and the second seed is in OUT/seed1
     assert any("box widened" in x for x in lines) and any("refinement" in x for x in lines)
     second = json.loads((out / "seed1" / "study.json").read_text())
+    assert info["sampler"]["batch_size"] == 24 == second["sampler"]["batch_size"]
     assert second["seed"] == 1 and second["convergence"]["criteria"]["seeds"] \
         == c["criteria"]["seeds"]
     trials = pd.read_parquet(out / "trials.parquet")

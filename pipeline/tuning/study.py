@@ -426,7 +426,8 @@ class _Search:
                  executor: Mapping[str, Any], resume: bool, keep_runs: bool,
                  progress: Callable[[int], None] | None, say: Callable[[str], None],
                  min_evaluations: int, objective: Objective | None = None,
-                 plant: Mapping[str, Any] | None = None) -> None:
+                 plant: Mapping[str, Any] | None = None,
+                 batch_size: int = BATCH_SIZE) -> None:
         import optuna
 
         self.optuna = optuna
@@ -434,6 +435,7 @@ class _Search:
         self.executor, self.resume, self.keep_runs = executor, resume, keep_runs
         self.progress, self.say, self.min_evaluations = progress, say, min_evaluations
         self.objective = objective
+        self.batch_size = int(batch_size)
         self.plant = dict(plant or {})
         self.space = dict(study_def["space"])
         self.boxes = [{"evaluations": 0, "space": {k: list(v) for k, v in self.space.items()}}]
@@ -518,7 +520,7 @@ class _Search:
         return rows
 
     def tpe_batch(self) -> None:
-        k = min(BATCH_SIZE, self.left())
+        k = min(self.batch_size, self.left())
         dists = self._dists()
         asked = [self.study.ask(dists) for _ in range(k)]
         assert [t.number for t in asked] == list(range(self.n, self.n + k))
@@ -648,7 +650,7 @@ class _Search:
             since = 0
             while self.left() > 0:
                 self.tpe_batch()
-                since += BATCH_SIZE
+                since += self.batch_size
                 # the hypervolume needs the objectives only, not the front and pick that
                 # trials() derives (an O(n) pass per batch)
                 if conv.hypervolume_criterion(pd.DataFrame(self.records),
@@ -743,7 +745,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
               keys: Sequence[str] | None = None,
               objective: Objective | None = None,
               start: Mapping[str, float] | None = None,
-              plant: str | Path | None = None) -> dict[str, Any]:
+              plant: str | Path | None = None,
+              batch_size: int = BATCH_SIZE) -> dict[str, Any]:
     """Run the tuning study of ``name`` until it converges, and write ``out``.
 
     The search (module docstring) runs until the convergence criteria of
@@ -798,6 +801,10 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
     start : mapping, optional
         The first trial's point (key -> value, clipped to the box); default the study's
         ``[NAME.start]`` of ``spaces.toml``; ``{}`` starts from TPE's own draws.
+    batch_size : int
+        Trials per TPE ask-batch (default :data:`BATCH_SIZE`, what every committed study
+        uses; recorded in ``study.json``): smaller batches let a test's short synthetic
+        study (``objective``) use TPE's sequential updates more often.
     plant : path, optional
         A plant parameter file (``scorpio identify``'s ``identified.toml``): every run of
         every evaluation uses its values (the precedence in the module docstring). Read
@@ -868,9 +875,10 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
         d.mkdir(parents=True, exist_ok=True)
         s = _Search(study_def, seed + k, d, budget, executor=executor or {}, resume=resume,
                     keep_runs=keep_runs, progress=progress, say=say,
-                    min_evaluations=min_evaluations, objective=objective, plant=plant_set)
+                    min_evaluations=min_evaluations, objective=objective, plant=plant_set,
+                    batch_size=batch_size)
         runs.append((d, seed + k, *s.run()))
-    infos = [_study_info(study_def, budget, sd, df, c, command, name, plant_rec)
+    infos = [_study_info(study_def, budget, sd, df, c, command, name, plant_rec, batch_size)
              for _, sd, df, c in runs]
     if seeds == 2:
         a, b = ({"seed": i["seed"], "hypervolume": i["convergence"]["hypervolume"],
@@ -892,7 +900,8 @@ def run_study(name: str, budget: int, seed: int, out: str | Path, *,
 
 def _study_info(study_def: dict, budget: int, seed: int, trials_df: pd.DataFrame,
                 c: dict, command: str | None, name: str,
-                plant: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                plant: Mapping[str, Any] | None = None,
+                batch_size: int = BATCH_SIZE) -> dict[str, Any]:
     """``study.json`` of one seed's search (``convergence`` without criterion 5 yet);
     ``plant``: the plant file's record, the key ``plant`` (absent: the FMU's default
     plant, so that the studies run before it keep their bytes), and ``--plant PATH`` at
@@ -911,7 +920,7 @@ def _study_info(study_def: dict, budget: int, seed: int, trials_df: pd.DataFrame
         "space_file": "data/tuning/spaces.toml", "budget": budget, "seed": seed,
         "sampler": {"name": "optuna.samplers.TPESampler", "multivariate": True,
                     "constant_liar": True, "n_startup_trials": N_STARTUP,
-                    "batch_size": BATCH_SIZE, "optuna": optuna.__version__},
+                    "batch_size": batch_size, "optuna": optuna.__version__},
         "refinement": {"name": "cma.CMAEvolutionStrategy", "sigma0": REFINE_SIGMA,
                        "generations": REFINE_GENERATIONS,
                        "popsize": refine_popsize(len(space))},
