@@ -284,7 +284,16 @@ def _trapezoid(y: np.ndarray, t: np.ndarray) -> float:
     """Trapezoidal integral of samples ``y`` at times ``t`` (numpy-version independent)."""
     if len(t) < 2:
         return float("nan")
-    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+    return float(np.sum(_trapezoids(y, np.diff(t))))
+
+
+def _trapezoids(y: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """The trapezoids ``(y_k + y_{k+1}) / 2 · Δt_k`` of samples ``y`` with intervals
+    ``dt = diff(t)``: the terms :func:`_trapezoid` sums. Each depends on its two samples
+    only, so the sum over a slice ``[i0, i1 - 1)`` of a run's trapezoids is the integral
+    over samples ``[i0, i1)``, to the bit (:func:`compute_metrics` slices them per window
+    instead of forming each window's own). ``y`` may be 2-D, a quantity per row."""
+    return 0.5 * (y[..., 1:] + y[..., :-1]) * dt
 
 
 def pitch_error(theta: np.ndarray, theta_eq: np.ndarray) -> np.ndarray:
@@ -417,8 +426,13 @@ def settling_time(t: np.ndarray, e: np.ndarray, t0: float, band: float = SETTLE_
         Settling time, s; None if the signal is out of the band at the end, stays in it
         for less than ``hold``, or the window is empty. NaN samples count as out of band.
     """
-    t = np.asarray(t, dtype=float)
-    a = np.abs(np.asarray(e, dtype=float))
+    return _settling(np.asarray(t, dtype=float), np.abs(np.asarray(e, dtype=float)), t0,
+                     band, hold)
+
+
+def _settling(t: np.ndarray, a: np.ndarray, t0: float, band: float,
+              hold: float) -> float | None:
+    """:func:`settling_time` of ``a = |e|`` (s)."""
     if t.size == 0:
         return None
     outside = ~(a <= band)  # NaN compares False, so it counts as outside
@@ -455,14 +469,19 @@ def overshoot(e: np.ndarray) -> tuple[float | None, float | None]:
         empty window, ratio None for an identically zero error.
     """
     e = np.asarray(e, dtype=float)
+    return _overshoot(e, np.abs(e))
+
+
+def _overshoot(e: np.ndarray, a: np.ndarray) -> tuple[float | None, float | None]:
+    """:func:`overshoot` of ``e`` with ``a = |e|``."""
     if e.size == 0 or not np.isfinite(e).all():
         return None, None
-    k = int(np.argmax(np.abs(e)))
-    peak = abs(e[k])
+    k = int(np.argmax(a))
+    peak = a[k]
     if peak == 0.0:
         return 0.0, None
     s = math.copysign(1.0, e[k])
-    over = max(0.0, float(np.max(-s * e[k:])))
+    over = max(0.0, float((-s * e[k:]).max()))
     return over, over / peak
 
 
@@ -487,7 +506,12 @@ def hysteresis_crossings(e: np.ndarray, hysteresis: float = CROSSING_HYSTERESIS)
         Number of crossings (-).
     """
     e = np.asarray(e, dtype=float)
-    state = np.sign(e[np.abs(e) > hysteresis])
+    return _crossings(e, np.abs(e), hysteresis)
+
+
+def _crossings(e: np.ndarray, a: np.ndarray, hysteresis: float) -> int:
+    """:func:`hysteresis_crossings` of ``e`` with ``a = |e|``."""
+    state = np.sign(e[a > hysteresis])
     return int(np.count_nonzero(np.diff(state)))
 
 
@@ -507,7 +531,12 @@ def peak_current(i_left: np.ndarray, i_right: np.ndarray) -> float | None:
     il, ir = np.asarray(i_left, dtype=float), np.asarray(i_right, dtype=float)
     if il.size == 0:
         return None
-    return float(max(np.max(np.abs(il)), np.max(np.abs(ir))))
+    return _peak_current(np.abs(il), np.abs(ir))
+
+
+def _peak_current(a_left: np.ndarray, a_right: np.ndarray) -> float:
+    """:func:`peak_current` of the magnitudes ``|i_L|``, ``|i_R|`` (A, not empty)."""
+    return float(max(a_left.max(), a_right.max()))
 
 
 def rms_current(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray) -> float:
@@ -533,7 +562,12 @@ def rms_current(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray) -> float
         return float("nan")
     span = t[-1] - t[0]
     il, ir = np.asarray(i_left, dtype=float), np.asarray(i_right, dtype=float)
-    return math.sqrt(max(_trapezoid(il * il, t), _trapezoid(ir * ir, t)) / span)
+    return _rms(_trapezoid(il * il, t), _trapezoid(ir * ir, t), span)
+
+
+def _rms(int_left_sq: float, int_right_sq: float, span: float) -> float:
+    """:func:`rms_current` from the integrals ``∫ i_side² dt`` (A²·s) over ``span`` (s)."""
+    return math.sqrt(max(int_left_sq, int_right_sq) / span)
 
 
 def charge(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray) -> float:
@@ -578,8 +612,18 @@ def time_at_limit(t: np.ndarray, i_left: np.ndarray, i_right: np.ndarray,
     if t.size < 2:
         return 0.0
     il, ir = np.abs(np.asarray(i_left, dtype=float)), np.abs(np.asarray(i_right, dtype=float))
-    at = np.maximum(il, ir) >= (1.0 - tolerance) * float(limit)
-    return float(np.count_nonzero(at) * np.median(np.diff(t)))
+    return _time_at_limit(_at_limit(il, ir, limit, tolerance), np.diff(t))
+
+
+def _at_limit(a_left: np.ndarray, a_right: np.ndarray, limit: float,
+              tolerance: float) -> np.ndarray:
+    """Which samples of :func:`time_at_limit` are at the limit, from ``|i_L|``, ``|i_R|``."""
+    return np.maximum(a_left, a_right) >= (1.0 - tolerance) * float(limit)
+
+
+def _time_at_limit(at: np.ndarray, dt: np.ndarray) -> float:
+    """:func:`time_at_limit` from the samples at the limit and the intervals ``dt`` (s)."""
+    return float(np.count_nonzero(at) * np.median(dt))
 
 
 def speed_trend(t: np.ndarray, v: np.ndarray) -> float | None:
@@ -603,11 +647,15 @@ def speed_trend(t: np.ndarray, v: np.ndarray) -> float | None:
     float or None
         Slope, m/s²; None if the second half holds fewer than 1 s of samples.
     """
-    t = np.asarray(t, dtype=float)
+    return _speed_trend(np.asarray(t, dtype=float), np.abs(np.asarray(v, dtype=float)))
+
+
+def _speed_trend(t: np.ndarray, a: np.ndarray) -> float | None:
+    """:func:`speed_trend` of the speed's magnitude ``a = |v|`` (m/s²)."""
     if t.size < 2 or t[-1] - t[0] < 2.0 - 1e-9:
         return None
     sel = t >= 0.5 * (t[0] + t[-1])
-    v = np.abs(np.asarray(v, dtype=float)[sel])
+    v = a[sel]
     if not np.isfinite(v).all():
         return None
     return float(np.polyfit(t[sel] - t[sel][0], v, 1)[0])
@@ -703,9 +751,16 @@ def position_recovery(x: np.ndarray, x0: float,
         Recovery in [0, 1].
     """
     dmax = max_displacement(x, x0)
-    if dmax is None or not dmax >= min_displacement:
+    if dmax is None:
         return None
-    return 1.0 - float(abs(np.asarray(x, dtype=float)[-1] - x0)) / dmax
+    return _recovery(dmax, float(abs(np.asarray(x, dtype=float)[-1] - x0)), min_displacement)
+
+
+def _recovery(dmax: float, final: float, min_displacement: float) -> float | None:
+    """:func:`position_recovery` from the maximum and final displacements (m)."""
+    if not dmax >= min_displacement:
+        return None
+    return 1.0 - final / dmax
 
 
 def final_speed(t: np.ndarray, v: np.ndarray, span: float = FINAL_SPAN) -> float | None:
@@ -729,11 +784,15 @@ def final_speed(t: np.ndarray, v: np.ndarray, span: float = FINAL_SPAN) -> float
     float or None
         Final speed; None if the window is shorter than ``span``.
     """
-    t = np.asarray(t, dtype=float)
+    return _final_speed(np.asarray(t, dtype=float), np.abs(np.asarray(v, dtype=float)), span)
+
+
+def _final_speed(t: np.ndarray, a: np.ndarray, span: float) -> float | None:
+    """:func:`final_speed` of the speed's magnitude ``a = |v|`` (m/s)."""
     if t.size < 2 or t[-1] - t[0] < span - 1e-9:
         return None
     sel = t >= t[-1] - span - 1e-9
-    return float(np.mean(np.abs(np.asarray(v, dtype=float)[sel])))
+    return float(a[sel].mean())
 
 
 def rebound(x: np.ndarray, x0: float, direction: float) -> tuple[float | None, float | None]:
@@ -762,8 +821,12 @@ def rebound(x: np.ndarray, x0: float, direction: float) -> tuple[float | None, f
     along = _along_push(x, x0, direction)
     if along is None:
         return None, None
-    d, k = along
-    back = max(0.0, float(np.max(-d[k:])))
+    return _rebound(*along)
+
+
+def _rebound(d: np.ndarray, k: int) -> tuple[float, float | None]:
+    """:func:`rebound` from the displacement along the push and its peak's index."""
+    back = max(0.0, float((-d[k:]).max()))
     return back, (back / d[k] if d[k] > 0.0 else None)
 
 
@@ -791,8 +854,12 @@ def rebound_travel(x: np.ndarray, x0: float, direction: float) -> float | None:
     along = _along_push(x, x0, direction)
     if along is None:
         return None
-    d, k = along
-    return max(0.0, float(d[k] - np.min(d[k:])))
+    return _travel(*along)
+
+
+def _travel(d: np.ndarray, k: int) -> float:
+    """:func:`rebound_travel` from the displacement along the push and its peak's index."""
+    return max(0.0, float(d[k] - d[k:].min()))
 
 
 def fall_time(t: np.ndarray, fallen: np.ndarray | None, fell: bool | None = None) -> float | None:
@@ -944,15 +1011,18 @@ def _window_end(events: Sequence[Mapping[str, Any]], t_e: float) -> float:
 # --------------------------------------------------------------------------------------
 
 class _Columns:
-    """A timeseries' columns as float arrays, each converted once per
-    :func:`compute_metrics` call (a run's ~30 column lookups through pandas took about as
-    long as the metrics themselves: ~10 ms of a 10 s run). The arrays are read-only, so
-    a metric that would change its input in place fails instead of changing the next
-    metric's input."""
+    """A timeseries' columns as read-only float arrays, each converted once per
+    :func:`compute_metrics` call: from a DataFrame (a run's ~30 column lookups through
+    pandas took about as long as the metrics themselves: ~10 ms of a 10 s run), or from a
+    mapping of 1-D arrays (a run's record, as
+    :func:`scorpio.pipeline.sim.runner.finish_run` hands it: no DataFrame is built for
+    the metrics). The arrays are read-only, so a metric that would change its input in
+    place fails instead of changing the next metric's input."""
 
-    def __init__(self, ts: pd.DataFrame) -> None:
+    def __init__(self, ts: pd.DataFrame | Mapping[str, Any]) -> None:
         self.ts = ts
-        self.names = set(ts.columns)
+        self.frame = isinstance(ts, pd.DataFrame)
+        self.names = set(ts.columns) if isinstance(ts, pd.DataFrame) else set(ts)
         self.cache: dict[str, np.ndarray] = {}
 
     def get(self, name: str) -> np.ndarray | None:
@@ -960,10 +1030,26 @@ class _Columns:
             return None
         a = self.cache.get(name)
         if a is None:
-            a = np.array(self.ts[name].to_numpy(dtype=float))
+            if self.frame:
+                a = np.array(self.ts[name].to_numpy(dtype=float))
+            else:
+                a = np.asarray(self.ts[name])
+                # a read-only float64 column (finish_run's) is used as it is; any other
+                # is copied, so that the caller's arrays are never frozen
+                if not (a.dtype == np.float64 and a.ndim == 1 and not a.flags.writeable):
+                    a = np.array(a, dtype=float)
             a.flags.writeable = False
             self.cache[name] = a
         return a
+
+    def fallen(self) -> np.ndarray | None:
+        """The ``fallen`` column as booleans (a missing value is False), or None."""
+        if "fallen" not in self.names:
+            return None
+        f = self.ts["fallen"]
+        if not self.frame and np.asarray(f).dtype == np.bool_:
+            return np.asarray(f)
+        return pd.Series(f).astype("boolean").fillna(False).to_numpy(dtype=bool)
 
 
 def _col(ts: pd.DataFrame | _Columns, name: str) -> np.ndarray | None:
@@ -1002,12 +1088,78 @@ def _push_direction(ev: Mapping[str, Any], t: np.ndarray, f_push: np.ndarray | N
         return 1.0
 
 
-def _window_metrics(ts: pd.DataFrame | _Columns, t: np.ndarray, i0: int, i1: int, t_e: float,
-                    t_end: float, t_fall: float | None,
-                    ev: Mapping[str, Any] | None,
-                    current_limit: float = CURRENT_LIMIT) -> dict[str, Value]:
+class _Run:
+    """A run's quantities that every window slices, over its samples before the fall
+    (``[0, n)``), each formed once: the pitch error ``e``, and as the rows of one array
+    ``y`` the magnitudes ``|e|``, ``|ω|``, ``|i_L|``, ``|i_R|``, the squares ``e²``,
+    ``i_L²``, ``i_R²`` and the motors' power, net and gross, with their trapezoids
+    (:func:`_trapezoids`). A window's peaks are then one reduction over a slice of
+    ``y``, its integrals one over a slice of the trapezoids: the same bits as each
+    metric function on the window's own samples (an element depends on its own sample
+    or two adjacent ones; a maximum is exact; a row of a 2-D sum is summed as the 1-D
+    row is, ``tests/test_metrics_fast.py``), without forming them again for every
+    metric and window (a run's metrics were ~700 numpy calls, most of them on copies of
+    the same samples)."""
+
+    def __init__(self, cols: _Columns, t: np.ndarray, n: int, current_limit: float) -> None:
+        def col(name: str) -> np.ndarray | None:
+            a = cols.get(name)
+            return None if a is None else a[:n]
+
+        self.cols, self.t_all, self.t = cols, t, t[:n]
+        self.dt = np.diff(self.t)
+        rows: dict[str, np.ndarray] = {}
+        theta, self.theta_eq = col("theta"), col("theta_eq")
+        self.e: np.ndarray | None = None
+        if theta is not None and self.theta_eq is not None:
+            self.e = pitch_error(theta, self.theta_eq)
+            rows["ae"], rows["e2"] = np.abs(self.e), self.e * self.e
+        omega = col("omega")
+        if omega is not None:
+            rows["a_omega"] = np.abs(omega)
+        il, ir = col("i_left"), col("i_right")
+        self.currents = il is not None and ir is not None
+        if il is not None and ir is not None:
+            rows["a_il"], rows["a_ir"] = np.abs(il), np.abs(ir)
+            rows["il2"], rows["ir2"] = il * il, ir * ir
+            ul, ur = col("u_left"), col("u_right")
+            if ul is not None and ur is not None:
+                # electrical_energy's powers, net and gross
+                pl, pr = ul * il, ur * ir
+                rows["p"], rows["p_abs"] = pl + pr, np.abs(pl) + np.abs(pr)
+            self.at_limit = _at_limit(rows["a_il"], rows["a_ir"], current_limit,
+                                      LIMIT_TOLERANCE)
+        #: each quantity's row of y and of the trapezoids
+        self.row = {name: i for i, name in enumerate(rows)}
+        self.y = np.array(list(rows.values())) if rows else np.empty((0, n))
+        self.trapezoids = _trapezoids(self.y, self.dt)
+        self.x = col("x")
+        v = col("v")
+        self.a_v = None if v is None else np.abs(v)
+        self.theta_o = col("ctl_theta_o")
+
+    def ae(self, sl: slice) -> np.ndarray:
+        return self.y[self.row["ae"], sl]
+
+    def integrals(self, j0: int, j1: int) -> np.ndarray:
+        """Every row's trapezoidal integral over samples ``[j0, j1)`` (at least two)."""
+        return self.trapezoids[:, j0:j1 - 1].sum(axis=1)
+
+    def rms_current(self, j0: int, j1: int, integrals: np.ndarray) -> float:
+        """:func:`rms_current` over samples ``[j0, j1)``, from their ``integrals``."""
+        t0, t1 = self.t[j0], self.t[j1 - 1]
+        if j1 - j0 < 2 or t1 <= t0:
+            return float("nan")
+        return _rms(float(integrals[self.row["il2"]]), float(integrals[self.row["ir2"]]),
+                    t1 - t0)
+
+
+def _window_metrics(r: _Run, i0: int, i1: int, t_e: float, t_end: float,
+                    t_fall: float | None, ev: Mapping[str, Any] | None) -> dict[str, Value]:
     """Every event-window metric on rows ``[i0, i1)``: event onset ``t_e``, window end
-    ``t_end`` (the next event's onset or +inf), rows already cut after a fall."""
+    ``t_end`` (the next event's onset or +inf), rows already cut after a fall. Each is
+    the metric function of this module on the window's samples, reduced from the run's
+    shared quantities (:class:`_Run`)."""
     m: dict[str, Value] = dict.fromkeys(EVENT_METRICS)
     m["event_t"] = t_e
     fell_here = t_fall is not None and t_e - 1e-9 <= t_fall < t_end - 1e-9
@@ -1016,66 +1168,74 @@ def _window_metrics(ts: pd.DataFrame | _Columns, t: np.ndarray, i0: int, i1: int
     if i1 - i0 < 1:
         return m
     sl = slice(i0, i1)
-    tw = t[sl]
+    trap = slice(i0, i1 - 1)  # the window's trapezoids
+    tw = r.t[sl]
     complete = not fell_here and i1 - i0 >= 2
+    row = r.row
+    peak = r.y[:, sl].max(axis=1)  # peak_abs of every magnitude
+    integral = r.integrals(i0, i1) if complete else None
 
-    theta, theta_eq, omega = _col(ts, "theta"), _col(ts, "theta_eq"), _col(ts, "omega")
-    if theta is not None and theta_eq is not None:
-        e = pitch_error(theta[sl], theta_eq[sl])
-        m["peak_pitch_error"] = peak_abs(e)
-        m["pitch_overshoot"], m["pitch_overshoot_ratio"] = overshoot(e)
-        m["pitch_crossings"] = hysteresis_crossings(e)
-        if complete:
-            m["iae_pitch"] = iae(tw, e)
-            m["ise_pitch"] = ise(tw, e)
-            m["itae_pitch"] = itae(tw, e, t_e)
-            m["settling_time"] = settling_time(tw, e, t_e)
-    if omega is not None:
-        m["peak_pitch_rate"] = peak_abs(omega[sl])
+    if r.e is not None:
+        e, ae = r.e[sl], r.ae(sl)
+        m["peak_pitch_error"] = float(peak[row["ae"]])
+        m["pitch_overshoot"], m["pitch_overshoot_ratio"] = _overshoot(e, ae)
+        m["pitch_crossings"] = _crossings(e, ae, CROSSING_HYSTERESIS)
+        if integral is not None:
+            m["iae_pitch"] = float(integral[row["ae"]])
+            m["ise_pitch"] = float(integral[row["e2"]])
+            m["itae_pitch"] = float(_trapezoids((tw - t_e) * ae, r.dt[trap]).sum())
+            m["settling_time"] = _settling(tw, ae, t_e, SETTLE_BAND, SETTLE_HOLD)
+    if "a_omega" in row:
+        m["peak_pitch_rate"] = float(peak[row["a_omega"]])
 
-    il, ir = _col(ts, "i_left"), _col(ts, "i_right")
-    if il is not None and ir is not None:
-        m["peak_current"] = peak_current(il[sl], ir[sl])
-        m["time_at_limit"] = time_at_limit(tw, il[sl], ir[sl], current_limit)
+    if r.currents:
+        m["peak_current"] = float(max(peak[row["a_il"]], peak[row["a_ir"]]))
+        m["time_at_limit"] = (_time_at_limit(r.at_limit[sl], r.dt[trap])
+                              if i1 - i0 >= 2 else 0.0)
         # the first INITIAL_SPAN s, if the window (and the run, unfallen) covers it
         k = int(np.searchsorted(tw, t_e + INITIAL_SPAN + 1e-9, side="right"))
         if k >= 2 and tw[k - 1] >= t_e + INITIAL_SPAN - 1e-6 and (
                 t_fall is None or t_fall > t_e + INITIAL_SPAN):
-            m["initial_rms_current"] = rms_current(tw[:k], il[sl][:k], ir[sl][:k])
-            m["initial_charge"] = charge(tw[:k], il[sl][:k], ir[sl][:k])
-        if complete:
-            m["rms_current"] = rms_current(tw, il[sl], ir[sl])
-            ul, ur = _col(ts, "u_left"), _col(ts, "u_right")
-            if ul is not None and ur is not None:
-                m["energy"] = electrical_energy(tw, ul[sl], il[sl], ur[sl], ir[sl])
-                m["energy_abs"] = electrical_energy(tw, ul[sl], il[sl], ur[sl], ir[sl],
-                                                    absolute=True)
+            first = r.integrals(i0, i0 + k)
+            m["initial_rms_current"] = r.rms_current(i0, i0 + k, first)
+            m["initial_charge"] = max(float(first[row["a_il"]]), float(first[row["a_ir"]]))
+        if integral is not None:
+            m["rms_current"] = r.rms_current(i0, i1, integral)
+            if "p" in row:
+                m["energy"] = float(integral[row["p"]])
+                m["energy_abs"] = float(integral[row["p_abs"]])
 
-    x = _col(ts, "x")
-    if x is not None:
-        xw, x0 = x[sl], float(x[i0])
-        m["max_displacement"] = max_displacement(xw, x0)
+    if r.x is not None:
+        xw, x0 = r.x[sl], float(r.x[i0])
+        dx = xw - x0
+        dmax = float(np.abs(dx).max())  # max_displacement
+        m["max_displacement"] = dmax
         if complete:
-            m["final_displacement"] = final_displacement(xw, x0)
-            m["position_recovery"] = position_recovery(xw, x0)
-        v = _col(ts, "v")
-        if complete and v is not None:
-            m["final_speed"] = final_speed(tw, v[sl])
-            m["speed_trend"] = speed_trend(tw, v[sl])
+            final = float(abs(xw[-1] - x0))  # final_displacement
+            m["final_displacement"] = final
+            m["position_recovery"] = _recovery(dmax, final, MIN_RECOVERY_DISPLACEMENT)
+        if complete and r.a_v is not None:
+            av = r.a_v[sl]
+            m["final_speed"] = _final_speed(tw, av, FINAL_SPAN)
+            m["speed_trend"] = _speed_trend(tw, av)
         if ev is not None and ev.get("kind") == "push":
-            direction = _push_direction(ev, t, _col(ts, "F_push"))
-            m["rebound"], m["rebound_ratio"] = rebound(xw, x0, direction)
-            m["rebound_travel"] = rebound_travel(xw, x0, direction)
+            direction = _push_direction(ev, r.t_all, r.cols.get("F_push"))
+            if np.isfinite(xw).all():  # _along_push
+                d = math.copysign(1.0, direction) * dx
+                k = int(np.argmax(d))
+                m["rebound"], m["rebound_ratio"] = _rebound(d, k)
+                m["rebound_travel"] = _travel(d, k)
 
-    theta_o = _col(ts, "ctl_theta_o")
-    if theta_o is not None and theta_eq is not None and complete:
-        d = theta_o[sl] - theta_eq[sl]
+    if r.theta_o is not None and r.theta_eq is not None and complete:
+        d = r.theta_o[sl] - r.theta_eq[sl]
         m["zero_offset_error"] = abs(float(d[-1]))
-        m["zero_offset_convergence_time"] = settling_time(tw, d, t_e, band=ZERO_OFFSET_BAND)
+        m["zero_offset_convergence_time"] = _settling(tw, np.abs(d), t_e, ZERO_OFFSET_BAND,
+                                                      SETTLE_HOLD)
     return {k: _clean(v) for k, v in m.items()}
 
 
-def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
+def compute_metrics(ts: pd.DataFrame | Mapping[str, Any],
+                    events: Sequence[Mapping[str, Any]],
                     fell: bool | None = None,
                     current_limit: float | None = None) -> dict[str, Value]:
     """All metrics of one run, as a flat JSON-serialisable dict.
@@ -1089,9 +1249,10 @@ def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
 
     Parameters
     ----------
-    ts : pandas.DataFrame
+    ts : pandas.DataFrame or mapping of str to 1-D array
         The run timeseries (columns of ``docs/interfaces.md``; only ``t`` is required, a
-        metric whose columns are absent is None).
+        metric whose columns are absent is None): a DataFrame, or its columns as numpy
+        arrays (what a run's record holds; the same metrics, to the bit).
     events : sequence of dict
         The run's events (``run.json["events"]``).
     fell : bool or None
@@ -1111,49 +1272,53 @@ def compute_metrics(ts: pd.DataFrame, events: Sequence[Mapping[str, Any]],
     scorpio.errors.ConfigError
         If the timeseries has no ``t`` column or an event lacks ``kind`` / ``t``.
     """
-    if "t" not in ts.columns:
+    cols = _Columns(ts)  # every metric below reads its columns through it
+    t = cols.get("t")
+    if t is None:
         raise ConfigError("timeseries has no 't' column")
     evs = _checked_events(events)
-    t = ts["t"].to_numpy(dtype=float)
-    fallen = (ts["fallen"].astype("boolean").fillna(False).to_numpy(dtype=bool)
-              if "fallen" in ts.columns else None)
-    t_fall = fall_time(t, fallen, fell)
+    t_fall = fall_time(t, cols.fallen(), fell)
     # Samples after the first fallen one show a body lying on its chassis: not a response.
     n = len(t) if t_fall is None else int(np.searchsorted(t, t_fall, side="right"))
-    cols = _Columns(ts)  # every metric below reads its columns through it
+    run = _Run(cols, t, n, CURRENT_LIMIT if current_limit is None else current_limit)
 
     def window(ev: Mapping[str, Any] | None) -> dict[str, Value]:
         t_e = float(ev["t"]) if ev is not None else (float(t[0]) if len(t) else 0.0)
         i0 = int(np.searchsorted(t, t_e - 1e-9, side="left"))
         t_end = _window_end(evs, t_e) if ev is not None else math.inf
         i1 = min(int(np.searchsorted(t, t_end - 1e-9, side="left")), n)
-        return _window_metrics(cols, t, i0, max(i0, i1), t_e, t_end, t_fall, ev,
-                               CURRENT_LIMIT if current_limit is None else current_limit)
+        return _window_metrics(run, i0, max(i0, i1), t_e, t_end, t_fall, ev)
 
-    out: dict[str, Value] = window(primary_event(evs))
-    for prefix, ev in disturbance_events(evs):
-        out.update({f"{prefix}_{k}": v for k, v in window(ev).items()})
+    events_windows = [(prefix, ev, window(ev)) for prefix, ev in disturbance_events(evs)]
+    primary = primary_event(evs)
+    # the primary event is one of the disturbance events (the same object): its window
+    # once, not twice
+    out = next((dict(w) for _, ev, w in events_windows if ev is primary), None)
+    if out is None:
+        out = window(primary)
+    for prefix, _, w in events_windows:
+        out.update({f"{prefix}_{k}": v for k, v in w.items()})
 
-    run: dict[str, Any] = dict.fromkeys(RUN_METRICS)
-    run["fell"] = t_fall is not None
-    run["t_fall"] = t_fall
-    run["duration"] = float(t[-1] - t[0]) if len(t) else None
-    tr = t[:n]
+    runm: dict[str, Any] = dict.fromkeys(RUN_METRICS)
+    runm["fell"] = t_fall is not None
+    runm["t_fall"] = t_fall
+    runm["duration"] = float(t[-1] - t[0]) if len(t) else None
     yaw = _col(cols, "yaw")
     if yaw is not None:
         ytt = _col(cols, "yaw_rate_target")
-        run["yaw_drift"] = yaw_drift(yaw[:n], None if ytt is None else ytt[:n])
-    il, ir = _col(cols, "i_left"), _col(cols, "i_right")
-    if il is not None and ir is not None:
-        run["run_peak_current"] = peak_current(il[:n], ir[:n])
-        ul, ur = _col(cols, "u_left"), _col(cols, "u_right")
-        if ul is not None and ur is not None and t_fall is None:
-            run["run_energy_abs"] = electrical_energy(tr, ul[:n], il[:n], ur[:n], ir[:n],
-                                                      absolute=True)
-    x = _col(cols, "x")
+        runm["yaw_drift"] = yaw_drift(yaw[:n], None if ytt is None else ytt[:n])
+    if run.currents:
+        row = run.row
+        runm["run_peak_current"] = (_peak_current(run.y[row["a_il"]], run.y[row["a_ir"]])
+                                    if n else None)
+        if "p_abs" in row and t_fall is None:
+            # electrical_energy(absolute=True) over the whole run
+            runm["run_energy_abs"] = (float(run.trapezoids[row["p_abs"]].sum()) if n >= 2
+                                      else float("nan"))
+    x = run.x
     if x is not None and n:
-        run["run_max_displacement"] = max_displacement(x[:n], float(x[0]))
+        runm["run_max_displacement"] = max_displacement(x, float(x[0]))
         if t_fall is None:
-            run["run_final_displacement"] = final_displacement(x[:n], float(x[0]))
-    out.update({k: _clean(v) for k, v in run.items()})
+            runm["run_final_displacement"] = final_displacement(x, float(x[0]))
+    out.update({k: _clean(v) for k, v in runm.items()})
     return out

@@ -20,7 +20,7 @@ import collections
 import copy
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +37,30 @@ from scorpio.fmu.variables import default_parameters
 from scorpio.pipeline.sim import scenario as scenario_mod
 
 
+class _Timeseries:
+    """:attr:`RunResult.timeseries`: a DataFrame, or a run's columns
+    (:class:`_RunColumns`) made the DataFrame on first read. Building a run's DataFrame
+    was about half of what finishing a lockstep run cost (~3 ms of a 10 s run); the
+    metrics are computed on the columns, so a caller that keeps a run's metrics and
+    not its time series (a batch's block, ``simulate_many(keep=False)``) never pays it,
+    and one that reads it gets the same DataFrame as before."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.attr = f"_{name}"
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> pd.DataFrame:
+        if obj is None:
+            # no class-level value: the dataclass field stays required
+            raise AttributeError("timeseries")
+        value = obj.__dict__[self.attr]
+        if isinstance(value, _RunColumns):
+            value = obj.__dict__[self.attr] = value.frame()
+        return value
+
+    def __set__(self, obj: Any, value: pd.DataFrame | _RunColumns) -> None:
+        obj.__dict__[self.attr] = value
+
+
 @dataclass
 class RunResult:
     """What a run produced.
@@ -44,7 +68,8 @@ class RunResult:
     Attributes
     ----------
     timeseries : pandas.DataFrame
-        One row per controller period; columns as in ``docs/interfaces.md``.
+        One row per controller period; columns as in ``docs/interfaces.md``. A result of
+        :func:`finish_run` builds it from the run's record when it is first read.
     metrics : dict
         Experiment metrics (:func:`scorpio.pipeline.metrics.compute_metrics`).
     events : list of dict
@@ -63,7 +88,7 @@ class RunResult:
         Everything ``run.json`` holds.
     """
 
-    timeseries: pd.DataFrame
+    timeseries: pd.DataFrame = _Timeseries()
     metrics: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
     status: str = "complete"
@@ -238,24 +263,86 @@ class Recorder:
         return a
 
 
-def _frame(rec: Recorder, prof: scenario_mod.InputProfiles, dt: float,
-           tel_names: tuple[str, ...]) -> pd.DataFrame:
-    n = rec.rows
-    cols: dict[str, np.ndarray] = {"t": np.arange(n) * dt}
-    for j, name in enumerate(REAL_OUTPUTS):
-        cols[name] = rec.out[:n, j]
-    cols["enc_left"] = rec.enc[:n, 0].astype(np.int64)
-    cols["enc_right"] = rec.enc[:n, 1].astype(np.int64)
-    cols["fallen"] = rec.fallen[:n]
-    act = rec.act_array()
-    cols["i_ref_left"], cols["i_ref_right"] = act[:, 0], act[:, 1]
-    for name in ("F_push", "payload_mass", "payload_x", "payload_z", "support",
-                 "v_target", "yaw_rate_target"):
-        cols[name] = getattr(prof, name)[:n]
-    tel = rec.tel_array()
-    for j, name in enumerate(tel_names):
-        cols[f"ctl_{name}"] = tel[:, j]
-    return pd.DataFrame(cols)
+#: The input profiles' columns of a run's time series, in their order.
+PROFILE_COLUMNS = ("F_push", "payload_mass", "payload_x", "payload_z", "support",
+                   "v_target", "yaw_rate_target")
+_OUTPUT_INDEX = {name: j for j, name in enumerate(REAL_OUTPUTS)}
+
+
+class _RunColumns(Mapping[str, np.ndarray]):
+    """A run's time series as ``{column: 1-D array}``, each column made from the run's
+    record when it is first read: the run's own copy, contiguous and read-only (the
+    metrics read it as it is). :meth:`frame` makes them the run's DataFrame, the
+    columns in the order of ``docs/interfaces.md``.
+
+    The metrics read 13 of a run's ~40 columns: the others are not copied out of the
+    record unless the DataFrame is built (a lockstep run's record is a strided view
+    into its block's arrays, and every column copied out of it was a cache miss per
+    sample). Until then it holds the record (and so its block's arrays)."""
+
+    def __init__(self, rec: Recorder, prof: scenario_mod.InputProfiles, dt: float,
+                 tel_names: tuple[str, ...]) -> None:
+        self._rec, self._prof, self._dt = rec, prof, dt
+        # a name given twice is the last one's column, in the first one's place, as a
+        # dict of the columns would have it
+        self._tel = {f"ctl_{name}": j for j, name in enumerate(tel_names)}
+        self._names = ("t", *REAL_OUTPUTS, "enc_left", "enc_right", "fallen",
+                       "i_ref_left", "i_ref_right", *PROFILE_COLUMNS, *self._tel)
+        self._cache: dict[str, np.ndarray] = {}
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        a = self._cache.get(name)
+        if a is None:
+            a = self._column(name)
+            a.flags.writeable = False
+            self._cache[name] = a
+        return a
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names
+
+    def _array(self, what: str) -> np.ndarray:
+        """The record's outputs ``(n_outputs, n)`` (one copy, each output a contiguous
+        row), controller outputs ``(n, 2)`` or telemetry ``(n, n_tel)``, once."""
+        a = self._arrays.get(what)
+        if a is None:
+            rec = self._rec
+            if what == "out":
+                # rows first, then the transpose: the cheaper copy of a strided view
+                a = np.ascontiguousarray(np.ascontiguousarray(rec.out[:rec.rows]).T)
+            else:
+                a = rec.act_array() if what == "act" else rec.tel_array()
+            self._arrays[what] = a
+        return a
+
+    def _column(self, name: str) -> np.ndarray:
+        rec, n = self._rec, self._rec.rows
+        if name == "t":
+            return np.arange(n) * self._dt
+        if name in _OUTPUT_INDEX:
+            return self._array("out")[_OUTPUT_INDEX[name]]
+        if name in ("enc_left", "enc_right"):
+            return rec.enc[:n, 0 if name == "enc_left" else 1].astype(np.int64)
+        if name == "fallen":
+            return rec.fallen[:n].copy()
+        if name in ("i_ref_left", "i_ref_right"):
+            return self._array("act")[:, 0 if name == "i_ref_left" else 1].copy()
+        if name in PROFILE_COLUMNS:
+            return getattr(self._prof, name)[:n].copy()
+        if name in self._tel:
+            return self._array("tel")[:, self._tel[name]].copy()
+        raise KeyError(name)
+
+    def frame(self) -> pd.DataFrame:
+        """The run's DataFrame (pandas copies the columns)."""
+        return pd.DataFrame({name: self[name] for name in self._names})
 
 
 def _resolve_inputs(scenario, controller, seed, overrides):
@@ -393,7 +480,7 @@ def finish_run(sc: scenario_mod.Scenario, ctl_name: str, tel_names: tuple[str, .
     if rec.rows and rec.fallen[rec.rows - 1]:
         fell = True
         t_fall = float(np.argmax(rec.fallen[: rec.rows]) * dt)
-    ts = _frame(rec, prof, dt, tel_names)
+    cols = _RunColumns(rec, prof, dt, tel_names)
     meta = {
         "status": status,
         "scenario_name": sc.name,
@@ -411,10 +498,11 @@ def finish_run(sc: scenario_mod.Scenario, ctl_name: str, tel_names: tuple[str, .
         "steps_planned": n,
         **(extra_meta or {}),
     }
-    result = RunResult(timeseries=ts, events=prof.events, status=status, fell=fell,
-                       t_fall=t_fall, error=error, meta=meta)
+    # the DataFrame only when the time series is read (RunDir.write, the caller)
+    result = RunResult(timeseries=cols, events=prof.events, status=status,
+                       fell=fell, t_fall=t_fall, error=error, meta=meta)
     if compute:
-        result.metrics = _metrics(ts, prof.events, fell, sc.data["plant"].get("I_max"))
+        result.metrics = _metrics(cols, prof.events, fell, sc.data["plant"].get("I_max"))
     meta["sim_wall_time_s"] = wall_s + (time.perf_counter() - t_wall)
     if out is not None:
         from scorpio.pipeline.sim.rundir import RunDir
@@ -423,8 +511,9 @@ def finish_run(sc: scenario_mod.Scenario, ctl_name: str, tel_names: tuple[str, .
     return result
 
 
-def _metrics(ts: pd.DataFrame, events: list, fell: bool,
+def _metrics(ts: pd.DataFrame | Mapping[str, np.ndarray], events: list, fell: bool,
              current_limit: float | None = None) -> dict:
+    """A run's metrics from its time series, a DataFrame or its columns (the same)."""
     from scorpio.pipeline.metrics import compute_metrics
 
     # the plant's I_max as the scenario (or a batch override) sets it: time_at_limit
