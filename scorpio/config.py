@@ -10,7 +10,6 @@ schema ``dict`` (a TOML table). Unknown keys are errors: a typo must never be ig
 
 from __future__ import annotations
 
-import copy
 import difflib
 import math
 import sys
@@ -105,6 +104,14 @@ def load_toml(path: str | Path) -> dict:
     for every run, and parsing them was ~3 ms of a 50 ms run. Callers get their own
     copy.
     """
+    return copy_tree(toml_tree(path))
+
+
+def toml_tree(path: str | Path) -> dict:
+    """:func:`load_toml` without the copy: the parsed tree of the file's bytes, the
+    same object for every read of the same content (so a caller may cache what it
+    derives from it by the tree's identity, holding the tree). Shared: not to be
+    changed."""
     p = Path(path)
     try:
         with open(p, "rb") as fh:
@@ -120,7 +127,7 @@ def load_toml(path: str | Path) -> dict:
         if deep is not None:  # dotted keys ([a.b.c...]): deepcopy recursed past the limit
             raise ConfigError(f"{p}: key '{deep}': nested deeper than {MAX_TOML_DEPTH} "
                               "levels, not a configuration file")
-        return copy.deepcopy(tree)
+        return tree
     except FileNotFoundError:
         raise ConfigError(f"{p}: file not found") from None
     except IsADirectoryError:
@@ -131,6 +138,20 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"{p}: not a text file, expected TOML") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+
+
+def copy_tree(tree: Any) -> Any:
+    """A copy of a configuration tree (nested dicts and lists, as TOML gives them and
+    :func:`validate` returns them): what ``copy.deepcopy`` gives for it, several times
+    faster (deepcopy's memo and dispatch cost more than copying a few hundred small
+    containers, and a batch copies its scenario and controller files for every run).
+    Other values are shared, not copied: TOML's are immutable (str, int, float, bool,
+    dates and times). The depth is bounded by the checks of :func:`load_toml`."""
+    if isinstance(tree, dict):
+        return {k: copy_tree(v) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [copy_tree(v) for v in tree]
+    return tree
 
 
 @lru_cache(maxsize=256)
@@ -224,7 +245,9 @@ def validate(data: Mapping, schema: Mapping, source: str, prefix: str = "") -> d
     Errors name ``source`` (usually the file) and the dotted key, e.g.
     ``data/scenarios/push.toml: key 'push.peak': expected a number >= 0, got -3``.
     """
-    if not isinstance(data, Mapping):
+    # (type(...) is dict first: a dict is the usual table, and isinstance against the
+    # Mapping ABC cost more than the check itself)
+    if type(data) is not dict and not isinstance(data, Mapping):
         where = f"{source}: key '{prefix.rstrip('.')}'" if prefix else source
         raise ConfigError(f"{where}: expected a table, got {data!r}")
     out: dict = {}
@@ -235,16 +258,24 @@ def validate(data: Mapping, schema: Mapping, source: str, prefix: str = "") -> d
                 f"{source}: unknown key '{prefix}{key}' (allowed: {allowed})"
             )
     for key, spec in schema.items():
-        where = f"{source}: key '{prefix}{key}'"
-        if isinstance(spec, Mapping):
+        if type(spec) is not Field and isinstance(spec, Mapping):
             out[key] = validate(data.get(key, {}), spec, source, f"{prefix}{key}.")
             continue
         if key not in data:
             if spec.required:
-                raise ConfigError(f"{where}: missing, expected {spec.expected()}")
+                raise ConfigError(f"{source}: key '{prefix}{key}': missing, expected "
+                                  f"{spec.expected()}")
             out[key] = spec.default
             continue
-        out[key] = check_value(data[key], spec, where)
+        value = data[key]
+        # the common case, a number in range for a number key, without check_value's
+        # general path (what it returns for it: the value itself)
+        if (type(value) is float and spec.kind is float and spec.choices is None
+                and math.isfinite(value) and (spec.min is None or value >= spec.min)
+                and (spec.max is None or value <= spec.max)):
+            out[key] = value
+            continue
+        out[key] = check_value(value, spec, f"{source}: key '{prefix}{key}'")
     return out
 
 

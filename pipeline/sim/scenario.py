@@ -12,8 +12,9 @@ A random value is written as a table ``{uniform = [lo, hi]}`` or
 
 from __future__ import annotations
 
-import copy
 import math
+import os
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from scorpio.config import Field, check_random, check_value, draw_random, load_toml, validate
+from scorpio.config import (
+    Field,
+    check_random,
+    check_value,
+    copy_tree,
+    draw_random,
+    toml_tree,
+    validate,
+)
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
 from scorpio.fmu.variables import variables_by_name
@@ -103,9 +112,20 @@ class Scenario:
         return int(round(self.duration / self.dt))
 
 
+def _shipped() -> list[str]:
+    """The shipped scenarios' names, in the order of their files' names."""
+    # os.listdir, not Path.glob: a batch looks its scenario up for every run, and the
+    # glob (its pattern machinery, a Path per entry) was ~0.2 ms of it
+    try:
+        files = sorted(n for n in os.listdir(SCENARIO_DIR) if n.endswith(".toml"))
+    except OSError:
+        return []
+    return [n[:-5] for n in files]
+
+
 def available() -> dict[str, Path]:
     """The shipped scenarios, ``{name: path}``."""
-    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
+    return {n: SCENARIO_DIR / f"{n}.toml" for n in _shipped()}
 
 
 def find(name_or_path: str | Path) -> Path:
@@ -115,11 +135,11 @@ def find(name_or_path: str | Path) -> Path:
         if not p.is_file():
             raise ConfigError(f"{p}: scenario file not found")
         return p
-    shipped = available()
+    shipped = _shipped()
     if str(name_or_path) not in shipped:
         raise ConfigError(f"unknown scenario {str(name_or_path)!r} "
                           f"(shipped: {', '.join(shipped)}; or give a .toml path)")
-    return shipped[str(name_or_path)]
+    return SCENARIO_DIR / f"{name_or_path}.toml"
 
 
 def set_dotted(data: dict, key: str, value: Any, source: str) -> None:
@@ -150,11 +170,44 @@ def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -
 
     Returns the validated (unresolved) dict: random values are still range tables.
     """
-    path = find(name_or_path)
-    raw = load_toml(path)
+    return _load(find(name_or_path), overrides)
+
+
+#: Scenarios validated without their ``plant`` table, by file content (its parsed
+#: tree, held) and the overrides of other keys: a batch's runs differ mostly by their
+#: seed and plant parameters, and validating the rest again was ~0.3 ms a run.
+_VALIDATED: OrderedDict[tuple[str, str], tuple[dict, dict]] = OrderedDict()
+_VALIDATED_SIZE = 64
+
+
+def _load(path: Path, overrides: Mapping[str, Any] | None, private: bool = True) -> dict:
+    """:func:`load` of a file found: the file's keys but ``plant`` validated once per
+    content and other overrides (:data:`_VALIDATED`), the ``plant`` table per call.
+    ``private=False``: the tables but the top one and ``plant`` are shared with the
+    cache, for a caller that copies them (:func:`resolve`)."""
+    tree = toml_tree(path)
+    raw = copy_tree(tree)
     for key, value in (overrides or {}).items():
         set_dotted(raw, key, value, f"{path} (override)")
-    return validate_dict(raw, str(path))
+    others = [(k, v) for k, v in (overrides or {}).items()
+              if k != "plant" and not k.startswith("plant.")]
+    key = (str(path), repr(others))
+    hit = _VALIDATED.get(key)
+    if hit is None or hit[0] is not tree:
+        try:
+            base = validate_dict({k: v for k, v in raw.items() if k != "plant"}, str(path))
+        except ConfigError:
+            # the error validate_dict gives for the whole (a plant error comes first)
+            return validate_dict(raw, str(path))
+        hit = _VALIDATED[key] = (tree, base)
+        while len(_VALIDATED) > _VALIDATED_SIZE:
+            _VALIDATED.popitem(last=False)
+    else:
+        _VALIDATED.move_to_end(key)
+    # validate_dict's result: the plant table is checked on its own, in its place (last)
+    data = copy_tree(hit[1]) if private else dict(hit[1])
+    data["plant"] = _validate_plant(raw.get("plant", {}), str(path))
+    return data
 
 
 def validate_dict(raw: Mapping, source: str) -> dict:
@@ -211,7 +264,7 @@ def _validate_plant(plant: Any, source: str) -> dict:
     return out
 
 
-def _draw(value: Any, rng: np.random.Generator) -> float:
+def _draw(value: Any, rng: np.random.Generator | None) -> float:
     if not isinstance(value, dict):
         return float(value)
     kind, (a, b) = next(iter(value.items()))
@@ -224,12 +277,16 @@ def resolve(data: Mapping, seed: int, name: str = "", source: str = "") -> Scena
     The draws use their own stream (``numpy.random.PCG64`` seeded with ``[seed, 1]``),
     so they do not depend on anything else the run does with its seed.
     """
-    rng = np.random.Generator(np.random.PCG64([int(seed), 1]))
-    data = copy.deepcopy(dict(data))
+    rng: np.random.Generator | None = None
+    data = copy_tree(dict(data))
     for kind in ("push", "payload"):
         for i, ev in enumerate(data[kind]):
             for key in list(ev):
                 if key in _RANGES[kind] or isinstance(ev[key], dict):
+                    if rng is None and isinstance(ev[key], dict):
+                        # made at the first draw (the same stream; a scenario without
+                        # random values needs none)
+                        rng = np.random.Generator(np.random.PCG64([int(seed), 1]))
                     ev[key] = _draw(ev[key], rng)
                     lo, hi = _RANGES[kind].get(key, (None, None))
                     if (lo is not None and ev[key] < lo) or (hi is not None and ev[key] > hi):
@@ -244,7 +301,8 @@ def load_resolved(name_or_path: str | Path, seed: int,
                   overrides: Mapping[str, Any] | None = None) -> Scenario:
     """:func:`load` then :func:`resolve`."""
     path = find(name_or_path)
-    return resolve(load(path, overrides), seed, name=path.stem, source=str(path))
+    return resolve(_load(path, overrides, private=False), seed, name=path.stem,
+                   source=str(path))
 
 
 @dataclass
@@ -261,8 +319,17 @@ class InputProfiles:
     events: list[dict]
 
 
+#: Profiles of the last scenarios sampled, by what they are sampled from
+#: (:func:`profiles`); at most this many, of at most _PROFILE_CACHE_STEPS steps each.
+_PROFILE_CACHE: OrderedDict[str, InputProfiles] = OrderedDict()
+_PROFILE_CACHE_SIZE = 16
+_PROFILE_CACHE_STEPS = 200_000
+
+
 def profiles(sc: Scenario) -> InputProfiles:
-    """Sample the scenario's events onto the controller grid ``t_k = k dt``.
+    """Sample the scenario's events onto the controller grid ``t_k = k dt`` (the run's
+    own copy: the runs of a batch that share a timeline and events, whatever their
+    seeds and plant parameters, share the sampling, ~0.25 ms a run).
 
     The value of step *k* is applied during ``[t_k, t_k + dt)``; pushes are sampled at
     the middle of the step so a short push keeps its impulse. Several payloads combine
@@ -270,6 +337,28 @@ def profiles(sc: Scenario) -> InputProfiles:
     inertia of the weights about their own centroid, < 0.1 kg·m² for two 5 kg weights
     0.2 m apart, is neglected).
     """
+    d = sc.data
+    n = sc.n_steps
+    # everything the sampling reads (repr: floats to the bit)
+    key = repr((n, sc.dt, d["initial"]["release_time"], d["push"], d["payload"],
+                d["remote"]))
+    prof = _PROFILE_CACHE.get(key)
+    if prof is None:
+        prof = _sample(sc)
+        if n <= _PROFILE_CACHE_STEPS:
+            _PROFILE_CACHE[key] = prof
+            while len(_PROFILE_CACHE) > _PROFILE_CACHE_SIZE:
+                _PROFILE_CACHE.popitem(last=False)
+    else:
+        _PROFILE_CACHE.move_to_end(key)
+    return InputProfiles(prof.F_push.copy(), prof.payload_mass.copy(),
+                         prof.payload_x.copy(), prof.payload_z.copy(), prof.support.copy(),
+                         prof.v_target.copy(), prof.yaw_rate_target.copy(),
+                         [dict(ev) for ev in prof.events])
+
+
+def _sample(sc: Scenario) -> InputProfiles:
+    """:func:`profiles`, computed."""
     d = sc.data
     n, dt = sc.n_steps, sc.dt
     t = np.arange(n) * dt
