@@ -24,6 +24,7 @@ Conventions
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -633,7 +634,7 @@ def speed_trend(t: np.ndarray, v: np.ndarray) -> float | None:
     ``t_k >= (t_0 + t_end) / 2``, m/s². A robot that holds its position or creeps at a
     constant speed has ``a_v ≈ 0`` whatever the window's length; one that keeps
     accelerating away (diverging) has ``a_v > 0``. The first half, with the transient of
-    the event, is left out. ``numpy.polyfit`` does the fit.
+    the event, is left out. The fit is ``numpy.polyfit``'s (:func:`_polyfit_slope`).
 
     Parameters
     ----------
@@ -658,7 +659,29 @@ def _speed_trend(t: np.ndarray, a: np.ndarray) -> float | None:
     v = a[sel]
     if not np.isfinite(v).all():
         return None
-    return float(np.polyfit(t[sel] - t[sel][0], v, 1)[0])
+    return _polyfit_slope(t[sel] - t[sel][0], v)
+
+
+def _polyfit_slope(x: np.ndarray, y: np.ndarray) -> float:
+    """``numpy.polyfit(x, y, 1)[0]``, to the bit: polyfit's own steps (the matrix
+    ``[x, 1]`` scaled by its columns' norms, ``numpy.linalg.lstsq`` with
+    ``rcond = len(x)·eps``, the slope unscaled), in 1-D operations. Hand-written because
+    polyfit's (n, 2) array operations cost twice its least-squares solve: it was a sixth
+    of a run's metrics. The norms are the sequential sums numpy forms down the matrix's
+    columns (``cumsum``; the sum of ``n`` ones is ``n``). ``tests/test_metrics_fast.py``
+    checks it against ``numpy.polyfit``."""
+    x = np.asarray(x, dtype=float) + 0.0
+    y = np.asarray(y, dtype=float) + 0.0
+    m = x.size
+    s0, s1 = np.sqrt(np.cumsum(x * x)[-1]), np.sqrt(np.float64(m))
+    lhs = np.empty((m, 2))
+    lhs[:, 0] = x / s0
+    lhs[:, 1] = 1.0 / s1
+    c, _, rank, _ = np.linalg.lstsq(lhs, y, m * np.finfo(np.float64).eps)
+    if rank != 2:
+        warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning,
+                      stacklevel=2)
+    return float(c[0] / s0)
 
 
 def electrical_energy(t: np.ndarray, u_left: np.ndarray, i_left: np.ndarray,

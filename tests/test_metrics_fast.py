@@ -195,3 +195,15 @@ def test_a_row_of_a_2d_sum_is_the_1d_sum_of_that_row() -> None:
         rows = y[:, i0:i1].sum(axis=1)
         for j in range(k):
             assert rows[j] == np.ascontiguousarray(y[j, i0:i1]).sum()
+
+
+def test_the_speed_trend_fit_is_numpy_polyfit_to_the_bit() -> None:
+    rng = np.random.default_rng(7)
+    for i in range(400):
+        m = int(rng.integers(2, 2500))
+        x = np.arange(m) * 0.005 if i % 2 else np.sort(rng.random(m)) * 10.0 * rng.random()
+        x = x - x[0]
+        y = np.abs(rng.normal(size=m)) * 10.0 ** float(rng.integers(-6, 3))
+        assert M._polyfit_slope(x, y) == float(np.polyfit(x, y, 1)[0])
+    t = np.arange(0.0, 10.0, 0.005)
+    assert M.speed_trend(t, 0.02 * t) == pytest.approx(0.02)
