@@ -1101,7 +1101,9 @@ def _push_direction(ev: Mapping[str, Any], t: np.ndarray, f_push: np.ndarray | N
     if f_push is not None:
         dur = float(ev.get("duration") or 0.0)
         sel = (t >= t_e - 1e-9) & (t <= t_e + max(dur, 0.0) + 1e-9)
-        total = float(np.nansum(f_push[sel]))
+        force = f_push[sel]
+        # np.nansum sums a copy with the NaNs made 0: without NaNs, the samples' own sum
+        total = float(np.nansum(force) if np.isnan(force).any() else force.sum())
         if total != 0.0:
             return total
     peak = ev.get("peak")

@@ -207,3 +207,14 @@ def test_the_speed_trend_fit_is_numpy_polyfit_to_the_bit() -> None:
         assert M._polyfit_slope(x, y) == float(np.polyfit(x, y, 1)[0])
     t = np.arange(0.0, 10.0, 0.005)
     assert M.speed_trend(t, 0.02 * t) == pytest.approx(0.02)
+
+
+def test_the_push_direction_is_the_nan_sum_of_the_logged_force() -> None:
+    t = np.arange(0.0, 3.0, 0.005)
+    ev = {"kind": "push", "t": 1.0, "duration": 0.3, "peak": 150.0}
+    force = np.where((t >= 1.0) & (t < 1.3), -40.0 + 1e-3 * t, 0.0)
+    sel = (t >= 1.0 - 1e-9) & (t <= 1.3 + 1e-9)
+    assert M._push_direction(ev, t, force) == float(np.nansum(force[sel]))
+    force[sel.nonzero()[0][:5]] = np.nan  # a log with gaps: the NaNs count 0
+    assert M._push_direction(ev, t, force) == float(np.nansum(force[sel])) < 0.0
+    assert M._push_direction(ev, t, np.zeros_like(t)) == 150.0  # no force logged: the peak
