@@ -11,12 +11,11 @@ Every key's unit and meaning is in its ``doc`` here and in a comment in the file
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from scorpio.config import Field, load_toml, validate
+from scorpio.config import Field, copy_tree, load_toml, validate
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
 
@@ -192,7 +191,7 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | None, schema: Map
 
     Keys must name a value (not a table) of ``schema``; anything else is a ConfigError.
     """
-    out = copy.deepcopy(data)
+    out = copy_tree(data)  # deepcopy of a parameter tree, several times faster (config.copy_tree)
     if not overrides:
         return out
     for key, value in overrides.items():
