@@ -2,9 +2,10 @@
 identified robot's plant (issue 25, item 7), on the real FMU.
 
 One PID study of 30 evaluations on a plant file written here (``M`` +10 %, ``L`` -10 %,
-``J_p`` +10 %; one seed, one worker) is shared by the tests of this module; a one-
+``J_p`` +10 %; one seed) is shared by the tests of this module; a one-
 evaluation study of the default plant gives the same first trial (the documented start
-point) on the nominal plant to compare with. The paper report on that plant runs one seed
+point) on the nominal plant to compare with. The study and the paper run on two workers
+(CI's two cores: the results do not depend on it). The paper report on that plant runs one seed
 without the condition maps, with the PID's parameters from the study above.
 """
 
@@ -40,7 +41,7 @@ def studies(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("tune_plant")
     write_plant(d / "robot.toml", CHANGED)
     p = scorpio_cli("tune", "pid", "--plant", str(d / "robot.toml"), "--budget", str(BUDGET),
-                    "--seed", "0", "--seeds", "1", "--workers", "1", "--keep-runs",
+                    "--seed", "0", "--seeds", "1", "--workers", "2", "--keep-runs",
                     "--out", str(d / "robot"), timeout=900)
     assert p.returncode == 0, p.stderr
     (d / "robot.stdout").write_text(p.stdout)
@@ -194,7 +195,7 @@ def test_condition_maps_scale_the_plant_files_values(studies):
 @pytest.fixture(scope="module")
 def paper_dir(studies) -> Path:
     out = studies["dir"] / "paper"
-    p = scorpio_cli("paper", "--seeds", "1", "--conditions", "0", "--workers", "1",
+    p = scorpio_cli("paper", "--seeds", "1", "--conditions", "0", "--workers", "2",
                     "--plant", str(studies["plant"]), "--params", f"pid={studies['robot']}",
                     "--out", str(out), "--json", timeout=900)
     assert p.returncode == 0, p.stderr
