@@ -77,9 +77,11 @@ class Recording:
     cmd: np.ndarray
     acc_pitch: np.ndarray
     gyro: np.ndarray
+    kind: str = "wheel_acceleration"
 
 
-def _deriv(p: dict, s: np.ndarray, u: float) -> np.ndarray:
+def _deriv(p: dict, s: np.ndarray, u: float, kind: str = "wheel_acceleration"
+           ) -> np.ndarray:
     """State ``[φ, φ̇, a, θ, ω]`` derivative (axle.py's equation, written out again here so
     that the generator is not the identifier's own integrator)."""
     M, L, r, g = p["M"], p["L"], p["r"], p["g"]
@@ -87,13 +89,16 @@ def _deriv(p: dict, s: np.ndarray, u: float) -> np.ndarray:
     Kx = 2 * p["m"] + M + 2 * p["J_W"] / r**2
     Kth = p["J_p"] + M * L**2
     _, pd, a, th, om = s
+    if kind == "wheel_velocity":  # the speed loop: φ̈ = (K u − φ̇)/τ, the state a unused
+        a = (p["input_gain"] * u - pd) / p["input_lag"]
     c = ML * math.cos(th)
     D = Kth + 2 * r * c + r * r * Kx
     od = (ML * (g + r * om * om) * math.sin(th) - r * (r * Kx + c) * a) / D
-    return np.array([pd, a, (p["input_gain"] * u - a) / p["input_lag"], om, od])
+    da = 0.0 if kind == "wheel_velocity" else (p["input_gain"] * u - a) / p["input_lag"]
+    return np.array([pd, a, da, om, od])
 
 
-def _lqr(p: dict) -> np.ndarray:
+def _lqr(p: dict, kind: str = "wheel_acceleration") -> np.ndarray:
     """State feedback of the linearised robot (LQR), the command ``u = −K (s − s_ref)``."""
     from scipy.linalg import solve_continuous_are
 
@@ -109,25 +114,33 @@ def _lqr(p: dict) -> np.ndarray:
     A[4, 2] = -r * (r * Kx + ML) / D
     B = np.zeros((5, 1))
     B[2, 0] = p["input_gain"] / tau
+    if kind == "wheel_velocity":  # φ̈ = (K u − φ̇)/τ; the state a is not driven
+        A[1, 2], A[1, 1], A[4, 2] = 0.0, -1.0 / tau, 0.0
+        A[4, 1] = r * (r * Kx + ML) / D / tau
+        B[:, 0] = 0.0
+        B[1, 0] = p["input_gain"] / tau
+        B[4, 0] = -r * (r * Kx + ML) / D * p["input_gain"] / tau
     Q = np.diag([1.0, 1.0, 1e-4, 100.0, 1.0])
     R = np.array([[1e-4]])
     P = solve_continuous_are(A, B, Q, R)
     return (np.linalg.solve(R, B.T @ P)).ravel()
 
 
-def simulate(duration_s: float = 12.0, seed: int = 25, truth: dict | None = None
-             ) -> Recording:
+def simulate(duration_s: float = 12.0, seed: int = 25, truth: dict | None = None,
+             kind: str = "wheel_acceleration", rate_hz: int = RATE_HZ) -> Recording:
     """The robot balancing for ``duration_s`` with a PRBS wheel-speed reference (±2 rad/s
-    of the wheels on a 0.6 s clock), RK4 with 4 sub-steps per 2 ms sample."""
+    of the wheels on a 0.6 s clock), its command updated every sample (``rate_hz``), RK4
+    with 4 sub-steps per sample. ``kind``: the drive takes an acceleration command
+    (rad/s²) or a speed command (rad/s)."""
     p = dict(TRUTH if truth is None else truth)
     rng = np.random.default_rng(seed)
-    n = int(round(duration_s * RATE_HZ))
-    h = 1.0 / RATE_HZ
-    K = _lqr(p)
+    n = int(round(duration_s * rate_hz))
+    h = 1.0 / rate_hz
+    K = _lqr(p, kind)
     s = np.array([0.0, 0.0, 0.0, 0.01, 0.0])
     out = np.empty((n, 5))
     cmd = np.empty(n)
-    clock = int(0.6 * RATE_HZ)
+    clock = int(0.6 * rate_hz)
     ref_speed = 0.0
     for k in range(n):
         out[k] = s
@@ -138,12 +151,14 @@ def simulate(duration_s: float = 12.0, seed: int = 25, truth: dict | None = None
         cmd[k] = u
         for _ in range(4):
             hh = h / 4
-            k1 = _deriv(p, s, u)
-            k2 = _deriv(p, s + 0.5 * hh * k1, u)
-            k3 = _deriv(p, s + 0.5 * hh * k2, u)
-            k4 = _deriv(p, s + hh * k3, u)
+            k1 = _deriv(p, s, u, kind)
+            k2 = _deriv(p, s + 0.5 * hh * k1, u, kind)
+            k3 = _deriv(p, s + 0.5 * hh * k2, u, kind)
+            k4 = _deriv(p, s + hh * k3, u, kind)
             s = s + hh / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     phi, pd, a, th, om = out.T
+    if kind == "wheel_velocity":
+        a = (p["input_gain"] * cmd - pd) / p["input_lag"]
     # the accelerometer's angle: atan2(-a_x, a_z) of the specific force at the IMU,
     # turned by its mounting offset (axle.py's sensor equations)
     Mv, L, r, g, hi = p["M"], p["L"], p["r"], p["g"], p["h_imu"]
@@ -159,12 +174,13 @@ def simulate(duration_s: float = 12.0, seed: int = 25, truth: dict | None = None
     axm, azm = ax * math.cos(b) - az * math.sin(b), ax * math.sin(b) + az * math.cos(b)
     acc_pitch = np.arctan2(-axm, azm) + rng.normal(0, ACC_NOISE, n)
     gyro = om + GYRO_BIAS + rng.normal(0, GYRO_NOISE, n)
-    return Recording(np.arange(n) * h, th, om, phi, cmd, acc_pitch, gyro)
+    return Recording(np.arange(n) * h, th, om, phi, cmd, acc_pitch, gyro, kind)
 
 
 def write_log(rec: Recording, path: Path, flip_gyro: bool = False) -> Path:
     """The robot's log: ``t rate acc_angle pitch_est steps_l steps_r acc_cmd`` (s, deg/s,
-    deg, deg, counts, counts, deg/s²), headerless, space-separated, a comment line first.
+    deg, deg, counts, counts, deg/s² — deg/s for a speed command), headerless,
+    space-separated, a comment line first.
     ``flip_gyro``: the gyro's sign wrong (an axis mounted the other way)."""
     steps = np.floor(rec.phi * CPR / (2 * math.pi))
     est = rec.theta  # the robot's onboard estimate (its own filter), as a reference
@@ -178,7 +194,10 @@ def write_log(rec: Recording, path: Path, flip_gyro: bool = False) -> Path:
     return path
 
 
-def write_map(path: Path) -> Path:
-    """The log's signal map (:data:`MAP`)."""
-    path.write_text(MAP)
+def write_map(path: Path, kind: str = "wheel_acceleration") -> Path:
+    """The log's signal map (:data:`MAP`; a speed command: ``wheel_velocity_cmd`` in
+    deg/s)."""
+    text = MAP if kind == "wheel_acceleration" else MAP.replace(
+        "wheel_acceleration_cmd", "wheel_velocity_cmd").replace("deg/s^2", "deg/s")
+    path.write_text(text)
     return path

@@ -24,17 +24,29 @@ def register(app: typer.Typer) -> None:
                                         "NAME=VALUE[,NAME=VALUE...] (default: "
                                         "fmu/variables.toml; M is known unless freed)"),
         free: list[str] = typer.Option([], "--free", help="also fit this parameter (M)"),
-        window: float = typer.Option(1.0, "--window", help="output-error window, s "
-                                     "(0.2 to 1.5; at most half the usable log)"),
+        window: float = typer.Option(None, "--window", help="output-error window, s "
+                                     "(0.2 to 1.5; at most half the usable log; default "
+                                     "1, a wheel input: 2 time constants of the body's "
+                                     "unstable pole)"),
         do_validate: bool = typer.Option(False, "--validate", help="re-run the experiment "
                                          "closed loop with the identified and the nominal "
                                          "plant"),
         controller: str = typer.Option(None, "--controller", help="controller for "
                                        "--validate (default: the run's, from run.json)"),
+        input: str = typer.Option("current", "--input", help="what drives the plant: "
+                                  "current (motor currents), torque (tau_left/right), "
+                                  "wheel_velocity or wheel_acceleration (the wheels' "
+                                  "commanded speed/acceleration relative to the body)"),
+        holdout: float = typer.Option(None, "--holdout", help="fit on the first 1-H of "
+                                      "the usable log, report the prediction error on the "
+                                      "last H (0.1 to 0.5; with --validate and a wheel "
+                                      "input: 0.3)"),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         json_out: Json = False,
     ) -> None:
-        """Identify L, J_p, K_m, frictions, balance offset and gyro bias from a log.
+        """Identify L, J_p, K_m, frictions, balance offset and gyro bias from a log
+        (--input wheel_velocity|wheel_acceleration: L, J_p, the drive's gain and lag,
+        the balance offset and gyro bias of a robot driven by its wheels' command).
 
         Writes identified.toml (an FMU parameter file for `scorpio simulate --plant`),
         identify.json, report.md and report.html into --out; one line per stage on
@@ -66,9 +78,13 @@ def register(app: typer.Typer) -> None:
 
         known_values = rep.parse_known(known)
         names = [p for item in free for p in item.split(",") if p]
+        # with no controller to replay (a wheel command), --validate is the hold-out check
+        replay = do_validate and input in ("current", "torque")
+        if do_validate and not replay and holdout is None:
+            holdout = 0.3
         result = rep.identify(log, dbc, signal_map, known_values, names, window_s=window,
-                              progress=stage)
-        if do_validate:
+                              progress=stage, input=input, holdout=holdout)
+        if replay:
             result["validation"] = rep.validate(result, controller, progress=stage)
         fmu_s = result.get("validation", {}).get("time_s", 0.0)
         result["time"]["validation_s"] = fmu_s
@@ -91,6 +107,15 @@ def register(app: typer.Typer) -> None:
             print(f"validation pitch NRMSE: identified {v['identified']['pitch_nrmse']:.4f}, "
                   f"nominal {v['nominal']['pitch_nrmse']:.4f}"
                   + (f" (ratio {v['pitch_ratio_note']})" if v["pitch_ratio"] is None else ""))
+        if "holdout" in result and not json_out:
+            h = result["holdout"]
+            if h.get("windows"):
+                print(f"holdout (last {h['fraction']:g} of the log, not fitted) NRMSE: "
+                      + ", ".join(f"{c} {v:.4f}" for c, v in h["nrmse"].items())
+                      + " (fitted part: "
+                      + ", ".join(f"{c} {v:.4f}" for c, v in h["nrmse_fit"].items()) + ")")
+            else:
+                print(f"holdout: {h['note']}")
         if not json_out:
             print(f"output: {out}")
         if result["partial"]:

@@ -21,6 +21,17 @@ REQUIRED = ("acc_x", "acc_z", "gyro_y", "enc_left", "enc_right")
 #: Current pairs, in order of preference: the set-points (with the driver's known
 #: first-order response, exactly what the plant integrates), else the measured currents.
 CURRENTS = (("i_ref_left", "i_ref_right"), ("i_left", "i_right"))
+#: The motor torques of ``--input torque`` (N·m, each wheel's motor as the drive reports
+#: it: ``K_m i``).
+TORQUES = ("tau_left", "tau_right")
+#: What drives the plant (``scorpio identify --input``): the motor currents, the motor
+#: torques, or the wheels' commanded speed or acceleration relative to the body
+#: (:mod:`.axle`, the canonical channels ``wheel_velocity_cmd``, rad/s, and
+#: ``wheel_acceleration_cmd``, rad/s²).
+INPUTS = ("current", "torque", "wheel_velocity", "wheel_acceleration")
+#: Channels a wheel-command fit needs besides its command (the accelerometer as
+#: ``acc_x``, ``acc_z`` or as its angle ``acc_pitch``).
+WHEEL_REQUIRED = ("gyro_y", "enc_left", "enc_right")
 
 
 @dataclass
@@ -36,9 +47,11 @@ class Experiment:
         relative to the body ``(φ_L + φ_R)/2`` (rad, centre of the count).
     i_sample : ndarray
         Total motor current ``i_L + i_R`` at each sample time, A (what the IMU's
-        acceleration at that instant is driven by).
+        acceleration at that instant is driven by); ``--input torque``: the total motor
+        torque, N·m; a wheel command: the command (rad/s or rad/s²).
     i_step : ndarray
-        Total current averaged over the step ``[t_k, t_k+1)``, A (what moves the plant).
+        Total current averaged over the step ``[t_k, t_k+1)``, A (what moves the plant);
+        the torque's, N·m; a wheel command as held over the step.
     F_step, F_sample : ndarray
         Push force during the step and at the sample (zero when the log has none), N.
     usable : ndarray of bool
@@ -53,6 +66,11 @@ class Experiment:
     partial : str or None
         Where a damaged log broke (what was read before is used).
     notes : list of str
+    input : str
+        What drives the plant (:data:`INPUTS`).
+    acc_pitch : ndarray or None
+        The accelerometer's pitch as the log carries it (rad), where it has no
+        ``acc_x``, ``acc_z`` (then NaN).
     """
 
     path: Path
@@ -74,6 +92,8 @@ class Experiment:
     meta: dict = field(default_factory=dict)
     partial: str | None = None
     notes: list[str] = field(default_factory=list)
+    input: str = "current"
+    acc_pitch: np.ndarray | None = None
 
 
 def driver_currents(i_ref: np.ndarray, dt: float, tau_i: float, i_max: float
@@ -97,8 +117,9 @@ def driver_currents(i_ref: np.ndarray, dt: float, tau_i: float, i_max: float
 
 
 #: Channels read from a log (the reanalysis's grid keeps only its own, without currents).
-WANTED = frozenset(REQUIRED + CURRENTS[0] + CURRENTS[1] + (
-    "F_push", "support", "fallen", "theta", "omega", "x", "v"))
+WANTED = frozenset(REQUIRED + CURRENTS[0] + CURRENTS[1] + TORQUES + (
+    "F_push", "support", "fallen", "theta", "omega", "x", "v", "acc_pitch",
+    "wheel_velocity_cmd", "wheel_acceleration_cmd"))
 
 
 #: The range of a log's sample interval the fit can use, s: the 5 ms grid needs a
@@ -162,8 +183,8 @@ def check_sample_interval(src, align: dict | None = None) -> None:
 
 def load_experiment(log: str | Path, dbc: str | Path | None = None,
                     signal_map: str | Path | None = None,
-                    plant: dict | None = None) -> Experiment:
-    """Read ``log`` into an :class:`Experiment`.
+                    plant: dict | None = None, input: str = "current") -> Experiment:
+    """Read ``log`` into an :class:`Experiment` driven by ``input`` (:data:`INPUTS`).
 
     Raises
     ------
@@ -172,7 +193,7 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
     LogFormatError
         Not a readable log.
     """
-    from scorpio.pipeline.reanalysis import build_grid, replay_kalman, resolve_source
+    from scorpio.pipeline.reanalysis import build_grid, resolve_source
 
     src = resolve_source(log, dbc, signal_map)
     if src.kind == "csv":
@@ -183,11 +204,22 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         raise LogFormatError(f"{src.path}: no samples")
     if src.kind not in ("csv", "parquet"):
         check_sample_interval(src, grid.align or {})
+    if input not in INPUTS:
+        raise ConfigError(f"--input {input}: expected one of {', '.join(INPUTS)}")
+    wheel = input in ("wheel_velocity", "wheel_acceleration")
+    if wheel:
+        return _wheel_experiment(src, grid, input, plant or {})
     for need in REQUIRED:
         if need not in f:
             raise ConfigError(f"{src.path}: the log has no channel {need!r}, which the "
                               "identification needs (map it with --signal-map)")
-    pair = next((p for p in CURRENTS if set(p) <= set(f)), None)
+    if input == "torque":
+        pair = TORQUES if set(TORQUES) <= set(f) else None
+        if pair is None:
+            raise ConfigError(f"{src.path}: the log has no motor torques (channels "
+                              "'tau_left'/'tau_right'), which --input torque needs")
+    else:
+        pair = next((p for p in CURRENTS if set(p) <= set(f)), None)
     if pair is None:
         raise ConfigError(f"{src.path}: the log has no motor currents (channels "
                           "'i_ref_left'/'i_ref_right' or 'i_left'/'i_right'), which the "
@@ -203,10 +235,12 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         notes.append(f"currents: set-points through the driver model (tau_i = {p['tau_i']} s, "
                      f"I_max = {p['I_max']} A)")
     else:
-        il, ir = col["i_left"], col["i_right"]
+        il, ir = col[pair[0]], col[pair[1]]
         il_m = np.concatenate([(il[:-1] + il[1:]) / 2, il[-1:]])
         ir_m = np.concatenate([(ir[:-1] + ir[1:]) / 2, ir[-1:]])
-        notes.append("currents: measured i_left/i_right (step mean: trapezoid)")
+        notes.append("currents: measured i_left/i_right (step mean: trapezoid)"
+                     if input == "current" else
+                     "torques: logged tau_left/tau_right, N.m (step mean: trapezoid; K_m = 1)")
     cpr = float(p["enc_cpr"])
     enc = ((col["enc_left"] + col["enc_right"]) / 2 + 0.5) * 2 * math.pi / cpr
     if "F_push" in col:
@@ -228,10 +262,7 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
     if usable.sum() < 200:
         raise ConfigError(f"{src.path}: fewer than 1 s of usable samples (balancing, all of "
                           f"{', '.join(REQUIRED + pair)} present)")
-    from scorpio.pipeline.reanalysis import resolve_params
-
-    params, _ = resolve_params(src.meta, {})
-    kal, _info = replay_kalman(f, params, 0, fast=True)
+    kal = _kalman(src, f)
     truth = {c: col[c] for c in ("theta", "x", "v", "omega") if c in col}
     partial = None
     if grid.read.get("partial"):
@@ -242,3 +273,66 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         i_sample=il + ir, i_step=il_m + ir_m, F_step=F, F_sample=F_sample, usable=usable,
         theta_kf=kal["theta_off"], omega_kf=kal["omega_off"], bias_kf=kal["bias_off"], dt=dt,
         truth=truth, meta=src.meta, partial=partial, notes=notes)
+
+
+def _kalman(src, frame) -> dict:
+    """The offline attitude Kalman filter over the grid (the start of every window)."""
+    from scorpio.pipeline.reanalysis import replay_kalman, resolve_params
+
+    params, _ = resolve_params(src.meta, {})
+    kal, _info = replay_kalman(frame, params, 0, fast=True)
+    return kal
+
+
+def _wheel_experiment(src, grid, input: str, p: dict) -> Experiment:
+    """The experiment of a robot driven by its wheels' speed or acceleration command
+    (:mod:`.axle`): the command, the gyro, the encoders and the accelerometer (its two
+    axes, or its angle ``acc_pitch``)."""
+    from scorpio.pipeline.identify.axle import COMMANDS
+
+    f = grid.frame
+    cmd = COMMANDS[input]
+    for need in (*WHEEL_REQUIRED, cmd):
+        if need not in f:
+            raise ConfigError(f"{src.path}: the log has no channel {need!r}, which "
+                              f"--input {input} needs (map it with --signal-map)")
+    has_xz = {"acc_x", "acc_z"} <= set(f)
+    if not has_xz and "acc_pitch" not in f:
+        raise ConfigError(f"{src.path}: the log has neither 'acc_x'/'acc_z' nor "
+                          f"'acc_pitch', one of which --input {input} needs")
+    dt = 0.005
+    n = len(f)
+    col = {c: f[c].to_numpy(dtype=np.float64) for c in f.columns if c != "timestamp_ns"}
+    notes = list(src.notes) + list(grid.notes)
+    acc = ("acc_x", "acc_z") if has_xz else ("acc_pitch",)
+    notes.append(f"input: {cmd} (the wheels' {input.split('_')[1]} relative to the body), "
+                 f"accelerometer: {', '.join(acc)}")
+    u = np.nan_to_num(col[cmd])
+    usable = np.ones(n, bool)
+    for c in (*WHEEL_REQUIRED, cmd, *acc):
+        usable &= np.isfinite(col[c])
+    if "support" in col:
+        usable &= np.nan_to_num(col["support"]) == 0
+    if "fallen" in col:
+        fallen = np.nan_to_num(col["fallen"]) != 0
+        if fallen.any():
+            usable[int(np.argmax(fallen)):] = False
+    if usable.sum() < 200:
+        raise ConfigError(f"{src.path}: fewer than 1 s of usable samples (all of "
+                          f"{', '.join((*WHEEL_REQUIRED, cmd, *acc))} present)")
+    cpr = float(p["enc_cpr"])
+    enc = ((col["enc_left"] + col["enc_right"]) / 2 + 0.5) * 2 * math.pi / cpr
+    kal = _kalman(src, f)
+    nan = np.full(n, np.nan)
+    zero = np.zeros(n)
+    partial = None
+    if grid.read.get("partial"):
+        partial = str(grid.read.get("broke_at") or "damaged log")
+    truth = {c: col[c] for c in ("theta", "x", "v", "omega") if c in col}
+    return Experiment(
+        path=src.path, t=col["t"] if "t" in col else np.arange(n) * dt,
+        acc_x=col["acc_x"] if has_xz else nan, acc_z=col["acc_z"] if has_xz else nan,
+        gyro=col["gyro_y"], enc=enc, i_sample=u, i_step=u, F_step=zero, F_sample=zero,
+        usable=usable, theta_kf=kal["theta_off"], omega_kf=kal["omega_off"],
+        bias_kf=kal["bias_off"], dt=dt, truth=truth, meta=src.meta, partial=partial,
+        notes=notes, input=input, acc_pitch=None if has_xz else col["acc_pitch"])

@@ -44,6 +44,7 @@ from scipy.signal import savgol_filter
 from scipy.sparse import lil_matrix
 
 from scorpio.errors import ConfigError
+from scorpio.pipeline.identify import axle
 from scorpio.pipeline.identify.experiment import Experiment
 from scorpio.pipeline.identify.model import (
     ALPHA_SCALE,
@@ -148,7 +149,15 @@ def equation_error(exp: Experiment, p: Mapping[str, float], free: Sequence[str])
 
 @dataclass
 class Windows:
-    """The log cut into windows of equal length (index arrays into the experiment)."""
+    """The log cut into windows of equal length (index arrays into the experiment).
+
+    ``model``: ``"current"`` (the plant's equations, :mod:`.model`, driven by the motor
+    currents or torques in ``i_step``/``i_sample``) or a wheel command
+    (``"wheel_velocity"``, ``"wheel_acceleration"``: :mod:`.axle`, the command in
+    ``i_step``/``i_sample``). ``scales``: each free parameter's scale (the unknowns are
+    value/scale); ``local_scale``: that of the per-window states; ``channels``: the
+    measured channels compared.
+    """
 
     start: np.ndarray
     n: int
@@ -158,6 +167,10 @@ class Windows:
     F_step: np.ndarray
     i_sample: np.ndarray
     F_sample: np.ndarray
+    model: str = "current"
+    scales: Mapping[str, float] = field(default_factory=lambda: dict(FITTABLE))
+    local_scale: np.ndarray = field(default_factory=lambda: LOCAL_SCALE)
+    channels: tuple[str, ...] = CHANNELS
 
 
 #: The output-error window's range, s. At least 40 controller periods (0.2 s): a shorter
@@ -198,8 +211,10 @@ def check_window(window_s: float, exp: Experiment | None = None) -> None:
                           f"{window_s:g} s windows; choose a shorter --window or a longer log")
 
 
-def make_windows(exp: Experiment, window_s: float, p: Mapping[str, float]) -> Windows:
-    """Non-overlapping windows of ``window_s`` inside the usable stretches."""
+def make_windows(exp: Experiment, window_s: float, p: Mapping[str, float],
+                 scales: Mapping[str, float] | None = None) -> Windows:
+    """Non-overlapping windows of ``window_s`` inside the usable stretches (``scales``:
+    the free parameters' scales, default :data:`~.model.FITTABLE`)."""
     n = int(round(window_s / exp.dt))
     starts = []
     for a, b in _segments(exp.usable):
@@ -209,19 +224,35 @@ def make_windows(exp: Experiment, window_s: float, p: Mapping[str, float]) -> Wi
                           "samples")
     st = np.asarray(starts)
     idx = st[:, None] + np.arange(n)[None, :]
-    meas = {"acc_x": exp.acc_x[idx], "acc_z": exp.acc_z[idx], "gyro": exp.gyro[idx],
-            "enc": exp.enc[idx]}
+    channels = channels_of(exp)
+    meas = {"gyro": exp.gyro[idx], "enc": exp.enc[idx]}
+    if exp.acc_pitch is not None and "acc_pitch" in channels:
+        meas["acc_pitch"] = exp.acc_pitch[idx]
+    else:
+        meas["acc_x"], meas["acc_z"] = exp.acc_x[idx], exp.acc_z[idx]
     # noise of each channel: the spread of its second difference (white noise: sqrt(6)
     # times the noise; the motion of a 200 Hz signal adds little), the encoder's count
     # quantization as a floor
     sigma = {}
-    for c in ("acc_x", "acc_z", "gyro"):
+    for c in (c for c in channels if c != "enc"):
         d2 = np.diff(meas[c], 2, axis=1).ravel()
         sigma[c] = float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6))
         sigma[c] = max(sigma[c], 1e-6)
     sigma["enc"] = float(2 * np.pi / p["enc_cpr"] / np.sqrt(12))
+    model = "current" if exp.input in ("current", "torque") else exp.input
+    local = LOCAL_SCALE if model == "current" else axle.LOCAL_SCALE[model]
     return Windows(st, n, meas, sigma, exp.i_step[idx], exp.F_step[idx], exp.i_sample[idx],
-                   exp.F_sample[idx])
+                   exp.F_sample[idx], model, dict(scales or FITTABLE), local, channels)
+
+
+def channels_of(exp: Experiment) -> tuple[str, ...]:
+    """The measured channels the output error compares: ``acc_x``, ``acc_z``, ``gyro``,
+    ``enc``, or for a log that carries only the accelerometer's angle (a wheel-command
+    input) ``acc_pitch``, ``gyro``, ``enc``."""
+    if exp.input in axle.COMMANDS and exp.acc_pitch is not None and (
+            exp.acc_x is None or not np.isfinite(exp.acc_x).any()):
+        return ("acc_pitch", "gyro", "enc")
+    return CHANNELS
 
 
 @dataclass
@@ -244,30 +275,42 @@ class OutputErrorFit:
     correlation_times: dict = field(default_factory=dict)
 
 
-def _unpack(z: np.ndarray, free: Sequence[str], W: int, base: Mapping[str, float]
-            ) -> tuple[dict, np.ndarray]:
+def _unpack(z: np.ndarray, free: Sequence[str], W: int, base: Mapping[str, float],
+            win: Windows) -> tuple[dict, np.ndarray]:
     g = len(free)
     p = dict(base)
     for j, n in enumerate(free):
-        p[n] = z[j] * FITTABLE[n]
-    loc = z[g:].reshape(W, 5) * LOCAL_SCALE
+        p[n] = z[j] * win.scales[n]
+    loc = z[g:].reshape(W, len(win.local_scale)) * win.local_scale
     return p, loc
+
+
+def _simulate(p: Mapping[str, float], alpha: float, loc: np.ndarray, win: Windows,
+              dt: float) -> dict[str, np.ndarray]:
+    """The windows' prediction by the model of ``win`` (:attr:`Windows.model`)."""
+    if win.model == "current":
+        return simulate_windows(p, alpha, loc, win.i_step, win.F_step, win.i_sample,
+                                win.F_sample, dt)
+    return axle.simulate_windows(p, alpha, loc, win.i_step, dt, win.model,
+                                 acc_pitch="acc_pitch" in win.channels)
 
 
 def residuals(z: np.ndarray, free: Sequence[str], base: Mapping[str, float], win: Windows,
               dt: float, alpha: float = 0.0) -> np.ndarray:
     """Weighted residuals ``(prediction − log)/σ``, window-major ``[w, channel, k]``."""
     W = len(win.start)
-    p, loc = _unpack(z, free, W, base)
-    pred = simulate_windows(p, alpha, loc, win.i_step, win.F_step, win.i_sample,
-                            win.F_sample, dt)
-    r = np.stack([(pred[c] - win.meas[c]) / win.sigma[c] for c in CHANNELS], axis=1)
+    p, loc = _unpack(z, free, W, base, win)
+    pred = _simulate(p, alpha, loc, win, dt)
+    r = np.stack([(pred[c] - win.meas[c]) / win.sigma[c] for c in win.channels], axis=1)
     return r.ravel()
 
 
 def initial_locals(exp: Experiment, win: Windows, p: Mapping[str, float]) -> np.ndarray:
-    """Each window's ``[x0, v0, θ0, ω0, b]`` from the Kalman filter and the encoders."""
+    """Each window's ``[x0, v0, θ0, ω0, b]`` from the Kalman filter and the encoders (a
+    wheel-command model: :func:`.axle.initial_locals`)."""
     st = win.start
+    if win.model != "current":
+        return axle.initial_locals(exp, st, p)
     beta = p["imu_pitch_offset"]
     th = np.nan_to_num(exp.theta_kf[st]) - beta
     om = np.nan_to_num(exp.omega_kf[st])
@@ -284,22 +327,65 @@ def _jacobian(z: np.ndarray, r0: np.ndarray, free: Sequence[str], base, win: Win
     ``S`` (W, rows, 5). A window's residuals depend only on its own five states, so one
     simulation with local ``j`` perturbed in every window gives column ``j`` of all of
     them: 5 + len(free) simulations per Jacobian."""
-    W, g = len(win.start), len(free)
+    W, g, nl = len(win.start), len(free), len(win.local_scale)
     R0 = r0.reshape(W, -1)
+    if win.model != "current":
+        return _jacobian_batched(z, R0, free, base, win, dt)
     G = np.empty((W, R0.shape[1], g))
-    S = np.empty((W, R0.shape[1], 5))
+    S = np.empty((W, R0.shape[1], nl))
     for j in range(g):
         h = 1e-6 * max(1.0, abs(z[j]))
         zz = z.copy()
         zz[j] += h
         G[:, :, j] = (residuals(zz, free, base, win, dt).reshape(W, -1) - R0) / h
-    for j in range(5):
+    for j in range(nl):
         zz = z.copy()
-        cols = g + 5 * np.arange(W) + j
+        cols = g + nl * np.arange(W) + j
         h = 1e-6 * np.maximum(1.0, np.abs(z[cols]))
         zz[cols] += h
         S[:, :, j] = (residuals(zz, free, base, win, dt).reshape(W, -1) - R0) / h[:, None]
     return G, S
+
+
+def _residuals_many(Z: np.ndarray, free: Sequence[str], base, win: Windows, dt: float
+                    ) -> np.ndarray:
+    """:func:`residuals` of several unknown vectors ``Z`` (k, nz) in one simulation of
+    k × W windows (the wheel-command model): the integration's Python loop runs once for
+    all the Jacobian's columns instead of once per column."""
+    W, k = len(win.start), len(Z)
+    unpacked = [_unpack(z, free, W, base, win) for z in Z]
+    p = dict(base)
+    for n in free:
+        p[n] = np.repeat([u[0][n] for u in unpacked], W)
+    loc = np.concatenate([u[1] for u in unpacked])
+    pred = axle.simulate_windows(p, 0.0, loc, np.tile(win.i_step, (k, 1)), dt, win.model,
+                                 acc_pitch="acc_pitch" in win.channels)
+    r = np.stack([(pred[c] - np.tile(win.meas[c], (k, 1))) / win.sigma[c]
+                  for c in win.channels], axis=1)
+    return r.reshape(k, W, -1)
+
+
+def _jacobian_batched(z: np.ndarray, R0: np.ndarray, free: Sequence[str], base,
+                      win: Windows, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_jacobian` with every perturbed simulation in one :func:`_residuals_many`."""
+    W, g, nl = len(win.start), len(free), len(win.local_scale)
+    Z, steps = [], []
+    for j in range(g):
+        h = 1e-6 * max(1.0, abs(z[j]))
+        zz = z.copy()
+        zz[j] += h
+        Z.append(zz)
+        steps.append(np.full(W, h))
+    for j in range(nl):
+        zz = z.copy()
+        cols = g + nl * np.arange(W) + j
+        h = 1e-6 * np.maximum(1.0, np.abs(z[cols]))
+        zz[cols] += h
+        Z.append(zz)
+        steps.append(h)
+    R = _residuals_many(np.asarray(Z), free, base, win, dt)
+    D = (R - R0[None]) / np.asarray(steps)[:, :, None]  # (g + nl, W, rows)
+    return np.moveaxis(D[:g], 0, 2), np.moveaxis(D[g:], 0, 2)
 
 
 def _block_lm(z: np.ndarray, free: Sequence[str], base, win: Windows, dt: float,
@@ -312,7 +398,7 @@ def _block_lm(z: np.ndarray, free: Sequence[str], base, win: Windows, dt: float,
     (LSMR) on the ~300–600 columns took most of the 54 s a 60 s log needed (see
     docs/identification.md); this reaches the same optimum in a few seconds.
     """
-    W, g = len(win.start), len(free)
+    W, g, nl = len(win.start), len(free), len(win.local_scale)
     r = residuals(z, free, base, win, dt)
     cost = 0.5 * float(r @ r)
     lam = 1e-3
@@ -331,7 +417,7 @@ def _block_lm(z: np.ndarray, free: Sequence[str], base, win: Windows, dt: float,
         dl_ = np.diagonal(Hll, axis1=1, axis2=2).copy()
         improved = False
         for _ in range(12):
-            Hl = Hll + lam * dl_[:, :, None] * np.eye(5)[None]
+            Hl = Hll + lam * dl_[:, :, None] * np.eye(nl)[None]
             Hl_inv = np.linalg.inv(Hl)
             T = np.einsum("wij,wjk->wik", Hgl, Hl_inv)  # (W, g, 5)
             A = Hgg + lam * np.diag(dg_) - np.einsum("wik,wjk->ij", T, Hgl)
@@ -350,7 +436,9 @@ def _block_lm(z: np.ndarray, free: Sequence[str], base, win: Windows, dt: float,
             msg = "no further decrease of the cost"
             break
         rel = (cost - cn) / max(cost, 1e-300)
-        step = float(np.max(np.abs(zn[:g] - z[:g]) / np.maximum(1.0, np.abs(z[:g]))))
+        # no globals (the locals alone, --holdout's prediction): the cost decides
+        step = float(np.max(np.abs(zn[:g] - z[:g]) / np.maximum(1.0, np.abs(z[:g])))) \
+            if g else 1.0
         z, r, cost = zn, rn, cn
         lam = max(lam / 10.0, 1e-9)
         if rel < 1e-10 or step < 1e-9:
@@ -364,9 +452,9 @@ def correlation_times(r: np.ndarray, win: Windows, max_lag: int = 100) -> dict[s
     the windows (summed until the autocorrelation first drops below zero): 1 for white
     residuals, the number of samples one independent sample is worth otherwise."""
     W = len(win.start)
-    R = r.reshape(W, len(CHANNELS), win.n)
+    R = r.reshape(W, len(win.channels), win.n)
     out = {}
-    for j, c in enumerate(CHANNELS):
+    for j, c in enumerate(win.channels):
         x = R[:, j, :] - R[:, j, :].mean(axis=1, keepdims=True)
         var = float(np.mean(x * x))
         tau = 1.0
@@ -390,16 +478,22 @@ def output_error(exp: Experiment, start: Mapping[str, float], base: Mapping[str,
     """
     t0 = time.perf_counter()
     p0 = {**base, **start}
-    win = make_windows(exp, window_s, p0)
+    wheel = exp.input in axle.COMMANDS
+    win = make_windows(exp, window_s, p0, axle.scales(start) if wheel else None)
     W, g = len(win.start), len(free)
     loc0 = initial_locals(exp, win, p0)
-    z0 = np.concatenate([[p0[n] / FITTABLE[n] for n in free], (loc0 / LOCAL_SCALE).ravel()])
+    z0 = np.concatenate([[p0[n] / win.scales[n] for n in free],
+                         (loc0 / win.local_scale).ravel()])
     lo = np.full(len(z0), -np.inf)
     for j, n in enumerate(free):
-        if n in ("L", "J_p", "K_m", "M"):
+        if n in ("L", "J_p", "K_m", "M", "input_gain"):
             lo[j] = 0.05
         elif n in ("b_motor", "b_roll"):
             lo[j] = 0.0
+        elif n == "input_lag":
+            # a lag below a fraction of the step is not determined by the log (and RK4 of
+            # the stiff lag diverges below dt/2.8): held at dt/2
+            lo[j] = 0.5 * exp.dt / win.scales[n]
     z0 = np.maximum(z0, lo)
     if solver not in ("block", "least_squares"):
         raise ConfigError(f"solver {solver!r}: expected 'block' or 'least_squares'")
@@ -407,11 +501,11 @@ def output_error(exp: Experiment, start: Mapping[str, float], base: Mapping[str,
     def solve(z_start: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, str]:
         if solver == "block":
             return _block_lm(z_start, free, base, win, exp.dt, lo, max_iter)
-        nr = len(CHANNELS) * win.n
-        sp = lil_matrix((W * nr, g + 5 * W), dtype=np.int8)
+        nr, nl = len(win.channels) * win.n, len(win.local_scale)
+        sp = lil_matrix((W * nr, g + nl * W), dtype=np.int8)
         for w in range(W):
             sp[w * nr:(w + 1) * nr, :g] = 1
-            sp[w * nr:(w + 1) * nr, g + 5 * w:g + 5 * w + 5] = 1
+            sp[w * nr:(w + 1) * nr, g + nl * w:g + nl * w + nl] = 1
         res = least_squares(residuals, np.maximum(z_start, lo + 1e-9), bounds=(lo, np.inf),
                             jac_sparsity=sp.tocsr(), method="trf", x_scale="jac",
                             max_nfev=10 * max_iter, args=(free, base, win, exp.dt),
@@ -419,20 +513,30 @@ def output_error(exp: Experiment, start: Mapping[str, float], base: Mapping[str,
         return res.x, res.fun, int(res.nfev), str(res.message)
 
     z, r, nfev, msg = solve(z0)
+    if wheel:
+        # the scales were the start's (a small robot's values are not Scorpio's): now the
+        # optimum's, so that a scaled standard error of 0.1 is 10 % of the estimate
+        for j, n in enumerate(free):
+            if n not in ("imu_pitch_offset", "input_lag") and z[j] > 0:
+                new = z[j] * win.scales[n]
+                z[j], win.scales[n] = 1.0, new
+            elif n == "input_lag":
+                new = max(z[j] * win.scales[n], axle.LAG_SCALE_MIN)
+                z[j], win.scales[n] = z[j] * win.scales[n] / new, new
+                lo[j] = 0.5 * exp.dt / new
     tau = correlation_times(r, win)
     if max(tau.values()) > 1.5:
         # correlated residuals (the encoder's count quantization while the wheels barely
         # turn, the bias drift) carry less information than white ones: the channels are
         # re-weighted by sqrt(tau) and the fit polished, so that neither the estimate nor
         # its standard error treats them as independent samples
-        for c in CHANNELS:
+        for c in win.channels:
             win.sigma[c] *= float(np.sqrt(tau[c]))
         z, r, n2, msg = solve(z)
         nfev += n2
     G, S = _jacobian(z, r, free, base, win, exp.dt)
-    p, loc = _unpack(z, free, W, base)
-    pred = simulate_windows(p, 0.0, loc, win.i_step, win.F_step, win.i_sample, win.F_sample,
-                            exp.dt)
+    p, loc = _unpack(z, free, W, base, win)
+    pred = _simulate(p, 0.0, loc, win, exp.dt)
     # the iteration limit in a flat valley is no optimum: its Jacobian's standard errors
     # do not describe the estimate (a log without excitation ends there)
     converged = not msg.startswith("maximum") and "exceeded" not in msg
@@ -473,11 +577,11 @@ def uncertainty(fit: OutputErrorFit, n_boot: int = 200, seed: int = 0) -> dict:
     A, G = _blocks(fit)
     W = len(A)
     nres = fit.residual.size
-    npar = len(fit.free) + 5 * W
+    npar = len(fit.free) + len(fit.windows.local_scale) * W
     sigma2 = float(np.sum(fit.residual**2) / max(nres - npar, 1))
     Fi = A.sum(axis=0)
     cov_z = sigma2 * np.linalg.pinv(Fi)
-    scale = np.array([FITTABLE[n] for n in fit.free])
+    scale = np.array([fit.windows.scales[n] for n in fit.free])
     cov = cov_z * np.outer(scale, scale)
     se_jac = np.sqrt(np.maximum(np.diag(cov), 0.0))
     rng = np.random.Generator(np.random.PCG64(seed))
@@ -557,13 +661,13 @@ def identifiability(fit: OutputErrorFit, base: Mapping[str, float], dt: float,
             combos.append({"parameters": involved, **d})
     out = {"limit": SE_LIMIT, "parameters": params, "directions": dirs,
            "combinations": combos,
-           "scales": {**{n: FITTABLE[n] for n in fit.free}, "alpha": ALPHA_SCALE}}
+           "scales": {**{n: fit.windows.scales[n] for n in fit.free}, "alpha": ALPHA_SCALE}}
     if has_beta:
         # the balance point as the IMU sees it, beta - alpha: its scaled SE from the same
         # covariance (the fitted offset is this difference, alpha being held at 0)
         jb, ja = names.index("imu_pitch_offset"), names.index("alpha")
         c = np.zeros(len(names))
-        c[jb], c[ja] = FITTABLE["imu_pitch_offset"], -ALPHA_SCALE
+        c[jb], c[ja] = fit.windows.scales["imu_pitch_offset"], -ALPHA_SCALE
         se_d = float(np.sqrt(max(c @ cov @ c, 0.0)))
         out["balance_offset"] = {"value": fit.params["imu_pitch_offset"], "se": se_d,
                                  "identifiable": bool(se_d <= SE_LIMIT * ALPHA_SCALE

@@ -25,13 +25,15 @@ import numpy as np
 
 from scorpio.errors import ConfigError
 from scorpio.fmu.variables import default_parameters, variables_by_name
+from scorpio.pipeline.identify import axle
 from scorpio.pipeline.identify import fit as fitmod
-from scorpio.pipeline.identify.experiment import Experiment, load_experiment
+from scorpio.pipeline.identify.experiment import INPUTS, Experiment, load_experiment
 from scorpio.pipeline.identify.model import DEFAULT_FREE, FITTABLE
 from scorpio.pipeline.metrics import display_unit_of
 from scorpio.pipeline.output import atomic_dir, embedded_png
 
-UNITS = {n: v.unit for n, v in variables_by_name().items()}
+UNITS = {n: v.unit for n, v in variables_by_name().items()} | {
+    n: u for n, (_, u) in axle.DRIVE.items()}
 #: What each fitted parameter is called in the report.
 LABELS = {"imu_pitch_offset": "balance offset β − α (IMU frame)"}
 
@@ -71,18 +73,31 @@ def parse_known(items: Sequence[str]) -> dict[str, float]:
     return out
 
 
-def choose_free(free: Sequence[str], known: Mapping[str, float]) -> list[str]:
-    """The fitted parameters: the defaults, plus ``--free`` names, minus ``--known``.
+def choose_free(free: Sequence[str], known: Mapping[str, float],
+                input: str = "current") -> list[str]:
+    """The fitted parameters: the defaults of ``input``, plus ``--free`` names, minus
+    ``--known``.
 
-    A name both in ``--free`` and ``--known`` is an error (fitted or known, not both)."""
+    A name both in ``--free`` and ``--known`` is an error (fitted or known, not both).
+    ``--input torque``: ``K_m`` is no parameter (the torque is logged); a wheel command:
+    :data:`.axle.FREE` (the body's ``L``, ``J_p``, the drive's gain and lag, the balance
+    offset)."""
+    if input not in INPUTS:
+        raise ConfigError(f"--input {input}: expected one of {', '.join(INPUTS)}")
+    fittable = list(axle.FREE) if input in axle.COMMANDS else [
+        n for n in FITTABLE if not (input == "torque" and n == "K_m")]
+    defaults = axle.FREE if input in axle.COMMANDS else DEFAULT_FREE
+    if input == "torque" and "K_m" in known:
+        raise ConfigError("--known K_m with --input torque: the logged torque already "
+                          "holds K_m i")
     for n in free:
-        if n not in FITTABLE:
-            raise ConfigError(f"--free {n}: not a parameter the identification fits "
-                              f"(one of {', '.join(FITTABLE)})")
+        if n not in fittable:
+            raise ConfigError(f"--free {n}: not a parameter the identification fits with "
+                              f"--input {input} (one of {', '.join(fittable)})")
         if n in known:
             raise ConfigError(f"--free {n} and --known {n}={known[n]:g}: a parameter is "
                               "either fitted or known, not both")
-    out = [n for n in FITTABLE if (n in DEFAULT_FREE or n in free) and n not in known]
+    out = [n for n in fittable if (n in defaults or n in free) and n not in known]
     if not out:
         raise ConfigError("--known: every fittable parameter is known: nothing to fit")
     return out
@@ -98,7 +113,7 @@ def channel_fit(exp: Experiment, fit: fitmod.OutputErrorFit, beta: float) -> dic
     """NRMSE (RMS error over the logged signal's standard deviation) per channel."""
     win, pred = fit.windows, fit.pred
     idx = win.start[:, None] + np.arange(win.n)[None, :]
-    out = {c: _nrmse(pred[c], win.meas[c]) for c in fitmod.CHANNELS}
+    out = {c: _nrmse(pred[c], win.meas[c]) for c in win.channels}
     out["pitch rate"] = out.pop("gyro")
     out["encoder angle"] = out.pop("enc")
     wheel_meas = np.gradient(win.meas["enc"], exp.dt, axis=1)
@@ -112,8 +127,9 @@ def channel_fit(exp: Experiment, fit: fitmod.OutputErrorFit, beta: float) -> dic
 
 def identify(log: str | Path, dbc: str | Path | None = None,
              signal_map: str | Path | None = None, known: Mapping[str, float] | None = None,
-             free: Sequence[str] = (), window_s: float = 1.0, n_boot: int = 200,
-             solver: str = "block", progress: Callable[[str], None] | None = None) -> dict:
+             free: Sequence[str] = (), window_s: float | None = None, n_boot: int = 200,
+             solver: str = "block", progress: Callable[[str], None] | None = None,
+             input: str = "current", holdout: float | None = None) -> dict:
     """Identify the plant from ``log`` (see :mod:`scorpio.pipeline.identify.fit`).
 
     Parameters
@@ -124,11 +140,19 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         FMU parameters known (fixed at these values; default: ``fmu/variables.toml``).
     free : sequence of str
         Parameters to fit besides the defaults (``M``).
-    window_s : float
+    window_s : float, optional
         Output-error window, s (:func:`~.fit.check_window`: in [0.2, 1.5] s and at most
-        half the usable log).
+        half the usable log). None: 1 s, or for a wheel command
+        :func:`.axle.default_window` (a small robot falls faster).
     progress : callable, optional
         ``progress(stage)`` as each stage starts (the CLI prints one line per stage).
+    input : str
+        What drives the plant (``--input``, :data:`~.experiment.INPUTS`): the motor
+        currents (the default), the motor torques, or the wheels' speed or acceleration
+        command (:mod:`.axle`).
+    holdout : float, optional
+        Fit on the first ``1 − holdout`` of the usable log and report the prediction
+        error on the rest (:func:`holdout_check`); None: fit on all of it.
 
     Returns
     -------
@@ -140,15 +164,30 @@ def identify(log: str | Path, dbc: str | Path | None = None,
     known = dict(known or {})
     base = {k: v for k, v in default_parameters().items()}
     base.update(known)
-    names = choose_free(free, known)
+    names = choose_free(free, known, input)
+    wheel = input in axle.COMMANDS
+    if wheel:
+        base.update({n: v for n, (v, _) in axle.DRIVE.items()})
+    if input == "torque":
+        base["K_m"] = 1.0  # the logged torque is K_m i: the "current" in N.m
+    check_holdout(holdout)
+    auto_window = window_s is None
+    if auto_window:
+        window_s = 1.0
     fitmod.check_window(window_s)
     say(f"reading {log}")
-    exp = load_experiment(log, dbc, signal_map, plant=base)
+    exp = load_experiment(log, dbc, signal_map, plant=base, input=input)
+    held = None
+    if holdout is not None:
+        exp, held = split_holdout(exp, holdout)
     fitmod.check_window(window_s, exp)
     t_read = time.perf_counter() - t0
     say(f"equation error ({int(exp.usable.sum()) * exp.dt:.1f} s usable)")
     try:
-        ee = fitmod.equation_error(exp, base, names)
+        ee = (axle.equation_error if wheel else fitmod.equation_error)(exp, base, names)
+        if wheel and auto_window:
+            window_s = axle.default_window({**base, **ee["params"]})
+            fitmod.check_window(window_s, exp)
         n_win = int(exp.usable.sum() * exp.dt // window_s)
         say(f"output error (about {n_win} windows of {window_s:g} s, at most 30 iterations)")
         fit = fitmod.output_error(exp, ee["params"], base, names, window_s=window_s,
@@ -172,7 +211,7 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         else:
             # the Fisher matrix's verdict, and the interval actually reported agreeing
             ok = idn["parameters"][n]["identifiable"] and \
-                unc["se"][n] <= fitmod.SE_LIMIT * FITTABLE[n]
+                unc["se"][n] <= fitmod.SE_LIMIT * fit.windows.scales[n]
         params[n] = {"value": fit.params[n], "nominal": float(base[n]),
                      "se": unc["se"][n], "se_jacobian": unc["se_jac"][n],
                      "se_bootstrap": unc["se_boot"][n], "ci95": [unc["lo"][n], unc["hi"][n]],
@@ -184,8 +223,7 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         "log": str(exp.path),
         "partial": exp.partial,
         "notes": exp.notes,
-        "known": {k: base[k] for k in ("M", "m", "r", "J_W", "h_imu", "h_F", "g", "tau_i",
-                                       "enc_cpr") if k not in names},
+        "known": {k: base[k] for k in KNOWN[input] if k not in names},
         "known_from_user": known,
         "free": names,
         "method": {"window_s": window_s, "windows": len(fit.windows.start),
@@ -195,7 +233,9 @@ def identify(log: str | Path, dbc: str | Path | None = None,
                    "samples_used": int(len(fit.windows.start) * fit.windows.n),
                    "samples_usable": int(exp.usable.sum()),
                    "noise_sigma": fit.windows.sigma, "residual_variance": unc["sigma2"],
-                   "equation_error_rows": ee["rows"], "bootstrap": n_boot},
+                   "equation_error_rows": ee["rows"], "bootstrap": n_boot,
+                   # today's identify.json of a current-driven log stays byte-identical
+                   **({} if input == "current" else {"input": input})},
         "parameters": params,
         "gyro_bias": {"first_window": float(bias[0]), "mean": float(np.mean(bias)),
                       "min": float(np.min(bias)), "max": float(np.max(bias)), "unit": "rad/s"},
@@ -205,8 +245,88 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         "time": {"read_s": t_read, "output_error_s": fit.wall_s,
                  "total_s": time.perf_counter() - t0},
     }
+    if wheel:
+        # the combination the log determines without M: the effective pendulum length
+        # about the axle K_theta/(M L) (docs/identification.md)
+        P = {**base, **fit.params}
+        result["reduced"] = {"pendulum_length": (P["J_p"] + P["M"] * P["L"] ** 2)
+                             / (P["M"] * P["L"]), "unit": "m"}
+    if held is not None:
+        say(f"holdout: prediction on the last {holdout:g} of the log")
+        result["holdout"] = holdout_check(fit, held, base, holdout)
     result["_"] = {"exp": exp, "fit": fit, "base": base}
     return result
+
+
+#: The known parameters reported, per input.
+KNOWN = {"current": ("M", "m", "r", "J_W", "h_imu", "h_F", "g", "tau_i", "enc_cpr"),
+         "torque": ("M", "m", "r", "J_W", "h_imu", "h_F", "g", "enc_cpr"),
+         "wheel_velocity": ("M", "m", "r", "J_W", "h_imu", "g", "enc_cpr"),
+         "wheel_acceleration": ("M", "m", "r", "J_W", "h_imu", "g", "enc_cpr")}
+#: ``--holdout``'s range: at least a tenth of the log to predict, at least half to fit.
+HOLDOUT_RANGE = (0.1, 0.5)
+
+
+def check_holdout(holdout: float | None) -> None:
+    """Refuse a ``--holdout`` fraction outside :data:`HOLDOUT_RANGE`.
+
+    Raises
+    ------
+    ConfigError
+        ``--holdout 0.9: expected 0.1 to 0.5 ...``.
+    """
+    if holdout is None:
+        return
+    lo, hi = HOLDOUT_RANGE
+    if not (math.isfinite(holdout) and lo <= holdout <= hi):
+        raise ConfigError(f"--holdout {holdout:g}: expected {lo:g} to {hi:g} (the last part "
+                          "of the usable log that is predicted, not fitted)")
+
+
+def split_holdout(exp: Experiment, holdout: float) -> tuple[Experiment, Experiment]:
+    """The experiment cut in two at the usable sample ``1 − holdout`` of the way: the
+    first part to fit, the last to predict (the same arrays, complementary ``usable``)."""
+    from dataclasses import replace
+
+    idx = np.flatnonzero(exp.usable)
+    cut = int(idx[int(round((1.0 - holdout) * (len(idx) - 1)))])
+    fit_part = exp.usable.copy()
+    fit_part[cut:] = False
+    held = exp.usable.copy()
+    held[:cut] = False
+    return replace(exp, usable=fit_part), replace(exp, usable=held)
+
+
+def holdout_check(fit: fitmod.OutputErrorFit, held: Experiment, base: Mapping[str, float],
+                  holdout: float) -> dict:
+    """The identified model's prediction on the held-out part of the log.
+
+    The parameters are those fitted on the first part, held fixed; the held-out part is
+    cut into windows of the same length, each window's initial state (and gyro bias)
+    alone fitted to its own samples (the open-loop plant is unstable, it cannot be
+    predicted from one state over seconds), and the NRMSE of each channel reported
+    beside the fit's own (a model that fits its data but not new data shows here).
+    """
+    win0 = fit.windows
+    window_s = win0.n * held.dt
+    p = {**base, **fit.params}
+    try:
+        win = fitmod.make_windows(held, window_s, p, win0.scales)
+    except ConfigError:
+        return {"fraction": holdout, "windows": 0,
+                "note": f"fewer than two {window_s:g} s windows in the held-out part"}
+    win.sigma = dict(win0.sigma)  # the fit's noise weights (incl. its correlation times)
+    loc0 = fitmod.initial_locals(held, win, p)
+    z0 = (loc0 / win.local_scale).ravel()
+    lo = np.full(len(z0), -np.inf)
+    z, _r, _it, msg = fitmod._block_lm(z0, [], p, win, held.dt, lo, 30)
+    _, loc = fitmod._unpack(z, [], len(win.start), p, win)
+    pred = fitmod._simulate(p, 0.0, loc, win, held.dt)
+    nr = {c: _nrmse(pred[c], win.meas[c]) for c in win.channels}
+    own = {c: _nrmse(fit.pred[c], win0.meas[c]) for c in win0.channels}
+    return {"fraction": holdout, "windows": int(len(win.start)),
+            "samples": int(len(win.start) * win.n), "nrmse": nr, "nrmse_fit": own,
+            "status": msg}
 
 
 def identified_plant(result: Mapping[str, Any]) -> dict[str, float]:
@@ -214,6 +334,8 @@ def identified_plant(result: Mapping[str, Any]) -> dict[str, float]:
     nominal ones elsewhere; the first window's gyro bias as ``gyro_bias0``."""
     out = {}
     for n, p in result["parameters"].items():
+        if n in axle.DRIVE:
+            continue  # the drive's gain and lag are no FMU parameters (in a comment)
         out[n] = p["value"] if p["identifiable"] else p["nominal"]
     for k, v in result["known_from_user"].items():
         out.setdefault(k, v)
@@ -240,6 +362,12 @@ def _toml(result: Mapping[str, Any]) -> str:
         else:
             note = f"NOT IDENTIFIABLE from this log: nominal kept (fit gave {p['value']:.6g})"
         lines.append(f"{n} = {v!r}  # {note}")
+    for n in axle.DRIVE:
+        if n in result["parameters"]:
+            p = result["parameters"][n]
+            lines.append(f"# drive (not an FMU parameter): {n} = {p['value']:.6g} {p['unit']}"
+                         f" +- {1.96 * p['se']:.3g} (95 %)"
+                         + ("" if p["identifiable"] else ", NOT IDENTIFIABLE"))
     return "\n".join(lines) + "\n"
 
 
@@ -255,13 +383,14 @@ def _figures(result: Mapping[str, Any], tmp: Path) -> list[tuple[str, str]]:
     t = exp.t[win.start[:, None] + np.arange(win.n)[None, :]]
     show = slice(0, min(len(win.start), 10))
     labels = {"acc_x": "a_x, m/s²", "acc_z": "a_z, m/s²", "gyro": "pitch rate, rad/s",
+              "acc_pitch": "accelerometer angle, rad",
               "enc": "wheel angle rel. body, rad"}
     figs = []
 
     def channels_figure(name: str, title: str, height: float, draw) -> None:
         """One panel per channel, ``draw(ax, channel)``; saved as ``name``."""
-        fig, axes = plt.subplots(4, 1, figsize=(10, height), sharex=True)
-        for ax, c in zip(axes, fitmod.CHANNELS, strict=True):
+        fig, axes = plt.subplots(len(win.channels), 1, figsize=(10, height), sharex=True)
+        for ax, c in zip(axes, win.channels, strict=True):
             draw(ax, c)
             ax.grid(alpha=0.3)
         if axes[0].get_legend_handles_labels()[0]:

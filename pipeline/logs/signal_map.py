@@ -77,6 +77,10 @@ CANONICAL: dict[str, str] = {
     "gyro_x": "rad/s", "gyro_y": "rad/s", "gyro_z": "rad/s",
     "enc_left": "counts", "enc_right": "counts", "heading": "rad",
     "i_left": "A", "i_right": "A", "i_ref_left": "A", "i_ref_right": "A",
+    # actuation other than currents (scorpio identify --input): each motor's torque, the
+    # wheels' commanded speed / acceleration relative to the body (pipeline/identify/axle.py)
+    "tau_left": "N.m", "tau_right": "N.m",
+    "wheel_velocity_cmd": "rad/s", "wheel_acceleration_cmd": "rad/s^2",
     # truth (simulated logs)
     "x": "m", "v": "m/s", "theta": "rad", "omega": "rad/s", "yaw": "rad",
     "yaw_rate": "rad/s", "theta_eq": "rad", "u_left": "V", "u_right": "V",
@@ -107,6 +111,9 @@ UNITS: dict[str, tuple[str, float]] = {
     "rad/s": ("rad/s", 1.0), "deg/s": ("rad/s", math.pi / 180), "dps": ("rad/s", math.pi / 180),
     "°/s": ("rad/s", math.pi / 180),
     "rpm": ("rad/s", 2 * math.pi / 60), "mrad/s": ("rad/s", 1e-3),
+    "rad/s^2": ("rad/s^2", 1.0), "rad/s2": ("rad/s^2", 1.0), "rad/s²": ("rad/s^2", 1.0),
+    "deg/s^2": ("rad/s^2", math.pi / 180), "deg/s2": ("rad/s^2", math.pi / 180),
+    "N.m": ("N.m", 1.0), "Nm": ("N.m", 1.0), "mN.m": ("N.m", 1e-3),
     "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180), "°": ("rad", math.pi / 180),
     "mrad": ("rad", 1e-3),
     "counts": ("counts", 1.0), "count": ("counts", 1.0),
