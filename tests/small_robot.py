@@ -121,7 +121,9 @@ def _lqr(p: dict, kind: str = "wheel_acceleration") -> np.ndarray:
         B[1, 0] = p["input_gain"] / tau
         B[4, 0] = -r * (r * Kx + ML) / D * p["input_gain"] / tau
     Q = np.diag([1.0, 1.0, 1e-4, 100.0, 1.0])
-    R = np.array([[1e-4]])
+    # a speed command reaches the wheels through the lag: a cheaper one makes the loop
+    # faster than a 200 Hz sample can hold (a pole at -3300/s)
+    R = np.array([[1e-2 if kind == "wheel_velocity" else 1e-4]])
     P = solve_continuous_are(A, B, Q, R)
     return (np.linalg.solve(R, B.T @ P)).ravel()
 

@@ -262,7 +262,7 @@ def default_window(p: Mapping[str, float]) -> float:
     """The output-error window of a wheel-command fit, s: 2 time constants of the unstable
     pole (a window's prediction error grows as e^(λ t), e² ≈ 7 over it), in [0.2, 1] s
     (Scorpio: λ ≈ 3.7/s, 0.54 s; a 1 kg robot with its CoG 8 cm up: λ ≈ 6.6/s, 0.3 s)."""
-    return float(min(max(round(2.0 / unstable_pole(p) / 0.05) * 0.05, 0.2), 1.0))
+    return float(min(max(round(2.0 / unstable_pole(p) / 0.05) * 5 / 100, 0.2), 1.0))
 
 
 def scales(start: Mapping[str, float]) -> dict[str, float]:

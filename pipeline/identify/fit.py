@@ -181,6 +181,8 @@ class Windows:
 #: its iteration limit (a 12 s log: 2 s windows took 466 s on a loaded machine, a 5 s
 #: window ran past 120 s), while the time per iteration grows with the window's steps.
 WINDOW_MIN_S, WINDOW_MAX_S = 0.2, 1.5
+#: Iteration limit of a wheel-command fit (:mod:`.axle`).
+WHEEL_MAX_ITER = 100
 
 
 def check_window(window_s: float, exp: Experiment | None = None) -> None:
@@ -479,6 +481,10 @@ def output_error(exp: Experiment, start: Mapping[str, float], base: Mapping[str,
     t0 = time.perf_counter()
     p0 = {**base, **start}
     wheel = exp.input in axle.COMMANDS
+    if wheel:
+        # a speed command's fit zig-zags down a long valley (the lag against the gain) for
+        # 40-60 iterations; its batched Jacobian makes one iteration cheap
+        max_iter = max(max_iter, WHEEL_MAX_ITER)
     win = make_windows(exp, window_s, p0, axle.scales(start) if wheel else None)
     W, g = len(win.start), len(free)
     loc0 = initial_locals(exp, win, p0)
