@@ -328,40 +328,30 @@ def _jacobian(z: np.ndarray, r0: np.ndarray, free: Sequence[str], base, win: Win
     """Forward-difference Jacobian in its block structure: ``G`` (W, rows, globals) and
     ``S`` (W, rows, 5). A window's residuals depend only on its own five states, so one
     simulation with local ``j`` perturbed in every window gives column ``j`` of all of
-    them: 5 + len(free) simulations per Jacobian."""
-    W, g, nl = len(win.start), len(free), len(win.local_scale)
-    R0 = r0.reshape(W, -1)
-    if win.model != "current":
-        return _jacobian_batched(z, R0, free, base, win, dt)
-    G = np.empty((W, R0.shape[1], g))
-    S = np.empty((W, R0.shape[1], nl))
-    for j in range(g):
-        h = 1e-6 * max(1.0, abs(z[j]))
-        zz = z.copy()
-        zz[j] += h
-        G[:, :, j] = (residuals(zz, free, base, win, dt).reshape(W, -1) - R0) / h
-    for j in range(nl):
-        zz = z.copy()
-        cols = g + nl * np.arange(W) + j
-        h = 1e-6 * np.maximum(1.0, np.abs(z[cols]))
-        zz[cols] += h
-        S[:, :, j] = (residuals(zz, free, base, win, dt).reshape(W, -1) - R0) / h[:, None]
-    return G, S
+    them: 5 + len(free) simulations per Jacobian, all in one batched simulation."""
+    return _jacobian_batched(z, r0.reshape(len(win.start), -1), free, base, win, dt)
 
 
 def _residuals_many(Z: np.ndarray, free: Sequence[str], base, win: Windows, dt: float
                     ) -> np.ndarray:
     """:func:`residuals` of several unknown vectors ``Z`` (k, nz) in one simulation of
-    k × W windows (the wheel-command model): the integration's Python loop runs once for
-    all the Jacobian's columns instead of once per column."""
+    k × W windows: the integration's Python loop runs once for all the Jacobian's columns
+    instead of once per column (elementwise the same arithmetic: the same numbers)."""
     W, k = len(win.start), len(Z)
     unpacked = [_unpack(z, free, W, base, win) for z in Z]
     p = dict(base)
     for n in free:
         p[n] = np.repeat([u[0][n] for u in unpacked], W)
     loc = np.concatenate([u[1] for u in unpacked])
-    pred = axle.simulate_windows(p, 0.0, loc, np.tile(win.i_step, (k, 1)), dt, win.model,
-                                 acc_pitch="acc_pitch" in win.channels)
+    def tile(a: np.ndarray) -> np.ndarray:
+        return np.tile(a, (k, 1))
+
+    if win.model == "current":
+        pred = simulate_windows(p, 0.0, loc, tile(win.i_step), tile(win.F_step),
+                                tile(win.i_sample), tile(win.F_sample), dt)
+    else:
+        pred = axle.simulate_windows(p, 0.0, loc, tile(win.i_step), dt, win.model,
+                                     acc_pitch="acc_pitch" in win.channels)
     r = np.stack([(pred[c] - np.tile(win.meas[c], (k, 1))) / win.sigma[c]
                   for c in win.channels], axis=1)
     return r.reshape(k, W, -1)
@@ -603,17 +593,51 @@ def uncertainty(fit: OutputErrorFit, n_boot: int = 200, seed: int = 0) -> dict:
     # a step no refit would take; those rare draws must not be the standard error
     med = np.median(boot, axis=0)
     se_boot = 1.4826 * np.median(np.abs(boot - med), axis=0)
-    se = np.maximum(se_jac, se_boot)
+    se_hac, lag = _newey_west(A, G, scale)
+    se = np.maximum(np.maximum(se_jac, se_boot), se_hac)
     d = np.where(se_jac > 0, se_jac, 1.0)
     corr = cov / np.outer(d, d)
     val = np.array([fit.params[n] for n in fit.free])
+    # the sandwich rests on W window scores: Student's t with W - 1 degrees of freedom
+    # (cluster-robust inference with few clusters), not the normal 1.96
+    from scipy.stats import t as student_t
+
+    q = float(student_t.ppf(0.975, max(W - 1, 1)))
     return {"sigma2": sigma2,
             "se_jac": dict(zip(fit.free, se_jac.tolist(), strict=True)),
             "se_boot": dict(zip(fit.free, se_boot.tolist(), strict=True)),
+            "se_hac": dict(zip(fit.free, se_hac.tolist(), strict=True)),
             "se": dict(zip(fit.free, se.tolist(), strict=True)),
-            "lo": dict(zip(fit.free, (val - 1.96 * se).tolist(), strict=True)),
-            "hi": dict(zip(fit.free, (val + 1.96 * se).tolist(), strict=True)),
+            "lo": dict(zip(fit.free, (val - q * se).tolist(), strict=True)),
+            "hi": dict(zip(fit.free, (val + q * se).tolist(), strict=True)),
+            "quantile": q, "hac_lag": lag,
             "corr": corr.tolist(), "n_boot": n_boot, "windows": W}
+
+
+def _newey_west(A: np.ndarray, G: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, int]:
+    """Standard errors of the sandwich ``F⁻¹ S F⁻¹`` (SI), ``F = Σ A_w`` the profiled
+    Fisher matrix, ``S`` the Newey–West long-run covariance of the windows' profiled
+    scores ``g_w = G_w`` (Bartlett weights up to ``⌈W^(1/3)⌉`` windows apart), and that lag.
+
+    Why: the Jacobian's error assumes white residuals of the noise's variance, the
+    bootstrap over windows independent windows; the residuals of a real log hold model
+    error (the driver's response, the integration, unmodelled forces) that stays
+    correlated within a window and from one window to the next. The score of each window
+    sums its residuals (any correlation inside a window counted), the lags count the
+    correlation between windows; ``statsmodels`` has the same estimator for regressions,
+    not for this profiled nonlinear fit's blocks, hence written here.
+    """
+    W = len(G)
+    lag = int(np.ceil(W ** (1.0 / 3.0)))
+    g = G - G.mean(axis=0)
+    S = g.T @ g
+    for k in range(1, min(lag, W - 1) + 1):
+        w = 1.0 - k / (lag + 1.0)
+        C = g[k:].T @ g[:-k]
+        S += w * (C + C.T)
+    Finv = np.linalg.pinv(A.sum(axis=0))
+    cov = Finv @ S @ Finv * np.outer(scale, scale)
+    return np.sqrt(np.maximum(np.diag(cov), 0.0)), lag
 
 
 def alpha_column(fit: OutputErrorFit, base: Mapping[str, float], dt: float) -> np.ndarray:
@@ -650,8 +674,11 @@ def identifiability(fit: OutputErrorFit, base: Mapping[str, float], dt: float,
     se_par = np.sqrt(np.maximum(np.diag(cov), 0.0))
     params = {}
     for j, n in enumerate(names):
+        # from the error bars alone: a fit that stopped on its iteration limit is said so
+        # (``converged``), its verdict is still its errors' (report.py adds the
+        # calibrated interval's)
         params[n] = {"scaled_se": float(se_par[j]),
-                     "identifiable": bool(se_par[j] <= SE_LIMIT and fit.converged)}
+                     "identifiable": bool(se_par[j] <= SE_LIMIT)}
     dirs = []
     for i in np.argsort(se_dir)[::-1]:
         comp = {n: float(V[j, i]) for j, n in enumerate(names) if abs(V[j, i]) > 0.1}
@@ -676,7 +703,6 @@ def identifiability(fit: OutputErrorFit, base: Mapping[str, float], dt: float,
         c[jb], c[ja] = fit.windows.scales["imu_pitch_offset"], -ALPHA_SCALE
         se_d = float(np.sqrt(max(c @ cov @ c, 0.0)))
         out["balance_offset"] = {"value": fit.params["imu_pitch_offset"], "se": se_d,
-                                 "identifiable": bool(se_d <= SE_LIMIT * ALPHA_SCALE
-                                                      and fit.converged)}
+                                 "identifiable": bool(se_d <= SE_LIMIT * ALPHA_SCALE)}
     out["converged"] = fit.converged
     return out

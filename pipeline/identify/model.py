@@ -97,11 +97,14 @@ def simulate_windows(p: Mapping[str, float], alpha: float, x0: np.ndarray,
         ts = ts + dt / 6 * (os_ + 2 * o2 + 2 * o3 + o4)
         vs = vs + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
         os_ = os_ + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-    vd, od = _accel(p, alpha, v, th, om, i_sample, F_sample)
-    h, g = p["h_imu"], p["g"]
+    # parameters given per row (several parameter sets simulated at once, the Jacobian's
+    # columns): as column vectors against the (W, n) samples; scalars stay scalars
+    pc = {k: (np.asarray(v)[:, None] if np.ndim(v) else v) for k, v in p.items()}
+    vd, od = _accel(pc, alpha, v, th, om, i_sample, F_sample)
+    h, g = pc["h_imu"], pc["g"]
     ax = vd * np.cos(th) + h * od - g * np.sin(th)
     az = vd * np.sin(th) - h * om * om + g * np.cos(th)
-    beta = p["imu_pitch_offset"]
+    beta = pc["imu_pitch_offset"]
     cb, sb = np.cos(beta), np.sin(beta)
     return {"acc_x": ax * cb - az * sb, "acc_z": ax * sb + az * cb,
             "gyro": om + x0[:, 4:5], "enc": x / p["r"] - th, "theta": th, "x": x}

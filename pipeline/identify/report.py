@@ -206,15 +206,17 @@ def identify(log: str | Path, dbc: str | Path | None = None,
                           f"--known values: {given}") from None
     params = {}
     for n in names:
+        # the Fisher matrix's verdict, and the calibrated interval actually reported
+        # agreeing (the error bars decide, not whether the fit stopped on its limit)
+        calibrated = unc["se"][n] <= fitmod.SE_LIMIT * fit.windows.scales[n]
         if n == "imu_pitch_offset":
-            ok = idn["balance_offset"]["identifiable"]
+            ok = idn["balance_offset"]["identifiable"] and calibrated
         else:
-            # the Fisher matrix's verdict, and the interval actually reported agreeing
-            ok = idn["parameters"][n]["identifiable"] and \
-                unc["se"][n] <= fitmod.SE_LIMIT * fit.windows.scales[n]
+            ok = idn["parameters"][n]["identifiable"] and calibrated
         params[n] = {"value": fit.params[n], "nominal": float(base[n]),
                      "se": unc["se"][n], "se_jacobian": unc["se_jac"][n],
-                     "se_bootstrap": unc["se_boot"][n], "ci95": [unc["lo"][n], unc["hi"][n]],
+                     "se_bootstrap": unc["se_boot"][n], "se_newey_west": unc["se_hac"][n],
+                     "ci95": [unc["lo"][n], unc["hi"][n]],
                      "unit": UNITS.get(n, ""), "identifiable": bool(ok),
                      "equation_error": ee["params"][n]}
     bias = fit.locals[:, 4]
@@ -233,6 +235,10 @@ def identify(log: str | Path, dbc: str | Path | None = None,
                    "samples_used": int(len(fit.windows.start) * fit.windows.n),
                    "samples_usable": int(exp.usable.sum()),
                    "noise_sigma": fit.windows.sigma, "residual_variance": unc["sigma2"],
+                   "interval": {"quantile": unc["quantile"], "newey_west_lag": unc["hac_lag"],
+                                "rule": "value +- t(0.975, windows - 1) x the largest of "
+                                        "the Jacobian's, the bootstrap's and the Newey-West "
+                                        "sandwich's standard errors"},
                    "equation_error_rows": ee["rows"], "bootstrap": n_boot,
                    # today's identify.json of a current-driven log stays byte-identical
                    **({} if input == "current" else {"input": input})},
