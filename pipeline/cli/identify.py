@@ -37,6 +37,10 @@ def register(app: typer.Typer) -> None:
                                   "current (motor currents), torque (tau_left/right), "
                                   "wheel_velocity or wheel_acceleration (the wheels' "
                                   "commanded speed/acceleration relative to the body)"),
+        dt: float = typer.Option(None, "--dt", help="grid period, s (default: the log's "
+                                 "own rate, the median sample interval of its IMU)"),
+        strict: bool = typer.Option(False, "--strict", help="exit 3 when the axis and sign "
+                                    "check finds something (the outputs are written)"),
         holdout: float = typer.Option(None, "--holdout", help="fit on the first 1-H of "
                                       "the usable log, report the prediction error on the "
                                       "last H (0.1 to 0.5; with --validate and a wheel "
@@ -50,10 +54,12 @@ def register(app: typer.Typer) -> None:
 
         Writes identified.toml (an FMU parameter file for `scorpio simulate --plant`),
         identify.json, report.md and report.html into --out; one line per stage on
-        stderr. Exit status 2 on bad input (a needed channel missing is named, a --known
-        value outside its physical range, a --window or time unit out of range), 3 if
-        the log was damaged (the part read before the damage is identified and written),
-        4 if a validation run failed.
+        stderr, the grid's period (the log's own rate, or --dt) and the axis and sign
+        check's findings as warnings. Exit status 2 on bad input (a needed channel
+        missing is named, a --known value outside its physical range, a --window or time
+        unit out of range), 3 if the log was damaged (the part read before the damage is
+        identified and written) or, with --strict, if the axis check found something, 4
+        if a validation run failed.
         """
         import sys
         import time
@@ -76,6 +82,10 @@ def register(app: typer.Typer) -> None:
             print(f"identify [{time.perf_counter() - t0:5.1f} s]: {text}", file=sys.stderr,
                   flush=True)
 
+        if dt is not None:
+            from scorpio.pipeline.reanalysis.source import check_period
+
+            check_period(dt, None, "the log")  # <= 0: one line, before the log is read
         known_values = rep.parse_known(known)
         names = [p for item in free for p in item.split(",") if p]
         # with no controller to replay (a wheel command), --validate is the hold-out check
@@ -83,7 +93,14 @@ def register(app: typer.Typer) -> None:
         if do_validate and not replay and holdout is None:
             holdout = 0.3
         result = rep.identify(log, dbc, signal_map, known_values, names, window_s=window,
-                              progress=stage, input=input, holdout=holdout)
+                              progress=stage, input=input, holdout=holdout, dt=dt)
+        g = result["method"]["grid"]
+        stage(f"grid {g['period_s'] * 1e3:g} ms ({g['from']})")
+        # the axis and sign check: warnings, or with --strict errors and exit 3 (the
+        # outputs are written, as for a damaged log)
+        for a in result["axis_findings"]:
+            print(f"{'error' if strict else 'warning'}: {log}: {a['message']}",
+                  file=sys.stderr)
         if replay:
             result["validation"] = rep.validate(result, controller, progress=stage)
         fmu_s = result.get("validation", {}).get("time_s", 0.0)
@@ -120,6 +137,8 @@ def register(app: typer.Typer) -> None:
             print(f"output: {out}")
         if result["partial"]:
             print(f"error: damaged log {result['log']}: {result['partial']}; identified "
-                  f"from the {result['method']['samples_usable'] * 0.005:.1f} s read "
-                  "before the damage", file=sys.stderr)
+                  f"from the {result['method']['samples_usable'] * g['period_s']:.1f} s "
+                  "read before the damage", file=sys.stderr)
+            raise typer.Exit(EXIT_PARTIAL)
+        if strict and result["axis_findings"]:
             raise typer.Exit(EXIT_PARTIAL)

@@ -154,11 +154,9 @@ def simulate_windows(p: Mapping[str, float], alpha: float, x0: np.ndarray,
 
 
 def _sg(y: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
-    from scipy.signal import savgol_filter
+    from scorpio.pipeline.identify.fit import _sg as sg
 
-    from scorpio.pipeline.identify.fit import SG_ORDER, SG_WINDOW
-
-    return savgol_filter(y, SG_WINDOW, SG_ORDER, deriv=deriv, delta=dt, mode="interp")
+    return sg(y, dt, deriv)
 
 
 def lag_response(u: np.ndarray, dt: float, gain: float, lag: float) -> np.ndarray:
@@ -191,14 +189,15 @@ def equation_error(exp, p: Mapping[str, float], free: Sequence[str]) -> dict:
     lag: the lag of :data:`LAG_GRID` whose response to the command fits the encoders' φ̈
     (acceleration) or φ̇ (speed) best, its gain by least squares.
     """
-    from scorpio.pipeline.identify.fit import SG_WINDOW, _segments
+    from scorpio.pipeline.identify.fit import _segments, sg_window
 
     dt, r, h, M, g = exp.dt, p["r"], p["h_imu"], p["M"], p["g"]
     Kx = 2 * p["m"] + M + 2 * p["J_W"] / r**2
     rows = np.zeros(len(exp.t), bool)
+    sgw = sg_window(dt)
     for a, b in _segments(exp.usable):
-        if b - a > 3 * SG_WINDOW:
-            rows[a + SG_WINDOW:b - SG_WINDOW] = True
+        if b - a > 3 * sgw:
+            rows[a + sgw:b - sgw] = True
     if rows.sum() < 100:
         raise ConfigError(f"{exp.path}: too short a usable stretch for the fit")
     gy = np.where(exp.usable, exp.gyro, 0.0)

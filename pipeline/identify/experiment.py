@@ -68,6 +68,12 @@ class Experiment:
     notes : list of str
     input : str
         What drives the plant (:data:`INPUTS`).
+    dt, period_from : float, str
+        The grid's period, s, and where it came from (the log's own rate, its median
+        sample interval, or ``--dt``: :func:`~scorpio.pipeline.reanalysis.log_period`).
+    axis_findings : list of AxisFinding
+        The axis and sign check of the log
+        (:func:`~scorpio.pipeline.reanalysis.axes.check_axes`): empty when it looks right.
     acc_pitch : ndarray or None
         The accelerometer's pitch as the log carries it (rad), where it has no
         ``acc_x``, ``acc_z`` (then NaN).
@@ -94,6 +100,8 @@ class Experiment:
     notes: list[str] = field(default_factory=list)
     input: str = "current"
     acc_pitch: np.ndarray | None = None
+    period_from: str = "the controller's 5 ms"
+    axis_findings: list = field(default_factory=list)
 
 
 def driver_currents(i_ref: np.ndarray, dt: float, tau_i: float, i_max: float
@@ -183,8 +191,10 @@ def check_sample_interval(src, align: dict | None = None) -> None:
 
 def load_experiment(log: str | Path, dbc: str | Path | None = None,
                     signal_map: str | Path | None = None,
-                    plant: dict | None = None, input: str = "current") -> Experiment:
-    """Read ``log`` into an :class:`Experiment` driven by ``input`` (:data:`INPUTS`).
+                    plant: dict | None = None, input: str = "current",
+                    dt: float | None = None) -> Experiment:
+    """Read ``log`` into an :class:`Experiment` driven by ``input`` (:data:`INPUTS`), on a
+    grid at the log's own rate (its IMU's median sample interval) or ``dt`` (s, ``--dt``).
 
     Raises
     ------
@@ -193,12 +203,16 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
     LogFormatError
         Not a readable log.
     """
-    from scorpio.pipeline.reanalysis import build_grid, resolve_source
+    from scorpio.pipeline.reanalysis import build_grid, log_period, resolve_source
+    from scorpio.pipeline.reanalysis.axes import check_axes
+    from scorpio.pipeline.reanalysis.source import check_period
 
+    period_ns = None if dt is None else check_period(dt, None, "the log")
     src = resolve_source(log, dbc, signal_map)
     if src.kind == "csv":
         check_sample_interval(src)  # before the grid, which a wrong unit blows up
-    grid = build_grid(src) if src.kind == "parquet" else build_grid(src, channels=WANTED)
+    grid = (build_grid(src, period_ns=period_ns) if src.kind == "parquet"
+            else build_grid(src, channels=WANTED, period_ns=period_ns))
     f = grid.frame
     if len(f) == 0:
         raise LogFormatError(f"{src.path}: no samples")
@@ -206,9 +220,16 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         check_sample_interval(src, grid.align or {})
     if input not in INPUTS:
         raise ConfigError(f"--input {input}: expected one of {', '.join(INPUTS)}")
+    step, period_from = log_period(grid)
+    try:
+        findings = check_axes(f, step)
+    except (KeyError, ValueError):  # no gyro or accelerometer: the missing one is named below
+        findings = []
     wheel = input in ("wheel_velocity", "wheel_acceleration")
     if wheel:
-        return _wheel_experiment(src, grid, input, plant or {})
+        exp = _wheel_experiment(src, grid, input, plant or {}, step)
+        exp.period_from, exp.axis_findings = period_from, findings
+        return exp
     for need in REQUIRED:
         if need not in f:
             raise ConfigError(f"{src.path}: the log has no channel {need!r}, which the "
@@ -225,7 +246,7 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
                           "'i_ref_left'/'i_ref_right' or 'i_left'/'i_right'), which the "
                           "identification needs")
     p = plant or {}
-    dt = 0.005
+    dt = step
     n = len(f)
     notes = list(src.notes) + list(grid.notes)
     col = {c: f[c].to_numpy(dtype=np.float64) for c in f.columns if c != "timestamp_ns"}
@@ -259,10 +280,10 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         fallen = np.nan_to_num(col["fallen"]) != 0
         if fallen.any():
             usable[int(np.argmax(fallen)):] = False
-    if usable.sum() < 200:
+    if usable.sum() * dt < 1.0:
         raise ConfigError(f"{src.path}: fewer than 1 s of usable samples (balancing, all of "
                           f"{', '.join(REQUIRED + pair)} present)")
-    kal = _kalman(src, f)
+    kal = _kalman(src, f, dt)
     truth = {c: col[c] for c in ("theta", "x", "v", "omega") if c in col}
     partial = None
     if grid.read.get("partial"):
@@ -272,19 +293,24 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         acc_x=col["acc_x"], acc_z=col["acc_z"], gyro=col["gyro_y"], enc=enc,
         i_sample=il + ir, i_step=il_m + ir_m, F_step=F, F_sample=F_sample, usable=usable,
         theta_kf=kal["theta_off"], omega_kf=kal["omega_off"], bias_kf=kal["bias_off"], dt=dt,
-        truth=truth, meta=src.meta, partial=partial, notes=notes)
+        truth=truth, meta=src.meta, partial=partial, notes=notes, period_from=period_from,
+        axis_findings=findings)
 
 
-def _kalman(src, frame) -> dict:
-    """The offline attitude Kalman filter over the grid (the start of every window)."""
+def _kalman(src, frame, dt: float) -> dict:
+    """The offline attitude Kalman filter over the grid (the start of every window), at
+    the grid's period ``dt`` (the controller's own float where the grid is at its
+    period, as the reanalysis does, so the project's logs replay bit for bit)."""
     from scorpio.pipeline.reanalysis import replay_kalman, resolve_params
 
     params, _ = resolve_params(src.meta, {})
-    kal, _info = replay_kalman(frame, params, 0, fast=True)
+    ctl_dt = float(params["robot"]["dt"])
+    same = int(round(dt * 1e9)) == int(round(ctl_dt * 1e9))
+    kal, _info = replay_kalman(frame, params, 0, fast=True, dt=ctl_dt if same else dt)
     return kal
 
 
-def _wheel_experiment(src, grid, input: str, p: dict) -> Experiment:
+def _wheel_experiment(src, grid, input: str, p: dict, dt: float) -> Experiment:
     """The experiment of a robot driven by its wheels' speed or acceleration command
     (:mod:`.axle`): the command, the gyro, the encoders and the accelerometer (its two
     axes, or its angle ``acc_pitch``)."""
@@ -300,7 +326,6 @@ def _wheel_experiment(src, grid, input: str, p: dict) -> Experiment:
     if not has_xz and "acc_pitch" not in f:
         raise ConfigError(f"{src.path}: the log has neither 'acc_x'/'acc_z' nor "
                           f"'acc_pitch', one of which --input {input} needs")
-    dt = 0.005
     n = len(f)
     col = {c: f[c].to_numpy(dtype=np.float64) for c in f.columns if c != "timestamp_ns"}
     notes = list(src.notes) + list(grid.notes)
@@ -317,12 +342,12 @@ def _wheel_experiment(src, grid, input: str, p: dict) -> Experiment:
         fallen = np.nan_to_num(col["fallen"]) != 0
         if fallen.any():
             usable[int(np.argmax(fallen)):] = False
-    if usable.sum() < 200:
+    if usable.sum() * dt < 1.0:
         raise ConfigError(f"{src.path}: fewer than 1 s of usable samples (all of "
                           f"{', '.join((*WHEEL_REQUIRED, cmd, *acc))} present)")
     cpr = float(p["enc_cpr"])
     enc = ((col["enc_left"] + col["enc_right"]) / 2 + 0.5) * 2 * math.pi / cpr
-    kal = _kalman(src, f)
+    kal = _kalman(src, f, dt)
     nan = np.full(n, np.nan)
     zero = np.zeros(n)
     partial = None

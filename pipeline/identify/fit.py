@@ -60,8 +60,15 @@ SG_WINDOW, SG_ORDER = 21, 3
 CHANNELS = ("acc_x", "acc_z", "gyro", "enc")
 
 
+def sg_window(dt: float) -> int:
+    """The Savitzky–Golay filter's length at a sample interval ``dt``: 0.1 s, odd
+    (:data:`SG_WINDOW` samples at the controller's 5 ms; 51 at a 2 ms log's own rate)."""
+    n = int(round(SG_WINDOW * 0.005 / dt))
+    return max(n + 1 - n % 2, SG_ORDER + 2 + SG_ORDER % 2)
+
+
 def _sg(y: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
-    return savgol_filter(y, SG_WINDOW, SG_ORDER, deriv=deriv, delta=dt, mode="interp")
+    return savgol_filter(y, sg_window(dt), SG_ORDER, deriv=deriv, delta=dt, mode="interp")
 
 
 def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -81,9 +88,10 @@ def equation_error(exp: Experiment, p: Mapping[str, float], free: Sequence[str])
     dt, r, h, M = exp.dt, p["r"], p["h_imu"], p["M"]
     Kx0 = 2 * p["m"] + 2 * p["J_W"] / r**2
     rows = np.zeros(len(exp.t), bool)
+    sgw = sg_window(dt)
     for a, b in _segments(exp.usable):
-        if b - a > 3 * SG_WINDOW:  # filter edges excluded
-            rows[a + SG_WINDOW:b - SG_WINDOW] = True
+        if b - a > 3 * sgw:  # filter edges excluded
+            rows[a + sgw:b - sgw] = True
     if rows.sum() < 100:
         raise ConfigError(f"{exp.path}: too short a usable stretch for the fit")
     gy = np.where(exp.usable, exp.gyro, 0.0)

@@ -129,7 +129,8 @@ def identify(log: str | Path, dbc: str | Path | None = None,
              signal_map: str | Path | None = None, known: Mapping[str, float] | None = None,
              free: Sequence[str] = (), window_s: float | None = None, n_boot: int = 200,
              solver: str = "block", progress: Callable[[str], None] | None = None,
-             input: str = "current", holdout: float | None = None) -> dict:
+             input: str = "current", holdout: float | None = None,
+             dt: float | None = None) -> dict:
     """Identify the plant from ``log`` (see :mod:`scorpio.pipeline.identify.fit`).
 
     Parameters
@@ -153,6 +154,8 @@ def identify(log: str | Path, dbc: str | Path | None = None,
     holdout : float, optional
         Fit on the first ``1 − holdout`` of the usable log and report the prediction
         error on the rest (:func:`holdout_check`); None: fit on all of it.
+    dt : float, optional
+        The grid's period, s (``--dt``); None: the log's own rate.
 
     Returns
     -------
@@ -176,7 +179,7 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         window_s = 1.0
     fitmod.check_window(window_s)
     say(f"reading {log}")
-    exp = load_experiment(log, dbc, signal_map, plant=base, input=input)
+    exp = load_experiment(log, dbc, signal_map, plant=base, input=input, dt=dt)
     held = None
     if holdout is not None:
         exp, held = split_holdout(exp, holdout)
@@ -202,8 +205,11 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         # the model's matrices singular or its prediction overflow: the user's input,
         # said on one line, not a traceback
         given = ", ".join(f"{k}={v:g}" for k, v in known.items()) or "none"
+        # a wrong sign in the map is the likeliest cause where the axis check found one
+        axes = "; ".join(a.message() for a in exp.axis_findings)
         raise ConfigError(f"{exp.path}: the fit failed ({type(exc).__name__}: {exc}); "
-                          f"--known values: {given}") from None
+                          f"--known values: {given}"
+                          + (f"; axis check: {axes}" if axes else "")) from None
     params = {}
     for n in names:
         # the Fisher matrix's verdict, and the calibrated interval actually reported
@@ -225,10 +231,14 @@ def identify(log: str | Path, dbc: str | Path | None = None,
         "log": str(exp.path),
         "partial": exp.partial,
         "notes": exp.notes,
+        # the axis and sign check (pipeline/reanalysis/axes.py): a wrong sign found here
+        # makes every parameter wrong, so it is reported before them
+        "axis_findings": [a.to_dict() for a in exp.axis_findings],
         "known": {k: base[k] for k in KNOWN[input] if k not in names},
         "known_from_user": known,
         "free": names,
-        "method": {"window_s": window_s, "windows": len(fit.windows.start),
+        "method": {"grid": {"period_s": exp.dt, "from": exp.period_from},
+                   "window_s": window_s, "windows": len(fit.windows.start),
                    "solver": solver, "iterations": fit.nfev, "status": fit.status,
                    "converged": fit.converged,
                    "residual_correlation_times": fit.correlation_times,
@@ -452,6 +462,15 @@ def report_markdown(result: Mapping[str, Any], figs: Sequence[tuple[str, str]]) 
     if result["partial"]:
         lines += [f"**Damaged log** ({result['partial']}): identified from the part read "
                   "before the damage.", ""]
+    for a in result.get("axis_findings", ()):
+        lines += [f"**Axis check:** {a['message']} — every parameter below rests on the "
+                  "map as it is.", ""]
+    g = m["grid"]
+    lines += [f"- input: {m.get('input', 'current')}; grid {g['period_s'] * 1e3:g} ms "
+              f"({g['from']})",
+              f"- 95 % intervals: ± t(0.975, windows − 1) = {m['interval']['quantile']:.3g} × "
+              "the largest of the Jacobian's, the bootstrap's and the Newey–West standard "
+              "errors"]
     lines += [f"- fitted: {', '.join(result['free'])}; known: "
               + ", ".join(f"{k} = {v:g}" for k, v in result["known"].items()),
               f"- {m['windows']} windows of {m['window_s']:g} s ({m['samples_used']} of "
@@ -500,6 +519,16 @@ def report_markdown(result: Mapping[str, Any], figs: Sequence[tuple[str, str]]) 
               f"{idn['limit']})", "",
               "## Fit per channel (NRMSE)", "", "| channel | NRMSE |", "| --- | ---: |"]
     lines += [f"| {k} | {v:.4f} |" for k, v in result["fit"].items()]
+    if "holdout" in result:
+        h = result["holdout"]
+        lines += ["", f"## Hold-out check (the last {h['fraction']:g} of the log, not fitted)",
+                  ""]
+        if h.get("windows"):
+            lines += ["| channel | NRMSE held out | NRMSE fitted part |", "| --- | ---: | ---: |"]
+            lines += [f"| {c} | {v:.4f} | {h['nrmse_fit'].get(c, math.nan):.4f} |"
+                      for c, v in h["nrmse"].items()]
+        else:
+            lines.append(h["note"])
     if "validation" in result:
         v = result["validation"]
         lines += ["", "## Closed-loop validation", "",
