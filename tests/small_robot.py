@@ -25,6 +25,11 @@ TRUTH = {"M": 0.9, "m": 0.04, "r": 0.04, "J_W": 3.2e-5, "h_imu": 0.06, "g": 9.81
 #: What the user knows of the robot (weighed, measured): ``--known``.
 KNOWN = {k: TRUTH[k] for k in ("M", "m", "r", "J_W", "h_imu", "g")}
 RATE_HZ = 500
+#: The excitation: a PRBS wheel-speed reference of ±SPEED rad/s (relative to the body) on
+#: a 0.6 s clock, ramped at RAMP rad/s² (inf: steps). Steps of ±1 rad/s keep the
+#: wheels' acceleration gentle enough for the accelerometer's angle (a 0.4° RMS pitch
+#: estimate) and move the pitch enough for J_p.
+SPEED, RAMP = 1.0, math.inf
 CPR = 3200  # 200 steps x 16 microsteps
 GYRO_BIAS = 0.01  # rad/s
 GYRO_NOISE = math.radians(0.15)  # rad/s per sample
@@ -129,9 +134,10 @@ def _lqr(p: dict, kind: str = "wheel_acceleration") -> np.ndarray:
 
 
 def simulate(duration_s: float = 12.0, seed: int = 25, truth: dict | None = None,
-             kind: str = "wheel_acceleration", rate_hz: int = RATE_HZ) -> Recording:
-    """The robot balancing for ``duration_s`` with a PRBS wheel-speed reference (±2 rad/s
-    of the wheels on a 0.6 s clock), its command updated every sample (``rate_hz``), RK4
+             kind: str = "wheel_acceleration", rate_hz: int = RATE_HZ,
+             speed: float = SPEED) -> Recording:
+    """The robot balancing for ``duration_s`` with a PRBS wheel-speed reference
+    (``speed``, :data:`RAMP`), its command updated every sample (``rate_hz``), RK4
     with 4 sub-steps per sample. ``kind``: the drive takes an acceleration command
     (rad/s²) or a speed command (rad/s)."""
     p = dict(TRUTH if truth is None else truth)
@@ -143,11 +149,14 @@ def simulate(duration_s: float = 12.0, seed: int = 25, truth: dict | None = None
     out = np.empty((n, 5))
     cmd = np.empty(n)
     clock = int(0.6 * rate_hz)
-    ref_speed = 0.0
+    target = ref_speed = 0.0
     for k in range(n):
         out[k] = s
         if k % clock == 0:
-            ref_speed = 2.0 * float(rng.choice([-1.0, 1.0]))
+            target = speed * float(rng.choice([-1.0, 1.0]))
+        # a ramp, not a step: a step's wheel acceleration (20 m/s² at the wheels) would
+        # swamp the accelerometer's angle, as a real robot's gentle command does not
+        ref_speed += float(np.clip(target - ref_speed, -RAMP * h, RAMP * h))
         ref = np.array([s[0], ref_speed, 0.0, 0.0, 0.0])  # track a wheel speed, not a place
         u = float(-K @ (s - ref))
         cmd[k] = u

@@ -6,7 +6,7 @@ identifiable parameter's 95 % interval covers the truth in at least 90 % of them
   ``fmu/variables.toml`` and whose IMU offset within ±5 mrad; 5 s logs (five 1 s windows).
 - **wheel acceleration command**: the reduced model of ``tests/small_robot.py``, 20 seeds
   of robots whose ``L``, ``J_p``, drive gain and lag are drawn within ±20 %, offset within
-  ±10 mrad; 4 s logs at 200 Hz.
+  ±10 mrad; 6 s logs at 200 Hz, steps of ±2 rad/s.
 
 Short logs, in-process fits, 50 bootstrap resamples each (the interval's width rests on
 the Newey–West sandwich and the t quantile, not on the resample count). A parameter the
@@ -74,7 +74,7 @@ def test_wheel_acceleration_coverage_on_the_reduced_model(tmp_path: Path) -> Non
         for n in ("L", "J_p", "input_gain", "input_lag"):
             truth[n] *= rng.uniform(0.8, 1.2)
         truth["imu_pitch_offset"] = rng.uniform(-0.01, 0.01)
-        rec = robot.simulate(4.0, seed=seed, truth=truth, rate_hz=200)
+        rec = robot.simulate(6.0, seed=seed, truth=truth, rate_hz=200, speed=2.0)
         log = robot.write_log(rec, tmp_path / f"s{seed}.dat")
         res = rep.identify(log, signal_map=smap, known=known, input="wheel_acceleration",
                            n_boot=50)

@@ -3,9 +3,8 @@ small robot driven by its wheels' command, simulated by ``tests/small_robot.py``
 reduced model with known parameters and IMU noise, its log headerless, whitespace-separated,
 in degrees, with the accelerometer as an angle, read through its signal map.
 
-The logs are at 200 Hz, the rate of the identification's grid, so that the fit sees the
-command as the robot held it (at another rate the grid resamples it: the log's own rate is
-issue 25 item 4). Each fit takes a few seconds.
+The logs are at 200 Hz (identified at that, their own rate; the 500 Hz log of the issue
+is ``test_identify_small_robot.py``'s): fewer steps per window, a fit of a few seconds.
 """
 
 from __future__ import annotations
@@ -25,7 +24,9 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, Path
     d = tmp_path_factory.mktemp("wheel")
     out = {}
     for kind, seed in (("wheel_acceleration", 2), ("wheel_velocity", 1)):
-        rec = robot.simulate(8.0, seed=seed, kind=kind, rate_hz=RATE)
+        # steps of ±2 rad/s: 8 s determine J_p to a few % (the ±1 of the 500 Hz log
+        # needs 16 s)
+        rec = robot.simulate(8.0, seed=seed, kind=kind, rate_hz=RATE, speed=2.0)
         out[kind] = (robot.write_log(rec, d / f"{kind}.dat"),
                      robot.write_map(d / f"{kind}.toml", kind))
     return out
