@@ -113,3 +113,24 @@ def test_validate_on_the_nominal_plant_and_identical_runs(nominal: Path,
     assert "time" not in json.loads((outs[0] / "identify.json").read_text())
     for f in ("identify.json", "identified.toml", "report.md"):
         assert (outs[0] / f).read_bytes() == (outs[1] / f).read_bytes(), f
+
+
+def test_torque_input_fits_without_k_m(nominal: Path, tmp_path: Path) -> None:
+    """``--input torque``: the motors' torques logged instead of currents (``tau_left``,
+    ``tau_right`` = K_m i, N·m): the body and frictions are fitted, K_m is no parameter."""
+    from scorpio.fmu.variables import default_parameters
+    from scorpio.pipeline.identify import report as rep
+
+    ts = pd.read_parquet(nominal / "timeseries.parquet")
+    km = default_parameters()["K_m"]
+    table = ts[["t", "acc_x", "acc_z", "gyro_y", "enc_left", "enc_right"]].copy()
+    table["tau_left"], table["tau_right"] = km * ts["i_left"], km * ts["i_right"]
+    csv = tmp_path / "torque.csv"
+    table.to_csv(csv, index=False)
+    res = rep.identify(csv, input="torque", n_boot=50)
+    assert "K_m" not in res["parameters"] and res["method"]["input"] == "torque"
+    nominal_p = default_parameters()
+    for n in ("L", "J_p"):
+        assert abs(res["parameters"][n]["value"] / nominal_p[n] - 1) < 0.03, res["parameters"][n]
+    with pytest.raises(Exception, match="--known K_m with --input torque"):
+        rep.identify(csv, input="torque", known={"K_m": 1.6})
