@@ -37,9 +37,12 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from scorpio.errors import ConfigError
+from scorpio.pipeline.identify.experiment import COMMANDS
+from scorpio.pipeline.identify.model import _segments, _sg, sg_window
 
-#: The command channel of each input (canonical channels, docs/interfaces.md).
-COMMANDS = {"wheel_velocity": "wheel_velocity_cmd", "wheel_acceleration": "wheel_acceleration_cmd"}
+__all__ = ["COMMANDS", "DRIVE", "FREE", "default_window", "equation_error", "initial_locals",
+           "lag_response", "scales", "simulate_windows"]
+
 #: Parameters fitted by default for a speed/acceleration-driven robot.
 FREE = ("L", "J_p", "input_gain", "input_lag", "imu_pitch_offset")
 #: Parameters of the drive (not FMU parameters): nominal value, unit.
@@ -50,6 +53,17 @@ LAG_SCALE_MIN = 0.02
 #: Per-window local states ``[φ0, φ̇0, θ0, ω0, b]`` (+ ``a0`` for an acceleration command).
 LOCAL_SCALE = {"wheel_velocity": np.array([0.01, 0.01, 1e-3, 1e-3, 1e-3]),
                "wheel_acceleration": np.array([0.01, 0.01, 0.1, 1e-3, 1e-3, 1e-3])}
+
+
+#: The wheel-command fit's standard errors are this much larger than the largest of its
+#: Jacobian's, bootstrap's and Newey–West's. Why: over 20 perturbed small robots (6 s
+#: logs, ``tests/test_identify_coverage.py``) the errors of ``L``, ``J_p`` and the offset
+#: were 1.2× their standard errors in RMS, with tails to 2.6 — the short windows' own
+#: states (six unknowns per 0.3 s window: the incidental-parameter bias of a fit with
+#: many nuisance states) and the curvature of ``D`` in ``J_p`` and ``L`` that a
+#: linearised error does not see. Measured, not derived: the coverage test keeps it
+#: honest (docs/identification.md, "Coverage of the intervals").
+SE_FACTOR = 1.3
 
 
 def n_lag_states(kind: str) -> int:
@@ -153,12 +167,6 @@ def simulate_windows(p: Mapping[str, float], alpha: float, x0: np.ndarray,
     return out
 
 
-def _sg(y: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
-    from scorpio.pipeline.identify.fit import _sg as sg
-
-    return sg(y, dt, deriv)
-
-
 def lag_response(u: np.ndarray, dt: float, gain: float, lag: float) -> np.ndarray:
     """The drive's first-order response ``y' = (K u − y)/τ`` to ``u`` held over each step
     (exact for a piecewise-constant command; ``lag`` 0: ``K u``)."""
@@ -189,8 +197,6 @@ def equation_error(exp, p: Mapping[str, float], free: Sequence[str]) -> dict:
     lag: the lag of :data:`LAG_GRID` whose response to the command fits the encoders' φ̈
     (acceleration) or φ̇ (speed) best, its gain by least squares.
     """
-    from scorpio.pipeline.identify.fit import _segments, sg_window
-
     dt, r, h, M, g = exp.dt, p["r"], p["h_imu"], p["M"], p["g"]
     Kx = 2 * p["m"] + M + 2 * p["J_W"] / r**2
     rows = np.zeros(len(exp.t), bool)

@@ -29,6 +29,8 @@ TORQUES = ("tau_left", "tau_right")
 #: (:mod:`.axle`, the canonical channels ``wheel_velocity_cmd``, rad/s, and
 #: ``wheel_acceleration_cmd``, rad/s²).
 INPUTS = ("current", "torque", "wheel_velocity", "wheel_acceleration")
+#: The command channel of each wheel input (canonical channels, docs/interfaces.md).
+COMMANDS = {"wheel_velocity": "wheel_velocity_cmd", "wheel_acceleration": "wheel_acceleration_cmd"}
 #: Channels a wheel-command fit needs besides its command (the accelerometer as
 #: ``acc_x``, ``acc_z`` or as its angle ``acc_pitch``).
 WHEEL_REQUIRED = ("gyro_y", "enc_left", "enc_right")
@@ -314,8 +316,6 @@ def _wheel_experiment(src, grid, input: str, p: dict, dt: float) -> Experiment:
     """The experiment of a robot driven by its wheels' speed or acceleration command
     (:mod:`.axle`): the command, the gyro, the encoders and the accelerometer (its two
     axes, or its angle ``acc_pitch``)."""
-    from scorpio.pipeline.identify.axle import COMMANDS
-
     f = grid.frame
     cmd = COMMANDS[input]
     for need in (*WHEEL_REQUIRED, cmd):

@@ -40,7 +40,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import savgol_filter
 from scipy.sparse import lil_matrix
 
 from scorpio.errors import ConfigError
@@ -50,31 +49,15 @@ from scorpio.pipeline.identify.model import (
     ALPHA_SCALE,
     FITTABLE,
     LOCAL_SCALE,
+    _segments,
+    _sg,
+    sg_window,
     simulate_windows,
 )
 
 #: Scaled standard error above which a parameter or direction is not identifiable.
 SE_LIMIT = 0.1
-#: Savitzky–Golay filter of the equation error: 21 samples (0.1 s), cubic.
-SG_WINDOW, SG_ORDER = 21, 3
 CHANNELS = ("acc_x", "acc_z", "gyro", "enc")
-
-
-def sg_window(dt: float) -> int:
-    """The Savitzky–Golay filter's length at a sample interval ``dt``: 0.1 s, odd
-    (:data:`SG_WINDOW` samples at the controller's 5 ms; 51 at a 2 ms log's own rate)."""
-    n = int(round(SG_WINDOW * 0.005 / dt))
-    return max(n + 1 - n % 2, SG_ORDER + 2 + SG_ORDER % 2)
-
-
-def _sg(y: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
-    return savgol_filter(y, sg_window(dt), SG_ORDER, deriv=deriv, delta=dt, mode="interp")
-
-
-def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Contiguous runs ``[a, b)`` of True."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
 def equation_error(exp: Experiment, p: Mapping[str, float], free: Sequence[str]) -> dict:
@@ -603,6 +586,8 @@ def uncertainty(fit: OutputErrorFit, n_boot: int = 200, seed: int = 0) -> dict:
     se_boot = 1.4826 * np.median(np.abs(boot - med), axis=0)
     se_hac, lag = _newey_west(A, G, scale)
     se = np.maximum(np.maximum(se_jac, se_boot), se_hac)
+    if fit.windows.model != "current":
+        se = se * axle.SE_FACTOR
     d = np.where(se_jac > 0, se_jac, 1.0)
     corr = cov / np.outer(d, d)
     val = np.array([fit.params[n] for n in fit.free])

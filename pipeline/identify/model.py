@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 #: Parameters the identification can fit, with the scale its Jacobian is taken in (the
 #: nominal value, or for angles 5 mrad: a scaled standard error of 0.1 is 10 % / 0.5 mrad).
@@ -31,6 +32,25 @@ ALPHA_SCALE = 0.005
 #: Scales of the per-window initial state and gyro bias ``[x0, v0, θ0, ω0, b]``.
 LOCAL_SCALE = np.array([0.01, 0.01, 1e-3, 1e-3, 1e-3])
 LOCALS = ("x0", "v0", "theta0", "omega0", "gyro_bias")
+#: Savitzky–Golay filter of the equation error: 21 samples (0.1 s at 5 ms), cubic.
+SG_WINDOW, SG_ORDER = 21, 3
+
+
+def sg_window(dt: float) -> int:
+    """The Savitzky–Golay filter's length at a sample interval ``dt``: 0.1 s, odd
+    (:data:`SG_WINDOW` samples at the controller's 5 ms; 51 at a 2 ms log's own rate)."""
+    n = int(round(SG_WINDOW * 0.005 / dt))
+    return max(n + 1 - n % 2, SG_ORDER + 2 + SG_ORDER % 2)
+
+
+def _sg(y: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
+    return savgol_filter(y, sg_window(dt), SG_ORDER, deriv=deriv, delta=dt, mode="interp")
+
+
+def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Contiguous runs ``[a, b)`` of True."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
 def _accel(p: Mapping[str, float], alpha: float, v, th, om, i, F):
