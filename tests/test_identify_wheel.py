@@ -69,7 +69,10 @@ def test_small_robot_is_identified(logs: dict, kind: str, tmp_path: Path,
     assert "validation" not in res
     toml = (out / "identified.toml").read_text()
     assert "input_gain" in toml.split("[plant]")[1].split("# drive")[1]  # a comment only
-    assert "L = " in toml and "J_p = " in toml
+    assert "L = " in toml
+    # J_p: its value, or said not identifiable — never Scorpio's nominal 25.5 kg m²
+    assert "J_p = " in toml or "# J_p NOT IDENTIFIABLE" in toml
+    assert "J_p = 25.5" not in toml
     assert (out / "report.md").is_file() and (out / "fit.png").is_file()
 
 

@@ -349,9 +349,14 @@ def identified_plant(result: Mapping[str, Any]) -> dict[str, float]:
     """The FMU parameters of ``identified.toml``: fitted values where identifiable, the
     nominal ones elsewhere; the first window's gyro bias as ``gyro_bias0``."""
     out = {}
+    wheel = result["method"].get("input") in axle.COMMANDS
     for n, p in result["parameters"].items():
         if n in axle.DRIVE:
             continue  # the drive's gain and lag are no FMU parameters (in a comment)
+        if wheel and not p["identifiable"] and n != "imu_pitch_offset":
+            # the nominal is Scorpio's (J_p 25.5 kg m² for a 1 kg robot): no value is
+            # better than a confidently wrong one (a comment in identified.toml says so)
+            continue
         out[n] = p["value"] if p["identifiable"] else p["nominal"]
     for k, v in result["known_from_user"].items():
         out.setdefault(k, v)
@@ -378,6 +383,10 @@ def _toml(result: Mapping[str, Any]) -> str:
         else:
             note = f"NOT IDENTIFIABLE from this log: nominal kept (fit gave {p['value']:.6g})"
         lines.append(f"{n} = {v!r}  # {note}")
+    for n, p in result["parameters"].items():
+        if n not in plant and n not in axle.DRIVE:
+            lines.append(f"# {n} NOT IDENTIFIABLE from this log (fit gave {p['value']:.6g} "
+                         f"{p['unit']}): not written, the FMU's nominal is another robot's")
     for n in axle.DRIVE:
         if n in result["parameters"]:
             p = result["parameters"][n]
@@ -493,8 +502,11 @@ def report_markdown(result: Mapping[str, Any], figs: Sequence[tuple[str, str]]) 
     unit, k = display_unit_of(gb.get("unit", "rad/s"))
     lines += ["", f"Gyro bias (per window): first {gb['first_window'] * k:.5f} {unit}, mean "
               f"{gb['mean'] * k:.5f}, range [{gb['min'] * k:.5f}, {gb['max'] * k:.5f}].", "",
-              "SE: the larger of the Jacobian's and the bootstrap's over windows "
-              f"({m['bootstrap']} resamples); both are in `identify.json`.", "",
+              "SE: the largest of the Jacobian's, the bootstrap's over windows "
+              f"({m['bootstrap']} resamples) and the Newey–West sandwich's"
+              + (f", × {axle.SE_FACTOR:g} for a wheel command (measured coverage)"
+                 if m.get("input") in axle.COMMANDS else "")
+              + "; all are in `identify.json`.", "",
               "## Identifiability", ""]
     idn = result["identifiability"]
     if not idn["converged"]:
