@@ -40,10 +40,12 @@ def test_own_rate_2ms(tmp_path: Path, robot: tuple[Path, Path],
                       capsys: pytest.CaptureFixture) -> None:
     log, smap = robot
     out = tmp_path / "re"
-    assert _run(["reanalyze", str(log), "--signal-map", str(smap), "--out", str(out)]) == 0
+    # --strict: a finding would make it exit 3 (tests/test_axes.py)
+    assert _run(["reanalyze", str(log), "--signal-map", str(smap), "--strict",
+                 "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert "grid 2 ms (median sample interval of gyro_y: 2.000 ms)" in err
-    assert "warning" not in err  # no axis finding on the right map
+    assert "warning" not in err and "error" not in err  # no axis finding, no gate alarm
     frame = pd.read_parquet(out / "reanalysis.parquet")
     # every sample of the log on its own grid point: none dropped, none held twice
     assert len(frame) == int(DURATION_S * RATE_HZ)
@@ -139,3 +141,18 @@ def test_cog_parameters_at_another_period() -> None:
         assert (1 - fast[k]) ** (1 / 0.002) == pytest.approx((1 - cog[k]) ** (1 / 0.005),
                                                              rel=1e-12)
     assert fast["mu"] == pytest.approx(cog["mu"] * 0.4, rel=1e-12)
+
+
+def test_median_period_rounding() -> None:
+    from scorpio.pipeline.reanalysis.source import median_period
+
+    # float seconds since the epoch (python-can's writers): ~0.2 µs of rounding noise
+    epoch = 1_767_225_600.0
+    for rate, expect in ((200.0, 5_000_000), (500.0, 2_000_000), (333.0, 3_003_000)):
+        t = epoch + np.arange(2000) / rate
+        ns = np.round(t * 1e9).astype(np.int64)
+        assert median_period({"gyro_y": (ns, None)})[0] == expect
+    # the gyro first; a channel with one sample, or only duplicated stamps, is skipped
+    ch = {"acc_x": (np.arange(10) * 4_000_000, None), "gyro_y": (np.zeros(5), None)}
+    assert median_period(ch) == (4_000_000, "median sample interval of acc_x: 4.000 ms")
+    assert median_period({"enc_left": (np.arange(10), None)}) is None

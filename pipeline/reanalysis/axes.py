@@ -19,8 +19,11 @@ filtered signals say what is wrong:
   pitch: the wrong axis is mapped.
 
 Where the log has both wheel encoders, the accelerometer also feels the wheels'
-acceleration (``θ_acc ≈ θ − a/g``): it is regressed out before the gyro is judged, and
-its own sign checks the encoders' (strongly positive: both encoders count backwards).
+acceleration (``θ_acc ≈ θ − a/g``): it is regressed out before the gyro is judged. The
+encoders' own sign is *not* judged: the partial correlation of ``θ_acc`` with the wheels'
+acceleration, expected negative, came out anywhere from −1.00 to +0.96 on right maps of
+the project's runs (mode_switch with the ANC: +0.73 and +0.96 on seeds 2 and 3), so no
+threshold separates a flipped encoder from a right one.
 
 A log with too little motion (a parked vehicle, a robot standing still) or too short a
 stretch is not judged: a false alarm is worse than no alarm. Thresholds below, each with
@@ -45,6 +48,8 @@ from scorpio.errors import EXIT_PARTIAL, ScorpioError
 BAND_HZ = (0.1, 1.0)
 #: The shortest stretch judged, s (a few periods of the band's low edge).
 MIN_STRETCH_S = 8.0
+#: Fewer grid points than this are not filtered (the zero-phase filter's edges).
+MIN_POINTS = 100
 #: Too little pitch motion in the band to judge (rad, RMS of the filtered accelerometer
 #: pitch): 0.15 deg — ~3x the filtered noise of a cheap accelerometer's angle.
 MIN_MOTION_RAD = math.radians(0.15)
@@ -127,9 +132,7 @@ def _band(x: np.ndarray, dt: float) -> np.ndarray:
     ``x`` after its linear trend is removed (the gyro bias's ramp in ``∫ω``)."""
     from scipy.signal import butter, detrend, sosfiltfilt
 
-    nyq = 0.5 / dt
-    hi = min(BAND_HZ[1], 0.8 * nyq)
-    sos = butter(2, [BAND_HZ[0], hi], btype="bandpass", fs=1.0 / dt, output="sos")
+    sos = butter(2, BAND_HZ, btype="bandpass", fs=1.0 / dt, output="sos")
     return sosfiltfilt(sos, detrend(x))
 
 
@@ -156,14 +159,15 @@ def _partial(y: np.ndarray, x: np.ndarray, z: np.ndarray | None) -> tuple[float,
 
 
 def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
-    """Look for a wrong sign, axis or unit of the IMU and encoder channels of a log.
+    """Look for a wrong sign, axis or unit of the IMU channels of a log.
 
     Parameters
     ----------
     frame : DataFrame
         Canonical channels on the grid (``build_grid(...).frame``): ``gyro_y`` and the
         accelerometer's pitch (``acc_x``, ``acc_z`` or ``acc_pitch``) at least; ``gyro_x``,
-        ``gyro_z``, ``enc_left``, ``enc_right``, ``support``, ``fallen`` where present.
+        ``gyro_z``, ``enc_left``, ``enc_right`` (their acceleration regressed out, not
+        judged), ``support``, ``fallen`` where present.
     dt : float
         The grid's period, s.
 
@@ -178,26 +182,32 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
     (:data:`BAND_HZ`). A driven robot's accelerometer also feels its acceleration,
     ``θ_a ≈ θ − a/g``, so ``a_w`` is regressed out first: the partial correlation ``r``
     of ``θ_a`` with ``θ_g`` and the gain ``k`` (``θ_a ≈ k θ_g + c a_w``) judge the gyro
-    (``k ≈ 1`` when right; 0.5-1.2 on the project's runs), and the partial correlation
-    of ``θ_a`` with ``a_w`` the encoders (negative when right: ``−a/g``).
+    (``k ≈ 1`` when right; 0.5-1.2 on the project's runs).
     """
     from scorpio.pipeline.reanalysis.offline_kalman import accelerometer_pitch, pitch_source
 
     acc = pitch_source(frame)
-    if acc is None or "gyro_y" not in frame or not dt > 0:
+    # a grid too coarse for the band (its Nyquist frequency under the band's edges) or
+    # too few points to filter: not judged
+    if acc is None or "gyro_y" not in frame or not 0 < dt < 0.25 / BAND_HZ[1]:
         return []
     rows = _stretch(frame, [*acc, "gyro_y"])
-    if rows.size * dt < MIN_STRETCH_S:
+    if rows.size * dt < MIN_STRETCH_S or rows.size < MIN_POINTS:
         return []
     theta_a = accelerometer_pitch(frame, rows)
-    ta = _band(theta_a, dt)
-    motion = float(np.std(ta))
-    if motion < MIN_MOTION_RAD:
+    with np.errstate(over="ignore", invalid="ignore"):  # junk beyond float range
+        ta = _band(theta_a, dt)
+        motion = float(np.std(ta))
+    if not motion >= MIN_MOTION_RAD or not np.isfinite(motion):
         return []
     aw = _wheel_acceleration(frame, rows, dt)
     found: list[AxisFinding] = []
     gy = frame["gyro_y"].to_numpy(dtype=np.float64)[rows]
-    tg = _band(_integral(gy, dt), dt)
+    with np.errstate(over="ignore", invalid="ignore"):  # junk beyond float range
+        ig = _integral(gy, dt)
+    if not np.isfinite(ig).all():
+        return []
+    tg = _band(ig, dt)
     r, k = _partial(ta, tg, aw)
     given = " given the wheels' acceleration" if aw is not None else ""
     ev = (f"corr of integrated rate with accelerometer pitch {r:+.2f}{given}, gain "
@@ -208,14 +218,6 @@ def check_axes(frame: pd.DataFrame, dt: float) -> list[AxisFinding]:
         u = _unit(1.0 / abs(k) if k else math.inf, gy, theta_a, acc, ev)
         if u is not None:
             found.append(u)
-        if aw is not None:
-            rw, _ = _partial(ta, aw, tg)
-            if rw >= STRONG:
-                evw = (f"corr of the wheels' mean acceleration with the accelerometer "
-                       f"pitch {rw:+.2f} given the gyro, expected negative: theta_acc = "
-                       "theta - a/g")
-                found += [AxisFinding(c, "inverted", "sign = -1", evw)
-                          for c in ("enc_left", "enc_right")]
     elif abs(r) < WEAK:
         # another gyro axis that follows the pitch: the map took the wrong one
         best = None
