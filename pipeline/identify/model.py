@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 #: Parameters the identification can fit, with the scale its Jacobian is taken in (the
 #: nominal value, or for angles 5 mrad: a scaled standard error of 0.1 is 10 % / 0.5 mrad).
@@ -31,6 +32,25 @@ ALPHA_SCALE = 0.005
 #: Scales of the per-window initial state and gyro bias ``[x0, v0, θ0, ω0, b]``.
 LOCAL_SCALE = np.array([0.01, 0.01, 1e-3, 1e-3, 1e-3])
 LOCALS = ("x0", "v0", "theta0", "omega0", "gyro_bias")
+#: Savitzky–Golay filter of the equation error: 21 samples (0.1 s at 5 ms), cubic.
+SG_WINDOW, SG_ORDER = 21, 3
+
+
+def sg_window(dt: float) -> int:
+    """The Savitzky–Golay filter's length at a sample interval ``dt``: 0.1 s, odd
+    (:data:`SG_WINDOW` samples at the controller's 5 ms; 51 at a 2 ms log's own rate)."""
+    n = int(round(SG_WINDOW * 0.005 / dt))
+    return max(n + 1 - n % 2, SG_ORDER + 2 + SG_ORDER % 2)
+
+
+def _sg(y: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
+    return savgol_filter(y, sg_window(dt), SG_ORDER, deriv=deriv, delta=dt, mode="interp")
+
+
+def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Contiguous runs ``[a, b)`` of True."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
 def _accel(p: Mapping[str, float], alpha: float, v, th, om, i, F):
@@ -97,11 +117,14 @@ def simulate_windows(p: Mapping[str, float], alpha: float, x0: np.ndarray,
         ts = ts + dt / 6 * (os_ + 2 * o2 + 2 * o3 + o4)
         vs = vs + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
         os_ = os_ + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-    vd, od = _accel(p, alpha, v, th, om, i_sample, F_sample)
-    h, g = p["h_imu"], p["g"]
+    # parameters given per row (several parameter sets simulated at once, the Jacobian's
+    # columns): as column vectors against the (W, n) samples; scalars stay scalars
+    pc = {k: (np.asarray(v)[:, None] if np.ndim(v) else v) for k, v in p.items()}
+    vd, od = _accel(pc, alpha, v, th, om, i_sample, F_sample)
+    h, g = pc["h_imu"], pc["g"]
     ax = vd * np.cos(th) + h * od - g * np.sin(th)
     az = vd * np.sin(th) - h * om * om + g * np.cos(th)
-    beta = p["imu_pitch_offset"]
+    beta = pc["imu_pitch_offset"]
     cb, sb = np.cos(beta), np.sin(beta)
     return {"acc_x": ax * cb - az * sb, "acc_z": ax * sb + az * cb,
             "gyro": om + x0[:, 4:5], "enc": x / p["r"] - th, "theta": th, "x": x}
