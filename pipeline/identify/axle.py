@@ -36,9 +36,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from scorpio.errors import ConfigError
 from scorpio.pipeline.identify.experiment import COMMANDS
-from scorpio.pipeline.identify.model import _segments, _sg, sg_window
+from scorpio.pipeline.identify.model import _sg, smoothed_motion
 
 __all__ = ["COMMANDS", "DRIVE", "FREE", "default_window", "equation_error", "initial_locals",
            "lag_response", "scales", "simulate_windows"]
@@ -199,20 +198,9 @@ def equation_error(exp, p: Mapping[str, float], free: Sequence[str]) -> dict:
     """
     dt, r, h, M, g = exp.dt, p["r"], p["h_imu"], p["M"], p["g"]
     Kx = 2 * p["m"] + M + 2 * p["J_W"] / r**2
-    rows = np.zeros(len(exp.t), bool)
-    sgw = sg_window(dt)
-    for a, b in _segments(exp.usable):
-        if b - a > 3 * sgw:
-            rows[a + sgw:b - sgw] = True
-    if rows.sum() < 100:
-        raise ConfigError(f"{exp.path}: too short a usable stretch for the fit")
-    gy = np.where(exp.usable, exp.gyro, 0.0)
-    enc = np.where(exp.usable, exp.enc, 0.0)
-    th = np.nan_to_num(exp.theta_kf)
-    om = _sg(gy - np.nan_to_num(exp.bias_kf), dt)
-    thdd = _sg(gy, dt, 1)
-    phid, phidd = _sg(enc, dt, 1), _sg(enc, dt, 2)
-    xdd = r * (phidd + thdd)
+    sm = smoothed_motion(exp, r)
+    rows, th, om, thdd, phid, phidd, xdd = (
+        sm[k] for k in ("rows", "th", "om", "thdd", "phid", "phidd", "xdd"))
     if exp.acc_pitch is not None:
         ap = np.nan_to_num(exp.acc_pitch)
         ax_raw, az_raw = -g * np.sin(ap), g * np.cos(ap)

@@ -273,15 +273,7 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         F = np.zeros(n)
         notes.append("push force: not in the log (pushes act as unmodelled disturbances)")
     F_sample = np.concatenate([[0.0], F[:-1]])
-    usable = np.ones(n, bool)
-    for c in REQUIRED + pair:
-        usable &= np.isfinite(col[c])
-    if "support" in col:
-        usable &= np.nan_to_num(col["support"]) == 0
-    if "fallen" in col:
-        fallen = np.nan_to_num(col["fallen"]) != 0
-        if fallen.any():
-            usable[int(np.argmax(fallen)):] = False
+    usable = _usable(col, REQUIRED + pair, n)
     if usable.sum() * dt < 1.0:
         raise ConfigError(f"{src.path}: fewer than 1 s of usable samples (balancing, all of "
                           f"{', '.join(REQUIRED + pair)} present)")
@@ -297,6 +289,21 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         theta_kf=kal["theta_off"], omega_kf=kal["omega_off"], bias_kf=kal["bias_off"], dt=dt,
         truth=truth, meta=src.meta, partial=partial, notes=notes, period_from=period_from,
         axis_findings=findings)
+
+
+def _usable(col: dict[str, np.ndarray], needed, n: int) -> np.ndarray:
+    """The grid points a fit may use: every ``needed`` channel finite, the robot not on
+    its support, and nothing from its fall on (bool, length ``n``)."""
+    usable = np.ones(n, bool)
+    for c in needed:
+        usable &= np.isfinite(col[c])
+    if "support" in col:
+        usable &= np.nan_to_num(col["support"]) == 0
+    if "fallen" in col:
+        fallen = np.nan_to_num(col["fallen"]) != 0
+        if fallen.any():
+            usable[int(np.argmax(fallen)):] = False
+    return usable
 
 
 def _kalman(src, frame, dt: float) -> dict:
@@ -333,15 +340,7 @@ def _wheel_experiment(src, grid, input: str, p: dict, dt: float) -> Experiment:
     notes.append(f"input: {cmd} (the wheels' {input.split('_')[1]} relative to the body), "
                  f"accelerometer: {', '.join(acc)}")
     u = np.nan_to_num(col[cmd])
-    usable = np.ones(n, bool)
-    for c in (*WHEEL_REQUIRED, cmd, *acc):
-        usable &= np.isfinite(col[c])
-    if "support" in col:
-        usable &= np.nan_to_num(col["support"]) == 0
-    if "fallen" in col:
-        fallen = np.nan_to_num(col["fallen"]) != 0
-        if fallen.any():
-            usable[int(np.argmax(fallen)):] = False
+    usable = _usable(col, (*WHEEL_REQUIRED, cmd, *acc), n)
     if usable.sum() * dt < 1.0:
         raise ConfigError(f"{src.path}: fewer than 1 s of usable samples (all of "
                           f"{', '.join((*WHEEL_REQUIRED, cmd, *acc))} present)")

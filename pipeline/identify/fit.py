@@ -51,8 +51,8 @@ from scorpio.pipeline.identify.model import (
     LOCAL_SCALE,
     _segments,
     _sg,
-    sg_window,
     simulate_windows,
+    smoothed_motion,
 )
 
 #: Scaled standard error above which a parameter or direction is not identifiable.
@@ -70,20 +70,9 @@ def equation_error(exp: Experiment, p: Mapping[str, float], free: Sequence[str])
     """
     dt, r, h, M = exp.dt, p["r"], p["h_imu"], p["M"]
     Kx0 = 2 * p["m"] + 2 * p["J_W"] / r**2
-    rows = np.zeros(len(exp.t), bool)
-    sgw = sg_window(dt)
-    for a, b in _segments(exp.usable):
-        if b - a > 3 * sgw:  # filter edges excluded
-            rows[a + sgw:b - sgw] = True
-    if rows.sum() < 100:
-        raise ConfigError(f"{exp.path}: too short a usable stretch for the fit")
-    gy = np.where(exp.usable, exp.gyro, 0.0)
-    enc = np.where(exp.usable, exp.enc, 0.0)
-    th = np.nan_to_num(exp.theta_kf)
-    om = _sg(gy - np.nan_to_num(exp.bias_kf), dt)
-    thdd = _sg(gy, dt, 1)
-    phid = _sg(enc, dt, 1)
-    xdd = r * (_sg(enc, dt, 2) + thdd)
+    sm = smoothed_motion(exp, r)
+    rows, th, om, thdd, phid, xdd = (sm[k] for k in ("rows", "th", "om", "thdd", "phid",
+                                                     "xdd"))
     v = r * (phid + om)
     # the same smoothing on every regressor, so that the filtered equation still holds
     i = _sg(exp.i_sample, dt)

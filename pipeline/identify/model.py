@@ -53,6 +53,39 @@ def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
+def smoothed_motion(exp, r: float) -> dict[str, np.ndarray]:
+    """What both equation-error starts (:mod:`.fit`'s current model, :mod:`.axle`'s
+    wheel-driven one) regress on, from an experiment (:class:`.experiment.Experiment`)
+    and the wheel radius ``r`` (m): ``rows``, the usable stretches without their
+    Savitzky-Golay filter edges (bool), and the smoothed signals ``th`` (the Kalman
+    pitch, rad), ``om`` (bias-corrected gyro, rad/s), ``thdd`` (rad/s²), ``phid`` and
+    ``phidd`` (the wheels' angle relative to the body, its rate and acceleration) and
+    ``xdd = r (phidd + thdd)`` (m/s²).
+
+    Raises
+    ------
+    ConfigError
+        No usable stretch of 100 samples beyond the filter's edges.
+    """
+    from scorpio.errors import ConfigError
+
+    dt = exp.dt
+    rows = np.zeros(len(exp.t), bool)
+    sgw = sg_window(dt)
+    for a, b in _segments(exp.usable):
+        if b - a > 3 * sgw:  # filter edges excluded
+            rows[a + sgw:b - sgw] = True
+    if rows.sum() < 100:
+        raise ConfigError(f"{exp.path}: too short a usable stretch for the fit")
+    gy = np.where(exp.usable, exp.gyro, 0.0)
+    enc = np.where(exp.usable, exp.enc, 0.0)
+    thdd = _sg(gy, dt, 1)
+    phidd = _sg(enc, dt, 2)
+    return {"rows": rows, "th": np.nan_to_num(exp.theta_kf),
+            "om": _sg(gy - np.nan_to_num(exp.bias_kf), dt), "thdd": thdd,
+            "phid": _sg(enc, dt, 1), "phidd": phidd, "xdd": r * (phidd + thdd)}
+
+
 def _accel(p: Mapping[str, float], alpha: float, v, th, om, i, F):
     """``(v', ω')`` of the pitch-plane equations (arrays broadcast)."""
     M, L, m, r, JW, g = p["M"], p["L"], p["m"], p["r"], p["J_W"], p["g"]
