@@ -627,13 +627,24 @@ class _Search:
                         f"{e['key']} ({e['side']}: {self.d['limit_reasons'].get(e['key'], '')})"
                         for e in hard) if hard else "")}
 
+    def _widen(self, edges: list[dict[str, Any]]) -> None:
+        """Widen the box at the pick's soft ``edges`` (:func:`~.convergence.widen`), record
+        the new box and rebuild TPE's study on it (criterion 2's consequence)."""
+        self.space = conv.widen(self.space, edges, self.d["limits"])
+        self.boxes.append({"evaluations": self.n,
+                           "space": {k: list(v) for k, v in self.space.items()}})
+        self.say(f"[seed {self.seed}] box widened: " + ", ".join(
+            f"{e['key']} {list(self.space[e['key']])}" for e in edges if not e["hard"]))
+        self._new_study()
+
     def run(self) -> tuple[pd.DataFrame, dict[str, Any]]:
         """Search until criteria 1-4 hold in one round, or the budget is spent.
 
         A round, once TPE's hypervolume is flat or every :data:`ROUND_EVALUATIONS` of TPE
         (from ``min_evaluations`` on): the box edges (a soft edge widens the box, and TPE
         goes on), the refinement (a gain above 1 %: TPE goes on from the new front), the
-        pick's neighbours (one that dominates by more than 1 %, or a new pick: again),
+        pick's neighbours (one that dominates by more than 1 %: again; a new pick within
+        1 %: its own edges and neighbours, up to :data:`PICK_RECHECKS` times in the round),
         and the hypervolume read again on everything; the study has converged when the
         hypervolume was flat at the round's start and all four hold. Each reading records the
         evaluation count it was taken at (``at``); one met in an earlier round than the
@@ -665,13 +676,7 @@ class _Search:
             if not read("box_edges", self.box_edges(df)):
                 # first, as it costs nothing: a pick held by its box is widened before the
                 # refinement spends evaluations inside the box that holds it
-                self.space = conv.widen(self.space, crit["box_edges"]["edges"], self.d["limits"])
-                self.boxes.append({"evaluations": self.n,
-                                   "space": {k: list(v) for k, v in self.space.items()}})
-                self.say(f"[seed {self.seed}] box widened: " + ", ".join(
-                    f"{e['key']} {list(self.space[e['key']])}" for e in crit["box_edges"]["edges"]
-                    if not e["hard"]))
-                self._new_study()
+                self._widen(crit["box_edges"]["edges"])
                 continue
             if not read("refinement", self.refine(df)):
                 if crit["refinement"]["met"] is None:
@@ -684,8 +689,32 @@ class _Search:
                     break
                 continue
             df = self.trials()
-            if int(df.loc[df["picked"], "number"].iloc[0]) != picked:
-                continue  # a neighbour within 1 % became the pick: check its edges, neighbours
+            # A neighbour within 1 % (or a point the refinement or the neighbours added)
+            # may have become the pick: its own box edges and neighbours are read in this
+            # round, without a new stretch of TPE. Restarting the round instead never
+            # ended on a flat front: the LQR study's rounds at 1,600-2,800 evaluations each
+            # met criteria 1-4 and then moved the pick by a 0.04 % neighbour.
+            restart = stop = False
+            for _ in range(PICK_RECHECKS):
+                now = int(df.loc[df["picked"], "number"].iloc[0])
+                if now == picked:
+                    break
+                picked = now
+                if not read("box_edges", self.box_edges(df)):
+                    self._widen(crit["box_edges"]["edges"])
+                    restart = True
+                    break
+                if not read("neighbours", self.neighbours(df)):
+                    stop, restart = crit["neighbours"]["met"] is None, True
+                    break
+                df = self.trials()
+            else:
+                # the pick still moving after PICK_RECHECKS re-checks: search on
+                restart = int(df.loc[df["picked"], "number"].iloc[0]) != picked
+            if stop:
+                break
+            if restart:
+                continue
             if hv_met and read("hypervolume",
                                conv.hypervolume_criterion(df, self.min_evaluations)):
                 break  # all four held in one round, with nothing evaluated in between
@@ -730,6 +759,9 @@ REFINE_SIGMA = 0.05
 #: narrow valley (the PID study: rejection 0.255 rad after 720, while one parameter of an
 #: old pick moved alone gives 0.092), where the local refinement walks straight down it.
 ROUND_EVALUATIONS = 240
+#: How often, within one round, a pick moved by the neighbours (within 1 %) has its own box
+#: edges and neighbours read before the round gives up and TPE searches on.
+PICK_RECHECKS = 3
 #: The refinement starts from at most this many front points (:func:`_spread`).
 REFINE_POINTS = 8
 REFINE_GENERATIONS = 3
