@@ -210,3 +210,34 @@ def test_same_seed_same_procedure_bit_for_bit(tmp_path):
                   objective=_objective, seeds=1)  # from [pid.start]
     for f in ("trials.parquet", "study.json", "selected.toml"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+
+
+def _gentle_kd(p):
+    """A bowl in kp; in kd a slope so gentle that each × 1.5 of kd gains ~0.4 % rejection
+    (within criterion 4's 1 %), down to a floor at kd = 300 e (~815, inside the box)."""
+    x = np.log(p["attitude.kp"] / 300.0)
+    y = np.log(p["attitude.kd"] / 300.0)
+    return {"effort": 10 + 4 * x ** 2 + 0.01 * y ** 2,
+            "rejection": 0.101 + 0.2 * x ** 2 - 0.001 * min(y, 1.0),
+            "feasible": 1.0, "falls": 0.0, "unsettled": 0.0}
+
+
+def test_a_pick_moved_within_one_percent_is_rechecked_in_its_round(tmp_path):
+    """A neighbour better by at most 1 % that becomes the pick has its own box edges and
+    neighbours read in the same round (PICK_RECHECKS): the round ends there instead of
+    beginning again with TPE (which, on the LQR's real study, never ended)."""
+    from scorpio.pipeline.tuning.study import run_study
+
+    lines: list[str] = []
+    info = run_study("pid", 800, 0, tmp_path / "s", keys=KEYS, min_evaluations=48,
+                     objective=_gentle_kd, say=lines.append, start={}, batch_size=24,
+                     seeds=1)
+    seq = [x.split("] ")[1].split(":")[0] for x in lines if "] " in x]
+    last_refine = len(seq) - 1 - seq[::-1].index("refinement")
+    # the last round: refinement, the neighbours moving the pick, its edges and
+    # neighbours re-read, the hypervolume: no TPE stretch in between
+    assert seq[last_refine:] == ["refinement", "neighbours", "box_edges", "neighbours",
+                                 "hypervolume"], seq
+    crit = info["convergence"]["criteria"]
+    assert all(crit[k]["met"] is True for k in conv.CRITERIA[:4]), crit
+    assert info["n_trials"] < 800
