@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from scorpio.config import Field, copy_tree, load_toml, validate
+from scorpio.config import Field, copy_tree, dotted, load_toml, validate
 from scorpio.data import data_path
 from scorpio.errors import ConfigError
 
@@ -251,10 +251,4 @@ def load_params(name: str, params_file: str | Path | None = None,
 
 def documented_keys(schema: Mapping, prefix: str = "") -> dict[str, Field]:
     """Flatten a schema to ``{dotted_key: Field}`` (for docs and tests)."""
-    out: dict[str, Field] = {}
-    for k, v in schema.items():
-        if isinstance(v, Mapping):
-            out.update(documented_keys(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
+    return dotted(schema, prefix)

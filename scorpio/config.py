@@ -140,6 +140,19 @@ def toml_tree(path: str | Path) -> dict:
         raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
 
 
+def dotted(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested configuration tree flattened to ``{"section.key": value}`` (the form
+    ``--set`` overrides and parameter files' keys take); tables only are descended, a list
+    is a value."""
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        if isinstance(v, Mapping):
+            out.update(dotted(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def copy_tree(tree: Any) -> Any:
     """A copy of a configuration tree (nested dicts and lists, as TOML gives them and
     :func:`validate` returns them): what ``copy.deepcopy`` gives for it, several times

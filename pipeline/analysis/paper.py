@@ -45,6 +45,7 @@ from typing import Any
 
 import pandas as pd
 
+from scorpio.config import dotted
 from scorpio.errors import ConfigError
 from scorpio.pipeline import metrics as M
 from scorpio.pipeline.analysis import claims as C
@@ -232,16 +233,6 @@ def plant_setting(plant: str | Path | None) -> dict[str, Any] | None:
     return plant_record(plant)
 
 
-def _flat(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in table.items():
-        if isinstance(v, Mapping):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def params_setting(params: Mapping[str, str | Path] | None, spec: BatchSpec
                    ) -> dict[str, dict[str, Any]]:
     """``{controller: {"path", "file", "study", "overrides"}}`` of ``--params
@@ -277,7 +268,7 @@ def params_setting(params: Mapping[str, str | Path] | None, spec: BatchSpec
         study = f.parent if (f.parent / "study.json").is_file() else None
         out[name] = {"path": str(path), "file": str(f),
                      "study": None if study is None else str(study),
-                     "overrides": {f"ctl.{k}": v for k, v in _flat(values).items()}}
+                     "overrides": {f"ctl.{k}": v for k, v in dotted(values).items()}}
     return out
 
 
