@@ -544,7 +544,7 @@ class _Search:
         import cma
 
         front = _spread(df[df["pareto"] & (df["feasible"] > 0)], REFINE_POINTS,
-                        int(df.loc[df["picked"], "number"].iloc[0]))
+                        picked_number(df))
         keys = list(self.space)
         lo = np.log([self.space[k][0] for k in keys])
         width = np.log([self.space[k][1] for k in keys]) - lo
@@ -683,7 +683,7 @@ class _Search:
                     break
                 continue  # a better point joined the front: search on from there
             df = self.trials()
-            picked = int(df.loc[df["picked"], "number"].iloc[0])
+            picked = picked_number(df)
             if not read("neighbours", self.neighbours(df)):
                 if crit["neighbours"]["met"] is None:
                     break
@@ -696,7 +696,7 @@ class _Search:
             # met criteria 1-4 and then moved the pick by a 0.04 % neighbour.
             restart = stop = False
             for _ in range(PICK_RECHECKS):
-                now = int(df.loc[df["picked"], "number"].iloc[0])
+                now = picked_number(df)
                 if now == picked:
                     break
                 picked = now
@@ -710,7 +710,7 @@ class _Search:
                 df = self.trials()
             else:
                 # the pick still moving after PICK_RECHECKS re-checks: search on
-                restart = int(df.loc[df["picked"], "number"].iloc[0]) != picked
+                restart = picked_number(df) != picked
             if stop:
                 break
             if restart:
@@ -731,6 +731,11 @@ class _Search:
                     "hypervolume": conv.hypervolume(conv.feasible_points(df)),
                     "hypervolume_history": conv.hypervolume_history(df),
                     "boxes": self.boxes, "space": {k: list(v) for k, v in self.space.items()}}
+
+
+def picked_number(trials: pd.DataFrame) -> int:
+    """The trial number of a study's pick (the row of ``trials`` whose ``picked`` is set)."""
+    return int(trials.loc[trials["picked"], "number"].iloc[0])
 
 
 def _spread(front: pd.DataFrame, k: int, picked: int) -> pd.DataFrame:
@@ -941,7 +946,7 @@ def _study_info(study_def: dict, budget: int, seed: int, trials_df: pd.DataFrame
     import optuna
 
     space = c["space"]
-    picked = int(trials_df.loc[trials_df["picked"], "number"].iloc[0])
+    picked = picked_number(trials_df)
     row = trials_df.set_index("number").loc[picked]
     point = {k: float(row[f"p.{k}"]) for k in space}
     overrides = {**study_def["set"], **expand(study_def["base"], point)}
