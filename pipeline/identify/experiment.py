@@ -209,6 +209,8 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
     from scorpio.pipeline.reanalysis.axes import check_axes
     from scorpio.pipeline.reanalysis.source import check_period
 
+    if input not in INPUTS:  # before the log is read: a typo costs nothing
+        raise ConfigError(f"--input {input}: expected one of {', '.join(INPUTS)}")
     period_ns = None if dt is None else check_period(dt, None, "the log")
     src = resolve_source(log, dbc, signal_map)
     if src.kind == "csv":
@@ -220,8 +222,6 @@ def load_experiment(log: str | Path, dbc: str | Path | None = None,
         raise LogFormatError(f"{src.path}: no samples")
     if src.kind not in ("csv", "parquet"):
         check_sample_interval(src, grid.align or {})
-    if input not in INPUTS:
-        raise ConfigError(f"--input {input}: expected one of {', '.join(INPUTS)}")
     step, period_from = log_period(grid)
     try:
         findings = check_axes(f, step)
